@@ -1,0 +1,230 @@
+"""Bring up the workcell graph: every node executable as its own process.
+
+``ros2 launch`` is not available on every machine this runs on, so ``pam-pogo up`` (and the
+tests) start the same executables ``ros2 run`` would, from a YAML description in ``config/``
+(which nodes, their parameter files, lockstep or realtime, ROS domain), watch them, report a node
+that dies, and shut them all down cleanly.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pam_pogo_core.config import config_dir, load_yaml, resolve
+from pam_pogo_core.errors import ConfigError
+
+TIME_MODES = ('lockstep', 'realtime')
+DISCOVERY_RANGES = ('LOCALHOST', 'SUBNET', 'OFF', 'SYSTEM_DEFAULT')
+
+
+@dataclass
+class NodeSpec:
+    """One node process: ``ros2 run <package> <executable>`` with parameter files."""
+
+    name: str
+    package: str
+    executable: str
+    params_files: list[Path] = field(default_factory=list)
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+def find_executable(package: str, executable: str) -> Path:
+    """Locate ``lib/<package>/<executable>`` on AMENT_PREFIX_PATH, as ``ros2 run`` does.
+
+    Raises:
+        ConfigError: not found (the package is not built or not sourced).
+    """
+    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+        if not prefix:
+            continue
+        candidate = Path(prefix) / 'lib' / package / executable
+        if candidate.is_file() and os.access(candidate, os.X_OK):
+            return candidate
+    raise ConfigError(f'executable {package}/{executable} not found on AMENT_PREFIX_PATH; '
+                      'build the workspace (make test / make demo) and source setup.bash')
+
+
+def _param_literal(value: Any) -> str:
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, (list, tuple)):
+        return '[' + ','.join(_param_literal(v) for v in value) + ']'
+    if isinstance(value, str):
+        return value
+    return repr(value)
+
+
+class Graph:
+    """A set of node processes sharing one ROS domain; a context manager."""
+
+    def __init__(self, nodes: list[NodeSpec], *, domain_id: int,
+                 discovery_range: str = 'LOCALHOST', time_mode: str = 'lockstep',
+                 log_dir: Path | str | None = None, echo: bool = False) -> None:
+        if time_mode not in TIME_MODES:
+            raise ConfigError(f'time_mode must be one of {TIME_MODES}, got {time_mode!r}')
+        if discovery_range not in DISCOVERY_RANGES:
+            raise ConfigError(f'discovery_range must be one of {DISCOVERY_RANGES}')
+        if not 0 <= int(domain_id) <= 101:
+            raise ConfigError(f'ros_domain_id must be in [0, 101], got {domain_id}')
+        names = [n.name for n in nodes]
+        if len(set(names)) != len(names):
+            raise ConfigError(f'duplicate node names in graph: {names}')
+        self.nodes = {n.name: n for n in nodes}
+        self.domain_id = int(domain_id)
+        self.discovery_range = discovery_range
+        self.time_mode = time_mode
+        self.log_dir = Path(log_dir) if log_dir else None
+        self.echo = echo
+        self.procs: dict[str, subprocess.Popen] = {}
+        self._logs: dict[str, Any] = {}
+        self.reported_dead: set[str] = set()
+
+    # -- environment and command lines --
+    def env(self) -> dict[str, str]:
+        env = dict(os.environ)
+        env['ROS_DOMAIN_ID'] = str(self.domain_id)
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = self.discovery_range
+        env['PYTHONUNBUFFERED'] = '1'
+        env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
+        return env
+
+    def command(self, spec: NodeSpec) -> list[str]:
+        cmd = [str(find_executable(spec.package, spec.executable)), '--ros-args',
+               '-r', f'__node:={spec.name}']
+        for f in spec.params_files:
+            cmd += ['--params-file', str(f)]
+        params = dict(spec.params)
+        if spec.package == 'pam_pogo_sim':
+            params.setdefault('lockstep', self.time_mode == 'lockstep')
+        else:
+            params.setdefault('use_sim_time', self.time_mode == 'lockstep')
+        for k, v in params.items():
+            cmd += ['-p', f'{k}:={_param_literal(v)}']
+        return cmd
+
+    # -- lifecycle --
+    def start(self, names: list[str] | None = None) -> None:
+        for name in names or list(self.nodes):
+            self.start_node(name)
+
+    def start_node(self, name: str) -> None:
+        spec = self.nodes[name]
+        if self.log_dir is not None:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+            out = open(self.log_dir / f'{name}.log', 'ab')
+            self._logs[name] = out
+        else:
+            out = None if self.echo else subprocess.DEVNULL
+        self.procs[name] = subprocess.Popen(
+            self.command(spec), env=self.env(), stdout=out, stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL, start_new_session=True)
+        self.reported_dead.discard(name)
+
+    def poll(self) -> list[tuple[str, int]]:
+        """Return (name, exit code) of nodes that died since the last poll."""
+        dead = []
+        for name, proc in self.procs.items():
+            rc = proc.poll()
+            if rc is not None and name not in self.reported_dead:
+                self.reported_dead.add(name)
+                dead.append((name, rc))
+        return dead
+
+    def alive(self, name: str) -> bool:
+        proc = self.procs.get(name)
+        return proc is not None and proc.poll() is None
+
+    def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
+        """Send ``sig`` to one node's process group (fault injection in tests)."""
+        proc = self.procs[name]
+        if proc.poll() is None:
+            os.killpg(proc.pid, sig)
+
+    def log_tail(self, name: str, lines: int = 20) -> str:
+        if self.log_dir is None:
+            return ''
+        path = self.log_dir / f'{name}.log'
+        if not path.exists():
+            return ''
+        return '\n'.join(path.read_text(errors='replace').splitlines()[-lines:])
+
+    def stop(self, timeout: float = 8.0) -> dict[str, int]:
+        """SIGINT every node (clean rclpy shutdown), then SIGTERM/SIGKILL stragglers."""
+        for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+            running = [p for p in self.procs.values() if p.poll() is None]
+            if not running:
+                break
+            for p in running:
+                try:
+                    os.killpg(p.pid, sig)
+                except ProcessLookupError:
+                    pass
+            deadline = time.monotonic() + wait
+            for p in running:
+                try:
+                    p.wait(max(0.0, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    pass
+        codes = {name: p.returncode for name, p in self.procs.items()}
+        for f in self._logs.values():
+            f.close()
+        self._logs.clear()
+        return codes
+
+    def __enter__(self) -> 'Graph':
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def load_graph(path: Path | str = 'graph.yaml', *, domain_id: int | None = None,
+               time_mode: str | None = None, discovery_range: str | None = None,
+               only: list[str] | None = None, params: dict[str, dict[str, Any]] | None = None,
+               log_dir: Path | str | None = None, echo: bool = False) -> Graph:
+    """Build a :class:`Graph` from a YAML description; keyword arguments override the file.
+
+    Raises:
+        ConfigError: unknown keys, missing nodes, bad values.
+    """
+    data = load_yaml(path)
+    nodes_data = data.get('nodes')
+    if not isinstance(nodes_data, dict) or not nodes_data:
+        raise ConfigError(f'{path}: needs a non-empty "nodes" mapping')
+    specs = []
+    for name, nd in nodes_data.items():
+        if only is not None and name not in only:
+            continue
+        if not isinstance(nd, dict) or 'package' not in nd or 'executable' not in nd:
+            raise ConfigError(f'{path}: node {name!r} needs package and executable')
+        files = [resolve(f) for f in nd.get('params', [])]
+        for f in files:
+            if not f.is_file():
+                raise ConfigError(f'{path}: node {name!r}: parameters file {f} not found')
+        node_params = dict(nd.get('parameters', {}) or {})
+        node_params.update((params or {}).get(name, {}))
+        specs.append(NodeSpec(name, nd['package'], nd['executable'], files, node_params))
+    if only is not None:
+        missing = set(only) - {s.name for s in specs}
+        if missing:
+            raise ConfigError(f'{path}: no such nodes {sorted(missing)}')
+    return Graph(specs,
+                 domain_id=data.get('ros_domain_id', 42) if domain_id is None else domain_id,
+                 discovery_range=discovery_range or data.get('discovery_range', 'LOCALHOST'),
+                 time_mode=time_mode or data.get('time_mode', 'lockstep'),
+                 log_dir=log_dir, echo=echo)
+
+
+def default_graph_file() -> Path:
+    return config_dir() / 'graph.yaml'
+
+
+def print_err(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)

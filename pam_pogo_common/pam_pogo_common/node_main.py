@@ -1,0 +1,50 @@
+"""The Jazzy ``main()`` shared by every node executable."""
+from __future__ import annotations
+
+import sys
+from typing import Callable
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+
+def run_node(factory: Callable[[], Node], *, events_executor: bool = True) -> int:
+    """Create the node with ``factory`` and spin it until shutdown.
+
+    Uses ``rclpy.experimental.EventsExecutor`` when available (about half the executor CPU of
+    the single-threaded executor, which matters for the 500 Hz loop). A node whose start-up
+    validation fails raises ValueError/ConfigError in the factory: the reason is printed and the
+    process exits with status 2 (nothing is half-started).
+    """
+    rclpy.init(args=sys.argv)
+    node = None
+    try:
+        try:
+            node = factory()
+        except (ValueError, KeyError) as exc:
+            print(f'[FATAL] {exc}', file=sys.stderr)
+            return 2
+        except Exception as exc:  # ConfigError and friends carry the reason
+            if exc.__class__.__module__.startswith('pam_pogo_core'):
+                print(f'[FATAL] {exc}', file=sys.stderr)
+                return 2
+            raise
+        executor = None
+        if events_executor:
+            try:
+                from rclpy.experimental import EventsExecutor
+                executor = EventsExecutor()
+            except ImportError:
+                executor = None
+        if executor is None:
+            executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,34 @@
+"""Topic and service names of the workcell graph (absolute, so remapping stays explicit)."""
+
+# Hardware contract (plant or hardware driver)
+CYLINDER_STATES = '/pam/cylinder_states'    # pam_pogo_msgs/CylinderStates, 500 Hz
+FOOTSWITCHES = '/pam/footswitches'          # pam_pogo_msgs/Footswitches, 500 Hz
+VALVE_COMMANDS = '/pam/valve_commands'      # pam_pogo_msgs/ValveCommands, 500 Hz
+VENT = '/pam/vent'                          # pam_pogo_msgs/VentCommand, latched
+PLANT_RESET_VENT = '/plant/reset_vent'      # std_srvs/Trigger (honoured only with safety alive)
+CLOCK = '/clock'                            # rosgraph_msgs/Clock (lockstep)
+GROUND_TRUTH = '/sim/ground_truth'          # pam_pogo_msgs/GroundTruth, evaluation only
+
+# Kinematics / control / replay
+KINEMATIC_STATE = '/pam/kinematic_state'    # pam_pogo_msgs/KinematicState, 500 Hz
+REFERENCE = '/pam/reference'                # pam_pogo_msgs/ReferenceState, 500 Hz
+CONTROLLER_STATUS = '/pam/controller_status'  # pam_pogo_msgs/ControllerStatus, 500 Hz
+GAIT_PHASE = '/pam/gait_phase'              # pam_pogo_msgs/GaitPhase, 500 Hz
+MODE = '/pam/mode'                          # pam_pogo_msgs/ModeState, latched
+MEAN_TRAJECTORY = '/pam/mean_trajectory'    # pam_pogo_msgs/MeanTrajectory, latched
+SET_MODE = '/replay/set_mode'               # pam_pogo_msgs/SetMode
+SAVE_REFERENCE = '/replay/save_reference'   # pam_pogo_msgs/FilePath
+LOAD_REFERENCE = '/replay/load_reference'   # pam_pogo_msgs/FilePath
+
+# Safety
+SAFETY_STATUS = '/safety/status'            # pam_pogo_msgs/SafetyStatus, latched
+SAFETY_HEARTBEAT = '/safety/heartbeat'      # pam_pogo_msgs/Heartbeat, every processed sample
+SAFETY_RESET = '/safety/reset'              # std_srvs/Trigger: arm / reset (refused while a fault holds)
+OPERATOR_VENT = '/safety/operator_vent'     # std_srvs/Trigger: operator's manual vent switch
+PATIENT_VENT = '/safety/patient_vent'       # std_srvs/Trigger: patient's manual vent switch
+DIAGNOSTICS = '/diagnostics'                # diagnostic_msgs/DiagnosticArray
+
+# Sessions
+SESSION_EVENTS = '/session/events'          # pam_pogo_msgs/SessionEvent
+RECORDER_START = '/recorder/start'          # pam_pogo_msgs/StartSession
+RECORDER_STOP = '/recorder/stop'            # std_srvs/Trigger

@@ -1,0 +1,24 @@
+from setuptools import find_packages, setup
+
+package_name = 'pam_pogo_safety'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='PAM/POGO workcell maintainers',
+    maintainer_email='maintainers@pam-pogo.dev',
+    description='Safety node of the PAM/POGO workcell.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'safety = pam_pogo_safety.safety_node:main',
+        ],
+    },
+)

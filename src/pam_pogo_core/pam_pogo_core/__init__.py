@@ -1,0 +1,1 @@
+"""ROS-free algorithms of the PAM/POGO workcell. Nothing here imports rclpy."""
