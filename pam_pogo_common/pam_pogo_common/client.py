@@ -1,0 +1,76 @@
+"""A rclpy node spinning in a background thread, for command-line tools and tests."""
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any, Callable
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+
+class BackgroundNode:
+    """A node in its own rclpy context, spun by a daemon thread; a context manager.
+
+    Callbacks run on the spin thread. :meth:`wait_for` blocks the caller (never a callback)
+    until a condition holds; :meth:`call` calls a service and waits for its response.
+    """
+
+    def __init__(self, name: str, domain_id: int | None = None, *,
+                 use_sim_time: bool = False) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = Node(name, context=self.context, parameter_overrides=[
+            Parameter('use_sim_time', Parameter.Type.BOOL, use_sim_time)])
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = False
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop and self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 - shutdown races end the thread
+                if self._stop or not self.context.ok():
+                    return
+                raise
+
+    def wait_for(self, predicate: Callable[[], Any], timeout: float,
+                 what: str = 'condition') -> Any:
+        """Poll ``predicate`` until it returns a truthy value; raise TimeoutError after ``timeout``."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            value = predicate()
+            if value:
+                return value
+            time.sleep(0.01)
+        raise TimeoutError(f'timed out after {timeout} s waiting for {what}')
+
+    def call(self, srv_type: Any, name: str, request: Any, timeout: float = 10.0) -> Any:
+        """Call service ``name`` and return its response (TimeoutError if it does not answer)."""
+        client = self.node.create_client(srv_type, name)
+        try:
+            self.wait_for(client.service_is_ready, timeout, f'service {name}')
+            future = client.call_async(request)
+            self.wait_for(future.done, timeout, f'response of {name}')
+            return future.result()
+        finally:
+            self.node.destroy_client(client)
+
+    def close(self) -> None:
+        self._stop = True
+        self._thread.join(timeout=2.0)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+    def __enter__(self) -> 'BackgroundNode':
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
