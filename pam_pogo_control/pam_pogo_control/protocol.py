@@ -1,0 +1,381 @@
+"""`pam-pogo protocol`: the six-condition session of Table IV on a simulated subject.
+
+Brings up the graph (lockstep by default), then drives the subject through the conditions by the
+same service calls a user would make, recording everything in one session bag:
+
+  (A) no robot: PAM and POGO detached and vented, warm-up
+  (B) PAM backdrive, teach (motion capture), compute the mean pelvic trajectory
+  (C) PAM replay with synchronization          } order of C and D randomized,
+  (D) PAM replay at constant speed (no sync)   } the seed is recorded
+  (E) PAM synchronized replay, POGO backdrive, teach the legs
+  (F) PAM and POGO synchronized replay, amplitude increased, negative knee offset
+
+At the end the bag is analysed and a one-screen summary per condition is printed. Ctrl-C vents
+the robot, stops the graph and keeps the bag.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import random
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+CONDITIONS = ('A', 'B', 'C', 'D', 'E', 'F')
+LABELS = {
+    'A': 'No-Robot', 'B': 'PAM Backdrive (teach)', 'C': 'PAM Replay with Synch',
+    'D': 'PAM Replay without Synch', 'E': 'PAM Synch, POGO Backdrive (teach legs)',
+    'F': 'PAM and POGO Synch, scale/offset',
+}
+
+
+@dataclass
+class ProtocolOptions:
+    """Durations [s of sim time] and settings of one protocol run."""
+
+    subject: str = 'SCI2'
+    durations: dict[str, float] = field(default_factory=lambda: {
+        'A': 30.0, 'B': 30.0, 'C': 30.0, 'D': 30.0, 'E': 30.0, 'F': 30.0})
+    settle_s: float = 3.0            # walking in before a condition's recording counts
+    seed: int = 1
+    order_seed: int | None = None    # seed of the C/D order; None: drawn and recorded
+    time_mode: str = 'lockstep'
+    domain_id: int | None = None
+    # Condition F: "increased the amplitude ... negative offset to the knee cylinder" (sec. III.B)
+    f_amplitude_scale: float = 1.3
+    f_knee_offset_m: float = -0.01
+    trainer_assist_teach: float = 0.6
+    trainer_assist_replay: float = 0.1
+    out: Path = Path('sessions')
+
+
+QUICK_DURATIONS = {'A': 4.0, 'B': 14.0, 'C': 12.0, 'D': 12.0, 'E': 12.0, 'F': 10.0}
+
+
+class ProtocolError(RuntimeError):
+    """A step of the protocol was refused or timed out (the message says which and why)."""
+
+
+class SessionDriver:
+    """Drives a running graph through the protocol by service calls and parameter sets."""
+
+    def __init__(self, client: Any, graph: Any, opts: ProtocolOptions) -> None:
+        from pam_pogo_common import qos, topics
+        from pam_pogo_msgs.msg import SafetyStatus, SessionEvent
+        from rosgraph_msgs.msg import Clock
+
+        self.client = client
+        self.graph = graph
+        self.opts = opts
+        self.node = client.node
+        self.now = 0.0
+        self.safety: SafetyStatus | None = None
+        self.node.create_subscription(Clock, topics.CLOCK, self._on_clock, qos.LOOP)
+        self.node.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_safety,
+                                      qos.LATCHED)
+        self.events = self.node.create_publisher(SessionEvent, topics.SESSION_EVENTS, qos.EVENTS)
+        self._event_type = SessionEvent
+
+    def _on_clock(self, msg: Any) -> None:
+        self.now = msg.clock.sec + 1e-9 * msg.clock.nanosec
+
+    def _on_safety(self, msg: Any) -> None:
+        self.safety = msg
+
+    # -- primitives --
+    def check_graph(self) -> None:
+        dead = self.graph.poll()
+        if dead:
+            name, rc = dead[0]
+            raise ProtocolError(f'node {name} died (exit {rc}):\n{self.graph.log_tail(name)}')
+
+    def event(self, kind: str, label: str, detail: dict | str = '') -> None:
+        msg = self._event_type()
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        msg.kind = kind
+        msg.label = label
+        msg.detail = detail if isinstance(detail, str) else json.dumps(detail)
+        self.events.publish(msg)
+
+    def trigger(self, name: str) -> str:
+        from std_srvs.srv import Trigger
+        res = self.client.call(Trigger, name, Trigger.Request(), timeout=30.0)
+        if not res.success:
+            raise ProtocolError(f'{name} refused: {res.message}')
+        return res.message
+
+    def set_mode(self, mode: str, **kw: Any) -> str:
+        from pam_pogo_msgs.srv import SetMode
+        req = SetMode.Request()
+        req.mode = mode
+        for k, v in kw.items():
+            setattr(req, k, v)
+        res = self.client.call(SetMode, '/replay/set_mode', req, timeout=30.0)
+        if not res.success:
+            raise ProtocolError(f'set_mode {mode} refused: {res.message}')
+        return res.message
+
+    def set_plant(self, **params: Any) -> None:
+        from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+        from rcl_interfaces.srv import SetParameters
+        req = SetParameters.Request()
+        for name, value in params.items():
+            pv = ParameterValue()
+            if isinstance(value, bool):
+                pv.type, pv.bool_value = ParameterType.PARAMETER_BOOL, value
+            elif isinstance(value, (int, float)):
+                pv.type, pv.double_value = ParameterType.PARAMETER_DOUBLE, float(value)
+            else:
+                pv.type, pv.string_value = ParameterType.PARAMETER_STRING, str(value)
+            req.parameters.append(Parameter(name=name.replace('__', '.'), value=pv))
+        res = self.client.call(SetParameters, '/plant/set_parameters', req, timeout=30.0)
+        for p, r in zip(req.parameters, res.results):
+            if not r.successful:
+                raise ProtocolError(f'plant parameter {p.name} refused: {r.reason}')
+
+    def wait_sim(self, seconds: float, label: str) -> None:
+        """Let ``seconds`` of sim time pass, showing progress; fail on a fault or a dead node."""
+        start = self.now
+        last_print = 0.0
+        while self.now - start < seconds:
+            self.check_graph()
+            if self.safety is not None and self.safety.state == 0 and self.safety.fault_name:
+                raise ProtocolError(f'safety vented during {label}: {self.safety.fault_name} '
+                                    f'({self.safety.message})')
+            wall = time.monotonic()
+            if wall - last_print > 0.5:
+                done = min(1.0, (self.now - start) / seconds)
+                bar = '#' * int(30 * done) + '.' * (30 - int(30 * done))
+                print(f'\r  [{bar}] {self.now - start:5.1f}/{seconds:.0f} s  {label}', end='',
+                      flush=True)
+                last_print = wall
+            time.sleep(0.05)
+        print(f'\r  [{"#" * 30}] {seconds:5.1f}/{seconds:.0f} s  {label}', flush=True)
+
+    def wait_ready(self, timeout: float = 90.0) -> None:
+        from pam_pogo_msgs.srv import SetMode
+        from std_srvs.srv import Trigger
+        self.client.wait_for(lambda: self.now > 0.0 or self.check_graph(), timeout,
+                             'the plant\'s /clock')
+        self.client.wait_for(lambda: self.safety is not None, timeout, 'the safety status')
+        for srv, name in ((SetMode, '/replay/set_mode'), (Trigger, '/safety/reset')):
+            cli = self.node.create_client(srv, name)
+            self.client.wait_for(cli.service_is_ready, timeout, f'service {name}')
+            self.node.destroy_client(cli)
+
+    def arm(self, timeout: float = 30.0) -> None:
+        """Reset/arm the safety node; retried while the streams come up after start."""
+        deadline = time.monotonic() + timeout
+        last = ''
+        while time.monotonic() < deadline:
+            self.check_graph()
+            try:
+                self.trigger('/safety/reset')
+                self.client.wait_for(lambda: self.safety is not None and self.safety.state == 1,
+                                     10.0, 'safety ARMED')
+                return
+            except ProtocolError as exc:
+                last = str(exc)
+                time.sleep(0.5)
+        raise ProtocolError(f'could not arm the workcell: {last}')
+
+    # -- the protocol --
+    def run(self, order: list[str]) -> list[dict[str, Any]]:
+        o = self.opts
+        log: list[dict[str, Any]] = []
+
+        def condition(c: str, setup: Any) -> None:
+            print(f'({c}) {LABELS[c]}', flush=True)
+            setup()
+            self.wait_sim(o.settle_s, 'settling')
+            t0 = self.now
+            self.event('condition_start', c, {'label': LABELS[c]})
+            self.wait_sim(o.durations[c], LABELS[c])
+            self.event('condition_end', c, {'label': LABELS[c]})
+            log.append({'condition': c, 'label': LABELS[c], 'start_s': t0, 'end_s': self.now})
+
+        def setup_a() -> None:
+            self.set_plant(robot_attached=False, pogo_attached=False,
+                           walker__trainer_assist=o.trainer_assist_teach)
+
+        def setup_b() -> None:
+            self.arm()
+            self.set_plant(robot_attached=True)
+            self.set_mode('backdrive')
+            self.set_mode('teach', pogo=False)
+
+        def end_teach() -> None:
+            # Leaving teach computes the mean trajectory (refused with a reason if unusable).
+            msg = self.set_mode('backdrive')
+            print(f'  mean trajectory: {msg}', flush=True)
+
+        def setup_c() -> None:
+            self.set_plant(walker__trainer_assist=o.trainer_assist_replay)
+            self.set_mode('replay', sync=True, pogo=False)
+
+        def setup_d() -> None:
+            self.set_plant(walker__trainer_assist=o.trainer_assist_replay)
+            self.set_mode('replay', sync=False, pogo=False)
+
+        def setup_e() -> None:
+            self.set_plant(pogo_attached=True, walker__trainer_assist=o.trainer_assist_teach)
+            self.set_mode('replay', sync=True, pogo=False, teach_pogo=True)
+
+        def setup_f() -> None:
+            self.set_plant(walker__trainer_assist=o.trainer_assist_replay)
+            scale = [1.0] * 5 + [o.f_amplitude_scale] * 4
+            offset = [0.0] * 9
+            offset[6] = offset[8] = o.f_knee_offset_m
+            self.set_mode('replay', sync=True, pogo=True, amplitude_scale=scale, offset=offset)
+
+        setups = {'A': setup_a, 'B': setup_b, 'C': setup_c, 'D': setup_d, 'E': setup_e,
+                  'F': setup_f}
+        for c in order:
+            condition(c, setups[c])
+            if c == 'B':
+                end_teach()
+            if c == 'E':
+                # Leaving the leg teach computes the PAM + POGO mean trajectory for (F).
+                msg = self.set_mode('replay', sync=True, pogo=False)
+                print(f'  mean trajectory with legs: {msg}', flush=True)
+        self.set_mode('backdrive')
+        return log
+
+
+def run_protocol(opts: ProtocolOptions) -> Path:
+    """Run one subject's session; return the session folder (bag + report)."""
+    from pam_pogo_common.client import BackgroundNode
+    from pam_pogo_common.launcher import load_graph
+    from pam_pogo_msgs.srv import StartSession
+    from std_srvs.srv import Trigger
+
+    session = opts.out
+    if session.exists() and any(session.iterdir()):
+        raise ProtocolError(f'session folder {session} exists and is not empty; choose another '
+                            '--out (sessions are never overwritten)')
+    session.mkdir(parents=True, exist_ok=True)
+    order_seed = opts.order_seed if opts.order_seed is not None else random.SystemRandom().randrange(2**31)
+    cd = ['C', 'D']
+    random.Random(order_seed).shuffle(cd)
+    order = ['A', 'B'] + cd + ['E', 'F']
+    print(f'protocol: subject {opts.subject}, order {" ".join(order)} (order seed {order_seed}), '
+          f'{opts.time_mode}', flush=True)
+    graph = load_graph('graph.yaml', domain_id=opts.domain_id, time_mode=opts.time_mode,
+                       log_dir=session / 'logs',
+                       params={'plant': {'subject_file': f'subjects/{opts.subject}.yaml',
+                                         'seed': opts.seed}})
+    bag_dir = session / 'bag'
+    interrupted = {'flag': False}
+
+    def on_sigint(signum: int, frame: Any) -> None:
+        interrupted['flag'] = True
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGINT, on_sigint)
+    log: list[dict[str, Any]] = []
+    graph.start()
+    try:
+        with BackgroundNode('pam_pogo_protocol', graph.domain_id,
+                            use_sim_time=opts.time_mode == 'lockstep') as client:
+            driver = SessionDriver(client, graph, opts)
+            driver.wait_ready()
+            req = StartSession.Request(output_dir=str(bag_dir.resolve()), subject=opts.subject,
+                                       notes=json.dumps({'order': order, 'order_seed': order_seed,
+                                                         'seed': opts.seed}))
+            res = client.call(StartSession, '/recorder/start', req, timeout=30.0)
+            if not res.success:
+                raise ProtocolError(f'recorder refused to start: {res.message}')
+            driver.event('protocol', opts.subject, {'order': order, 'order_seed': order_seed,
+                                                    'durations': opts.durations})
+            try:
+                log = driver.run(order)
+            finally:
+                try:
+                    driver.trigger('/safety/operator_vent')
+                except (ProtocolError, TimeoutError):
+                    pass
+                try:
+                    client.call(Trigger, '/recorder/stop', Trigger.Request(), timeout=30.0)
+                except TimeoutError:
+                    print('protocol: recorder did not answer stop; run `pam-pogo recover`',
+                          file=sys.stderr)
+    except KeyboardInterrupt:
+        print('\nprotocol: interrupted: robot vented, graph stopping, bag kept', file=sys.stderr)
+    finally:
+        graph.stop()
+        signal.signal(signal.SIGINT, old)
+    (session / 'protocol.json').write_text(json.dumps(
+        {'subject': opts.subject, 'order': order, 'order_seed': order_seed, 'seed': opts.seed,
+         'conditions': log, 'interrupted': interrupted['flag']}, indent=2))
+    if interrupted['flag']:
+        raise KeyboardInterrupt
+    return session
+
+
+def analyze_session(session: Path) -> dict[str, Any]:
+    """Analyse a session bag into session/report and print the per-condition summary."""
+    from pam_pogo_core import analysis
+    report = analysis.analyze([session / 'bag'], session / 'report')
+    print(analysis.format_summary(report))
+    return report
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog='pam-pogo protocol', description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('--subject', default='SCI2', help='subject id (config/subjects/<id>.yaml)')
+    ap.add_argument('--all-subjects', action='store_true',
+                    help='run every subject in config/subjects/ and the across-subject figures')
+    ap.add_argument('--quick', action='store_true', help='short conditions (tests, smoke runs)')
+    ap.add_argument('--duration', type=float, default=None,
+                    help='seconds of sim time per condition (default 30; quick: shorter)')
+    ap.add_argument('--out', default=None, help='session folder (default sessions/<subject>_<time>)')
+    ap.add_argument('--seed', type=int, default=1, help='simulation seed')
+    ap.add_argument('--order-seed', type=int, default=None, help='seed of the C/D order')
+    ap.add_argument('--realtime', action='store_true', help='realtime instead of lockstep')
+    ap.add_argument('--domain-id', type=int, default=None, help='ROS_DOMAIN_ID')
+    ap.add_argument('--no-analysis', action='store_true', help='skip the analysis at the end')
+    args = ap.parse_args(argv)
+
+    from pam_pogo_core.config import config_dir
+    subjects = sorted(p.stem for p in (config_dir() / 'subjects').glob('*.yaml'))
+    chosen = subjects if args.all_subjects else [args.subject]
+    unknown = [s for s in chosen if s not in subjects]
+    if unknown:
+        print(f'pam-pogo protocol: unknown subject {unknown[0]}; have {", ".join(subjects)}',
+              file=sys.stderr)
+        return 2
+    stamp = time.strftime('%Y%m%d_%H%M%S')
+    base = Path(args.out) if args.out else Path('sessions') / (
+        f'all_{stamp}' if args.all_subjects else f'{args.subject}_{stamp}')
+    sessions = []
+    try:
+        for subj in chosen:
+            durations = dict(QUICK_DURATIONS if args.quick else ProtocolOptions().durations)
+            if args.duration is not None:
+                durations = {c: args.duration for c in CONDITIONS}
+            opts = ProtocolOptions(subject=subj, durations=durations, seed=args.seed,
+                                   order_seed=args.order_seed,
+                                   time_mode='realtime' if args.realtime else 'lockstep',
+                                   domain_id=args.domain_id,
+                                   settle_s=1.0 if args.quick else 3.0,
+                                   out=base / subj if args.all_subjects else base)
+            session = run_protocol(opts)
+            sessions.append(session)
+            print(f'protocol: session {subj} in {session}', flush=True)
+            if not args.no_analysis:
+                analyze_session(session)
+    except ProtocolError as exc:
+        print(f'pam-pogo protocol: {exc}', file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    if args.all_subjects and not args.no_analysis:
+        from pam_pogo_core import analysis
+        report = analysis.analyze([s / 'bag' for s in sessions], base / 'across_subjects')
+        print(analysis.format_summary(report))
+    return 0
