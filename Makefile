@@ -32,12 +32,9 @@ $(DEPS_STAMP): requirements.lock tools/bootstrap.sh
 $(BUILD_STAMP): $(DEPS_STAMP) $(BUILD_INPUTS)
 	tools/bootstrap.sh build
 
-# Re-resolve requirements.in into requirements.lock in a scratch venv.
-lock:
-	rm -rf build/lock-venv && python3 -m venv build/lock-venv
-	build/lock-venv/bin/pip install --quiet -r requirements.in
-	{ echo '# Pinned from requirements.in with `make lock` (pip freeze of a fresh venv); install with pip -r.'; \
-	  build/lock-venv/bin/pip freeze; } > requirements.lock
+# Re-resolve requirements.in into requirements.lock.
+lock: $(DEPS_STAMP)
+	$(VENV)/bin/python tools/lock.py
 
 clean:
 	rm -rf build install log
