@@ -894,7 +894,7 @@ class FileRecovery:
     """What :func:`recover` did with one MCAP file."""
 
     name: str
-    status: str            # 'intact', 'rebuilt', 'empty' (nothing usable; left aside)
+    status: str            # 'intact' (kept as is) or 'rebuilt' (original kept as .damaged)
     messages: int = 0
     bytes_total: int = 0
     bytes_used: int = 0
@@ -1055,15 +1055,8 @@ def recover(bag: Path | str) -> RecoveryReport:
                 offered_qos=qos, serialization_format=ch.message_encoding,
                 msgdef_encoding=schema.encoding if schema else '')
         entry = FileRecovery(path.name, 'intact', len(usable), size, used, problem)
-        if footer and _file_is_intact(path):
-            pass
-        elif not usable:
-            aside = _aside_name(path)
-            os.replace(path, aside)
-            entry.status, entry.damaged_copy = 'empty', aside.name
-            report.files.append(entry)
-            continue
-        else:
+        if not (footer and _file_is_intact(path)):
+            # Rebuilt even when empty, so the bag stays readable (with zero messages).
             tmp = path.with_name(path.name + '.recovering')
             with open(tmp, 'wb') as out:
                 writer = McapWriter(out, compression=CompressionType.NONE, enable_crcs=True)
@@ -1091,8 +1084,6 @@ def recover(bag: Path | str) -> RecoveryReport:
         counts = _sum_counts(counts, per_topic)
         stats.append(file_stats)
 
-    if not stats:
-        raise BagError(f'{bag}: no complete MCAP chunk in any file; nothing to recover')
     merged = dict(custom_from_files)
     merged.update(custom)
     if report.changed:
