@@ -6,3 +6,8 @@ float64[9] task_force_desired # tau_d of eq. (1) plus weight compensation [N or 
 float64[10] force_desired_n   # desired net cylinder forces [N]
 float64[10] force_measured_n  # net cylinder forces from measured pressures [N]
 float64[10] force_error_n     # force_desired_n - force_measured_n [N]
+bool[10] force_saturated      # desired force of this cylinder exceeded what the supply pressure can produce
+                              # (PAM: all six scaled down together; POGO: clipped)
+bool reference_used           # a ReferenceState drove position control this cycle
+uint64 reference_step         # ReferenceState.step used (0 when reference_used is false)
+string reason                 # why this mode, e.g. "safety not armed", "kinematics invalid", "position: PAM"
