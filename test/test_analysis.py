@@ -1,0 +1,395 @@
+"""Analysis (pam_pogo_core.analysis) on synthetic signals and bags with known answers."""
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rclpy.serialization import serialize_message
+
+from pam_pogo_core import analysis, bag
+from pam_pogo_core.errors import AnalysisError
+from pam_pogo_core.geometry import load_geometry
+
+
+# --------------------------------------------------------------------------------------------
+# Pure functions
+# --------------------------------------------------------------------------------------------
+def test_lateral_cycles_and_amplitude_of_a_noisy_sine() -> None:
+    rng = np.random.default_rng(0)
+    t = np.arange(0.0, 30.0, 0.002)
+    amp, period = 0.021, 1.13
+    y = 0.004 + amp * np.sin(2 * np.pi * t / period + 0.4) + rng.normal(0, 0.0005, t.size)
+    cyc = analysis.lateral_cycles(t, y)
+    assert cyc.period_s == pytest.approx(period, rel=0.01)
+    # Minima of A sin(wt + 0.4) are at wt + 0.4 = -pi/2 + 2 pi k.
+    expected = ((-np.pi / 2 - 0.4) % (2 * np.pi)) * period / (2 * np.pi) + period * np.arange(30)
+    expected = expected[expected < t[-1]]
+    assert cyc.start_times.size == expected.size
+    assert np.max(np.abs(cyc.start_times - expected)) < 0.01
+    amps = analysis.cycle_amplitudes(cyc)
+    assert amps.size == expected.size - 1
+    assert np.mean(amps) == pytest.approx(amp, rel=0.01)
+    assert np.std(amps) < 0.02 * amp
+
+
+def test_phase_lag_constant_and_growing_past_100_percent() -> None:
+    period = 1.0
+    edges = np.arange(0.0, 40.0, period)                    # right heel strikes
+    rightmost = edges[2:30] + 0.25 * period                 # pelvis 25 % after the foot
+    lag = analysis.phase_lag_percent(rightmost, edges, period)
+    assert np.allclose(lag, 25.0)
+    lead = analysis.phase_lag_percent(edges[2:30] - 0.1, edges, period)
+    assert np.allclose(lead, -10.0)
+    # Feet step faster than the pelvis: lag grows 8 % per cycle and passes 100 % (paper, UNI1).
+    growing = edges[2:30] + period * (0.1 + 0.08 * np.arange(28))
+    lag = analysis.phase_lag_percent(growing, edges, period)
+    assert np.allclose(lag, 100 * (0.1 + 0.08 * np.arange(28)))
+    assert lag[-1] > 200.0
+
+
+def test_cumulative_work_of_known_force_and_velocity() -> None:
+    geom = load_geometry()
+    t = np.arange(0.0, 12.0, 0.002)
+    w = 2 * np.pi * 0.9
+    a = 0.03
+    length = 0.6 + a * np.sin(w * t)
+    v = a * w * np.cos(w * t)
+    c = 120.0                                     # F = c v: a damper run backwards [N s/m]
+    atm = geom.atmosphere_pa
+    area_a, area_b = geom.area_a_m2[0], geom.area_b_m2[0]
+    p_a = atm + c * v / area_a
+    p_b = np.full_like(t, atm)
+    force = analysis.measured_forces(geom, np.tile(p_a[:, None], 10),
+                                     np.tile(p_b[:, None], 10))[:, 0]
+    assert np.allclose(force, c * v * (area_a / area_a) + atm * 0, atol=1e-6)
+    power = analysis.cylinder_power(t, length, force, cutoff_hz=10.0)
+    work = analysis.cumulative_work(t, power)
+    exact = c * a * a * w * w * (t / 2 + np.sin(2 * w * t) / (4 * w))
+    assert work[-1] == pytest.approx(exact[-1], rel=0.005)
+    assert np.max(np.abs(work - exact)) < 0.01 * exact[-1]
+    assert area_b < area_a
+
+
+def test_mean_cycle_reproduces_the_waveform() -> None:
+    t = np.arange(0.0, 10.0, 0.002)
+    period = 1.25
+    x = np.column_stack([np.sin(2 * np.pi * t / period), np.cos(4 * np.pi * t / period)])
+    starts = np.arange(0.0, 10.0, period)
+    mean, sd = analysis.mean_cycle(t, x, starts, samples=50)
+    phase = np.arange(50) / 50
+    assert np.allclose(mean[:, 0], np.sin(2 * np.pi * phase), atol=1e-3)
+    assert np.allclose(mean[:, 1], np.cos(4 * np.pi * phase), atol=1e-3)
+    assert np.max(sd) < 1e-3
+
+
+def test_paired_t_test_matches_the_textbook_formula() -> None:
+    a = [3.1, 4.0, 2.7, 5.2, 3.9]
+    b = [1.2, 1.9, 1.4, 2.0, 2.6]
+    d = np.subtract(a, b)
+    t_expected = d.mean() / (d.std(ddof=1) / math.sqrt(d.size))
+    res = analysis.paired_t_test(a, b)
+    assert res['t'] == pytest.approx(t_expected)
+    assert res['p'] < 0.01 and res['p_one_sided'] == pytest.approx(res['p'] / 2)
+    assert analysis.paired_t_test([1.0], [0.5])['p'] is None
+
+
+def test_rising_edges_debounced() -> None:
+    t = np.arange(0.0, 3.0, 0.01)
+    state = (t % 1.0) < 0.6
+    state[np.searchsorted(t, 1.05)] = False            # a bounce just after the strike at 1.0
+    assert np.allclose(analysis.rising_edges(t, state, min_interval_s=0.3), [0.995, 1.995])
+
+
+# --------------------------------------------------------------------------------------------
+# Synthetic session bags
+# --------------------------------------------------------------------------------------------
+@dataclass
+class Cond:
+    """One synthetic condition: cycles of known amplitude (per cycle) and known phase lag."""
+
+    label: str
+    cycles: int
+    period_s: float
+    amplitudes_m: np.ndarray       # per cycle
+    lag_frac: np.ndarray           # per cycle: rightmost pelvis after right heel strike / period
+    power_pam: float = 0.0         # F = c v constant c per PAM cylinder [N s/m]
+    power_pogo: float = 0.0
+    replaying: bool = False
+    phase_error: float = 0.0       # constant T_est - true phase
+
+
+def write_session(path: Path, subject: str, conds: list[Cond], *, rate_hz: float = 200.0,
+                  topics: set[str] | None = None, seed: int = 0) -> dict:
+    """Write a bag the way the graph would record it; return the exact answers."""
+    from pam_pogo_msgs.msg import CylinderStates, Footswitches, GaitPhase, GroundTruth, \
+        KinematicState, ReferenceState, SessionEvent
+    rng = np.random.default_rng(seed)
+    geom = load_geometry()
+    lib = bag.InterfaceLibrary.from_environment()
+    types = {analysis.KINEMATIC_STATE: KinematicState, analysis.CYLINDER_STATES: CylinderStates,
+             analysis.FOOTSWITCHES: Footswitches, analysis.REFERENCE: ReferenceState,
+             analysis.GAIT_PHASE: GaitPhase, analysis.GROUND_TRUTH: GroundTruth,
+             analysis.SESSION_EVENTS: SessionEvent}
+    use = set(types) if topics is None else topics | {analysis.SESSION_EVENTS}
+    answers: dict = {}
+    dt = 1.0 / rate_hz
+    t0 = 100.0
+    with bag.BagWriter(path, custom_data={'subject': subject}) as w:
+        for name in sorted(use):
+            typ = f'pam_pogo_msgs/msg/{types[name].__name__}'
+            w.add_topic(lib.topic(name, typ))
+
+        def put(name: str, msg: object, t: float) -> None:
+            if name in use:
+                w.write(name, serialize_message(msg), int(round(t * 1e9)))
+
+        def stamp(msg: object, t: float) -> None:
+            msg.header.stamp.sec = int(t)
+            msg.header.stamp.nanosec = int(round((t - int(t)) * 1e9))
+
+        def event(kind: str, label: str, t: float) -> None:
+            ev = SessionEvent(kind=kind, label=label, detail=json.dumps({'label': label}))
+            stamp(ev, t)
+            put(analysis.SESSION_EVENTS, ev, t)
+
+        step = 0
+        t = t0
+        # Heel strikes of the whole session first: a condition's first strike can fall in the
+        # previous condition's time (it precedes the rightmost pelvis position by the lag).
+        starts, spans = [], 0.0
+        for c in conds:
+            starts.append(t0 + spans)
+            spans += int(round(c.cycles * c.period_s * rate_hz)) * dt
+        heel_all = np.sort(np.concatenate([
+            st + c.period_s * (np.arange(c.cycles) - c.lag_frac) for st, c in zip(starts, conds)]))
+        for c in conds:
+            event('condition_start', c.label, t)
+            start = t
+            n = int(round(c.cycles * c.period_s * rate_hz))
+            tt = start + dt * np.arange(n + 1)
+            phase = (tt - start) / c.period_s
+            k = np.minimum(phase.astype(int), c.cycles - 1)
+            frac = phase - k
+            # Continuous waveform: every cycle starts and ends at y = -0.02 (the rightmost
+            # position); its peak is 2 A_k higher, so its amplitude is exactly A_k.
+            y = -0.02 + c.amplitudes_m[k] * (1 - np.cos(2 * np.pi * frac))
+            x = 0.005 * np.sin(4 * np.pi * phase)
+            wl = 2 * np.pi / c.period_s
+            lengths = 0.6 + 0.02 * np.sin(wl * (tt - start))[:, None] * np.linspace(0.5, 1.5, 10)
+            vel = 0.02 * wl * np.cos(wl * (tt - start))[:, None] * np.linspace(0.5, 1.5, 10)
+            coef = np.r_[np.full(6, c.power_pam), np.full(4, c.power_pogo)]
+            p_a = geom.atmosphere_pa + coef * vel / geom.area_a_m2
+            for i in range(n):
+                ti = tt[i]
+                ks = KinematicState(step=step, valid=True)
+                pos = np.zeros(9)
+                pos[0], pos[1], pos[5] = x[i], y[i], 0.3 * np.sin(2 * np.pi * phase[i])
+                ks.position = pos.tolist()
+                stamp(ks, ti)
+                put(analysis.KINEMATIC_STATE, ks, ti)
+                cs = CylinderStates(step=step)
+                cs.length_m = lengths[i].tolist()
+                cs.pressure_a_pa = p_a[i].tolist()
+                cs.pressure_b_pa = [geom.atmosphere_pa] * 10
+                stamp(cs, ti)
+                put(analysis.CYLINDER_STATES, cs, ti)
+                since = ti - heel_all[heel_all <= ti + 1e-12]
+                fsw = Footswitches(step=step, right=bool(since.size and
+                                                         since[-1] < 0.6 * c.period_s))
+                stamp(fsw, ti)
+                put(analysis.FOOTSWITCHES, fsw, ti)
+                ref = ReferenceState(step=step, pam_active=c.replaying)
+                rp = np.zeros(9)
+                rp[1] = 1.1 * y[i]
+                ref.position = rp.tolist()
+                stamp(ref, ti)
+                put(analysis.REFERENCE, ref, ti)
+                gt = GroundTruth(step=step, gait_phase=float(frac[i]), robot_attached=True)
+                stamp(gt, ti)
+                put(analysis.GROUND_TRUTH, gt, ti)
+                gp = GaitPhase(step=step, replaying=c.replaying,
+                               t_est=float((frac[i] + c.phase_error) % 1.0))
+                stamp(gp, ti)
+                put(analysis.GAIT_PHASE, gp, ti)
+                step += 1
+            t = tt[n]
+            event('condition_end', c.label, t)
+            dur = t - start
+            exact = lambda coefs: float(np.sum(coefs * (0.02 * np.linspace(0.5, 1.5, 10)) ** 2)
+                                        * wl * wl * (dur / 2 + np.sin(2 * wl * dur) / (4 * wl)))
+            answers[c.label] = {
+                'start_s': start, 'period_s': c.period_s,
+                'amplitudes_m': np.asarray(c.amplitudes_m, dtype=float),
+                # Fig. 6 normalizes by the mean step period (heel strike to heel strike).
+                'lag_pct': 100 * c.period_s * np.asarray(c.lag_frac, dtype=float) / np.mean(
+                    np.diff(start + c.period_s * (np.arange(c.cycles) - c.lag_frac))),
+                'work_pam': exact(np.r_[np.full(6, c.power_pam), np.zeros(4)]),
+                'work_pogo': exact(np.r_[np.zeros(6), np.full(4, c.power_pogo)]),
+            }
+    return answers
+
+
+def three_conditions(rng: np.random.Generator, base: float, d_beat: float) -> list[Cond]:
+    n = 14
+    return [
+        Cond('B', n, 1.0, base * (1 + 0.03 * rng.standard_normal(n)), np.full(n, 0.15),
+             power_pam=-40.0),
+        Cond('C', n, 1.0, 1.2 * base * (1 + 0.03 * rng.standard_normal(n)), np.full(n, 0.05),
+             power_pam=80.0, replaying=True, phase_error=0.02),
+        Cond('D', n, 1.1, base * (1 + d_beat * np.sin(2 * np.pi * np.arange(n) / 7)),
+             0.05 + 0.09 * np.arange(n), power_pam=10.0, power_pogo=-20.0, replaying=True),
+    ]
+
+
+@pytest.fixture(scope='module')
+def subjects(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[Path], dict]:
+    root = tmp_path_factory.mktemp('sessions')
+    rng = np.random.default_rng(11)
+    bags, answers = [], {}
+    for i, (name, base, beat) in enumerate([('SCI1', 0.018, 0.35), ('SCI2', 0.024, 0.25),
+                                            ('UNI1', 0.030, 0.30)]):
+        p = root / name
+        answers[name] = write_session(p, name, three_conditions(rng, base, beat),
+                                      rate_hz=200.0 if i == 0 else 100.0, seed=i)
+        bags.append(p)
+    return bags, answers
+
+
+@pytest.fixture(scope='module')
+def report(subjects: tuple, tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
+    out = tmp_path_factory.mktemp('report') / 'r'
+    return analysis.analyze(subjects[0], out, progress=False), out
+
+
+def test_per_condition_measures_match_the_known_answers(report: tuple, subjects: tuple) -> None:
+    rep, _ = report
+    for subject, ans in subjects[1].items():
+        conds = rep['subjects'][subject]['conditions']
+        assert set(conds) == {'B', 'C', 'D'}
+        for label, a in ans.items():
+            n = conds[label]
+            # B is not a replay: no phase estimate to score, and the report says so.
+            assert set(n['skipped']) == ({'phase_error'} if label == 'B' else set()), n['skipped']
+            # Partial cycles at the condition's edges are dropped: 14 built, 12 complete.
+            assert n['cycles'] == 12
+            k = np.rint((np.asarray(n['cycle_start_s']) - a['start_s']) / a['period_s'])
+            assert np.allclose(np.asarray(n['cycle_start_s']),
+                               a['start_s'] + k * a['period_s'], atol=0.02)
+            k = k.astype(int)
+            amps = np.asarray(n['lateral_amplitude_per_cycle_m'])
+            assert np.allclose(amps, a['amplitudes_m'][k[:-1]], rtol=0.03)
+            amp = n['lateral_amplitude_m']
+            assert amp['mean'] == pytest.approx(np.mean(a['amplitudes_m'][k[:-1]]), rel=0.01)
+            assert amp['sd'] == pytest.approx(np.std(a['amplitudes_m'][k[:-1]], ddof=1),
+                                              rel=0.2, abs=2e-4)
+            lags = np.asarray(n['phase_lag_pct']['per_cycle'])
+            assert np.max(np.abs(lags - a['lag_pct'][k])) < 1.5, (subject, label, lags - a['lag_pct'][k])
+            assert n['work_j']['pam'] == pytest.approx(a['work_pam'], rel=0.02, abs=0.05)
+            assert n['work_j']['pogo'] == pytest.approx(a['work_pogo'], rel=0.02, abs=0.05)
+        # Paper's Fig. 8 signs: B dissipates, C delivers power.
+        assert conds['B']['work_j']['pam'] < 0 < conds['C']['work_j']['pam']
+        # D's lag keeps growing past 100 %, the beat of the paper's No-Synch condition.
+        assert conds['D']['phase_lag_pct']['per_cycle'][-1] > 100.0
+        gain = conds['C']['amplitude_gain']
+        ratio = (conds['C']['lateral_amplitude_m']['mean'] /
+                 conds['B']['lateral_amplitude_m']['mean'])
+        assert gain['mean'] == pytest.approx(ratio) and gain['mean'] == pytest.approx(1.2, rel=0.05)
+        assert conds['B']['amplitude_gain']['mean'] == pytest.approx(1.0, abs=0.01)
+        perr = conds['C']['phase_error']
+        assert perr['mean'] == pytest.approx(0.02, abs=1e-6) and perr['sd'] < 1e-6
+        assert 'replaying' in conds['B']['skipped']['phase_error']
+
+
+def test_t_test_of_amplitude_sd_across_subjects(report: tuple, subjects: tuple) -> None:
+    rep, _ = report
+    for pair in ('D_vs_B', 'D_vs_C'):
+        t = rep['t_tests'][pair]
+        assert t['n'] == 3 and sorted(t['subjects']) == ['SCI1', 'SCI2', 'UNI1']
+        assert t['t'] > 0 and t['p_one_sided'] < 0.05
+        lo = pair.split('_')[-1]
+        sd_hi = [rep['subjects'][s]['conditions']['D']['lateral_amplitude_m']['sd']
+                 for s in t['subjects']]
+        sd_lo = [rep['subjects'][s]['conditions'][lo]['lateral_amplitude_m']['sd']
+                 for s in t['subjects']]
+        assert t['t'] == pytest.approx(analysis.paired_t_test(sd_hi, sd_lo)['t'])
+
+
+def test_report_folder_has_json_csv_and_plots(report: tuple) -> None:
+    rep, out = report
+    on_disk = sorted(p.name for p in out.iterdir())
+    assert on_disk == rep['files']
+    for name in ('report.json', 'conditions.csv', 'fig3_mean_trajectories.png',
+                 'fig4_lateral.png', 'fig5_amplitude.png', 'fig6_phase_lag.png',
+                 'fig7_gain_vs_lag.png', 'fig8_work.png', 'phase_error.png',
+                 'SCI2_C_cycles.csv', 'SCI2_C_lateral.csv', 'SCI2_C_work.csv',
+                 'SCI2_B_mean_trajectory.csv'):
+        assert name in on_disk, name
+    assert json.loads((out / 'report.json').read_text()) == rep
+    for png in out.glob('*.png'):
+        assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' and png.stat().st_size > 5000
+    cycles = np.genfromtxt(out / 'SCI2_D_cycles.csv', delimiter=',', names=True)
+    assert cycles['phase_lag_pct'][-1] > 100.0
+    rows = (out / 'conditions.csv').read_text().splitlines()
+    assert len(rows) == 1 + 9 and rows[0].startswith('subject,condition')
+    mean = np.genfromtxt(out / 'SCI1_B_mean_trajectory.csv', delimiter=',', names=True)
+    assert mean.size == analysis.MEAN_CYCLE_SAMPLES
+    assert np.ptp(mean['y_mean_m']) == pytest.approx(
+        2 * report[0]['subjects']['SCI1']['conditions']['B']['lateral_amplitude_m']['mean'],
+        rel=0.05)
+    text = analysis.format_summary(rep)
+    assert 'SCI2:' in text and 'D_vs_B' in text and 'amplitude' in text
+
+
+def test_missing_topic_is_skipped_or_a_clear_error(tmp_path: Path) -> None:
+    rng = np.random.default_rng(5)
+    p = tmp_path / 'nofs'
+    write_session(p, 'S', three_conditions(rng, 0.02, 0.3)[:1], rate_hz=100.0,
+                  topics={analysis.KINEMATIC_STATE, analysis.CYLINDER_STATES})
+    rep = analysis.analyze([p], tmp_path / 'out', progress=False)
+    reasons = {s['measure']: s['reason'] for s in rep['skipped']}
+    assert '/pam/footswitches' in reasons['phase_lag']
+    assert rep['subjects']['S']['conditions']['B']['lateral_amplitude_m']['mean'] > 0
+    with pytest.raises(AnalysisError, match=r"'phase_lag' needs topic /pam/footswitches"):
+        analysis.analyze([p], tmp_path / 'out2', measures=['phase_lag'], progress=False)
+    with pytest.raises(AnalysisError, match='exists and is not empty'):
+        analysis.analyze([p], tmp_path / 'out', progress=False)
+    empty = tmp_path / 'only_events'
+    write_session(empty, 'S', three_conditions(rng, 0.02, 0.3)[:1], rate_hz=50.0, topics=set())
+    with pytest.raises(AnalysisError, match='no measure can be computed.*/pam/kinematic_state'):
+        analysis.analyze([empty], tmp_path / 'out3', progress=False)
+
+
+def test_unrecovered_bag_gets_a_clear_error(tmp_path: Path) -> None:
+    rng = np.random.default_rng(6)
+    p = tmp_path / 'b'
+    write_session(p, 'S', three_conditions(rng, 0.02, 0.3)[:1], rate_hz=50.0)
+    (p / 'metadata.yaml').unlink()
+    with pytest.raises(AnalysisError, match='recover'):
+        analysis.analyze([p], tmp_path / 'out', progress=False)
+
+
+def test_progress_bar_and_no_events_fallback(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    rng = np.random.default_rng(8)
+    p = tmp_path / 'plain'
+    conds = three_conditions(rng, 0.02, 0.3)[:1]
+    write_session(p, 'S', conds, rate_hz=100.0,
+                  topics={analysis.KINEMATIC_STATE, analysis.FOOTSWITCHES})
+    # Drop the condition events: the whole bag becomes one segment named 'all'.
+    stripped = tmp_path / 'stripped'
+    with bag.BagWriter(stripped, custom_data={'subject': 'S'}) as w:
+        reader = bag.BagReader(p)
+        for t in reader.topics.values():
+            if t.info.name != analysis.SESSION_EVENTS:
+                w.add_topic(t.info)
+        for m in reader.messages():
+            if m.topic != analysis.SESSION_EVENTS:
+                w.write(m.topic, m.data, m.log_time_ns)
+    rep = analysis.analyze([stripped], tmp_path / 'out', progress=True)
+    assert list(rep['subjects']['S']['conditions']) == ['all']
+    assert 'analyze [' in capsys.readouterr().err
+    shutil.rmtree(tmp_path / 'out')
