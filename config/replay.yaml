@@ -1,0 +1,36 @@
+# Replay node (pam_pogo_control replay): teach-and-replay with phase synchronization,
+# Aoyagi et al. 2007 sections II.D-E. Every value can be set at run time (validated), except
+# those marked read-only.
+replay:
+  ros__parameters:
+    step_period_s: 0.002            # plant step [s] (read-only); the reference is one step ahead
+    # Replay timer, eqs. (3)-(6): u = f0 + K e, saturated to [min, max] x f0.
+    feedback_gain: 2.5              # K, the paper's value after trial and error with unimpaired subjects
+    min_speed_ratio: 0.0            # never backwards; 0 lets the replay "pause" for a slow step
+    max_speed_ratio: 2.0            # never faster than twice the taught speed
+    # Phase estimate, eq. (2): weights W of the 9 positions then the 9 velocities (x, y, z,
+    # rotation, obliquity, left hip, left knee, right hip, right knee). Uniform as in the paper;
+    # signals the reference does not carry (POGO when not taught, constant ones) count zero.
+    weights: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0,
+              1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
+    # Teach (section II.D): segment at the lateral minimum, normalize time, average.
+    reference_samples: 1000         # samples N of the mean cycle
+    teach_min_cycles: 5             # fewest regular cycles (the paper taught about 30 s, ~25 cycles)
+    teach_min_period_s: 0.5         # plausible gait-cycle period range [s]
+    teach_max_period_s: 3.0
+    teach_max_period_cv: 0.15       # larger period variation: the teach is irregular
+    teach_period_outlier: 0.3       # a cycle 30% off the median period is dropped (a stumble)
+    teach_max_shape_error: 0.5      # RMS shape deviation of a cycle, relative to half-range
+    teach_max_outlier_fraction: 0.34  # more than a third of the cycles dropped: irregular
+    teach_min_lateral_amplitude_m: 0.003  # less lateral motion than this is no gait [m]
+    teach_max_duration_s: 600.0     # longest recording kept [s] (read-only)
+    # Legacy footswitch algorithm (section II.D), the selectable baseline.
+    footswitch_gain: 1.0            # speed set to 1 / (period between right-heel rising edges)
+    footswitch_lead_lag: 0.05       # the "small constant", fraction of f0, + when leading, - lagging
+    footswitch_period_window: [0.5, 2.0]  # stride periods outside this x T0 are ignored
+    # Reference shaping (Table IV (F)): refused beyond these limits.
+    max_amplitude_scale: 2.0
+    max_offset_m: 0.05
+    max_offset_rad: 0.2
+    check_workspace: true           # also refuse shaping that reaches a hard stop or stroke end
+    reference_file: ""              # mean-trajectory .npz to load at start-up (read-only)
