@@ -1,0 +1,54 @@
+# Safety node (pam_pogo_safety safety): thresholds, debounce windows, watchdog timeouts and the
+# streams it watches. Fault table and reactions: docs/SAFETY.md. Every value is validated at
+# start-up and on `ros2 param set` (a bad value is refused with the reason, never clamped).
+# Numbers are floats: write 1.0, not 1 (ROS parameter types are fixed at declaration).
+# A *_window_s is the debounce window of a noisy signal: the condition must be held (net of the
+# time it was clear) that long before the monitor trips; 0 trips on the first bad sample.
+safety:
+  ros__parameters:
+    geometry_file: geometry.yaml      # hard stops, stroke and supply are checked against it
+
+    # Streams watched (each is also its node's heartbeat) and their watchdog timeouts [s], in the
+    # clock the node runs on (sim time in lockstep, system time in realtime). cylinder_states
+    # must be watched; an unwatched stream is not subscribed and its monitors are disabled.
+    watched_streams: [cylinder_states, kinematic_state, controller_status, gait_phase]
+    watchdog_timeout_s: [0.02, 0.02, 0.02, 0.02]
+    watchdog_check_period_s: 0.004    # node-clock timer that catches a stream stopping entirely
+    arm_wall_timeout_s: 1.0           # arming also needs every stream seen within this wall time
+
+    # Inconsistent kinematics: six PAM cylinders sense five DOF (paper, section II.A.1).
+    redundancy_residual_max_m: 0.001  # RMS misfit of the six lengths to the best 5-DOF pose
+    redundancy_window_s: 0.01
+    kinematics_invalid_window_s: 0.004  # solver reports valid=false this long
+
+    # Abnormally high velocity (filtered task velocities of the kinematics node).
+    pelvis_velocity_limit: [1.0, 1.0, 1.0, 4.0, 3.0]   # x, y, z [m/s], rotation, obliquity [rad/s]
+    pogo_velocity_limit: [8.0, 0.8, 8.0, 0.8]          # left hip [rad/s], left knee cyl [m/s], right ...
+    overspeed_window_s: 0.01
+
+    # Large force-tracking error |desired - measured| net cylinder force, while controlling.
+    force_error_max_n: [80.0, 80.0, 80.0, 80.0, 80.0, 80.0, 50.0, 50.0, 50.0, 50.0]
+    force_error_window_s: 0.25
+
+    # Hard-stop limits (paper: +-40 deg rotation, +-15 deg obliquity, adjustable). Must not
+    # exceed the mechanical stops of geometry.yaml, or the monitor could never trip.
+    rotation_limit_rad: 0.6981
+    obliquity_limit_rad: 0.2618
+    hard_stop_window_s: 0.004
+
+    # Pressures, absolute [Pa]. The chamber range must contain atmosphere and the supply.
+    chamber_pressure_min_pa: 20000.0
+    chamber_pressure_max_pa: 600000.0
+    supply_pressure_min_pa: 300000.0
+    supply_pressure_max_pa: 450000.0
+    pressure_window_s: 0.01
+
+    # Potentiometer range: the stroke of geometry.yaml widened by this margin (sensor fault).
+    cylinder_length_margin_m: 0.005
+    cylinder_length_window_s: 0.004
+
+    # The plant must follow the vent command: vented while armed (after the re-arm answer), or
+    # not vented while the vent is commanded, for longer than this is a fault [s].
+    plant_vent_grace_s: 0.1
+
+    diagnostics_period_s: 0.5         # /diagnostics and fault_active refresh (wall clock)
