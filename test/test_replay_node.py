@@ -322,3 +322,48 @@ def test_parameters_are_validated_and_applied(replay_node, tmp_path):
     assert set_param('feedback_gain', 0.0).successful
     steps = d.feed(pos, vel)
     assert all(d.phases[k].speed == pytest.approx(1.0) for k in steps)
+
+
+def test_mode_cli_is_a_client_of_the_mode_service(replay_node, tmp_path, capsys, monkeypatch):
+    from pam_pogo_control import mode_cli
+    graph, client, d = replay_node
+    dom = ['--domain-id', str(graph.domain_id), '--timeout', '30']
+    assert mode_cli.main(['status'] + dom) == 0
+    assert 'mode: vented' in capsys.readouterr().out
+    assert mode_cli.main(['backdrive'] + dom) == 1
+    assert 'refused' in capsys.readouterr().err
+    d.safety(SafetyStatus.STATE_ARMED)
+    d.wait_mode('backdrive')
+    assert mode_cli.main(['replay'] + dom) == 1
+    assert 'no reference' in capsys.readouterr().err
+    # Relative paths mean the CLI's working directory, not the node's.
+    path = _planned_reference(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    assert mode_cli.main(['load', path.name] + dom) == 0
+    assert mode_cli.main(['replay', '--sync', 'off', '--scale', 'y=1.2', '--offset',
+                          'knees=-0.01'] + dom) == 0
+    assert 'sync off' in capsys.readouterr().out
+    mode = d.wait_mode('replay')
+    assert not mode.sync and mode.amplitude_scale[1] == pytest.approx(1.2)
+    assert mode.offset[6] == mode.offset[8] == pytest.approx(-0.01) and mode.offset[0] == 0.0
+    assert mode_cli.main(['status'] + dom) == 0
+    out = capsys.readouterr().out
+    assert 'mode: replay' in out and 'y=1.2' in out and 'left_knee=-0.01 m' in out
+    assert mode_cli.main(['save', 'copy.npz'] + dom) == 0
+    assert (tmp_path / 'copy.npz').is_file()
+    assert mode_cli.main(['save', 'copy.npz'] + dom) == 1
+    assert 'exists' in capsys.readouterr().err
+    # Usage errors never reach the node.
+    n = len(d.modes)
+    assert mode_cli.main(['replay', '--scale', 'ankle=2'] + dom) == 2
+    assert 'unknown axis' in capsys.readouterr().err
+    assert mode_cli.main(['load'] + dom) == 2
+    with pytest.raises(SystemExit):
+        mode_cli.main(['fly'] + dom)
+    assert len(d.modes) == n and d.mode.mode == 'replay'
+
+
+def test_mode_cli_reports_a_missing_node(domain_id, capsys):
+    from pam_pogo_control import mode_cli
+    assert mode_cli.main(['teach', '--domain-id', str(domain_id), '--timeout', '1']) == 1
+    assert 'no answer from the replay node' in capsys.readouterr().err
