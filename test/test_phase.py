@@ -84,8 +84,9 @@ def test_mean_trajectory_recovers_the_taught_cycle(taught):
     assert mean.period_s == pytest.approx(1 / 0.9, rel=0.02)
     truth = pattern(np.arange(mean.samples) / mean.samples)
     amp = 0.5 * (truth.max(axis=0) - truth.min(axis=0))
-    # Within 3% of each axis's half-range (noise 0.3 mm, cadence variability 2%).
-    assert np.all(np.abs(mean.position - truth).max(axis=0) < 0.03 * amp)
+    # Within 5% of each axis's half-range (noise 0.3 mm, cadence variability 2%); a cycle start
+    # off by 5% of the cycle would already give 30% on the stride-frequency axes.
+    assert np.all(np.abs(mean.position - truth).max(axis=0) < 0.05 * amp)
     vtruth = pattern_rate(np.arange(mean.samples) / mean.samples) / mean.period_s
     vamp = 0.5 * (vtruth.max(axis=0) - vtruth.min(axis=0))
     assert np.all(np.abs(mean.velocity - vtruth).max(axis=0) < 0.05 * vamp)

@@ -438,17 +438,15 @@ def find_lateral_minima(t: np.ndarray, lateral: np.ndarray, *, min_period_s: flo
                         min_amplitude_m: float = 0.003) -> np.ndarray:
     """Times of the lateral minima (cycle starts, section II.E), sub-sample refined.
 
-    The dominant stride frequency of y is found from its spectrum in the band of plausible
-    periods; y is low-pass filtered without phase shift (zero-phase Butterworth at 6x the stride
-    frequency, which keeps the waveform's harmonics but not sensor noise), and minima at least
-    0.6 stride apart and at least half an amplitude deep are taken. Each minimum is refined by a
-    parabola through its three samples.
+    The dominant stride frequency f of y is found from its spectrum in the band of plausible
+    periods. y is smoothed without phase shift (a symmetric Gaussian kernel, half gain at 10 f: the
+    waveform's harmonics stay, sensor noise goes). Minima are taken deepest first, each at least
+    0.6 stride from those already taken and in the lower third of the range; each is refined by
+    a parabola through its three samples.
 
     Raises:
         TeachError: too few samples, non-increasing time, or no gait-like lateral motion.
     """
-    from scipy.signal import butter, filtfilt, find_peaks
-
     t = np.asarray(t, dtype=float)
     y = np.asarray(lateral, dtype=float)
     if t.shape != y.shape or t.ndim != 1:
@@ -463,7 +461,8 @@ def find_lateral_minima(t: np.ndarray, lateral: np.ndarray, *, min_period_s: flo
     dt = float(np.median(dts))
     tu = np.arange(t[0], t[-1], dt)
     yu = np.interp(tu, t, y)
-    half_range = 0.5 * float(np.percentile(yu, 97.5) - np.percentile(yu, 2.5))
+    lo_y, hi_y = np.percentile(yu, [2.5, 97.5])
+    half_range = 0.5 * float(hi_y - lo_y)
     if half_range < min_amplitude_m:
         raise TeachError(f'no gait in the teach: lateral half-range {1000 * half_range:.1f} mm '
                          f'< {1000 * min_amplitude_m:.1f} mm')
@@ -477,15 +476,22 @@ def find_lateral_minima(t: np.ndarray, lateral: np.ndarray, *, min_period_s: flo
     if not np.any(band):
         raise TeachError('teach too short to resolve a gait period')
     f_dom = float(freqs[band][np.argmax(spec[band])])
-    fs = 1.0 / dt
-    cutoff = min(6.0 * f_dom, 0.4 * fs)
-    b, a = butter(2, cutoff / (0.5 * fs))
-    if detr.size <= 3 * max(len(a), len(b)) * 3:
-        raise TeachError('teach too short to filter')
-    ys = filtfilt(b, a, yu)
-    idx, _ = find_peaks(-ys, distance=max(1, int(0.6 / (f_dom * dt))), prominence=half_range)
-    # Parabolic refinement on the filtered signal (minima at the ends cannot be refined).
-    idx = idx[(idx > 0) & (idx < ys.size - 1)]
+    # Gaussian of SD sigma: gain exp(-(2 pi f sigma)^2 / 2), half amplitude at f = 0.1874 / sigma.
+    sigma = 0.1874 / (10.0 * f_dom * dt)
+    half = max(1, int(math.ceil(3.0 * sigma)))
+    if yu.size <= 2 * half + 2:
+        raise TeachError('teach too short to smooth')
+    kern = np.exp(-0.5 * (np.arange(-half, half + 1) / sigma) ** 2)
+    kern /= kern.sum()
+    ys = np.convolve(np.pad(yu, half, mode='reflect'), kern, mode='valid')
+    cand = np.flatnonzero((ys[1:-1] < ys[:-2]) & (ys[1:-1] <= ys[2:])) + 1
+    cand = cand[ys[cand] < lo_y + (2.0 / 3.0) * (hi_y - lo_y)]
+    spacing = 0.6 / (f_dom * dt)
+    taken: list[int] = []
+    for i in cand[np.argsort(ys[cand], kind='stable')]:
+        if all(abs(i - j) >= spacing for j in taken):
+            taken.append(int(i))
+    idx = np.sort(np.asarray(taken, dtype=int))
     y0, y1, y2 = ys[idx - 1], ys[idx], ys[idx + 1]
     den = y0 - 2.0 * y1 + y2
     off = np.where(den > 0, 0.5 * (y0 - y2) / np.where(den > 0, den, 1.0), 0.0)
