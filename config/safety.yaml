@@ -9,11 +9,13 @@ safety:
     geometry_file: geometry.yaml      # hard stops, stroke and supply are checked against it
 
     # Streams watched (each is also its node's heartbeat) and their watchdog timeouts [s], in the
-    # clock the node runs on (sim time in lockstep, system time in realtime). cylinder_states
+    # clock the node runs on (sim time in lockstep, system time in realtime): a stream is stale
+    # once its newest stamp is that old. cylinder_states
     # must be watched; an unwatched stream is not subscribed and its monitors are disabled.
     watched_streams: [cylinder_states, kinematic_state, controller_status, gait_phase]
     watchdog_timeout_s: [0.02, 0.02, 0.02, 0.02]
-    watchdog_check_period_s: 0.004    # node-clock timer that catches a stream stopping entirely
+    watchdog_check_period_s: 0.004    # realtime: wall timer that catches a stream stopping entirely
+                                      # (in sim time the ages are checked on every /clock tick)
     arm_wall_timeout_s: 1.0           # arming also needs every stream seen within this wall time
 
     # Inconsistent kinematics: six PAM cylinders sense five DOF (paper, section II.A.1).

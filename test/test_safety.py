@@ -129,7 +129,7 @@ def test_bad_configuration_is_refused_with_the_reason(geom, params, match):
 
 
 def test_reaction_time_is_window_or_timeout_plus_one_cycle(cfg):
-    assert cfg.reaction_time_s('watchdog_controller_status') == pytest.approx(0.022)
+    assert cfg.reaction_time_s('watchdog_controller_status') == pytest.approx(0.020)
     assert cfg.reaction_time_s('force_tracking') == pytest.approx(cfg.force_error_window_s + DT)
     assert cfg.reaction_time_s('operator_vent') == pytest.approx(DT)
 
@@ -349,7 +349,7 @@ def test_watchdog_trips_in_the_loop_when_a_node_stops(loop, cfg, stream):
     assert f.name == f'watchdog_{stream}'
     assert f.onset_s == pytest.approx(last)             # the node's last sign of life
     detected = last + DT + vents.index(True) * DT
-    assert cfg.timeout(stream) < detected - last <= cfg.timeout(stream) + DT + 1e-9
+    assert detected - last == pytest.approx(cfg.timeout(stream))
     assert f.threshold == cfg.timeout(stream)
     ok, msg = loop.sup.try_reset(loop.t, loop.wall)
     assert not ok and f'{stream} stale' in msg
@@ -363,11 +363,11 @@ def test_watchdog_timer_catches_the_plant_stream_stopping(loop, cfg):
     last = loop.t - DT
     loop.silent = set(STREAMS)
     t = last
-    while not loop.sup.check_watchdogs(t):
-        t += 0.004
+    while not loop.sup.check_watchdogs(t):             # e.g. every /clock tick
+        t += DT
         assert t < 1.0
     assert loop.sup.latched.name == 'watchdog_cylinder_states'
-    assert cfg.timeout('cylinder_states') < t - last <= cfg.timeout('cylinder_states') + 0.004
+    assert t - last == pytest.approx(cfg.timeout('cylinder_states'))
 
 
 def test_unwatched_streams_are_not_required(geom):

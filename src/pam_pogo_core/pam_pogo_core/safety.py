@@ -326,7 +326,8 @@ class WatchdogMonitor(Monitor):
 
     def set_age(self, t: float, age_s: float, last_stamp_s: float) -> bool:
         self.value = age_s
-        self.holds = age_s > self.threshold
+        # Stale once the age reaches the timeout (a tolerance absorbs float sums of 2 ms steps).
+        self.holds = age_s >= self.threshold - 1e-9
         tripped = self._debounce(t)
         if self.holds:
             self.onset_s = last_stamp_s
@@ -335,9 +336,9 @@ class WatchdogMonitor(Monitor):
     def describe(self) -> str:
         node = STREAM_SOURCE.get(self.stream, '?')
         if self.holds:
-            return (f'{self.name}: no {self.stream} ({node} heartbeat) for {self.value:.4f} s > '
+            return (f'{self.name}: no {self.stream} ({node} heartbeat) for {self.value:.4f} s >= '
                     f'timeout {self.threshold:.4f} s')
-        return f'{self.name}: {self.stream} age {self.value:.4f} s <= {self.threshold:.4f} s'
+        return f'{self.name}: {self.stream} age {self.value:.4f} s < {self.threshold:.4f} s'
 
 
 class EventMonitor(Monitor):
@@ -527,11 +528,12 @@ class SafetyConfig:
     def reaction_time_s(self, monitor: str, cycle_s: float = 0.002) -> float:
         """Worst-case time from fault onset to the vent command for a monitor [s].
 
-        The debounce window (or the watchdog timeout) plus one sample period to see it; the
-        vent is commanded in the same callback that trips it.
+        The debounce window plus one sample period to see it, or the watchdog timeout (a stream
+        is stale once its newest stamp is that old; checked on every sample and every /clock
+        tick in lockstep). The vent is commanded in the same callback that trips it.
         """
         if monitor.startswith('watchdog_'):
-            return self.timeout(monitor[len('watchdog_'):]) + cycle_s
+            return self.timeout(monitor[len('watchdog_'):])
         windows = {
             'kinematics_redundancy': self.redundancy_window_s,
             'kinematics_invalid': self.kinematics_invalid_window_s,
@@ -970,7 +972,7 @@ class SafetySupervisor:
                 reasons.append(f'no {s.name} received yet (is the {src} node running?)')
                 continue
             age = now - s.last_stamp_s
-            if age > s.timeout_s:
+            if age >= s.timeout_s - 1e-9:
                 reasons.append(f'{s.name} stale: newest is {age:.4f} s old > {s.timeout_s:.4f} s '
                                f'({src} heartbeat)')
             elif wall_s is not None and wall_s - s.last_wall_s > self.config.arm_wall_timeout_s:
