@@ -441,3 +441,14 @@ def test_reconfigure_keeps_the_latch_and_applies_new_thresholds(loop, geom):
     with pytest.raises(ConfigError, match='cannot change at run time'):
         loop.sup.reconfigure(SafetyConfig.from_mapping(
             {'watched_streams': ['cylinder_states'], 'watchdog_timeout_s': [0.02]}, geom))
+
+
+def test_peak_ratio_records_the_margin_used(loop):
+    loop.arm()
+    loop.velocity[0] = 0.5
+    loop.step(3)
+    loop.velocity[0] = 0.1
+    loop.step(3)
+    assert loop.sup.pelvis_speed.peak_ratio == pytest.approx(0.5)
+    # cylinder_states k is checked before controller_status k arrives: one sample of lag.
+    assert loop.sup.streams['controller_status'].watchdog.peak_ratio == pytest.approx(DT / 0.02)

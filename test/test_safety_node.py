@@ -35,9 +35,10 @@ def _stamp(t: float, msg) -> None:
 class StandIn:
     """Plant + kinematics + controller + replay, reduced to what the safety node watches."""
 
-    def __init__(self, client: TestClient) -> None:
+    def __init__(self, client: TestClient, *, realtime: bool = False) -> None:
         n = client.node
         self.client = client
+        self.realtime = realtime
         self.cond = threading.Condition()
         self.k = 0
         self.silent: set[str] = set()
@@ -98,6 +99,8 @@ class StandIn:
         """Until discovery is done: the latched status is in and every stream is matched."""
         self.wait_until(lambda: self.status is not None, 'the latched safety status')
         for name, pub in self.pub.items():
+            if name == 'clock' and self.realtime:
+                continue
             self.client.wait_for(lambda: pub.get_subscription_count() > 0, WAIT,
                                  f'the safety node to subscribe {name}')
 
@@ -121,9 +124,10 @@ class StandIn:
     def step(self, n: int = 1, *, wait_heartbeat: bool = True) -> None:
         for _ in range(n):
             k, t = self.k, self.k * DT
-            clock = Clock()
-            _stamp(t, clock.clock)
-            self.pub['clock'].publish(clock)
+            if not self.realtime:
+                clock = Clock()
+                _stamp(t, clock.clock)
+                self.pub['clock'].publish(clock)
             if 'cylinder_states' not in self.silent:
                 m = CylinderStates()
                 _stamp(t, m.header.stamp)
@@ -185,7 +189,8 @@ def safety(domain_id, tmp_path):
         finally:
             tail = graph.log_tail('safety', 30)
             assert not graph.poll(), f'safety node died:\n{tail}'
-            graph.stop(timeout=3.0)
+            codes = graph.stop(timeout=5.0)
+            assert codes == {'safety': 0}, f'unclean shutdown {codes}:\n{tail}'
 
 
 def _set_param(client: TestClient, name: str, value: float):
@@ -348,3 +353,52 @@ def test_bad_startup_parameter_refuses_to_start(domain_id, tmp_path):
         assert 'chamber_pressure_max_pa' in graph.log_tail('safety')
     finally:
         graph.stop(timeout=3.0)
+
+
+def test_realtime_wall_clock_watchdog(domain_id, tmp_path):
+    """Realtime: no /clock; a wall-clock timer catches every stream stopping at once."""
+    graph = load_graph('graph.yaml', domain_id=domain_id, only=['safety'], log_dir=tmp_path,
+                       time_mode='realtime')
+    graph.start()
+    try:
+        with TestClient('safety_stand_in_rt', domain_id=domain_id) as client:
+            s = StandIn(client, realtime=True)
+            s.wait_connected()
+            running = threading.Event()
+            running.set()
+            last_stamp = [0.0]
+
+            def publish_at_500_hz() -> None:
+                while running.is_set():
+                    t = time.time()
+                    s.k = int(t / DT)        # stamps in system time, the node's clock
+                    s.step(1, wait_heartbeat=False)
+                    last_stamp[0] = s.k * DT
+                    time.sleep(DT)
+
+            pump = threading.Thread(target=publish_at_500_hz, daemon=True)
+            pump.start()
+            try:
+                # Publishing from Python on a shared machine jitters; a stale instant refuses.
+                for _ in range(20):
+                    res = s.reset()
+                    if res.success:
+                        break
+                    time.sleep(0.2)
+                assert res.success, res.message
+                s.wait_until(lambda: s.armed, 'ARMED')
+            finally:
+                running.clear()
+                pump.join(timeout=5.0)
+            stopped = last_stamp[0]
+            s.wait_until(lambda: s.status.state == SafetyStatus.STATE_VENTED, 'wall watchdog vent')
+            assert s.status.fault_name.startswith('watchdog_')
+            vent = s.vents[-1][1]
+            latency = vent.header.stamp.sec + vent.header.stamp.nanosec * 1e-9 - stopped
+            print(f'\nsafety node (realtime): streams stopped -> vent after {1e3 * latency:.1f} ms '
+                  f'wall ({s.status.fault_name})')
+            assert latency < 0.1                # 20 ms timeout + 4 ms check + scheduling
+        assert not graph.poll()
+    finally:
+        codes = graph.stop(timeout=5.0)
+    assert codes == {'safety': 0}

@@ -394,6 +394,7 @@ class SafetyNode(Node):
                      KeyValue(key='window_s', value=f'{mon.window_s:.6g}'),
                      KeyValue(key='element', value=mon.label),
                      KeyValue(key='trips', value=str(mon.trips)),
+                     KeyValue(key='peak_ratio', value=f'{mon.peak_ratio:.4g}'),
                      KeyValue(key='latched', value=str(mon.name == latched))]
         return st
 

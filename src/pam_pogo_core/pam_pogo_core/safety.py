@@ -109,6 +109,8 @@ class Monitor:
         self.label = ''
         self.trips = 0
         self.evaluated = False
+        #: largest value / threshold seen since start-up (margin for tuning; NaN if not a ratio)
+        self.peak_ratio = math.nan
         self._counter_s = 0.0
         self._last_t: float | None = None
         self._last_holds = False
@@ -204,7 +206,10 @@ class LimitMonitor(Monitor):
         np.abs(values, out=ratio)
         np.divide(ratio, self.limits, out=ratio)
         i = int(np.argmax(ratio))       # argmax returns the first NaN, which is what we want
-        self.holds = not ratio[i] <= 1.0
+        r = float(ratio[i])
+        self.holds = not r <= 1.0
+        if not r <= self.peak_ratio:    # also replaces the initial NaN
+            self.peak_ratio = r
         self.value = float(values[i])
         self.threshold = float(self.limits[i])
         self.label = self.labels[i]
@@ -326,6 +331,9 @@ class WatchdogMonitor(Monitor):
 
     def set_age(self, t: float, age_s: float, last_stamp_s: float) -> bool:
         self.value = age_s
+        r = age_s / self.threshold
+        if not r <= self.peak_ratio:
+            self.peak_ratio = r
         # Stale once the age reaches the timeout (a tolerance absorbs float sums of 2 ms steps).
         self.holds = age_s >= self.threshold - 1e-9
         tripped = self._debounce(t)
