@@ -1,0 +1,50 @@
+# The four cases of Wang et al. 2005, section 3, with the weights of Table 4 and the
+# discretisation of section 2.3. Joint names are the paper's q4..q10.
+numerics:
+  swing_duration_s: 0.5      # t_f: "one representative step with a duration of 0.5 sec"
+  control_points_m: 11       # m: p^0..p^11, eight free per actuated joint (section 2.3)
+  collision_checks: 50       # n_t of eqs. (13)-(14)
+  steps_per_check: 10        # integrator steps between collision checks: dt = t_f / 500 = 1 ms
+  # The recorded angles on the paper's longer (Table 1) legs put the heel at heel strike ~5 cm
+  # below the toe at the force-plate toe-off, so no single ground (eq. (13)) fits both.
+  # swing_start: ground_consistent starts the swing at the last instant before the recorded
+  # toe-off at which the toe is as low as the heel at heel strike (73 ms earlier here);
+  # force_plate starts at the recorded toe-off. contact_closure then removes any remaining
+  # gap by the smallest change of q8..q10 at both ends, blended over the swing.
+  swing_start: ground_consistent
+  contact_closure: true
+  # Swing joints at toe-off: foot_at_rest (the toe held still: "the foot's horizontal and
+  # vertical velocity equal to zero", section 2.2), zero (joints at rest) or normative.
+  initial_swing_velocity: foot_at_rest
+cases:
+  1:
+    name: paralyzed swing leg, normative stance-hip orientation (no optimization)
+    actuated: [q4, q5]
+    optimize: false
+    # Case 1 is not optimised; its cost is reported with the case 3 weights.
+    weights: {we4: 1.0e-4, we5: 1.0e-4, wp1: 1.0e5, wp2: 1.0e4, wp31: 1.0e3, wp32: 1.0e2}
+    z1_offset: two_thirds_hip    # eq. (24)
+    z2_offset: two_thirds_hip
+  2:
+    name: unimpaired swing leg, effort minimization of all joints
+    actuated: [q4, q5, q6, q7, q8, q9, q10]
+    optimize: true
+    weights: {we4: 0.05, we5: 0.05, we6: 0.05, we7: 0.05, we8: 0.05, we9: 0.1, we10: 2.5,
+              wp1: 5.0e5, wp2: 5.0e4, wp31: 0.0, wp32: 0.0}
+    z1_offset: -0.005            # eq. (22): z1 = z_stance_hip + l_hip - 0.005
+    z2_offset: -0.033            # eq. (23): z2 = z_stance_hip + l_hip - 0.033
+  3:
+    name: paralyzed swing leg, effort minimization of the stance hip torques
+    actuated: [q4, q5]
+    optimize: true
+    weights: {we4: 1.0e-4, we5: 1.0e-4, wp1: 1.0e5, wp2: 1.0e4, wp31: 1.0e3, wp32: 1.0e2}
+    z1_offset: two_thirds_hip    # eq. (24): z1 = z2 = z_stance_hip + 2/3 l_hip
+    z2_offset: two_thirds_hip
+  4:
+    name: paralyzed swing leg, effort minimization, bounded stance hip swivel
+    actuated: [q4, q5]
+    optimize: true
+    weights: {we4: 1.0e-4, we5: 1.0e-4, wp1: 1.0e5, wp2: 1.0e4, wp31: 1.0e3, wp32: 1.0e2}
+    z1_offset: two_thirds_hip
+    z2_offset: two_thirds_hip
+    q4_bound_deg: 30.0           # eq. (25): |q4| <= pi/6

@@ -1,0 +1,498 @@
+"""The discrete parameter optimisation of Wang et al. (2005), eqs. (9)-(25), with its gradient.
+
+Unknowns: the free B-spline control points (eq. (17), p^2..p^{m-2}) of every actuated joint;
+q1..q3 follow the normative stance-hip trajectory. Cost (eq. (18)):
+
+    J_cp = J_c + J_p1 + J_p2 + J_p3
+    J_c  = 1/2 integral sum_i w_ei tau_i^2 dt                      effort, eq. (9)
+    J_p1 = sum_checks w_p1 ([y_g - y_heel]_+^2 + [y_g - y_toe]_+^2)   ground, eq. (13)
+    J_p2 = sum_checks w_p2 ([z1 - z_knee]_+^2 + [z2 - z_heel]_+^2)   legs, eq. (14), (22)-(24)
+    J_p3 = 1/2 sum_passive w_p31 (q - q_f)^2 + w_p32 (qdot - qdot_f)^2 at t_f, eq. (16)
+
+Dynamics (eq. (19)) of the underactuated chain: the prescribed joints (q1..q3 and the actuated
+ones) sit at the root of the tree, so the passive joints' accelerations solve the passive rows of
+``M(q) qdd + h(q, qd) = tau + tau_st`` with the prescribed accelerations known:
+``RNEA_p(q, qd, [qdd_a; u]) = tau_st,p``. The inverse dynamics (Pinocchio RNEA) with the
+mass-matrix block (CRBA) gives this exactly, and the actuated torques fall out of the same rows
+(``tau_a = RNEA_a``). This is the hybrid dynamics the paper computes with its Lie-group
+algorithm (its ref. [10]).
+
+Integrator: fixed-step semi-implicit (symplectic) Euler, ``v+ = v + dt u``, ``q+ = q + dt v+``,
+in which the passive torque is linearised about the step (``tau_st(q+, v+) ~ tau_st + K dq +
+D dv``, K, D diagonal). The passive limit spring-damper of eq. (7) is far stiffer than the
+leg (1e4 N m/rad on a foot of 0.01 kg m^2), and the implicit treatment keeps the fixed step
+stable when an iterate pushes a joint past its bound.
+
+Gradient: exact derivative of this discrete rollout by direct (forward) sensitivity, with
+Pinocchio's analytical RNEA derivatives (``computeRNEADerivatives``) and the analytical passive
+derivatives; no finite differences. The effort integral (rectangle rule on the step grid) and the
+penalties are accumulated along the rollout, as in the paper.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from pam_pogo_core.config import load_yaml, require
+from pam_pogo_core.errors import ConfigError, PlannerError
+from pam_pogo_core.planner.bspline import UniformBSpline
+from pam_pogo_core.planner.model import N_Q, STANCE_ROTATION, SWING, HumanModel
+from pam_pogo_core.planner.normative import SwingReference
+from pam_pogo_core.planner.passive import PassiveParams, PassiveTorque
+
+#: The paper's names of the joints a case may actuate -> Pinocchio index.
+JOINT_INDEX = {f'q{i + 1}': i for i in range(3, N_Q)}
+_CHECK_POINTS = ('heel', 'toe', 'knee')
+
+
+@dataclass(frozen=True)
+class Numerics:
+    """Discretisation (section 2.3) shared by the cases."""
+
+    swing_duration_s: float = 0.5
+    control_points_m: int = 11
+    collision_checks: int = 50
+    steps_per_check: int = 10
+    swing_start: str = 'ground_consistent'
+    contact_closure: bool = True
+    initial_swing_velocity: str = 'foot_at_rest'
+
+    @property
+    def n_steps(self) -> int:
+        return self.collision_checks * self.steps_per_check
+
+    @property
+    def dt(self) -> float:
+        return self.swing_duration_s / self.n_steps
+
+
+@dataclass(frozen=True)
+class CaseSpec:
+    """One of the paper's cases (section 3, Table 4)."""
+
+    number: int
+    name: str
+    actuated: tuple[int, ...]          # Pinocchio indices among q4..q10, ascending
+    optimize: bool
+    effort_weights: np.ndarray         # (10,) w_ei; zero for q1..q3 and passive joints
+    wp1: float
+    wp2: float
+    wp31: float
+    wp32: float
+    z1_offset_m: float                 # z1 = z_stance_hip + z1_offset (eqs. (22)-(24))
+    z2_offset_m: float
+    q4_bound_rad: float | None = None  # eq. (25)
+
+    @property
+    def passive(self) -> tuple[int, ...]:
+        return tuple(i for i in SWING if i not in self.actuated)
+
+
+def _number(value: object, where: str, *, positive: bool = False) -> float:
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f'{where}: expected a number, got {value!r}') from exc
+    if not np.isfinite(v) or v < 0 or (positive and v == 0):
+        raise ConfigError(f'{where}: expected a {"positive" if positive else "non-negative"} '
+                          f'number, got {value!r}')
+    return v
+
+
+def _z_offset(value: object, l_hip: float, where: str) -> float:
+    if value == 'two_thirds_hip':
+        return 2.0 / 3.0 * l_hip
+    try:
+        return l_hip + float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f'{where}: expected a number [m] or two_thirds_hip') from exc
+
+
+def load_cases(l_hip_m: float, path: Path | str = 'planner/cases.yaml'
+               ) -> tuple[Numerics, dict[int, CaseSpec]]:
+    """Read the numerics and the four cases (Table 4 weights).
+
+    Raises:
+        ConfigError: a missing or invalid value, naming it.
+    """
+    data = load_yaml(path)
+    num = data.get('numerics', {})
+    numerics = Numerics(
+        swing_duration_s=_number(num.get('swing_duration_s', 0.5), 'numerics.swing_duration_s',
+                                 positive=True),
+        control_points_m=int(num.get('control_points_m', 11)),
+        collision_checks=int(num.get('collision_checks', 50)),
+        steps_per_check=int(num.get('steps_per_check', 10)),
+        swing_start=str(num.get('swing_start', 'ground_consistent')),
+        contact_closure=bool(num.get('contact_closure', True)),
+        initial_swing_velocity=str(num.get('initial_swing_velocity', 'foot_at_rest')))
+    if numerics.control_points_m < 6:
+        raise ConfigError('numerics.control_points_m must be >= 6 (quintic, eq. (17))')
+    if numerics.collision_checks < 1 or numerics.steps_per_check < 1:
+        raise ConfigError('numerics.collision_checks and steps_per_check must be >= 1')
+    if numerics.swing_start not in ('ground_consistent', 'force_plate'):
+        raise ConfigError("numerics.swing_start must be 'ground_consistent' or 'force_plate'")
+    if numerics.initial_swing_velocity not in ('foot_at_rest', 'zero', 'normative'):
+        raise ConfigError('numerics.initial_swing_velocity must be foot_at_rest, zero or normative')
+    cases = {}
+    for key, c in require(data, 'cases', str(path)).items():
+        where = f'cases.{key}'
+        names = list(require(c, 'actuated', where))
+        unknown = [n for n in names if n not in JOINT_INDEX]
+        if unknown:
+            raise ConfigError(f'{where}.actuated: unknown joints {unknown}; use q4..q10')
+        actuated = tuple(sorted(JOINT_INDEX[n] for n in names))
+        if not set(STANCE_ROTATION) <= set(actuated):
+            raise ConfigError(f'{where}.actuated must include q4 and q5 (the robot-driven '
+                              'stance-hip rotations)')
+        w = require(c, 'weights', where)
+        effort = np.zeros(N_Q)
+        for name, idx in JOINT_INDEX.items():
+            effort[idx] = _number(w.get(f'we{idx + 1}', 0.0), f'{where}.weights.we{idx + 1}')
+        passive = [i for i in SWING if i not in actuated]
+        if np.any(effort[passive] != 0):
+            raise ConfigError(f'{where}: effort weights on passive joints must be 0 '
+                              '(their torque is zero, section 2.2)')
+        bound = c.get('q4_bound_deg')
+        cases[int(key)] = CaseSpec(
+            number=int(key), name=str(c.get('name', f'case {key}')), actuated=actuated,
+            optimize=bool(c.get('optimize', True)), effort_weights=effort,
+            wp1=_number(w.get('wp1', 0.0), f'{where}.weights.wp1'),
+            wp2=_number(w.get('wp2', 0.0), f'{where}.weights.wp2'),
+            wp31=_number(w.get('wp31', 0.0), f'{where}.weights.wp31'),
+            wp32=_number(w.get('wp32', 0.0), f'{where}.weights.wp32'),
+            z1_offset_m=_z_offset(require(c, 'z1_offset', where), l_hip_m, f'{where}.z1_offset'),
+            z2_offset_m=_z_offset(require(c, 'z2_offset', where), l_hip_m, f'{where}.z2_offset'),
+            q4_bound_rad=None if bound is None else np.deg2rad(
+                _number(bound, f'{where}.q4_bound_deg', positive=True)))
+    return numerics, cases
+
+
+@dataclass
+class CostTerms:
+    """The parts of eq. (18) for one rollout."""
+
+    effort: float = 0.0        # J_c, eq. (9)
+    ground: float = 0.0        # J_p1, eq. (13)
+    legs: float = 0.0          # J_p2, eq. (14)
+    final: float = 0.0         # J_p3, eq. (16)
+
+    @property
+    def total(self) -> float:
+        return self.effort + self.ground + self.legs + self.final
+
+
+@dataclass
+class Rollout:
+    """A simulated swing: everything on the step grid t_k = k dt, k = 0..N."""
+
+    t: np.ndarray              # (N+1,)
+    q: np.ndarray              # (N+1, 10)
+    v: np.ndarray              # (N+1, 10)
+    a: np.ndarray              # (N+1, 10)
+    tau: np.ndarray            # (N+1, 10) active joint torques (0 on passive joints)
+    points: np.ndarray         # (N+1, 7, 3) model points (POINT_NAMES order)
+    terms: CostTerms
+    y_ground: float
+    control_points: np.ndarray  # (m+1, n_actuated)
+    first_ground_contact_s: float | None = None   # first check instant under the ground
+    max_penetration_m: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+
+class SwingProblem:
+    """Cost and exact gradient of eq. (18) for one case, on a fixed step grid.
+
+    Args:
+        model: the human model.
+        passive: the passive-torque constants (eqs. (1)-(8)).
+        reference: the normative swing (stance-hip inputs and end conditions).
+        case: the case to solve.
+        numerics: discretisation; ``numerics.swing_duration_s`` must equal ``reference.t_f``.
+
+    Raises:
+        PlannerError: inconsistent inputs.
+    """
+
+    def __init__(self, model: HumanModel, passive: PassiveParams, reference: SwingReference,
+                 case: CaseSpec, numerics: Numerics) -> None:
+        if abs(reference.t_f - numerics.swing_duration_s) > 1e-12:
+            raise PlannerError('reference and numerics disagree on the swing duration')
+        self.model = model
+        self.pin_model = model.model
+        self.pin_data = model.model.createData()
+        self.passive_params = passive
+        self.reference = reference
+        self.case = case
+        self.numerics = numerics
+        self.act = np.array(case.actuated)
+        self.pas = np.array(case.passive, dtype=int)
+        self.n_act = self.act.size
+        self.spline = UniformBSpline(0.0, reference.t_f, numerics.control_points_m, 5)
+        self.n_free = self.spline.n_free
+        self.n_params = self.n_act * self.n_free
+        n = numerics.n_steps
+        self.dt = numerics.dt
+        self.t = np.linspace(0.0, reference.t_f, n + 1)
+        self.b = [self.spline.basis(self.t, d) for d in range(3)]
+        self.bf = [b[:, self.spline.free] for b in self.b]
+        self.q_norm = [reference.q(self.t, d) for d in range(3)]
+        self.ends = self.spline.end_points(reference.q0[self.act], reference.qd0[self.act],
+                                           reference.qf[self.act], reference.qdf[self.act])
+        swing_pos = {int(j): k for k, j in enumerate(SWING)}
+        self._sw_act = np.array([k for k, j in enumerate(self.act) if int(j) in swing_pos],
+                                dtype=int)
+        self._sw_act_pos = np.array([swing_pos[int(self.act[k])] for k in self._sw_act],
+                                    dtype=int)
+        self._pas_pos = np.array([swing_pos[int(j)] for j in self.pas], dtype=int)
+        self._perm = np.concatenate([[0, 1, 2], self.act, self.pas]).astype(int)
+        self._perm_identity = bool(np.all(self._perm == np.arange(N_Q)))
+        # theta is joint-major: theta[j * n_free + i] is free control point i of actuated j.
+        self._basis_stack = np.stack(self.bf, axis=1)          # (N+1, 3, n_free)
+        self._passive = PassiveTorque(passive)
+        self.y_ground = float(model.points(reference.q0, ('toe',))[0, 1])
+        self.evaluations = 0
+
+    # -- parameters ------------------------------------------------------------------------
+    def control_points(self, theta: np.ndarray) -> np.ndarray:
+        """All control points (m+1, n_act) of the actuated joints for parameters theta."""
+        theta = np.asarray(theta, dtype=float)
+        if theta.shape != (self.n_params,):
+            raise PlannerError(f'expected {self.n_params} parameters, got shape {theta.shape}')
+        return self.spline.assemble(theta.reshape(self.n_act, self.n_free).T, self.ends)
+
+    def initial_guess(self) -> np.ndarray:
+        """The normative trajectory's least-squares spline fit (the paper's starting point)."""
+        ctrl = self.spline.fit(self.t, self.q_norm[0][:, self.act], self.ends)
+        return np.ascontiguousarray(ctrl[self.spline.free].T).ravel()
+
+    def bounds(self) -> list[tuple[float | None, float | None]]:
+        """Per-parameter bounds: eq. (25) on q4's control points (convex hull => on q4(t))."""
+        out: list[tuple[float | None, float | None]] = [(None, None)] * self.n_params
+        b = self.case.q4_bound_rad
+        if b is not None:
+            j = int(np.flatnonzero(self.act == STANCE_ROTATION[0])[0])
+            for i in range(j * self.n_free, (j + 1) * self.n_free):
+                out[i] = (-b, b)
+            if np.any(np.abs(self.ends[:, j]) > b):
+                raise PlannerError('the normative q4 end conditions violate the eq. (25) bound')
+        return out
+
+    # -- evaluation ------------------------------------------------------------------------
+    def cost(self, theta: np.ndarray) -> float:
+        """J_cp of eq. (18)."""
+        return self._run(theta, gradient=False, record=False)[0].total
+
+    def cost_and_gradient(self, theta: np.ndarray) -> tuple[float, np.ndarray]:
+        """J_cp and its exact gradient with respect to theta."""
+        terms, grad, _, _ = self._run(theta, gradient=True, record=False)
+        return terms.total, grad
+
+    def rollout(self, theta: np.ndarray) -> Rollout:
+        """Simulate and record the swing for theta (no gradient)."""
+        return self._run(theta, gradient=False, record=True)[2]  # type: ignore[return-value]
+
+    @property
+    def n_residuals(self) -> int:
+        """Length of :meth:`residuals_and_jacobian`'s residual vector."""
+        n_w = int(np.count_nonzero(self.case.effort_weights[self.act]))
+        return (self.numerics.n_steps * n_w + 4 * (self.numerics.collision_checks + 1)
+                + 2 * self.pas.size)
+
+    def residuals_and_jacobian(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Residuals r with ``J_cp = 1/2 |r|^2`` exactly, and their Jacobian dr/dtheta.
+
+        Every term of eq. (18) is a weighted sum of squares: the effort rectangle rule
+        (``sqrt(dt w_i) tau_i(t_k)``), the hinge penalties (``sqrt(2 w) [.]_+``) and the final
+        errors (``sqrt(w_p3) (q - q_f)``), so a Gauss-Newton method can use the same exact
+        sensitivities as the gradient.
+        """
+        _, _, _, res = self._run(theta, gradient=True, record=False, residuals=True)
+        return res  # type: ignore[return-value]
+
+    def _run(self, theta: np.ndarray, *, gradient: bool, record: bool, residuals: bool = False
+             ) -> tuple:
+        """One rollout; with ``gradient`` the direct sensitivities ride along.
+
+        Inside the loop, matrices from Pinocchio are reordered to [q1..q3, actuated, passive]
+        (a no-op for every case of the paper) so the blocks are slices.
+        """
+        self.evaluations += 1
+        ctrl = self.control_points(theta)
+        md, dd = self.pin_model, self.pin_data
+        act, pas = self.act, self.pas
+        n_a, n_p, n_th = self.n_act, pas.size, self.n_params
+        sa, sp = slice(3, 3 + n_a), slice(3 + n_a, N_Q)
+        perm, identity = self._perm, self._perm_identity
+        dt = self.dt
+        n = self.numerics.n_steps
+        spc = self.numerics.steps_per_check
+        case = self.case
+        q_traj = self.q_norm[0].copy()
+        v_traj = self.q_norm[1].copy()
+        a_traj = self.q_norm[2].copy()
+        q_traj[:, act] = self.b[0] @ ctrl
+        v_traj[:, act] = self.b[1] @ ctrl
+        a_traj[:, act] = self.b[2] @ ctrl
+        w_act = case.effort_weights[act]
+        sw_act, sw_act_pos, pas_pos = self._sw_act, self._sw_act_pos, self._pas_pos
+        basis = self._basis_stack            # (N+1, 3, n_free): rows b, b', b''
+        qp = self.reference.q0[pas].copy()
+        vp = self.reference.qd0[pas].copy()
+        sq = np.zeros((n_p, n_th))
+        sv = np.zeros((n_p, n_th))
+        du = np.zeros((n_p, n_th))
+        grad = np.zeros(n_th) if gradient else None
+        terms = CostTerms()
+        w_pos = np.flatnonzero(w_act > 0)
+        n_w = w_pos.size
+        if residuals:
+            res = np.zeros(self.n_residuals)
+            jres = np.zeros((res.size, n_th))
+            sqrt_w_eff = np.sqrt(dt * w_act[w_pos])
+            row_pen = n * n_w
+            row_fin = row_pen + 4 * (self.numerics.collision_checks + 1)
+        tau_rec = np.zeros((n + 1, N_Q)) if record else None
+        pts_rec = np.zeros((n + 1, 7, 3)) if record else None
+        first_contact = None
+        max_pen = 0.0
+        y_g = self.y_ground
+        wts = np.array([case.wp1, case.wp1, case.wp2, case.wp2])
+        z_off = np.array([0.0, 0.0, case.z1_offset_m, case.z2_offset_m])
+        diag = np.arange(n_p)
+        swing = list(SWING)
+        passive_eval = self._passive
+        for k in range(n + 1):
+            q = q_traj[k]
+            v = v_traj[k]
+            if n_p:
+                q[pas] = qp
+                v[pas] = vp
+            pe = passive_eval(q[swing], v[swing])
+            if n_p:
+                a0 = a_traj[k].copy()
+                a0[pas] = 0.0
+                tau0 = pin.rnea(md, dd, q, v, a0)
+                mass = pin.crba(md, dd, q)
+                if not identity:
+                    tau0 = tau0[perm]
+                    mass = mass[perm][:, perm]
+                kp = pe[1, pas_pos]
+                dp = pe[2, pas_pos]
+                a_mat = mass[sp, sp].copy()
+                a_mat[diag, diag] -= dt * dp + dt * dt * kp
+                a_inv = np.linalg.inv(a_mat)
+                u = a_inv @ (pe[0, pas_pos] + dt * kp * vp - tau0[sp])
+                a_traj[k, pas] = u
+            a = a_traj[k]
+            if gradient:
+                dtau_dq, dtau_dv, mass = pin.computeRNEADerivatives(md, dd, q, v, a)
+                tau = dd.tau
+                if not identity:
+                    tau = tau[perm]
+                    dtau_dq = dtau_dq[perm][:, perm]
+                    dtau_dv = dtau_dv[perm][:, perm]
+                    mass = mass[perm][:, perm]
+            elif n_p:
+                tau = tau0 + mass[:, sp] @ u
+            else:
+                tau = pin.rnea(md, dd, q, v, a)
+                if not identity:
+                    tau = tau[perm]
+            tau_act = tau[sa].copy()
+            if sw_act.size:
+                tau_act[sw_act] -= pe[0, sw_act_pos]
+            if record:
+                tau_rec[k, act] = tau_act
+            bk = basis[k]
+            if gradient:
+                if n_p:
+                    fqq = dtau_dq[sp, sp].copy()
+                    fvv = dtau_dv[sp, sp].copy()
+                    kq = pe[3, pas_pos]
+                    kv = pe[4, pas_pos]      # d K / d v == d D / d q
+                    fqq[diag, diag] -= kp + dt * kq * vp + (dt * kv + dt * dt * kq) * u
+                    fvv[diag, diag] -= dp + dt * kp + dt * kv * vp + dt * dt * kv * u
+                    direct = np.stack([dtau_dq[sp, sa], dtau_dv[sp, sa], mass[sp, sa]], -1)
+                    g = (direct.reshape(n_p * n_a, 3) @ bk).reshape(n_p, n_th)
+                    g += fqq @ sq + fvv @ sv
+                    du = -(a_inv @ g)
+                if k < n:
+                    direct = np.stack([dtau_dq[sa, sa], dtau_dv[sa, sa], mass[sa, sa]], -1)
+                    if sw_act.size:
+                        direct[sw_act, sw_act, 0] -= pe[1, sw_act_pos]
+                        direct[sw_act, sw_act, 1] -= pe[2, sw_act_pos]
+                    dtau = (direct.reshape(n_a * n_a, 3) @ bk).reshape(n_a, n_th)
+                    if n_p:
+                        dtau += dtau_dq[sa, sp] @ sq + dtau_dv[sa, sp] @ sv + mass[sa, sp] @ du
+                    grad += dt * (w_act * tau_act) @ dtau
+                    if residuals:
+                        rows = slice(k * n_w, (k + 1) * n_w)
+                        res[rows] = sqrt_w_eff * tau_act[w_pos]
+                        jres[rows] = sqrt_w_eff[:, None] * dtau[w_pos]
+            if k < n:
+                terms.effort += 0.5 * dt * float(w_act @ (tau_act * tau_act))
+            if record:
+                pts_rec[k] = self.model.points(q)
+            if k % spc == 0:
+                if gradient:
+                    pos, jac = self.model.points_and_jacobians(q, _CHECK_POINTS)
+                else:
+                    pos = self.model.points(q, _CHECK_POINTS)
+                viol = np.array([y_g - pos[0, 1], y_g - pos[1, 1],
+                                 q[2] + z_off[2] - pos[2, 2], q[2] + z_off[3] - pos[0, 2]])
+                pos_part = np.maximum(viol, 0.0)
+                sq_part = wts * pos_part * pos_part
+                terms.ground += float(sq_part[0] + sq_part[1])
+                terms.legs += float(sq_part[2] + sq_part[3])
+                ground_pen = max(pos_part[0], pos_part[1])
+                if ground_pen > 1e-4 and k > 0 and first_contact is None:
+                    first_contact = float(self.t[k])
+                max_pen = max(max_pen, ground_pen)
+                if gradient and pos_part.any():
+                    # rows: heel y, toe y, knee z, heel z; d viol / d q = -J
+                    jrows = np.stack([jac[0, 1], jac[1, 1], jac[2, 2], jac[0, 2]])
+                    coef = 2.0 * wts * pos_part
+                    jq = coef @ jrows              # d (sum of penalties) / d q, (10,)
+                    grad -= np.outer(jq[act], bk[0]).ravel()
+                    if n_p:
+                        grad -= jq[pas] @ sq
+                    if residuals:
+                        sw = np.sqrt(2.0 * wts)
+                        rows = slice(row_pen + 4 * (k // spc), row_pen + 4 * (k // spc) + 4)
+                        res[rows] = sw * pos_part
+                        dv_dth = -(jrows[:, act][:, :, None] * bk[0]).reshape(4, n_th)
+                        if n_p:
+                            dv_dth -= jrows[:, pas] @ sq
+                        jres[rows] = (sw * (pos_part > 0))[:, None] * dv_dth
+            if k == n:
+                if n_p:
+                    eq = qp - self.reference.qf[pas]
+                    ev = vp - self.reference.qdf[pas]
+                    terms.final = 0.5 * float(case.wp31 * eq @ eq + case.wp32 * ev @ ev)
+                    if gradient:
+                        grad += case.wp31 * eq @ sq + case.wp32 * ev @ sv
+                    if residuals:
+                        s31, s32 = np.sqrt(case.wp31), np.sqrt(case.wp32)
+                        res[row_fin:row_fin + n_p] = s31 * eq
+                        res[row_fin + n_p:row_fin + 2 * n_p] = s32 * ev
+                        jres[row_fin:row_fin + n_p] = s31 * sq
+                        jres[row_fin + n_p:row_fin + 2 * n_p] = s32 * sv
+                break
+            if n_p:
+                vp = vp + dt * u
+                qp = qp + dt * vp
+                if gradient:
+                    sv = sv + dt * du
+                    sq = sq + dt * sv
+                if not (np.isfinite(qp).all() and np.isfinite(vp).all()):
+                    raise PlannerError(f'rollout diverged at t = {self.t[k]:.3f} s')
+        if record:
+            roll = Rollout(t=self.t.copy(), q=q_traj, v=v_traj, a=a_traj, tau=tau_rec,
+                           points=pts_rec, terms=terms, y_ground=y_g, control_points=ctrl,
+                           first_ground_contact_s=first_contact, max_penetration_m=max_pen)
+            return terms, grad, roll, None
+        return terms, grad, None, ((res, jres) if residuals else None)

@@ -1,0 +1,145 @@
+"""Optimiser for the planner's parameter problem (Wang et al. 2005, section 2.3).
+
+The paper used a gradient-based optimiser with analytical gradients; here scipy's L-BFGS-B does
+the same job with the exact gradient of :class:`~pam_pogo_core.planner.problem.SwingProblem`,
+and handles case 4's bound (eq. (25)) as simple bounds on q4's control points (a clamped
+B-spline stays inside the convex hull of its control points, so bounded control points bound
+q4(t) everywhere). Progress is reported one line per iteration.
+"""
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares, minimize
+
+from pam_pogo_core.errors import PlannerError
+from pam_pogo_core.planner.problem import CostTerms, Rollout, SwingProblem
+
+#: Cost returned for an iterate whose rollout diverges, so the line search backs off.
+_DIVERGED_COST = 1.0e12
+
+
+@dataclass
+class PlanResult:
+    """Outcome of one case."""
+
+    case: int
+    theta: np.ndarray
+    rollout: Rollout
+    initial_terms: CostTerms
+    evaluations: int
+    iterations: int
+    wall_s: float
+    converged: bool
+    message: str
+    history: list[float] = field(default_factory=list)
+
+
+METHODS = ('gauss-newton', 'l-bfgs-b')
+
+
+def solve(problem: SwingProblem, *, max_iter: int = 100, method: str = 'gauss-newton',
+          theta0: np.ndarray | None = None, progress: Callable[[str], None] | None = print,
+          tol: float = 1e-8) -> PlanResult:
+    """Minimise eq. (18) for ``problem`` (or just simulate it for a case without optimisation).
+
+    Args:
+        problem: the case's cost and gradient.
+        max_iter: iteration limit (Gauss-Newton: Jacobian evaluations; L-BFGS-B: iterations).
+        method: ``'gauss-newton'`` (scipy ``least_squares``, trust-region reflective with the
+            bounds, on the residual form of eq. (18)) or ``'l-bfgs-b'`` (scipy ``minimize`` on
+            the cost and its gradient). Both use the same exact sensitivities; Gauss-Newton
+            needs far fewer rollouts because every term of eq. (18) is a sum of squares.
+        theta0: starting parameters; default: the normative fit (the paper's start).
+        progress: called with one line per iteration; None for silence.
+        tol: relative tolerance on the cost decrease and on the step.
+
+    Raises:
+        PlannerError: a bad ``max_iter`` or ``method``.
+    """
+    if max_iter < 1:
+        raise PlannerError(f'max_iter must be >= 1, got {max_iter}')
+    if method not in METHODS:
+        raise PlannerError(f'unknown method {method!r}; choose one of {METHODS}')
+    start = time.perf_counter()
+    x0 = problem.initial_guess() if theta0 is None else np.asarray(theta0, dtype=float)
+    if x0.shape != (problem.n_params,):
+        raise PlannerError(f'theta0 must have {problem.n_params} values, got {x0.shape}')
+    bounds = problem.bounds()
+    lo = np.array([-np.inf if b[0] is None else b[0] for b in bounds])
+    hi = np.array([np.inf if b[1] is None else b[1] for b in bounds])
+    x0 = np.clip(x0, lo, hi)
+    evals0 = problem.evaluations
+    initial = problem.rollout(x0).terms
+    history = [initial.total]
+    say = progress or (lambda _line: None)
+    say(f'case {problem.case.number}: {problem.case.name}')
+    say(f'  start: cost {initial.total:.6g} (effort {initial.effort:.4g}, ground '
+        f'{initial.ground:.4g}, legs {initial.legs:.4g}, final {initial.final:.4g}), '
+        f'{problem.n_params} parameters')
+    if not problem.case.optimize:
+        roll = problem.rollout(x0)
+        return PlanResult(problem.case.number, x0, roll, initial, problem.evaluations - evals0,
+                          0, time.perf_counter() - start, True, 'no optimisation', history)
+
+    def report(f: float) -> None:
+        history.append(f)
+        say(f'  iter {len(history) - 1:4d}  cost {f:.6g}  rollouts '
+            f'{problem.evaluations - evals0}  {time.perf_counter() - start:.1f} s')
+
+    if method == 'gauss-newton':
+        x, nit, ok, msg = _gauss_newton(problem, x0, lo, hi, max_iter, tol, report)
+    else:
+        x, nit, ok, msg = _lbfgsb(problem, x0, bounds, max_iter, tol, report)
+    roll = problem.rollout(x)
+    wall = time.perf_counter() - start
+    say(f'  done ({method}): {msg} after {nit} iterations, '
+        f'{problem.evaluations - evals0} rollouts, {wall:.1f} s; cost {roll.terms.total:.6g}')
+    return PlanResult(problem.case.number, x, roll, initial, problem.evaluations - evals0,
+                      nit, wall, ok, msg, history)
+
+
+def _gauss_newton(problem: SwingProblem, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                  max_iter: int, tol: float, report: Callable[[float], None]
+                  ) -> tuple[np.ndarray, int, bool, str]:
+    cache: dict[str, object] = {}
+
+    def evaluate(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        key = theta.tobytes()
+        if cache.get('key') != key:
+            try:
+                r, jac = problem.residuals_and_jacobian(theta)
+            except PlannerError:
+                r = np.full(problem.n_residuals, np.sqrt(2.0 * _DIVERGED_COST / problem.n_residuals))
+                jac = np.zeros((problem.n_residuals, problem.n_params))
+            cache.update(key=key, r=r, jac=jac)
+            f = 0.5 * float(r @ r)
+            if f < cache.get('best', np.inf):  # type: ignore[operator]
+                cache['best'] = f
+                report(f)
+        return cache['r'], cache['jac']  # type: ignore[return-value]
+
+    res = least_squares(lambda th: evaluate(th)[0], x0, jac=lambda th: evaluate(th)[1],
+                        bounds=(lo, hi), method='trf', x_scale='jac', ftol=tol, xtol=tol,
+                        gtol=tol, max_nfev=int(max_iter))
+    return np.asarray(res.x), int(res.njev or res.nfev), res.status > 0, str(res.message)
+
+
+def _lbfgsb(problem: SwingProblem, x0: np.ndarray, bounds: list, max_iter: int, tol: float,
+            report: Callable[[float], None]) -> tuple[np.ndarray, int, bool, str]:
+    def fun(theta: np.ndarray) -> tuple[float, np.ndarray]:
+        try:
+            return problem.cost_and_gradient(theta)
+        except PlannerError:
+            return _DIVERGED_COST, np.zeros_like(theta)
+
+    def callback(intermediate_result: object) -> None:
+        report(float(getattr(intermediate_result, 'fun', np.nan)))
+
+    res = minimize(fun, x0, jac=True, method='L-BFGS-B', bounds=bounds, callback=callback,
+                   options={'maxiter': int(max_iter), 'maxfun': 20 * int(max_iter),
+                            'gtol': tol, 'ftol': tol, 'maxcor': 20})
+    return np.asarray(res.x), int(res.nit), bool(res.success), str(res.message)
