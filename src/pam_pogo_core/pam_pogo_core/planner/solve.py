@@ -41,9 +41,9 @@ class PlanResult:
 METHODS = ('gauss-newton', 'l-bfgs-b')
 
 
-def solve(problem: SwingProblem, *, max_iter: int = 100, method: str = 'gauss-newton',
+def solve(problem: SwingProblem, *, max_iter: int = 60, method: str = 'gauss-newton',
           theta0: np.ndarray | None = None, progress: Callable[[str], None] | None = print,
-          tol: float = 1e-8) -> PlanResult:
+          tol: float = 1e-6) -> PlanResult:
     """Minimise eq. (18) for ``problem`` (or just simulate it for a case without optimisation).
 
     Args:
@@ -143,3 +143,35 @@ def _lbfgsb(problem: SwingProblem, x0: np.ndarray, bounds: list, max_iter: int, 
                    options={'maxiter': int(max_iter), 'maxfun': 20 * int(max_iter),
                             'gtol': tol, 'ftol': tol, 'maxcor': 20})
     return np.asarray(res.x), int(res.nit), bool(res.success), str(res.message)
+
+
+SWING_JOINT_LABELS = ('q6 swing hip ab/adduction', 'q7 swing hip ext/internal rotation',
+                      'q8 swing hip extension/flexion', 'q9 swing knee extension/flexion',
+                      'q10 swing ankle plantar/dorsal flexion')
+
+
+def table5(rollout: Rollout, reference_q: np.ndarray, reference_qf: np.ndarray) -> dict:
+    """The quantities of the paper's Table 5 for one rollout.
+
+    Args:
+        rollout: the simulated swing.
+        reference_q: normative configurations (N+1, 10) on the rollout's time grid.
+        reference_qf: the normative final configuration (10,).
+
+    Returns:
+        ``tau4_max``/``tau4_min``/``tau5_max``/``tau5_min`` [N m] (stance-hip torques over the
+        swing), ``final_error_deg`` and ``mean_error_deg`` (5,) for q6..q10 (absolute error at
+        t_f and its time average), plus the swivel range and the ground-contact facts.
+    """
+    tau = rollout.tau
+    err = np.abs(rollout.q[:, 5:] - reference_q[:, 5:])
+    return {
+        'tau4_max': float(tau[:, 3].max()), 'tau4_min': float(tau[:, 3].min()),
+        'tau5_max': float(tau[:, 4].max()), 'tau5_min': float(tau[:, 4].min()),
+        'final_error_deg': np.rad2deg(np.abs(rollout.q[-1, 5:] - reference_qf[5:])),
+        'mean_error_deg': np.rad2deg(err.mean(axis=0)),
+        'q4_range_deg': (float(np.rad2deg(rollout.q[:, 3].min())),
+                         float(np.rad2deg(rollout.q[:, 3].max()))),
+        'first_ground_contact_s': rollout.first_ground_contact_s,
+        'max_ground_penetration_m': float(rollout.max_penetration_m),
+    }
