@@ -1,0 +1,496 @@
+"""Session recorder (``ros2 run pam_pogo_control recorder``): one rosbag2 MCAP bag per session.
+
+Subscribes to every topic of the graph as it is discovered (or to the configured ``topics``),
+with *raw* subscriptions: the CDR bytes go straight into the bag, so the recorder keeps up with
+~10 topics at 500 Hz without deserializing anything. Each subscription requests what the
+publishers offer (reliable only if all of them are, transient-local only if all of them are,
+as ``ros2 bag record`` adapts its QoS) with a deep queue, and the offered profiles are stored
+per topic in the bag.
+
+``/recorder/start`` (pam_pogo_msgs/StartSession) opens a session bag, ``/recorder/stop``
+(std_srvs/Trigger) closes it. Before a session starts, the newest sample of each latched
+(transient-local) topic is kept and written first, so a bag always holds the mode, safety
+status and mean trajectory in force. The session metadata goes to the bag's ``custom_data``:
+subject, notes, conditions and every session event (from ``/session/events``), mode changes
+with their times (from ``/pam/mode``), the parameters of every node (queried asynchronously
+through their parameter services; no blocking wait in any callback), the software's git
+revision (``git describe --always --dirty``), and at stop the messages received per topic.
+
+The bag layout, flushing, splitting and recovery are in :mod:`pam_pogo_core.bag`; this node only
+discovers, subscribes and hands bytes over.
+
+Parameters (``config/recorder.yaml``): ``output_root``, ``topics``, ``exclude_topics``,
+``discovery_period_s``, ``split_duration_s``, ``flush_period_s``, ``queue_depth``,
+``compression``, ``query_parameters``, ``autostart``, ``subject``, ``source_dir``.
+"""
+from __future__ import annotations
+
+import datetime
+import importlib
+import json
+import os
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+from rcl_interfaces.srv import GetParameters, ListParameters
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.node import Node
+from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from std_srvs.srv import Trigger
+
+from pam_pogo_common import topics as names
+from pam_pogo_common.node_main import run_node
+from pam_pogo_common.params import declare, in_range, make_validator, validate_startup
+from pam_pogo_core import bag
+from pam_pogo_core.errors import BagError
+from pam_pogo_msgs.msg import ModeState, SessionEvent
+from pam_pogo_msgs.srv import StartSession
+
+_WARN_PERIOD_S = 5.0
+_PARAM_RETRIES = 20
+_COMPRESSIONS = ('none', 'zstd', 'lz4')
+
+
+def qos_from_rclpy(q: QoSProfile) -> bag.QosProfile:
+    """An offered rclpy QoS profile (from graph discovery) as the bag stores it."""
+    def dur(d: Any) -> tuple[int, int]:
+        return divmod(int(d.nanoseconds), 1_000_000_000)
+    return bag.QosProfile(history=q.history.name.lower(), depth=int(q.depth),
+                          reliability=q.reliability.name.lower(),
+                          durability=q.durability.name.lower(), deadline=dur(q.deadline),
+                          lifespan=dur(q.lifespan), liveliness=q.liveliness.name.lower(),
+                          liveliness_lease_duration=dur(q.liveliness_lease_duration),
+                          avoid_ros_namespace_conventions=bool(q.avoid_ros_namespace_conventions))
+
+
+def request_qos(offered: list[bag.QosProfile], min_depth: int) -> QoSProfile:
+    """The subscription QoS rosbag2 would request from these offers, with a deep queue.
+
+    Reliable and transient-local only when every publisher offers it (otherwise the
+    subscription would not match them all); the depth absorbs bursts while the recorder thread
+    is busy, so a reliable 500 Hz stream loses nothing.
+    """
+    reliable = bool(offered) and all(p.reliability == 'reliable' for p in offered)
+    latched = bool(offered) and all(p.durability == 'transient_local' for p in offered)
+    depth = max([min_depth] + [p.depth for p in offered])
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable
+                      else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
+                      else DurabilityPolicy.VOLATILE)
+
+
+def git_revision(source_dir: str | Path | None) -> str:
+    """``git describe --always --dirty`` of the source tree, or ``unknown``."""
+    candidates = [Path(source_dir)] if source_dir else []
+    if os.environ.get('PAM_POGO_ROOT'):
+        candidates.append(Path(os.environ['PAM_POGO_ROOT']))
+    candidates += list(Path(__file__).resolve().parents)
+    for c in candidates:
+        if (c / '.git').exists():
+            try:
+                out = subprocess.run(['git', '-C', str(c), 'describe', '--always', '--dirty'],
+                                     capture_output=True, text=True, timeout=10.0, check=True)
+                return out.stdout.strip() or 'unknown'
+            except (OSError, subprocess.SubprocessError):
+                return 'unknown'
+    return 'unknown'
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, (list, tuple)) or type(value).__name__ == 'array':
+        return [_jsonable(v) for v in value]
+    if isinstance(value, bytes):
+        return list(value)
+    if hasattr(value, 'tolist'):
+        return value.tolist()
+    return value
+
+
+def _msg_class(type_name: str) -> Any:
+    pkg, kind, name = bag.normalize_type_name(type_name).split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+
+
+def _share_dir(package: str) -> str | None:
+    from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+    try:
+        return get_package_share_directory(package)
+    except PackageNotFoundError:
+        return None
+
+
+class RecorderNode(Node):
+    """Discovers topics, subscribes raw, and writes sessions through :class:`bag.BagWriter`."""
+
+    def __init__(self) -> None:
+        super().__init__('recorder')
+        self.output_root = declare(self, 'output_root', 'sessions',
+                                   'folder of session bags when StartSession.output_dir is empty')
+        self.only_topics = declare(self, 'topics', Parameter.Type.STRING_ARRAY,
+                                   'topics to record; unset: every topic discovered',
+                                   read_only=True)
+        self.exclude = declare(self, 'exclude_topics', Parameter.Type.STRING_ARRAY,
+                               'topics never recorded (unset: none)', read_only=True)
+        declare(self, 'discovery_period_s', 0.5, 'period of topic discovery [s, wall time]',
+                read_only=True, range_=(0.05, 10.0))
+        declare(self, 'split_duration_s', 60.0,
+                'start a new bag file after this much recorded time; 0 disables [s]',
+                range_=(0.0, 86400.0))
+        declare(self, 'flush_period_s', 1.0,
+                'hand recorded data to the OS at least this often; bounds what a crash loses '
+                '[s, wall time]', range_=(0.01, 60.0))
+        declare(self, 'queue_depth', 2000,
+                'subscription queue depth (at least); absorbs bursts at 500 Hz', read_only=True)
+        declare(self, 'compression', 'none', 'MCAP chunk compression: none, zstd or lz4')
+        declare(self, 'query_parameters', True,
+                'store every node\'s parameters in the session metadata')
+        declare(self, 'autostart', False, 'start a session at start-up (subject from subject)',
+                read_only=True)
+        declare(self, 'subject', '', 'subject id of an autostarted session', read_only=True)
+        declare(self, 'source_dir', '',
+                'source tree whose git revision is stored ("" finds it)', read_only=True)
+        self._rules = {
+            'discovery_period_s': in_range(0.05, 10.0),
+            'split_duration_s': in_range(0.0, 86400.0),
+            'flush_period_s': in_range(0.01, 60.0),
+            'queue_depth': lambda v: None if int(v) >= 1 else 'must be an integer >= 1',
+            'compression': lambda v: None if v in _COMPRESSIONS else
+            f'must be one of {_COMPRESSIONS}',
+            'output_root': lambda v: None if str(v).strip() else 'must not be empty',
+        }
+        validate_startup(self, self._rules)
+        for name in (self.only_topics or []) + (self.exclude or []):
+            if not name.startswith('/'):
+                raise ValueError(f'recorder: topic {name!r} must be an absolute name')
+        self.add_on_set_parameters_callback(make_validator(self._rules, self._apply))
+        self._library = bag.InterfaceLibrary(_share_dir)
+        self._git = git_revision(self.get_parameter('source_dir').value or None)
+        self._subs: dict[str, Any] = {}
+        self._infos: dict[str, bag.TopicInfo] = {}
+        self._latched: set[str] = set()
+        self._latched_cache: dict[str, tuple[bytes, int]] = {}
+        self._skipped: dict[str, str] = {}
+        self._received: dict[str, int] = {}
+        self._lost = 0
+        self._writer: bag.BagWriter | None = None
+        self._session: dict[str, Any] = {}
+        self._param_values: dict[str, dict[str, Any]] = {}
+        self._param_pending: dict[str, int] = {}
+        self._param_clients: dict[str, tuple[Any, Any]] = {}
+        self._last_mode: tuple | None = None
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        # Wall-clock timers: in lockstep sim time stands still until the plant runs.
+        self._discovery_timer = self.create_timer(
+            self.get_parameter('discovery_period_s').value, self._discover, clock=wall)
+        self._flush_timer = self.create_timer(0.1, self._housekeeping, clock=wall)
+        self.create_service(StartSession, names.RECORDER_START, self._on_start)
+        self.create_service(Trigger, names.RECORDER_STOP, self._on_stop)
+        self.get_logger().info(
+            f'recorder up: {"topics " + ", ".join(self.only_topics) if self.only_topics else "every topic"}'
+            f', sessions under {self.output_root}, software {self._git}')
+        self._discover()
+        if self.get_parameter('autostart').value:
+            ok, message, _ = self.start_session('', self.get_parameter('subject').value, '')
+            (self.get_logger().info if ok else self.get_logger().error)(message)
+
+    def _apply(self, params: list) -> None:
+        for p in params:
+            if p.name == 'output_root':
+                self.output_root = str(p.value)
+
+    # -- discovery and subscriptions --
+    def _wanted(self, topic: str) -> bool:
+        if self.only_topics:
+            return topic in self.only_topics
+        if self.exclude and topic in self.exclude:
+            return False
+        # Hidden topics (a leading underscore in any part) are rmw/ROS internals.
+        return not any(part.startswith('_') for part in topic.split('/'))
+
+    def _discover(self) -> None:
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._subs or topic in self._skipped or not self._wanted(topic):
+                continue
+            if len(types) != 1:
+                self._skip(topic, f'published with several types {types}')
+                continue
+            pubs = [p for p in self.get_publishers_info_by_topic(topic)
+                    if p.node_name != self.get_name()]
+            if not pubs:
+                continue                      # only subscribers so far: wait for a publisher
+            offered = [qos_from_rclpy(p.qos_profile) for p in pubs]
+            try:
+                info = self._library.topic(topic, types[0], offered)
+                cls = _msg_class(types[0])
+            except (BagError, ImportError, AttributeError) as exc:
+                self._skip(topic, f'type {types[0]} not installed here ({exc})')
+                continue
+            qos = request_qos(offered, int(self.get_parameter('queue_depth').value))
+            if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL:
+                self._latched.add(topic)
+            self._infos[topic] = info
+            self._subs[topic] = self.create_subscription(
+                cls, topic, lambda data, t=topic: self._on_message(t, data), qos, raw=True)
+            if self._writer is not None:
+                self._add_topic(topic)
+            self.get_logger().info(f'recording {topic} [{info.type}] '
+                                   f'({qos.reliability.name.lower()}, '
+                                   f'{qos.durability.name.lower()}, depth {qos.depth})')
+        if self._writer is not None and self.get_parameter('query_parameters').value:
+            self._query_parameters()
+
+    def _skip(self, topic: str, reason: str) -> None:
+        self._skipped[topic] = reason
+        self.get_logger().warn(f'not recording {topic}: {reason}')
+
+    def _add_topic(self, topic: str) -> None:
+        assert self._writer is not None
+        try:
+            self._writer.add_topic(self._infos[topic])
+        except BagError as exc:
+            self.get_logger().error(f'{topic}: {exc}')
+        self._received.setdefault(topic, 0)
+
+    # -- the hot path: bytes in, bytes out --
+    def _on_message(self, topic: str, data: bytes) -> None:
+        now = self.get_clock().now().nanoseconds
+        if topic in self._latched:
+            self._latched_cache[topic] = (data, now)
+        writer = self._writer
+        if writer is None:
+            return
+        self._received[topic] = self._received.get(topic, 0) + 1
+        try:
+            writer.write(topic, data, now)
+        except (BagError, OSError) as exc:
+            self._lost += 1
+            self.get_logger().error(f'bag write failed ({exc}); {self._lost} messages lost',
+                                    throttle_duration_sec=_WARN_PERIOD_S)
+            return
+        if topic == names.SESSION_EVENTS:
+            self._on_session_event(data, now)
+        elif topic == names.MODE:
+            self._on_mode(data, now)
+
+    def _housekeeping(self) -> None:
+        if self._writer is not None:
+            try:
+                self._writer.maybe_flush()
+            except (BagError, OSError) as exc:
+                self.get_logger().error(f'bag flush failed: {exc}',
+                                        throttle_duration_sec=_WARN_PERIOD_S)
+
+    # -- session metadata --
+    def _update_metadata(self, **entries: Any) -> None:
+        if self._writer is None:
+            return
+        values = {k: v if isinstance(v, str) else json.dumps(v, sort_keys=True)
+                  for k, v in entries.items()}
+        try:
+            self._writer.update_custom_data(values)
+        except (BagError, OSError) as exc:
+            self.get_logger().error(f'session metadata not written: {exc}',
+                                    throttle_duration_sec=_WARN_PERIOD_S)
+
+    def _on_session_event(self, data: bytes, now: int) -> None:
+        ev = deserialize_message(data, SessionEvent)
+        stamp = ev.header.stamp.sec * 1_000_000_000 + ev.header.stamp.nanosec
+        entry = {'t_ns': stamp or now, 'kind': ev.kind, 'label': ev.label, 'detail': ev.detail}
+        s = self._session
+        s['events'].append(entry)
+        if ev.kind == 'condition_start':
+            s['conditions'].append({'label': ev.label, 'start_ns': entry['t_ns'],
+                                    'end_ns': None})
+        elif ev.kind == 'condition_end':
+            for c in reversed(s['conditions']):
+                if c['label'] == ev.label and c['end_ns'] is None:
+                    c['end_ns'] = entry['t_ns']
+                    break
+        self._update_metadata(events=s['events'], conditions=s['conditions'],
+                              condition=ev.label if ev.kind == 'condition_start'
+                              else s.get('condition', ''))
+        if ev.kind == 'condition_start':
+            s['condition'] = ev.label
+
+    def _on_mode(self, data: bytes, now: int) -> None:
+        m = deserialize_message(data, ModeState)
+        key = (m.mode, m.sync, m.estimator, m.pogo, tuple(m.amplitude_scale), tuple(m.offset))
+        if key == self._last_mode:
+            return
+        self._last_mode = key
+        stamp = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+        self._session['mode_changes'].append({
+            't_ns': stamp or now, 'mode': m.mode, 'sync': m.sync, 'estimator': m.estimator,
+            'pogo': m.pogo, 'amplitude_scale': list(m.amplitude_scale),
+            'offset': list(m.offset), 'message': m.message})
+        self._update_metadata(mode_changes=self._session['mode_changes'])
+
+    def _own_parameters(self) -> dict[str, Any]:
+        out = {}
+        for name in sorted(self.list_parameters([], 0).names):
+            try:
+                out[name] = _jsonable(self.get_parameter(name).value)
+            except ParameterUninitializedException:
+                out[name] = None              # declared by type only (e.g. topics unset)
+        return out
+
+    def _query_parameters(self) -> None:
+        """Ask every other node for its parameters; answers arrive in done callbacks."""
+        own = self.get_fully_qualified_name()
+        for name, ns in self.get_node_names_and_namespaces():
+            full = (ns.rstrip('/') + '/' + name) if ns != '/' else '/' + name
+            if full == own or name.startswith('_') or full in self._param_values:
+                continue
+            tries = self._param_pending.get(full, 0)
+            if tries < 0 or tries >= _PARAM_RETRIES:
+                continue                      # answered/in flight, or given up
+            if full not in self._param_clients:
+                self._param_clients[full] = (
+                    self.create_client(ListParameters, f'{full}/list_parameters'),
+                    self.create_client(GetParameters, f'{full}/get_parameters'))
+            lister, _ = self._param_clients[full]
+            if not lister.service_is_ready():
+                self._param_pending[full] = tries + 1
+                continue
+            self._param_pending[full] = -1
+            future = lister.call_async(ListParameters.Request())
+            future.add_done_callback(lambda f, n=full: self._on_parameter_names(n, f))
+
+    def _on_parameter_names(self, node: str, future: Any) -> None:
+        result = future.result()
+        if result is None:
+            self._param_pending[node] = 0
+            return
+        names_ = list(result.result.names)
+        _, getter = self._param_clients[node]
+        future2 = getter.call_async(GetParameters.Request(names=names_))
+        future2.add_done_callback(lambda f, n=node, k=names_: self._on_parameter_values(n, k, f))
+
+    def _on_parameter_values(self, node: str, keys: list[str], future: Any) -> None:
+        result = future.result()
+        if result is None:
+            self._param_pending[node] = 0
+            return
+        self._param_values[node] = {k: _jsonable(parameter_value_to_python(v))
+                                    for k, v in zip(keys, result.values)}
+        if self._writer is not None:
+            self._update_metadata(parameters=self._all_parameters())
+
+    def _all_parameters(self) -> dict[str, Any]:
+        out = dict(self._param_values)
+        out[self.get_fully_qualified_name()] = self._own_parameters()
+        return out
+
+    # -- sessions --
+    def start_session(self, output_dir: str, subject: str, notes: str) -> tuple[bool, str, str]:
+        """Open a session bag; returns (success, message, bag path). Refuses, changing nothing,
+        while a session runs or when the directory exists."""
+        if self._writer is not None:
+            return False, f'a session is running ({self._writer.path}); stop it first', ''
+        subject = subject.strip()
+        if output_dir:
+            path = Path(output_dir).expanduser()
+        else:
+            stamp = datetime.datetime.now().strftime('%Y%m%d_%H%M%S')
+            path = Path(self.output_root).expanduser() / f'{subject or "session"}_{stamp}'
+        if path.exists():
+            return False, f'{path} exists already; a session bag is never overwritten', ''
+        started = time.time()
+        self._session = {'events': [], 'conditions': [], 'mode_changes': []}
+        self._last_mode = None
+        custom = {
+            'subject': subject, 'notes': notes, 'git_revision': self._git,
+            'session_start_unix_s': f'{started:.3f}',
+            'session_start': datetime.datetime.fromtimestamp(started).astimezone().isoformat(),
+            'time_source': 'sim' if self.get_parameter('use_sim_time').value else 'system',
+            'ros_domain_id': os.environ.get('ROS_DOMAIN_ID', '0'),
+            'recorder': self.get_fully_qualified_name(),
+            'parameters': json.dumps(self._all_parameters(), sort_keys=True),
+            'events': '[]', 'conditions': '[]', 'mode_changes': '[]',
+        }
+        split = float(self.get_parameter('split_duration_s').value)
+        try:
+            writer = bag.BagWriter(path, custom_data=custom, split_duration_s=split or None,
+                                   flush_period_s=float(self.get_parameter('flush_period_s').value),
+                                   compression=self.get_parameter('compression').value).open()
+        except BagError as exc:
+            return False, str(exc), ''
+        self._writer = writer
+        self._received = {}
+        self._lost = 0
+        for topic in self._subs:
+            self._add_topic(topic)
+        # The newest latched samples first: the state in force when the session starts.
+        for topic, (data, t_ns) in sorted(self._latched_cache.items(), key=lambda kv: kv[1][1]):
+            self._received[topic] = self._received.get(topic, 0) + 1
+            writer.write(topic, data, t_ns)
+            if topic == names.MODE:
+                self._on_mode(data, t_ns)
+        if self.get_parameter('query_parameters').value:
+            self._param_values.clear()
+            self._param_pending.clear()
+            self._query_parameters()
+        msg = f'recording session of {subject or "(no subject)"} to {path}'
+        self.get_logger().info(msg)
+        return True, msg, str(path)
+
+    def stop_session(self) -> tuple[bool, str]:
+        """Close the session bag; returns (success, message with the counts per topic)."""
+        writer = self._writer
+        if writer is None:
+            return False, 'no session is running'
+        self._update_metadata(received_counts=self._received,
+                              session_end_unix_s=f'{time.time():.3f}',
+                              parameters=self._all_parameters())
+        self._writer = None
+        try:
+            writer.close()
+        except (BagError, OSError) as exc:
+            return False, f'closing {writer.path} failed: {exc}; run pam-pogo recover'
+        counts = writer.counts
+        total = sum(counts.values())
+        lost = f', {self._lost} LOST on write errors' if self._lost else ''
+        msg = (f'stopped; {writer.path}: {total} messages on {len(counts)} topics{lost}; '
+               + json.dumps(counts, sort_keys=True))
+        self.get_logger().info(msg)
+        return True, msg
+
+    def _on_start(self, req: StartSession.Request, res: StartSession.Response) -> Any:
+        try:
+            res.success, res.message, res.bag_path = self.start_session(
+                req.output_dir, req.subject, req.notes)
+        except Exception as exc:  # noqa: BLE001 - a bad request must not kill the recorder
+            self.get_logger().error(f'start refused: {exc!r}')
+            res.success, res.message = False, f'start failed: {exc!r}'
+        return res
+
+    def _on_stop(self, _req: Trigger.Request, res: Trigger.Response) -> Any:
+        try:
+            res.success, res.message = self.stop_session()
+        except Exception as exc:  # noqa: BLE001 - keep running; the bag is recoverable
+            self.get_logger().error(f'stop failed: {exc!r}')
+            res.success, res.message = False, f'stop failed: {exc!r}; run pam-pogo recover'
+        return res
+
+    def destroy_node(self) -> None:
+        # Shutting down (Ctrl-C, SIGTERM) closes the session properly.
+        if self._writer is not None:
+            ok, msg = self.stop_session()
+            (self.get_logger().info if ok else self.get_logger().error)(f'at shutdown: {msg}')
+        super().destroy_node()
+
+
+def main() -> int:
+    # rclpy's experimental EventsExecutor.spin() (Jazzy wheels here) never dispatches timers,
+    # services or subscriptions, and ignores SIGINT; the single-threaded executor does.
+    return run_node(RecorderNode, events_executor=False)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,274 @@
+"""Recorder node: every message at full rate, session metadata, refusals, SIGKILL + recover,
+and (when the graph's nodes exist) a lockstep teach + replay session analysed end to end."""
+from __future__ import annotations
+
+import json
+import signal
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+from rosbags.highlevel import AnyReader
+
+from pam_pogo_common import qos, topics
+from pam_pogo_common.launcher import Graph, NodeSpec, find_executable
+from pam_pogo_core import bag
+from pam_pogo_core.errors import ConfigError
+from pam_pogo_core.config import resolve
+from rostest_helpers import TestClient
+
+RATE_HZ = 500.0
+# The graph's 500 Hz streams (ARCHITECTURE.md), each with a step counter or a clock to check.
+LOOP_TOPICS = {
+    topics.CYLINDER_STATES: 'CylinderStates', topics.FOOTSWITCHES: 'Footswitches',
+    topics.VALVE_COMMANDS: 'ValveCommands', topics.SAFETY_HEARTBEAT: 'Heartbeat',
+    topics.GROUND_TRUTH: 'GroundTruth', topics.KINEMATIC_STATE: 'KinematicState',
+    topics.REFERENCE: 'ReferenceState', topics.GAIT_PHASE: 'GaitPhase',
+    topics.CONTROLLER_STATUS: 'ControllerStatus', topics.CLOCK: 'Clock',
+}
+
+
+def recorder_graph(domain_id: int, tmp_path: Path, **params: Any) -> Graph:
+    p = {'output_root': str(tmp_path / 'sessions'), 'flush_period_s': 0.5,
+         'split_duration_s': 4.0}
+    p.update(params)
+    return Graph([NodeSpec('recorder', 'pam_pogo_control', 'recorder',
+                           [resolve('recorder.yaml')], p)],
+                 domain_id=domain_id, time_mode='realtime', log_dir=tmp_path / 'logs')
+
+
+class Publisher:
+    """Publishes one message per topic every 2 ms from a thread, counting what it sent."""
+
+    def __init__(self, client: TestClient, names: dict[str, str]) -> None:
+        import pam_pogo_msgs.msg as m
+        from rosgraph_msgs.msg import Clock
+        self.pubs = {}
+        self.msgs = {}
+        for topic, cls_name in names.items():
+            cls = Clock if cls_name == 'Clock' else getattr(m, cls_name)
+            self.pubs[topic] = client.node.create_publisher(cls, topic, qos.LOOP)
+            self.msgs[topic] = cls()
+        self.sent = {t: 0 for t in names}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def wait_matched(self, client: TestClient, timeout: float = 30.0) -> None:
+        client.wait_for(lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values()),
+                        timeout, 'the recorder to subscribe to every topic')
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def _run(self) -> None:
+        k = 0
+        nxt = time.monotonic()
+        while not self._stop.is_set():
+            for topic, pub in self.pubs.items():
+                msg = self.msgs[topic]
+                if hasattr(msg, 'step'):
+                    msg.step = k
+                    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 2_000_000,
+                                                                            1_000_000_000)
+                else:
+                    msg.clock.sec, msg.clock.nanosec = divmod(k * 2_000_000, 1_000_000_000)
+                pub.publish(msg)
+                self.sent[topic] += 1
+            k += 1
+            nxt += 1.0 / RATE_HZ
+            delay = nxt - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+
+
+def steps_per_topic(path: Path) -> dict[str, list[int]]:
+    out: dict[str, list[int]] = {}
+    with AnyReader([path]) as reader:
+        for conn, _, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            if hasattr(msg, 'step'):
+                out.setdefault(conn.topic, []).append(int(msg.step))
+            elif conn.topic == topics.CLOCK:
+                out.setdefault(conn.topic, []).append(
+                    (msg.clock.sec * 1_000_000_000 + msg.clock.nanosec) // 2_000_000)
+            else:
+                out.setdefault(conn.topic, []).append(-1)
+    return out
+
+
+def call(client: TestClient, srv: Any, name: str, req: Any) -> Any:
+    return client.call(srv, name, req, timeout=30.0)
+
+
+def test_records_every_message_at_full_rate_with_session_metadata(domain_id: int,
+                                                                   tmp_path: Path) -> None:
+    from pam_pogo_msgs.msg import ModeState, SafetyStatus, SessionEvent
+    from pam_pogo_msgs.srv import StartSession
+    from rcl_interfaces.msg import ParameterDescriptor
+    from std_srvs.srv import Trigger
+    taken = tmp_path / 'taken'
+    taken.mkdir()
+    (taken / 'keep.txt').write_text('mine')
+    with recorder_graph(domain_id, tmp_path) as graph, \
+            TestClient('subject_station', domain_id=domain_id) as client:
+        client.node.declare_parameter('treadmill_speed_mps', 0.89,
+                                      ParameterDescriptor(description='test marker'))
+        latched = client.node.create_publisher(SafetyStatus, topics.SAFETY_STATUS, qos.LATCHED)
+        latched.publish(SafetyStatus(state=SafetyStatus.STATE_ARMED, message='armed before'))
+        mode = client.node.create_publisher(ModeState, topics.MODE, qos.LATCHED)
+        mode.publish(ModeState(mode='backdrive'))
+        events = client.node.create_publisher(SessionEvent, topics.SESSION_EVENTS, qos.EVENTS)
+        pub = Publisher(client, LOOP_TOPICS)
+        pub.wait_matched(client)
+        client.wait_for(lambda: events.get_subscription_count() > 0 and
+                        mode.get_subscription_count() > 0, 30.0, 'event subscriptions')
+        assert not call(client, Trigger, topics.RECORDER_STOP, Trigger.Request()).success
+        res = call(client, StartSession, topics.RECORDER_START,
+                   StartSession.Request(output_dir=str(taken), subject='SCI2'))
+        assert not res.success and 'exists' in res.message
+        assert [p.name for p in taken.iterdir()] == ['keep.txt']
+        res = call(client, StartSession, topics.RECORDER_START,
+                   StartSession.Request(subject='SCI2', notes='full-rate test'))
+        assert res.success, res.message
+        path = Path(res.bag_path)
+        assert path.parent == tmp_path / 'sessions' and path.name.startswith('SCI2_')
+        again = call(client, StartSession, topics.RECORDER_START,
+                     StartSession.Request(subject='X'))
+        assert not again.success and 'running' in again.message
+        pub.start()
+        time.sleep(1.0)
+        events.publish(SessionEvent(kind='condition_start', label='C', detail='{"a": 1}'))
+        time.sleep(2.0)
+        mode.publish(ModeState(mode='replay', sync=True))
+        time.sleep(2.0)
+        events.publish(SessionEvent(kind='condition_end', label='C'))
+        time.sleep(3.0)
+        pub.stop()
+        time.sleep(1.0)                  # let the last samples arrive
+        res = call(client, Trigger, topics.RECORDER_STOP, Trigger.Request())
+        assert res.success, res.message
+        assert not graph.poll(), graph.log_tail('recorder')
+    sent = pub.sent
+    assert min(sent.values()) >= 3000          # at least 6 s at 500 Hz on every topic
+    got = steps_per_topic(path)
+    for topic, n in sent.items():
+        # Nothing lost: every published sample, in order, exactly once.
+        assert got[topic] == list(range(n)), (topic, n, len(got.get(topic, [])))
+    info = bag.read_metadata(path)
+    assert len(info['relative_file_paths']) >= 2             # split every 4 s of recording
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in info['topics_with_message_count']}
+    for topic, n in sent.items():
+        assert counts[topic] == n
+    assert counts[topics.SAFETY_STATUS] == 1 and len(got[topics.SAFETY_STATUS]) == 1
+    by_name = {t['topic_metadata']['name']: t['topic_metadata']
+               for t in info['topics_with_message_count']}
+    assert by_name[topics.SAFETY_STATUS]['offered_qos_profiles'][0]['durability'] == \
+        'transient_local'
+    assert by_name[topics.KINEMATIC_STATE]['offered_qos_profiles'][0]['reliability'] == \
+        'reliable'
+    assert by_name[topics.KINEMATIC_STATE]['type_description_hash'].startswith('RIHS01_')
+    custom = info['custom_data']
+    assert custom['subject'] == 'SCI2' and custom['notes'] == 'full-rate test'
+    assert custom['git_revision'] not in ('', 'unknown')
+    conds = json.loads(custom['conditions'])
+    assert [c['label'] for c in conds] == ['C'] and conds[0]['end_ns'] > conds[0]['start_ns']
+    modes = [m['mode'] for m in json.loads(custom['mode_changes'])]
+    assert modes == ['backdrive', 'replay']
+    params = json.loads(custom['parameters'])
+    assert params['/subject_station']['treadmill_speed_mps'] == 0.89
+    assert params['/recorder']['flush_period_s'] == 0.5
+    received = json.loads(custom['received_counts'])
+    assert all(received[t] == n for t, n in sent.items())
+
+
+def test_sigkill_mid_session_loses_at_most_the_last_seconds(domain_id: int,
+                                                            tmp_path: Path) -> None:
+    from pam_pogo_msgs.srv import StartSession
+    three = {t: LOOP_TOPICS[t] for t in (topics.CYLINDER_STATES, topics.KINEMATIC_STATE,
+                                         topics.FOOTSWITCHES)}
+    graph = recorder_graph(domain_id, tmp_path, split_duration_s=2.0, flush_period_s=0.5)
+    graph.start()
+    try:
+        with TestClient('killer', domain_id=domain_id) as client:
+            pub = Publisher(client, three)
+            pub.wait_matched(client)
+            res = call(client, StartSession, topics.RECORDER_START,
+                       StartSession.Request(subject='KILLED'))
+            assert res.success, res.message
+            pub.start()
+            time.sleep(5.0)
+            graph.kill('recorder', signal.SIGKILL)
+            sent_at_kill = dict(pub.sent)
+            pub.stop()
+    finally:
+        graph.stop()
+    path = Path(res.bag_path)
+    with pytest.raises(bag.BagError):
+        bag.BagReader(path)                              # unreadable until recovered
+    report = bag.recover(path)
+    assert report.changed
+    got = steps_per_topic(path)
+    for topic, n in sent_at_kill.items():
+        steps = got[topic]
+        assert steps == list(range(len(steps))), topic   # a clean prefix
+        print(f"{topic}: sent {n} before the kill, recovered {len(steps)}")
+        assert len(steps) >= n - 3 * RATE_HZ, (topic, n, len(steps))   # lost < 3 s
+    assert bag.read_metadata(path)['custom_data']['subject'] == 'KILLED'
+
+
+def _graph_available() -> str:
+    for pkg, exe in (('pam_pogo_sim', 'plant'), ('pam_pogo_control', 'kinematics'),
+                     ('pam_pogo_control', 'controller'), ('pam_pogo_control', 'replay'),
+                     ('pam_pogo_safety', 'safety')):
+        try:
+            find_executable(pkg, exe)
+        except ConfigError:
+            return f'{pkg}/{exe} is not installed'
+        module = {'plant': 'pam_pogo_sim.plant_node', 'kinematics':
+                  'pam_pogo_control.kinematics_node', 'controller':
+                  'pam_pogo_control.controller_node', 'replay': 'pam_pogo_control.replay_node',
+                  'safety': 'pam_pogo_safety.safety_node'}[exe]
+        try:
+            __import__(module)
+        except ImportError as exc:
+            return f'{module} is not written yet ({exc})'
+    return ''
+
+
+@pytest.mark.skipif(bool(_graph_available()), reason=_graph_available() or 'graph ready')
+def test_lockstep_teach_replay_session_recorded_and_analysed(domain_id: int,
+                                                             tmp_path: Path) -> None:
+    from pam_pogo_control.protocol import ProtocolOptions, run_protocol
+    from pam_pogo_core import analysis
+    durations = {'A': 2.0, 'B': 12.0, 'C': 8.0, 'D': 8.0, 'E': 6.0, 'F': 6.0}
+    opts = ProtocolOptions(subject='SCI2', durations=durations, settle_s=1.0, seed=3,
+                           order_seed=1, domain_id=domain_id, out=tmp_path / 'session')
+    session = run_protocol(opts)
+    path = session / 'bag'
+    reader = bag.BagReader(path)
+    assert reader.custom_data['subject'] == 'SCI2'
+    for topic in (topics.CYLINDER_STATES, topics.KINEMATIC_STATE, topics.FOOTSWITCHES,
+                  topics.CLOCK, topics.SESSION_EVENTS, topics.MODE):
+        assert reader.topics[topic].count > 0, topic
+    # Lockstep: one CylinderStates per plant step, none lost between plant and bag.
+    steps = steps_per_topic(path)[topics.CYLINDER_STATES]
+    uniq = sorted(set(steps))
+    assert uniq == list(range(uniq[0], uniq[-1] + 1))
+    rep = analysis.analyze([path], tmp_path / 'report', progress=False)
+    conds = rep['subjects']['SCI2']['conditions']
+    assert {'B', 'C', 'D'} <= set(conds)
+    for label in ('B', 'C', 'D'):
+        assert conds[label]['cycles'] >= 3, conds[label]
+        assert conds[label]['lateral_amplitude_m']['mean'] > 0.002
+        assert 'work_j' in conds[label]
+    assert (tmp_path / 'report' / 'fig8_work.png').is_file()
+    meta = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['ros_distro'] == 'jazzy'
