@@ -55,5 +55,6 @@ pneumatics:
   gas_constant_j_per_kg_k: 287.05
   discharge_coefficient: 0.8
   valve_orifice_area_m2: 1.0e-5   # full-open servovalve orifice (about 3.6 mm diameter)
-  vent_orifice_area_m2: 6.0e-5    # relief valve, dumps a chamber to atmosphere in a few steps
+  vent_orifice_area_m2: 1.5e-4    # relief (dump) valve, about 14 mm effective: a full chamber reaches
+                                  # atmosphere within 5 steps (10 ms) at any piston position
   valve_time_constant_s: 0.002    # spool first-order lag

@@ -110,10 +110,15 @@ class CylinderBank:
     """Chamber pressures of N cylinders, integrated at the plant step (vectorized, no loops).
 
     Both chambers of every cylinder are held in one (2, N) array (row 0 cap side, row 1 rod
-    side) so a step is a handful of numpy operations. Explicit integration of the chamber law
-    with a monotone limiter: within one step a chamber cannot be carried past the pressure of
-    the reservoir it is connected to (supply or atmosphere), which keeps the large relief-valve
-    flow stable at a 2 ms step.
+    side) so a step is a handful of numpy operations on preallocated buffers. Each chamber is
+    connected, through the open area of its servovalve (and of its relief valve when vented),
+    to one reservoir: the supply when its spool is positive, the atmosphere otherwise. Flow runs
+    either way through that orifice (ISO 6358 form above, with up/down swapped when the chamber
+    is above the reservoir), so a vented chamber that a moving piston expands draws air back in
+    and stays at atmosphere instead of going sub-atmospheric. Explicit integration of the chamber
+    law with a monotone limiter: within one step a chamber cannot be carried past the pressure
+    of the reservoir it is connected to, which keeps the large relief-valve flow stable at a
+    2 ms step.
     """
 
     def __init__(self, geom: Geometry, params: PneumaticParams | None = None, *,
@@ -130,6 +135,20 @@ class CylinderBank:
         self._k = prm.gamma * prm.rt
         self._sign = np.array([[1.0], [-1.0]])        # chamber volume change per extension
         self._rod_area = self.area[0] - self.area[1]
+        # phi(r) = |mdot| / (A p_up) tabulated against s = sqrt(1 - r), in which it is smooth.
+        self._phi_s = np.linspace(0.0, 1.0, 1025)
+        r_tab = 1.0 - self._phi_s ** 2
+        self._phi_tab = mass_flow(1.0, r_tab, 1.0, prm)
+        # Volumes: V = vol0 + signed_area * x (x = piston travel from the retracted end).
+        self._signed_area = self._sign * self.area
+        self._vol0 = np.vstack([self.dead, self.dead + self.area[1] * self.stroke])
+        # Preallocated work arrays (2, N).
+        self._cmd = np.zeros((2, n))
+        self._buf = [np.zeros((2, n)) for _ in range(6)]
+        self._mask = np.zeros((2, n), dtype=bool)
+        self._mask2 = np.zeros((2, n), dtype=bool)
+        self._lag_dt = -1.0
+        self._lag = 0.0
 
     @property
     def p_a(self) -> np.ndarray:
@@ -161,34 +180,74 @@ class CylinderBank:
         Args:
             length: cylinder lengths [m].
             velocity: cylinder extension rates [m/s].
-            valve_a, valve_b: commanded spool positions in [-1, 1] (clipped).
+            valve_a, valve_b: commanded spool positions in [-1, 1] (clipped; non-finite values
+                are treated as closed).
             vented: relief valves open; servovalve commands are ignored then and the supply is
-                shut off, so every chamber only dumps to atmosphere.
+                shut off, so every chamber only dumps to (or draws from) atmosphere.
             dt: step [s].
         """
         prm = self.params
         p = self.p
-        lag = np.exp(-dt / prm.valve_time_constant_s)
-        if vented:
-            cmd = 0.0
-        else:
-            cmd = np.clip(np.vstack([valve_a, valve_b]), -1.0, 1.0)
-        self.spool = cmd + (self.spool - cmd) * lag
         spool = self.spool
-        x = np.clip(length - self.min_length, 0.0, self.stroke)
-        vol = self.dead + self.area * np.vstack([x, self.stroke - x])
-        dvol = self._sign * self.area * velocity
-        filling = spool > 0.0
-        up = np.where(filling, prm.supply_pa, p)
-        down = np.where(filling, p, prm.atmosphere_pa)
-        mdot = mass_flow(up, down, np.abs(spool) * prm.valve_area_m2, prm)
-        mdot = np.where(filling, mdot, -mdot)
+        cmd = self._cmd
+        res, area, flow, work, vol, comp = self._buf
+        mask = self._mask
+        if dt != self._lag_dt:
+            self._lag_dt = dt
+            self._lag = float(np.exp(-dt / prm.valve_time_constant_s))
+        # Spool: first-order lag toward the command (zero when vented).
         if vented:
-            mdot = mdot - mass_flow(p, prm.atmosphere_pa, prm.vent_area_m2, prm)
-        new = p + (self._k * mdot - prm.gamma * p * dvol) * (dt / vol)
-        # Monotone limiter: flow cannot carry a chamber past its source/sink pressure.
-        new = np.where((mdot > 0.0) & (new > prm.supply_pa) & (p <= prm.supply_pa),
-                       prm.supply_pa, new)
-        new = np.where((mdot < 0.0) & (new < prm.atmosphere_pa) & (p >= prm.atmosphere_pa),
-                       prm.atmosphere_pa, new)
-        np.maximum(new, 0.05 * prm.atmosphere_pa, out=p)
+            cmd.fill(0.0)
+        else:
+            cmd[0] = valve_a
+            cmd[1] = valve_b
+            if not np.isfinite(cmd).all():
+                np.nan_to_num(cmd, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+            np.minimum(cmd, 1.0, out=cmd)
+            np.maximum(cmd, -1.0, out=cmd)
+        spool -= cmd
+        spool *= self._lag
+        spool += cmd
+        # Reservoir and open orifice area of every chamber.
+        res.fill(prm.atmosphere_pa)
+        if vented:
+            np.minimum(spool, 0.0, out=area)
+            area *= -prm.valve_area_m2         # exhausting spools add to the relief path
+            area += prm.vent_area_m2
+        else:
+            np.greater(spool, 0.0, out=mask)
+            res[mask] = prm.supply_pa
+            np.abs(spool, out=area)
+            area *= prm.valve_area_m2
+        # Bidirectional orifice flow |mdot| = A p_up phi(r), r = p_down / p_up (ISO 6358).
+        np.maximum(p, res, out=flow)            # p_up
+        np.minimum(p, res, out=work)
+        work /= flow                            # r in (0, 1]
+        np.subtract(1.0, work, out=work)
+        np.sqrt(work, out=work)                 # phi is smooth (nearly linear) in sqrt(1 - r)
+        flow *= np.interp(work, self._phi_s, self._phi_tab)
+        flow *= area
+        np.greater_equal(p, res, out=mask)      # chamber above its reservoir: flowing out
+        np.negative(flow, out=flow, where=mask)
+        # Chamber law: dP/dt = (gamma R T / V) mdot - gamma (P / V) dV/dt.
+        np.subtract(length, self.min_length, out=work[0])
+        np.maximum(work[0], 0.0, out=work[0])
+        np.minimum(work[0], self.stroke, out=work[0])
+        work[1] = work[0]
+        np.multiply(work, self._signed_area, out=vol)
+        vol += self._vol0
+        np.multiply(self._signed_area, velocity, out=comp)
+        comp *= p
+        comp *= -prm.gamma * dt
+        comp /= vol
+        flow *= self._k * dt
+        flow /= vol
+        # Monotone limiter: flow cannot carry a chamber past its reservoir within a step.
+        np.subtract(p, res, out=work)           # p - reservoir before ...
+        p += flow
+        np.subtract(p, res, out=area)           # ... and after the flow
+        work *= area
+        np.less(work, 0.0, out=mask)
+        np.copyto(p, res, where=mask)
+        p += comp
+        np.maximum(p, 0.05 * prm.atmosphere_pa, out=p)

@@ -1,0 +1,621 @@
+"""MuJoCo model of PAM + POGO + the person, and the plant's step loop (dm_control style).
+
+* :func:`build_mjcf` writes the model from ``load_geometry()`` (the one geometry) and a subject:
+  world with the pillar's six PAM base sites; the pelvis body with joints slide x, slide y,
+  slide z, hinge z (rotation), hinge x (obliquity), hinge y (tilt, passive, soft BWS-harness
+  spring), in that order, so its orientation is ``Rz Rx Ry`` (``geometry.pelvis_rotation``);
+  the belt ball-joint sites at ``geometry.apex_local_m``; six spatial tendons base -> apex (the
+  PAM cylinders, end stops as tendon limits at min/max length); per leg a passive abduction hinge
+  (x) at ``geometry.hip_joint_local_m``, the hip flexion hinge (positive forward), thigh, knee
+  hinge (positive flexes the shank back) and shank; the POGO hip cylinder from the orthosis mount
+  on the abduction link to the thigh, the knee cylinder thigh -> shank. Cylinder forces enter as
+  tendon motors (force = ctrl, positive extends). Hard stops (rotation, obliquity) are joint
+  limits.
+* :class:`Physics` wraps the MuJoCo model and data with named accessors.
+* :class:`Plant` is one 2 ms plant step: walker muscles, pneumatics (the shared
+  :class:`~pam_pogo_core.pneumatics.CylinderBank`), rigid-body step, sensors.
+* :func:`make_plant` is the factory the node (and tests, benchmarks) use.
+
+Masses: the person's segments follow Winter's anthropometric fractions (HAT 0.678, thigh 0.100,
+shank + foot 0.061 of body mass). Their weight is carried by the BWS and the stance legs, which
+are not simulated: those bodies are gravity-compensated (``gravcomp=1``). The device's moving mass
+on the belt (cylinder rods/linkage, ``pam.cylinder.moving_mass_kg`` x 6, plus the belt piece) is
+not compensated, so the controller's constant weight compensation (section II.C, 40-80 N) has a
+real weight to carry.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from pam_pogo_core.config import load_yaml
+from pam_pogo_core.errors import ConfigError
+from pam_pogo_core.geometry import (HIP_CYLINDERS, KNEE_CYLINDERS, N_CYL, N_PAM_CYL, N_TASK,
+                                    Geometry, pam_lengths)
+from pam_pogo_core.pneumatics import CylinderBank
+from pam_pogo_core.walker import BODY_AXES, N_BODY, Subject, Walker
+
+from pam_pogo_sim.sensors import CylinderSensors, FootswitchSensor, SensorSettings
+
+STEP_S = 0.002
+# Winter (2009), Biomechanics and Motor Control of Human Movement, table 4.1.
+_HAT_FRACTION = 0.678
+_THIGH_FRACTION = 0.100
+_SHANK_FRACTION = 0.0465
+_FOOT_FRACTION = 0.0145
+_THIGH_COM = 0.433            # from the hip, fraction of thigh length
+_THIGH_GYRATION = 0.323       # about the COM, fraction of thigh length
+_SHANK_COM = 0.433
+_SHANK_GYRATION = 0.302
+_FOOT_BELOW_ANKLE_M = 0.04
+# HAT centre of mass relative to the belt origin (the belt sits at the back of the pelvis) [m]
+# and its radii of gyration (roll/pitch, yaw) [m]: chosen, typical adult trunk.
+_HAT_COM_M = (0.10, 0.0, 0.25)
+_HAT_GYRATION_M = (0.25, 0.25, 0.12)
+_ORTHOSIS_LINK_KG = 0.2       # POGO abduction link (moving part of the orthosis frame)
+_BELT_PIECE_KG = 2.4          # belt piece and ball joints; with 6 x 0.6 kg of rods: 6 kg
+_TILT_SPRING_NM_PER_RAD = 40.0  # BWS harness keeps tilt stabilized (section II.A.1)
+_TILT_DAMPING_NMS_PER_RAD = 4.0
+_FRICTION_SMOOTHING_MPS = 0.005   # Coulomb seal friction as F_c tanh(v / v0)
+
+# qpos/qvel indices (one DOF per joint, order of BODY_AXES)
+_Q = {name: i for i, name in enumerate(BODY_AXES)}
+# Task axes (9) from [qpos (12), tendon lengths (10)]: x y z rot obl and the hips from qpos,
+# the knee axes are the knee cylinder lengths.
+_TASK_INDEX = np.array([0, 1, 2, 3, 4, _Q['left_hip'], N_BODY + KNEE_CYLINDERS[0],
+                        _Q['right_hip'], N_BODY + KNEE_CYLINDERS[1]])
+
+
+def _f(x: float) -> str:
+    return repr(float(x))
+
+
+def _v(*xs: float) -> str:
+    return ' '.join(_f(x) for x in xs)
+
+
+def device_moving_mass_kg(geometry_file: str = 'geometry.yaml',
+                          belt_piece_kg: float = _BELT_PIECE_KG) -> float:
+    """Device mass riding on the belt: six cylinder rods/linkages plus the belt piece [kg]."""
+    raw = load_yaml(geometry_file)
+    cyl = raw.get('pam', {}).get('cylinder', {})
+    per = float(cyl.get('moving_mass_kg', 0.6))
+    if not math.isfinite(per) or per < 0:
+        raise ConfigError('pam.cylinder.moving_mass_kg must be a non-negative number')
+    return N_PAM_CYL * per + belt_piece_kg
+
+
+def build_mjcf(geom: Geometry, subject: Subject, *, device_mass_kg: float) -> str:
+    """MJCF text of the workcell with ``subject`` attached (see the module docstring)."""
+    mass = subject.body_mass_kg
+    hat = _HAT_FRACTION * mass
+    thigh_m = _THIGH_FRACTION * mass
+    shank_m = (_SHANK_FRACTION + _FOOT_FRACTION) * mass
+    lt, ls = geom.thigh_length_m, geom.shank_length_m
+    shank_com = (_SHANK_FRACTION * _SHANK_COM * ls
+                 + _FOOT_FRACTION * (ls + _FOOT_BELOW_ANKLE_M)) / (_SHANK_FRACTION + _FOOT_FRACTION)
+    thigh_i = thigh_m * (_THIGH_GYRATION * lt) ** 2
+    shank_i = shank_m * (_SHANK_GYRATION * ls) ** 2
+    gx, gy, gz = _HAT_GYRATION_M
+    rot_lim = geom.rotation_limit_rad
+    obl_lim = geom.obliquity_limit_rad
+    abd = geom.hip_abduction_range_rad
+    flex = geom.hip_flexion_range_rad
+    knee = geom.knee_flexion_range_rad
+    lo_pam, hi_pam = geom.pam_cylinder.min_length_m, geom.pam_cylinder.max_length_m
+    lo_pogo, hi_pogo = geom.pogo_cylinder.min_length_m, geom.pogo_cylinder.max_length_m
+
+    base_sites = '\n'.join(f'    <site name="pam_base{i}" pos="{_v(*p)}"/>'
+                           for i, p in enumerate(geom.base_points_m))
+    apex_sites = '\n'.join(f'      <site name="pam_apex{i}" pos="{_v(*p)}"/>'
+                           for i, p in enumerate(geom.apex_local_m))
+
+    def leg(side: str, hip_pos: np.ndarray, abd_axis: str) -> str:
+        hp, hc = geom.hip_parent_m, geom.hip_child_m
+        kp, kc = geom.knee_parent_m, geom.knee_child_m
+        return f'''
+      <body name="{side}_abduction" pos="{_v(*hip_pos)}" gravcomp="1">
+        <joint name="{side}_abduction" type="hinge" axis="{abd_axis}" limited="true"
+               range="{_v(*abd)}"/>
+        <inertial pos="0 0 0" mass="{_f(_ORTHOSIS_LINK_KG)}" diaginertia="0.002 0.002 0.002"/>
+        <site name="{side}_hip_parent" pos="{_v(hp[0], 0.0, hp[1])}"/>
+        <body name="{side}_thigh" gravcomp="1">
+          <joint name="{side}_hip" type="hinge" axis="0 -1 0" limited="true" range="{_v(*flex)}"/>
+          <inertial pos="{_v(0, 0, -_THIGH_COM * lt)}" mass="{_f(thigh_m)}"
+                    diaginertia="{_v(thigh_i, thigh_i, 0.2 * thigh_i)}"/>
+          <site name="{side}_hip_child" pos="{_v(hc[0], 0.0, hc[1])}"/>
+          <site name="{side}_knee_parent" pos="{_v(kp[0], 0.0, kp[1])}"/>
+          <body name="{side}_shank" pos="{_v(0, 0, -lt)}" gravcomp="1">
+            <joint name="{side}_knee" type="hinge" axis="0 1 0" limited="true" range="{_v(*knee)}"/>
+            <inertial pos="{_v(0, 0, -shank_com)}" mass="{_f(shank_m)}"
+                      diaginertia="{_v(shank_i, shank_i, 0.2 * shank_i)}"/>
+            <site name="{side}_knee_child" pos="{_v(kc[0], 0.0, kc[1])}"/>
+          </body>
+        </body>
+      </body>'''
+
+    tendons = []
+    for i in range(N_PAM_CYL):
+        tendons.append(f'''    <spatial name="cyl{i}" limited="true" range="{_v(lo_pam, hi_pam)}">
+      <site site="pam_base{i}"/><site site="pam_apex{i}"/>
+    </spatial>''')
+    for side, hip_i, knee_i in (('left', HIP_CYLINDERS[0], KNEE_CYLINDERS[0]),
+                                ('right', HIP_CYLINDERS[1], KNEE_CYLINDERS[1])):
+        tendons.append(f'''    <spatial name="cyl{hip_i}" limited="true" range="{_v(lo_pogo, hi_pogo)}">
+      <site site="{side}_hip_parent"/><site site="{side}_hip_child"/>
+    </spatial>''')
+        tendons.append(f'''    <spatial name="cyl{knee_i}" limited="true" range="{_v(lo_pogo, hi_pogo)}">
+      <site site="{side}_knee_parent"/><site site="{side}_knee_child"/>
+    </spatial>''')
+    tendons.sort(key=lambda t: int(t.split('"cyl')[1].split('"')[0]))
+    actuators = '\n'.join(f'    <motor name="cyl{i}" tendon="cyl{i}" gear="1" ctrllimited="false"/>'
+                          for i in range(N_CYL))
+    return f'''<mujoco model="pam_pogo_{subject.id}">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{_f(STEP_S)}" integrator="implicitfast" gravity="0 0 -9.81">
+    <flag contact="disable"/>
+  </option>
+  <worldbody>
+{base_sites}
+    <body name="pelvis" gravcomp="1">
+      <joint name="x" type="slide" axis="1 0 0"/>
+      <joint name="y" type="slide" axis="0 1 0"/>
+      <joint name="z" type="slide" axis="0 0 1"/>
+      <joint name="rotation" type="hinge" axis="0 0 1" limited="true" range="{_v(-rot_lim, rot_lim)}"/>
+      <joint name="obliquity" type="hinge" axis="1 0 0" limited="true" range="{_v(-obl_lim, obl_lim)}"/>
+      <joint name="tilt" type="hinge" axis="0 1 0" stiffness="{_f(_TILT_SPRING_NM_PER_RAD)}"
+             damping="{_f(_TILT_DAMPING_NMS_PER_RAD)}"/>
+      <inertial pos="{_v(*_HAT_COM_M)}" mass="{_f(hat)}"
+                diaginertia="{_v(hat * gx * gx, hat * gy * gy, hat * gz * gz)}"/>
+      <body name="belt" gravcomp="0">
+        <inertial pos="0 0 0" mass="{_f(device_mass_kg)}" diaginertia="0.05 0.2 0.2"/>
+      </body>
+{apex_sites}
+{leg('left', geom.hip_joint_local_m[0], '1 0 0')}
+{leg('right', geom.hip_joint_local_m[1], '-1 0 0')}
+    </body>
+  </worldbody>
+  <tendon>
+{chr(10).join(tendons)}
+  </tendon>
+  <actuator>
+{actuators}
+  </actuator>
+</mujoco>
+'''
+
+
+class Physics:
+    """MuJoCo model and data of the workcell with named accessors.
+
+    The state exposed between steps is always consistent: ``mj_step1`` has run, so tendon
+    lengths and velocities belong to the current ``qpos``/``qvel``.
+    """
+
+    def __init__(self, geom: Geometry, subject: Subject, *, device_mass_kg: float) -> None:
+        self.geom = geom
+        self.subject = subject
+        self.xml = build_mjcf(geom, subject, device_mass_kg=device_mass_kg)
+        self.model = m = mujoco.MjModel.from_xml_string(self.xml)
+        self.data = d = mujoco.MjData(m)
+        if m.nq != N_BODY or m.nv != N_BODY or m.ntendon != N_CYL or m.nu != N_CYL:
+            raise RuntimeError('MJCF does not have the expected 12 joints and 10 cylinders')
+        self.dt = float(m.opt.timestep)
+        self.device_mass_kg = float(device_mass_kg)
+        self._belt = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, 'belt')
+        self._belt_inertia = m.body_inertia[self._belt].copy()
+        # Cached views into mjData (valid for the life of the data).
+        self.qpos = d.qpos
+        self.qvel = d.qvel
+        self.ten_length = d.ten_length
+        self.ten_velocity = d.ten_velocity
+        self.ctrl = d.ctrl
+        self.qfrc_applied = d.qfrc_applied
+        self.qfrc_actuator = d.qfrc_actuator
+        self._joined = np.zeros(N_BODY + N_CYL)
+        mujoco.mj_step1(m, d)
+
+    # -- configuration --
+    def set_device_mass(self, attached: bool) -> None:
+        """Put the device's moving mass on the belt (attached) or take it off."""
+        m = self.model
+        m.body_mass[self._belt] = self.device_mass_kg if attached else 0.0
+        m.body_inertia[self._belt] = self._belt_inertia if attached else 0.0
+
+    def set_cylinder_stops(self, pam: bool, pogo: bool) -> None:
+        """Enable the cylinder end stops (tendon limits) of attached devices only."""
+        lim = self.model.tendon_limited
+        lim[:N_PAM_CYL] = 1 if pam else 0
+        lim[N_PAM_CYL:] = 1 if pogo else 0
+
+    def person_inertia(self) -> np.ndarray:
+        """Diagonal of the joint-space inertia at the neutral pose without the device [kg, kg m^2]."""
+        m = self.model
+        scratch = mujoco.MjData(m)
+        saved = m.body_mass[self._belt], m.body_inertia[self._belt].copy()
+        m.body_mass[self._belt] = 0.0
+        m.body_inertia[self._belt] = 0.0
+        try:
+            mujoco.mj_forward(m, scratch)
+            dense = np.zeros((m.nv, m.nv))
+            mujoco.mj_fullM(m, scratch, dense)
+        finally:
+            m.body_mass[self._belt], m.body_inertia[self._belt] = saved
+        return np.diag(dense).copy()
+
+    def inertia_product(self, vec: np.ndarray, out: np.ndarray) -> None:
+        """``out = M(q) vec`` with the joint-space inertia of the current state."""
+        mujoco.mj_mulM(self.model, self.data, out, vec)
+
+    def set_state(self, q: np.ndarray, qd: np.ndarray) -> None:
+        """Set body position and velocity (12,) and recompute the derived quantities."""
+        self.qpos[:] = q
+        self.qvel[:] = qd
+        mujoco.mj_step1(self.model, self.data)
+
+    # -- accessors --
+    def task_state(self, position: np.ndarray, velocity: np.ndarray) -> None:
+        """True 9-axis task position and velocity (x y z rot obl, hip L, knee L cylinder
+        length, hip R, knee R cylinder length) into the given arrays."""
+        buf = self._joined
+        buf[:N_BODY] = self.qpos
+        buf[N_BODY:] = self.ten_length
+        np.take(buf, _TASK_INDEX, out=position)
+        buf[:N_BODY] = self.qvel
+        buf[N_BODY:] = self.ten_velocity
+        np.take(buf, _TASK_INDEX, out=velocity)
+
+    def task_force(self, cylinder_force: np.ndarray, out: np.ndarray) -> None:
+        """Generalized force of the cylinders on the 9 task axes (after apply_cylinder_force)."""
+        buf = self._joined
+        buf[:N_BODY] = self.qfrc_actuator
+        buf[N_BODY:] = cylinder_force
+        np.take(buf, _TASK_INDEX, out=out)
+
+    def task_jacobian(self) -> np.ndarray:
+        """d cylinder length / d task position (10 x 9) at the current state (not for the loop)."""
+        m, d = self.model, self.data
+        dense = np.zeros((m.ntendon, m.nv))
+        mujoco.mju_sparse2dense(dense, d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
+        jac = np.zeros((N_CYL, N_TASK))
+        jac[:, :5] = dense[:, :5]
+        jac[:, 5] = dense[:, _Q['left_hip']]
+        jac[:, 7] = dense[:, _Q['right_hip']]
+        jac[KNEE_CYLINDERS[0], 6] = 1.0
+        jac[KNEE_CYLINDERS[1], 8] = 1.0
+        return jac
+
+    @property
+    def tilt(self) -> float:
+        return float(self.qpos[_Q['tilt']])
+
+    def apply_cylinder_force(self, force: np.ndarray) -> None:
+        """Set the cylinder forces for the coming step and compute their generalized force."""
+        self.ctrl[:] = force
+        mujoco.mj_fwdActuation(self.model, self.data)
+
+    def step(self, body_force: np.ndarray) -> None:
+        """Integrate one step with the set cylinder forces and the person's ``body_force``."""
+        self.qfrc_applied[:] = body_force
+        mujoco.mj_step2(self.model, self.data)
+        mujoco.mj_step1(self.model, self.data)
+
+
+@dataclass
+class PlantSettings:
+    """Runtime settings of the simulated plant (mirrors the node's parameters)."""
+
+    robot_attached: bool = True
+    pogo_attached: bool = False
+    cadence_scale: float = 1.0
+    trainer_assist: float = 0.0
+    footswitch_glitch_rate_hz: float = 0.05
+    sensors: SensorSettings = None  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        if self.sensors is None:
+            self.sensors = SensorSettings()
+
+
+class PlantOutputs:
+    """Preallocated sample of the plant: what the sensors report and the ground truth."""
+
+    def __init__(self) -> None:
+        self.step = 0
+        self.length_m = np.zeros(N_CYL)
+        self.pressure_a_pa = np.zeros(N_CYL)
+        self.pressure_b_pa = np.zeros(N_CYL)
+        self.supply_pressure_pa = 0.0
+        self.vented = True
+        self.footswitch_left = False
+        self.footswitch_right = False
+        # ground truth
+        self.position = np.zeros(N_TASK)
+        self.velocity = np.zeros(N_TASK)
+        self.tilt_rad = 0.0
+        self.gait_phase = 0.0
+        self.cadence_hz = 0.0
+        self.natural_cadence_hz = 0.0
+        self.robot_task_force = np.zeros(N_TASK)
+        self.robot_power_w = 0.0
+        self.perturbation = 0.0
+        self.trainer_assist = 0.0
+        self.robot_attached = True
+        self.pogo_attached = False
+        self.cylinder_length_true_m = np.zeros(N_CYL)
+        self.cylinder_force_n = np.zeros(N_CYL)        # applied: pneumatic + seal friction
+        self.pneumatic_force_n = np.zeros(N_CYL)       # from the true chamber pressures
+
+
+class Plant:
+    """One simulated workcell: person, device, pneumatics and sensors, stepped at 2 ms.
+
+    A step (the dm_control pattern, a short fixed sequence): the walker's muscle forces from the
+    body state k; the chambers integrated over the step under valve command k (volumes and
+    rates at k); the rigid bodies integrated with the cylinder forces of sample k; then sample
+    k + 1 (sensors, cylinder forces from the new pressures and rates, ground truth).
+
+    Args:
+        geom: device geometry.
+        subject: the simulated person.
+        seed: seed of the one random generator of the run (walker and sensors).
+        settings: initial runtime settings.
+        device_mass_kg: moving mass of the device on the belt.
+    """
+
+    def __init__(self, geom: Geometry, subject: Subject, *, seed: int,
+                 settings: PlantSettings | None = None, device_mass_kg: float) -> None:
+        self.geom = geom
+        self.settings = settings or PlantSettings()
+        self.rng = np.random.default_rng(seed)
+        self.device_mass_kg = device_mass_kg
+        self.bank = CylinderBank(geom)
+        self.dt = STEP_S
+        self.k = 0
+        self.vented = True
+        self.out = PlantOutputs()
+        self.sensors = CylinderSensors(geom, self.rng, self.settings.sensors)
+        self.footswitch = FootswitchSensor(self.rng, self.settings.footswitch_glitch_rate_hz)
+        self._parked = np.concatenate([
+            pam_lengths(geom, np.zeros(5)),
+            [geom.hip_cylinder.length(0.0), geom.knee_cylinder.length(0.0)] * 2])
+        self._viscous = np.array([geom.cylinder_spec(i).viscous_n_s_per_m for i in range(N_CYL)])
+        self._neg_coulomb = -np.array([geom.cylinder_spec(i).friction_n for i in range(N_CYL)])
+        self._any_detached = False
+        self._attached = np.zeros(N_CYL, dtype=bool)
+        self._detached = np.zeros(N_CYL, dtype=bool)
+        self._len = np.zeros(N_CYL)
+        self._vel = np.zeros(N_CYL)
+        self._force = np.zeros(N_CYL)
+        self._friction = np.zeros(N_CYL)
+        self._tmp = np.zeros(N_CYL)
+        self.power_w = 0.0
+        self.active_power_w = 0.0
+        self.out.cylinder_length_true_m = self._len     # views, refreshed by every sample
+        self.out.cylinder_force_n = self._force
+        self._build_person(subject)
+        self._sample()
+
+    # -- person --
+    def _build_person(self, subject: Subject) -> None:
+        self.subject = subject
+        self.physics = Physics(self.geom, subject, device_mass_kg=self.device_mass_kg)
+        self.walker = Walker(subject, self.physics.person_inertia(), self.rng,
+                             cadence_scale=self.settings.cadence_scale,
+                             trainer_assist=self.settings.trainer_assist,
+                             inertia_product=self.physics.inertia_product)
+        check_pattern_in_range(self.geom, subject, self.walker)
+        q0, qd0 = self.walker.initial_state()
+        self.physics.set_state(q0, qd0)
+        self.set_attached(self.settings.robot_attached, self.settings.pogo_attached)
+
+    def replace_subject(self, subject: Subject) -> None:
+        """A new person steps onto the treadmill; device state, time and randomness go on."""
+        self.out.cylinder_length_true_m = self._len     # views, refreshed by every sample
+        self.out.cylinder_force_n = self._force
+        self._build_person(subject)
+        self._sample()
+
+    # -- runtime settings --
+    def set_attached(self, robot: bool, pogo: bool) -> None:
+        """Attach/detach the PAM belt (condition A: off) and the POGO braces."""
+        self.settings.robot_attached = bool(robot)
+        self.settings.pogo_attached = bool(pogo)
+        self._attached[:N_PAM_CYL] = robot
+        self._attached[N_PAM_CYL:] = pogo
+        np.logical_not(self._attached, out=self._detached)
+        self._any_detached = bool(self._detached.any())
+        self.out.robot_attached = self.settings.robot_attached
+        self.out.pogo_attached = self.settings.pogo_attached
+        self.out.supply_pressure_pa = self.bank.params.supply_pa
+        self.physics.set_device_mass(robot)
+        self.physics.set_cylinder_stops(robot, pogo)
+
+    def set_cadence_scale(self, value: float) -> None:
+        self.walker.set_cadence_scale(value)
+        self.settings.cadence_scale = float(value)
+
+    def set_trainer_assist(self, value: float) -> None:
+        self.walker.set_trainer_assist(value)
+        self.settings.trainer_assist = float(value)
+
+    def set_glitch_rate(self, rate_hz: float) -> None:
+        self.footswitch.set_rate(rate_hz, self.k * self.dt)
+        self.settings.footswitch_glitch_rate_hz = float(rate_hz)
+
+    def reseed(self, seed: int) -> None:
+        """Restart the random stream (walker and sensors share it) from ``seed``."""
+        self.rng.bit_generator.state = np.random.default_rng(seed).bit_generator.state
+
+    # -- the step --
+    def step(self, valve_a: np.ndarray, valve_b: np.ndarray, *,
+             ideal_force: np.ndarray | None = None) -> PlantOutputs:
+        """Advance one 2 ms step under valve command k; return sample k + 1.
+
+        Args:
+            valve_a, valve_b: spool commands (10,) in [-1, 1] (clipped); ignored while vented.
+            ideal_force: optional (10,) cylinder forces [N] that replace the pneumatic force for
+                this step (an ideal force source; seal friction still acts). For studying the
+                walker apart from the pneumatics; the chambers are still integrated.
+        """
+        ph = self.physics
+        if ideal_force is not None:
+            f = self._force
+            np.add(ideal_force, self._friction, out=f)
+            if self._any_detached:
+                f[self._detached] = 0.0
+            ph.apply_cylinder_force(f)
+            self.power_w = float(np.dot(f, self._vel))
+            self.active_power_w = float(np.dot(ideal_force, self._vel))  # detached: v = 0
+        tau = self.walker.step(ph.qpos, ph.qvel, self.person_power_w(), self.dt)
+        self.bank.step(self._len, self._vel, valve_a, valve_b, self.vented, self.dt)
+        ph.step(tau)
+        self.k += 1
+        self._sample()
+        return self.out
+
+    def person_power_w(self) -> float:
+        """Power the device delivers into the person: its active (pneumatic) cylinder force, less
+        what goes into carrying and accelerating the device's own moving mass on the belt.
+
+        The person reacts to this (section V: "unexpected" forces). Seal friction is left out:
+        a steady damping the person habituates to ("walked with PAM for a minute or two to get
+        used to it", III.B). Without the mass terms, the controller's constant weight
+        compensation (II.C) would look like a +-10 W oscillation to the walker.
+        """
+        if not self.settings.robot_attached:
+            return self.active_power_w
+        ph = self.physics
+        v, a = ph.qvel, ph.data.qacc
+        carry = self.device_mass_kg * (9.81 * v[2] + a[0] * v[0] + a[1] * v[1] + a[2] * v[2])
+        return self.active_power_w - carry
+
+    def _sample(self) -> None:
+        ph = self.physics
+        out = self.out
+        # Cylinder kinematics; a detached device is parked on its stand.
+        np.copyto(self._len, ph.ten_length)
+        np.copyto(self._vel, ph.ten_velocity)
+        if self._any_detached:
+            np.copyto(self._len, self._parked, where=self._detached)
+            self._vel[self._detached] = 0.0
+        # Force of sample k (acts during step k): chambers plus seal friction
+        # F = F_pneu - b v - F_c tanh(v / v0).
+        pneu = self.bank.force()
+        fr = self._friction
+        np.divide(self._vel, _FRICTION_SMOOTHING_MPS, out=fr)
+        np.tanh(fr, out=fr)
+        fr *= self._neg_coulomb
+        np.multiply(self._viscous, self._vel, out=self._tmp)
+        fr -= self._tmp
+        f = self._force
+        np.add(pneu, fr, out=f)
+        if self._any_detached:
+            f[self._detached] = 0.0
+        ph.apply_cylinder_force(f)
+        self.power_w = float(np.dot(f, self._vel))
+        # The person reacts to the device's active (pneumatic) force; the steady seal friction is
+        # habituated to ("walked with PAM for a minute or two to get used to it", III.B).
+        self.active_power_w = float(np.dot(pneu, self._vel))   # detached: v = 0
+        # Sensors.
+        out.step = self.k
+        out.vented = self.vented
+        self.sensors.sample(self._len, self.bank.p, out.length_m, out.pressure_a_pa,
+                            out.pressure_b_pa)
+        walker = self.walker
+        left, right = walker.heel_loaded()
+        out.footswitch_left, out.footswitch_right = self.footswitch.sample(
+            self.k * self.dt, left, right)
+        # Ground truth.
+        ph.task_state(out.position, out.velocity)
+        out.tilt_rad = ph.tilt
+        out.gait_phase = walker.phase
+        out.cadence_hz = walker.cadence_hz
+        out.natural_cadence_hz = walker.natural_cadence_hz
+        ph.task_force(f, out.robot_task_force)
+        out.robot_power_w = self.power_w
+        out.perturbation = walker.perturbation
+        out.trainer_assist = walker.trainer_assist
+        out.pneumatic_force_n = pneu
+
+
+def check_pattern_in_range(geom: Geometry, subject: Subject, walker: Walker) -> None:
+    """Refuse a subject whose nominal leg pattern leaves the joint ranges of the geometry.
+
+    Raises:
+        ConfigError: naming the subject, the axis and the range.
+    """
+    phis = np.linspace(0.0, 1.0, 200, endpoint=False)
+    ranges = {'left_hip': geom.hip_flexion_range_rad, 'right_hip': geom.hip_flexion_range_rad,
+              'left_knee': geom.knee_flexion_range_rad, 'right_knee': geom.knee_flexion_range_rad,
+              'left_abduction': geom.hip_abduction_range_rad,
+              'right_abduction': geom.hip_abduction_range_rad,
+              'rotation': (-geom.rotation_limit_rad, geom.rotation_limit_rad),
+              'obliquity': (-geom.obliquity_limit_rad, geom.obliquity_limit_rad)}
+    vals = walker.nominal_pattern(phis)
+    for name, (lo, hi) in ranges.items():
+        col = vals[:, _Q[name]]
+        if col.min() < lo or col.max() > hi:
+            axis = name.split('_', 1)[-1]
+            raise ConfigError(f'subject {subject.id}: pattern.{axis} spans '
+                              f'[{col.min():.3f}, {col.max():.3f}] rad, outside the range '
+                              f'[{lo}, {hi}] rad of geometry.yaml')
+
+
+def make_plant(subject: Subject | str, *, seed: int = 0, geometry_file: str = 'geometry.yaml',
+               settings: PlantSettings | None = None,
+               belt_piece_kg: float = _BELT_PIECE_KG) -> Plant:
+    """Build a plant for ``subject`` (a Subject or a subject file name) from the geometry file.
+
+    Raises:
+        ConfigError: invalid geometry or subject file, naming the key.
+    """
+    from pam_pogo_core.geometry import load_geometry
+    from pam_pogo_core.walker import load_subject
+    geom = load_geometry(geometry_file)
+    subj = load_subject(subject) if isinstance(subject, str) else subject
+    return Plant(geom, subj, seed=seed, settings=settings,
+                 device_mass_kg=device_moving_mass_kg(geometry_file, belt_piece_kg))
+
+
+def pam_force_capability(geom: Geometry, direction: np.ndarray, *,
+                         pose: np.ndarray | None = None,
+                         supply_gauge_pa: float | None = None) -> float:
+    """Largest pure force [N] PAM can apply on the belt along ``direction`` (section II.A.1).
+
+    Solves the linear program: maximise t subject to ``J^T f = t d`` on the five PAM axes (the
+    moments about rotation and obliquity held at zero, so the force is a pure force) and
+    ``-p_s A_b <= f_i <= p_s A_a`` for every cylinder (gauge supply on one side, atmosphere on
+    the other), with J the length Jacobian of the six PAM cylinders at ``pose``.
+
+    Args:
+        geom: device geometry.
+        direction: (3,) force direction in pam_base (normalized here).
+        pose: (5,) pelvis pose; default neutral.
+        supply_gauge_pa: default the geometry's supply pressure.
+    """
+    from scipy.optimize import linprog
+
+    pose = np.zeros(5) if pose is None else np.asarray(pose, dtype=float)
+    ps = (geom.supply_pressure_pa - geom.atmosphere_pa) if supply_gauge_pa is None \
+        else float(supply_gauge_pa)
+    eps = 1e-6
+    jac = np.empty((N_PAM_CYL, 5))
+    for j in range(5):
+        dp = np.zeros(5)
+        dp[j] = eps
+        jac[:, j] = (pam_lengths(geom, pose + dp) - pam_lengths(geom, pose - dp)) / (2 * eps)
+    d = np.zeros(5)
+    d[:3] = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
+    a_eq = np.hstack([jac.T, -d[:, None]])
+    cost = np.zeros(N_PAM_CYL + 1)
+    cost[-1] = -1.0
+    spec = geom.pam_cylinder
+    bounds = [(-ps * spec.area_b_m2, ps * spec.area_a_m2)] * N_PAM_CYL + [(0.0, None)]
+    res = linprog(cost, A_eq=a_eq, b_eq=np.zeros(5), bounds=bounds, method='highs')
+    if not res.success:
+        raise RuntimeError(f'force capability LP failed: {res.message}')
+    return float(res.x[-1])

@@ -1,0 +1,555 @@
+"""The simulated person: a walker with a gait of their own (ROS-free, numpy only).
+
+The beat phenomenon of the paper (sections I, III.B, IV.A) only appears if the simulated person
+has a rhythm and a pattern of their own that a compliant robot can perturb, and that a weak person
+cannot defend. This module is that person. It is deterministic under an injected
+``numpy.random.Generator`` and costs a few tens of microseconds per 2 ms step.
+
+Model (phase phi in [0, 1), origin at the walker's own lateral minimum, i.e. the minimum of y,
+REP 103 y left; paper section II.E):
+
+* Phase dynamics::
+
+      dphi/dt = f_c(t) + kappa * g * wrap(phi_body - phi)
+
+  ``phi_body - phi`` is the phase by which the body's actual lateral and rotation state (position
+  and velocity) leads the walker's own intended state at phi: with, for axis i in {y, rotation},
+  the first harmonic ``A_i e^{j 2 pi phi}`` of the intended pattern,
+  ``Z = sum_i ((q_i - c_i) - j qdot_i / omega) / A_i`` (omega = 2 pi f_c) is ``e^{j 2 pi phi}``
+  for a pure sinusoid, so ``wrap(phi_body - phi) = arg(Z_body / Z_intended) / (2 pi)``.
+  ``g = min(1, |Z_body| / |Z_intended|)`` fades the pull when the body hardly moves. Because
+  phi_body follows whatever moves the body, a weak walker (low muscle stiffness) is pulled along
+  by the robot (entrained and led, like SCI1 in Fig. 6) while a strong one keeps its rhythm.
+* Cadence::
+
+      f_c = f_nat * cadence_scale * (1 + sigma_c * eps_n) * (1 + reaction_gain * p)
+
+  ``eps_n`` ~ N(0, 1) drawn once per cycle (cycle-to-cycle variability, clipped at 3 SD), ``p``
+  the perceived perturbation ``min(1, LP(max(0, -P_robot)) / reference_power_w)``, LP a
+  first-order low-pass with time constant ``perturbation_time_constant_s``. Robot power that
+  resists the walker (out-of-phase forces) makes quicker steps (paper sections I and V);
+  in-phase assistance (P_robot > 0) does not. P_robot is the power the device delivers into the
+  person (the plant passes its active cylinder power less the work of carrying the device).
+* Intended pattern: per body axis a short Fourier series,
+  ``q*_i(phi) = c_i + s_i(phi) * sum_k a_ik cos(2 pi n_k (phi - phi0_i) + p_ik)``, with
+  phi0 = 0 for the pelvis and the leg's heel-strike phase for the legs (right at
+  ``right_heel_strike_phase``, left half a cycle later), so left and right are half a cycle
+  apart (Fig. 3: lateral and rotation at stride frequency, forward and vertical at twice it).
+  ``s_i`` carries a per-cycle amplitude factor ``1 + sigma_a * eps`` blended smoothly (smoothstep)
+  from one cycle to the next, and, on the forward and hip axes, the stride-length factor
+  ``1 / (cadence_scale * (1 + reaction_gain * p))`` (low-passed): at a constant treadmill speed
+  quicker steps are shorter steps.
+* Muscles (generalized forces on the 12 body joints, order :data:`BODY_AXES`)::
+
+      tau = K (q* - q) + D (qdot* - qdot) + M(q) qddot*
+            + K_t (q_n - q) + D_t (qdot_n - qdot) - K_h q
+
+  The feed-forward (M(q) the body's joint-space inertia) produces the intended motion in the
+  absence of disturbances; strength (1 - impairment) sets how firmly it is defended:
+  ``K = (strength w_m^2 + w_p^2) M`` and ``D = 2 zeta sqrt(K M)``, M the person's diagonal
+  inertia, w_m the muscle and w_p the passive-tissue bandwidth. The trainer term pulls toward the nominal pattern ``q_n`` (without
+  the per-cycle amplitude variability) with ``K_t = assist w_t^2 M``: trainers make a weak
+  walker's pattern consistent. ``K_h`` is the BWS harness (a pendulum of the unloaded weight
+  laterally and forward, a spring vertically). The person's weight itself is carried by the BWS
+  and the stance legs; the plant models that as gravity compensation of the person's segments.
+* Footswitches: the right heel is loaded for ``(phi - phi_R) mod 1 < stance_fraction``, the left
+  for ``(phi - phi_R - 0.5) mod 1 < stance_fraction``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from pam_pogo_core.config import load_yaml, require, resolve
+from pam_pogo_core.errors import ConfigError
+
+GRAVITY = 9.81
+BODY_AXES = ('x', 'y', 'z', 'rotation', 'obliquity', 'tilt',
+             'left_abduction', 'left_hip', 'left_knee',
+             'right_abduction', 'right_hip', 'right_knee')
+N_BODY = len(BODY_AXES)
+PELVIS_PATTERN_AXES = ('x', 'y', 'z', 'rotation', 'obliquity', 'tilt')
+LEG_PATTERN_AXES = ('abduction', 'hip', 'knee')
+_REQUIRED_PATTERN = ('x', 'y', 'z', 'rotation', 'obliquity', 'hip', 'knee')
+_MAX_HARMONIC = 6
+_SUBJECT_KEYS = {'id', 'sex', 'age', 'body_weight_n', 'bws_fraction', 'treadmill_speed_mps', 'asia',
+                 'lower_limb_motor_score', 'impairment', 'natural_cadence_hz',
+                 'cadence_variability', 'amplitude_variability', 'reaction_gain',
+                 'phase_coupling_hz',
+                 'right_heel_strike_phase', 'stance_fraction', 'pattern', 'model', 'source'}
+# Axes whose amplitude follows the stride length (forward excursion, hip flexion).
+_STRIDE_AXES = (0, 7, 10)
+_PELVIS_IDX = slice(0, 6)
+_LEG_IDX = slice(6, 12)
+_PHASE_AXES = (1, 3)   # lateral and rotation: the body phase is read from them
+_STRIDE_FACTOR_MAX = 1.2   # longest step relative to natural: legs do not stretch further
+
+
+@dataclass(frozen=True)
+class Harmonic:
+    """One term ``amplitude * cos(2 pi n t + phase_rad)`` of a pattern [m or rad]."""
+
+    n: int
+    amplitude: float
+    phase_rad: float
+
+
+@dataclass(frozen=True)
+class AxisPattern:
+    """Intended pattern of one axis over its cycle: offset plus harmonics [m or rad]."""
+
+    offset: float
+    harmonics: tuple[Harmonic, ...]
+
+    def evaluate(self, t: np.ndarray | float) -> np.ndarray:
+        """Value at cycle time ``t`` (cycles)."""
+        t = np.asarray(t, dtype=float)
+        out = np.full(t.shape, self.offset)
+        for h in self.harmonics:
+            out = out + h.amplitude * np.cos(2.0 * np.pi * h.n * t + h.phase_rad)
+        return out
+
+
+@dataclass(frozen=True)
+class WalkerModel:
+    """Population-level constants of the walker (overridable per subject, section ``model``).
+
+    Values are chosen, not measured: they set the closed-loop stiffness of a person's own
+    pattern relative to the robot's PD gains of Table I (e.g. lateral 2800 N/m): an unimpaired
+    80 kg person defends the lateral pattern with about 7.5 kN/m, a person with strength 0.1
+    (SCI1, ASIA C, 62 kg) with about 1.4 kN/m, half the robot's. ``phase_coupling_hz`` is the
+    default kappa; subject files set their own (weak walkers lean more on afferent timing cues).
+    """
+
+    pelvis_muscle_bandwidth_hz: float = 1.5
+    leg_muscle_bandwidth_hz: float = 2.0
+    passive_bandwidth_hz: float = 0.6
+    trainer_bandwidth_hz: float = 1.5
+    damping_ratio: float = 0.7
+    phase_coupling_hz: float = 0.15       # kappa [1/s per cycle of phase error]
+    reference_power_w: float = 4.0        # resisting power perceived as full perturbation
+    perturbation_time_constant_s: float = 1.5
+    stride_time_constant_s: float = 0.5
+    harness_length_m: float = 1.5         # BWS cable: lateral/forward pendulum of the unloaded weight
+    harness_vertical_stiffness_n_per_m: float = 2000.0
+
+
+@dataclass(frozen=True)
+class Subject:
+    """A simulated person (Table II and III of the paper plus their gait model)."""
+
+    id: str
+    sex: str
+    age: int
+    body_weight_n: float
+    bws_fraction: float
+    treadmill_speed_mps: float
+    asia: str
+    impairment: float
+    natural_cadence_hz: float
+    cadence_variability: float
+    amplitude_variability: float
+    reaction_gain: float
+    phase_coupling_hz: float
+    right_heel_strike_phase: float
+    stance_fraction: float
+    pattern: dict[str, AxisPattern]
+    model: WalkerModel = field(default_factory=WalkerModel)
+    source: str = ''
+
+    @property
+    def body_mass_kg(self) -> float:
+        return self.body_weight_n / GRAVITY
+
+    @property
+    def strength(self) -> float:
+        return 1.0 - self.impairment
+
+
+# ---------------------------------------------------------------------------------------------
+# Subject files
+# ---------------------------------------------------------------------------------------------
+
+def _num(data: dict, key: str, where: str, lo: float | None = None, hi: float | None = None,
+         *, lo_open: bool = False) -> float:
+    value = require(data, key, where)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f'{where}.{key}: expected a number, got {value!r}')
+    v = float(value)
+    if not math.isfinite(v):
+        raise ConfigError(f'{where}.{key}: must be finite, got {v}')
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        raise ConfigError(f'{where}.{key}: must be {">" if lo_open else ">="} {lo}, got {v}')
+    if hi is not None and v > hi:
+        raise ConfigError(f'{where}.{key}: must be <= {hi}, got {v}')
+    return v
+
+
+def _axis_pattern(data: Any, where: str) -> AxisPattern:
+    if not isinstance(data, dict):
+        raise ConfigError(f'{where}: expected a mapping with offset and harmonics')
+    unknown = set(data) - {'offset', 'harmonics'}
+    if unknown:
+        raise ConfigError(f'{where}: unknown keys {sorted(unknown)}')
+    offset = _num(data, 'offset', where) if 'offset' in data else 0.0
+    items = data.get('harmonics', [])
+    if not isinstance(items, list):
+        raise ConfigError(f'{where}.harmonics: expected a list')
+    harmonics = []
+    for i, h in enumerate(items):
+        w = f'{where}.harmonics[{i}]'
+        if not isinstance(h, dict):
+            raise ConfigError(f'{w}: expected a mapping with n, amplitude, phase_rad')
+        n = require(h, 'n', w)
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= _MAX_HARMONIC:
+            raise ConfigError(f'{w}.n: expected an integer in [1, {_MAX_HARMONIC}], got {n!r}')
+        harmonics.append(Harmonic(n, _num(h, 'amplitude', w, 0.0), _num(h, 'phase_rad', w)))
+    return AxisPattern(offset, tuple(harmonics))
+
+
+def load_subject(path: Path | str) -> Subject:
+    """Load and validate a subject file (see ``config/subjects/*.yaml``).
+
+    Raises:
+        ConfigError: a missing or invalid value, naming the file and the key.
+    """
+    p = resolve(path)
+    data = load_yaml(p)
+    where = p.name
+    unknown_top = set(data) - _SUBJECT_KEYS
+    if unknown_top:
+        raise ConfigError(f'{where}: unknown keys {sorted(unknown_top)}; known: '
+                          f'{sorted(_SUBJECT_KEYS)}')
+    sid = require(data, 'id', where)
+    if not isinstance(sid, str) or not sid:
+        raise ConfigError(f'{where}.id: expected a non-empty string')
+    age = require(data, 'age', where)
+    if isinstance(age, bool) or not isinstance(age, int) or not 0 < age < 130:
+        raise ConfigError(f'{where}.age: expected an integer age in years, got {age!r}')
+    pattern_data = require(data, 'pattern', where)
+    if not isinstance(pattern_data, dict):
+        raise ConfigError(f'{where}.pattern: expected a mapping of axes')
+    unknown = set(pattern_data) - set(PELVIS_PATTERN_AXES) - set(LEG_PATTERN_AXES)
+    if unknown:
+        raise ConfigError(f'{where}.pattern: unknown axes {sorted(unknown)}; known: '
+                          f'{PELVIS_PATTERN_AXES + LEG_PATTERN_AXES}')
+    for k in _REQUIRED_PATTERN:
+        require(pattern_data, k, f'{where}.pattern')
+    pattern = {k: _axis_pattern(pattern_data.get(k, {}), f'{where}.pattern.{k}')
+               for k in PELVIS_PATTERN_AXES + LEG_PATTERN_AXES}
+    for k in ('y', 'rotation'):
+        if not any(h.n == 1 and h.amplitude > 0 for h in pattern[k].harmonics):
+            raise ConfigError(f'{where}.pattern.{k}: needs a first harmonic (n: 1) with a '
+                              'positive amplitude (the gait phase is read from it)')
+    model = WalkerModel()
+    if 'model' in data:
+        md = data['model']
+        if not isinstance(md, dict):
+            raise ConfigError(f'{where}.model: expected a mapping')
+        known = set(WalkerModel.__dataclass_fields__)
+        bad = set(md) - known
+        if bad:
+            raise ConfigError(f'{where}.model: unknown keys {sorted(bad)}; known: {sorted(known)}')
+        model = replace(model, **{k: _num(md, k, f'{where}.model', 0.0, lo_open=True) for k in md})
+    cadence = _num(data, 'natural_cadence_hz', where, 0.3, 2.0)
+    kappa = _num(data, 'phase_coupling_hz', where, 0.0) if 'phase_coupling_hz' in data \
+        else model.phase_coupling_hz
+    if kappa >= cadence:
+        raise ConfigError(f'{where}.phase_coupling_hz: must be below natural_cadence_hz '
+                          f'({cadence}) so the phase never runs backwards')
+    subject = Subject(
+        id=sid, sex=str(require(data, 'sex', where)), age=age,
+        body_weight_n=_num(data, 'body_weight_n', where, 100.0, 2000.0),
+        bws_fraction=_num(data, 'bws_fraction', where, 0.0, 0.9),
+        treadmill_speed_mps=_num(data, 'treadmill_speed_mps', where, 0.0, 3.0, lo_open=True),
+        asia=str(require(data, 'asia', where)),
+        impairment=_num(data, 'impairment', where, 0.0, 0.99),
+        natural_cadence_hz=cadence,
+        cadence_variability=_num(data, 'cadence_variability', where, 0.0, 0.2),
+        amplitude_variability=_num(data, 'amplitude_variability', where, 0.0, 0.3),
+        reaction_gain=_num(data, 'reaction_gain', where, 0.0, 0.5),
+        phase_coupling_hz=kappa,
+        right_heel_strike_phase=_num(data, 'right_heel_strike_phase', where, 0.0, 1.0)
+        if 'right_heel_strike_phase' in data else 0.75,
+        stance_fraction=_num(data, 'stance_fraction', where, 0.5, 0.8)
+        if 'stance_fraction' in data else 0.6,
+        pattern=pattern, model=model, source=str(data.get('source', '')),
+    )
+    return subject
+
+
+# ---------------------------------------------------------------------------------------------
+# The walker
+# ---------------------------------------------------------------------------------------------
+
+def _lateral_minimum(pattern: AxisPattern) -> float:
+    t = np.linspace(0.0, 1.0, 4000, endpoint=False)
+    return float(t[np.argmin(pattern.evaluate(t))])
+
+
+class Walker:
+    """A person walking on the treadmill with a gait of their own (see the module docstring).
+
+    Args:
+        subject: who walks.
+        inertia: (12,) the person's own diagonal inertia on :data:`BODY_AXES` [kg or kg m^2]
+            (their internal model: the device's mass is not in it).
+        rng: the plant's random generator (all randomness of a run comes from it).
+        cadence_scale: multiplies the natural cadence.
+        trainer_assist: trainer assistance level in [0, 1].
+        inertia_product: optional ``f(vec, out)`` writing ``M(q) vec`` with the body's current
+            joint-space inertia into ``out`` (the plant passes MuJoCo's); the feed-forward of the
+            intended acceleration then includes the coupling between segments. Default: the
+            diagonal ``inertia``.
+    """
+
+    def __init__(self, subject: Subject, inertia: np.ndarray, rng: np.random.Generator, *,
+                 cadence_scale: float = 1.0, trainer_assist: float = 0.0,
+                 inertia_product: Callable[[np.ndarray, np.ndarray], None] | None = None) -> None:
+        inertia = np.asarray(inertia, dtype=float)
+        if inertia.shape != (N_BODY,) or not np.all(inertia > 0):
+            raise ValueError(f'inertia must be {N_BODY} positive values')
+        self.subject = subject
+        self.rng = rng
+        self.inertia = inertia.copy()
+        self._inertia_product = inertia_product or self._diagonal_product
+        self._ff_force = np.zeros(N_BODY)
+        m = subject.model
+        self._dt_cache = -1.0
+        # Pattern coefficients, all axes on the common phase phi: G(phi) = C cos + S sin.
+        n_h = _MAX_HARMONIC
+        self._two_pi_n = 2.0 * np.pi * np.arange(1, n_h + 1)
+        cmat = np.zeros((N_BODY, n_h))
+        smat = np.zeros((N_BODY, n_h))
+        self.offset = np.zeros(N_BODY)
+        shift = _lateral_minimum(subject.pattern['y'])   # pelvis origin at the lateral minimum
+        phi_r = subject.right_heel_strike_phase
+        origins = [shift] * 6 + [phi_r - 0.5] * 3 + [phi_r] * 3
+        names = list(PELVIS_PATTERN_AXES) + list(LEG_PATTERN_AXES) * 2
+        for i, (name, t0) in enumerate(zip(names, origins)):
+            pat = subject.pattern[name]
+            self.offset[i] = pat.offset
+            for h in pat.harmonics:
+                ph = h.phase_rad + 2.0 * np.pi * h.n * t0
+                cmat[i, h.n - 1] += h.amplitude * np.cos(ph)
+                smat[i, h.n - 1] -= h.amplitude * np.sin(ph)
+        tpn = self._two_pi_n
+        # Rows: G, dG/dphi, d2G/dphi2 stacked; columns: [cos(2 pi n phi), sin(2 pi n phi)].
+        self._w = np.vstack([np.hstack([cmat, smat]),
+                             np.hstack([smat * tpn, -cmat * tpn]),
+                             np.hstack([-cmat * tpn ** 2, -smat * tpn ** 2])])
+        # Rows multiplying the amplitude's phase derivative: [0, G, 2 dG/dphi].
+        self._w_amp = np.vstack([np.zeros((N_BODY, 2 * n_h)), self._w[:N_BODY],
+                                 2.0 * self._w[N_BODY:2 * N_BODY]])
+        self._w_all = np.vstack([self._w, self._w_amp])
+        # First-harmonic complex amplitudes of lateral and rotation (phase reading).
+        self._a1 = [complex(cmat[i, 0], -smat[i, 0]) for i in _PHASE_AXES]
+        self._basis = np.empty(2 * n_h)
+        self._ang = np.empty(n_h)
+        self._g = np.empty((6, N_BODY))
+        self._state = np.empty((3, N_BODY))     # rows: q*, dq*/dt, d2q*/dt2
+        self._tmp = np.empty((3, N_BODY))
+        self._rates = np.ones((3, 1))
+        self._sfv = np.ones(N_BODY)
+        self._stride_idx = np.array(_STRIDE_AXES)
+        self._nom_amp = np.ones(N_BODY)
+        # Muscle, harness and trainer gains.
+        unloaded = subject.bws_fraction * subject.body_weight_n
+        self._harness = np.zeros(N_BODY)
+        self._harness[0] = self._harness[1] = unloaded / m.harness_length_m
+        self._harness[2] = m.harness_vertical_stiffness_n_per_m if subject.bws_fraction > 0 else 0.0
+        w_m = np.empty(N_BODY)
+        w_m[_PELVIS_IDX] = 2.0 * np.pi * m.pelvis_muscle_bandwidth_hz
+        w_m[_LEG_IDX] = 2.0 * np.pi * m.leg_muscle_bandwidth_hz
+        w_p = 2.0 * np.pi * m.passive_bandwidth_hz
+        s = subject.strength
+        self.muscle_stiffness = (s * w_m ** 2 + w_p ** 2) * self.inertia
+        self.muscle_damping = 2.0 * m.damping_ratio * np.sqrt(self.muscle_stiffness * self.inertia)
+        self._kt_unit = (2.0 * np.pi * m.trainer_bandwidth_hz) ** 2 * self.inertia
+        # State.
+        self.cadence_scale = 1.0
+        self.trainer_assist = 0.0
+        self.set_cadence_scale(cadence_scale)
+        self.set_trainer_assist(trainer_assist)
+        self.phase = 0.0
+        self.cycles = 0
+        self.perturbation = 0.0
+        self.resisting_power_w = 0.0
+        self.cadence_hz = subject.natural_cadence_hz * self.cadence_scale
+        self.phase_rate = self.cadence_hz
+        self.stride_factor = self._stride_target()
+        sig_a = subject.amplitude_variability
+        self._amp_cur = 1.0 + sig_a * self.rng.standard_normal(N_BODY)
+        self._amp_next = 1.0 + sig_a * self.rng.standard_normal(N_BODY)
+        self._amp_diff = self._amp_next - self._amp_cur
+        self._cycle_factor = self._draw_cycle_factor()
+        # Outputs of the latest step (read by the plant for the ground truth).
+        self.q_star = self._state[0]
+        self.qd_star = self._state[1]
+        self.qdd_star = self._state[2]
+        self.tau = np.zeros(N_BODY)
+        self.phase_error = 0.0
+        self._pattern(self.phase, self.cadence_hz)
+
+    # -- runtime settings --
+    def set_cadence_scale(self, value: float) -> None:
+        """Multiply the natural cadence by ``value`` (> 0)."""
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f'cadence_scale must be positive, got {value}')
+        self.cadence_scale = float(value)
+
+    def set_trainer_assist(self, value: float) -> None:
+        """Set the trainer assistance level in [0, 1] and the gains that go with it."""
+        if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+            raise ValueError(f'trainer_assist must be in [0, 1], got {value}')
+        self.trainer_assist = float(value)
+        s = self.subject.strength
+        self._kt = self.trainer_assist * self._kt_unit
+        self._dt = 2.0 * self.subject.model.damping_ratio * np.sqrt(self._kt * self.inertia)
+        self._k_sum = self.muscle_stiffness + self._kt + self._harness
+        self._d_sum = self.muscle_damping + self._dt
+
+    @property
+    def natural_cadence_hz(self) -> float:
+        """Unperturbed stride frequency (natural cadence times cadence_scale) [1/s]."""
+        return self.subject.natural_cadence_hz * self.cadence_scale
+
+    def _diagonal_product(self, vec: np.ndarray, out: np.ndarray) -> None:
+        np.multiply(self.inertia, vec, out=out)
+
+    def _draw_cycle_factor(self) -> float:
+        # Clipped at 3 SD so an extreme draw cannot stop the walker (changes the SD by < 2 %).
+        eps = min(3.0, max(-3.0, float(self.rng.standard_normal())))
+        return 1.0 + self.subject.cadence_variability * eps
+
+    def _stride_target(self) -> float:
+        f = self.cadence_scale * (1.0 + self.subject.reaction_gain * self.perturbation)
+        return min(_STRIDE_FACTOR_MAX, 1.0 / f)
+
+    # -- pattern --
+    def _pattern(self, phi: float, phi_rate: float) -> None:
+        """Fill q_star, qd_star, qdd_star at phase ``phi`` moving at ``phi_rate`` [1/s]."""
+        n_h = self._ang.size
+        np.multiply(self._two_pi_n, phi, out=self._ang)
+        np.cos(self._ang, out=self._basis[:n_h])
+        np.sin(self._ang, out=self._basis[n_h:])
+        g = np.matmul(self._w_all, self._basis, out=self._g.reshape(-1)).reshape(6, N_BODY)
+        # Per-cycle amplitude blended with smoothstep (zero slope at the cycle ends keeps the
+        # lateral minimum at phi = 0), times the stride factor on the stride axes:
+        # q* = c + a G, dq*/dphi = a' G + a G', d2q*/dphi2 = a G'' + 2 a' G' (a'' neglected).
+        b = phi * phi * (3.0 - 2.0 * phi)
+        db = 6.0 * phi * (1.0 - phi)
+        sfv = self._sfv
+        sfv[self._stride_idx] = self.stride_factor
+        amp = (self._amp_cur + self._amp_diff * b) * sfv
+        state = self._state
+        np.multiply(g[:3], amp, out=state)
+        np.multiply(g[3:], self._amp_diff * (db * sfv), out=self._tmp)
+        state += self._tmp
+        rates = self._rates
+        rates[1, 0] = phi_rate
+        rates[2, 0] = phi_rate * phi_rate
+        state *= rates
+        state[0] += self.offset
+        self._g0 = g[0]
+        self._g1 = g[1]
+
+    def _phase_lead(self, q: np.ndarray, qd: np.ndarray, omega: float) -> tuple[float, float]:
+        """(wrap(phi_body - phi) [cycles], coupling weight g) from lateral and rotation."""
+        zb = 0j
+        zs = 0j
+        inv_w = 1.0 / omega
+        for a1, i in zip(self._a1, _PHASE_AXES):
+            c = self.offset[i]
+            zb += complex(q[i] - c, -qd[i] * inv_w) / a1
+            zs += complex(self.q_star[i] - c, -self.qd_star[i] * inv_w) / a1
+        mag_s = abs(zs)
+        if mag_s < 1e-9:
+            return 0.0, 0.0
+        ratio = zb / zs
+        return math.atan2(ratio.imag, ratio.real) / (2.0 * math.pi), min(1.0, abs(zb) / mag_s)
+
+    # -- loading --
+    def heel_loaded(self, phi: float | None = None) -> tuple[bool, bool]:
+        """(left, right) heel loaded at phase ``phi`` (default: the current phase)."""
+        phi = self.phase if phi is None else phi
+        phi_r = self.subject.right_heel_strike_phase
+        st = self.subject.stance_fraction
+        right = (phi - phi_r) % 1.0 < st
+        left = (phi - phi_r - 0.5) % 1.0 < st
+        return left, right
+
+    def nominal_pattern(self, phi: np.ndarray) -> np.ndarray:
+        """Nominal intended positions (len(phi), 12) at phases ``phi`` (no per-cycle noise)."""
+        ang = np.multiply.outer(np.asarray(phi, dtype=float), self._two_pi_n)
+        basis = np.concatenate([np.cos(ang), np.sin(ang)], axis=-1)
+        return self.offset + basis @ self._w[:N_BODY].T
+
+    def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Body position and velocity (12,) on the intended pattern at the current phase."""
+        self._pattern(self.phase, self.cadence_hz)
+        return self.q_star.copy(), self.qd_star.copy()
+
+    # -- the step --
+    def step(self, q: np.ndarray, qd: np.ndarray, robot_power_w: float, dt: float) -> np.ndarray:
+        """Muscle and trainer forces for the body state, then advance the gait by ``dt``.
+
+        Args:
+            q, qd: body position and velocity (12,) in :data:`BODY_AXES` order [m, rad].
+            robot_power_w: mechanical power the device delivers into the body now [W].
+            dt: step [s].
+
+        Returns:
+            The generalized force (12,) the person (and trainer) applies [N or N m]; a view of
+            an internal buffer, valid until the next call.
+        """
+        subj = self.subject
+        mdl = subj.model
+        if dt != self._dt_cache:
+            self._dt_cache = dt
+            self._a_pert = 1.0 - math.exp(-dt / mdl.perturbation_time_constant_s)
+            self._a_stride = 1.0 - math.exp(-dt / mdl.stride_time_constant_s)
+        f_c = (subj.natural_cadence_hz * self.cadence_scale * self._cycle_factor
+               * (1.0 + subj.reaction_gain * self.perturbation))
+        self.cadence_hz = f_c
+        phi = self.phase
+        self._pattern(phi, self.phase_rate)
+        lead, weight = self._phase_lead(q, qd, 2.0 * math.pi * f_c)
+        self.phase_error = lead
+        rate = f_c + subj.phase_coupling_hz * weight * lead
+        self.phase_rate = rate
+        # Muscles pull toward the intended pattern (computed at the previous step's phase rate,
+        # which changes slowly); the trainer toward the nominal one (no per-cycle amplitude noise).
+        tau = self.tau
+        np.multiply(self.muscle_stiffness, self.q_star, out=tau)
+        tau -= self._k_sum * q
+        tau += self.muscle_damping * self.qd_star
+        tau -= self._d_sum * qd
+        self._inertia_product(self.qdd_star, self._ff_force)
+        tau += self._ff_force
+        if self.trainer_assist > 0.0:
+            nom = self._nom_amp
+            nom[self._stride_idx] = self.stride_factor
+            tau += self._kt * (self.offset + nom * self._g0)
+            tau += self._dt * (nom * self._g1 * rate)
+        # Perceived perturbation: low-pass of the resisting power, normalized (section V).
+        self.resisting_power_w += (max(0.0, -robot_power_w) - self.resisting_power_w) * self._a_pert
+        self.perturbation = min(1.0, self.resisting_power_w / mdl.reference_power_w)
+        self.stride_factor += (self._stride_target() - self.stride_factor) * self._a_stride
+        # Advance the phase; a new cycle draws its cadence and next amplitude factors.
+        phi += rate * dt
+        if phi >= 1.0:
+            phi -= 1.0
+            self.cycles += 1
+            self._amp_cur = self._amp_next
+            self._amp_next = 1.0 + subj.amplitude_variability * self.rng.standard_normal(N_BODY)
+            self._amp_diff = self._amp_next - self._amp_cur
+            self._cycle_factor = self._draw_cycle_factor()
+        elif phi < 0.0:   # cannot happen while phase_coupling_hz < natural cadence
+            phi += 1.0
+        self.phase = phi
+        return tau

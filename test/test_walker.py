@@ -1,0 +1,260 @@
+"""The simulated walker: subject files, cadence and variability, entrainment, reaction, trainers.
+
+Behavioural tests run the walker inside the MuJoCo plant (in-process, no ROS); where a robot is
+needed it is an ideal force source driven by the PD law of eq. (1) with the gains of Table I,
+so these tests do not depend on the pneumatics or the controller.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from pam_pogo_core.config import config_dir
+from pam_pogo_core.errors import ConfigError
+from pam_pogo_core.walker import BODY_AXES, N_BODY, Walker, load_subject
+from pam_pogo_sim.physics import PlantSettings, make_plant
+
+SUBJECTS = ('UNI1', 'UNI2', 'UNI3', 'SCI1', 'SCI2', 'SCI3', 'SCI4', 'SCI5')
+DT = 0.002
+# Table I gains (x, y, z, rotation, obliquity; POGO not used here).
+GP = np.array([3000.0, 2800.0, 3000.0, 200.0, 200.0])
+GD = np.array([150.0, 150.0, 150.0, 20.0, 20.0])
+
+
+def _subject_path(sid: str) -> Path:
+    return config_dir() / 'subjects' / f'{sid}.yaml'
+
+
+def _lateral_minima_times(y: np.ndarray, cadence_hz: float) -> np.ndarray:
+    """Times of the lateral minima: samples that are the minimum within +-0.3 of a cycle."""
+    w = int(0.3 / cadence_hz / DT)
+    from numpy.lib.stride_tricks import sliding_window_view
+    win = sliding_window_view(y, 2 * w + 1).min(axis=1)
+    idx = np.nonzero(y[w:-w] == win)[0] + w
+    return (idx + 1) * DT
+
+
+def _walk(sid: str, seconds: float, *, seed: int = 7, phases: list | None = None,
+          **settings) -> tuple[np.ndarray, object]:
+    """Lateral position of the walker every step (and its true phase into ``phases``)."""
+    plant = make_plant(f'subjects/{sid}.yaml', seed=seed, settings=PlantSettings(**settings))
+    zero = np.zeros(10)
+    n = int(seconds / DT)
+    y = np.empty(n)
+    phi = np.empty(n)
+    for k in range(n):
+        out = plant.step(zero, zero)
+        y[k] = out.position[1]
+        phi[k] = out.gait_phase
+    if phases is not None:
+        phases.append(phi)
+    return y, plant
+
+
+def _pd_replay(plant, seconds: float, replay_hz: float, phase_offset: float,
+               *, track_walker: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Drive PAM with eq. (1) toward the walker's own nominal pattern, replayed at a constant
+    speed (``track_walker`` False) or locked to the walker's phase plus ``phase_offset``.
+
+    Returns the walker's cadence f_c, its actual phase rate (f_c plus the entrainment pull) and
+    its phase lead over the replay, every step.
+    """
+    walker = plant.walker
+    zero = np.zeros(10)
+    t_rep = phase_offset
+    n = int(seconds / DT)
+    cadence = np.empty(n)
+    rate = np.empty(n)
+    lead = np.empty(n)
+    for k in range(n):
+        if track_walker:
+            t_rep = (walker.phase + phase_offset) % 1.0
+        q = walker.nominal_pattern(np.array([t_rep, t_rep + 1e-5]))
+        x_d = q[0, :5]
+        v_d = (q[1, :5] - q[0, :5]) / 1e-5 * replay_hz
+        out = plant.out
+        tau = GP * (x_d - out.position[:5]) + GD * (v_d - out.velocity[:5])
+        tau[2] += 9.81 * plant.device_mass_kg          # weight compensation (section II.C)
+        jac = plant.physics.task_jacobian()[:6, :5]
+        force = np.zeros(10)
+        force[:6] = np.linalg.lstsq(jac.T, tau, rcond=None)[0]
+        plant.step(zero, zero, ideal_force=force)
+        cadence[k] = walker.cadence_hz
+        rate[k] = walker.phase_rate
+        lead[k] = (walker.phase - t_rep + 0.5) % 1.0 - 0.5
+        if not track_walker:
+            t_rep = (t_rep + replay_hz * DT) % 1.0
+    return cadence, rate, lead
+
+
+# -- subject files ------------------------------------------------------------------------------
+
+def test_the_eight_subjects_of_table_ii_load_and_are_distinct():
+    subjects = [load_subject(f'subjects/{sid}.yaml') for sid in SUBJECTS]
+    assert [s.id for s in subjects] == list(SUBJECTS)
+    table2 = {'UNI1': (802, 0.50, 0.89), 'SCI1': (604, 0.65, 0.89), 'SCI3': (460, 0.29, 0.89),
+              'SCI4': (561, 0.20, 0.80), 'SCI5': (784, 0.23, 0.89)}
+    for s in subjects:
+        if s.id in table2:
+            assert (s.body_weight_n, s.bws_fraction, s.treadmill_speed_mps) == table2[s.id]
+        assert 0.75 <= s.natural_cadence_hz <= 1.0
+    by_id = {s.id: s for s in subjects}
+    assert by_id['SCI1'].asia == 'C' and by_id['SCI1'].impairment > 0.8
+    assert all(by_id[u].impairment == 0.0 for u in ('UNI1', 'UNI2', 'UNI3'))
+    # Fig. 3: every person has a unique pelvic pattern.
+    phis = np.linspace(0.0, 1.0, 100, endpoint=False)
+    rng = np.random.default_rng(0)
+    patterns = [Walker(s, np.ones(N_BODY), rng).nominal_pattern(phis)[:, :5] for s in subjects]
+    for i in range(len(patterns)):
+        for j in range(i + 1, len(patterns)):
+            assert np.max(np.abs(patterns[i] - patterns[j])) > 2e-3, (SUBJECTS[i], SUBJECTS[j])
+
+
+def _write(tmp_path: Path, mutate) -> Path:
+    data = yaml.safe_load(_subject_path('SCI2').read_text())
+    mutate(data)
+    path = tmp_path / 'bad.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.mark.parametrize('mutate, match', [
+    (lambda d: d.pop('natural_cadence_hz'), "missing key 'natural_cadence_hz'"),
+    (lambda d: d.update(bws_fraction=1.5), r'bws_fraction: must be <= 0.9'),
+    (lambda d: d.update(body_weight_n='heavy'), r'body_weight_n: expected a number'),
+    (lambda d: d.update(cadence_variabilty=0.02), r"unknown keys \['cadence_variabilty'\]"),
+    (lambda d: d['pattern'].pop('y'), r"pattern: missing key 'y'"),
+    (lambda d: d['pattern']['y']['harmonics'][0].update(n=0), r'pattern.y.harmonics\[0\].n'),
+    (lambda d: d['pattern'].update(y={'offset': 0.0, 'harmonics': []}), r'pattern.y: needs a first'),
+    (lambda d: d.update(phase_coupling_hz=5.0), r'phase_coupling_hz: must be below'),
+])
+def test_bad_subject_files_are_refused_naming_the_key(tmp_path, mutate, match):
+    with pytest.raises(ConfigError, match=match):
+        load_subject(_write(tmp_path, mutate))
+
+
+def test_a_pattern_outside_the_joint_range_is_refused(tmp_path):
+    def knee_too_big(d):
+        d['pattern']['knee']['harmonics'][0]['amplitude'] = 1.5
+    with pytest.raises(ConfigError, match=r'pattern.knee spans .* outside the range'):
+        make_plant(str(_write(tmp_path, knee_too_big)))
+
+
+# -- the walker's own gait ----------------------------------------------------------------------
+
+@pytest.mark.parametrize('sid', ['UNI2', 'SCI2'])
+def test_cadence_and_variability_from_lateral_minima(sid):
+    """Condition A (no robot): the pelvis has the subject's cadence and cycle-to-cycle spread."""
+    subject = load_subject(f'subjects/{sid}.yaml')
+    phases: list = []
+    y, plant = _walk(sid, 80.0, robot_attached=False, phases=phases)
+    minima = _lateral_minima_times(y, subject.natural_cadence_hz)
+    periods = np.diff(minima)
+    assert len(periods) > 60
+    assert 1.0 / periods.mean() == pytest.approx(subject.natural_cadence_hz, rel=0.02)
+    cv = periods.std(ddof=1) / periods.mean()
+    assert cv == pytest.approx(subject.cadence_variability, rel=0.3)
+    # The lateral minimum is the walker's phase origin (section II.E).
+    at_minima = phases[0][(minima / DT).astype(int) - 1]
+    assert np.median(np.abs((at_minima + 0.5) % 1.0 - 0.5)) < 0.02
+
+
+def test_cadence_scale_changes_the_cadence():
+    subject = load_subject('subjects/UNI1.yaml')
+    y, plant = _walk('UNI1', 40.0, robot_attached=False, cadence_scale=1.15)
+    periods = np.diff(_lateral_minima_times(y, 1.15 * subject.natural_cadence_hz))
+    assert 1.0 / periods.mean() == pytest.approx(1.15 * subject.natural_cadence_hz, rel=0.03)
+    assert plant.out.natural_cadence_hz == pytest.approx(1.15 * subject.natural_cadence_hz)
+
+
+def test_footswitches_follow_the_phase():
+    """Right heel strike at phi = 0.75 (the lateral minimum follows it by 25 %), left half a
+    cycle later, each heel loaded for 60 % of the cycle."""
+    subject = load_subject('subjects/UNI1.yaml')
+    walker = Walker(subject, np.ones(N_BODY), np.random.default_rng(0))
+    phis = np.linspace(0.0, 1.0, 1000, endpoint=False)
+    loaded = np.array([walker.heel_loaded(p) for p in phis])
+    assert loaded[:, 0].mean() == pytest.approx(0.6, abs=0.002)
+    assert loaded[:, 1].mean() == pytest.approx(0.6, abs=0.002)
+    rising_right = phis[np.nonzero(np.diff(loaded[:, 1].astype(int)) == 1)[0] + 1]
+    rising_left = phis[np.nonzero(np.diff(loaded[:, 0].astype(int)) == 1)[0] + 1]
+    assert rising_right == pytest.approx([0.75], abs=0.002)
+    assert rising_left == pytest.approx([0.25], abs=0.002)
+
+
+def test_same_seed_same_walk_and_different_seed_differs():
+    a, _ = _walk('SCI3', 4.0, seed=11)
+    b, _ = _walk('SCI3', 4.0, seed=11)
+    c, _ = _walk('SCI3', 4.0, seed=12)
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+# -- interaction with the robot -----------------------------------------------------------------
+
+def _replay_run(sid: str, speed: float, seconds: float) -> tuple[float, int, float]:
+    """(phase rate / natural cadence, cycle slips, mean lead over the second half)."""
+    plant = make_plant(f'subjects/{sid}.yaml', seed=3)
+    natural = plant.subject.natural_cadence_hz
+    _, rate, lead = _pd_replay(plant, seconds, speed * natural, 0.0)
+    half = len(rate) // 2
+    slips = int(np.sum(np.abs(np.diff(lead)) > 0.5))
+    return rate[half:].mean() / natural, slips, float(lead[half:].mean())
+
+
+def test_weak_walker_is_entrained_and_led():
+    """A constant-speed replay 10 % faster than SCI1 (ASIA C): he is pulled along, the robot
+    leading him by a steady phase (Fig. 6, SCI1)."""
+    ratio, slips, lead = _replay_run('SCI1', 1.10, 30.0)
+    assert ratio == pytest.approx(1.10, abs=0.03) and slips == 0
+    assert -0.4 < lead < -0.05
+
+
+def test_strong_walker_keeps_his_rhythm_and_beats():
+    """A replay 10 % slower than the walker: UNI1 keeps (and, perturbed, quickens) his own
+    rhythm and slips cycle after cycle (the beats of condition D); SCI1 is pulled toward the
+    robot instead."""
+    strong_ratio, strong_slips, _ = _replay_run('UNI1', 0.90, 20.0)
+    weak_ratio, weak_slips, _ = _replay_run('SCI1', 0.90, 20.0)
+    assert strong_ratio > 1.0 and strong_slips >= 2
+    assert weak_ratio < strong_ratio - 0.08 and weak_slips < strong_slips
+
+
+def test_out_of_phase_forces_make_quicker_steps():
+    """Robot forces held half a cycle out of phase speed the walker up by about its reaction
+    gain (5-10 %, sections I and V); forces in phase with it do not."""
+    ratios = {}
+    for offset in (0.5, 0.0):
+        plant = make_plant('subjects/UNI2.yaml', seed=5)
+        cadence, _, _ = _pd_replay(plant, 12.0, plant.subject.natural_cadence_hz, offset,
+                                   track_walker=True)
+        ratios[offset] = cadence[len(cadence) // 2:].mean() / plant.subject.natural_cadence_hz
+        if offset == 0.5:
+            assert plant.walker.perturbation > 0.5
+    gain = load_subject('subjects/UNI2.yaml').reaction_gain
+    assert ratios[0.5] - 1.0 == pytest.approx(gain, abs=0.035)
+    assert abs(ratios[0.0] - 1.0) < 0.03
+    assert ratios[0.5] > ratios[0.0] + 0.04
+
+
+def test_trainer_makes_a_weak_walkers_pattern_consistent():
+    """Trainer assistance (section III.B) reduces SCI1's cycle-to-cycle lateral amplitude spread."""
+    spread = {}
+    for assist in (0.0, 1.0):
+        y, plant = _walk('SCI1', 40.0, robot_attached=False, trainer_assist=assist)
+        minima = (_lateral_minima_times(y, plant.subject.natural_cadence_hz) / DT).astype(int) - 1
+        amps = np.array([y[a:b].max() - y[a] for a, b in zip(minima[:-1], minima[1:])])
+        spread[assist] = amps.std() / amps.mean()
+    assert spread[1.0] < 0.7 * spread[0.0]
+
+
+def test_walker_rejects_bad_runtime_settings():
+    walker = Walker(load_subject('subjects/UNI1.yaml'), np.ones(N_BODY), np.random.default_rng(0))
+    with pytest.raises(ValueError, match='cadence_scale'):
+        walker.set_cadence_scale(0.0)
+    with pytest.raises(ValueError, match='trainer_assist'):
+        walker.set_trainer_assist(1.5)
+    assert len(BODY_AXES) == N_BODY == 12
