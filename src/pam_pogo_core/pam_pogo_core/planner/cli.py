@@ -53,7 +53,7 @@ class Planner:
         return cls(model, reference, problems)
 
 
-def run_case(planner: Planner, case: int, *, max_iter: int = 60, method: str = 'gauss-newton',
+def run_case(planner: Planner, case: int, *, max_iter: int = 100, method: str = 'gauss-newton',
              progress=print) -> tuple[PlanResult, dict]:
     """Solve one case and return its result with the Table 5 summary."""
     problem = planner.problems[case]
@@ -204,8 +204,8 @@ def main(argv: list[str] | None = None) -> int:
                              '|q4| <= 30 deg')
     parser.add_argument('--out', type=Path, default=None,
                         help='output directory (default ./plan_case<N>; created if missing)')
-    parser.add_argument('--max-iter', type=int, default=60,
-                        help='optimiser iteration limit (default 60)')
+    parser.add_argument('--max-iter', type=int, default=100,
+                        help='optimiser iteration limit (default 100)')
     parser.add_argument('--method', choices=METHODS, default='gauss-newton',
                         help='optimiser (default gauss-newton)')
     parser.add_argument('--samples', type=int, default=200,

@@ -41,9 +41,9 @@ class PlanResult:
 METHODS = ('gauss-newton', 'l-bfgs-b')
 
 
-def solve(problem: SwingProblem, *, max_iter: int = 60, method: str = 'gauss-newton',
+def solve(problem: SwingProblem, *, max_iter: int = 100, method: str = 'gauss-newton',
           theta0: np.ndarray | None = None, progress: Callable[[str], None] | None = print,
-          tol: float = 1e-6) -> PlanResult:
+          tol: float = 1e-4) -> PlanResult:
     """Minimise eq. (18) for ``problem`` (or just simulate it for a case without optimisation).
 
     Args:

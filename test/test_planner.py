@@ -1,0 +1,352 @@
+"""Tests of the offline dynamic motion planner (Wang, Bobrow & Reinkensmeyer 2005).
+
+Pure core tests (no ROS): passive torques and their derivatives, the B-spline basis and its end
+conditions, the model and the normative data, the exact gradient of the cost against finite
+differences on a short rollout, case 1's early ground contact, case 4's bound and final error,
+the export to a replay reference and the CLI.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.interpolate import BSpline
+
+from pam_pogo_core.errors import ConfigError, PlannerError
+from pam_pogo_core.phase import MeanTrajectory
+from pam_pogo_core.planner import cli
+from pam_pogo_core.planner.bspline import UniformBSpline
+from pam_pogo_core.planner.export import mirror, planned_cycle
+from pam_pogo_core.planner.model import HumanModel, build_pinocchio_model, load_model_params
+from pam_pogo_core.planner.normative import NormativeGait
+from pam_pogo_core.planner.passive import (PassiveTorque, limit_ramp, limit_torque,
+                                           load_passive_params, passive_torque,
+                                           polynomial_torque)
+from pam_pogo_core.planner.problem import Numerics, SwingProblem, load_cases
+from pam_pogo_core.planner.solve import solve, table5
+
+DEG = np.pi / 180.0
+
+
+@pytest.fixture(scope='module')
+def model() -> HumanModel:
+    return HumanModel()
+
+
+@pytest.fixture(scope='module')
+def passive():
+    return load_passive_params()
+
+
+@pytest.fixture(scope='module')
+def gait() -> NormativeGait:
+    return NormativeGait()
+
+
+@pytest.fixture(scope='module')
+def setup(model, passive, gait):
+    numerics, cases = load_cases(model.params.l_hip_m)
+    reference = gait.swing_reference(numerics.swing_duration_s, model=model)
+    return numerics, cases, reference
+
+
+# -- passive torques, eqs. (1)-(8) ----------------------------------------------------------------
+
+def test_polynomials_are_the_papers_eqs_1_to_6(passive):
+    q = np.array([0.3, -0.2, 0.5, -1.0, 0.25])
+    tau, _, _ = polynomial_torque(q, passive.coefficients)
+    hand = [
+        -0.0542 - 0.8266 * q[0] - 6.0205 * q[0] ** 2 - 29.0271 * q[0] ** 3,       # eq. (2)
+        -0.6837 - 0.7621 * q[1] + 0.9772 * q[1] ** 2 - 2.2620 * q[1] ** 3,        # eq. (1)
+        1.0863 + 1.5721 * q[2] + 6.3488 * q[2] ** 2 - 23.0405 * q[2] ** 3,        # eq. (3)
+        -24.9343 - 53.1584 * q[3] - 37.5211 * q[3] ** 2 - 9.8685 * q[3] ** 3,     # eq. (4)
+        (0.1305 - 3.9956 * q[4] + 1.5596 * q[4] ** 2 - 4.7881 * q[4] ** 3        # eqs. (5)-(6)
+         + 2.4229 * q[4] ** 4 + 6.2372 * q[4] ** 5 - 5.6802 * q[4] ** 6 - 19.5304 * q[4] ** 7),
+    ]
+    np.testing.assert_allclose(tau, hand, rtol=1e-12)
+    np.testing.assert_allclose(np.rad2deg(passive.lower_rad), [-50, -60, -35, -140, -52])
+    np.testing.assert_allclose(np.rad2deg(passive.upper_rad), [30, 60, 70, 0, 46])
+
+
+def test_limit_ramp_is_eq_8_and_c2():
+    d = np.linspace(0.0, 0.1, 11)
+    beta, _, _ = limit_ramp(d, 0.1)
+    np.testing.assert_allclose(beta, 6e5 * d ** 5 - 1.5e5 * d ** 4 + 1e4 * d ** 3, atol=1e-12)
+    b, b1, b2 = limit_ramp(np.array([0.0, 0.1, 0.2]), 0.1)
+    np.testing.assert_allclose(b, [0.0, 1.0, 1.0])
+    np.testing.assert_allclose(b1, 0.0, atol=1e-12)
+    np.testing.assert_allclose(b2, 0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize('offset', [-0.3, -0.15, -0.05, -0.01, 0.02, 0.07, 0.13, 0.4])
+def test_passive_derivatives_match_finite_differences(passive, offset):
+    # Every joint at a point `offset` rad past its upper bound (negative: inside the range or,
+    # for the larger magnitudes, past the lower bound is covered by the mirrored case below).
+    rng = np.random.default_rng(7)
+    for side in (passive.upper_rad, passive.lower_rad):
+        sign = 1.0 if side is passive.upper_rad else -1.0
+        q = side + sign * offset
+        v = rng.normal(size=q.size)
+        ev = passive_torque(q, v, passive)
+        h = 1e-6
+        fq = passive_torque(q + h, v, passive)
+        bq = passive_torque(q - h, v, passive)
+        fv = passive_torque(q, v + h, passive)
+        bv = passive_torque(q, v - h, passive)
+        scale = 1.0 + np.abs(ev.d_q)
+        np.testing.assert_allclose(ev.d_q, (fq.tau - bq.tau) / (2 * h), atol=2e-5 * scale.max())
+        np.testing.assert_allclose(ev.d_v, (fv.tau - bv.tau) / (2 * h), atol=1e-4)
+        np.testing.assert_allclose(ev.d_qq, (fq.d_q - bq.d_q) / (2 * h),
+                                   atol=2e-3 * (1.0 + np.abs(ev.d_qq).max()))
+        np.testing.assert_allclose(ev.d_qv, (fq.d_v - bq.d_v) / (2 * h), atol=1e-3)
+        # the fast evaluator used in the integrator gives the same numbers
+        fast = PassiveTorque(passive)(q, v)
+        np.testing.assert_allclose(fast, np.stack([ev.tau, ev.d_q, ev.d_v, ev.d_qq, ev.d_qv]),
+                                   rtol=1e-12, atol=1e-12)
+
+
+def test_limit_spring_damper_is_zero_inside_and_firm_outside(passive):
+    inside = 0.5 * (passive.lower_rad + passive.upper_rad)
+    sd = limit_torque(inside, np.ones(5), passive)
+    assert np.all(sd.tau == 0.0) and np.all(sd.d_q == 0.0)
+    past = passive.upper_rad + 0.2                    # beyond the ramp: beta = 1
+    sd = limit_torque(past, np.zeros(5), passive)
+    np.testing.assert_allclose(sd.tau, -1e4 * 0.2)   # eq. (7), pushes back
+    sd = limit_torque(passive.lower_rad - 0.2, np.full(5, -1.0), passive)
+    np.testing.assert_allclose(sd.tau, 1e4 * 0.2 + 5e2)
+
+
+# -- B-splines, eqs. (17), (20)-(21) ----------------------------------------------------------------
+
+def test_bspline_knots_partition_of_unity_and_derivatives():
+    s = UniformBSpline(0.0, 0.5, m=11, degree=5)
+    assert s.n_ctrl == 12 and s.n_free == 8
+    np.testing.assert_allclose(s.knot_spacing, 0.5 / (11 - 4))          # section 2.3
+    np.testing.assert_allclose(s.knots[:6], 0.0)
+    np.testing.assert_allclose(s.knots[-6:], 0.5)
+    t = np.linspace(0.0, 0.5, 97)
+    np.testing.assert_allclose(s.basis(t).sum(axis=1), 1.0, atol=1e-12)
+    assert np.all(s.basis(t) >= -1e-15)
+    for d in (1, 2, 3):
+        np.testing.assert_allclose(s.basis(t, d).sum(axis=1), 0.0, atol=1e-8 * 70 ** d)
+        ref = np.column_stack([BSpline(s.knots, np.eye(12)[i], 5).derivative(d)(t)
+                               for i in range(12)])
+        np.testing.assert_allclose(s.basis(t, d), ref, rtol=1e-9, atol=1e-9 * 70 ** d)
+    with pytest.raises(PlannerError, match='outside'):
+        s.basis(0.6)
+
+
+def test_bspline_end_conditions_reproduce_q_and_qdot():
+    s = UniformBSpline(0.0, 0.5, m=11)
+    q0, qd0, qf, qdf = [0.1, -0.2], [1.5, 0.3], [0.4, 0.05], [-0.7, 2.0]
+    ends = s.end_points(q0, qd0, qf, qdf)
+    np.testing.assert_allclose(ends[1], np.add(q0, np.multiply(qd0, s.knot_spacing / 5)))  # (20)
+    np.testing.assert_allclose(ends[2], np.subtract(qf, np.multiply(qdf, s.knot_spacing / 5)))
+    p = s.assemble(np.random.default_rng(1).normal(size=(8, 2)), ends)
+    ends_t = np.array([0.0, 0.5])
+    np.testing.assert_allclose(s.basis(ends_t) @ p, [q0, qf], atol=1e-12)
+    np.testing.assert_allclose(s.basis(ends_t, 1) @ p, [qd0, qdf], atol=1e-10)
+    # a least-squares fit keeps the end conditions exactly
+    t = np.linspace(0, 0.5, 60)
+    y = np.column_stack([np.sin(6 * t), np.cos(5 * t)])
+    fit = s.fit(t, y, ends)
+    np.testing.assert_allclose(fit[[0, 1, 10, 11]], ends)
+
+
+# -- model and normative data ---------------------------------------------------------------------
+
+def test_model_matches_tables_1_to_3(model):
+    p = model.params
+    # HAT + one (swing) leg of Table 2: the stance leg is not part of the dynamics
+    assert sum(b.mass for b in model.model.inertias) == pytest.approx(60.603, abs=1e-3)
+    pts = model.points(np.zeros(10))
+    idx = {n: i for i, n in enumerate(('stance_hip', 'swing_hip', 'knee', 'ankle', 'heel',
+                                       'toe', 'hat_top'))}
+    np.testing.assert_allclose(pts[idx['swing_hip']], [0, 0, p.l_hip_m])
+    leg = p.l_upper_leg_m + p.l_lower_leg_m + p.l_foot_m
+    np.testing.assert_allclose(pts[idx['toe']], [p.l_toe_m, -leg, p.l_hip_m])
+    np.testing.assert_allclose(pts[idx['heel']], [-p.l_heel_m, -leg, p.l_hip_m])
+    # Table 3 signs: +q8 swings the leg forward, +q6 adducts it toward the stance leg (-z)
+    q = np.zeros(10)
+    q[7] = 0.3
+    assert model.points(q, ('ankle',))[0, 0] > 0.2
+    q[:] = 0.0
+    q[5] = 0.2
+    assert model.points(q, ('ankle',))[0, 2] < p.l_hip_m - 0.1
+    assert model.model.gravity.linear[1] == pytest.approx(-9.81)
+
+
+def test_model_config_errors_name_the_value(tmp_path):
+    bad = tmp_path / 'model.yaml'
+    bad.write_text('lengths_m: {hip: -1, upper_leg: 1, lower_leg: 1, foot: 1, toe: 1, heel: 1}\n'
+                   'segments: {}\n')
+    with pytest.raises(ConfigError, match='lengths_m.hip'):
+        load_model_params(bad)
+
+
+def test_normative_data_is_sane_and_mirrored(gait, setup, model):
+    _, _, ref = setup
+    t = np.linspace(0.0, ref.t_f, 51)
+    q = ref.q(t)
+    assert np.all(np.abs(np.rad2deg(q[:, 3:5])) < 8.0)          # pelvic rotation / obliquity
+    pts = model.trajectory_points(q, ('stance_hip', 'swing_hip'))
+    assert np.all(pts[:, 1, 2] > pts[:, 0, 2] + 0.12)            # swing hip on the right (+z)
+    assert 60.0 < -np.rad2deg(q[:, 8].min()) < 75.0              # peak swing knee flexion
+    # one ground at both ends of the swing (eq. (13)): toe at the start, heel at heel strike
+    toe0 = model.points(ref.q0, ('toe',))[0, 1]
+    heel_f = model.points(ref.qf, ('heel',))[0, 1]
+    assert abs(toe0 - heel_f) < 1e-4
+    # the foot starts at rest (section 2.2)
+    _, jac = model.points_and_jacobians(ref.q0, ('toe',))
+    np.testing.assert_allclose(jac[0] @ ref.qd0, 0.0, atol=1e-9)
+    assert gait.events.toe_off_s < gait.events.heel_strike_s
+
+
+# -- the cost and its exact gradient ----------------------------------------------------------------
+
+@pytest.fixture(scope='module')
+def short_numerics(setup):
+    numerics, _, _ = setup
+    return replace(numerics, collision_checks=10, steps_per_check=5)    # 50 steps of 10 ms
+
+
+@pytest.mark.parametrize('case', [2, 3])
+def test_gradient_matches_finite_differences_on_a_short_rollout(model, passive, setup,
+                                                                 short_numerics, case):
+    _, cases, ref = setup
+    problem = SwingProblem(model, passive, ref, cases[case], short_numerics)
+    rng = np.random.default_rng(case)
+    theta = problem.initial_guess() + 0.02 * rng.normal(size=problem.n_params)
+    cost, grad = problem.cost_and_gradient(theta)
+    assert cost == pytest.approx(problem.cost(theta), rel=1e-12)
+    h = 1e-6
+    fd = np.array([(problem.cost(theta + h * e) - problem.cost(theta - h * e)) / (2 * h)
+                   for e in np.eye(problem.n_params)])
+    np.testing.assert_allclose(grad, fd, rtol=2e-5, atol=2e-5 * np.abs(fd).max())
+    r, jac = problem.residuals_and_jacobian(theta)
+    assert 0.5 * r @ r == pytest.approx(cost, rel=1e-12)
+    np.testing.assert_allclose(jac.T @ r, grad, rtol=1e-9, atol=1e-9 * np.abs(grad).max())
+
+
+def test_gradient_through_the_joint_limits(model, passive, setup, short_numerics):
+    # Drive the pelvis hard so the passive leg hits its limit spring-dampers (eqs. (7)-(8)).
+    _, cases, ref = setup
+    problem = SwingProblem(model, passive, ref, cases[3], short_numerics)
+    theta = problem.initial_guess() + np.repeat([0.0, 1.2], problem.n_free)
+    roll = problem.rollout(theta)
+    swing = roll.q[:, 5:]
+    assert np.any((swing > passive.upper_rad) | (swing < passive.lower_rad))
+    _, grad = problem.cost_and_gradient(theta)
+    d = np.random.default_rng(3).normal(size=problem.n_params)
+    h = 1e-6
+    fd = (problem.cost(theta + h * d) - problem.cost(theta - h * d)) / (2 * h)
+    assert grad @ d == pytest.approx(fd, rel=1e-4)
+
+
+def test_case1_shows_early_toe_ground_contact(model, passive, setup):
+    numerics, cases, ref = setup
+    problem = SwingProblem(model, passive, ref, cases[1], numerics)
+    result = solve(problem, progress=None)
+    roll = result.rollout
+    assert result.iterations == 0
+    assert roll.first_ground_contact_s is not None and roll.first_ground_contact_s < 0.1
+    assert roll.max_penetration_m > 0.02
+    summary = table5(roll, ref.q(roll.t), ref.qf)
+    assert np.mean(summary['final_error_deg']) > 5.0      # "far from the desired" (section 3.1)
+
+
+def test_case2_ends_exactly_on_the_normative_configuration(model, passive, setup,
+                                                           short_numerics):
+    _, cases, ref = setup
+    problem = SwingProblem(model, passive, ref, cases[2], short_numerics)
+    result = solve(problem, max_iter=5, progress=None)
+    assert result.rollout.terms.total < result.initial_terms.total
+    np.testing.assert_allclose(result.rollout.q[-1, 3:], ref.qf[3:], atol=1e-9)
+    np.testing.assert_allclose(result.rollout.v[-1, 3:], ref.qdf[3:], atol=1e-8)
+
+
+def test_case4_respects_the_swivel_bound_and_reaches_the_final_configuration(model, passive,
+                                                                             setup):
+    numerics, cases, ref = setup
+    problem = SwingProblem(model, passive, ref, cases[4], numerics)
+    result = solve(problem, max_iter=100, progress=None)
+    roll = result.rollout
+    assert np.all(np.abs(roll.control_points[:, 0]) <= np.pi / 6 + 1e-12)
+    assert np.all(np.abs(roll.q[:, 3]) <= np.pi / 6 + 1e-9)           # eq. (25)
+    summary = table5(roll, ref.q(roll.t), ref.qf)
+    assert np.mean(summary['final_error_deg']) < 5.0
+    assert roll.terms.total < 0.05 * result.initial_terms.total
+
+
+def test_bad_solver_arguments_are_refused(model, passive, setup, short_numerics):
+    _, cases, ref = setup
+    problem = SwingProblem(model, passive, ref, cases[3], short_numerics)
+    with pytest.raises(PlannerError, match='max_iter'):
+        solve(problem, max_iter=0, progress=None)
+    with pytest.raises(PlannerError, match='method'):
+        solve(problem, method='newton', progress=None)
+    with pytest.raises(PlannerError, match='parameters'):
+        problem.cost(np.zeros(3))
+
+
+def test_cases_config_is_validated(tmp_path, model):
+    bad = tmp_path / 'cases.yaml'
+    bad.write_text('cases:\n  9:\n    actuated: [q6]\n    weights: {}\n'
+                   '    z1_offset: 0\n    z2_offset: 0\n')
+    with pytest.raises(ConfigError, match='q4 and q5'):
+        load_cases(model.params.l_hip_m, bad)
+    numerics, cases = load_cases(model.params.l_hip_m)
+    assert isinstance(numerics, Numerics) and sorted(cases) == [1, 2, 3, 4]
+    assert cases[3].effort_weights[3] == pytest.approx(1e-4)          # Table 4
+    assert cases[2].wp1 == pytest.approx(5e5)
+    assert cases[3].z1_offset_m == pytest.approx(2 / 3 * 0.146)       # eq. (24)
+    assert cases[2].z2_offset_m == pytest.approx(0.146 - 0.033)       # eq. (23)
+
+
+# -- export and CLI ------------------------------------------------------------------------------------
+
+def test_export_is_a_periodic_mirror_symmetric_replay_reference(model, passive, setup, tmp_path):
+    numerics, cases, ref = setup
+    problem = SwingProblem(model, passive, ref, cases[1], numerics)
+    roll = problem.rollout(problem.initial_guess())
+    traj, report = planned_cycle(roll, ref, model, samples=200)
+    assert traj.samples == 200 and traj.source == 'planner' and not traj.has_pogo
+    assert 0.0 <= traj.heel_strike_phase < 1.0
+    assert traj.period_s == pytest.approx(report.period_s)
+    pos = traj.position
+    assert int(np.argmin(pos[:, 1])) == 0                         # cycle starts at lateral min
+    np.testing.assert_allclose(pos[:, :3].mean(axis=0), 0.0, atol=1e-12)
+    np.testing.assert_allclose(np.roll(pos, -100, axis=0)[:, :5], mirror(pos)[:, :5], atol=1e-9)
+    # rotation / obliquity are the planned q4 / q5 (REP 103 mapping) during the swing
+    assert np.rad2deg(np.abs(pos[:, 3]).max()) < 8.0
+    path = traj.save(tmp_path / 'plan.npz')
+    back = MeanTrajectory.load(path)
+    np.testing.assert_allclose(back.position, pos)
+    with pytest.raises(PlannerError, match='samples'):
+        planned_cycle(roll, ref, model, samples=41)
+
+
+def test_cli_runs_case1_writes_everything_and_refuses_to_overwrite(tmp_path, capsys):
+    out = tmp_path / 'plan'
+    assert cli.main(['--case', '1', '--out', str(out), '--quiet']) == 0
+    text = capsys.readouterr().out
+    assert 'Table 5, case 1' in text and 'tau4 max' in text and 'q10 swing ankle' in text
+    for name in ('case1_gait.png', 'case1_joints.png', 'case1_results.json',
+                 'case1_reference.npz'):
+        assert (out / name).stat().st_size > 1000
+    doc = json.loads((out / 'case1_results.json').read_text())
+    assert doc['table5']['first_ground_contact_s'] < 0.1
+    assert len(doc['table5']['final_error_deg']) == 5
+    MeanTrajectory.load(out / 'case1_reference.npz')
+    assert cli.main(['--case', '1', '--out', str(out), '--quiet']) == 1
+    assert 'refusing to overwrite' in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli.main(['--case', '5'])
+
+
+def test_rebuilt_model_is_independent(model):
+    other = build_pinocchio_model(model.params)
+    assert other.nq == 10 and other.nv == 10
+    assert [other.names[i] for i in range(1, 11)][3] == 'q4_stance_hip_swivel'
