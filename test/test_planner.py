@@ -261,7 +261,7 @@ def test_case2_ends_exactly_on_the_normative_configuration(model, passive, setup
                                                            short_numerics):
     _, cases, ref = setup
     problem = SwingProblem(model, passive, ref, cases[2], short_numerics)
-    result = solve(problem, max_iter=5, progress=None)
+    result = solve(problem, max_iter=20, progress=None)
     assert result.rollout.terms.total < result.initial_terms.total
     np.testing.assert_allclose(result.rollout.q[-1, 3:], ref.qf[3:], atol=1e-9)
     np.testing.assert_allclose(result.rollout.v[-1, 3:], ref.qdf[3:], atol=1e-8)

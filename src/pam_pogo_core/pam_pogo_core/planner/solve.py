@@ -1,10 +1,12 @@
 """Optimiser for the planner's parameter problem (Wang et al. 2005, section 2.3).
 
-The paper used a gradient-based optimiser with analytical gradients; here scipy's L-BFGS-B does
-the same job with the exact gradient of :class:`~pam_pogo_core.planner.problem.SwingProblem`,
-and handles case 4's bound (eq. (25)) as simple bounds on q4's control points (a clamped
-B-spline stays inside the convex hull of its control points, so bounded control points bound
-q4(t) everywhere). Progress is reported one line per iteration.
+The paper used a gradient-based optimiser with analytical gradients. Every term of eq. (18) is
+a weighted sum of squares, so the default here is a projected Levenberg-Marquardt (damped
+Gauss-Newton) on the residuals and their exact Jacobian from
+:class:`~pam_pogo_core.planner.problem.SwingProblem`; scipy's L-BFGS-B on the cost and its
+exact gradient is the alternative. Case 4's bound (eq. (25)) is a simple bound on q4's control
+points: a clamped B-spline stays inside the convex hull of its control points, so bounded
+control points bound q4(t) everywhere. Progress is reported one line per iteration.
 """
 from __future__ import annotations
 
@@ -13,7 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares, minimize
+from scipy.optimize import minimize
 
 from pam_pogo_core.errors import PlannerError
 from pam_pogo_core.planner.problem import CostTerms, Rollout, SwingProblem
@@ -48,11 +50,11 @@ def solve(problem: SwingProblem, *, max_iter: int = 100, method: str = 'gauss-ne
 
     Args:
         problem: the case's cost and gradient.
-        max_iter: iteration limit (Gauss-Newton: Jacobian evaluations; L-BFGS-B: iterations).
-        method: ``'gauss-newton'`` (scipy ``least_squares``, trust-region reflective with the
-            bounds, on the residual form of eq. (18)) or ``'l-bfgs-b'`` (scipy ``minimize`` on
-            the cost and its gradient). Both use the same exact sensitivities; Gauss-Newton
-            needs far fewer rollouts because every term of eq. (18) is a sum of squares.
+        max_iter: iteration limit (Gauss-Newton: rollouts; L-BFGS-B: iterations).
+        method: ``'gauss-newton'`` (projected Levenberg-Marquardt on the residual form of eq.
+            (18), with the bounds) or ``'l-bfgs-b'`` (scipy ``minimize`` on the cost and its
+            gradient). Both use the same exact sensitivities; Gauss-Newton needs far fewer
+            rollouts because every term of eq. (18) is a sum of squares.
         theta0: starting parameters; default: the normative fit (the paper's start).
         progress: called with one line per iteration; None for silence.
         tol: relative tolerance on the cost decrease and on the step.
@@ -103,29 +105,70 @@ def solve(problem: SwingProblem, *, max_iter: int = 100, method: str = 'gauss-ne
 
 
 def _gauss_newton(problem: SwingProblem, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                  max_iter: int, tol: float, report: Callable[[float], None]
+                  max_rollouts: int, tol: float, report: Callable[[float], None]
                   ) -> tuple[np.ndarray, int, bool, str]:
-    cache: dict[str, object] = {}
+    """Projected Levenberg-Marquardt on ``1/2 |r|^2`` with simple bounds.
 
-    def evaluate(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        key = theta.tobytes()
-        if cache.get('key') != key:
-            try:
-                r, jac = problem.residuals_and_jacobian(theta)
-            except PlannerError:
-                r = np.full(problem.n_residuals, np.sqrt(2.0 * _DIVERGED_COST / problem.n_residuals))
-                jac = np.zeros((problem.n_residuals, problem.n_params))
-            cache.update(key=key, r=r, jac=jac)
-            f = 0.5 * float(r @ r)
-            if f < cache.get('best', np.inf):  # type: ignore[operator]
-                cache['best'] = f
-                report(f)
-        return cache['r'], cache['jac']  # type: ignore[return-value]
+    Marquardt scaling (``diag(J^T J)``) makes the step invariant to the units of the control
+    points; the damping follows Nielsen's rule. Variables on a bound whose gradient points out
+    of the box are held there (active set). The normal equations are n x n (n <= 56), so a step
+    costs microseconds next to the rollout that gives r and J.
+    """
+    def evaluate(theta: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        try:
+            r, jac = problem.residuals_and_jacobian(theta)
+        except PlannerError:
+            return np.inf, np.zeros(0), np.zeros((0, theta.size))
+        return 0.5 * float(r @ r), r, jac
 
-    res = least_squares(lambda th: evaluate(th)[0], x0, jac=lambda th: evaluate(th)[1],
-                        bounds=(lo, hi), method='trf', x_scale='jac', ftol=tol, xtol=tol,
-                        gtol=tol, max_nfev=int(max_iter))
-    return np.asarray(res.x), int(res.njev or res.nfev), res.status > 0, str(res.message)
+    x = x0.copy()
+    f, r, jac = evaluate(x)
+    if not np.isfinite(f):
+        raise PlannerError('the starting point cannot be simulated')
+    rollouts, iterations = 1, 0
+    lam, nu = None, 2.0
+    eps = 1e-12
+    while rollouts < max_rollouts:
+        g = jac.T @ r
+        h = jac.T @ jac
+        d = np.maximum(np.diag(h), eps * max(1.0, float(np.diag(h).max())))
+        if lam is None:
+            lam = 1e-3
+        held = ((x <= lo + 1e-12) & (g > 0)) | ((x >= hi - 1e-12) & (g < 0))
+        free = ~held
+        gnorm = float(np.max(np.abs(g[free]) / np.sqrt(d[free]))) if free.any() else 0.0
+        if gnorm < tol * max(1.0, np.sqrt(2.0 * f)):
+            return x, iterations, True, 'gradient tolerance reached'
+        accepted = False
+        while rollouts < max_rollouts:
+            step = np.zeros_like(x)
+            hf = h[np.ix_(free, free)] + lam * np.diag(d[free])
+            step[free] = np.linalg.solve(hf, -g[free])
+            x_new = np.clip(x + step, lo, hi)
+            step = x_new - x
+            f_new, r_new, jac_new = evaluate(x_new)
+            rollouts += 1
+            predicted = -(g @ step + 0.5 * step @ h @ step)
+            if np.isfinite(f_new) and f_new < f:
+                rho = (f - f_new) / predicted if predicted > 0 else 0.0
+                lam *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+                nu = 2.0
+                accepted = True
+                break
+            lam *= nu
+            nu *= 2.0
+            if lam > 1e12:
+                return x, iterations, True, 'no further decrease (damping limit)'
+        if not accepted:
+            break
+        iterations += 1
+        small_step = np.all(np.abs(step) <= tol * (np.abs(x) + tol))
+        small_decrease = (f - f_new) <= tol * f
+        x, f, r, jac = x_new, f_new, r_new, jac_new
+        report(f)
+        if small_decrease or small_step:
+            return x, iterations, True, 'relative cost decrease below tolerance'
+    return x, iterations, False, f'rollout limit ({max_rollouts}) reached'
 
 
 def _lbfgsb(problem: SwingProblem, x0: np.ndarray, bounds: list, max_iter: int, tol: float,
