@@ -53,4 +53,8 @@ safety:
     # not vented while the vent is commanded, for longer than this is a fault [s].
     plant_vent_grace_s: 0.1
 
+    # A reset is refused until every fault condition has been clear this long [s] (an
+    # oscillating over-speed still "holds" between its peaks).
+    reset_clear_s: 0.2
+
     diagnostics_period_s: 0.5         # /diagnostics and fault_active refresh (wall clock)

@@ -197,7 +197,7 @@ def test_arming_refused_when_streams_are_fresh_in_sim_time_but_stalled_on_the_wa
     assert not ok and 'wall time' in msg
 
 
-def test_fault_latches_until_reset_and_reset_is_refused_while_it_holds(loop):
+def test_fault_latches_until_reset_and_reset_is_refused_while_it_holds(loop, cfg):
     loop.arm()
     loop.step(5)
     loop.position[3] = -0.75                            # rotation past -40 deg
@@ -212,7 +212,12 @@ def test_fault_latches_until_reset_and_reset_is_refused_while_it_holds(loop):
     assert not ok and 'rotation_limit' in msg
     assert sup.fault_active
     loop.position[3] = 0.1
-    loop.step(3)
+    loop.step(1)
+    assert sup.fault_active                             # counter still draining (4 ms window)
+    loop.step(int(cfg.reset_clear_s / DT) - 5)
+    ok, msg = sup.try_reset(loop.t, loop.wall)
+    assert not ok and 'a reset needs 0.200 s clear' in msg
+    loop.step(5)
     assert sup.state is SafetyState.VENTED              # latched though the condition cleared
     assert not sup.fault_active
     loop.arm()
@@ -271,12 +276,12 @@ def test_each_monitor_trips_by_name_within_its_window(loop, cfg, name, change, e
         assert f.value == pytest.approx(expect_value)
     assert name in f.message
     ok, msg = loop.sup.try_reset(loop.t, loop.wall)
+    assert not ok and name in msg
     if name == 'force_tracking':
-        # Vented, the controller closes its valves: tracking cannot be judged, so it cannot
-        # block a reset (see the next-but-one test for what happens after re-arming).
-        assert ok, msg
-    else:
-        assert not ok and name in msg
+        # Vented, the controller closes its valves: tracking cannot be judged, so it blocks a
+        # reset only for the hold-off (see the next-but-one test for what follows re-arming).
+        loop.step(int(cfg.reset_clear_s / DT))
+        assert loop.sup.try_reset(loop.t, loop.wall)[0]
 
 
 def test_force_fault_that_persists_trips_again_after_rearming(loop, cfg):
@@ -284,7 +289,7 @@ def test_force_fault_that_persists_trips_again_after_rearming(loop, cfg):
     loop.force_error[2] = 120.0                         # e.g. a blocked valve
     loop.step(200)
     assert loop.sup.latched.name == 'force_tracking'
-    loop.step(50)
+    loop.step(int(cfg.reset_clear_s / DT))
     loop.arm()
     vents = loop.step(200)
     assert loop.sup.latched.name == 'force_tracking'
@@ -452,3 +457,20 @@ def test_peak_ratio_records_the_margin_used(loop):
     assert loop.sup.pelvis_speed.peak_ratio == pytest.approx(0.5)
     # cylinder_states k is checked before controller_status k arrives: one sample of lag.
     assert loop.sup.streams['controller_status'].watchdog.peak_ratio == pytest.approx(DT / 0.02)
+
+
+def test_reset_refused_between_the_peaks_of_an_oscillating_fault(loop, cfg):
+    loop.arm()
+    k0 = loop.k
+    for i in range(200):                    # 6 Hz lateral oscillation peaking at 2x the limit
+        loop.velocity[1] = 2.0 * math.sin(2 * math.pi * 6.0 * (loop.k - k0) * DT)
+        loop.step(1)
+        if loop.sup.state is SafetyState.VENTED and abs(loop.velocity[1]) < 0.5:
+            break
+    assert loop.sup.latched.name == 'pelvis_overspeed'
+    assert not loop.sup.pelvis_speed.holds           # this sample is below the limit ...
+    ok, msg = loop.sup.try_reset(loop.t, loop.wall)
+    assert not ok and 'pelvis_overspeed' in msg     # ... but the fault has not gone away
+    loop.velocity[1] = 0.0
+    loop.step(int(cfg.reset_clear_s / DT) + 1)      # clear for the hold-off
+    assert loop.sup.try_reset(loop.t, loop.wall)[0]

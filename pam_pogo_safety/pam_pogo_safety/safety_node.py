@@ -89,6 +89,8 @@ _PARAMETERS: dict[str, tuple[Any, str, bool]] = {
                                  False),
     'plant_vent_grace_s': (_DEFAULTS.plant_vent_grace_s, 'plant vent state may disagree with '
                            'the command this long [s]', False),
+    'reset_clear_s': (_DEFAULTS.reset_clear_s, 'a reset is refused until every fault condition '
+                      'has been clear this long [s]', False),
     'diagnostics_period_s': (0.5, 'period of /diagnostics and of the fault_active refresh, wall '
                              'clock [s]', True),
 }

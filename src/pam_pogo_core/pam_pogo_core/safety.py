@@ -18,10 +18,11 @@ lockstep, system time in realtime); the safety node converts messages and publis
 noisy signals are debounced by a time-weighted fault counter (as in automotive diagnostic
 debouncing): the counter grows by the elapsed time while the condition held over the last sample
 interval and drains at the same rate while it did not; the monitor trips when the counter reaches
-its window. A single noisy sample therefore never trips a monitor with a window of two or more
-samples, a condition held continuously trips exactly ``window_s`` after onset, and a condition
-that chatters must hold more than half the time to trip. A window of zero trips on the first
-violating sample.
+its window (and is capped there). A single noisy sample therefore never trips a monitor with a
+window of two or more samples, a condition held continuously trips exactly ``window_s`` after
+onset, a condition that chatters must hold more than half the time to trip, and a monitor is
+clear again at most one window after its condition last held. A window of zero trips on the
+first violating sample.
 
 The per-sample methods are allocation-light: preallocated buffers, a handful of vectorized numpy
 operations, no string formatting unless a monitor trips.
@@ -116,6 +117,7 @@ class Monitor:
         self._last_holds = False
         self._active = False
         self.onset_s: float | None = None
+        self.last_held_s = -math.inf
 
     @property
     def counter_s(self) -> float:
@@ -144,12 +146,15 @@ class Monitor:
             if dt > 0.0:
                 # The previous condition is held over the interval (zero-order hold).
                 if self._last_holds:
-                    self._counter_s += dt
+                    # Capped at the window: after the condition clears, the monitor is clear
+                    # again within one window however long the fault lasted.
+                    self._counter_s = min(self._counter_s + dt, self.window_s)
                 else:
                     self._counter_s = max(0.0, self._counter_s - dt)
         self._last_t = t
         self._last_holds = self.holds
         if self.holds:
+            self.last_held_s = t
             if self.onset_s is None:
                 self.onset_s = t
             # A tiny tolerance so that window_s = k * dt trips at exactly the k-th interval.
@@ -161,6 +166,15 @@ class Monitor:
         if self._counter_s <= 0.0:
             self.onset_s = None
         return False
+
+    def pending(self, now_s: float, clear_s: float) -> bool:
+        """The condition holds now, its fault counter has not drained, or it held within the
+        last ``clear_s`` (a reset is refused while this is true).
+
+        The hold-off makes an oscillating condition (an over-speed that crosses zero twice a
+        cycle) count as persisting between its peaks.
+        """
+        return self.holds or self._counter_s > 0.0 or now_s - self.last_held_s < clear_s
 
     @property
     def active(self) -> bool:
@@ -406,6 +420,7 @@ class SafetyConfig:
     cylinder_length_max_m: tuple[float, ...] = (0.755,) * 6 + (0.535,) * 4
     cylinder_length_window_s: float = 0.004
     plant_vent_grace_s: float = 0.1
+    reset_clear_s: float = 0.2
 
     # -- construction --
     @classmethod
@@ -486,7 +501,7 @@ class SafetyConfig:
         _positive('plant_vent_grace_s', self.plant_vent_grace_s)
         for key in ('redundancy_window_s', 'kinematics_invalid_window_s', 'overspeed_window_s',
                     'force_error_window_s', 'hard_stop_window_s', 'pressure_window_s',
-                    'cylinder_length_window_s'):
+                    'cylinder_length_window_s', 'reset_clear_s'):
             v = getattr(self, key)
             if not (math.isfinite(v) and 0.0 <= v <= 10.0):
                 raise ConfigError(f'safety: {key} = {v} s must be in [0, 10] s')
@@ -970,9 +985,11 @@ class SafetySupervisor:
         Every watched stream must have been received, be fresh (its stamp within the watchdog
         timeout of ``now_s``, and, if ``wall_s`` is given, arrived within ``arm_wall_timeout_s``
         of wall time, so a frozen lockstep graph cannot be armed), and its newest message must
-        be finite; no monitor condition may hold.
+        be finite; no monitor condition may hold, still be draining its fault counter, or have
+        held within the last ``reset_clear_s`` (:meth:`Monitor.pending`).
         """
         now = self.now_s if now_s is None else max(now_s, self.now_s)
+        clear = self.config.reset_clear_s
         reasons = []
         for s in self.streams.values():
             src = STREAM_SOURCE[s.name]
@@ -981,18 +998,20 @@ class SafetySupervisor:
                 continue
             age = now - s.last_stamp_s
             if age >= s.timeout_s - 1e-9:
-                reasons.append(f'{s.name} stale: newest is {age:.4f} s old > {s.timeout_s:.4f} s '
+                reasons.append(f'{s.name} stale: newest is {age:.4f} s old >= {s.timeout_s:.4f} s '
                                f'({src} heartbeat)')
             elif wall_s is not None and wall_s - s.last_wall_s > self.config.arm_wall_timeout_s:
                 reasons.append(f'{s.name} not received for {wall_s - s.last_wall_s:.2f} s of wall '
                                f'time (graph stalled?)')
-            if s.nonfinite.holds:
+            if s.nonfinite.pending(now, clear):
                 reasons.append(s.nonfinite.describe())
         for m in (self.redundancy, self.kin_invalid, self.pelvis_speed, self.pogo_speed,
                   self.rotation, self.obliquity, self.force, self.chamber, self.supply,
                   self.length):
-            if m.enabled and m.holds:
-                reasons.append(m.describe())
+            if m.enabled and m.pending(now, clear):
+                reasons.append(m.describe() if m.holds else
+                               f'{m.name} held {now - m.last_held_s:.3f} s ago (a reset needs '
+                               f'{clear:.3f} s clear): {m.describe()}')
         return reasons
 
     @property

@@ -1,0 +1,559 @@
+"""Fault injection into a running lockstep graph (issue 5): one test per fault class.
+
+The kinematics, replay and safety nodes run as their own processes (pam_pogo_common.launcher);
+this process plays the plant and the controller in lockstep, with the project's pneumatics
+(:class:`pam_pogo_core.pneumatics.CylinderBank`: relief valves, chamber law) and geometry
+(cylinder lengths of a walking-like pelvis/POGO motion), so faults are injected where the
+hardware would produce them: a corrupted potentiometer length goes through the real kinematics
+solver and its redundancy residual, an over-speed through its velocity filter, a stopped
+process is really killed. The stand-in plant publishes step k (``/clock``, cylinder states), then
+waits (bounded, like the plant's lockstep timeout) for the kinematic state, gait phase and safety
+heartbeat of step k, publishes the controller status and advances with the vent command it
+received.
+
+Each test asserts: vented within the monitor's configured reaction time (the sim-time latency
+from fault onset to the vent command and to every chamber at atmosphere is printed and
+collected), the fault is named correctly, a reset is refused while the fault persists and
+accepted after, and no node of the graph died (Graph.poll()) other than the one killed.
+"""
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+DT = 0.002
+WAIT = 60.0              # wall-clock bound for anything that should happen (shared machine)
+LOCKSTEP_TIMEOUT_S = 0.5  # a node silent this long (wall) is not waited for (it is dead)
+AT_ATMOSPHERE_PA = 2000.0  # "at atmosphere": every chamber within this of atmosphere
+VENT_DUMP_S = 0.02       # relief valves empty a chamber within this (geometry.yaml vent orifice)
+
+GRAPH_NODES = ['kinematics', 'replay', 'safety']
+FULL_GRAPH_MODULES = {
+    'plant': 'pam_pogo_sim.plant_node',
+    'kinematics': 'pam_pogo_control.kinematics_node',
+    'controller': 'pam_pogo_control.controller_node',
+    'replay': 'pam_pogo_control.replay_node',
+}
+RESULTS: dict[str, dict[str, float]] = {}
+
+
+def missing_nodes() -> list[str]:
+    """Nodes of the full graph whose module is not there yet (for the soak benchmark)."""
+    return [n for n, m in FULL_GRAPH_MODULES.items() if importlib.util.find_spec(m) is None]
+
+
+def _t(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def _stamp(t: float, msg) -> None:
+    msg.sec, msg.nanosec = divmod(int(round(t * 1e9)), 1_000_000_000)
+
+
+def walking_pose(t: float) -> np.ndarray:
+    """A gait-like task position (9,) at time t: lateral sway, bounce, rotation, hip/knee swing."""
+    w = 2 * math.pi / 1.1
+    return np.array([0.005 * math.sin(w * t), 0.02 * math.sin(w * t), 0.01 * math.sin(2 * w * t),
+                     0.06 * math.sin(w * t + 0.3), 0.03 * math.sin(w * t - 0.5),
+                     0.25 * math.sin(w * t), 0.40 + 0.02 * math.sin(w * t + 1.0),
+                     -0.25 * math.sin(w * t), 0.40 - 0.02 * math.sin(w * t + 1.0)])
+
+
+@dataclass
+class Sample:
+    t: float
+    vented: bool
+    max_gauge_pa: float
+
+
+class Workcell:
+    """Real kinematics, replay and safety processes; this process is the plant and controller."""
+
+    def __init__(self, graph, client) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray  # noqa: F401 - importable check
+        from pam_pogo_msgs.msg import (ControllerStatus, CylinderStates, Footswitches, GaitPhase,
+                                       Heartbeat, KinematicState, SafetyStatus, VentCommand)
+        from rosgraph_msgs.msg import Clock
+        from std_srvs.srv import Trigger
+
+        from pam_pogo_common import qos, topics
+        from pam_pogo_core.geometry import load_geometry
+        from pam_pogo_core.pneumatics import CylinderBank
+        from pam_pogo_core.safety import SafetyConfig
+        from pam_pogo_core.config import load_yaml
+
+        self.graph, self.client = graph, client
+        self.msgs = dict(Clock=Clock, CylinderStates=CylinderStates, Footswitches=Footswitches,
+                         ControllerStatus=ControllerStatus, Trigger=Trigger,
+                         SafetyStatus=SafetyStatus)
+        self.geom = load_geometry()
+        params = load_yaml('safety.yaml')['safety']['ros__parameters']
+        self.cfg = SafetyConfig.from_mapping(
+            {k: v for k, v in params.items()
+             if k not in ('geometry_file', 'watchdog_check_period_s', 'diagnostics_period_s')},
+            self.geom)
+        self.bank = CylinderBank(self.geom)
+        self.atm = self.geom.atmosphere_pa
+        self.cond = threading.Condition()
+        self.k = 0
+        self.pose = walking_pose
+        self.length_offset = np.zeros(10)
+        self.nan_length = False
+        self.silent: set[str] = set()
+        self.force_error = np.zeros(10)
+        self.vent_cmd = True             # the plant latches the vent until /plant/reset_vent
+        self.vented = True
+        self.samples: list[Sample] = []
+        self.heartbeat_step = -1
+        self.kin_step = -1
+        self.kin_velocity: dict[int, np.ndarray] = {}
+        self.phase_step = -1
+        self.vents: list = []
+        self.statuses: list = []
+        self.kin_last_wall = time.monotonic()
+        self.phase_last_wall = time.monotonic()
+        self._prev_len = None
+        n = client.node
+        self.pub = {
+            'clock': n.create_publisher(Clock, topics.CLOCK, qos.LOOP),
+            'cylinder_states': n.create_publisher(CylinderStates, topics.CYLINDER_STATES, qos.LOOP),
+            'footswitches': n.create_publisher(Footswitches, topics.FOOTSWITCHES, qos.LOOP),
+            'controller_status': n.create_publisher(ControllerStatus, topics.CONTROLLER_STATUS,
+                                                    qos.LOOP),
+        }
+        n.create_subscription(Heartbeat, topics.SAFETY_HEARTBEAT, self._on_heartbeat, qos.LOOP)
+        n.create_subscription(KinematicState, topics.KINEMATIC_STATE, self._on_kin, qos.LOOP)
+        n.create_subscription(GaitPhase, topics.GAIT_PHASE, self._on_phase, qos.LOOP)
+        n.create_subscription(VentCommand, topics.VENT, self._on_vent, qos.LATCHED)
+        n.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_status, qos.LATCHED)
+        n.create_service(Trigger, topics.PLANT_RESET_VENT, self._on_reset_vent)
+
+    # -- callbacks (spin thread) --
+    def _notify(self) -> None:
+        with self.cond:
+            self.cond.notify_all()
+
+    def _on_heartbeat(self, msg) -> None:
+        self.heartbeat_step = max(self.heartbeat_step, int(msg.step))
+        self._notify()
+
+    def _on_kin(self, msg) -> None:
+        self.kin_step = max(self.kin_step, int(msg.step))
+        self.kin_velocity[int(msg.step)] = np.array(msg.velocity)
+        self.kin_last_wall = time.monotonic()
+        self._notify()
+
+    def _on_phase(self, msg) -> None:
+        self.phase_step = max(self.phase_step, int(msg.step))
+        self.phase_last_wall = time.monotonic()
+        self._notify()
+
+    def _on_vent(self, msg) -> None:
+        self.vents.append(msg)
+        if msg.vent:
+            self.vent_cmd = True
+        self._notify()
+
+    def _on_status(self, msg) -> None:
+        self.statuses.append(msg)
+        self._notify()
+
+    def _on_reset_vent(self, request, response):
+        # The real plant honours this only while the safety heartbeat is fresh (issue 2).
+        response.success = self.heartbeat_step >= self.k - 10
+        if response.success:
+            self.vent_cmd = False
+            response.message = 'relief valves closed'
+        else:
+            response.message = 'refused: safety heartbeat stale'
+        return response
+
+    # -- helpers --
+    @property
+    def status(self):
+        return self.statuses[-1] if self.statuses else None
+
+    @property
+    def armed(self) -> bool:
+        return self.status is not None and self.status.state == self.status.STATE_ARMED
+
+    def wait_until(self, predicate, what: str, timeout: float = WAIT) -> None:
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while not predicate():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(f'timed out after {timeout} s waiting for {what}\n'
+                                       + self.logs())
+                self.cond.wait(min(left, 0.05))
+
+    def logs(self) -> str:
+        return '\n'.join(f'--- {n} log:\n{self.graph.log_tail(n, 15)}' for n in GRAPH_NODES)
+
+    def _wait_stream(self, attr: str, wall_attr: str, k: int) -> None:
+        """Wait for a node's output of step k, unless it has been silent (dead) for a while."""
+        def ready() -> bool:
+            return (getattr(self, attr) >= k
+                    or time.monotonic() - getattr(self, wall_attr) > LOCKSTEP_TIMEOUT_S)
+        self.wait_until(ready, f'{attr} of step {k}')
+
+    def step(self, n: int = 1) -> None:
+        m = self.msgs
+        for _ in range(n):
+            k, t = self.k, self.k * DT
+            task = self.pose(t)
+            from pam_pogo_core.geometry import cylinder_lengths
+            length = cylinder_lengths(self.geom, task)
+            vel = np.zeros(10) if self._prev_len is None else (length - self._prev_len) / DT
+            self._prev_len = length
+            # Stand-in controller: hold ~2.5 bar in every chamber while armed (valves closed
+            # and ignored while vented), so venting has something to dump.
+            spool = np.clip((2.5e5 - self.bank.p) / 5e4, -1.0, 1.0)
+            self.bank.step(length, vel, spool[0], spool[1], self.vented, DT)
+            sensed = length + self.length_offset
+            if self.nan_length:
+                sensed = sensed.copy()
+                sensed[4] = math.nan
+            clock = m['Clock']()
+            _stamp(t, clock.clock)
+            self.pub['clock'].publish(clock)
+            if 'cylinder_states' not in self.silent:
+                cs = m['CylinderStates']()
+                _stamp(t, cs.header.stamp)
+                cs.header.frame_id = 'pam_base'
+                cs.step = k
+                cs.length_m = sensed
+                cs.pressure_a_pa = self.bank.p_a.copy()
+                cs.pressure_b_pa = self.bank.p_b.copy()
+                cs.supply_pressure_pa = self.bank.params.supply_pa
+                cs.vented = self.vented
+                self.pub['cylinder_states'].publish(cs)
+                fs = m['Footswitches']()
+                _stamp(t, fs.header.stamp)
+                fs.step = k
+                self.pub['footswitches'].publish(fs)
+            self.samples.append(Sample(t, self.vented,
+                                       float(np.max(np.abs(self.bank.p - self.atm)))))
+            if 'cylinder_states' not in self.silent:
+                self._wait_stream('kin_step', 'kin_last_wall', k)
+                self._wait_stream('phase_step', 'phase_last_wall', k)
+                self.wait_until(lambda: self.heartbeat_step >= k, f'safety heartbeat {k}')
+            else:
+                # Only /clock runs, as when the plant advances on its lockstep timeout.
+                time.sleep(0.01)
+            # Like the real controller, answer only a kinematic state of this step.
+            if 'controller_status' not in self.silent and self.kin_step >= k:
+                st = m['ControllerStatus']()
+                _stamp(t, st.header.stamp)
+                st.step = k
+                st.mode = 'backdrive' if self.armed else 'safe'
+                st.force_error_n = self.force_error
+                self.pub['controller_status'].publish(st)
+            # The plant applies the newest vent command when it advances.
+            self.vented = self.vent_cmd
+            self.k += 1
+
+    def arm(self) -> None:
+        """Reset until accepted (the graph may need a few steps to be healthy), then settle."""
+        Trigger = self.msgs['Trigger']
+        for _ in range(20):
+            self.step(15)
+            res = self.client.call(Trigger, '/safety/reset', Trigger.Request(), WAIT)
+            if res.success:
+                break
+        assert res.success, res.message
+        self.wait_until(lambda: self.armed, 'status ARMED')
+        self.step(60)                    # re-arm, pressurize
+        assert not self.vented and self.armed, self.status.message
+        assert min(s.max_gauge_pa for s in self.samples[-5:]) > 1e5
+
+    def wait_streams(self) -> None:
+        """Step slowly until kinematics and replay answer every sample (start-up, restart)."""
+        deadline = time.monotonic() + WAIT
+        while min(self.kin_step, self.phase_step) < self.k - 1:
+            assert time.monotonic() < deadline, f'graph not answering\n{self.logs()}'
+            self.step(1)
+            time.sleep(0.02)             # the nodes import and discover in wall time
+
+    def restart(self, node: str) -> None:
+        """Start a killed node again and step until its stream is back."""
+        self.graph.start_node(node)
+        self.wait_streams()
+
+    def reset(self):
+        Trigger = self.msgs['Trigger']
+        return self.client.call(Trigger, '/safety/reset', Trigger.Request(), WAIT)
+
+    def run_until_vented(self, max_steps: int = 600) -> None:
+        for _ in range(max_steps):
+            self.step(1)
+            if self.status.state == self.status.STATE_VENTED and self.samples[-1].vented:
+                break
+        # a few more so the chambers can empty
+        self.step(int(VENT_DUMP_S / DT) + 2)
+        assert self.status.state == self.status.STATE_VENTED, self.status.message
+
+    def latency(self, onset_t: float, name: str) -> dict[str, float]:
+        """Sim-time latencies from fault onset: vent command, relief valves open, atmosphere."""
+        vent = next(v for v in reversed(self.vents) if v.vent and v.reason == name)
+        cmd = _t(vent.header.stamp) - onset_t
+        opened = next(s.t for s in self.samples if s.t >= onset_t and s.vented) - onset_t
+        atm = next(s.t for s in self.samples
+                   if s.t >= onset_t and s.vented and s.max_gauge_pa < AT_ATMOSPHERE_PA) - onset_t
+        out = {'to_vent_command_ms': 1e3 * cmd, 'to_relief_open_ms': 1e3 * opened,
+               'to_atmosphere_ms': 1e3 * atm,
+               'configured_reaction_ms': 1e3 * self.cfg.reaction_time_s(name)}
+        RESULTS[name] = out
+        print(f'\n{name}: onset -> vent command {out["to_vent_command_ms"]:.1f} ms, relief '
+              f'valves open {opened * 1e3:.1f} ms, all chambers at atmosphere {atm * 1e3:.1f} ms '
+              f'sim time (configured reaction {out["configured_reaction_ms"]:.1f} ms)')
+        return out
+
+    def check_fault(self, name: str, onset_t: float) -> dict[str, float]:
+        st = self.status
+        assert st.fault_name == name, st.message
+        lat = self.latency(onset_t, name)
+        assert lat['to_vent_command_ms'] <= lat['configured_reaction_ms'] + 1e-6
+        # The plant applies the vent when it advances. The vent topic is not part of the
+        # lockstep handshake, so it lands 1 to 3 steps after the command: the step of the
+        # sample that tripped, or later when the deciding message (kinematics, controller
+        # status) is processed after the plant already published the next sample.
+        assert lat['to_relief_open_ms'] <= lat['to_vent_command_ms'] + 3 * DT * 1e3 + 1e-6
+        assert lat['to_atmosphere_ms'] <= lat['to_relief_open_ms'] + VENT_DUMP_S * 1e3 + 1e-6
+        return lat
+
+    def assert_refused(self, name: str) -> None:
+        self.step(5)
+        res = self.reset()
+        assert not res.success and name.split('_', 1)[-1] in res.message, res.message
+        assert not self.armed
+
+    def assert_accepted_after(self) -> None:
+        self.arm()
+
+    def assert_graph_alive(self, except_: tuple[str, ...] = ()) -> None:
+        dead = [(n, rc) for n, rc in self.graph.poll() if n not in except_]
+        assert not dead, f'nodes died: {dead}\n{self.logs()}'
+        for n in GRAPH_NODES:
+            if n not in except_:
+                assert self.graph.alive(n), f'{n} is not running\n{self.logs()}'
+
+
+def _events_executor_is_default() -> bool:
+    import inspect
+
+    from pam_pogo_common.node_main import run_node
+    return inspect.signature(run_node).parameters['events_executor'].default is True
+
+
+class _SingleThreadedGraph:
+    """Run nodes whose ``main`` takes run_node's default executor with the single-threaded one.
+
+    Temporary, and only while run_node defaults to the EventsExecutor: in this rclpy (7.1.5)
+    that executor was seen to deliver no subscription callbacks to the kinematics node, answer
+    no service and ignore SIGINT (reported to the lead). Everything else is the executable
+    ``ros2 run`` would start, with the same parameters and environment.
+    """
+
+    MODULES = {('pam_pogo_control', 'kinematics'): ('pam_pogo_control.kinematics_node',
+                                                    'KinematicsNode')}
+
+    @classmethod
+    def patch(cls, graph) -> None:
+        import sys
+        original = graph.command
+
+        def command(spec):
+            cmd = original(spec)
+            target = cls.MODULES.get((spec.package, spec.executable))
+            if target is None or not _events_executor_is_default():
+                return cmd
+            mod, node = target
+            code = (f'import sys; from pam_pogo_common.node_main import run_node; '
+                    f'from {mod} import {node}; sys.exit(run_node({node}, events_executor=False))')
+            return [sys.executable, '-c', code] + cmd[1:]
+        graph.command = command
+
+
+@pytest.fixture(scope='module')
+def workcell(tmp_path_factory):
+    """One lockstep graph for the module (node start-up is the expensive part); its own domain."""
+    from conftest import _next_domain
+    from rostest_helpers import TestClient
+
+    from pam_pogo_common.launcher import load_graph
+    domain = _next_domain()
+    log_dir = tmp_path_factory.mktemp('safety_faults')
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv('ROS_DOMAIN_ID', str(domain))
+        mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        graph = load_graph('graph.yaml', domain_id=domain, only=GRAPH_NODES, log_dir=log_dir)
+        _SingleThreadedGraph.patch(graph)
+        graph.start()
+        try:
+            with TestClient('safety_faults_plant', domain_id=domain, use_sim_time=False) as client:
+                wc = Workcell(graph, client)
+                wc.wait_until(lambda: wc.status is not None, 'the latched safety status')
+                pub = wc.pub['cylinder_states']
+                wc.wait_until(lambda: pub.get_subscription_count() >= 2,
+                              'kinematics and safety to subscribe the cylinder states')
+                wc.wait_streams()
+                yield wc
+        finally:
+            graph.stop(timeout=3.0)
+            if RESULTS:
+                print('\nsafety fault latencies (sim time, ms):')
+                for name, r in RESULTS.items():
+                    print(f'  {name:30s} command {r["to_vent_command_ms"]:6.1f}  relief '
+                          f'{r["to_relief_open_ms"]:6.1f}  atmosphere {r["to_atmosphere_ms"]:6.1f}'
+                          f'  (configured {r["configured_reaction_ms"]:.1f})')
+
+
+@pytest.fixture
+def wc(workcell):
+    """Each test starts armed, with nominal signals, and leaves the graph re-armable."""
+    workcell.pose = walking_pose
+    workcell.length_offset[:] = 0.0
+    workcell.nan_length = False
+    workcell.silent = set()
+    workcell.force_error[:] = 0.0
+    for name in GRAPH_NODES:
+        if not workcell.graph.alive(name):
+            workcell.restart(name)
+    workcell.arm()
+    yield workcell
+    workcell.assert_graph_alive()
+
+
+def test_corrupted_cylinder_length_trips_the_redundancy_check(wc):
+    onset = wc.k * DT
+    wc.length_offset[2] = 0.010          # the lateral left cylinder reads 1 cm long
+    wc.run_until_vented()
+    wc.check_fault('kinematics_redundancy', onset)
+    wc.assert_refused('kinematics_redundancy')
+    wc.length_offset[2] = 0.0
+    wc.assert_accepted_after()
+
+
+def test_over_speed(wc):
+    t0 = wc.k * DT
+    base = walking_pose
+
+    def fast(t: float) -> np.ndarray:
+        x = base(t)
+        x[1] += 0.06 * math.sin(2 * math.pi * 6.0 * (t - t0))   # 2.3 m/s peak lateral
+        return x
+    wc.pose = fast
+    wc.run_until_vented()
+    assert 'y' in wc.status.message
+    # Onset: the first sample whose velocity, as the kinematics node filtered it, is over.
+    limit = wc.cfg.pelvis_velocity_limit[1]
+    onset_k = min(k for k, v in wc.kin_velocity.items() if k * DT >= t0 and abs(v[1]) > limit)
+    wc.check_fault('pelvis_overspeed', onset_k * DT)
+    wc.assert_refused('overspeed')           # still oscillating fast
+    wc.pose = base
+    wc.step(100)
+    wc.assert_accepted_after()
+
+
+def test_rotation_past_the_limit(wc):
+    limit = wc.cfg.rotation_limit_rad
+    t0 = wc.k * DT
+    base = walking_pose
+
+    def turning(t: float) -> np.ndarray:
+        x = base(t)
+        x[3] = min(1.0 * (t - t0), 0.75)  # 1 rad/s towards 43 deg, then held
+        return x
+    onset = t0 + math.ceil((limit / 1.0) / DT) * DT
+    wc.pose = turning
+    wc.run_until_vented()
+    wc.check_fault('rotation_limit', onset)
+    assert wc.status.fault_value > limit
+    wc.assert_refused('rotation_limit')
+    wc.pose = base
+    wc.step(10)
+    wc.assert_accepted_after()
+
+
+def test_nan_sensor_value(wc):
+    onset = wc.k * DT
+    wc.nan_length = True
+    wc.run_until_vented()
+    lat = wc.check_fault('nonfinite_cylinder_states', onset)
+    assert lat['to_vent_command_ms'] == 0.0     # the same sample
+    wc.assert_refused('nonfinite_cylinder_states')
+    wc.nan_length = False
+    wc.assert_accepted_after()
+
+
+def test_sensor_stream_stops(wc):
+    onset = (wc.k - 1) * DT               # the last sample seen
+    wc.silent = {'cylinder_states'}
+    wc.run_until_vented(max_steps=100)
+    wc.check_fault('watchdog_cylinder_states', onset)
+    wc.assert_refused('cylinder_states')
+    wc.silent = set()
+    wc.assert_accepted_after()
+
+
+def test_controller_stops(wc):
+    onset = (wc.k - 1) * DT
+    wc.silent = {'controller_status'}
+    wc.run_until_vented(max_steps=100)
+    wc.check_fault('watchdog_controller_status', onset)
+    wc.assert_refused('controller_status')
+    wc.silent = set()
+    wc.assert_accepted_after()
+
+
+@pytest.mark.parametrize('node, stream', [('kinematics', 'kinematic_state'),
+                                          ('replay', 'gait_phase')])
+def test_killed_node_trips_its_watchdog(wc, node, stream):
+    wc.graph.kill(node)
+    wc.wait_until(lambda: not wc.graph.alive(node), f'{node} to die')
+    last = {'kinematic_state': wc.kin_step, 'gait_phase': wc.phase_step}[stream]
+    onset = last * DT
+    wc.run_until_vented(max_steps=100)
+    wc.check_fault(f'watchdog_{stream}', onset)
+    wc.assert_refused(stream)
+    assert [n for n, _ in wc.graph.poll()] == [node]   # only the killed one died
+    wc.assert_graph_alive(except_=(node,))
+    wc.restart(node)
+    wc.arm()
+
+
+def test_force_tracking_error_sustained(wc):
+    onset = wc.k * DT
+    wc.force_error[3] = 120.0             # e.g. a blocked valve: the force never arrives
+    wc.run_until_vented(max_steps=300)
+    wc.check_fault('force_tracking', onset)
+    assert 'pam_r1' in wc.status.message
+    # Vented, tracking cannot be judged: reset is accepted, and the fault trips again.
+    wc.arm()
+    onset = wc.k * DT - 60 * DT          # arm() ran 60 armed steps with the error present
+    wc.run_until_vented(max_steps=300)
+    assert wc.status.fault_name == 'force_tracking'
+    wc.force_error[3] = 0.0
+    wc.assert_accepted_after()
+
+
+@pytest.mark.parametrize('switch', ['operator_vent', 'patient_vent'])
+def test_manual_switch(wc, switch):
+    Trigger = wc.msgs['Trigger']
+    onset = (wc.k - 1) * DT               # pressed between two samples
+    res = wc.client.call(Trigger, f'/safety/{switch}', Trigger.Request(), WAIT)
+    assert res.success
+    wc.wait_until(lambda: wc.status.fault_name == switch, 'the switch fault')
+    wc.run_until_vented(max_steps=50)
+    lat = wc.latency(onset, switch)
+    assert lat['to_relief_open_ms'] <= 2 * DT * 1e3 + 1e-6
+    wc.assert_accepted_after()            # nothing persists after a switch
