@@ -251,7 +251,9 @@ def test_in_loop_fault_vents_in_the_same_sample_and_latches(safety):
     assert not res.success and 'rotation_limit' in res.message
     s.position[3] = 0.1
     s.step(3)
-    s.step(1)
+    res = s.reset()
+    assert not res.success and 'a reset needs 0.200 s clear' in res.message   # hold-off
+    s.step(100)
     assert s.status.state == SafetyStatus.STATE_VENTED  # latched after the condition cleared
     s.arm()
     assert s.reset_vent_calls == 2
