@@ -92,13 +92,13 @@ def format_table5(case: int, summary: dict) -> str:
 def _stance_points(planner: Planner, t: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Stance-leg points (n, 4, 3): hip, knee, ankle, toe, from the normative stance angles."""
     from pam_pogo_core.planner.model import hat_rotation
-    from pam_pogo_core.planner.normative import _rx, _ry, _rz
+    from pam_pogo_core.planner.normative import rot_x, rot_y, rot_z
     p = planner.model.params
     legs = planner.reference.stance_leg(t)
     r_hat = hat_rotation(q[:, 3], q[:, 4])
-    r_thigh = r_hat @ _rx(legs[:, 0]) @ _ry(legs[:, 1]) @ _rz(legs[:, 2])
-    r_shank = r_thigh @ _rz(legs[:, 3])
-    r_foot = r_shank @ _rz(legs[:, 4])
+    r_thigh = r_hat @ rot_x(legs[:, 0]) @ rot_y(legs[:, 1]) @ rot_z(legs[:, 2])
+    r_shank = r_thigh @ rot_z(legs[:, 3])
+    r_foot = r_shank @ rot_z(legs[:, 4])
     hip = q[:, 0:3]
     knee = hip + r_thigh @ np.array([0.0, -p.l_upper_leg_m, 0.0])
     ankle = knee + r_shank @ np.array([0.0, -p.l_lower_leg_m, 0.0])

@@ -32,7 +32,7 @@ from pam_pogo_core.errors import PlannerError
 from pam_pogo_core.geometry import N_TASK, TASK_AXIS_NAMES, Geometry, load_geometry
 from pam_pogo_core.phase import MeanTrajectory
 from pam_pogo_core.planner.model import HumanModel, hat_rotation
-from pam_pogo_core.planner.normative import SwingReference, _smoothstep
+from pam_pogo_core.planner.normative import SwingReference, smoothstep
 from pam_pogo_core.planner.problem import Rollout
 
 _AXIS = {name: i for i, name in enumerate(TASK_AXIS_NAMES)}
@@ -123,7 +123,7 @@ def planned_cycle(rollout: Rollout, reference: SwingReference, model: HumanModel
     # Close the cycle: the half cycle must end where the mirrored start begins.
     end = task_vectors(reference.q(half), reference.stance_leg(half), model, geom)[0]
     jump = mirror(task[0]) - end
-    task += np.outer(_smoothstep(t / half, 0), jump)
+    task += np.outer(smoothstep(t / half, 0), jump)
     cycle = np.vstack([task, mirror(task)])
     start = int(np.argmin(cycle[:, _AXIS['y']]))
     cycle = np.roll(cycle, -start, axis=0)

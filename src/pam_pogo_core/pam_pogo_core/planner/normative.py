@@ -41,19 +41,19 @@ _MIRROR = np.diag([1.0, 1.0, -1.0])
 _SMOOTHING_KNOT_S = 0.05
 
 
-def _rx(a: np.ndarray) -> np.ndarray:
+def rot_x(a: np.ndarray) -> np.ndarray:
     c, s, z, o = np.cos(a), np.sin(a), np.zeros_like(a), np.ones_like(a)
     return np.stack([np.stack([o, z, z], -1), np.stack([z, c, -s], -1),
                      np.stack([z, s, c], -1)], -2)
 
 
-def _ry(a: np.ndarray) -> np.ndarray:
+def rot_y(a: np.ndarray) -> np.ndarray:
     c, s, z, o = np.cos(a), np.sin(a), np.zeros_like(a), np.ones_like(a)
     return np.stack([np.stack([c, z, s], -1), np.stack([z, o, z], -1),
                      np.stack([-s, z, c], -1)], -2)
 
 
-def _rz(a: np.ndarray) -> np.ndarray:
+def rot_z(a: np.ndarray) -> np.ndarray:
     c, s, z, o = np.cos(a), np.sin(a), np.zeros_like(a), np.ones_like(a)
     return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1),
                      np.stack([z, z, o], -1)], -2)
@@ -87,16 +87,16 @@ def convert_samples(rows: np.ndarray, hip_offset_m: np.ndarray) -> dict[str, np.
     """
     col = {name: rows[:, i] for i, name in enumerate(_COLUMNS)}
     deg = np.deg2rad
-    r_pelvis = _rz(deg(col['pelvis_tilt'])) @ _rx(deg(col['pelvis_list'])) @ _ry(
+    r_pelvis = rot_z(deg(col['pelvis_tilt'])) @ rot_x(deg(col['pelvis_list'])) @ rot_y(
         deg(col['pelvis_rotation']))
     origin = np.stack([col['pelvis_tx'], col['pelvis_ty'], col['pelvis_tz']], -1)
     right_offset = np.asarray(hip_offset_m, dtype=float)
     left_offset = right_offset * np.array([1.0, 1.0, -1.0])
     right_hip = origin + r_pelvis @ right_offset
     left_hip = origin + r_pelvis @ left_offset
-    femur_r = r_pelvis @ _rz(deg(col['hip_flexion_r'])) @ _rx(deg(col['hip_adduction_r'])) @ _ry(
+    femur_r = r_pelvis @ rot_z(deg(col['hip_flexion_r'])) @ rot_x(deg(col['hip_adduction_r'])) @ rot_y(
         deg(col['hip_rotation_r']))
-    femur_l = r_pelvis @ _rz(deg(col['hip_flexion_l'])) @ _rx(-deg(col['hip_adduction_l'])) @ _ry(
+    femur_l = r_pelvis @ rot_z(deg(col['hip_flexion_l'])) @ rot_x(-deg(col['hip_adduction_l'])) @ rot_y(
         -deg(col['hip_rotation_l']))
     # Mirror z -> -z: the left swing becomes the paper's right swing, right stance its left.
     stance_hip = right_hip @ _MIRROR
@@ -250,7 +250,7 @@ INITIAL_SWING_VELOCITIES = ('foot_at_rest', 'zero', 'normative')
 _SAGITTAL = (7, 8, 9)
 
 
-def _smoothstep(s: np.ndarray, deriv: int) -> np.ndarray:
+def smoothstep(s: np.ndarray, deriv: int) -> np.ndarray:
     """Quintic 0 -> 1 blend on s in [0, 1] with zero 1st/2nd derivatives at both ends."""
     s = np.clip(s, 0.0, 1.0)
     if deriv == 0:
@@ -372,7 +372,7 @@ class SwingReference:
         """Normative configuration derivative (n, 10) at planner times ``t`` (chain rule)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         out = self._raw(t, deriv)
-        blend = _smoothstep(t / self.t_f, deriv) / self.t_f ** deriv
+        blend = smoothstep(t / self.t_f, deriv) / self.t_f ** deriv
         out += self.correction0 * (deriv == 0) + np.outer(
             blend, self.correction_f - self.correction0)
         return out

@@ -30,7 +30,7 @@ penalties are accumulated along the rollout, as in the paper.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -200,7 +200,6 @@ class Rollout:
     control_points: np.ndarray  # (m+1, n_actuated)
     first_ground_contact_s: float | None = None   # first check instant under the ground
     max_penetration_m: float = 0.0
-    extra: dict = field(default_factory=dict)
 
 
 class SwingProblem:
