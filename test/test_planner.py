@@ -280,6 +280,17 @@ def test_case4_respects_the_swivel_bound_and_reaches_the_final_configuration(mod
     assert roll.terms.total < 0.05 * result.initial_terms.total
 
 
+def test_lbfgsb_uses_the_same_gradient_and_decreases_the_cost(model, passive, setup,
+                                                               short_numerics):
+    _, cases, ref = setup
+    problem = SwingProblem(model, passive, ref, cases[4], short_numerics)
+    lines: list[str] = []
+    result = solve(problem, method='l-bfgs-b', max_iter=5, progress=lines.append)
+    assert result.rollout.terms.total < 0.5 * result.initial_terms.total
+    assert any('iter' in line for line in lines) and 'l-bfgs-b' in lines[-1]
+    assert np.all(np.abs(result.rollout.q[:, 3]) <= np.pi / 6 + 1e-9)
+
+
 def test_bad_solver_arguments_are_refused(model, passive, setup, short_numerics):
     _, cases, ref = setup
     problem = SwingProblem(model, passive, ref, cases[3], short_numerics)

@@ -205,7 +205,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--out', type=Path, default=None,
                         help='output directory (default ./plan_case<N>; created if missing)')
     parser.add_argument('--max-iter', type=int, default=100,
-                        help='optimiser iteration limit (default 100)')
+                        help='optimiser limit: rollouts for gauss-newton, iterations for '
+                             'l-bfgs-b (default 100)')
     parser.add_argument('--method', choices=METHODS, default='gauss-newton',
                         help='optimiser (default gauss-newton)')
     parser.add_argument('--samples', type=int, default=200,
