@@ -19,4 +19,8 @@ export PAM_POGO_ROOT="$_pp_root"
 # Reachable from this host only unless the user opens it explicitly.
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
+# Small-matrix numpy in the 500 Hz nodes is far slower with threaded BLAS on a 2-core machine
+# under load (measured: an 8 ms SVD took 150 ms): one BLAS thread per process.
+export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}"
+export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
 unset _pp_pkg

@@ -91,6 +91,9 @@ class Graph:
         env['ROS_DOMAIN_ID'] = str(self.domain_id)
         env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = self.discovery_range
         env['PYTHONUNBUFFERED'] = '1'
+        # One BLAS thread per node: threaded BLAS on small matrices is much slower under load.
+        env.setdefault('OPENBLAS_NUM_THREADS', '1')
+        env.setdefault('OMP_NUM_THREADS', '1')
         env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
         return env
 
