@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import tempfile
 import time
@@ -70,7 +71,7 @@ def bench_node(trials: int = 30) -> None:
     from test_safety_node import StandIn
 
     from pam_pogo_common.launcher import load_graph
-    domain = 90
+    domain = 1 + (os.getpid() * 7 + 3) % 100    # the allocation of test/conftest.py
     with tempfile.TemporaryDirectory() as logs:
         graph = load_graph('graph.yaml', domain_id=domain, only=['safety'], log_dir=logs)
         graph.start()

@@ -347,42 +347,6 @@ class Workcell:
                 assert self.graph.alive(n), f'{n} is not running\n{self.logs()}'
 
 
-def _events_executor_is_default() -> bool:
-    import inspect
-
-    from pam_pogo_common.node_main import run_node
-    return inspect.signature(run_node).parameters['events_executor'].default is True
-
-
-class _SingleThreadedGraph:
-    """Run nodes whose ``main`` takes run_node's default executor with the single-threaded one.
-
-    Temporary, and only while run_node defaults to the EventsExecutor: in this rclpy (7.1.5)
-    that executor was seen to deliver no subscription callbacks to the kinematics node, answer
-    no service and ignore SIGINT (reported to the lead). Everything else is the executable
-    ``ros2 run`` would start, with the same parameters and environment.
-    """
-
-    MODULES = {('pam_pogo_control', 'kinematics'): ('pam_pogo_control.kinematics_node',
-                                                    'KinematicsNode')}
-
-    @classmethod
-    def patch(cls, graph) -> None:
-        import sys
-        original = graph.command
-
-        def command(spec):
-            cmd = original(spec)
-            target = cls.MODULES.get((spec.package, spec.executable))
-            if target is None or not _events_executor_is_default():
-                return cmd
-            mod, node = target
-            code = (f'import sys; from pam_pogo_common.node_main import run_node; '
-                    f'from {mod} import {node}; sys.exit(run_node({node}, events_executor=False))')
-            return [sys.executable, '-c', code] + cmd[1:]
-        graph.command = command
-
-
 @pytest.fixture(scope='module')
 def workcell(tmp_path_factory):
     """One lockstep graph for the module (node start-up is the expensive part); its own domain."""
@@ -396,7 +360,6 @@ def workcell(tmp_path_factory):
         mp.setenv('ROS_DOMAIN_ID', str(domain))
         mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
         graph = load_graph('graph.yaml', domain_id=domain, only=GRAPH_NODES, log_dir=log_dir)
-        _SingleThreadedGraph.patch(graph)
         graph.start()
         try:
             with TestClient('safety_faults_plant', domain_id=domain, use_sim_time=False) as client:
