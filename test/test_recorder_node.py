@@ -3,6 +3,7 @@ and (when the graph's nodes exist) a lockstep teach + replay session analysed en
 from __future__ import annotations
 
 import json
+import os
 import signal
 import threading
 import time
@@ -11,6 +12,7 @@ from typing import Any
 
 import pytest
 import yaml
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
 
 from pam_pogo_common import qos, topics
@@ -40,18 +42,31 @@ def recorder_graph(domain_id: int, tmp_path: Path, **params: Any) -> Graph:
                  domain_id=domain_id, time_mode='realtime', log_dir=tmp_path / 'logs')
 
 
+# Test-run marker: every header carries it in frame_id and /clock is offset by a per-run base,
+# so messages of another test that happened to draw the same ROS domain are told apart.
+TOKEN = f'rec{os.getpid()}_{time.time_ns() % 10**9}'
+CLOCK_BASE_S = 1_000_000 * (1 + os.getpid() % 1000)
+# The writer keeps 2000 samples for reliable repair. With LOOP's depth 10 a 20 ms stall of the
+# receiving process on a loaded machine makes DDS drop samples before any subscriber sees them
+# (see bench_recorder for LOOP itself); this test isolates what the recorder itself loses.
+DEEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
+                  reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+
 class Publisher:
     """Publishes one message per topic every 2 ms from a thread, counting what it sent."""
 
-    def __init__(self, client: TestClient, names: dict[str, str]) -> None:
+    def __init__(self, client: TestClient, names: dict[str, str], profile: Any = DEEP) -> None:
         import pam_pogo_msgs.msg as m
         from rosgraph_msgs.msg import Clock
         self.pubs = {}
         self.msgs = {}
         for topic, cls_name in names.items():
             cls = Clock if cls_name == 'Clock' else getattr(m, cls_name)
-            self.pubs[topic] = client.node.create_publisher(cls, topic, qos.LOOP)
+            self.pubs[topic] = client.node.create_publisher(cls, topic, profile)
             self.msgs[topic] = cls()
+            if hasattr(self.msgs[topic], 'header'):
+                self.msgs[topic].header.frame_id = TOKEN
         self.sent = {t: 0 for t in names}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -74,7 +89,8 @@ class Publisher:
                     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 2_000_000,
                                                                             1_000_000_000)
                 else:
-                    msg.clock.sec, msg.clock.nanosec = divmod(k * 2_000_000, 1_000_000_000)
+                    msg.clock.sec, msg.clock.nanosec = divmod(
+                        CLOCK_BASE_S * 1_000_000_000 + k * 2_000_000, 1_000_000_000)
                 pub.publish(msg)
                 self.sent[topic] += 1
             k += 1
@@ -89,18 +105,23 @@ class Publisher:
 
 
 def steps_per_topic(path: Path) -> dict[str, list[int]]:
+    """Step numbers of this run's messages per topic (other runs' messages left out)."""
     out: dict[str, list[int]] = {}
     with AnyReader([path]) as reader:
         for conn, _, raw in reader.messages():
             msg = reader.deserialize(raw, conn.msgtype)
-            if hasattr(msg, 'step'):
+            if hasattr(msg, 'step') and msg.header.frame_id == TOKEN:
                 out.setdefault(conn.topic, []).append(int(msg.step))
-            elif conn.topic == topics.CLOCK:
+            elif conn.topic == topics.CLOCK and msg.clock.sec >= CLOCK_BASE_S:
                 out.setdefault(conn.topic, []).append(
-                    (msg.clock.sec * 1_000_000_000 + msg.clock.nanosec) // 2_000_000)
-            else:
-                out.setdefault(conn.topic, []).append(-1)
+                    (msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+                     - CLOCK_BASE_S * 1_000_000_000) // 2_000_000)
     return out
+
+
+def subsequence(items: list, wanted: list) -> bool:
+    it = iter(items)
+    return all(any(x == w for x in it) for w in wanted)
 
 
 def call(client: TestClient, srv: Any, name: str, req: Any) -> Any:
@@ -116,14 +137,15 @@ def test_records_every_message_at_full_rate_with_session_metadata(domain_id: int
     taken = tmp_path / 'taken'
     taken.mkdir()
     (taken / 'keep.txt').write_text('mine')
-    with recorder_graph(domain_id, tmp_path) as graph, \
+    recorded = sorted(LOOP_TOPICS) + [topics.SAFETY_STATUS, topics.MODE, topics.SESSION_EVENTS]
+    with recorder_graph(domain_id, tmp_path, topics=recorded) as graph, \
             TestClient('subject_station', domain_id=domain_id) as client:
         client.node.declare_parameter('treadmill_speed_mps', 0.89,
                                       ParameterDescriptor(description='test marker'))
         latched = client.node.create_publisher(SafetyStatus, topics.SAFETY_STATUS, qos.LATCHED)
-        latched.publish(SafetyStatus(state=SafetyStatus.STATE_ARMED, message='armed before'))
+        latched.publish(SafetyStatus(state=SafetyStatus.STATE_ARMED, message=TOKEN))
         mode = client.node.create_publisher(ModeState, topics.MODE, qos.LATCHED)
-        mode.publish(ModeState(mode='backdrive'))
+        mode.publish(ModeState(mode='backdrive', message=TOKEN))
         events = client.node.create_publisher(SessionEvent, topics.SESSION_EVENTS, qos.EVENTS)
         pub = Publisher(client, LOOP_TOPICS)
         pub.wait_matched(client)
@@ -144,11 +166,11 @@ def test_records_every_message_at_full_rate_with_session_metadata(domain_id: int
         assert not again.success and 'running' in again.message
         pub.start()
         time.sleep(1.0)
-        events.publish(SessionEvent(kind='condition_start', label='C', detail='{"a": 1}'))
+        events.publish(SessionEvent(kind='condition_start', label='C', detail=TOKEN))
         time.sleep(2.0)
-        mode.publish(ModeState(mode='replay', sync=True))
+        mode.publish(ModeState(mode='replay', sync=True, message=TOKEN))
         time.sleep(2.0)
-        events.publish(SessionEvent(kind='condition_end', label='C'))
+        events.publish(SessionEvent(kind='condition_end', label='C', detail=TOKEN))
         time.sleep(3.0)
         pub.stop()
         time.sleep(1.0)                  # let the last samples arrive
@@ -163,11 +185,13 @@ def test_records_every_message_at_full_rate_with_session_metadata(domain_id: int
         assert got[topic] == list(range(n)), (topic, n, len(got.get(topic, [])))
     info = bag.read_metadata(path)
     assert len(info['relative_file_paths']) >= 2             # split every 4 s of recording
+    assert {t['topic_metadata']['name'] for t in info['topics_with_message_count']} == \
+        set(recorded)                                        # the configured set, no more
     counts = {t['topic_metadata']['name']: t['message_count']
               for t in info['topics_with_message_count']}
+    received = json.loads(info['custom_data']['received_counts'])
     for topic, n in sent.items():
-        assert counts[topic] == n
-    assert counts[topics.SAFETY_STATUS] == 1 and len(got[topics.SAFETY_STATUS]) == 1
+        assert counts[topic] >= n and received[topic] == counts[topic]
     by_name = {t['topic_metadata']['name']: t['topic_metadata']
                for t in info['topics_with_message_count']}
     assert by_name[topics.SAFETY_STATUS]['offered_qos_profiles'][0]['durability'] == \
@@ -175,18 +199,24 @@ def test_records_every_message_at_full_rate_with_session_metadata(domain_id: int
     assert by_name[topics.KINEMATIC_STATE]['offered_qos_profiles'][0]['reliability'] == \
         'reliable'
     assert by_name[topics.KINEMATIC_STATE]['type_description_hash'].startswith('RIHS01_')
+    with AnyReader([path]) as reader:                       # latched before the start
+        status = [reader.deserialize(raw, c.msgtype).message for c, _, raw in reader.messages()
+                  if c.topic == topics.SAFETY_STATUS]
+    assert TOKEN in status
     custom = info['custom_data']
     assert custom['subject'] == 'SCI2' and custom['notes'] == 'full-rate test'
     assert custom['git_revision'] not in ('', 'unknown')
-    conds = json.loads(custom['conditions'])
-    assert [c['label'] for c in conds] == ['C'] and conds[0]['end_ns'] > conds[0]['start_ns']
-    modes = [m['mode'] for m in json.loads(custom['mode_changes'])]
+    mine = [e for e in json.loads(custom['events']) if e['detail'] == TOKEN]
+    assert [(e['kind'], e['label']) for e in mine] == [('condition_start', 'C'),
+                                                       ('condition_end', 'C')]
+    conds = [c for c in json.loads(custom['conditions']) if c['start_ns'] == mine[0]['t_ns']]
+    assert conds and conds[0]['label'] == 'C' and conds[0]['end_ns'] == mine[1]['t_ns']
+    modes = [m['mode'] for m in json.loads(custom['mode_changes']) if m['message'] == TOKEN]
     assert modes == ['backdrive', 'replay']
     params = json.loads(custom['parameters'])
     assert params['/subject_station']['treadmill_speed_mps'] == 0.89
     assert params['/recorder']['flush_period_s'] == 0.5
-    received = json.loads(custom['received_counts'])
-    assert all(received[t] == n for t, n in sent.items())
+    assert params['/recorder']['topics'] == recorded
 
 
 def test_sigkill_mid_session_loses_at_most_the_last_seconds(domain_id: int,
@@ -194,7 +224,8 @@ def test_sigkill_mid_session_loses_at_most_the_last_seconds(domain_id: int,
     from pam_pogo_msgs.srv import StartSession
     three = {t: LOOP_TOPICS[t] for t in (topics.CYLINDER_STATES, topics.KINEMATIC_STATE,
                                          topics.FOOTSWITCHES)}
-    graph = recorder_graph(domain_id, tmp_path, split_duration_s=2.0, flush_period_s=0.5)
+    graph = recorder_graph(domain_id, tmp_path, split_duration_s=2.0, flush_period_s=0.5,
+                           topics=sorted(three))
     graph.start()
     try:
         with TestClient('killer', domain_id=domain_id) as client:
@@ -272,3 +303,65 @@ def test_lockstep_teach_replay_session_recorded_and_analysed(domain_id: int,
     assert (tmp_path / 'report' / 'fig8_work.png').is_file()
     meta = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert meta['ros_distro'] == 'jazzy'
+
+
+def test_play_publishes_the_bag_serialized_with_timing_and_clock(domain_id: int,
+                                                                 tmp_path: Path) -> None:
+    """Record -> play (twice as fast, generated /clock) -> record again: identical bytes."""
+    from pam_pogo_control.bag_cli import play
+    from pam_pogo_msgs.msg import Footswitches, KinematicState, ModeState
+    from pam_pogo_msgs.srv import StartSession
+    from rclpy.serialization import serialize_message
+    from std_srvs.srv import Trigger
+    lib = bag.InterfaceLibrary.from_environment()
+    src = tmp_path / 'source'
+    # Topics of this run only (another test on the same domain cannot mix in).
+    fsw, kin, mode = (f'/{TOKEN}/footswitches', f'/{TOKEN}/kinematic_state', f'/{TOKEN}/mode')
+    sent: dict[str, list[bytes]] = {fsw: [], kin: [], mode: []}
+    t0 = 987_654_000_000_000
+    with bag.BagWriter(src) as w:
+        w.add_topic(lib.topic(fsw, 'pam_pogo_msgs/msg/Footswitches', [bag.QosProfile()]))
+        w.add_topic(lib.topic(kin, 'pam_pogo_msgs/msg/KinematicState', [bag.QosProfile()]))
+        w.add_topic(lib.topic(mode, 'pam_pogo_msgs/msg/ModeState',
+                              [bag.QosProfile(durability='transient_local', depth=1)]))
+        data = serialize_message(ModeState(mode='replay'))
+        w.write(mode, data, t0)
+        sent[mode].append(data)
+        for k in range(1000):                                  # 2 s at 500 Hz
+            for topic, msg in ((fsw, Footswitches(step=k, right=k % 2 == 0)),
+                               (kin, KinematicState(step=k))):
+                data = serialize_message(msg)
+                w.write(topic, data, t0 + k * 2_000_000)
+                sent[topic].append(data)
+    with recorder_graph(domain_id, tmp_path) as graph, \
+            TestClient('player_check', domain_id=domain_id) as client:
+        res = call(client, StartSession, topics.RECORDER_START,
+                   StartSession.Request(subject='PLAY'))
+        assert res.success, res.message
+        t_start = time.monotonic()
+        counts = play(src, rate=2.0, clock_hz=200.0, delay_s=3.0, domain_id=domain_id,
+                      log=lambda *_: None)
+        wall = time.monotonic() - t_start - 3.0
+        time.sleep(1.0)
+        res2 = call(client, Trigger, topics.RECORDER_STOP, Trigger.Request())
+        assert res2.success, res2.message
+        assert not graph.poll()
+    assert counts == {t: len(v) for t, v in sent.items()}
+    assert 0.9 < wall < 3.0                     # 2 s of bag at rate 2: about 1 s
+    got: dict[str, list[bytes]] = {}
+    clock: list[int] = []
+    with AnyReader([Path(res.bag_path)]) as reader:
+        for conn, _, raw in reader.messages():
+            if conn.topic == topics.CLOCK:
+                c = reader.deserialize(raw, conn.msgtype).clock
+                ns = c.sec * 1_000_000_000 + c.nanosec
+                if t0 - 1_000_000_000 <= ns <= t0 + 10_000_000_000:      # this run's clock
+                    clock.append(ns)
+            elif conn.topic in sent:
+                got.setdefault(conn.topic, []).append(bytes(raw))
+    for topic, msgs in sent.items():
+        # The very bytes, in order; Fast DDS pads a sample to a multiple of 4 bytes on the wire
+        # (``ros2 bag record`` stores the same padded bytes).
+        assert got[topic] == [m + b'\x00' * (-len(m) % 4) for m in msgs], topic
+    assert len(clock) > 100 and clock == sorted(clock)
+    assert t0 <= clock[0] and clock[-1] <= t0 + 2_000_000_000 + 50_000_000

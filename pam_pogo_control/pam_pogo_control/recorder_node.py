@@ -53,6 +53,7 @@ from pam_pogo_msgs.srv import StartSession
 
 _WARN_PERIOD_S = 5.0
 _PARAM_RETRIES = 20
+_MAX_DRAIN = 200          # samples taken per callback beyond the one the executor delivered
 _COMPRESSIONS = ('none', 'zstd', 'lz4')
 
 
@@ -172,6 +173,7 @@ class RecorderNode(Node):
         self._library = bag.InterfaceLibrary(_share_dir)
         self._git = git_revision(self.get_parameter('source_dir').value or None)
         self._subs: dict[str, Any] = {}
+        self._takers: dict[str, Any] = {}
         self._infos: dict[str, bag.TopicInfo] = {}
         self._latched: set[str] = set()
         self._latched_cache: dict[str, tuple[bytes, int]] = {}
@@ -235,8 +237,10 @@ class RecorderNode(Node):
             if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL:
                 self._latched.add(topic)
             self._infos[topic] = info
-            self._subs[topic] = self.create_subscription(
+            sub = self.create_subscription(
                 cls, topic, lambda data, t=topic: self._on_message(t, data), qos, raw=True)
+            self._subs[topic] = sub
+            self._takers[topic] = self._taker(sub)
             if self._writer is not None:
                 self._add_topic(topic)
             self.get_logger().info(f'recording {topic} [{info.type}] '
@@ -257,9 +261,40 @@ class RecorderNode(Node):
             self.get_logger().error(f'{topic}: {exc}')
         self._received.setdefault(topic, 0)
 
+    @staticmethod
+    def _taker(sub: Any) -> Any:
+        """A function taking the next queued sample of ``sub`` (None when empty), or None.
+
+        rclpy's executor takes one sample per subscription per wait cycle, about 60 us of
+        Python per message; taking the rest of the queue in the callback, with the very call
+        the executor makes (``handle.take_message``), costs about 10 us. Without that method
+        (another rclpy), the recorder falls back to one sample per callback.
+        """
+        take = getattr(sub.handle, 'take_message', None)
+        if take is None:
+            return None
+
+        def take_next() -> bytes | None:
+            with sub.handle:
+                info = take(sub.msg_type, True)
+            return None if info is None else info[0]
+        return take_next
+
     # -- the hot path: bytes in, bytes out --
     def _on_message(self, topic: str, data: bytes) -> None:
         now = self.get_clock().now().nanoseconds
+        self._record(topic, data, now)
+        take = self._takers.get(topic)
+        if take is None:
+            return
+        # Drain what queued meanwhile (bounded, so services and timers still get their turn).
+        for _ in range(_MAX_DRAIN):
+            more = take()
+            if more is None:
+                return
+            self._record(topic, more, now)
+
+    def _record(self, topic: str, data: bytes, now: int) -> None:
         if topic in self._latched:
             self._latched_cache[topic] = (data, now)
         writer = self._writer
