@@ -441,8 +441,7 @@ class KinematicsEstimator:
         self.solver = PamPogoKinematics(geom, **solver)
         self.redundancy_bound_m = float(redundancy_bound_m)
         self.max_gap_steps = int(max_gap_steps)
-        self._lo = geom.min_length_m - length_margin_m
-        self._hi = geom.max_length_m + length_margin_m
+        self.set_length_margin(length_margin_m)
         self._hip_lo, self._hip_hi = self.solver.hip_length_range_m
         self._area_a = geom.area_a_m2
         self._area_b = geom.area_b_m2
@@ -453,6 +452,18 @@ class KinematicsEstimator:
         self.reason_counts = dict.fromkeys(REASONS, 0)
         self._last_step: int | None = None
         self._last_good_step: int | None = None
+
+    def set_length_margin(self, length_margin_m: float) -> None:
+        """Tolerance beyond the stroke ends [m] (>= 0)."""
+        if not length_margin_m >= 0:
+            raise ConfigError(f'length_margin_m must be non-negative, got {length_margin_m}')
+        self._lo = self.geom.min_length_m - length_margin_m
+        self._hi = self.geom.max_length_m + length_margin_m
+
+    def set_velocity_filter(self, cutoff_hz: float, order: int) -> None:
+        """Replace the velocity filters (they restart from zero velocity)."""
+        old = self.filter
+        self.filter = VelocityFilter(old.output.size, old.period_s, cutoff_hz, order)
 
     def reset(self) -> None:
         """Forget history (plant reset): filters restart, nothing is held."""
