@@ -273,6 +273,13 @@ def test_manual_switch_vents_at_once(safety, switch):
     assert s.status.state == SafetyStatus.STATE_VENTED
     s.step(3)
     assert s.vented and s.status.state == SafetyStatus.STATE_VENTED
+    # Pressed again without sim time advancing: a distinct command (a newer stamp), so a
+    # plant that drops repeated commands still sees it.
+    before = s.vents[-1][1].header.stamp
+    assert s.client.call(Trigger, f'/safety/{switch}', Trigger.Request(), WAIT).success
+    s.wait_until(lambda: len(s.vents) > n_vents + 1, 'second vent')
+    after = s.vents[-1][1].header.stamp
+    assert (after.sec, after.nanosec) > (before.sec, before.nanosec)
     s.arm()
 
 

@@ -132,6 +132,7 @@ class SafetyNode(Node):
         self._heartbeat.header.frame_id = ''
         self._heartbeat.node = self.get_fully_qualified_name()
         self._vent_msg = VentCommand()
+        self._last_vent_ns = -1
 
         watched = self._sup.config.watched_streams
         handlers = {
@@ -281,7 +282,11 @@ class SafetyNode(Node):
 
     def _publish_vent(self, vent: bool, reason: str, t: float) -> None:
         msg = self._vent_msg
-        _to_time(t, msg.header.stamp)
+        # Strictly increasing stamps: every command is distinct even when sim time stands
+        # still (a receiver that drops repeated commands must not drop a new switch press).
+        ns = max(int(round(t * 1e9)) if t > 0.0 else 0, self._last_vent_ns + 1)
+        self._last_vent_ns = ns
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
         msg.vent = vent
         msg.reason = reason
         self._vent_pub.publish(msg)
