@@ -1,0 +1,36 @@
+# Force/PD controller node (pam_pogo_control controller). Lists are floats (ROS double arrays).
+# Task axis order: x, y, z [m], rotation, obliquity [rad], left hip [rad], left knee [m],
+# right hip [rad], right knee [m].
+controller:
+  ros__parameters:
+    geometry_file: geometry.yaml        # the plant's geometry and pneumatics (one source)
+    sample_period_s: 0.002
+    # Table I of the paper (forward, lateral, upward, rotation, obliquity, hips, knees).
+    gains_p: [3000.0, 2800.0, 3000.0, 200.0, 200.0, 80.0, 350.0, 80.0, 350.0]
+    gains_d: [150.0, 150.0, 150.0, 20.0, 20.0, 5.0, 30.0, 5.0, 30.0]
+    weight_compensation_n: 60.0         # constant upward force on z (paper: 40-80 N)
+    # Seal friction (geometry.yaml model) added to the desired forces: 0.0 is the paper's literal
+    # zero-force backdrive; 0.8 keeps a weak walker's rotation >= 80% of its free amplitude while
+    # the device still dissipates (the pressure-only work estimate then reads positive).
+    friction_compensation: 0.8
+    friction_smoothing_mps: 0.01
+    # Operator trim on top of the replay's SetMode scaling: scale about the mean-trajectory
+    # midrange (must start at 1; set at run time) and offset per axis.
+    amplitude_scale: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
+    offset: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    # Inner loop: nonlinear force tracking, two valves per cylinder.
+    force_gain: 150.0                   # k_f [1/s] of dF/dt = Fdot_d + k_f (F_d - F)
+    pressure_sum_gain: 20.0             # k_s [1/s] of the pressure-sum regulation
+    mean_pressure_pa: 160000.0          # regulated mean chamber pressure, absolute [Pa]
+    pressure_margin_pa: 10000.0         # keep chambers this far from atmosphere / supply [Pa]
+    force_rate_feedforward: true        # Fdot_d from the filtered desired forces
+    force_rate_cutoff_hz: 20.0
+    valve_lag_compensation: true        # invert the spool lag of the valve model
+    force_limit_fraction: 0.9           # of the supply-pressure force range per cylinder
+    # Deliberate model errors (controller's model = plant value x factor); 1.0 = exact.
+    valve_area_scale: 1.0
+    piston_area_scale: 1.0
+    dead_volume_scale: 1.0
+    # Lockstep reference handshake (wall clock).
+    reference_wait_s: 0.02              # wait this long for the reference of the current step
+    reference_timeout_s: 0.5            # no reference for this long: no stream, backdrive

@@ -1,0 +1,422 @@
+"""Force/PD controller node (``ros2 run pam_pogo_control controller``).
+
+For every ``/pam/kinematic_state`` it publishes one ``/pam/valve_commands`` with the same
+``step`` (the plant's lockstep waits for it) and one ``/pam/controller_status``, also when the
+solution is invalid or the graph is vented: then mode ``safe`` with every valve closed (0.0).
+The algorithms (eq. (1) PD with Table I gains, force distribution, nonlinear force tracking with
+pressure-sum regulation) are in :mod:`pam_pogo_core.control`; this node converts messages.
+
+Modes, and who decides them:
+
+* The mode manager is the replay node (``/replay/set_mode``): it refuses unknown or unsafe
+  switches and publishes ``/pam/reference`` with ``pam_active`` / ``pogo_active``. This node
+  follows the references: position control on the PAM axes only where the current reference
+  has ``pam_active``, on the POGO axes only where it has ``pogo_active``, backdrive (zero net
+  force plus the weight compensation on z) elsewhere. It never does position control without a
+  reference: with no reference stream (none received within ``reference_timeout_s`` of wall
+  time) everything is backdrive.
+* ``safe`` (valves closed) while ``/safety/status`` is VENTED or was never received (the graph
+  starts vented), while the plant reports its relief valves open, while the kinematic state is
+  invalid, and while no cylinder state (chamber pressures) has been received.
+* ``/pam/mode`` (latched) is informational only (logged on change).
+
+Lockstep determinism (ARCHITECTURE.md "Time"): for kinematic state k the reference with
+``step == k`` is used if it has arrived; if a reference stream is active and it has not, the
+answer waits (wall clock, at most ``reference_wait_s``) for it, then takes the newest. The
+chamber pressures are those of ``/pam/cylinder_states`` with the same step (same wait rule).
+A repeated kinematic state of the same step is answered with the same command again.
+
+Parameters (``config/controller.yaml``), settable at run time where not read-only, validated
+(rejected with a reason, never clamped): ``gains_p``, ``gains_d`` (9 non-negative values each,
+Table I by default), ``weight_compensation_n``, ``amplitude_scale`` (9 non-negative values,
+about the midrange of the latched ``/pam/mean_trajectory``; identity by default) and ``offset``
+(9 values), applied on top of the replay node's own SetMode scaling; ``friction_compensation``
+(fraction of the modelled seal friction added to the desired forces, see
+:mod:`pam_pogo_core.control`) and ``friction_smoothing_mps``; the force tracker's
+``force_gain``, ``pressure_sum_gain``, ``mean_pressure_pa``, ``pressure_margin_pa``,
+``force_rate_feedforward``; ``reference_wait_s``, ``reference_timeout_s``. Read-only:
+``geometry_file`` (the plant's), ``sample_period_s``, ``valve_lag_compensation``,
+``force_rate_cutoff_hz``, ``force_limit_fraction``, and the model-error factors
+``valve_area_scale``, ``piston_area_scale``, ``dead_volume_scale``.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+
+from pam_pogo_common import qos, topics
+from pam_pogo_common.node_main import run_node
+from pam_pogo_common.params import declare, make_validator, validate_startup
+from pam_pogo_core.control import (TABLE_I_GAINS_D, TABLE_I_GAINS_P, Controller, Reference,
+                                   ReferenceSelector)
+from pam_pogo_core.errors import ConfigError
+from pam_pogo_core.geometry import N_CYL, N_TASK, load_geometry
+from pam_pogo_msgs.msg import (ControllerStatus, CylinderStates, KinematicState, MeanTrajectory,
+                               ModeState, ReferenceState, SafetyStatus, ValveCommands)
+
+_LOG_PERIOD_S = 2.0
+_CYLINDER_BUFFER = 16
+
+
+def _nine(non_negative: bool = False):
+    def check(value: object) -> str | None:
+        try:
+            arr = np.asarray(list(value), dtype=float)
+        except (TypeError, ValueError):
+            return f'must be a list of {N_TASK} numbers'
+        if arr.shape != (N_TASK,):
+            return f'must have {N_TASK} values (task axes x, y, z, rotation, obliquity, ' \
+                   f'left hip, left knee, right hip, right knee), got {arr.size}'
+        if not np.all(np.isfinite(arr)):
+            return 'values must be finite'
+        if non_negative and np.any(arr < 0):
+            return 'values must be non-negative'
+        return None
+    return check
+
+
+def _number(lo: float, hi: float, *, open_lo: bool = False):
+    def check(value: object) -> str | None:
+        v = float(value)
+        ok = (lo < v if open_lo else lo <= v) and v <= hi and math.isfinite(v)
+        return None if ok else f'must be in {"(" if open_lo else "["}{lo}, {hi}]'
+    return check
+
+
+def _positive_factor(value: object) -> str | None:
+    v = float(value)
+    return None if 0.0 < v <= 100.0 else 'must be a factor in (0, 100]'
+
+
+class ControllerNode(Node):
+    """Thin adapter around :class:`pam_pogo_core.control.Controller`."""
+
+    def __init__(self) -> None:
+        super().__init__('controller')
+        self.geometry_file = declare(self, 'geometry_file', 'geometry.yaml',
+                                     'device geometry and pneumatics (the plant\'s file)',
+                                     read_only=True)
+        geom = load_geometry(self.geometry_file)
+        supply = geom.supply_pressure_pa
+        atm = geom.atmosphere_pa
+        declare(self, 'sample_period_s', 0.002, 'plant sample period [s]', read_only=True)
+        declare(self, 'gains_p', list(TABLE_I_GAINS_P),
+                'G_P of eq. (1) per task axis (Table I) [N/m or N m/rad]')
+        declare(self, 'gains_d', list(TABLE_I_GAINS_D),
+                'G_D of eq. (1) per task axis (Table I) [N s/m or N m s/rad]')
+        declare(self, 'weight_compensation_n', 60.0,
+                'constant upward force on z that partially carries the device (paper: 40-80 N)')
+        declare(self, 'amplitude_scale', [1.0] * N_TASK,
+                'operator trim: reference scaled about the mean-trajectory midrange per axis [1]')
+        declare(self, 'offset', [0.0] * N_TASK,
+                'operator trim: offset added to the reference per axis [m or rad]')
+        declare(self, 'friction_compensation', 0.8,
+                'fraction of the modelled seal friction (geometry.yaml) added to the desired '
+                'forces; 0 = the paper\'s zero-force backdrive, < 1 keeps the device dissipative')
+        declare(self, 'friction_smoothing_mps', 0.01,
+                'velocity scale of the smoothed Coulomb term tanh(v / v0) [m/s]')
+        declare(self, 'force_gain', 150.0,
+                'k_f of the force tracking error dynamics dF/dt = Fdot_d + k_f (F_d - F) [1/s]')
+        declare(self, 'pressure_sum_gain', 20.0,
+                'k_s of the pressure-sum regulation (second valve) [1/s]')
+        declare(self, 'mean_pressure_pa', 1.6e5,
+                'regulated mean chamber pressure, absolute; keeps pressure from building up [Pa]')
+        declare(self, 'pressure_margin_pa', 1.0e4,
+                'distance the pressure-sum target keeps each chamber from atmosphere/supply [Pa]')
+        declare(self, 'force_rate_feedforward', True,
+                'feed the derivative of the desired forces to the force tracker')
+        declare(self, 'force_rate_cutoff_hz', 20.0,
+                'low-pass cutoff of that derivative [Hz]', read_only=True)
+        declare(self, 'valve_lag_compensation', True,
+                'invert the servovalve spool lag of the valve model', read_only=True)
+        declare(self, 'force_limit_fraction', 0.9,
+                'fraction of the supply-pressure force range that is commanded', read_only=True)
+        declare(self, 'valve_area_scale', 1.0,
+                'model error: controller valve orifice = plant value times this', read_only=True)
+        declare(self, 'piston_area_scale', 1.0,
+                'model error: controller piston areas = plant value times this', read_only=True)
+        declare(self, 'dead_volume_scale', 1.0,
+                'model error: controller dead volumes = plant value times this', read_only=True)
+        declare(self, 'reference_wait_s', 0.02,
+                'longest wall-clock wait for the reference of the current step [s]')
+        declare(self, 'reference_timeout_s', 0.5,
+                'no reference within this wall time: no reference stream, backdrive [s]')
+        self._rules = {
+            'sample_period_s': _number(0.0, 1.0, open_lo=True),
+            'gains_p': _nine(non_negative=True),
+            'gains_d': _nine(non_negative=True),
+            'weight_compensation_n': _number(0.0, 300.0),
+            'amplitude_scale': _nine(non_negative=True),
+            'offset': _nine(),
+            'friction_compensation': _number(0.0, 1.0),
+            'friction_smoothing_mps': _number(0.0, 1.0, open_lo=True),
+            'force_gain': _number(0.0, 450.0, open_lo=True),
+            'pressure_sum_gain': _number(0.0, 450.0),
+            'mean_pressure_pa': _number(atm, supply, open_lo=True),
+            'pressure_margin_pa': _number(0.0, 0.25 * (supply - atm)),
+            'force_rate_cutoff_hz': _number(0.0, 200.0, open_lo=True),
+            'force_limit_fraction': _number(0.0, 1.0, open_lo=True),
+            'valve_area_scale': _positive_factor,
+            'piston_area_scale': _positive_factor,
+            'dead_volume_scale': _positive_factor,
+            'reference_wait_s': _number(0.0, 1.0),
+            'reference_timeout_s': _number(0.0, 60.0, open_lo=True),
+        }
+        validate_startup(self, self._rules)
+        p = {name: self.get_parameter(name).value
+             for name in (*self._rules, 'force_rate_feedforward', 'valve_lag_compensation')}
+        if any(float(v) != 1.0 for v in p['amplitude_scale']):
+            raise ValueError('controller: amplitude_scale must start at 1 (it scales about the '
+                             'midrange of a mean trajectory, which arrives later); set it at '
+                             'run time once /pam/mean_trajectory is published')
+        self.controller = Controller(
+            geom, gains_p=p['gains_p'], gains_d=p['gains_d'],
+            weight_compensation_n=p['weight_compensation_n'], offset=p['offset'],
+            force_rate_feedforward=p['force_rate_feedforward'],
+            force_rate_cutoff_hz=p['force_rate_cutoff_hz'], period_s=p['sample_period_s'],
+            force_limit_fraction=p['force_limit_fraction'],
+            friction_compensation=p['friction_compensation'],
+            friction_smoothing_mps=p['friction_smoothing_mps'], force_gain=p['force_gain'],
+            pressure_sum_gain=p['pressure_sum_gain'], mean_pressure_pa=p['mean_pressure_pa'],
+            pressure_margin_pa=p['pressure_margin_pa'],
+            valve_lag_compensation=p['valve_lag_compensation'],
+            valve_area_scale=p['valve_area_scale'], piston_area_scale=p['piston_area_scale'],
+            dead_volume_scale=p['dead_volume_scale'])
+        self.selector = ReferenceSelector(wait_s=p['reference_wait_s'],
+                                          active_window_s=p['reference_timeout_s'])
+        self._validator = make_validator(self._rules)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        # State from the latched and side streams.
+        self._armed = False
+        self._safety_seen = False
+        self._mode_state = ''
+        self._cylinders: dict[int, tuple] = {}
+        self._newest_cylinders: tuple | None = None
+        self._pending: KinematicState | None = None
+        self._last_step: int | None = None
+
+        self._valves = ValveCommands()
+        self._status = ControllerStatus()
+        self._valves_pub = self.create_publisher(ValveCommands, topics.VALVE_COMMANDS, qos.LOOP)
+        self._status_pub = self.create_publisher(ControllerStatus, topics.CONTROLLER_STATUS,
+                                                 qos.LOOP)
+        # The wait for a late reference is wall time: in lockstep sim time stands still
+        # while the plant waits for this very answer.
+        self._wait_timer = self.create_timer(max(p['reference_wait_s'], 1e-4), self._on_wait_timeout,
+                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._wait_timer.cancel()
+        self.create_subscription(CylinderStates, topics.CYLINDER_STATES, self._on_cylinder_states,
+                                 qos.LOOP)
+        self.create_subscription(ReferenceState, topics.REFERENCE, self._on_reference, qos.LOOP)
+        self.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_safety, qos.LATCHED)
+        self.create_subscription(ModeState, topics.MODE, self._on_mode, qos.LATCHED)
+        self.create_subscription(MeanTrajectory, topics.MEAN_TRAJECTORY, self._on_mean_trajectory,
+                                 qos.LATCHED)
+        self.create_subscription(KinematicState, topics.KINEMATIC_STATE,
+                                 self._on_kinematic_state, qos.LOOP)
+        self.get_logger().info(
+            f'controller up: geometry {self.geometry_file}, weight compensation '
+            f'{p["weight_compensation_n"]} N, k_f {p["force_gain"]} 1/s, mean pressure '
+            f'{p["mean_pressure_pa"] / 1e3:.0f} kPa; safe until /safety/status is ARMED')
+
+    # -- parameters --------------------------------------------------------------------------
+    def _on_set_parameters(self, params: list):
+        result = self._validator(params)
+        if not result.successful:
+            return result
+        ctl = self.controller
+        values = {prm.name: prm.value for prm in params}
+        # Apply all-or-nothing: build the new settings first, then commit.
+        try:
+            gains_p = values.get('gains_p', ctl.gains_p)
+            gains_d = values.get('gains_d', ctl.gains_d)
+            scale = values.get('amplitude_scale', ctl.amplitude_scale)
+            offset = values.get('offset', ctl.offset)
+            if 'amplitude_scale' in values and ctl.midrange is None \
+                    and any(float(v) != 1.0 for v in scale):
+                raise ConfigError('amplitude_scale: no mean trajectory received yet, so there is '
+                                  'no midrange to scale about')
+            ctl.set_gains(gains_p, gains_d)
+            ctl.set_trim(scale, offset)
+            if 'weight_compensation_n' in values:
+                ctl.set_weight_compensation(values['weight_compensation_n'])
+            if 'friction_compensation' in values or 'friction_smoothing_mps' in values:
+                ctl.set_friction_compensation(
+                    values.get('friction_compensation', ctl.friction_compensation),
+                    values.get('friction_smoothing_mps', ctl.friction_smoothing_mps))
+        except ConfigError as exc:
+            result.successful = False
+            result.reason = str(exc)
+            return result
+        tr = ctl.tracker
+        if 'force_gain' in values:
+            tr.force_gain = float(values['force_gain'])
+        if 'pressure_sum_gain' in values:
+            tr.pressure_sum_gain = float(values['pressure_sum_gain'])
+        if 'mean_pressure_pa' in values:
+            tr.mean_pressure_pa = float(values['mean_pressure_pa'])
+        if 'pressure_margin_pa' in values:
+            tr.pressure_margin_pa = float(values['pressure_margin_pa'])
+        if 'force_rate_feedforward' in values:
+            ctl.force_rate_feedforward = bool(values['force_rate_feedforward'])
+        if 'reference_wait_s' in values:
+            self.selector.wait_s = float(values['reference_wait_s'])
+            self._rebuild_wait_timer(self.selector.wait_s)
+        if 'reference_timeout_s' in values:
+            self.selector.active_window_s = float(values['reference_timeout_s'])
+        return result
+
+    def _rebuild_wait_timer(self, wait_s: float) -> None:
+        self.destroy_timer(self._wait_timer)
+        self._wait_timer = self.create_timer(max(wait_s, 1e-4), self._on_wait_timeout,
+                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._wait_timer.cancel()
+
+    # -- side streams ------------------------------------------------------------------------
+    def _on_safety(self, msg: SafetyStatus) -> None:
+        armed = msg.state == SafetyStatus.STATE_ARMED
+        if armed != self._armed or not self._safety_seen:
+            self.get_logger().info(f'safety status {"ARMED" if armed else "VENTED"}'
+                                   f'{": " + msg.message if msg.message else ""}')
+            if armed and not self._armed:
+                self.controller.reset()        # fresh valve model and force-rate filter
+        self._armed = armed
+        self._safety_seen = True
+
+    def _on_mode(self, msg: ModeState) -> None:
+        if msg.mode != self._mode_state:
+            self.get_logger().info(f'workcell mode {msg.mode!r} (informational; the references '
+                                   'decide position or backdrive)')
+        self._mode_state = msg.mode
+
+    def _on_mean_trajectory(self, msg: MeanTrajectory) -> None:
+        pos = np.asarray(msg.position, dtype=float)
+        if msg.samples == 0 or pos.size != msg.samples * N_TASK or not np.all(np.isfinite(pos)):
+            self.get_logger().warn('ignoring a mean trajectory without usable samples')
+            return
+        pos = pos.reshape(-1, N_TASK)
+        self.controller.set_midrange(0.5 * (pos.max(axis=0) + pos.min(axis=0)))
+
+    def _on_cylinder_states(self, msg: CylinderStates) -> None:
+        entry = (msg.pressure_a_pa, msg.pressure_b_pa, float(msg.supply_pressure_pa),
+                 bool(msg.vented))
+        step = int(msg.step)
+        cyl = self._cylinders
+        cyl[step] = entry
+        self._newest_cylinders = entry
+        if len(cyl) > _CYLINDER_BUFFER:
+            del cyl[min(cyl)]
+        pending = self._pending
+        if pending is not None and int(pending.step) == step:
+            self._try_answer(pending, waited=False)
+
+    def _on_reference(self, msg: ReferenceState) -> None:
+        step = int(msg.step)
+        self.selector.add(step, msg, time.monotonic())
+        pending = self._pending
+        if pending is not None and int(pending.step) == step:
+            self._try_answer(pending, waited=False)
+
+    # -- the loop ----------------------------------------------------------------------------
+    def _on_kinematic_state(self, msg: KinematicState) -> None:
+        if self._pending is not None:
+            # A newer state while waiting (realtime): answer the old one now, with what is here.
+            old = self._pending
+            self._try_answer(old, waited=True)
+        step = int(msg.step)
+        if self._last_step is not None and step == self._last_step:
+            # The plant re-published the sample (discovery): the same answer again.
+            self._valves_pub.publish(self._valves)
+            self._status_pub.publish(self._status)
+            return
+        self._try_answer(msg, waited=False)
+
+    def _on_wait_timeout(self) -> None:
+        self._wait_timer.cancel()
+        if self._pending is not None:
+            self._try_answer(self._pending, waited=True)
+
+    def _try_answer(self, msg: KinematicState, waited: bool) -> None:
+        step = int(msg.step)
+        reference = None
+        cylinders = self._cylinders.get(step)
+        if self._armed and msg.valid:
+            decision, ref = self.selector.select(step, time.monotonic(), waited)
+            # Wait for this step's pressures only if a pressure stream exists at all.
+            late_pressures = cylinders is None and self._newest_cylinders is not None
+            if not waited and (decision == ReferenceSelector.WAIT or late_pressures):
+                if self._pending is not msg:
+                    self._pending = msg
+                    self._wait_timer.reset()
+                return
+            if decision == ReferenceSelector.USE:
+                reference = Reference(int(ref.step), bool(ref.pam_active),
+                                      bool(ref.pogo_active), ref.position, ref.velocity)
+        if self._pending is not None:
+            self._pending = None
+            self._wait_timer.cancel()
+        if cylinders is None:
+            cylinders = self._newest_cylinders
+        self._answer(msg, reference, cylinders)
+
+    def _answer(self, msg: KinematicState, reference: Reference | None,
+                cylinders: tuple | None) -> None:
+        step = int(msg.step)
+        force_measured = msg.cylinder_force_n
+        if cylinders is None:
+            p_a = p_b = None
+            supply, vented, have_pressures = None, True, False
+        else:
+            p_a, p_b, supply, vented = cylinders
+            have_pressures = True
+        out = self.controller.step(
+            step=step, armed=self._armed and have_pressures, kinematics_valid=bool(msg.valid),
+            vented=vented, position=msg.position, velocity=msg.velocity,
+            length_jacobian=msg.length_jacobian.reshape(N_CYL, N_TASK),
+            cylinder_length=msg.cylinder_length_m, cylinder_velocity=msg.cylinder_velocity_mps,
+            force_measured=force_measured, pressure_a=p_a, pressure_b=p_b, supply_pa=supply,
+            reference=reference)
+        if self._armed and not have_pressures:
+            out.reason = 'no cylinder states (pressures) received'
+        v = self._valves
+        v.header.stamp = msg.header.stamp
+        v.step = msg.step
+        v.valve_a = out.valve_a
+        v.valve_b = out.valve_b
+        self._valves_pub.publish(v)
+        s = self._status
+        s.header.stamp = msg.header.stamp
+        s.step = msg.step
+        s.mode = out.mode
+        s.reason = out.reason
+        s.task_force_desired = out.task_force_desired
+        s.force_desired_n = out.force_desired_n
+        s.force_measured_n = out.force_measured_n
+        s.force_error_n = out.force_error_n
+        s.force_saturated = out.force_saturated.tolist()
+        s.reference_used = out.reference_used
+        s.reference_step = out.reference_step
+        self._status_pub.publish(s)
+        self._last_step = step
+        if out.mode == 'safe' and self._armed:
+            self.get_logger().warn(f'step {step}: safe mode ({out.reason}), valves closed',
+                                   throttle_duration_sec=_LOG_PERIOD_S)
+        # Drop buffered pressures the plant can no longer ask about.
+        cyl = self._cylinders
+        while cyl and min(cyl) < step - _CYLINDER_BUFFER:
+            del cyl[min(cyl)]
+
+
+def main() -> int:
+    # The EventsExecutor of this rclpy spins a core at idle and ignores SIGINT/SIGTERM here;
+    # the single-threaded executor is used until that is resolved.
+    return run_node(ControllerNode, events_executor=False)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

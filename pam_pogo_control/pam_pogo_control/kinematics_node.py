@@ -1,0 +1,156 @@
+"""Kinematics node (``ros2 run pam_pogo_control kinematics``).
+
+Subscribes ``/pam/cylinder_states`` and publishes, for every sample, one ``/pam/kinematic_state``
+with the same ``step`` and ``header.stamp`` as its input: the pelvis pose solved from the six PAM
+cylinder lengths, the POGO hip angles and knee cylinder lengths, filtered velocities, the 10 x 9
+cylinder-to-task Jacobian, net cylinder forces from the chamber pressures, task forces ``J^T f``
+and the redundancy residual with its pass/fail (paper section II.A). The node is event-driven
+(no timer in the loop): it computes when a sample arrives, so it works in lockstep and realtime
+alike. The algorithms are in :mod:`pam_pogo_core.kinematics`; this is the message adapter.
+
+Bad input (non-finite or beyond-stroke readings, no convergence) is published with
+``valid=false`` and the last good values (never a NaN); the reason is counted and logged
+throttled.
+
+Parameters (``config/kinematics.yaml``): ``geometry_file``, ``sample_period_s``,
+``velocity_cutoff_hz``, ``velocity_filter_order``, ``redundancy_bound_m``, ``length_margin_m``,
+``max_gap_steps``, ``max_iterations``, ``tolerance``. Those marked settable below can be changed
+at run time and are validated (rejected with a reason, never clamped).
+"""
+from __future__ import annotations
+
+from rclpy.node import Node
+
+from pam_pogo_common import qos, topics
+from pam_pogo_common.node_main import run_node
+from pam_pogo_common.params import (declare, in_range, make_validator, non_negative, positive,
+                                    validate_startup)
+from pam_pogo_core.geometry import load_geometry
+from pam_pogo_core.kinematics import KinematicsEstimator
+from pam_pogo_msgs.msg import CylinderStates, KinematicState
+
+_WARN_PERIOD_S = 2.0
+
+
+def _order(value: object) -> str | None:
+    return None if int(value) in (1, 2) else 'must be 1 or 2 (Butterworth order)'
+
+
+def _int_at_least(lo: int):
+    def check(value: object) -> str | None:
+        return None if int(value) >= lo else f'must be an integer >= {lo}'
+    return check
+
+
+class KinematicsNode(Node):
+    """Thin adapter around :class:`pam_pogo_core.kinematics.KinematicsEstimator`."""
+
+    def __init__(self) -> None:
+        super().__init__('kinematics')
+        self.geometry_file = declare(self, 'geometry_file', 'geometry.yaml',
+                                     'device geometry (the one the plant uses), a path or a '
+                                     'name under the config directory', read_only=True)
+        declare(self, 'sample_period_s', 0.002, 'plant sample period [s]', read_only=True)
+        declare(self, 'velocity_cutoff_hz', 20.0,
+                'cutoff of the Butterworth low-pass after the numerical derivative [Hz]')
+        declare(self, 'velocity_filter_order', 2, 'Butterworth order of the velocity filter (1, 2)')
+        declare(self, 'redundancy_bound_m', 1.0e-3,
+                'largest RMS misfit of the six PAM lengths to the best 5-DOF pose [m]')
+        declare(self, 'length_margin_m', 5.0e-3,
+                'a reading beyond a cylinder stroke by more than this is invalid [m]')
+        declare(self, 'max_gap_steps', 10,
+                'more missed/invalid samples than this restart the velocity filters')
+        declare(self, 'max_iterations', 10, 'Gauss-Newton iteration cap', read_only=True)
+        declare(self, 'tolerance', 1.0e-6,
+                'Gauss-Newton stops when the pose step is below this [m or rad]', read_only=True)
+        period = self.get_parameter('sample_period_s').value
+        self._rules = {
+            'sample_period_s': positive,
+            'velocity_cutoff_hz': lambda v: (None if 0 < float(v) < 0.5 / period
+                                             else f'must be in (0, {0.5 / period}) Hz (Nyquist)'),
+            'velocity_filter_order': _order,
+            'redundancy_bound_m': positive,
+            'length_margin_m': non_negative,
+            'max_gap_steps': _int_at_least(1),
+            'max_iterations': _int_at_least(1),
+            'tolerance': in_range(1e-12, 1e-3),
+        }
+        validate_startup(self, self._rules)
+        geom = load_geometry(self.geometry_file)
+        p = {name: self.get_parameter(name).value for name in self._rules}
+        self.estimator = KinematicsEstimator(
+            geom, period_s=p['sample_period_s'], velocity_cutoff_hz=p['velocity_cutoff_hz'],
+            filter_order=int(p['velocity_filter_order']),
+            redundancy_bound_m=p['redundancy_bound_m'], length_margin_m=p['length_margin_m'],
+            max_gap_steps=int(p['max_gap_steps']), max_iterations=int(p['max_iterations']),
+            tolerance=p['tolerance'])
+        self.add_on_set_parameters_callback(make_validator(self._rules, self._apply))
+        self._msg = KinematicState()
+        self._msg.header.frame_id = 'pam_base'
+        self._was_valid = True
+        self._pub = self.create_publisher(KinematicState, topics.KINEMATIC_STATE, qos.LOOP)
+        self._sub = self.create_subscription(CylinderStates, topics.CYLINDER_STATES,
+                                             self._on_cylinder_states, qos.LOOP)
+        self.get_logger().info(
+            f'kinematics up: geometry {self.geometry_file}, velocity cutoff '
+            f'{p["velocity_cutoff_hz"]} Hz (order {int(p["velocity_filter_order"])}), '
+            f'redundancy bound {p["redundancy_bound_m"] * 1e3:.2f} mm')
+
+    def _apply(self, params: list) -> None:
+        est = self.estimator
+        changed_filter = False
+        cutoff = est.filter.cutoff_hz
+        order = est.filter.order
+        for prm in params:
+            if prm.name == 'redundancy_bound_m':
+                est.redundancy_bound_m = float(prm.value)
+            elif prm.name == 'length_margin_m':
+                est.set_length_margin(float(prm.value))
+            elif prm.name == 'max_gap_steps':
+                est.max_gap_steps = int(prm.value)
+            elif prm.name == 'velocity_cutoff_hz':
+                cutoff = float(prm.value)
+                changed_filter = True
+            elif prm.name == 'velocity_filter_order':
+                order = int(prm.value)
+                changed_filter = True
+        if changed_filter:
+            # A new filter starts from zero velocity; the next samples re-fill it.
+            est.set_velocity_filter(cutoff, order)
+
+    def _on_cylinder_states(self, msg: CylinderStates) -> None:
+        est = self.estimator.update(int(msg.step), msg.length_m, msg.pressure_a_pa,
+                                    msg.pressure_b_pa)
+        out = self._msg
+        out.header.stamp = msg.header.stamp
+        out.step = msg.step
+        out.position = est.position
+        out.velocity = est.velocity
+        out.task_force = est.task_force
+        out.cylinder_length_m = est.cylinder_length_m
+        out.cylinder_velocity_mps = est.cylinder_velocity_mps
+        out.cylinder_force_n = est.cylinder_force_n
+        out.length_jacobian = est.length_jacobian.reshape(-1)
+        out.redundancy_residual_m = float(est.redundancy_residual_m)
+        out.redundancy_ok = bool(est.redundancy_ok)
+        out.valid = bool(est.valid)
+        self._pub.publish(out)
+        if not est.valid:
+            self.get_logger().warn(
+                f'step {msg.step}: invalid cylinder sample ({est.reason}); holding the last good '
+                f'pose; rejected so far: {self.estimator.reason_counts}',
+                throttle_duration_sec=_WARN_PERIOD_S)
+        elif not self._was_valid:
+            self.get_logger().info(f'step {msg.step}: cylinder samples valid again',
+                                   throttle_duration_sec=_WARN_PERIOD_S)
+        self._was_valid = est.valid
+
+
+def main() -> int:
+    # The EventsExecutor of this rclpy spins a core at idle and ignores SIGINT/SIGTERM here;
+    # the single-threaded executor is used until that is resolved.
+    return run_node(KinematicsNode, events_executor=False)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,391 @@
+"""Kinematics and controller nodes in their own processes (as ``ros2 run`` starts them).
+
+Node tests drive one node with a test client standing in for the rest of the graph; the graph
+test runs the real plant, kinematics and controller processes in lockstep with a client that
+plays the safety node (ARMED status, heartbeats) and the replay node (references).
+"""
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Time
+from pam_pogo_msgs.msg import (ControllerStatus, CylinderStates, Heartbeat, KinematicState,
+                               MeanTrajectory, ReferenceState, SafetyStatus, ValveCommands)
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+
+from pam_pogo_common import qos, topics
+from pam_pogo_common.launcher import load_graph
+from pam_pogo_core import geometry as g
+from pam_pogo_core.control import TABLE_I_GAINS_P
+from rostest_helpers import TestClient
+
+DT = 0.002
+WAIT = 30.0                 # generous wall-clock timeouts: the machine is shared
+GEOM = g.load_geometry()
+
+
+def _stamp(step: int) -> Time:
+    sec, nsec = divmod(int(step) * 2_000_000, 1_000_000_000)
+    return Time(sec=sec, nanosec=nsec)
+
+
+def _cylinder_states(step: int, task: np.ndarray, pressure: float = 1.6e5) -> CylinderStates:
+    msg = CylinderStates()
+    msg.header.stamp = _stamp(step)
+    msg.header.frame_id = 'pam_base'
+    msg.step = step
+    msg.length_m = g.cylinder_lengths(GEOM, task)
+    msg.pressure_a_pa = np.full(10, pressure)
+    msg.pressure_b_pa = np.full(10, pressure)
+    msg.supply_pressure_pa = GEOM.supply_pressure_pa
+    msg.vented = False
+    return msg
+
+
+class Collector:
+    """Messages of one topic by step, with a condition to wait on."""
+
+    def __init__(self, client: TestClient, msg_type, topic: str, profile=qos.LOOP) -> None:
+        self.cond = threading.Condition()
+        self.by_step: dict[int, list] = {}
+        self.count = 0
+        client.node.create_subscription(msg_type, topic, self._on, profile)
+
+    def _on(self, msg) -> None:
+        with self.cond:
+            self.by_step.setdefault(int(msg.step), []).append(msg)
+            self.count += 1
+            self.cond.notify_all()
+
+    def wait(self, step: int, timeout: float = WAIT, n: int = 1):
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while len(self.by_step.get(step, ())) < n:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(f'no message for step {step} within {timeout} s')
+                self.cond.wait(left)
+            return self.by_step[step][n - 1]
+
+
+def _set_params(client: TestClient, node: str, **values):
+    req = SetParameters.Request()
+    for name, value in values.items():
+        pv = ParameterValue()
+        if isinstance(value, bool):
+            pv.type, pv.bool_value = ParameterType.PARAMETER_BOOL, value
+        elif isinstance(value, (list, tuple)):
+            pv.type, pv.double_array_value = ParameterType.PARAMETER_DOUBLE_ARRAY, \
+                [float(v) for v in value]
+        else:
+            pv.type, pv.double_value = ParameterType.PARAMETER_DOUBLE, float(value)
+        req.parameters.append(Parameter(name=name, value=pv))
+    return client.call(SetParameters, f'/{node}/set_parameters', req, timeout=WAIT).results
+
+
+def _wait_subscribed(client: TestClient, pub, what: str) -> None:
+    client.wait_for(lambda: pub.get_subscription_count() > 0, WAIT, what)
+
+
+# -- kinematics node --------------------------------------------------------------------------
+@pytest.fixture
+def kinematics(domain_id, tmp_path):
+    graph = load_graph('graph.yaml', domain_id=domain_id, only=['kinematics'], log_dir=tmp_path)
+    graph.start()
+    try:
+        with TestClient('kinematics_driver', domain_id=domain_id) as client:
+            pub = client.node.create_publisher(CylinderStates, topics.CYLINDER_STATES, qos.LOOP)
+            states = Collector(client, KinematicState, topics.KINEMATIC_STATE)
+            _wait_subscribed(client, pub, 'kinematics to subscribe the cylinder states')
+            client.wait_for(lambda: client.node.count_publishers(topics.KINEMATIC_STATE) > 0,
+                            WAIT, 'kinematics to publish')
+            yield client, pub, states, graph
+    finally:
+        assert graph.stop()['kinematics'] == 0, graph.log_tail('kinematics')
+
+
+def test_kinematics_node_answers_every_sample_with_its_step_and_stamp(kinematics):
+    client, pub, states, graph = kinematics
+    task = np.array([0.02, -0.03, 0.01, 0.2, -0.05, 0.1, 0.40, -0.2, 0.35])
+    vel = np.array([0.05, 0.1, -0.02, 0.3, 0.1, 0.5, 0.02, -0.5, -0.02])
+    # Discovery: the first samples may be lost before the reader matches; wait for one.
+    pub.publish(_cylinder_states(1, task))
+    states.wait(1)
+    # Lockstep pacing (the plant publishes k + 1 only after the loop answered k): LOOP QoS keeps
+    # the last 10 samples, a free-running burst could overrun a slow reader.
+    for k in range(2, 200):
+        pub.publish(_cylinder_states(k, task + vel * k * DT))
+        states.wait(k)
+    last = states.wait(199)
+    for k in range(2, 200):
+        msg = states.wait(k)
+        assert msg.step == k and msg.header.stamp == _stamp(k)
+        assert msg.valid and msg.redundancy_ok
+    np.testing.assert_allclose(last.position, task + vel * 199 * DT, atol=1e-7)
+    np.testing.assert_allclose(last.velocity, vel, rtol=2e-3, atol=1e-5)
+    jac = np.asarray(last.length_jacobian).reshape(10, 9)
+    # (the filter delay meets a slowly changing J: a few 1e-4 m/s apart)
+    np.testing.assert_allclose(jac @ vel, last.cylinder_velocity_mps, rtol=1e-2, atol=6e-4)
+    assert last.header.frame_id == 'pam_base'
+
+
+def test_kinematics_node_reports_bad_input_without_nan(kinematics):
+    client, pub, states, graph = kinematics
+    task = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.40, 0.0, 0.40])
+    pub.publish(_cylinder_states(1, task))
+    good = states.wait(1)
+    bad = _cylinder_states(2, task)
+    lengths = np.array(bad.length_m)
+    lengths[4] = np.nan
+    bad.length_m = lengths
+    pub.publish(bad)
+    nan_out = states.wait(2)
+    corrupted = _cylinder_states(3, task)
+    lengths = np.array(corrupted.length_m)
+    lengths[2] += 0.03                  # a lateral cylinder off by 3 cm: redundancy fails
+    corrupted.length_m = lengths
+    pub.publish(corrupted)
+    states.wait(3)
+    pub.publish(_cylinder_states(4, task))
+    assert not nan_out.valid
+    for field in ('position', 'velocity', 'task_force', 'cylinder_length_m',
+                  'cylinder_velocity_mps', 'cylinder_force_n', 'length_jacobian'):
+        assert np.all(np.isfinite(getattr(nan_out, field))), field
+    np.testing.assert_array_equal(nan_out.position, good.position)
+    trip = states.wait(3)
+    assert trip.valid and not trip.redundancy_ok and trip.redundancy_residual_m > 1e-3
+    back = states.wait(4)
+    assert back.valid and back.redundancy_ok
+
+
+def test_kinematics_parameters_are_validated(kinematics):
+    client, pub, states, graph = kinematics
+    res = _set_params(client, 'kinematics', redundancy_bound_m=-1.0)
+    assert not res[0].successful and 'positive' in res[0].reason
+    res = _set_params(client, 'kinematics', velocity_cutoff_hz=300.0)
+    assert not res[0].successful and 'Nyquist' in res[0].reason
+    res = _set_params(client, 'kinematics', redundancy_bound_m=1e-5)
+    assert res[0].successful
+    # A tighter bound now fails a sample that carries a little potentiometer noise.
+    task = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.40, 0.0, 0.40])
+    noisy = _cylinder_states(1, task)
+    lengths = np.array(noisy.length_m)
+    lengths[2] += 2e-4
+    noisy.length_m = lengths
+    pub.publish(noisy)
+    assert not states.wait(1).redundancy_ok
+
+
+def test_kinematics_refuses_bad_startup_parameters(domain_id, tmp_path):
+    graph = load_graph('graph.yaml', domain_id=domain_id, only=['kinematics'], log_dir=tmp_path,
+                       params={'kinematics': {'velocity_filter_order': 3}})
+    graph.start()
+    deadline = time.monotonic() + WAIT
+    while graph.alive('kinematics') and time.monotonic() < deadline:
+        time.sleep(0.1)
+    codes = graph.stop()
+    assert codes['kinematics'] == 2
+    assert 'velocity_filter_order' in graph.log_tail('kinematics')
+
+
+# -- controller node --------------------------------------------------------------------------
+class ControllerDriver:
+    """Stand-in for plant, kinematics, safety and replay around the controller process."""
+
+    def __init__(self, client: TestClient) -> None:
+        n = client.node
+        self.client = client
+        self.pub_kin = n.create_publisher(KinematicState, topics.KINEMATIC_STATE, qos.LOOP)
+        self.pub_cyl = n.create_publisher(CylinderStates, topics.CYLINDER_STATES, qos.LOOP)
+        self.pub_ref = n.create_publisher(ReferenceState, topics.REFERENCE, qos.LOOP)
+        self.pub_safety = n.create_publisher(SafetyStatus, topics.SAFETY_STATUS, qos.LATCHED)
+        self.pub_mean = n.create_publisher(MeanTrajectory, topics.MEAN_TRAJECTORY, qos.LATCHED)
+        self.valves = Collector(client, ValveCommands, topics.VALVE_COMMANDS)
+        self.status = Collector(client, ControllerStatus, topics.CONTROLLER_STATUS)
+        from pam_pogo_core.kinematics import KinematicsEstimator
+        self.kin = KinematicsEstimator(GEOM)
+        self.task = np.array([0.01, 0.0, 0.0, 0.0, 0.0, 0.1, 0.40, 0.1, 0.40])
+
+    def connect(self) -> None:
+        for pub, what in ((self.pub_kin, 'kinematic state'), (self.pub_cyl, 'cylinder states'),
+                          (self.pub_ref, 'reference')):
+            _wait_subscribed(self.client, pub, f'controller to subscribe the {what}')
+        self.client.wait_for(
+            lambda: self.client.node.count_subscribers(topics.VALVE_COMMANDS) >= 1
+            and self.client.node.count_publishers(topics.VALVE_COMMANDS) >= 1,
+            WAIT, 'controller to publish valve commands')
+
+    def arm(self, armed: bool = True) -> None:
+        msg = SafetyStatus()
+        msg.state = SafetyStatus.STATE_ARMED if armed else SafetyStatus.STATE_VENTED
+        msg.message = 'test'
+        self.pub_safety.publish(msg)
+
+    def sample(self, step: int, *, cylinders: bool = True, task=None):
+        task = self.task if task is None else task
+        cyl = _cylinder_states(step, task)
+        est = self.kin.update(step, cyl.length_m, cyl.pressure_a_pa, cyl.pressure_b_pa)
+        if cylinders:
+            self.pub_cyl.publish(cyl)
+        kin = KinematicState()
+        kin.header.stamp = cyl.header.stamp
+        kin.step = step
+        kin.position = est.position
+        kin.velocity = est.velocity
+        kin.task_force = est.task_force
+        kin.cylinder_length_m = est.cylinder_length_m
+        kin.cylinder_velocity_mps = est.cylinder_velocity_mps
+        kin.cylinder_force_n = est.cylinder_force_n
+        kin.length_jacobian = est.length_jacobian.reshape(-1)
+        kin.redundancy_ok = est.redundancy_ok
+        kin.valid = est.valid
+        return kin
+
+    def reference(self, step: int, *, pam=True, pogo=False, offset=None) -> None:
+        ref = ReferenceState()
+        ref.header.stamp = _stamp(step)
+        ref.step = step
+        ref.pam_active = pam
+        ref.pogo_active = pogo
+        pos = self.task.copy()
+        if offset is not None:
+            pos += offset
+        ref.position = pos
+        self.pub_ref.publish(ref)
+
+
+@pytest.fixture
+def controller(domain_id, tmp_path):
+    graph = load_graph('graph.yaml', domain_id=domain_id, only=['controller'], log_dir=tmp_path)
+    graph.start()
+    try:
+        with TestClient('controller_driver', domain_id=domain_id) as client:
+            driver = ControllerDriver(client)
+            driver.connect()
+            yield driver, graph
+    finally:
+        assert graph.stop()['controller'] == 0, graph.log_tail('controller')
+
+
+def test_controller_is_safe_until_armed_then_backdrive(controller):
+    drv, graph = controller
+    drv.pub_kin.publish(drv.sample(1))
+    status = drv.status.wait(1)
+    valves = drv.valves.wait(1)
+    assert status.mode == 'safe' and status.reason == 'safety not armed'
+    assert valves.step == 1 and valves.header.stamp == _stamp(1)
+    assert np.all(np.asarray(valves.valve_a) == 0.0) and np.all(np.asarray(valves.valve_b) == 0.0)
+    drv.arm()
+    drv.client.wait_for(lambda: _probe(drv, True), WAIT, 'controller to see ARMED')
+    k = 10
+    drv.pub_kin.publish(drv.sample(k))
+    status = drv.status.wait(k)
+    assert status.mode == 'backdrive' and not status.reference_used
+    np.testing.assert_allclose(status.task_force_desired, [0, 0, 60.0, 0, 0, 0, 0, 0, 0])
+    # The same step again (plant re-publishing): the same answer again.
+    drv.pub_kin.publish(drv.sample(k))
+    again = drv.valves.wait(k, n=2)
+    np.testing.assert_array_equal(again.valve_a, drv.valves.wait(k).valve_a)
+    # Vented again: safe at once.
+    drv.arm(False)
+    drv.client.wait_for(lambda: _probe(drv, False), WAIT, 'controller to see VENTED')
+
+
+def _probe(drv: ControllerDriver, armed: bool) -> bool:
+    """Feed one fresh sample; true once its answer shows the latched safety state arrived."""
+    _probe.step += 1
+    drv.pub_kin.publish(drv.sample(_probe.step))
+    try:
+        safe = drv.status.wait(_probe.step, timeout=2.0).mode == 'safe'
+    except TimeoutError:
+        return False
+    return safe != armed
+
+
+_probe.step = 100_000
+
+
+def test_controller_follows_references_and_waits_for_the_late_one(controller):
+    drv, graph = controller
+    drv.arm()
+    drv.client.wait_for(lambda: _probe(drv, True), WAIT, 'controller to see ARMED')
+    base = 20000
+    off = np.array([0.01, 0, 0, 0, 0, 0, 0, 0, 0])
+    # Reference for step base arrives first: used as is.
+    drv.reference(base, offset=off)
+    time.sleep(0.2)
+    drv.pub_kin.publish(drv.sample(base))
+    st = drv.status.wait(base)
+    assert st.mode == 'position' and st.reference_used and st.reference_step == base
+    assert st.task_force_desired[0] == pytest.approx(0.01 * TABLE_I_GAINS_P[0], rel=1e-6)
+    # The state arrives before its reference (replay late): the answer waits for it.
+    drv.pub_kin.publish(drv.sample(base + 1))
+    time.sleep(0.005)
+    drv.reference(base + 1, offset=2 * off)
+    st = drv.status.wait(base + 1)
+    assert st.reference_step == base + 1
+    assert st.task_force_desired[0] == pytest.approx(0.02 * TABLE_I_GAINS_P[0], rel=1e-6)
+    # Reference never comes: after reference_wait_s the newest one is used.
+    drv.pub_kin.publish(drv.sample(base + 2))
+    st = drv.status.wait(base + 2)
+    assert st.reference_used and st.reference_step == base + 1
+    # POGO-only references control the POGO axes only.
+    drv.reference(base + 3, pam=False, pogo=True, offset=np.r_[0.01, np.zeros(4), 0.1, 0, 0, 0])
+    time.sleep(0.2)
+    drv.pub_kin.publish(drv.sample(base + 3))
+    st = drv.status.wait(base + 3)
+    assert st.reason == 'position: POGO'
+    assert st.task_force_desired[0] == 0.0 and st.task_force_desired[5] > 0
+    # The stream stops: after reference_timeout_s, backdrive without waiting.
+    time.sleep(0.7)
+    drv.pub_kin.publish(drv.sample(base + 4))
+    st = drv.status.wait(base + 4)
+    assert st.mode == 'backdrive' and not st.reference_used
+
+
+def test_controller_parameters_validated_at_run_time(controller):
+    drv, graph = controller
+    client = drv.client
+    bad = [({'gains_p': [1.0] * 8}, '9 values'), ({'gains_d': [-1.0] + [1.0] * 8}, 'non-negative'),
+           ({'weight_compensation_n': -3.0}, '[0.0, 300.0]'),
+           ({'amplitude_scale': [2.0] * 9}, 'mean trajectory'),
+           ({'friction_compensation': 1.2}, '[0.0, 1.0]')]
+    for values, reason in bad:
+        res = _set_params(client, 'controller', **values)
+        assert not res[0].successful and reason in res[0].reason, (values, res[0].reason)
+    res = _set_params(client, 'controller', gains_p=[1000.0] * 9, weight_compensation_n=45.0)
+    assert res[0].successful
+    drv.arm()
+    client.wait_for(lambda: _probe(drv, True), WAIT, 'controller to see ARMED')
+    k = 30000
+    drv.reference(k, offset=np.r_[0.01, np.zeros(8)])
+    time.sleep(0.2)
+    drv.pub_kin.publish(drv.sample(k))
+    st = drv.status.wait(k)
+    assert st.task_force_desired[0] == pytest.approx(10.0, rel=1e-6)
+    assert st.task_force_desired[2] == pytest.approx(45.0, rel=1e-6)
+    # With a mean trajectory latched, amplitude scaling is accepted.
+    mean = MeanTrajectory()
+    mean.samples = 2
+    mean.position = np.r_[drv.task - 0.01, drv.task + 0.01].tolist()
+    mean.velocity = [0.0] * 18
+    drv.pub_mean.publish(mean)
+    client.wait_for(lambda: _set_params(client, 'controller',
+                                        amplitude_scale=[2.0] * 9)[0].successful,
+                    WAIT, 'scale accepted once the mean trajectory is known')
+
+
+def test_controller_refuses_bad_startup_parameters(domain_id, tmp_path):
+    graph = load_graph('graph.yaml', domain_id=domain_id, only=['controller'], log_dir=tmp_path,
+                       params={'controller': {'gains_p': [1.0, 2.0]}})
+    graph.start()
+    deadline = time.monotonic() + WAIT
+    while graph.alive('controller') and time.monotonic() < deadline:
+        time.sleep(0.1)
+    codes = graph.stop()
+    assert codes['controller'] == 2
+    assert 'gains_p' in graph.log_tail('controller')
