@@ -284,15 +284,17 @@ class RecorderNode(Node):
     def _on_message(self, topic: str, data: bytes) -> None:
         now = self.get_clock().now().nanoseconds
         self._record(topic, data, now)
-        take = self._takers.get(topic)
-        if take is None:
-            return
-        # Drain what queued meanwhile (bounded, so services and timers still get their turn).
-        for _ in range(_MAX_DRAIN):
-            more = take()
-            if more is None:
-                return
-            self._record(topic, more, now)
+        # Drain what queued meanwhile on every topic: the 10 samples of one plant step then
+        # cost one executor callback instead of ten. Bounded, so services and timers still get
+        # their turn; a subscription left empty is skipped cheaply by the executor.
+        for name, take in self._takers.items():
+            if take is None:
+                continue
+            for _ in range(_MAX_DRAIN):
+                more = take()
+                if more is None:
+                    break
+                self._record(name, more, now)
 
     def _record(self, topic: str, data: bytes, now: int) -> None:
         if topic in self._latched:

@@ -1,0 +1,188 @@
+"""Recorder throughput: the bag writer alone, the recorder node's ceiling, and a full-rate session.
+
+Figures (one line each, ``name: value unit``):
+
+* bag_write_cost: CPU of BagWriter.write per message (core library, no ROS).
+* recorder_ceiling: messages per CPU-second the recorder node takes from 10 topics published as
+  fast as possible (deep publisher history, so only the recorder limits), and its CPU per
+  message.
+* full_rate_*: a session of ``--duration`` seconds (default 600: the issue's 10-minute figure) at
+  500 Hz on the graph's 10 loop topics with the graph's own LOOP QoS; published vs recorded per
+  topic, recorder CPU, bag size. Runs in realtime: ``tools/run-bench recorder`` takes ~11 min;
+  ``python bench/bench_recorder.py --duration 60`` for a quick look.
+* analysis_load_rate: messages per second the analysis decodes from that bag.
+
+Run on an otherwise idle machine: with LOOP's depth of 10, a receiver starved of CPU for more
+than 20 ms loses samples in DDS before any subscriber (recorder or controller) sees them.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / 'test'))
+
+TOPICS = {
+    '/pam/cylinder_states': 'CylinderStates', '/pam/footswitches': 'Footswitches',
+    '/pam/valve_commands': 'ValveCommands', '/safety/heartbeat': 'Heartbeat',
+    '/sim/ground_truth': 'GroundTruth', '/pam/kinematic_state': 'KinematicState',
+    '/pam/reference': 'ReferenceState', '/pam/gait_phase': 'GaitPhase',
+    '/pam/controller_status': 'ControllerStatus', '/clock': 'Clock',
+}
+
+
+def line(name: str, value: float, unit: str) -> None:
+    print(f'{name}: {value:.4g} {unit}', flush=True)
+
+
+def cpu_seconds(pid: int) -> float:
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def bench_writer(tmp: Path) -> None:
+    from rclpy.serialization import serialize_message
+
+    from pam_pogo_core import bag
+    from pam_pogo_msgs.msg import KinematicState
+    lib = bag.InterfaceLibrary.from_environment()
+    data = serialize_message(KinematicState())
+    with bag.BagWriter(tmp / 'writer') as w:
+        w.add_topic(lib.topic('/k', 'pam_pogo_msgs/msg/KinematicState'))
+        n = 200_000
+        t0 = time.process_time()
+        for k in range(n):
+            w.write('/k', data, k * 2_000_000)
+        dt = time.process_time() - t0
+    line('bag_write_cost', dt / n * 1e6, 'us/message')
+
+
+def make_publishers(node, profile):
+    import pam_pogo_msgs.msg as m
+    from rosgraph_msgs.msg import Clock
+    pubs, msgs = {}, {}
+    for topic, name in TOPICS.items():
+        cls = Clock if name == 'Clock' else getattr(m, name)
+        pubs[topic] = node.create_publisher(cls, topic, profile)
+        msgs[topic] = cls()
+    return pubs, msgs
+
+
+def stamp(msg, k: int) -> None:
+    sec, nsec = divmod(k * 2_000_000, 1_000_000_000)
+    if hasattr(msg, 'step'):
+        msg.step = k
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
+    else:
+        msg.clock.sec, msg.clock.nanosec = sec, nsec
+
+
+def run_session(tmp: Path, domain: int, name: str, profile, *, duration_s: float | None,
+                count: int | None) -> tuple[dict, Path, float, float]:
+    """Record a session while publishing; returns (sent, bag path, recorder CPU s, wall s)."""
+    from pam_pogo_common.launcher import Graph, NodeSpec
+    from pam_pogo_core.config import resolve
+    from pam_pogo_msgs.srv import StartSession
+    from rostest_helpers import TestClient
+    from std_srvs.srv import Trigger
+    graph = Graph([NodeSpec('recorder', 'pam_pogo_control', 'recorder', [resolve('recorder.yaml')],
+                            {'output_root': str(tmp / name), 'topics': sorted(TOPICS)})],
+                  domain_id=domain, time_mode='realtime', log_dir=tmp / f'{name}_logs')
+    sent = {t: 0 for t in TOPICS}
+    with graph, TestClient(f'bench_{name}', domain_id=domain) as client:
+        pubs, msgs = make_publishers(client.node, profile)
+        client.wait_for(lambda: all(p.get_subscription_count() for p in pubs.values()), 60.0,
+                        'recorder subscriptions')
+        res = client.call(StartSession, '/recorder/start', StartSession.Request(subject=name),
+                          timeout=30.0)
+        assert res.success, res.message
+        pid = graph.procs['recorder'].pid
+        cpu0, wall0 = cpu_seconds(pid), time.monotonic()
+        k = 0
+        nxt = time.monotonic()
+        while (count is not None and k < count) or (
+                duration_s is not None and time.monotonic() - wall0 < duration_s):
+            for topic, pub in pubs.items():
+                stamp(msgs[topic], k)
+                pub.publish(msgs[topic])
+                sent[topic] += 1
+            k += 1
+            if duration_s is not None:            # paced at 500 Hz; a burst otherwise
+                nxt += 0.002
+                delay = nxt - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+        # Wait until the recorder has taken everything (its CPU stops rising).
+        last = -1.0
+        while True:
+            time.sleep(1.0)
+            c = cpu_seconds(pid)
+            if c - last < 0.02:
+                break
+            last = c
+        cpu, wall = cpu_seconds(pid) - cpu0, time.monotonic() - wall0
+        res = client.call(Trigger, '/recorder/stop', Trigger.Request(), timeout=60.0)
+        assert res.success, res.message
+    return sent, Path(next((tmp / name).iterdir())), cpu, wall
+
+
+def recorded_counts(path: Path) -> dict[str, int]:
+    from pam_pogo_core import bag
+    return {t: v.count for t, v in bag.BagReader(path).topics.items()}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('--duration', type=float, default=600.0,
+                    help='full-rate session length [s] (default 600, the 10-minute figure)')
+    ap.add_argument('--domain-id', type=int, default=90 + os.getpid() % 10)
+    args = ap.parse_args()
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from pam_pogo_common import qos
+    from pam_pogo_core import analysis
+    tmp = Path(tempfile.mkdtemp(prefix='bench_recorder_'))
+    try:
+        bench_writer(tmp)
+        deep = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+        n = 5000
+        sent, path, cpu, wall = run_session(tmp, args.domain_id, 'burst', deep, duration_s=None,
+                                            count=n)
+        got = recorded_counts(path)
+        total = sum(got.get(t, 0) for t in TOPICS)
+        line('recorder_ceiling', total / max(cpu, 1e-6), 'messages/s per core')
+        line('recorder_ceiling_cpu', cpu / max(total, 1) * 1e6, 'us/message')
+
+        sent, path, cpu, wall = run_session(tmp, args.domain_id, 'full_rate', qos.LOOP,
+                                            duration_s=args.duration, count=None)
+        got = recorded_counts(path)
+        lost = {t: sent[t] - got.get(t, 0) for t in TOPICS}
+        line('full_rate_duration', args.duration, 's')
+        line('full_rate_published', sum(sent.values()), 'messages')
+        line('full_rate_recorded', sum(got.get(t, 0) for t in TOPICS), 'messages')
+        line('full_rate_lost', sum(lost.values()), 'messages')
+        line('full_rate_worst_topic_lost', max(lost.values()), 'messages')
+        line('full_rate_recorder_cpu', 100.0 * cpu / wall, '% of a core')
+        size = sum(f.stat().st_size for f in path.iterdir())
+        line('full_rate_bag_size', size / 2**20, 'MiB')
+        t0 = time.perf_counter()
+        session = analysis.load_session(path)
+        dt = time.perf_counter() - t0
+        decoded = sum(s.t.size for s in session.series.values())
+        line('analysis_load_rate', decoded / dt, 'messages/s')
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
