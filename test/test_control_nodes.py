@@ -131,6 +131,9 @@ def test_kinematics_node_answers_every_sample_with_its_step_and_stamp(kinematics
     # (the filter delay meets a slowly changing J: a few 1e-4 m/s apart)
     np.testing.assert_allclose(jac @ vel, last.cylinder_velocity_mps, rtol=1e-2, atol=6e-4)
     assert last.header.frame_id == 'pam_base'
+    # The chamber state of the sample is forwarded for the controller.
+    np.testing.assert_array_equal(last.pressure_a_pa, np.full(10, 1.6e5))
+    assert last.supply_pressure_pa == GEOM.supply_pressure_pa and not last.vented
 
 
 def test_kinematics_node_reports_bad_input_without_nan(kinematics):
@@ -200,7 +203,6 @@ class ControllerDriver:
         n = client.node
         self.client = client
         self.pub_kin = n.create_publisher(KinematicState, topics.KINEMATIC_STATE, qos.LOOP)
-        self.pub_cyl = n.create_publisher(CylinderStates, topics.CYLINDER_STATES, qos.LOOP)
         self.pub_ref = n.create_publisher(ReferenceState, topics.REFERENCE, qos.LOOP)
         self.pub_safety = n.create_publisher(SafetyStatus, topics.SAFETY_STATUS, qos.LATCHED)
         self.pub_mean = n.create_publisher(MeanTrajectory, topics.MEAN_TRAJECTORY, qos.LATCHED)
@@ -211,8 +213,7 @@ class ControllerDriver:
         self.task = np.array([0.01, 0.0, 0.0, 0.0, 0.0, 0.1, 0.40, 0.1, 0.40])
 
     def connect(self) -> None:
-        for pub, what in ((self.pub_kin, 'kinematic state'), (self.pub_cyl, 'cylinder states'),
-                          (self.pub_ref, 'reference')):
+        for pub, what in ((self.pub_kin, 'kinematic state'), (self.pub_ref, 'reference')):
             _wait_subscribed(self.client, pub, f'controller to subscribe the {what}')
         self.client.wait_for(
             lambda: self.client.node.count_subscribers(topics.VALVE_COMMANDS) >= 1
@@ -225,12 +226,11 @@ class ControllerDriver:
         msg.message = 'test'
         self.pub_safety.publish(msg)
 
-    def sample(self, step: int, *, cylinders: bool = True, task=None):
+    def sample(self, step: int, *, task=None, vented: bool = False):
         task = self.task if task is None else task
         cyl = _cylinder_states(step, task)
-        est = self.kin.update(step, cyl.length_m, cyl.pressure_a_pa, cyl.pressure_b_pa)
-        if cylinders:
-            self.pub_cyl.publish(cyl)
+        est = self.kin.update(step, cyl.length_m, cyl.pressure_a_pa, cyl.pressure_b_pa,
+                              cyl.supply_pressure_pa, vented)
         kin = KinematicState()
         kin.header.stamp = cyl.header.stamp
         kin.step = step
@@ -241,6 +241,10 @@ class ControllerDriver:
         kin.cylinder_velocity_mps = est.cylinder_velocity_mps
         kin.cylinder_force_n = est.cylinder_force_n
         kin.length_jacobian = est.length_jacobian.reshape(-1)
+        kin.pressure_a_pa = est.pressure_a_pa
+        kin.pressure_b_pa = est.pressure_b_pa
+        kin.supply_pressure_pa = est.supply_pressure_pa
+        kin.vented = est.vented
         kin.redundancy_ok = est.redundancy_ok
         kin.valid = est.valid
         return kin
@@ -290,6 +294,10 @@ def test_controller_is_safe_until_armed_then_backdrive(controller):
     drv.pub_kin.publish(drv.sample(k))
     again = drv.valves.wait(k, n=2)
     np.testing.assert_array_equal(again.valve_a, drv.valves.wait(k).valve_a)
+    # The plant's relief valves open: safe at once.
+    drv.pub_kin.publish(drv.sample(11, vented=True))
+    st = drv.status.wait(11)
+    assert st.mode == 'safe' and st.reason == 'plant vented'
     # Vented again: safe at once.
     drv.arm(False)
     drv.client.wait_for(lambda: _probe(drv, False), WAIT, 'controller to see VENTED')

@@ -166,8 +166,11 @@ def test_non_finite_input_is_reported_and_the_last_good_pose_held(geom, garbage)
     assert not out.redundancy_ok
     bad_p = p.copy()
     bad_p[7] = garbage
-    out = est.update(21, good, bad_p, p)
+    out = est.update(21, good, bad_p, p, garbage, True)
     assert not out.valid and out.reason == 'non_finite_pressure'
+    # Forwarded chamber state: pressures held with the pose, the supply when finite, vent flag.
+    np.testing.assert_array_equal(out.pressure_a_pa, p)
+    assert out.supply_pressure_pa == 0.0 and out.vented
     assert est.reason_counts['non_finite_length'] == 1
     assert est.reason_counts['non_finite_pressure'] == 1
     for arr in (out.position, out.velocity, out.task_force, out.cylinder_force_n,

@@ -16,15 +16,16 @@ Modes, and who decides them:
   reference: with no reference stream (none received within ``reference_timeout_s`` of wall
   time) everything is backdrive.
 * ``safe`` (valves closed) while ``/safety/status`` is VENTED or was never received (the graph
-  starts vented), while the plant reports its relief valves open, while the kinematic state is
-  invalid, and while no cylinder state (chamber pressures) has been received.
+  starts vented), while the plant reports its relief valves open (``KinematicState.vented``),
+  and while the kinematic state is invalid.
 * ``/pam/mode`` (latched) is informational only (logged on change).
 
 Lockstep determinism (ARCHITECTURE.md "Time"): for kinematic state k the reference with
 ``step == k`` is used if it has arrived; if a reference stream is active and it has not, the
 answer waits (wall clock, at most ``reference_wait_s``) for it, then takes the newest. The
-chamber pressures are those of ``/pam/cylinder_states`` with the same step (same wait rule).
-A repeated kinematic state of the same step is answered with the same command again.
+chamber pressures come with the kinematic state (forwarded from the same CylinderStates sample),
+so one message carries everything a step needs. A repeated kinematic state of the same step is
+answered with the same command again.
 
 Parameters (``config/controller.yaml``), settable at run time where not read-only, validated
 (rejected with a reason, never clamped): ``gains_p``, ``gains_d`` (9 non-negative values each,
@@ -55,11 +56,10 @@ from pam_pogo_core.control import (TABLE_I_GAINS_D, TABLE_I_GAINS_P, Controller,
                                    ReferenceSelector)
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import N_CYL, N_TASK, load_geometry
-from pam_pogo_msgs.msg import (ControllerStatus, CylinderStates, KinematicState, MeanTrajectory,
-                               ModeState, ReferenceState, SafetyStatus, ValveCommands)
+from pam_pogo_msgs.msg import (ControllerStatus, KinematicState, MeanTrajectory, ModeState,
+                               ReferenceState, SafetyStatus, ValveCommands)
 
 _LOG_PERIOD_S = 2.0
-_CYLINDER_BUFFER = 16
 
 
 def _nine(non_negative: bool = False):
@@ -195,8 +195,6 @@ class ControllerNode(Node):
         self._armed = False
         self._safety_seen = False
         self._mode_state = ''
-        self._cylinders: dict[int, tuple] = {}
-        self._newest_cylinders: tuple | None = None
         self._pending: KinematicState | None = None
         self._last_step: int | None = None
 
@@ -210,8 +208,6 @@ class ControllerNode(Node):
         self._wait_timer = self.create_timer(max(p['reference_wait_s'], 1e-4), self._on_wait_timeout,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._wait_timer.cancel()
-        self.create_subscription(CylinderStates, topics.CYLINDER_STATES, self._on_cylinder_states,
-                                 qos.LOOP)
         self.create_subscription(ReferenceState, topics.REFERENCE, self._on_reference, qos.LOOP)
         self.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_safety, qos.LATCHED)
         self.create_subscription(ModeState, topics.MODE, self._on_mode, qos.LATCHED)
@@ -302,19 +298,6 @@ class ControllerNode(Node):
         pos = pos.reshape(-1, N_TASK)
         self.controller.set_midrange(0.5 * (pos.max(axis=0) + pos.min(axis=0)))
 
-    def _on_cylinder_states(self, msg: CylinderStates) -> None:
-        entry = (msg.pressure_a_pa, msg.pressure_b_pa, float(msg.supply_pressure_pa),
-                 bool(msg.vented))
-        step = int(msg.step)
-        cyl = self._cylinders
-        cyl[step] = entry
-        self._newest_cylinders = entry
-        if len(cyl) > _CYLINDER_BUFFER:
-            del cyl[min(cyl)]
-        pending = self._pending
-        if pending is not None and int(pending.step) == step:
-            self._try_answer(pending, waited=False)
-
     def _on_reference(self, msg: ReferenceState) -> None:
         step = int(msg.step)
         self.selector.add(step, msg, time.monotonic())
@@ -344,12 +327,9 @@ class ControllerNode(Node):
     def _try_answer(self, msg: KinematicState, waited: bool) -> None:
         step = int(msg.step)
         reference = None
-        cylinders = self._cylinders.get(step)
         if self._armed and msg.valid:
             decision, ref = self.selector.select(step, time.monotonic(), waited)
-            # Wait for this step's pressures only if a pressure stream exists at all.
-            late_pressures = cylinders is None and self._newest_cylinders is not None
-            if not waited and (decision == ReferenceSelector.WAIT or late_pressures):
+            if decision == ReferenceSelector.WAIT and not waited:
                 if self._pending is not msg:
                     self._pending = msg
                     self._wait_timer.reset()
@@ -360,29 +340,18 @@ class ControllerNode(Node):
         if self._pending is not None:
             self._pending = None
             self._wait_timer.cancel()
-        if cylinders is None:
-            cylinders = self._newest_cylinders
-        self._answer(msg, reference, cylinders)
+        self._answer(msg, reference)
 
-    def _answer(self, msg: KinematicState, reference: Reference | None,
-                cylinders: tuple | None) -> None:
+    def _answer(self, msg: KinematicState, reference: Reference | None) -> None:
         step = int(msg.step)
-        force_measured = msg.cylinder_force_n
-        if cylinders is None:
-            p_a = p_b = None
-            supply, vented, have_pressures = None, True, False
-        else:
-            p_a, p_b, supply, vented = cylinders
-            have_pressures = True
         out = self.controller.step(
-            step=step, armed=self._armed and have_pressures, kinematics_valid=bool(msg.valid),
-            vented=vented, position=msg.position, velocity=msg.velocity,
+            step=step, armed=self._armed, kinematics_valid=bool(msg.valid),
+            vented=bool(msg.vented), position=msg.position, velocity=msg.velocity,
             length_jacobian=msg.length_jacobian.reshape(N_CYL, N_TASK),
             cylinder_length=msg.cylinder_length_m, cylinder_velocity=msg.cylinder_velocity_mps,
-            force_measured=force_measured, pressure_a=p_a, pressure_b=p_b, supply_pa=supply,
+            force_measured=msg.cylinder_force_n, pressure_a=msg.pressure_a_pa,
+            pressure_b=msg.pressure_b_pa, supply_pa=float(msg.supply_pressure_pa),
             reference=reference)
-        if self._armed and not have_pressures:
-            out.reason = 'no cylinder states (pressures) received'
         v = self._valves
         v.header.stamp = msg.header.stamp
         v.step = msg.step
@@ -406,10 +375,6 @@ class ControllerNode(Node):
         if out.mode == 'safe' and self._armed:
             self.get_logger().warn(f'step {step}: safe mode ({out.reason}), valves closed',
                                    throttle_duration_sec=_LOG_PERIOD_S)
-        # Drop buffered pressures the plant can no longer ask about.
-        cyl = self._cylinders
-        while cyl and min(cyl) < step - _CYLINDER_BUFFER:
-            del cyl[min(cyl)]
 
 
 def main() -> int:

@@ -4,7 +4,9 @@ Subscribes ``/pam/cylinder_states`` and publishes, for every sample, one ``/pam/
 with the same ``step`` and ``header.stamp`` as its input: the pelvis pose solved from the six PAM
 cylinder lengths, the POGO hip angles and knee cylinder lengths, filtered velocities, the 10 x 9
 cylinder-to-task Jacobian, net cylinder forces from the chamber pressures, task forces ``J^T f``
-and the redundancy residual with its pass/fail (paper section II.A). The node is event-driven
+and the redundancy residual with its pass/fail (paper section II.A); the chamber pressures,
+supply pressure and vent flag of the sample are forwarded so that the controller needs this one
+message per step. The node is event-driven
 (no timer in the loop): it computes when a sample arrives, so it works in lockstep and realtime
 alike. The algorithms are in :mod:`pam_pogo_core.kinematics`; this is the message adapter.
 
@@ -120,7 +122,7 @@ class KinematicsNode(Node):
 
     def _on_cylinder_states(self, msg: CylinderStates) -> None:
         est = self.estimator.update(int(msg.step), msg.length_m, msg.pressure_a_pa,
-                                    msg.pressure_b_pa)
+                                    msg.pressure_b_pa, msg.supply_pressure_pa, msg.vented)
         out = self._msg
         out.header.stamp = msg.header.stamp
         out.step = msg.step
@@ -131,6 +133,10 @@ class KinematicsNode(Node):
         out.cylinder_velocity_mps = est.cylinder_velocity_mps
         out.cylinder_force_n = est.cylinder_force_n
         out.length_jacobian = est.length_jacobian.reshape(-1)
+        out.pressure_a_pa = est.pressure_a_pa
+        out.pressure_b_pa = est.pressure_b_pa
+        out.supply_pressure_pa = est.supply_pressure_pa
+        out.vented = est.vented
         out.redundancy_residual_m = float(est.redundancy_residual_m)
         out.redundancy_ok = bool(est.redundancy_ok)
         out.valid = bool(est.valid)

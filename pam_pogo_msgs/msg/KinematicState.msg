@@ -15,3 +15,9 @@ float64[90] length_jacobian   # d length_i / d position_j, 10 x 9 row-major [m/m
 float64 redundancy_residual_m # RMS misfit of the six PAM lengths to the best 5-DOF pose [m]
 bool redundancy_ok            # residual within the configured bound
 bool valid                    # solver converged on finite input; when false position holds the last good value
+# The chamber state of the same CylinderStates sample, forwarded so the force controller needs this
+# one message per step (held at the last good values, like position, when valid is false):
+float64[10] pressure_a_pa     # cap-side chamber pressures, absolute [Pa]
+float64[10] pressure_b_pa     # rod-side chamber pressures, absolute [Pa]
+float64 supply_pressure_pa    # supply pressure, absolute [Pa]
+bool vented                   # CylinderStates.vented of that sample (relief valves open)

@@ -401,6 +401,10 @@ class KinematicEstimate:
     cylinder_velocity_mps: np.ndarray = field(default_factory=lambda: np.zeros(N_CYL))
     cylinder_force_n: np.ndarray = field(default_factory=lambda: np.zeros(N_CYL))
     length_jacobian: np.ndarray = field(default_factory=lambda: np.zeros((N_CYL, N_TASK)))
+    pressure_a_pa: np.ndarray = field(default_factory=lambda: np.zeros(N_CYL))
+    pressure_b_pa: np.ndarray = field(default_factory=lambda: np.zeros(N_CYL))
+    supply_pressure_pa: float = 0.0
+    vented: bool = True
     redundancy_residual_m: float = 0.0
     redundancy_ok: bool = False
     has_good: bool = False
@@ -482,11 +486,14 @@ class KinematicsEstimator:
         return est
 
     def update(self, step: int, length_m: np.ndarray, pressure_a_pa: np.ndarray,
-               pressure_b_pa: np.ndarray) -> KinematicEstimate:
+               pressure_b_pa: np.ndarray, supply_pressure_pa: float = 0.0,
+               vented: bool = False) -> KinematicEstimate:
         """Process the sample of plant step ``step``.
 
         A repeated step (the plant re-publishing a sample) returns the same estimate without
-        touching the filters; a step going backwards (plant reset) restarts them.
+        touching the filters; a step going backwards (plant reset) restarts them. The chamber
+        pressures are passed through (held with the pose when the sample is invalid), the
+        supply pressure when finite, ``vented`` always.
 
         Returns:
             ``self.estimate`` (overwritten by the next call).
@@ -500,6 +507,9 @@ class KinematicsEstimator:
                 est = self.estimate
         self._last_step = step
         est.step = step
+        est.vented = bool(vented)
+        if math.isfinite(supply_pressure_pa):
+            est.supply_pressure_pa = float(supply_pressure_pa)
         lengths = np.asarray(length_m, dtype=float)
         p_a = np.asarray(pressure_a_pa, dtype=float)
         p_b = np.asarray(pressure_b_pa, dtype=float)
@@ -534,6 +544,8 @@ class KinematicsEstimator:
         vel = self.filter.update(stacked, gap)
         est.velocity[:] = vel[:N_TASK]
         est.cylinder_velocity_mps[:] = vel[N_TASK:]
+        est.pressure_a_pa[:] = p_a
+        est.pressure_b_pa[:] = p_b
         est.cylinder_force_n[:] = net_force(p_a, p_b, self._area_a, self._area_b, self._p_atm)
         # Virtual work: f . dl = f . J dq, so the generalized force on the task axes is J^T f.
         np.matmul(est.cylinder_force_n, est.length_jacobian, out=est.task_force)
