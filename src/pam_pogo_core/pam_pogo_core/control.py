@@ -223,7 +223,8 @@ class ForceTracker:
         self.valve_a = np.zeros(N_CYL)
         self.valve_b = np.zeros(N_CYL)
         self.force_n = np.zeros(N_CYL)
-        self._p = np.zeros((2, N_CYL))
+        self._up = np.zeros((4, N_CYL))
+        self._down = np.full((4, N_CYL), self.params.atmosphere_pa)
 
     def reset(self) -> None:
         """Valves closed and at rest (after a vent or a restart)."""
@@ -282,12 +283,17 @@ class ForceTracker:
         self.force_n[:] = force
         rate_f = force_rate_d + self.force_gain * (force_d - force)
         rate_s = self.pressure_sum_gain * (self.pressure_sum_target(force_d) - (p_a + p_b))
-        # Largest fill (> 0) and dump (< 0) mass flows of each chamber, both chambers at once.
-        p = self._p
-        p[0] = p_a
-        p[1] = p_b
-        fill = mass_flow(supply_pa, p, prm.valve_area_m2, prm)
-        dump = -mass_flow(p, prm.atmosphere_pa, prm.valve_area_m2, prm)
+        # Largest fill (> 0) and dump (< 0) mass flows of both chambers, in one call:
+        # rows: supply -> a, supply -> b, a -> atmosphere, b -> atmosphere.
+        up, down = self._up, self._down
+        up[:2] = supply_pa
+        up[2] = p_a
+        up[3] = p_b
+        down[0] = p_a
+        down[1] = p_b
+        flows = mass_flow(up, down, prm.valve_area_m2, prm)
+        fill = flows[:2]
+        dump = -flows[2:]
         g = prm.gamma
         k = self._k
         comp_a = g * p_a * area_a * velocity          # volume-change terms of the chamber law

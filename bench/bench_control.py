@@ -1,0 +1,309 @@
+"""Benchmark of kinematics and control (issue 3).
+
+Prints one line per figure, ``name: value unit``:
+
+* ``kinematics.solve_median_us`` / ``kinematics.solve_p99_us``: one full solve (trilateration
+  of both tripods, Gauss-Newton over the six PAM lengths with Pinocchio Jacobians, POGO, the
+  10 x 9 Jacobian) on noisy readings over the workspace, in thread CPU time (the cost of the
+  solve; on a shared 2-core machine wall time also counts other processes' time slices, shown
+  as ``kinematics.solve_p99_wall_us``). Target: median well under 200 us.
+* ``kinematics.estimator_median_us``: the same plus input checks, velocity filters and forces
+  (what the node runs per sample).
+* ``controller.step_median_us``: one controller step (PD, distribution, force tracking) in
+  position mode.
+* ``control.force_bandwidth_hz``: -3 dB frequency of net cylinder force / desired force, a PAM
+  cylinder held at mid-stroke (pelvis held), the plant's chamber model and pressure sensors,
+  50 N sine about 20 N; ``control.force_bandwidth_100n_hz`` the same at 100 N, and
+  ``control.force_gain_db_at_<f>hz`` / ``control.force_phase_deg_at_<f>hz`` along the sweep.
+  The paper reports 5-10 Hz on the real valves.
+* ``backdrive.<subject>.lateral_ratio`` / ``.rotation_ratio`` / ``.device_work_j`` /
+  ``.pressure_work_j``: walker walking with the device in backdrive (16 s), amplitudes relative
+  to the unattached walker, the device's true mechanical work (ground truth, seal friction
+  included) and the paper's pressure-only estimate (with ``--quick`` only UNI1).
+* ``loop.latency_p50_ms`` / ``loop.latency_p99_ms``: wall time from publishing a CylinderStates
+  sample to receiving the ValveCommands that answers it, through the kinematics and controller
+  processes, realtime mode at 500 Hz, armed, in backdrive. Target: p99 < 2 ms (one period).
+  ``loop.answered_fraction``: share of the samples answered.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pam_pogo_core import geometry as g
+from pam_pogo_core.control import Controller, ForceTracker, Reference
+from pam_pogo_core.kinematics import KinematicsEstimator, PamPogoKinematics
+from pam_pogo_core.pneumatics import CylinderBank
+
+ROOT = Path(__file__).resolve().parents[1]
+DT = 0.002
+
+
+def _line(name: str, value: float, unit: str) -> None:
+    print(f'{name}: {value:.4g} {unit}', flush=True)
+
+
+def _workspace(geom: g.Geometry, n: int, rng: np.random.Generator) -> np.ndarray:
+    out = []
+    while len(out) < n:
+        t = np.array([rng.uniform(-0.125, 0.125), rng.uniform(-0.125, 0.125),
+                      rng.uniform(-0.1, 0.1), rng.uniform(-0.69, 0.69), rng.uniform(-0.26, 0.26),
+                      rng.uniform(-0.4, 0.7), rng.uniform(0.3, 0.5), rng.uniform(-0.4, 0.7),
+                      rng.uniform(0.3, 0.5)])
+        lengths = g.cylinder_lengths(geom, t)
+        if np.all(lengths >= geom.min_length_m) and np.all(lengths <= geom.max_length_m):
+            out.append(lengths)
+    return np.array(out)
+
+
+def bench_kinematics(geom: g.Geometry, n: int = 5000) -> None:
+    rng = np.random.default_rng(0)
+    readings = _workspace(geom, 200, rng)
+    solver = PamPogoKinematics(geom)
+    cpu, wall = time.thread_time_ns, time.perf_counter_ns
+    times = np.empty(n)
+    walls = np.empty(n)
+    for k in range(n):
+        lengths = readings[k % len(readings)] + rng.normal(0.0, 5e-5, 10)   # sensor noise
+        t0, w0 = cpu(), wall()
+        solver.solve(lengths)
+        times[k], walls[k] = cpu() - t0, wall() - w0
+    _line('kinematics.solve_median_us', np.median(times) * 1e-3, 'us')
+    _line('kinematics.solve_p99_us', np.percentile(times, 99) * 1e-3, 'us')
+    _line('kinematics.solve_p99_wall_us', np.percentile(walls, 99) * 1e-3, 'us')
+    clock = time.perf_counter
+    est = KinematicsEstimator(geom)
+    p = np.full(10, 1.6e5)
+    base = readings[0]
+    for k in range(n):
+        lengths = base + rng.normal(0.0, 5e-5, 10)
+        t0 = clock()
+        est.update(k, lengths, p, p)
+        times[k] = clock() - t0
+    _line('kinematics.estimator_median_us', np.median(times) * 1e6, 'us')
+
+
+def bench_controller(geom: g.Geometry, n: int = 5000) -> None:
+    est = KinematicsEstimator(geom)
+    task = np.array([0.02, -0.01, 0.01, 0.1, 0.05, 0.2, 0.4, -0.1, 0.38])
+    p = np.full(10, 1.6e5)
+    kin = est.update(0, g.cylinder_lengths(geom, task), p, p)
+    ctl = Controller(geom, friction_compensation=0.8)
+    ref = Reference(0, True, True, task + 0.01, np.zeros(9))
+    clock = time.perf_counter
+    times = np.empty(n)
+    for k in range(n):
+        ref.step = k
+        t0 = clock()
+        ctl.step(step=k, armed=True, kinematics_valid=True, vented=False,
+                 position=kin.position, velocity=kin.velocity,
+                 length_jacobian=kin.length_jacobian, cylinder_length=kin.cylinder_length_m,
+                 cylinder_velocity=kin.cylinder_velocity_mps, force_measured=kin.cylinder_force_n,
+                 pressure_a=p, pressure_b=p, supply_pa=4.0e5, reference=ref)
+        times[k] = clock() - t0
+    _line('controller.step_median_us', np.median(times) * 1e6, 'us')
+
+
+def force_response(geom: g.Geometry, freq: float, amplitude: float, *, bias: float = 20.0,
+                   cycles: int = 6, settle_s: float = 0.4) -> complex:
+    """Net force / desired force (first harmonic) of a held cylinder (see the module doc)."""
+    from pam_pogo_sim.sensors import CylinderSensors, SensorSettings
+    rng = np.random.default_rng(1)
+    bank = CylinderBank(geom)
+    sensors = CylinderSensors(geom, rng, SensorSettings())
+    tr = ForceTracker(geom)
+    length = 0.5 * (geom.min_length_m + geom.max_length_m)
+    zero = np.zeros(10)
+    buf = [np.zeros(10) for _ in range(3)]
+    n_settle, n = int(settle_s / DT), max(int(cycles / freq / DT), 200)
+    t = np.arange(n_settle + n) * DT
+    tw = np.maximum(t - settle_s, 0.0)
+    on = t >= settle_s
+    wave = np.where(on, np.sin(2 * np.pi * freq * tw), 0.0)
+    rate = np.where(on, 2 * np.pi * freq * np.cos(2 * np.pi * freq * tw), 0.0)
+    measured = np.empty(n_settle + n)
+    for k in range(n_settle + n):
+        sensors.sample(length, bank.p, buf[0], buf[1], buf[2])
+        measured[k] = tr.net_force(buf[1], buf[2])[0]
+        a, b = tr.command(np.full(10, bias + amplitude * wave[k]),
+                          np.full(10, amplitude * rate[k]), buf[1], buf[2], length, zero)
+        bank.step(length, zero, a, b, False, DT)
+    tail = slice(n_settle + n // 3, None)
+    e = np.exp(-2j * np.pi * freq * t[tail])
+    return complex(((measured[tail] - bias) @ e) / (amplitude * wave[tail] @ e))
+
+
+def bandwidth(geom: g.Geometry, amplitude: float, *, report: bool) -> float:
+    freqs = [1.0, 2.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0, 50.0, 60.0, 80.0]
+    gains = []
+    for f in freqs:
+        r = force_response(geom, f, amplitude)
+        gains.append(abs(r))
+        if report and f in (1.0, 5.0, 10.0, 20.0):
+            _line(f'control.force_gain_db_at_{f:g}hz', 20 * np.log10(abs(r)), 'dB')
+            _line(f'control.force_phase_deg_at_{f:g}hz', np.degrees(np.angle(r)), 'deg')
+        if abs(r) < 1 / np.sqrt(2):
+            break
+    gains = np.array(gains)
+    below = np.nonzero(gains < 1 / np.sqrt(2))[0]
+    if below.size == 0:
+        return float('inf')
+    i = below[0]
+    if i == 0:
+        return freqs[0]
+    # Interpolate the -3 dB crossing in log frequency between the bracketing points.
+    f0, f1 = np.log(freqs[i - 1]), np.log(freqs[i])
+    g0, g1 = 20 * np.log10(gains[i - 1]), 20 * np.log10(gains[i])
+    return float(np.exp(f0 + (-3.0103 - g0) * (f1 - f0) / (g1 - g0)))
+
+
+def bench_force(geom: g.Geometry) -> None:
+    _line('control.force_bandwidth_hz', bandwidth(geom, 50.0, report=True), 'Hz')
+    _line('control.force_bandwidth_100n_hz', bandwidth(geom, 100.0, report=False), 'Hz')
+
+
+def _loop_run(subject: str, attached: bool, seconds: float) -> tuple[float, float, float, float]:
+    from pam_pogo_sim.physics import PlantSettings, make_plant
+    geom = g.load_geometry()
+    plant = make_plant(f'subjects/{subject}.yaml', seed=1,
+                       settings=PlantSettings(robot_attached=attached))
+    plant.vented = not attached
+    kin = KinematicsEstimator(geom)
+    ctl = Controller(geom, friction_compensation=0.8)
+    n, skip = int(seconds / DT), int(3.0 / DT)
+    y, rot = np.empty(n), np.empty(n)
+    work_true = work_est = 0.0
+    for k in range(n):
+        o = plant.out
+        est = kin.update(o.step, o.length_m, o.pressure_a_pa, o.pressure_b_pa)
+        c = ctl.step(step=o.step, armed=not o.vented, kinematics_valid=est.valid,
+                     vented=o.vented, position=est.position, velocity=est.velocity,
+                     length_jacobian=est.length_jacobian, cylinder_length=est.cylinder_length_m,
+                     cylinder_velocity=est.cylinder_velocity_mps,
+                     force_measured=est.cylinder_force_n, pressure_a=o.pressure_a_pa,
+                     pressure_b=o.pressure_b_pa, supply_pa=o.supply_pressure_pa)
+        plant.step(c.valve_a, c.valve_b)
+        y[k], rot[k] = plant.out.position[1], plant.out.position[3]
+        if k >= skip:
+            work_true += plant.out.robot_power_w * DT
+            work_est += est.cylinder_force_n[:6] @ est.cylinder_velocity_mps[:6] * DT
+
+    def amp(s: np.ndarray) -> float:
+        return 0.5 * float(np.percentile(s[skip:], 99) - np.percentile(s[skip:], 1))
+    return amp(y), amp(rot), work_true, work_est
+
+
+def bench_backdrive(subjects: list[str], seconds: float = 16.0) -> None:
+    for subject in subjects:
+        free = _loop_run(subject, False, seconds)
+        bd = _loop_run(subject, True, seconds)
+        _line(f'backdrive.{subject}.lateral_ratio', bd[0] / free[0], '1')
+        _line(f'backdrive.{subject}.rotation_ratio', bd[1] / free[1], '1')
+        _line(f'backdrive.{subject}.device_work_j', bd[2], 'J')
+        _line(f'backdrive.{subject}.pressure_work_j', bd[3], 'J')
+
+
+def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0) -> None:
+    sys.path.insert(0, str(ROOT / 'test'))
+    from pam_pogo_msgs.msg import CylinderStates, SafetyStatus, ValveCommands
+    from rostest_helpers import TestClient
+
+    from pam_pogo_common import qos, topics
+    from pam_pogo_common.launcher import load_graph
+    geom = g.load_geometry()
+    domain = 1 + (os.getpid() * 7 + 5) % 100          # the allocation of test/conftest.py
+    with tempfile.TemporaryDirectory() as logs:
+        graph = load_graph('graph.yaml', domain_id=domain, only=['kinematics', 'controller'],
+                           time_mode='realtime', log_dir=logs)
+        graph.start()
+        try:
+            with TestClient('bench_control', domain_id=domain) as client:
+                node = client.node
+                pub = node.create_publisher(CylinderStates, topics.CYLINDER_STATES, qos.LOOP)
+                safety = node.create_publisher(SafetyStatus, topics.SAFETY_STATUS, qos.LATCHED)
+                sent: dict[int, float] = {}
+                latency: list[float] = []
+                modes: list[bool] = []
+
+                def on_valves(msg: ValveCommands) -> None:
+                    t = time.perf_counter()
+                    t0 = sent.pop(int(msg.step), None)
+                    if t0 is not None:
+                        latency.append(t - t0)
+                        modes.append(bool(np.any(np.asarray(msg.valve_a) != 0.0)))
+                node.create_subscription(ValveCommands, topics.VALVE_COMMANDS, on_valves, qos.LOOP)
+                client.wait_for(lambda: pub.get_subscription_count() >= 2, 60.0,
+                                'kinematics and controller to subscribe the cylinder states')
+                client.wait_for(lambda: node.count_publishers(topics.VALVE_COMMANDS) >= 1, 60.0,
+                                'controller to publish')
+                armed = SafetyStatus()
+                armed.state = SafetyStatus.STATE_ARMED
+                safety.publish(armed)
+                rng = np.random.default_rng(2)
+                msg = CylinderStates()
+                msg.header.frame_id = 'pam_base'
+                msg.supply_pressure_pa = geom.supply_pressure_pa
+                msg.pressure_a_pa = np.full(10, 1.6e5)
+                msg.pressure_b_pa = np.full(10, 1.6e5)
+                period = 1.0 / rate_hz
+                warmup = int(2.0 / period)
+                n = warmup + int(seconds / period)
+                task = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.1, 0.4, 0.1, 0.4])
+                start = time.perf_counter()
+                for k in range(n):
+                    # The walker's lateral sway, so the solver does real work every sample.
+                    task[1] = 0.03 * np.sin(2 * np.pi * 0.8 * k * DT)
+                    task[3] = 0.1 * np.sin(2 * np.pi * 0.8 * k * DT + 1.0)
+                    msg.step = k
+                    ns = k * 2_000_000
+                    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+                    msg.length_m = g.cylinder_lengths(geom, task) + rng.normal(0, 5e-5, 10)
+                    due = start + k * period
+                    while (now := time.perf_counter()) < due:
+                        time.sleep(min(due - now, 0.0005))
+                    if k == warmup:
+                        latency.clear()
+                        modes.clear()
+                    sent[k] = time.perf_counter()
+                    pub.publish(msg)
+                time.sleep(0.5)
+                lat = np.array(latency) * 1e3
+                _line('loop.latency_p50_ms', np.percentile(lat, 50), 'ms')
+                _line('loop.latency_p99_ms', np.percentile(lat, 99), 'ms')
+                _line('loop.answered_fraction', lat.size / (n - warmup), '1')
+                _line('loop.active_commands_fraction', np.mean(modes) if modes else 0.0, '1')
+        finally:
+            graph.stop()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--quick', action='store_true',
+                        help='backdrive figures for UNI1 only (else UNI1, SCI1, SCI3)')
+    parser.add_argument('--no-latency', action='store_true', help='skip the multi-process loop')
+    parser.add_argument('--latency-only', action='store_true', help='only the multi-process loop')
+    parser.add_argument('--rate', type=float, default=500.0,
+                        help='sample rate of the latency loop [Hz] (the plant: 500)')
+    args = parser.parse_args()
+    geom = g.load_geometry()
+    if args.latency_only:
+        bench_latency(rate_hz=args.rate)
+        return
+    bench_kinematics(geom)
+    bench_controller(geom)
+    bench_force(geom)
+    bench_backdrive(['UNI1'] if args.quick else ['UNI1', 'SCI1', 'SCI3'])
+    if not args.no_latency:
+        bench_latency(rate_hz=args.rate)
+
+
+if __name__ == '__main__':
+    main()
