@@ -452,7 +452,7 @@ def test_nan_sensor_value(wc):
     wc.nan_length = True
     wc.run_until_vented()
     lat = wc.check_fault('nonfinite_cylinder_states', onset)
-    assert lat['to_vent_command_ms'] == 0.0     # the same sample
+    assert lat['to_vent_command_ms'] == pytest.approx(0.0, abs=1e-6)   # the same sample
     wc.assert_refused('nonfinite_cylinder_states')
     wc.nan_length = False
     wc.assert_accepted_after()
@@ -520,3 +520,283 @@ def test_manual_switch(wc, switch):
     lat = wc.latency(onset, switch)
     assert lat['to_relief_open_ms'] <= 2 * DT * 1e3 + 1e-6
     wc.assert_accepted_after()            # nothing persists after a switch
+
+
+# ------------------------------------------------------------------ the full graph
+FULL_NODES = ['plant', 'kinematics', 'controller', 'replay', 'safety']
+needs_full_graph = pytest.mark.skipif(bool(missing_nodes()),
+                                      reason=f'graph not built yet: {", ".join(missing_nodes())}')
+
+
+class FullGraph:
+    """The real plant, kinematics, controller, replay and safety in lockstep; this process only
+    watches (cylinder states as the plant publishes them), calls services and kills processes."""
+
+    def __init__(self, graph, client) -> None:
+        from pam_pogo_msgs.msg import (ControllerStatus, CylinderStates, Heartbeat, ModeState,
+                                       SafetyStatus, VentCommand)
+
+        from pam_pogo_common import qos, topics
+        from pam_pogo_core.geometry import load_geometry
+        self.graph, self.client = graph, client
+        self.atm = load_geometry().atmosphere_pa
+        self.cond = threading.Condition()
+        self.samples: list[Sample] = []
+        self.step = -1
+        self.heartbeat_t = -1.0
+        self.controller_t = -1.0
+        self.vents: list = []
+        self.statuses: list = []
+        self.mode = None
+        n = client.node
+        n.create_subscription(CylinderStates, topics.CYLINDER_STATES, self._on_cyl, qos.LOOP)
+        n.create_subscription(Heartbeat, topics.SAFETY_HEARTBEAT, self._on_hb, qos.LOOP)
+        n.create_subscription(ControllerStatus, topics.CONTROLLER_STATUS, self._on_ctl, qos.LOOP)
+        n.create_subscription(VentCommand, topics.VENT, self._on_vent, qos.LATCHED)
+        n.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_status, qos.LATCHED)
+        n.create_subscription(ModeState, topics.MODE, self._on_mode, qos.LATCHED)
+
+    def _notify(self) -> None:
+        with self.cond:
+            self.cond.notify_all()
+
+    def _on_cyl(self, m) -> None:
+        p = max(float(np.max(np.abs(m.pressure_a_pa - self.atm))),
+                float(np.max(np.abs(m.pressure_b_pa - self.atm))))
+        self.samples.append(Sample(_t(m.header.stamp), bool(m.vented), p))
+        self.step = int(m.step)
+        self._notify()
+
+    def _on_hb(self, m) -> None:
+        self.heartbeat_t = _t(m.header.stamp)
+
+    def _on_ctl(self, m) -> None:
+        self.controller_t = _t(m.header.stamp)
+
+    def _on_vent(self, m) -> None:
+        self.vents.append(m)
+        self._notify()
+
+    def _on_status(self, m) -> None:
+        self.statuses.append(m)
+        self._notify()
+
+    def _on_mode(self, m) -> None:
+        self.mode = m
+        self._notify()
+
+    @property
+    def status(self):
+        return self.statuses[-1] if self.statuses else None
+
+    @property
+    def now(self) -> float:
+        return self.samples[-1].t if self.samples else 0.0
+
+    wait_until = Workcell.wait_until
+
+    def logs(self) -> str:
+        return '\n'.join(f'--- {n} log:\n{self.graph.log_tail(n, 15)}' for n in FULL_NODES)
+
+    def run(self, seconds: float) -> None:
+        end = self.now + seconds
+        self.wait_until(lambda: self.now >= end, f'{seconds} s of sim time',
+                        timeout=WAIT + 30.0 * seconds)
+
+    def arm(self) -> None:
+        from std_srvs.srv import Trigger
+        deadline = time.monotonic() + WAIT
+        while True:
+            res = self.client.call(Trigger, '/safety/reset', Trigger.Request(), WAIT)
+            if res.success:
+                break
+            assert time.monotonic() < deadline, res.message + '\n' + self.logs()
+            self.run(0.05)
+        self.wait_until(lambda: self.status.state == self.status.STATE_ARMED, 'ARMED')
+        self.wait_until(lambda: self.samples and not self.samples[-1].vented, 'plant armed')
+        self.run(0.3)                    # the controller pressurizes in backdrive
+        assert self.status.state == self.status.STATE_ARMED, self.status.message
+        assert not self.samples[-1].vented
+
+    def reset(self):
+        from std_srvs.srv import Trigger
+        return self.client.call(Trigger, '/safety/reset', Trigger.Request(), WAIT)
+
+    def set_param(self, node: str, name: str, value) -> None:
+        from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+        from rcl_interfaces.srv import SetParameters
+        pv = ParameterValue()
+        if isinstance(value, (list, tuple)):
+            pv.type, pv.double_array_value = ParameterType.PARAMETER_DOUBLE_ARRAY, list(value)
+        else:
+            pv.type, pv.double_value = ParameterType.PARAMETER_DOUBLE, float(value)
+        req = SetParameters.Request(parameters=[Parameter(name=name, value=pv)])
+        res = self.client.call(SetParameters, f'/{node}/set_parameters', req, WAIT)
+        assert res.results[0].successful, res.results[0].reason
+
+    def latency(self, onset_t: float, name: str) -> dict[str, float]:
+        vent = next(v for v in reversed(self.vents) if v.vent and v.reason == name)
+        cmd = _t(vent.header.stamp) - onset_t
+        return self._plant_latency(onset_t, name, cmd)
+
+    def _plant_latency(self, onset_t: float, name: str, cmd: float) -> dict[str, float]:
+        opened = next(s.t for s in self.samples if s.t >= onset_t and s.vented) - onset_t
+        atm = next(s.t for s in self.samples
+                   if s.t >= onset_t and s.vented and s.max_gauge_pa < AT_ATMOSPHERE_PA) - onset_t
+        out = {'to_vent_command_ms': 1e3 * cmd, 'to_relief_open_ms': 1e3 * opened,
+               'to_atmosphere_ms': 1e3 * atm, 'configured_reaction_ms': math.nan}
+        RESULTS[f'{name} (full graph)'] = out
+        print(f'\n{name} (full graph): onset -> vent command {1e3 * cmd:.1f} ms, relief valves '
+              f'open {opened * 1e3:.1f} ms, all chambers at atmosphere {atm * 1e3:.1f} ms sim')
+        return out
+
+    def vented_after(self, t0: float) -> bool:
+        return any(s.vented and s.t >= t0 and s.max_gauge_pa < AT_ATMOSPHERE_PA
+                   for s in self.samples[-50:])
+
+
+@pytest.fixture(scope='module')
+def full_graph(tmp_path_factory):
+    from conftest import _next_domain
+    from rostest_helpers import TestClient
+
+    from pam_pogo_common.launcher import load_graph
+    domain = _next_domain()
+    log_dir = tmp_path_factory.mktemp('safety_full_graph')
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv('ROS_DOMAIN_ID', str(domain))
+        mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        graph = load_graph('graph.yaml', domain_id=domain, only=FULL_NODES, log_dir=log_dir,
+                           params={'plant': {'subject_file': 'subjects/UNI1.yaml', 'seed': 5}})
+        graph.start()
+        try:
+            with TestClient('safety_full_graph', domain_id=domain, use_sim_time=True) as client:
+                fg = FullGraph(graph, client)
+                fg.wait_until(lambda: fg.status is not None and fg.step > 10,
+                              'the plant stepping and the safety status')
+                yield fg
+        finally:
+            graph.stop(timeout=5.0)
+
+
+@pytest.fixture
+def fg(full_graph):
+    for name in FULL_NODES:
+        if not full_graph.graph.alive(name):
+            full_graph.graph.start_node(name)
+    full_graph.arm()
+    yield full_graph
+    dead = full_graph.graph.poll()
+    assert not dead, f'nodes died: {dead}\n{full_graph.logs()}'
+
+
+@needs_full_graph
+def test_full_graph_killed_controller_vents(fg):
+    fg.graph.kill('controller')
+    fg.wait_until(lambda: not fg.graph.alive('controller'), 'controller to die')
+    onset = fg.controller_t              # its last status
+    fg.wait_until(lambda: fg.status.state == fg.status.STATE_VENTED, 'the watchdog vent')
+    assert fg.status.fault_name == 'watchdog_controller_status', fg.status.message
+    fg.run(0.05)
+    lat = fg.latency(onset, 'watchdog_controller_status')
+    assert lat['to_vent_command_ms'] == pytest.approx(20.0, abs=0.01)
+    assert lat['to_atmosphere_ms'] <= 20.0 + 3 * DT * 1e3 + VENT_DUMP_S * 1e3
+    res = fg.reset()
+    assert not res.success and 'controller_status' in res.message
+    assert [n for n, _ in fg.graph.poll()] == ['controller']
+    fg.graph.start_node('controller')
+    fg.arm()
+
+
+@needs_full_graph
+def test_full_graph_killed_safety_plant_dead_man_vents(fg):
+    fg.graph.kill('safety')
+    fg.wait_until(lambda: not fg.graph.alive('safety'), 'safety to die')
+    onset = fg.heartbeat_t               # the last heartbeat
+    fg.wait_until(lambda: fg.samples[-1].vented, "the plant's dead-man")
+    fg.run(0.05)
+    lat = fg._plant_latency(onset, 'plant dead-man (safety killed)', math.nan)
+    assert lat['to_relief_open_ms'] <= 20.0 + 2 * DT * 1e3 + 1e-6
+    assert lat['to_atmosphere_ms'] <= 20.0 + 2 * DT * 1e3 + VENT_DUMP_S * 1e3
+    assert [n for n, _ in fg.graph.poll()] == ['safety']
+    # A restarted safety node starts vented and re-arms the plant on reset.
+    fg.graph.start_node('safety')
+    fg.wait_until(lambda: fg.status.message.startswith('vented at start-up'), 'safety back')
+    fg.arm()
+
+
+@needs_full_graph
+def test_full_graph_rotation_past_a_lowered_limit(fg):
+    # The walker's own pelvic rotation passes a limit lowered at run time (the limit is
+    # configurable); the robot is in backdrive.
+    fg.set_param('safety', 'rotation_limit_rad', 0.005)
+    try:
+        fg.wait_until(lambda: fg.status.state == fg.status.STATE_VENTED, 'rotation vent')
+        assert fg.status.fault_name == 'rotation_limit'
+        onset = _t(fg.status.fault_stamp)
+        fg.run(0.05)
+        lat = fg.latency(onset, 'rotation_limit')
+        assert lat['to_vent_command_ms'] <= 1e3 * (0.004 + DT) + 1e-6
+    finally:
+        fg.set_param('safety', 'rotation_limit_rad', 0.6981)
+    fg.run(0.3)
+    fg.arm()
+
+
+@needs_full_graph
+@pytest.mark.parametrize('switch', ['operator_vent', 'patient_vent'])
+def test_full_graph_manual_switch(fg, switch):
+    from std_srvs.srv import Trigger
+    onset = fg.now
+    assert fg.client.call(Trigger, f'/safety/{switch}', Trigger.Request(), WAIT).success
+    fg.wait_until(lambda: fg.vented_after(onset), 'chambers at atmosphere')
+    fg.latency(onset, switch)
+    assert fg.status.fault_name == switch
+    fg.arm()
+
+
+def run_soak(minutes: float) -> None:
+    """Normal synchronized replay with the real safety node armed (the no-false-trip figure).
+
+    Teaches a subject in backdrive, replays with synchronization for ``minutes`` of sim time in
+    the lockstep graph, and prints ``safety.soak_*`` lines: sim minutes run, false trips (any
+    vent), and the peak fraction of each threshold seen (from the safety diagnostics).
+    """
+    import tempfile
+
+    os.environ['PAM_POGO_TEST_REAL_SAFETY'] = '1'
+    import test_sync_graph as sg
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from pam_pogo_common import qos, topics
+    sg.REAL_SAFETY = True
+    domain = 1 + (os.getpid() * 7 + 5) % 100
+    diags: list = []
+    with tempfile.TemporaryDirectory() as logs, \
+            sg.SyncGraph('UNI1', domain, Path(logs)) as g:
+        g.client.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diags.append,
+                                          qos.EVENTS)
+        g.arm()
+        g.teach(14.0)
+        g.set_mode('replay', sync=True)
+        t0 = time.monotonic()
+        done = 0.0
+        trips = 0
+        try:
+            while done < minutes * 60.0:
+                g.run(min(30.0, minutes * 60.0 - done))
+                done += 30.0
+        except RuntimeError as exc:          # the graph vented: a false trip
+            trips += 1
+            print(f'# soak: vented after {done:.0f} s: {exc}', flush=True)
+        wall = time.monotonic() - t0
+    print(f'safety.soak_sim_min: {done / 60.0:.1f} min', flush=True)
+    print(f'safety.soak_wall_min: {wall / 60.0:.1f} min', flush=True)
+    print(f'safety.soak_false_trips: {trips} count', flush=True)
+    if diags:
+        for st in diags[-1].status:
+            vals = {kv.key: kv.value for kv in st.values}
+            if 'peak_ratio' in vals and vals['peak_ratio'] != 'nan':
+                name = st.name.replace('safety: ', '')
+                print(f'safety.soak_peak.{name}: {float(vals["peak_ratio"]):.3f} ratio',
+                      flush=True)

@@ -310,7 +310,9 @@ def test_watchdogs_in_sim_time_controller_and_plant_streams(safety):
     s.silent = {'cylinder_states'}
     for _ in range(20):
         s.step(1, wait_heartbeat=False)
-        time.sleep(0.002)                               # /clock at most a few kHz
+        # The node's time source keeps only the newest /clock (depth 1, best effort): tick
+        # slowly, as a plant does that advances on its lockstep timeout.
+        time.sleep(0.02)
     s.wait_until(lambda: s.status.state == SafetyStatus.STATE_VENTED, 'plant watchdog vent')
     assert s.status.fault_name == 'watchdog_cylinder_states'
     vent = s.vents[-1][1]
@@ -385,27 +387,41 @@ def test_realtime_wall_clock_watchdog(domain_id, tmp_path):
                     last_stamp[0] = s.k * DT
                     time.sleep(DT)
 
-            pump = threading.Thread(target=publish_at_500_hz, daemon=True)
-            pump.start()
-            try:
-                # Publishing from Python on a shared machine jitters; a stale instant refuses.
-                for _ in range(20):
-                    res = s.reset()
-                    if res.success:
-                        break
+            # Publishing from Python on a shared machine jitters: a gap of 20 ms trips the
+            # watchdog before the streams are stopped on purpose. Such a run does not count.
+            for attempt in range(5):
+                running.set()
+                pump = threading.Thread(target=publish_at_500_hz, daemon=True)
+                pump.start()
+                try:
+                    for _ in range(20):
+                        n = len(s.statuses)
+                        res = s.reset()
+                        if res.success:
+                            break
+                        time.sleep(0.2)
+                    assert res.success, res.message
+                    s.wait_until(lambda: any(st.state == SafetyStatus.STATE_ARMED
+                                             for st in s.statuses[n:]), 'ARMED')
                     time.sleep(0.2)
-                assert res.success, res.message
-                s.wait_until(lambda: s.armed, 'ARMED')
-            finally:
-                running.clear()
-                pump.join(timeout=5.0)
-            stopped = last_stamp[0]
-            s.wait_until(lambda: s.status.state == SafetyStatus.STATE_VENTED, 'wall watchdog vent')
+                finally:
+                    running.clear()
+                    pump.join(timeout=5.0)
+                stopped = last_stamp[0]
+                s.wait_until(lambda: s.status.state == SafetyStatus.STATE_VENTED,
+                             'wall watchdog vent')
+                onset = s.status.fault_stamp.sec + s.status.fault_stamp.nanosec * 1e-9
+                if onset >= stopped - 0.01:
+                    break
+                print(f'\nrealtime attempt {attempt}: publisher jitter tripped '
+                      f'{s.status.fault_name} before the stop')
             assert s.status.fault_name.startswith('watchdog_')
+            assert stopped - 0.01 <= onset <= stopped + 1e-6     # the last sign of life
             vent = s.vents[-1][1]
-            latency = vent.header.stamp.sec + vent.header.stamp.nanosec * 1e-9 - stopped
+            latency = vent.header.stamp.sec + vent.header.stamp.nanosec * 1e-9 - onset
             print(f'\nsafety node (realtime): streams stopped -> vent after {1e3 * latency:.1f} ms '
                   f'wall ({s.status.fault_name})')
+            assert latency >= 0.020
             assert latency < 0.1                # 20 ms timeout + 4 ms check + scheduling
         assert not graph.poll()
     finally:

@@ -15,8 +15,8 @@ condition holds or a watched stream is unhealthy; on success publishes vent=fals
 
 Time: every monitor runs in the node's clock (sim time in lockstep, system time in realtime).
 The in-loop monitors run per message; the age of every stream is also checked on every /clock
-tick (sim time) or by a wall-clock timer (realtime), so that a stream that stops entirely
-(including the plant's) trips its watchdog.
+tick the node's time source applies (sim time) or by a wall-clock timer (realtime), so that a
+stream that stops entirely (including the plant's) trips its watchdog.
 """
 from __future__ import annotations
 
@@ -28,10 +28,11 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from pam_pogo_msgs.msg import (ControllerStatus, CylinderStates, GaitPhase, Heartbeat,
                                KinematicState, SafetyStatus, VentCommand)
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock, ClockType, JumpThreshold
+from rclpy.duration import Duration
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.node import Node
-from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
 from pam_pogo_common import qos, topics
@@ -127,7 +128,13 @@ class SafetyNode(Node):
         self._vent_pub = self.create_publisher(VentCommand, topics.VENT, qos.LATCHED)
         self._status_pub = self.create_publisher(SafetyStatus, topics.SAFETY_STATUS, qos.LATCHED)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.EVENTS)
-        self._hb_pub = self.create_publisher(Heartbeat, topics.SAFETY_HEARTBEAT, qos.LOOP)
+        # The 500 Hz streams go without QoS event handlers: each one is a waitable the
+        # executor scans on every wake-up (a third of this node's CPU at 500 Hz). An
+        # incompatible publisher still shows: its stream is "never received" and arming is
+        # refused naming it.
+        self._hb_pub = self.create_publisher(Heartbeat, topics.SAFETY_HEARTBEAT, qos.LOOP,
+                                             event_callbacks=PublisherEventCallbacks(
+                                                 use_default_callbacks=False))
         self._heartbeat = Heartbeat()
         self._heartbeat.header.frame_id = ''
         self._heartbeat.node = self.get_fully_qualified_name()
@@ -143,8 +150,10 @@ class SafetyNode(Node):
             'gait_phase': (GaitPhase, topics.GAIT_PHASE, self._on_gait_phase),
         }
         self._topic_of = {name: handlers[name][1] for name in STREAMS}
-        self._subs = [self.create_subscription(t, topic, cb, qos.LOOP)
-                      for name, (t, topic, cb) in handlers.items() if name in watched]
+        self._subs = [self.create_subscription(
+            t, topic, cb, qos.LOOP,
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+            for name, (t, topic, cb) in handlers.items() if name in watched]
 
         self.create_service(Trigger, topics.SAFETY_RESET, self._on_reset)
         self.create_service(Trigger, topics.OPERATOR_VENT,
@@ -154,13 +163,16 @@ class SafetyNode(Node):
         self._plant_reset = self.create_client(Trigger, topics.PLANT_RESET_VENT)
         self._reset_generation = 0
 
-        # Stream ages on the node clock. Sim time: checked on every /clock tick, so detection
-        # is deterministic in lockstep (a sim-time timer fires once per burst of ticks when the
-        # node lags). Realtime: a wall-clock timer.
+        # Stream ages on the node clock. Sim time: checked on every /clock tick the node's
+        # time source applies (a jump callback: no second /clock subscription), so detection
+        # is exactly the timeout in lockstep; a sim-time timer would fire once per burst of
+        # ticks when the node lags. Realtime: a wall-clock timer.
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self._use_sim_time():
-            self._clock_sub = self.create_subscription(ClockMsg, topics.CLOCK, self._on_clock,
-                                                       qos.LOOP)
+            self._jump = self.get_clock().create_jump_callback(
+                JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=None,
+                              on_clock_change=False),
+                post_callback=self._on_clock_tick)
         else:
             self.create_timer(values['watchdog_check_period_s'], self._on_watchdog_timer,
                               clock=self._steady)
@@ -259,8 +271,11 @@ class SafetyNode(Node):
         if self._sup.version != self._published_version:
             self._publish_status()
 
-    def _on_clock(self, msg: ClockMsg) -> None:
-        self._check_watchdogs(_stamp_s(msg.clock))
+    def _on_clock_tick(self, jump: Any) -> None:
+        try:
+            self._check_watchdogs(self.get_clock().now().nanoseconds * 1e-9)
+        except Exception as exc:  # noqa: BLE001 - never break the time source's callback chain
+            self.get_logger().error(f'watchdog check failed: {exc!r}', throttle_duration_sec=1.0)
 
     def _on_watchdog_timer(self) -> None:
         self._check_watchdogs(self.get_clock().now().nanoseconds * 1e-9)
