@@ -479,8 +479,8 @@ class Walker:
         phi = self.phase if phi is None else phi
         phi_r = self.subject.right_heel_strike_phase
         st = self.subject.stance_fraction
-        right = (phi - phi_r) % 1.0 < st
-        left = (phi - phi_r - 0.5) % 1.0 < st
+        right = bool((phi - phi_r) % 1.0 < st)
+        left = bool((phi - phi_r - 0.5) % 1.0 < st)
         return left, right
 
     def nominal_pattern(self, phi: np.ndarray) -> np.ndarray:

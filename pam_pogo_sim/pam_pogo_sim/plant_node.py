@@ -1,0 +1,446 @@
+"""Simulated plant node (``ros2 run pam_pogo_sim plant``): the hardware contract in simulation.
+
+A thin adapter around :class:`pam_pogo_sim.physics.Plant` (MuJoCo model of PAM + POGO + the
+walker, pneumatics, sensors). Every 2 ms step it publishes ``/clock`` (lockstep only),
+``/pam/cylinder_states``, ``/pam/footswitches`` and ``/sim/ground_truth``; it applies
+``/pam/valve_commands`` and obeys ``/pam/vent``.
+
+Time (ARCHITECTURE.md "Time"), parameter ``lockstep`` (read-only, default true):
+
+* Lockstep: sample k (stamp k * 2 ms, ``step = k``) and ``/clock`` are published, then the plant
+  waits for the ``ValveCommands`` with ``step == k``, applies it, steps and publishes k + 1; the
+  step runs inside the command callback. Commands with another step (stale, duplicates) are
+  ignored and counted. Before the first command ever, sample k is re-published every
+  ``lockstep_timeout_s`` of wall time (the graph is still discovering); after commands have
+  flowed, a command missing for ``lockstep_timeout_s`` advances the plant with the valves
+  closed (counted, throttled warning), so sim time runs on and the safety watchdog can trip.
+* Realtime (``lockstep:=false``): a 500 Hz wall timer steps with the newest command; no
+  ``/clock``; stamps are wall time.
+
+Venting (fail-safe): the plant starts vented and stays vented (relief valves open, servo
+commands ignored, supply shut off) until ``/plant/reset_vent`` (std_srvs/Trigger) is called
+while the safety heartbeat is alive; a reset without a live heartbeat is refused with the
+reason. A ``VentCommand`` with ``vent: true`` vents at once (a repeat of one already handled,
+e.g. a transient-local redelivery, is ignored); ``vent: false`` never un-vents. Dead-man: once
+armed, the plant vents on its own if ``/safety/heartbeat`` stops for ``deadman_timeout_s`` of the
+plant's clock. In lockstep the heartbeat's ``step`` is compared with the plant's: if it lags by
+more than ``deadman_timeout_s`` the plant waits for it (at most ``lockstep_timeout_s`` of wall
+time, like for a command) before it vents, so a slow but live safety node gives the same run on
+a loaded machine as on an idle one. In realtime the age of the newest heartbeat counts.
+
+Parameters (``config/plant.yaml``), validated at start-up and on set (rejected with a reason):
+read-only ``lockstep``, ``geometry_file``, ``belt_piece_kg``; at run time ``subject_file`` (a new
+person steps on), ``seed`` (restarts the random stream), ``walker.cadence_scale``,
+``walker.trainer_assist``, ``robot_attached``, ``pogo_attached``, ``footswitch_glitch_rate_hz``,
+``length_noise_sd_m``, ``pressure_noise_sd_pa``, ``length_adc_bits``, ``pressure_adc_bits``,
+``pressure_sensor_full_scale_pa``, ``lockstep_timeout_s``, ``deadman_timeout_s``.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_srvs.srv import Trigger
+
+from pam_pogo_common import qos, topics
+from pam_pogo_common.node_main import run_node
+from pam_pogo_common.params import declare, make_validator, validate_startup
+from pam_pogo_core.errors import ConfigError
+from pam_pogo_core.geometry import N_CYL, load_geometry
+from pam_pogo_core.walker import load_subject
+from pam_pogo_msgs.msg import (CylinderStates, Footswitches, GroundTruth, Heartbeat,
+                               ValveCommands, VentCommand)
+from pam_pogo_sim.physics import (STEP_S, Plant, PlantSettings, check_pattern_in_range,
+                                  device_moving_mass_kg)
+from pam_pogo_sim.sensors import SensorSettings
+
+_NS_PER_STEP = int(round(STEP_S * 1e9))
+_WARN_PERIOD_S = 2.0
+
+
+def _range(lo: float, hi: float, *, open_lo: bool = False, integer: bool = False):
+    def check(value: object) -> str | None:
+        if integer and (isinstance(value, bool) or not isinstance(value, int)):
+            return 'must be an integer'
+        v = float(value)
+        ok = math.isfinite(v) and (lo < v if open_lo else lo <= v) and v <= hi
+        return None if ok else f'must be in {"(" if open_lo else "["}{lo}, {hi}]'
+    return check
+
+
+def _subject_rule(geometry_file: str):
+    def check(value: object) -> str | None:
+        try:
+            subject = load_subject(str(value))
+            _check_subject(geometry_file, subject)
+        except ConfigError as exc:
+            return str(exc)
+        return None
+    return check
+
+
+def _check_subject(geometry_file: str, subject) -> None:
+    from pam_pogo_core.walker import N_BODY, Walker
+    walker = Walker(subject, np.ones(N_BODY), np.random.default_rng(0))
+    check_pattern_in_range(load_geometry(geometry_file), subject, walker)
+
+
+class PlantNode(Node):
+    """ROS adapter of the simulated plant (see the module docstring)."""
+
+    def __init__(self) -> None:
+        super().__init__('plant')
+        self._declare_parameters()
+        validate_startup(self, self._rules)
+        if self._p('pogo_attached') and not self._p('robot_attached'):
+            raise ValueError('plant: pogo_attached needs robot_attached (POGO is an attachment '
+                             'to PAM, section II.A.2)')
+        self.lockstep = bool(self._p('lockstep'))
+        geometry_file = self._p('geometry_file')
+        geom = load_geometry(geometry_file)
+        subject = load_subject(self._p('subject_file'))
+        settings = PlantSettings(
+            robot_attached=self._p('robot_attached'), pogo_attached=self._p('pogo_attached'),
+            cadence_scale=self._p('walker.cadence_scale'),
+            trainer_assist=self._p('walker.trainer_assist'),
+            footswitch_glitch_rate_hz=self._p('footswitch_glitch_rate_hz'),
+            sensors=SensorSettings(
+                length_noise_sd_m=self._p('length_noise_sd_m'),
+                pressure_noise_sd_pa=self._p('pressure_noise_sd_pa'),
+                length_adc_bits=self._p('length_adc_bits'),
+                pressure_adc_bits=self._p('pressure_adc_bits'),
+                pressure_full_scale_pa=self._p('pressure_sensor_full_scale_pa')))
+        self.plant = Plant(geom, subject, seed=self._p('seed'), settings=settings,
+                           device_mass_kg=device_moving_mass_kg(geometry_file,
+                                                                self._p('belt_piece_kg')))
+        self._lockstep_timeout = float(self._p('lockstep_timeout_s'))
+        self._deadman_s = float(self._p('deadman_timeout_s'))
+        self._check_each = make_validator(self._rules)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        # Lockstep / dead-man state.
+        self._va = np.zeros(N_CYL)
+        self._vb = np.zeros(N_CYL)
+        self._closed = np.zeros(N_CYL)
+        self._commands_flowing = False
+        self._pending = False              # command k received, waiting for the heartbeat
+        self._published_wall = 0.0
+        self._hb_step = -1                 # newest Heartbeat.step (lockstep)
+        self._hb_rx_step = -1              # plant step when the newest heartbeat arrived
+        self._last_vent_key: tuple | None = None
+        self.stats = {'stale_commands': 0, 'missed_commands': 0, 'republished': 0,
+                      'bad_commands': 0, 'deadman_vents': 0}
+
+        # Preallocated messages.
+        self._clock_msg = ClockMsg()
+        self._cyl_msg = CylinderStates()
+        self._cyl_msg.header.frame_id = 'pam_base'
+        self._fs_msg = Footswitches()
+        self._gt_msg = GroundTruth()
+        self._gt_msg.header.frame_id = 'pam_base'
+
+        self._clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, qos.LOOP) \
+            if self.lockstep else None
+        self._cyl_pub = self.create_publisher(CylinderStates, topics.CYLINDER_STATES, qos.LOOP)
+        self._fs_pub = self.create_publisher(Footswitches, topics.FOOTSWITCHES, qos.LOOP)
+        self._gt_pub = self.create_publisher(GroundTruth, topics.GROUND_TRUTH, qos.LOOP)
+        self.create_subscription(ValveCommands, topics.VALVE_COMMANDS, self._on_valves, qos.LOOP)
+        self.create_subscription(VentCommand, topics.VENT, self._on_vent, qos.LATCHED)
+        self.create_subscription(Heartbeat, topics.SAFETY_HEARTBEAT, self._on_heartbeat, qos.LOOP)
+        self.create_service(Trigger, topics.PLANT_RESET_VENT, self._on_reset_vent)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        if self.lockstep:
+            self._timer = self.create_timer(self._lockstep_timeout / 4.0, self._on_lockstep_timer,
+                                            clock=steady)
+        else:
+            self._timer = self.create_timer(STEP_S, self._on_realtime_timer, clock=steady)
+        self._publish()
+        self.get_logger().info(
+            f'plant up: subject {subject.id}, {"lockstep" if self.lockstep else "realtime"}, '
+            f'robot {"attached" if settings.robot_attached else "detached"}, POGO '
+            f'{"attached" if settings.pogo_attached else "detached"}, vented until '
+            f'{topics.PLANT_RESET_VENT}')
+
+    # -- parameters --
+    def _p(self, name: str):
+        return self.get_parameter(name).value
+
+    def _declare_parameters(self) -> None:
+        d = declare
+        d(self, 'lockstep', True, 'true: step when the command for the step arrived, publish '
+          '/clock (sim time); false: 500 Hz wall timer, newest command', read_only=True)
+        d(self, 'geometry_file', 'geometry.yaml', 'device geometry and pneumatics (one source)',
+          read_only=True)
+        d(self, 'belt_piece_kg', 2.4, 'mass of the belt piece riding with the cylinder rods on '
+          'the pelvis (device moving mass = 6 x pam.cylinder.moving_mass_kg + this) [kg]',
+          read_only=True)
+        d(self, 'subject_file', 'subjects/SCI2.yaml', 'simulated person (config/subjects/*.yaml); '
+          'setting it at run time puts a new person on the treadmill')
+        d(self, 'seed', 0, 'seed of the one random generator of the run (walker and sensors); '
+          'setting it restarts the stream')
+        d(self, 'walker.cadence_scale', 1.0, 'multiplies the walker\'s natural cadence [1]')
+        d(self, 'walker.trainer_assist', 0.0, 'trainer assistance level [0..1]')
+        d(self, 'robot_attached', True, 'PAM belt attached to the walker (false: condition A)')
+        d(self, 'pogo_attached', False, 'POGO braces attached to the legs (false: conditions A-D)')
+        d(self, 'footswitch_glitch_rate_hz', 0.05, 'mean rate of footswitch glitches (spurious '
+          'toggles, missed strikes) [1/s]')
+        d(self, 'length_noise_sd_m', 5.0e-5, 'potentiometer noise, standard deviation [m]')
+        d(self, 'pressure_noise_sd_pa', 300.0, 'pressure transducer noise, standard deviation [Pa]')
+        d(self, 'length_adc_bits', 12, 'potentiometer ADC resolution over the stroke [bit]')
+        d(self, 'pressure_adc_bits', 12, 'pressure ADC resolution over the full scale [bit]')
+        d(self, 'pressure_sensor_full_scale_pa', 700000.0, 'pressure transducer range, absolute '
+          '[Pa]')
+        d(self, 'lockstep_timeout_s', 0.05, 'lockstep: wall time after which sample k is '
+          're-published (no command yet ever) or the plant advances with closed valves [s]')
+        d(self, 'deadman_timeout_s', 0.02, 'vent when the safety heartbeat is older than this on '
+          'the plant\'s clock (once armed) [s]')
+        geometry_file = self.get_parameter('geometry_file').value
+        supply = load_geometry(geometry_file).supply_pressure_pa
+        self._rules = {
+            'belt_piece_kg': _range(0.0, 50.0),
+            'subject_file': _subject_rule(geometry_file),
+            'seed': _range(0, 2 ** 63 - 1, integer=True),
+            'walker.cadence_scale': _range(0.5, 1.5),
+            'walker.trainer_assist': _range(0.0, 1.0),
+            'footswitch_glitch_rate_hz': _range(0.0, 10.0),
+            'length_noise_sd_m': _range(0.0, 1.0e-3),
+            'pressure_noise_sd_pa': _range(0.0, 2.0e4),
+            'length_adc_bits': _range(8, 24, integer=True),
+            'pressure_adc_bits': _range(8, 24, integer=True),
+            'pressure_sensor_full_scale_pa': _range(supply, 5.0e6),
+            'lockstep_timeout_s': _range(0.001, 60.0),
+            'deadman_timeout_s': _range(STEP_S, 10.0),
+        }
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Validate every value, then the combination; apply only if all pass."""
+        result = self._check_each(params)
+        if not result.successful:
+            return result
+        new = {p.name: p.value for p in params}
+        robot = new.get('robot_attached', self.plant.settings.robot_attached)
+        pogo = new.get('pogo_attached', self.plant.settings.pogo_attached)
+        if pogo and not robot:
+            return SetParametersResult(
+                successful=False, reason='pogo_attached needs robot_attached (POGO is an '
+                'attachment to PAM, section II.A.2): attach the belt first or detach both')
+        self._apply(new, robot, pogo)
+        return result
+
+    def _apply(self, new: dict, robot: bool, pogo: bool) -> None:
+        """Apply accepted parameter values."""
+        plant = self.plant
+        sensors = plant.sensors.settings
+        for name, value in new.items():
+            if name == 'subject_file':
+                plant.replace_subject(load_subject(value))
+                self.get_logger().info(f'new subject on the treadmill: {plant.subject.id}')
+            elif name == 'seed':
+                plant.reseed(int(value))
+            elif name == 'walker.cadence_scale':
+                plant.set_cadence_scale(float(value))
+            elif name == 'walker.trainer_assist':
+                plant.set_trainer_assist(float(value))
+            elif name == 'footswitch_glitch_rate_hz':
+                plant.set_glitch_rate(float(value))
+            elif name in ('length_noise_sd_m', 'pressure_noise_sd_pa', 'length_adc_bits',
+                          'pressure_adc_bits'):
+                setattr(sensors, name, value)
+                plant.sensors.configure()
+            elif name == 'pressure_sensor_full_scale_pa':
+                sensors.pressure_full_scale_pa = float(value)
+                plant.sensors.configure()
+            elif name == 'lockstep_timeout_s':
+                self._lockstep_timeout = float(value)
+            elif name == 'deadman_timeout_s':
+                self._deadman_s = float(value)
+        if 'robot_attached' in new or 'pogo_attached' in new:
+            plant.set_attached(robot, pogo)
+
+    # -- dead-man --
+    def _deadman_steps(self) -> int:
+        return max(1, int(round(self._deadman_s / STEP_S)))
+
+    def _heartbeat_alive(self) -> tuple[bool, str]:
+        k = self.plant.k
+        if self._hb_step < 0:
+            return False, 'no safety heartbeat received (is the safety node running?)'
+        if self.lockstep:
+            lag = k - self._hb_step
+            if lag > self._deadman_steps():
+                return False, (f'safety heartbeat stale: newest is for step {self._hb_step}, '
+                               f'plant is at step {k}')
+        else:
+            age = (k - self._hb_rx_step) * STEP_S
+            if age > self._deadman_s:
+                return False, f'safety heartbeat stale: {age:.3f} s old'
+        return True, ''
+
+    def _vent(self, reason: str) -> None:
+        if not self.plant.vented:
+            self.plant.vented = True
+            self.get_logger().warn(f'VENTED at step {self.plant.k}: {reason}')
+
+    # -- callbacks --
+    def _on_heartbeat(self, msg: Heartbeat) -> None:
+        step = int(msg.step)
+        if step > self._hb_step:
+            self._hb_step = step
+        self._hb_rx_step = self.plant.k
+        if self._pending:
+            self._try_advance()
+
+    def _on_vent(self, msg: VentCommand) -> None:
+        key = (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.vent, msg.reason)
+        if key == self._last_vent_key:
+            return
+        self._last_vent_key = key
+        if msg.vent:
+            self._vent(f'vent command: {msg.reason or "(no reason given)"}')
+
+    def _on_reset_vent(self, request: Trigger.Request, response: Trigger.Response):
+        alive, why = self._heartbeat_alive()
+        if not alive:
+            response.success = False
+            response.message = f'reset refused: {why}'
+            return response
+        was = self.plant.vented
+        self.plant.vented = False
+        response.success = True
+        response.message = (f'relief valves closed at step {self.plant.k}: armed'
+                            if was else 'already armed')
+        if was:
+            self.get_logger().info(response.message)
+        return response
+
+    def _on_valves(self, msg: ValveCommands) -> None:
+        if self.lockstep:
+            if int(msg.step) != self.plant.k or self._pending:
+                self.stats['stale_commands'] += 1
+                return
+            self._take(msg)
+            self._commands_flowing = True
+            self._pending = True
+            self._try_advance()
+        else:
+            self._take(msg)
+
+    def _take(self, msg: ValveCommands) -> None:
+        np.copyto(self._va, msg.valve_a)
+        np.copyto(self._vb, msg.valve_b)
+        if not (np.isfinite(self._va).all() and np.isfinite(self._vb).all()):
+            # Bad input loses nothing: those valves stay closed, the step still runs.
+            self.stats['bad_commands'] += 1
+            np.nan_to_num(self._va, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+            np.nan_to_num(self._vb, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+            self.get_logger().warn('non-finite valve command: those valves held closed',
+                                   throttle_duration_sec=_WARN_PERIOD_S)
+
+    def _try_advance(self) -> None:
+        """Lockstep: step with the pending command unless an armed plant awaits the heartbeat."""
+        if not self.plant.vented and self.plant.k - self._hb_step > self._deadman_steps():
+            return    # the lockstep timer vents if it does not come in time
+        self._pending = False
+        self._advance(self._va, self._vb)
+
+    def _advance(self, va: np.ndarray, vb: np.ndarray) -> None:
+        self.plant.step(va, vb)
+        self._publish()
+
+    def _on_lockstep_timer(self) -> None:
+        waited = time.monotonic() - self._published_wall
+        if waited < self._lockstep_timeout:
+            return
+        if self._pending:
+            self.stats['deadman_vents'] += 1
+            self._vent(f'dead-man: no safety heartbeat for step >= '
+                       f'{self.plant.k - self._deadman_steps()} within {self._lockstep_timeout} s')
+            self._try_advance()
+        elif not self._commands_flowing:
+            self.stats['republished'] += 1
+            self._publish()
+        else:
+            self.stats['missed_commands'] += 1
+            self.get_logger().warn(
+                f'no valve command for step {self.plant.k} within {self._lockstep_timeout} s: '
+                f'stepping with valves closed ({self.stats["missed_commands"]} so far)',
+                throttle_duration_sec=_WARN_PERIOD_S)
+            self._advance(self._closed, self._closed)
+
+    def _on_realtime_timer(self) -> None:
+        if not self.plant.vented and self._hb_step >= 0 and \
+                (self.plant.k - self._hb_rx_step) * STEP_S > self._deadman_s:
+            self.stats['deadman_vents'] += 1
+            self._vent(f'dead-man: safety heartbeat older than {self._deadman_s} s')
+        self._advance(self._va, self._vb)
+
+    # -- publishing --
+    def _publish(self) -> None:
+        out = self.plant.out
+        k = out.step
+        if self.lockstep:
+            stamp = self._clock_msg.clock
+            stamp.sec = k // 500
+            stamp.nanosec = (k % 500) * _NS_PER_STEP
+            self._clock_pub.publish(self._clock_msg)
+        else:
+            stamp = self.get_clock().now().to_msg()
+        cyl = self._cyl_msg
+        cyl.header.stamp = stamp
+        cyl.step = k
+        np.copyto(cyl.length_m, out.length_m)
+        np.copyto(cyl.pressure_a_pa, out.pressure_a_pa)
+        np.copyto(cyl.pressure_b_pa, out.pressure_b_pa)
+        cyl.supply_pressure_pa = out.supply_pressure_pa
+        cyl.vented = bool(out.vented)
+        fs = self._fs_msg
+        fs.header.stamp = stamp
+        fs.step = k
+        fs.left = bool(out.footswitch_left)
+        fs.right = bool(out.footswitch_right)
+        gt = self._gt_msg
+        gt.header.stamp = stamp
+        gt.step = k
+        np.copyto(gt.position, out.position)
+        np.copyto(gt.velocity, out.velocity)
+        gt.pelvis_tilt_rad = float(out.tilt_rad)
+        gt.gait_phase = float(out.gait_phase)
+        gt.cadence_hz = float(out.cadence_hz)
+        gt.natural_cadence_hz = float(out.natural_cadence_hz)
+        np.copyto(gt.robot_task_force, out.robot_task_force)
+        gt.robot_power_w = float(out.robot_power_w)
+        gt.perturbation = float(out.perturbation)
+        gt.trainer_assist = float(out.trainer_assist)
+        gt.robot_attached = bool(out.robot_attached)
+        gt.pogo_attached = bool(out.pogo_attached)
+        self._cyl_pub.publish(cyl)
+        self._fs_pub.publish(fs)
+        self._gt_pub.publish(gt)
+        self._published_wall = time.monotonic()
+
+    def destroy_node(self) -> None:
+        s = self.stats
+        # print, not the node logger: after SIGINT the context (and /rosout) is already gone.
+        print(f'[plant] stopped at step {self.plant.k}: {s["missed_commands"]} missed, '
+              f'{s["stale_commands"]} stale, {s["bad_commands"]} non-finite commands, '
+              f'{s["republished"]} re-publishes, {s["deadman_vents"]} dead-man vents',
+              file=sys.stderr, flush=True)
+        super().destroy_node()
+
+
+def main() -> int:
+    # The single-threaded executor: rclpy's experimental EventsExecutor (Jazzy 7.1.5) here
+    # neither fires timers (the lockstep watchdog, the realtime step) nor returns on SIGINT or
+    # SIGTERM, so a plant under it could not be stopped cleanly.
+    return run_node(PlantNode, events_executor=False)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,422 @@
+"""The simulated plant: MuJoCo model vs. the shared geometry, sensors (in-process), and the plant
+node as its own process, driven in lockstep by a test client over DDS."""
+from __future__ import annotations
+
+import threading
+import time
+
+import mujoco
+import numpy as np
+import pytest
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_srvs.srv import Trigger
+
+from pam_pogo_common import qos, topics
+from pam_pogo_common.launcher import Graph, NodeSpec
+from pam_pogo_core.geometry import apex_points, load_geometry, pam_lengths
+from pam_pogo_core.walker import BODY_AXES
+from pam_pogo_msgs.msg import (CylinderStates, Footswitches, GroundTruth, Heartbeat,
+                               ValveCommands, VentCommand)
+from pam_pogo_sim.physics import PlantSettings, make_plant
+from rostest_helpers import TestClient
+
+Q = {name: i for i, name in enumerate(BODY_AXES)}
+ATM = 101325.0
+
+
+@pytest.fixture(scope='module')
+def geom():
+    return load_geometry()
+
+
+@pytest.fixture(scope='module')
+def plant():
+    return make_plant('subjects/UNI1.yaml', seed=0)
+
+
+# -- the MuJoCo model against the geometry (in-process) ------------------------------------------
+
+def test_tendon_lengths_equal_geometry(plant, geom):
+    """PAM tendons == geometry.pam_lengths(pose) (tilt 0), POGO tendons == the planar cylinder
+    laws, over random poses across the workspace and joint ranges."""
+    ph = plant.physics
+    rng = np.random.default_rng(1)
+    worst = np.zeros(3)
+    for _ in range(300):
+        q = np.zeros(12)
+        q[:3] = rng.uniform(-0.12, 0.12, 3)
+        q[Q['rotation']] = rng.uniform(-geom.rotation_limit_rad, geom.rotation_limit_rad)
+        q[Q['obliquity']] = rng.uniform(-geom.obliquity_limit_rad, geom.obliquity_limit_rad)
+        for side in ('left', 'right'):
+            q[Q[f'{side}_abduction']] = rng.uniform(*geom.hip_abduction_range_rad)
+            q[Q[f'{side}_hip']] = rng.uniform(*geom.hip_flexion_range_rad)
+            q[Q[f'{side}_knee']] = rng.uniform(*geom.knee_flexion_range_rad)
+        ph.set_state(q, np.zeros(12))
+        length = ph.ten_length
+        worst[0] = max(worst[0], np.max(np.abs(length[:6] - pam_lengths(geom, q[:5]))))
+        worst[1] = max(worst[1], abs(length[6] - geom.hip_cylinder.length(q[Q['left_hip']])),
+                       abs(length[8] - geom.hip_cylinder.length(q[Q['right_hip']])))
+        worst[2] = max(worst[2], abs(length[7] - geom.knee_cylinder.length(q[Q['left_knee']])),
+                       abs(length[9] - geom.knee_cylinder.length(q[Q['right_knee']])))
+        # Joint order gives Rz Rx Ry: the belt ball joints sit where the geometry says.
+        sites = ph.data.site_xpos[[mujoco.mj_name2id(ph.model, mujoco.mjtObj.mjOBJ_SITE,
+                                                     f'pam_apex{i}') for i in range(6)]]
+        np.testing.assert_allclose(sites, apex_points(geom, q[:5]), atol=1e-12)
+    assert np.all(worst < 1e-9), worst
+    # Tilt is passive and invisible to the cylinders (ball joints on its axis).
+    q = np.zeros(12)
+    q[Q['tilt']] = 0.3
+    ph.set_state(q, np.zeros(12))
+    np.testing.assert_allclose(ph.ten_length[:6], pam_lengths(geom, np.zeros(5)), atol=1e-12)
+
+
+def test_model_limits_come_from_geometry(plant, geom):
+    m = plant.physics.model
+    def jrange(name):
+        return m.jnt_range[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)]
+    np.testing.assert_allclose(jrange('rotation'), [-geom.rotation_limit_rad, geom.rotation_limit_rad])
+    np.testing.assert_allclose(jrange('obliquity'),
+                               [-geom.obliquity_limit_rad, geom.obliquity_limit_rad])
+    np.testing.assert_allclose(jrange('left_knee'), geom.knee_flexion_range_rad)
+    np.testing.assert_allclose(m.tendon_range[:6], [[geom.pam_cylinder.min_length_m,
+                                                     geom.pam_cylinder.max_length_m]] * 6)
+    assert plant.device_mass_kg == pytest.approx(6.0)
+
+
+def test_cylinder_force_moves_the_pelvis_the_right_way(geom):
+    """Extending the lateral cylinder of the left tripod (base at +y) pushes the belt to -y."""
+    p = make_plant('subjects/UNI1.yaml', seed=0)
+    zero = np.zeros(10)
+    force = np.zeros(10)
+    force[2] = 200.0
+    y_free = []
+    for _ in range(200):
+        y_free.append(p.step(zero, zero).position[1])
+    p2 = make_plant('subjects/UNI1.yaml', seed=0)
+    y_pushed = [p2.step(zero, zero, ideal_force=force).position[1] for _ in range(200)]
+    assert y_pushed[-1] < y_free[-1] - 0.005
+    # The ground truth reports that generalized force (J^T f) on the lateral axis.
+    jac = p2.physics.task_jacobian()
+    np.testing.assert_allclose(p2.out.robot_task_force[:5] - 0.0, (jac.T @ p2.out.cylinder_force_n)[:5],
+                               atol=1e-6)
+
+
+def test_detached_robot_applies_no_force_and_reads_parked(geom):
+    p = make_plant('subjects/UNI1.yaml', seed=0, settings=PlantSettings(robot_attached=False))
+    zero = np.zeros(10)
+    lengths = np.array([p.step(zero, zero).cylinder_length_true_m.copy() for _ in range(100)])
+    np.testing.assert_allclose(lengths[:, :6], pam_lengths(geom, np.zeros(5))[None, :].repeat(100, 0))
+    assert np.all(p.out.robot_task_force == 0.0) and p.out.robot_power_w == 0.0
+    assert not p.out.robot_attached and not p.out.pogo_attached
+
+
+def test_sensor_noise_and_quantization(geom):
+    p = make_plant('subjects/UNI1.yaml', seed=3)
+    zero = np.zeros(10)
+    err, perr = [], []
+    for _ in range(2000):
+        out = p.step(zero, zero)
+        err.append(out.length_m - out.cylinder_length_true_m)
+        perr.append(out.pressure_a_pa - p.bank.p_a)
+        codes = (out.length_m - geom.min_length_m) / p.sensors.length_step_m
+        assert np.allclose(codes, np.round(codes), atol=1e-6)
+    err, perr = np.array(err), np.array(perr)
+    step = p.sensors.length_step_m[0]
+    assert step == pytest.approx(0.30 / 4095)
+    # 0.05 mm noise plus uniform quantization (step^2 / 12).
+    expected = np.sqrt(5e-5 ** 2 + step ** 2 / 12)
+    assert err[:, :6].std() == pytest.approx(expected, rel=0.1)
+    assert perr.std() == pytest.approx(np.sqrt(300.0 ** 2 + p.sensors.pressure_step_pa ** 2 / 12),
+                                       rel=0.1)
+    assert abs(err.mean()) < 1e-5
+
+
+def test_vented_plant_has_no_pneumatic_force(geom):
+    p = make_plant('subjects/SCI2.yaml', seed=0)
+    p.vented = False
+    full = np.ones(10)
+    for _ in range(100):
+        p.step(full, -full)                        # pressurize: cap side to supply, rod side out
+    assert np.all(p.out.pneumatic_force_n[:6] > 150.0)
+    p.vented = True
+    for _ in range(8):                             # the pelvis still moves fast here
+        p.step(full, -full)
+    assert np.all(np.abs(p.out.pneumatic_force_n) < 2.0)
+    assert p.out.vented
+
+
+# -- the plant node over DDS ----------------------------------------------------------------------
+
+class LockstepDriver:
+    """Test client acting as controller and safety node: answers every CylinderStates with a
+    Heartbeat and a ValveCommands of the same step, computed from the sample only, so the whole
+    run is a deterministic function of the plant's output."""
+
+    def __init__(self, client: TestClient) -> None:
+        node = client.node
+        self.client = client
+        self.lock = threading.Lock()
+        self.samples: list[tuple] = []
+        self.truth: list[tuple] = []
+        self.feet: list[tuple] = []
+        self.clock: list[int] = []
+        self.heartbeat = False
+        self.hold_at: int | None = None
+        self.held: CylinderStates | None = None
+        self.policy = self.closed_valves
+        self._cmd = ValveCommands()
+        self._hb = Heartbeat()
+        self._hb.node = '/test_safety'
+        self._cmd_pub = node.create_publisher(ValveCommands, topics.VALVE_COMMANDS, qos.LOOP)
+        self._hb_pub = node.create_publisher(Heartbeat, topics.SAFETY_HEARTBEAT, qos.LOOP)
+        self.vent_pub = node.create_publisher(VentCommand, topics.VENT, qos.LATCHED)
+        node.create_subscription(CylinderStates, topics.CYLINDER_STATES, self._on_states, qos.LOOP)
+        node.create_subscription(GroundTruth, topics.GROUND_TRUTH, self._on_truth, qos.LOOP)
+        node.create_subscription(Footswitches, topics.FOOTSWITCHES, self._on_feet, qos.LOOP)
+        node.create_subscription(ClockMsg, topics.CLOCK, self._on_clock, qos.LOOP)
+
+    @staticmethod
+    def closed_valves(msg: CylinderStates) -> tuple[np.ndarray, np.ndarray]:
+        return np.zeros(10), np.zeros(10)
+
+    @staticmethod
+    def pressure_servo(msg: CylinderStates) -> tuple[np.ndarray, np.ndarray]:
+        """Closed loop on the measured pressures: cap sides toward 250 kPa, rod sides toward a
+        step-dependent target, so a divergence anywhere would grow."""
+        k = int(msg.step)
+        target_b = 1.5e5 + 5e4 * np.sin(2 * np.pi * k / 400.0 + np.arange(10))
+        va = np.clip((2.5e5 - msg.pressure_a_pa) / 5e4, -1.0, 1.0)
+        vb = np.clip((target_b - msg.pressure_b_pa) / 5e4, -1.0, 1.0)
+        return va, vb
+
+    def _on_states(self, msg: CylinderStates) -> None:
+        with self.lock:
+            self.samples.append((int(msg.step), msg.header.stamp.sec, msg.header.stamp.nanosec,
+                                 msg.length_m.copy(), msg.pressure_a_pa.copy(),
+                                 msg.pressure_b_pa.copy(), bool(msg.vented),
+                                 float(msg.supply_pressure_pa)))
+            if self.hold_at is not None and msg.step >= self.hold_at:
+                self.held = msg
+                return
+        self.answer(msg)
+
+    def answer(self, msg: CylinderStates) -> None:
+        if self.heartbeat:
+            self._hb.step = msg.step
+            self._hb.header.stamp = msg.header.stamp
+            self._hb_pub.publish(self._hb)
+        va, vb = self.policy(msg)
+        self._cmd.step = msg.step
+        self._cmd.header.stamp = msg.header.stamp
+        self._cmd.valve_a = np.ascontiguousarray(va, dtype=float)
+        self._cmd.valve_b = np.ascontiguousarray(vb, dtype=float)
+        self._cmd_pub.publish(self._cmd)
+
+    def release(self) -> None:
+        with self.lock:
+            held, self.held, self.hold_at = self.held, None, None
+        if held is not None:
+            self.answer(held)
+
+    def _on_truth(self, msg: GroundTruth) -> None:
+        with self.lock:
+            self.truth.append((int(msg.step), msg.position.copy(), float(msg.gait_phase),
+                               float(msg.cadence_hz), msg.robot_task_force.copy(),
+                               bool(msg.robot_attached)))
+
+    def _on_feet(self, msg: Footswitches) -> None:
+        with self.lock:
+            self.feet.append((int(msg.step), bool(msg.left), bool(msg.right)))
+
+    def _on_clock(self, msg: ClockMsg) -> None:
+        with self.lock:
+            self.clock.append(msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)
+
+    # -- helpers --
+    def newest_step(self) -> int:
+        with self.lock:
+            return self.samples[-1][0] if self.samples else -1
+
+    def run_until(self, step: int, timeout: float = 120.0) -> None:
+        self.client.wait_for(lambda: self.newest_step() >= step, timeout, f'plant step {step}')
+
+    def hold(self, step: int, timeout: float = 120.0) -> None:
+        """Stop answering at ``step`` (the lockstep plant then waits there)."""
+        with self.lock:
+            self.hold_at = step
+        self.client.wait_for(lambda: self.held is not None, timeout, f'plant at step {step}')
+
+    def reset_vent(self) -> Trigger.Response:
+        return self.client.call(Trigger, topics.PLANT_RESET_VENT, Trigger.Request(), timeout=30.0)
+
+    def sample(self, step: int) -> tuple:
+        with self.lock:
+            for s in reversed(self.samples):
+                if s[0] == step:
+                    return s
+        raise KeyError(step)
+
+
+def _plant_graph(domain_id: int, tmp_path, **params) -> Graph:
+    base = {'subject_file': 'subjects/SCI2.yaml', 'seed': 4, 'lockstep_timeout_s': 2.0,
+            'footswitch_glitch_rate_hz': 0.5}
+    base.update(params)
+    return Graph([NodeSpec('plant', 'pam_pogo_sim', 'plant', params=base)],
+                 domain_id=domain_id, time_mode='lockstep', log_dir=tmp_path)
+
+
+def _net_force(geom, sample) -> np.ndarray:
+    _, _, _, _, pa, pb, _, _ = sample
+    return pa * geom.area_a_m2 - pb * geom.area_b_m2 - ATM * (geom.area_a_m2 - geom.area_b_m2)
+
+
+def test_plant_node_lockstep_sensors_reset_vent_and_deadman(domain_id, tmp_path, geom):
+    """Plant as its own process, lockstep-driven: 500 Hz of sim time with plausible values;
+    reset refused without a heartbeat, accepted with one; a vent command zeroes the force; the
+    dead-man vents when the heartbeat stops."""
+    with _plant_graph(domain_id, tmp_path) as graph, \
+            TestClient('plant_test', domain_id=domain_id) as client:
+        drv = LockstepDriver(client)
+        drv.run_until(1, timeout=60.0)
+        # Starts vented; no heartbeat yet: a reset is refused with the reason.
+        refused = drv.reset_vent()
+        assert not refused.success and 'heartbeat' in refused.message
+        drv.heartbeat = True
+        drv.run_until(1000)                      # 2 s of sim time, vented
+        assert all(s[6] for s in drv.samples)
+        # Arm at a known step, then push with the cap sides and pull with the rod sides.
+        drv.hold(1000)
+        armed = drv.reset_vent()
+        assert armed.success, armed.message
+        full = np.ones(10)
+        drv.policy = lambda msg: (full, -full)
+        drv.release()
+        drv.run_until(1500)
+        s = drv.sample(1500)
+        assert not s[6]
+        assert np.all(s[4] > 3.6e5)                    # cap sides near the 401 kPa supply
+        assert np.all(_net_force(geom, s) > 150.0)
+        # Vent command: relief valves open within a few steps, force gone.
+        drv.hold(1600)
+        drv.vent_pub.publish(VentCommand(vent=True, reason='test vent'))
+        time.sleep(0.5)
+        drv.release()
+        drv.run_until(1610)
+        assert drv.sample(1602)[6]
+        s = drv.sample(1610)                       # within 10 steps (20 ms)
+        assert np.all(np.abs(s[4] - ATM) < 3000.0) and np.all(np.abs(s[5] - ATM) < 3000.0)
+        assert np.all(np.abs(_net_force(geom, s)) < 3.0)
+        # Re-arm, then the safety node "dies": the plant vents on its own.
+        drv.hold(2000)
+        assert drv.reset_vent().success
+        drv.release()
+        drv.run_until(2100)
+        assert not drv.sample(2100)[6]
+        drv.heartbeat = False
+        drv.run_until(2300)
+        assert drv.sample(2300)[6]
+        assert graph.alive('plant')
+
+    with drv.lock:
+        steps = np.array([s[0] for s in drv.samples])
+        stamps = np.array([s[1] * 1_000_000_000 + s[2] for s in drv.samples])
+        lengths = np.array([s[3] for s in drv.samples])
+        pressures = np.array([np.concatenate([s[4], s[5]]) for s in drv.samples])
+        truth = list(drv.truth)
+        feet = list(drv.feet)
+        clock = np.array(drv.clock)
+    # Every sample of the run, once (re-publishes before the first command aside), at 500 Hz.
+    uniq, first = np.unique(steps, return_index=True)
+    assert np.array_equal(uniq, np.arange(uniq[0], uniq[-1] + 1)) and uniq[-1] >= 2300
+    np.testing.assert_array_equal(stamps[first], uniq * 2_000_000)
+    assert np.all(np.isin(uniq * 2_000_000, clock))
+    # Plausible sensor values: lengths inside the strokes, pressures between atmosphere and supply.
+    assert np.all(lengths >= geom.min_length_m - 1e-9) and np.all(lengths <= geom.max_length_m + 1e-9)
+    assert pressures.min() > 0.95 * ATM and pressures.max() < 4.2e5
+    # Ground truth: the walker walks at about its cadence; the feet load ~60 % each.
+    t_steps = np.array([t[0] for t in truth])
+    phase = np.unwrap(2 * np.pi * np.array([t[2] for t in truth])) / (2 * np.pi)
+    cadence = (phase[-1] - phase[0]) / ((t_steps[-1] - t_steps[0]) * 0.002)
+    assert 0.75 < cadence < 1.0
+    duty = np.mean([[f[1], f[2]] for f in feet], axis=0)
+    assert np.all((duty > 0.5) & (duty < 0.7))
+    pos = np.array([t[1] for t in truth])
+    assert 0.03 < (pos[:, 1].max() - pos[:, 1].min()) / 2 < 0.07     # lateral amplitude [m]
+
+
+def _scripted_run(domain_id: int, tmp_path) -> tuple[np.ndarray, ...]:
+    with _plant_graph(domain_id, tmp_path, seed=9, subject_file='subjects/SCI4.yaml'), \
+            TestClient('plant_determinism', domain_id=domain_id) as client:
+        drv = LockstepDriver(client)
+        drv.heartbeat = True
+        drv.run_until(1, timeout=60.0)
+        drv.hold(300)
+        assert drv.reset_vent().success
+        drv.policy = LockstepDriver.pressure_servo
+        drv.release()
+        drv.run_until(1300)
+    with drv.lock:
+        keep = {}
+        for s in drv.samples:
+            if s[0] <= 1300:
+                keep[s[0]] = s
+        truth = {t[0]: t for t in drv.truth if t[0] <= 1300}
+    steps = sorted(keep)
+    assert steps == list(range(steps[0], 1301))
+    return (np.array([keep[k][3] for k in steps]), np.array([keep[k][4] for k in steps]),
+            np.array([keep[k][5] for k in steps]), np.array([truth[k][1] for k in sorted(truth)]),
+            np.array([truth[k][2] for k in sorted(truth)]))
+
+
+def test_same_seed_same_lockstep_run_twice(domain_id, tmp_path):
+    """Determinism under seed: the same lockstep run through the node, bit for bit."""
+    first = _scripted_run(domain_id, tmp_path / 'a')
+    second = _scripted_run(domain_id, tmp_path / 'b')
+    for a, b in zip(first, second):
+        assert a.shape == b.shape
+        assert np.array_equal(a, b)
+    # and the run did something: pressures were servoed off atmosphere
+    assert first[1][-1].min() > 2.0e5
+
+
+def test_bad_parameters_are_refused(domain_id, tmp_path):
+    with _plant_graph(domain_id, tmp_path, robot_attached=True) as graph, \
+            TestClient('plant_params', domain_id=domain_id) as client:
+        from rcl_interfaces.msg import Parameter as ParamMsg
+        from rcl_interfaces.msg import ParameterType, ParameterValue
+        from rcl_interfaces.srv import SetParameters
+
+        def set_param(name, value):
+            v = ParameterValue()
+            if isinstance(value, bool):
+                v.type, v.bool_value = ParameterType.PARAMETER_BOOL, value
+            elif isinstance(value, float):
+                v.type, v.double_value = ParameterType.PARAMETER_DOUBLE, value
+            else:
+                v.type, v.string_value = ParameterType.PARAMETER_STRING, value
+            req = SetParameters.Request(parameters=[ParamMsg(name=name, value=v)])
+            return client.call(SetParameters, '/plant/set_parameters', req, timeout=30.0).results[0]
+
+        bad = set_param('walker.trainer_assist', 1.5)
+        assert not bad.successful and 'walker.trainer_assist' in bad.reason
+        bad = set_param('subject_file', 'subjects/nobody.yaml')
+        assert not bad.successful and 'not found' in bad.reason
+        bad = set_param('pogo_attached', True)
+        assert bad.successful
+        bad = set_param('robot_attached', False)
+        assert not bad.successful and 'POGO' in bad.reason
+        ok = set_param('walker.cadence_scale', 1.15)
+        assert ok.successful
+        assert graph.alive('plant')
+
+
+def test_bad_subject_file_stops_the_node_with_a_reason(domain_id, tmp_path):
+    graph = _plant_graph(domain_id, tmp_path, subject_file='subjects/nobody.yaml')
+    with graph:
+        deadline = time.monotonic() + 60
+        dead = []
+        while not dead and time.monotonic() < deadline:
+            dead = graph.poll()
+            time.sleep(0.1)
+    assert dead and dead[0][1] == 2
+    assert 'nobody.yaml' in graph.log_tail('plant', 20)
