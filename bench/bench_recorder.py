@@ -6,10 +6,11 @@ Figures (one line each, ``name: value unit``):
 * recorder_ceiling: messages per CPU-second the recorder node takes from 10 topics published as
   fast as possible (deep publisher history, so only the recorder limits), and its CPU per
   message.
-* full_rate_*: a session of ``--duration`` seconds (default 600: the issue's 10-minute figure) at
-  500 Hz on the graph's 10 loop topics with the graph's own LOOP QoS; published vs recorded per
-  topic, recorder CPU, bag size. Runs in realtime: ``tools/run-bench recorder`` takes ~11 min;
-  ``python bench/bench_recorder.py --duration 60`` for a quick look.
+* full_rate_deep_* / full_rate_loop_*: a session of ``--duration`` seconds (default 600: the
+  issue's 10-minute figure) at 500 Hz on the graph's 10 loop topics; published vs recorded,
+  recorder CPU, bag size. ``deep``: publishers keep 2000 samples for reliable repair, so a loss
+  is the recorder's own; ``loop``: the graph's LOOP profile (depth 10). Realtime: the default
+  run takes ~22 min; ``python bench/bench_recorder.py --duration 60`` for a quick look.
 * analysis_load_rate: messages per second the analysis decodes from that bag.
 
 Run on an otherwise idle machine: with LOOP's depth of 10, a receiver starved of CPU for more
@@ -144,6 +145,9 @@ def main() -> int:
     ap.add_argument('--duration', type=float, default=600.0,
                     help='full-rate session length [s] (default 600, the 10-minute figure)')
     ap.add_argument('--domain-id', type=int, default=90 + os.getpid() % 10)
+    ap.add_argument('--qos', choices=('deep', 'loop', 'both'), default='both',
+                    help='publisher QoS of the full-rate run: a 2000-deep writer history '
+                         '(what the recorder itself loses), the graph\'s LOOP (depth 10), both')
     args = ap.parse_args()
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -154,6 +158,9 @@ def main() -> int:
         bench_writer(tmp)
         deep = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
+        deep_last = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
+                               reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.VOLATILE)
         n = 5000
         sent, path, cpu, wall = run_session(tmp, args.domain_id, 'burst', deep, duration_s=None,
                                             count=n)
@@ -162,18 +169,26 @@ def main() -> int:
         line('recorder_ceiling', total / max(cpu, 1e-6), 'messages/s per core')
         line('recorder_ceiling_cpu', cpu / max(total, 1) * 1e6, 'us/message')
 
-        sent, path, cpu, wall = run_session(tmp, args.domain_id, 'full_rate', qos.LOOP,
-                                            duration_s=args.duration, count=None)
-        got = recorded_counts(path)
-        lost = {t: sent[t] - got.get(t, 0) for t in TOPICS}
-        line('full_rate_duration', args.duration, 's')
-        line('full_rate_published', sum(sent.values()), 'messages')
-        line('full_rate_recorded', sum(got.get(t, 0) for t in TOPICS), 'messages')
-        line('full_rate_lost', sum(lost.values()), 'messages')
-        line('full_rate_worst_topic_lost', max(lost.values()), 'messages')
-        line('full_rate_recorder_cpu', 100.0 * cpu / wall, '% of a core')
-        size = sum(f.stat().st_size for f in path.iterdir())
-        line('full_rate_bag_size', size / 2**20, 'MiB')
+        profiles = {'deep': deep_last, 'loop': qos.LOOP}
+        chosen = ['deep', 'loop'] if args.qos == 'both' else [args.qos]
+        path = None
+        for label in chosen:
+            sent, path, cpu, wall = run_session(tmp, args.domain_id, f'full_rate_{label}',
+                                                profiles[label], duration_s=args.duration,
+                                                count=None)
+            got = recorded_counts(path)
+            lost = {t: sent[t] - got.get(t, 0) for t in TOPICS}
+            name = f'full_rate_{label}'
+            line(f'{name}_duration', args.duration, 's')
+            line(f'{name}_published', sum(sent.values()), 'messages')
+            line(f'{name}_recorded', sum(got.get(t, 0) for t in TOPICS), 'messages')
+            line(f'{name}_lost', sum(lost.values()), 'messages')
+            line(f'{name}_worst_topic_lost', max(lost.values()), 'messages')
+            line(f'{name}_recorder_cpu', 100.0 * cpu / wall, '% of a core')
+            size = sum(f.stat().st_size for f in path.iterdir())
+            line(f'{name}_bag_size', size / 2**20, 'MiB')
+            if label != chosen[-1]:
+                shutil.rmtree(path.parent)
         t0 = time.perf_counter()
         session = analysis.load_session(path)
         dt = time.perf_counter() - t0

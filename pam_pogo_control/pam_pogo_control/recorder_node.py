@@ -185,6 +185,7 @@ class RecorderNode(Node):
         self._param_values: dict[str, dict[str, Any]] = {}
         self._param_pending: dict[str, int] = {}
         self._param_clients: dict[str, tuple[Any, Any]] = {}
+        self._retired_clients: list[Any] = []
         self._last_mode: tuple | None = None
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         # Wall-clock timers: in lockstep sim time stands still until the plant runs.
@@ -233,6 +234,14 @@ class RecorderNode(Node):
             except (BagError, ImportError, AttributeError) as exc:
                 self._skip(topic, f'type {types[0]} not installed here ({exc})')
                 continue
+            wire = {str(p.topic_type_hash) for p in pubs} - {'', 'INVALID', info.type_hash}
+            if wire:
+                # The publisher was built from another definition: the bag's schema (the one
+                # installed here) would not decode its bytes. Say so once, loudly.
+                self.get_logger().error(
+                    f'{topic}: publishers use {types[0]} with hash {sorted(wire)}, but the '
+                    f'installed definition hashes to {info.type_hash}; rebuild and restart so '
+                    'the recorded schema matches the data')
             qos = request_qos(offered, int(self.get_parameter('queue_depth').value))
             if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL:
                 self._latched.add(topic)
@@ -316,6 +325,8 @@ class RecorderNode(Node):
             self._on_mode(data, now)
 
     def _housekeeping(self) -> None:
+        while self._retired_clients:
+            self.destroy_client(self._retired_clients.pop())
         if self._writer is not None:
             try:
                 self._writer.maybe_flush()
@@ -416,6 +427,8 @@ class RecorderNode(Node):
             return
         self._param_values[node] = {k: _jsonable(parameter_value_to_python(v))
                                     for k, v in zip(keys, result.values)}
+        # Every client in the node is in the executor's wait set at 500 Hz: retire them.
+        self._retired_clients.extend(self._param_clients.pop(node, ()))
         if self._writer is not None:
             self._update_metadata(parameters=self._all_parameters())
 
@@ -463,12 +476,15 @@ class RecorderNode(Node):
         self._lost = 0
         for topic in self._subs:
             self._add_topic(topic)
-        # The newest latched samples first: the state in force when the session starts.
-        for topic, (data, t_ns) in sorted(self._latched_cache.items(), key=lambda kv: kv[1][1]):
+        # The newest latched samples first: the state in force when the session starts. They
+        # are logged at the start, as a recorder subscribing now would receive them (their
+        # header stamps keep the time they were published).
+        now = self.get_clock().now().nanoseconds
+        for topic, (data, _) in sorted(self._latched_cache.items(), key=lambda kv: kv[1][1]):
             self._received[topic] = self._received.get(topic, 0) + 1
-            writer.write(topic, data, t_ns)
+            writer.write(topic, data, now)
             if topic == names.MODE:
-                self._on_mode(data, t_ns)
+                self._on_mode(data, now)
         if self.get_parameter('query_parameters').value:
             self._param_values.clear()
             self._param_pending.clear()
