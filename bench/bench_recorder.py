@@ -99,11 +99,14 @@ def run_session(tmp: Path, domain: int, name: str, profile, *, duration_s: float
     sent = {t: 0 for t in TOPICS}
     with graph, TestClient(f'bench_{name}', domain_id=domain) as client:
         pubs, msgs = make_publishers(client.node, profile)
-        client.wait_for(lambda: all(p.get_subscription_count() for p in pubs.values()), 60.0,
-                        'recorder subscriptions')
+        # The recorder subscribes to streams when a session starts: let it find them first.
+        client.wait_for(lambda: all(f'found {t} ' in graph.log_tail('recorder', 200)
+                                    for t in TOPICS), 60.0, 'the recorder to find the topics')
         res = client.call(StartSession, '/recorder/start', StartSession.Request(subject=name),
                           timeout=30.0)
         assert res.success, res.message
+        client.wait_for(lambda: all(p.get_subscription_count() for p in pubs.values()), 60.0,
+                        'recorder subscriptions')
         pid = graph.procs['recorder'].pid
         cpu0, wall0 = cpu_seconds(pid), time.monotonic()
         k = 0

@@ -148,9 +148,10 @@ def test_records_every_message_at_full_rate_with_session_metadata(domain_id: int
         mode.publish(ModeState(mode='backdrive', message=TOKEN))
         events = client.node.create_publisher(SessionEvent, topics.SESSION_EVENTS, qos.EVENTS)
         pub = Publisher(client, LOOP_TOPICS)
-        pub.wait_matched(client)
-        client.wait_for(lambda: events.get_subscription_count() > 0 and
-                        mode.get_subscription_count() > 0, 30.0, 'event subscriptions')
+        # Between sessions the recorder follows only latched topics (the mode, not the streams).
+        client.wait_for(lambda: mode.get_subscription_count() > 0, 30.0, 'latched subscription')
+        time.sleep(1.5)                   # a few discovery periods: the streams are known
+        assert all(p.get_subscription_count() == 0 for p in pub.pubs.values())
         assert not call(client, Trigger, topics.RECORDER_STOP, Trigger.Request()).success
         res = call(client, StartSession, topics.RECORDER_START,
                    StartSession.Request(output_dir=str(taken), subject='SCI2'))
@@ -164,6 +165,8 @@ def test_records_every_message_at_full_rate_with_session_metadata(domain_id: int
         again = call(client, StartSession, topics.RECORDER_START,
                      StartSession.Request(subject='X'))
         assert not again.success and 'running' in again.message
+        pub.wait_matched(client)
+        client.wait_for(lambda: events.get_subscription_count() > 0, 30.0, 'event subscription')
         pub.start()
         time.sleep(1.0)
         events.publish(SessionEvent(kind='condition_start', label='C', detail=TOKEN))
@@ -176,6 +179,9 @@ def test_records_every_message_at_full_rate_with_session_metadata(domain_id: int
         time.sleep(1.0)                  # let the last samples arrive
         res = call(client, Trigger, topics.RECORDER_STOP, Trigger.Request())
         assert res.success, res.message
+        client.wait_for(lambda: all(p.get_subscription_count() == 0 for p in pub.pubs.values()),
+                        30.0, 'the recorder to leave the streams after the session')
+        assert mode.get_subscription_count() > 0
         assert not graph.poll(), graph.log_tail('recorder')
     sent = pub.sent
     assert min(sent.values()) >= 3000          # at least 6 s at 500 Hz on every topic
@@ -230,10 +236,12 @@ def test_sigkill_mid_session_loses_at_most_the_last_seconds(domain_id: int,
     try:
         with TestClient('killer', domain_id=domain_id) as client:
             pub = Publisher(client, three)
-            pub.wait_matched(client)
+            client.wait_for(lambda: graph.log_tail('recorder').count('found /') >= 3, 30.0,
+                            'the recorder to discover the streams')
             res = call(client, StartSession, topics.RECORDER_START,
                        StartSession.Request(subject='KILLED'))
             assert res.success, res.message
+            pub.wait_matched(client)
             pub.start()
             time.sleep(5.0)
             graph.kill('recorder', signal.SIGKILL)

@@ -1,8 +1,9 @@
 """Session recorder (``ros2 run pam_pogo_control recorder``): one rosbag2 MCAP bag per session.
 
-Subscribes to every topic of the graph as it is discovered (or to the configured ``topics``),
-with *raw* subscriptions: the CDR bytes go straight into the bag, so the recorder keeps up with
-~10 topics at 500 Hz without deserializing anything. Each subscription requests what the
+Records every topic of the graph as it is discovered (or the configured ``topics``), with *raw*
+subscriptions: the CDR bytes go straight into the bag, so the recorder keeps up with ~10 topics
+at 500 Hz without deserializing anything. Streams are subscribed while a session runs (the
+subscriptions match within milliseconds of ``/recorder/start``); latched topics all the time. Each subscription requests what the
 publishers offer (reliable only if all of them are, transient-local only if all of them are,
 as ``ros2 bag record`` adapts its QoS) with a deep queue, and the offered profiles are stored
 per topic in the bag.
@@ -172,6 +173,7 @@ class RecorderNode(Node):
         self.add_on_set_parameters_callback(make_validator(self._rules, self._apply))
         self._library = bag.InterfaceLibrary(_share_dir)
         self._git = git_revision(self.get_parameter('source_dir').value or None)
+        self._known: dict[str, tuple[Any, QoSProfile]] = {}   # topic -> (type, request QoS)
         self._subs: dict[str, Any] = {}
         self._takers: dict[str, Any] = {}
         self._infos: dict[str, bag.TopicInfo] = {}
@@ -218,7 +220,7 @@ class RecorderNode(Node):
 
     def _discover(self) -> None:
         for topic, types in self.get_topic_names_and_types():
-            if topic in self._subs or topic in self._skipped or not self._wanted(topic):
+            if topic in self._known or topic in self._skipped or not self._wanted(topic):
                 continue
             if len(types) != 1:
                 self._skip(topic, f'published with several types {types}')
@@ -243,20 +245,37 @@ class RecorderNode(Node):
                     f'installed definition hashes to {info.type_hash}; rebuild and restart so '
                     'the recorded schema matches the data')
             qos = request_qos(offered, int(self.get_parameter('queue_depth').value))
-            if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL:
-                self._latched.add(topic)
+            self._known[topic] = (cls, qos)
             self._infos[topic] = info
-            sub = self.create_subscription(
-                cls, topic, lambda data, t=topic: self._on_message(t, data), qos, raw=True)
-            self._subs[topic] = sub
-            self._takers[topic] = self._taker(sub)
+            if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL:
+                # Latched state is followed all the time, so a session starts with it.
+                self._latched.add(topic)
+                self._subscribe(topic)
+            elif self._writer is not None:
+                self._subscribe(topic)
             if self._writer is not None:
                 self._add_topic(topic)
-            self.get_logger().info(f'recording {topic} [{info.type}] '
+            self.get_logger().info(f'found {topic} [{info.type}] '
                                    f'({qos.reliability.name.lower()}, '
                                    f'{qos.durability.name.lower()}, depth {qos.depth})')
         if self._writer is not None and self.get_parameter('query_parameters').value:
             self._query_parameters()
+
+    def _subscribe(self, topic: str) -> None:
+        if topic in self._subs:
+            return
+        cls, qos = self._known[topic]
+        sub = self.create_subscription(
+            cls, topic, lambda data, t=topic: self._on_message(t, data), qos, raw=True)
+        self._subs[topic] = sub
+        self._takers[topic] = self._taker(sub)
+
+    def _unsubscribe_streams(self) -> None:
+        """Between sessions only latched topics are followed: taking 500 Hz streams just to
+        drop them would cost a third of a core that the lockstep graph needs."""
+        for topic in [t for t in self._subs if t not in self._latched]:
+            self.destroy_subscription(self._subs.pop(topic))
+            self._takers.pop(topic, None)
 
     def _skip(self, topic: str, reason: str) -> None:
         self._skipped[topic] = reason
@@ -474,7 +493,8 @@ class RecorderNode(Node):
         self._writer = writer
         self._received = {}
         self._lost = 0
-        for topic in self._subs:
+        for topic in self._known:
+            self._subscribe(topic)
             self._add_topic(topic)
         # The newest latched samples first: the state in force when the session starts. They
         # are logged at the start, as a recorder subscribing now would receive them (their
@@ -502,6 +522,7 @@ class RecorderNode(Node):
                               session_end_unix_s=f'{time.time():.3f}',
                               parameters=self._all_parameters())
         self._writer = None
+        self._unsubscribe_streams()
         try:
             writer.close()
         except (BagError, OSError) as exc:
