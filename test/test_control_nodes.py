@@ -397,3 +397,206 @@ def test_controller_refuses_bad_startup_parameters(domain_id, tmp_path):
     codes = graph.stop()
     assert codes['controller'] == 2
     assert 'gains_p' in graph.log_tail('controller')
+
+
+# -- the lockstep loop: real plant, kinematics and controller processes ------------------------
+PROBE_STEP = 10 ** 9
+
+
+class SafetyAndReplayStandIn:
+    """Plays the safety node (heartbeat per sample, ARMED, plant reset) and, optionally, the
+    replay node (the reference for step k + 1 published on kinematic state k)."""
+
+    def __init__(self, client: TestClient, reference=None) -> None:
+        n = client.node
+        self.client = client
+        self.reference = reference          # callable(step) -> ReferenceState or None
+        self.hb_pub = n.create_publisher(Heartbeat, topics.SAFETY_HEARTBEAT, qos.LOOP)
+        self.safety_pub = n.create_publisher(SafetyStatus, topics.SAFETY_STATUS, qos.LATCHED)
+        self.ref_pub = n.create_publisher(ReferenceState, topics.REFERENCE, qos.LOOP)
+        self.cond = threading.Condition()
+        self.last_sample = -1
+        self.position: dict[int, np.ndarray] = {}
+        self.status: dict[int, ControllerStatus] = {}
+        self._hb = Heartbeat()
+        self._hb.node = '/safety'
+        n.create_subscription(CylinderStates, topics.CYLINDER_STATES, self._on_sample, qos.LOOP)
+        n.create_subscription(KinematicState, topics.KINEMATIC_STATE, self._on_kin, qos.LOOP)
+        n.create_subscription(ControllerStatus, topics.CONTROLLER_STATUS, self._on_status,
+                              qos.LOOP)
+
+    def _on_sample(self, msg: CylinderStates) -> None:
+        self._hb.header.stamp = msg.header.stamp
+        self._hb.step = msg.step
+        self.hb_pub.publish(self._hb)
+        with self.cond:
+            self.last_sample = max(self.last_sample, int(msg.step))
+            self.cond.notify_all()
+
+    def _on_kin(self, msg: KinematicState) -> None:
+        if msg.step >= PROBE_STEP:
+            return                      # the test's own probe of the controller
+        if self.reference is not None:
+            ref = self.reference(int(msg.step) + 1)
+            if ref is not None:
+                self.ref_pub.publish(ref)
+        with self.cond:
+            self.position[int(msg.step)] = np.asarray(msg.position).copy()
+
+    def _on_status(self, msg: ControllerStatus) -> None:
+        with self.cond:
+            self.status[int(msg.step)] = msg
+
+    def arm(self) -> None:
+        from std_srvs.srv import Trigger
+        status = SafetyStatus()
+        status.state = SafetyStatus.STATE_ARMED
+        self.safety_pub.publish(status)
+        self.client.wait_for(lambda: self.last_sample >= 0, WAIT, 'the plant to publish')
+        _wait_subscribed(self.client, self.hb_pub, 'the plant to subscribe the heartbeat')
+        # The plant refuses a reset until a heartbeat has reached it: send one for its sample
+        # and retry, as an operator would.
+
+        def reset() -> bool:
+            self._hb.step = self.last_sample
+            self.hb_pub.publish(self._hb)
+            time.sleep(0.05)
+            return self.client.call(Trigger, topics.PLANT_RESET_VENT, Trigger.Request(),
+                                    timeout=WAIT).success
+        self.client.wait_for(reset, WAIT, 'the plant to accept the reset')
+
+    def wait_step(self, step: int, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while self.last_sample < step:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(f'plant did not reach step {step} (at {self.last_sample})')
+                self.cond.wait(min(left, 1.0))
+
+
+def _plant_stop_line(graph) -> str:
+    lines = [ln for ln in graph.log_tail('plant', 50).splitlines() if 'stopped at step' in ln]
+    assert lines, graph.log_tail('plant', 50)
+    return lines[-1]
+
+
+def _probe_controller_armed(client: TestClient, stand_in) -> None:
+    """Make sure the controller has the latched ARMED status before the loop starts: feed it a
+    kinematic state of an out-of-band step (the plant ignores the answer as stale)."""
+    pub = client.node.create_publisher(KinematicState, topics.KINEMATIC_STATE, qos.LOOP)
+    _wait_subscribed(client, pub, 'controller to subscribe the kinematic state')
+    probe = ControllerDriver.__new__(ControllerDriver)
+    from pam_pogo_core.kinematics import KinematicsEstimator
+    probe.kin = KinematicsEstimator(GEOM)
+    probe.task = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.1, 0.40, 0.1, 0.40])
+    step = PROBE_STEP
+
+    def armed() -> bool:
+        nonlocal step
+        step += 1
+        pub.publish(probe.sample(step))
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:
+            with stand_in.cond:
+                st = stand_in.status.pop(step, None)
+            if st is not None:
+                return st.mode == 'backdrive'
+            time.sleep(0.01)
+        return False
+    client.wait_for(armed, WAIT, 'the controller to see ARMED')
+    client.node.destroy_publisher(pub)
+
+
+def _run_loop(domain_id, tmp_path, *, steps: int, reference=None, controller=None):
+    """Plant, kinematics and controller in lockstep, armed from step 0.
+
+    The plant holds sample 0 until the first command; it is armed (heartbeat, reset) and the
+    controller is shown ARMED before the kinematics starts, so every run starts the same.
+    ``deadman_timeout_s`` of 2 steps: the plant also waits for this client's heartbeat whenever
+    the client falls 2 samples behind, so the client's readers (LOOP QoS, depth 10) never
+    overflow and it sees every step.
+    """
+    graph = load_graph('graph.yaml', domain_id=domain_id,
+                       only=['plant', 'kinematics', 'controller'], log_dir=tmp_path,
+                       params={'plant': {'subject_file': 'subjects/UNI1.yaml', 'seed': 3,
+                                         'lockstep_timeout_s': 3.0, 'deadman_timeout_s': 0.004},
+                               'controller': controller or {}})
+    graph.start(['plant', 'controller'])
+    try:
+        with TestClient('safety_replay_stand_in', domain_id=domain_id) as client:
+            stand_in = SafetyAndReplayStandIn(client, reference)
+            stand_in.arm()
+            assert stand_in.last_sample == 0
+            _probe_controller_armed(client, stand_in)
+            graph.start_node('kinematics')
+            t0 = time.monotonic()
+            stand_in.wait_step(steps, timeout=steps * 0.1 + WAIT)
+            rate = steps / (time.monotonic() - t0)
+            with stand_in.cond:
+                status, position = dict(stand_in.status), dict(stand_in.position)
+    finally:
+        codes = graph.stop()
+        for name, code in codes.items():
+            assert code == 0, (name, graph.log_tail(name))
+    return status, position, rate, _plant_stop_line(graph)
+
+
+def test_lockstep_loop_answers_every_step_and_backdrives(domain_id, tmp_path):
+    steps = 900
+    status, position, rate, plant_line = _run_loop(domain_id, tmp_path, steps=steps)
+    print(f'lockstep plant + kinematics + controller: {rate:.0f} steps/s; {plant_line}')
+    # The plant took every step with the controller's command for it: none missed, none stale.
+    # (stale: only the out-of-band probes of the controller before the loop started)
+    assert ' 0 missed, ' in plant_line and ' 0 non-finite' in plant_line
+    assert '0 dead-man' in plant_line
+    seen = sorted(k for k in status if k <= steps)
+    assert seen == list(range(seen[0], seen[-1] + 1)) and seen[0] == 0
+    # Sample 0 was taken before the reset (it says vented): safe; from step 1 on, backdrive.
+    assert status[0].mode == 'safe' and status[0].reason == 'plant vented'
+    assert {status[k].mode for k in seen[1:]} == {'backdrive'}
+    late = [status[k] for k in seen[250:]]
+    # Zero-force tracking (plus friction and weight compensation) while the walker walks.
+    err = np.array([s.force_error_n for s in late])
+    assert np.percentile(np.abs(err[:, :6]), 95) < 15.0, np.percentile(np.abs(err), 95, axis=0)
+    np.testing.assert_allclose([s.task_force_desired[2] for s in late], 60.0)
+    y = np.array([position[k][1] for k in sorted(position)])
+    assert y.max() - y.min() > 0.01
+
+
+def test_lockstep_loop_is_deterministic_with_late_references(domain_id, tmp_path):
+    """Two runs with the reference published one step ahead (as the replay node does) give the
+    same forces step by step, whatever the machine's load: state k always uses reference k.
+
+    Like the replay node, the stand-in publishes a reference every step, inactive (backdrive)
+    before step 50 and position control from step 50 on. The bounded wait is raised from 20 ms
+    to 1 s: this test's Python stand-in for the replay node may stall longer than 20 ms on a
+    loaded machine, and the rule, not the bound, is under test.
+    """
+    def reference(step: int):
+        ref = ReferenceState()
+        ref.header.stamp = _stamp(step)
+        ref.step = step
+        ref.pam_active = step >= 50
+        w = 2 * np.pi * 0.8
+        ref.position = np.r_[0.0, 0.01 * np.sin(w * step * DT), np.zeros(7)]
+        ref.velocity = np.r_[0.0, 0.01 * w * np.cos(w * step * DT), np.zeros(7)]
+        return ref
+    steps = 500
+    runs = [_run_loop(domain_id, tmp_path / f'run{i}', steps=steps, reference=reference,
+                      controller={'reference_wait_s': 1.0, 'reference_timeout_s': 10.0})
+            for i in range(2)]
+    (s0, p0, _, line0), (s1, p1, _, line1) = runs
+    assert ' 0 missed, ' in line0 and ' 0 missed, ' in line1
+    # Sample 0 predates the reset (safe); backdrive; then position control on reference k for
+    # every state k (the replay publishes ref k + 1 on state k).
+    assert s0[0].mode == 'safe'
+    assert {s0[k].mode for k in range(1, 50)} == {'backdrive'}
+    pos = [k for k in range(1, steps) if s0[k].mode == 'position']
+    assert pos == list(range(50, steps))
+    wrong = [(k, s0[k].reference_step) for k in pos
+             if not (s0[k].reference_used and s0[k].reference_step == k)]
+    assert not wrong, wrong[:10]
+    for k in range(steps):
+        np.testing.assert_array_equal(s0[k].force_desired_n, s1[k].force_desired_n)
+        np.testing.assert_array_equal(s0[k].force_measured_n, s1[k].force_measured_n)

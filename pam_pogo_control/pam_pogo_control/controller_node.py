@@ -43,6 +43,7 @@ about the midrange of the latched ``/pam/mean_trajectory``; identity by default)
 from __future__ import annotations
 
 import math
+import threading
 import time
 
 import numpy as np
@@ -378,9 +379,22 @@ class ControllerNode(Node):
 
 
 def main() -> int:
+    shutting_down = threading.Event()
+
+    def factory() -> ControllerNode:
+        node = ControllerNode()
+        node.context.on_shutdown(shutting_down.set)
+        return node
     # The EventsExecutor of this rclpy spins a core at idle and ignores SIGINT/SIGTERM here;
     # the single-threaded executor is used until that is resolved.
-    return run_node(ControllerNode, events_executor=False)
+    try:
+        return run_node(factory, events_executor=False)
+    except RuntimeError:
+        # rclpy under load: a message take racing the SIGINT shutdown raises from spin()
+        # ("Unable to convert call argument"); after a requested shutdown that is a clean exit.
+        if shutting_down.is_set():
+            return 0
+        raise
 
 
 if __name__ == '__main__':

@@ -21,6 +21,8 @@ at run time and are validated (rejected with a reason, never clamped).
 """
 from __future__ import annotations
 
+import threading
+
 from rclpy.node import Node
 
 from pam_pogo_common import qos, topics
@@ -153,9 +155,22 @@ class KinematicsNode(Node):
 
 
 def main() -> int:
+    shutting_down = threading.Event()
+
+    def factory() -> KinematicsNode:
+        node = KinematicsNode()
+        node.context.on_shutdown(shutting_down.set)
+        return node
     # The EventsExecutor of this rclpy spins a core at idle and ignores SIGINT/SIGTERM here;
     # the single-threaded executor is used until that is resolved.
-    return run_node(KinematicsNode, events_executor=False)
+    try:
+        return run_node(factory, events_executor=False)
+    except RuntimeError:
+        # rclpy under load: a message take racing the SIGINT shutdown raises from spin()
+        # ("Unable to convert call argument"); after a requested shutdown that is a clean exit.
+        if shutting_down.is_set():
+            return 0
+        raise
 
 
 if __name__ == '__main__':
