@@ -23,6 +23,7 @@ import numpy as np
 from pam_pogo_msgs.msg import (Footswitches, GaitPhase, KinematicState, MeanTrajectory, ModeState,
                                ReferenceState, SafetyStatus)
 from pam_pogo_msgs.srv import FilePath, SetMode
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 
 from pam_pogo_common import params, qos, topics
@@ -60,6 +61,23 @@ def _int_at_least(lo: int):
     return lambda v: None if int(v) >= lo and float(v) == int(v) else f'must be an integer >= {lo}'
 
 
+def _taker(sub):
+    """A function taking the next queued message of ``sub`` (None when empty), or None.
+
+    Uses the call rclpy's executor itself makes (``handle.take_message``); without it (another
+    rclpy) messages simply arrive through the subscription callback.
+    """
+    take = getattr(sub.handle, 'take_message', None)
+    if take is None:
+        return None
+
+    def take_next():
+        with sub.handle:
+            got = take(sub.msg_type, False)
+        return None if got is None else got[0]
+    return take_next
+
+
 class ReplayNode(Node):
     """Mode manager, teach buffer, phase estimation and replay timer."""
 
@@ -91,12 +109,22 @@ class ReplayNode(Node):
         self._phase_msg = GaitPhase()
         self._step_ns = int(round(self._p('step_period_s') * 1e9))
 
-        self.pub_reference = self.create_publisher(ReferenceState, topics.REFERENCE, qos.LOOP)
-        self.pub_phase = self.create_publisher(GaitPhase, topics.GAIT_PHASE, qos.LOOP)
+        # The 500 Hz streams go without QoS event handlers: each is a waitable the executor
+        # scans on every wake-up, a large share of this node's CPU at 500 Hz.
+        quiet_pub = PublisherEventCallbacks(use_default_callbacks=False)
+        quiet_sub = SubscriptionEventCallbacks(use_default_callbacks=False)
+        self.pub_reference = self.create_publisher(ReferenceState, topics.REFERENCE, qos.LOOP,
+                                                   event_callbacks=quiet_pub)
+        self.pub_phase = self.create_publisher(GaitPhase, topics.GAIT_PHASE, qos.LOOP,
+                                               event_callbacks=quiet_pub)
         self.pub_mode = self.create_publisher(ModeState, topics.MODE, qos.LATCHED)
         self.pub_mean = self.create_publisher(MeanTrajectory, topics.MEAN_TRAJECTORY, qos.LATCHED)
-        self.create_subscription(KinematicState, topics.KINEMATIC_STATE, self._on_state, qos.LOOP)
-        self.create_subscription(Footswitches, topics.FOOTSWITCHES, self._on_footswitches, qos.LOOP)
+        self.create_subscription(KinematicState, topics.KINEMATIC_STATE, self._on_state, qos.LOOP,
+                                 event_callbacks=quiet_sub)
+        fs_sub = self.create_subscription(Footswitches, topics.FOOTSWITCHES,
+                                          self._on_footswitches, qos.LOOP,
+                                          event_callbacks=quiet_sub)
+        self._take_footswitches = _taker(fs_sub)
         self.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_safety, qos.LATCHED)
         self.create_service(SetMode, topics.SET_MODE, self._on_set_mode)
         self.create_service(FilePath, topics.SAVE_REFERENCE, self._on_save)
@@ -260,6 +288,12 @@ class ReplayNode(Node):
                                bool(msg.right)))
 
     def _consume_footswitches(self, step: int) -> None:
+        # Footswitch samples already delivered but not yet dispatched are taken here: one
+        # executor callback per plant step instead of two.
+        take = self._take_footswitches
+        if take is not None:
+            while (m := take()) is not None:
+                self._on_footswitches(m)
         q = self._fs_queue
         while q and q[0][0] <= step:
             k, t, right = q.popleft()
