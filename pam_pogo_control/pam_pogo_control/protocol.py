@@ -74,6 +74,7 @@ class SessionDriver:
         self.node = client.node
         self.now = 0.0
         self.safety: SafetyStatus | None = None
+        self.armed = False   # faults only abort the protocol once the robot was armed
         self.node.create_subscription(Clock, topics.CLOCK, self._on_clock, qos.LOOP)
         self.node.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_safety,
                                       qos.LATCHED)
@@ -143,7 +144,7 @@ class SessionDriver:
         last_print = 0.0
         while self.now - start < seconds:
             self.check_graph()
-            if self.safety is not None and self.safety.state == 0 and self.safety.fault_name:
+            if self.armed and self.safety is not None and self.safety.state == 0:
                 raise ProtocolError(f'safety vented during {label}: {self.safety.fault_name} '
                                     f'({self.safety.message})')
             wall = time.monotonic()
@@ -177,6 +178,7 @@ class SessionDriver:
                 self.trigger('/safety/reset')
                 self.client.wait_for(lambda: self.safety is not None and self.safety.state == 1,
                                      10.0, 'safety ARMED')
+                self.armed = True
                 return
             except ProtocolError as exc:
                 last = str(exc)
@@ -203,8 +205,10 @@ class SessionDriver:
                            walker__trainer_assist=o.trainer_assist_teach)
 
         def setup_b() -> None:
-            self.arm()
+            # Attach the belt while vented (the trainers strap it on), then arm.
             self.set_plant(robot_attached=True)
+            self.wait_sim(0.5, 'attaching PAM')
+            self.arm()
             self.set_mode('backdrive')
             self.set_mode('teach', pogo=False)
 
@@ -308,9 +312,10 @@ def run_protocol(opts: ProtocolOptions) -> Path:
     finally:
         graph.stop()
         signal.signal(signal.SIGINT, old)
-    (session / 'protocol.json').write_text(json.dumps(
-        {'subject': opts.subject, 'order': order, 'order_seed': order_seed, 'seed': opts.seed,
-         'conditions': log, 'interrupted': interrupted['flag']}, indent=2))
+        (session / 'protocol.json').write_text(json.dumps(
+            {'subject': opts.subject, 'order': order, 'order_seed': order_seed,
+             'seed': opts.seed, 'durations': opts.durations, 'conditions': log,
+             'interrupted': interrupted['flag']}, indent=2))
     if interrupted['flag']:
         raise KeyboardInterrupt
     return session
@@ -370,7 +375,7 @@ def main(argv: list[str]) -> int:
             if not args.no_analysis:
                 analyze_session(session)
     except ProtocolError as exc:
-        print(f'pam-pogo protocol: {exc}', file=sys.stderr)
+        print(f'\npam-pogo protocol: {exc}', file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         return 130
