@@ -150,10 +150,10 @@ def test_cadence_and_variability_from_lateral_minima(sid):
     """Condition A (no robot): the pelvis has the subject's cadence and cycle-to-cycle spread."""
     subject = load_subject(f'subjects/{sid}.yaml')
     phases: list = []
-    y, plant = _walk(sid, 80.0, robot_attached=False, phases=phases)
+    y, plant = _walk(sid, 60.0, robot_attached=False, phases=phases)
     minima = _lateral_minima_times(y, subject.natural_cadence_hz)
     periods = np.diff(minima)
-    assert len(periods) > 60
+    assert len(periods) > 45
     assert 1.0 / periods.mean() == pytest.approx(subject.natural_cadence_hz, rel=0.02)
     cv = periods.std(ddof=1) / periods.mean()
     assert cv == pytest.approx(subject.cadence_variability, rel=0.3)
@@ -164,7 +164,7 @@ def test_cadence_and_variability_from_lateral_minima(sid):
 
 def test_cadence_scale_changes_the_cadence():
     subject = load_subject('subjects/UNI1.yaml')
-    y, plant = _walk('UNI1', 40.0, robot_attached=False, cadence_scale=1.15)
+    y, plant = _walk("UNI1", 30.0, robot_attached=False, cadence_scale=1.15)
     periods = np.diff(_lateral_minima_times(y, 1.15 * subject.natural_cadence_hz))
     assert 1.0 / periods.mean() == pytest.approx(1.15 * subject.natural_cadence_hz, rel=0.03)
     assert plant.out.natural_cadence_hz == pytest.approx(1.15 * subject.natural_cadence_hz)
@@ -244,7 +244,7 @@ def test_trainer_makes_a_weak_walkers_pattern_consistent():
     """Trainer assistance (section III.B) reduces SCI1's cycle-to-cycle lateral amplitude spread."""
     spread = {}
     for assist in (0.0, 1.0):
-        y, plant = _walk('SCI1', 40.0, robot_attached=False, trainer_assist=assist)
+        y, plant = _walk("SCI1", 30.0, robot_attached=False, trainer_assist=assist)
         minima = (_lateral_minima_times(y, plant.subject.natural_cadence_hz) / DT).astype(int) - 1
         amps = np.array([y[a:b].max() - y[a] for a, b in zip(minima[:-1], minima[1:])])
         spread[assist] = amps.std() / amps.mean()

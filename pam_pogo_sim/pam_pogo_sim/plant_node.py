@@ -63,6 +63,7 @@ from pam_pogo_sim.sensors import SensorSettings
 
 _NS_PER_STEP = int(round(STEP_S * 1e9))
 _WARN_PERIOD_S = 2.0
+_REALTIME_MAX_CATCH_UP = 25     # steps (50 ms) one late timer tick may catch up
 
 
 def _range(lo: float, hi: float, *, open_lo: bool = False, integer: bool = False):
@@ -136,7 +137,7 @@ class PlantNode(Node):
         self._hb_rx_step = -1              # plant step when the newest heartbeat arrived
         self._last_vent_key: tuple | None = None
         self.stats = {'stale_commands': 0, 'missed_commands': 0, 'republished': 0,
-                      'bad_commands': 0, 'deadman_vents': 0}
+                      'bad_commands': 0, 'deadman_vents': 0, 'overruns': 0}
 
         # Preallocated messages.
         self._clock_msg = ClockMsg()
@@ -155,6 +156,10 @@ class PlantNode(Node):
         self.create_subscription(VentCommand, topics.VENT, self._on_vent, qos.LATCHED)
         self.create_subscription(Heartbeat, topics.SAFETY_HEARTBEAT, self._on_heartbeat, qos.LOOP)
         self.create_service(Trigger, topics.PLANT_RESET_VENT, self._on_reset_vent)
+        self._rt_t0 = time.monotonic()
+        self._rt_k0 = 0
+        self._rt_stamp0_ns = self.get_clock().now().nanoseconds
+        self._rt_stamp = self._clock_msg.clock     # a Time to reuse (no /clock in realtime)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self.lockstep:
             self._timer = self.create_timer(self._lockstep_timeout / 4.0, self._on_lockstep_timer,
@@ -375,11 +380,22 @@ class PlantNode(Node):
             self._advance(self._closed, self._closed)
 
     def _on_realtime_timer(self) -> None:
-        if not self.plant.vented and self._hb_step >= 0 and \
-                (self.plant.k - self._hb_rx_step) * STEP_S > self._deadman_s:
-            self.stats['deadman_vents'] += 1
-            self._vent(f'dead-man: safety heartbeat older than {self._deadman_s} s')
-        self._advance(self._va, self._vb)
+        # Sample k belongs to wall time t0 + k dt: a late tick catches up (every sample is
+        # still published); far behind (a stalled machine), the schedule restarts from now.
+        due = int((time.monotonic() - self._rt_t0) / STEP_S) - self._rt_k0
+        behind = due - self.plant.k
+        if behind > _REALTIME_MAX_CATCH_UP:
+            self.stats['overruns'] += 1
+            self.get_logger().warn(f'realtime: {behind} steps behind the wall clock; skipping '
+                                   'ahead', throttle_duration_sec=_WARN_PERIOD_S)
+            self._rt_k0 += behind - 1
+            behind = 1
+        for _ in range(behind):
+            if not self.plant.vented and self._hb_step >= 0 and \
+                    (self.plant.k - self._hb_rx_step) * STEP_S > self._deadman_s:
+                self.stats['deadman_vents'] += 1
+                self._vent(f'dead-man: safety heartbeat older than {self._deadman_s} s')
+            self._advance(self._va, self._vb)
 
     # -- publishing --
     def _publish(self) -> None:
@@ -389,9 +405,11 @@ class PlantNode(Node):
             stamp = self._clock_msg.clock
             stamp.sec = k // 500
             stamp.nanosec = (k % 500) * _NS_PER_STEP
-            self._clock_pub.publish(self._clock_msg)
         else:
-            stamp = self.get_clock().now().to_msg()
+            # Realtime: the sample's nominal wall time on the 500 Hz schedule (ROS time).
+            ns = self._rt_stamp0_ns + (k + self._rt_k0) * _NS_PER_STEP
+            stamp = self._rt_stamp
+            stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
         cyl = self._cyl_msg
         cyl.header.stamp = stamp
         cyl.step = k
@@ -420,9 +438,16 @@ class PlantNode(Node):
         gt.trainer_assist = float(out.trainer_assist)
         gt.robot_attached = bool(out.robot_attached)
         gt.pogo_attached = bool(out.pogo_attached)
-        self._cyl_pub.publish(cyl)
-        self._fs_pub.publish(fs)
-        self._gt_pub.publish(gt)
+        try:
+            if self._clock_pub is not None:
+                self._clock_pub.publish(self._clock_msg)
+            self._cyl_pub.publish(cyl)
+            self._fs_pub.publish(fs)
+            self._gt_pub.publish(gt)
+        except Exception:
+            if self.context.ok():
+                raise
+            return          # shutting down (SIGINT mid-step): nothing left to publish to
         self._published_wall = time.monotonic()
 
     def destroy_node(self) -> None:

@@ -227,27 +227,26 @@ class CylinderBank:
         np.sqrt(work, out=work)                 # phi is smooth (nearly linear) in sqrt(1 - r)
         flow *= np.interp(work, self._phi_s, self._phi_tab)
         flow *= area
-        np.greater_equal(p, res, out=mask)      # chamber above its reservoir: flowing out
-        np.negative(flow, out=flow, where=mask)
-        # Chamber law: dP/dt = (gamma R T / V) mdot - gamma (P / V) dV/dt.
-        np.subtract(length, self.min_length, out=work[0])
-        np.maximum(work[0], 0.0, out=work[0])
-        np.minimum(work[0], self.stroke, out=work[0])
-        work[1] = work[0]
+        # Chamber volumes and the compression term -gamma (P / V) dV/dt dt.
+        w0 = work[0]
+        np.subtract(length, self.min_length, out=w0)
+        np.maximum(w0, 0.0, out=w0)
+        np.minimum(w0, self.stroke, out=w0)
+        work[1] = w0
         np.multiply(work, self._signed_area, out=vol)
         vol += self._vol0
         np.multiply(self._signed_area, velocity, out=comp)
         comp *= p
         comp *= -prm.gamma * dt
         comp /= vol
+        # Flow term (gamma R T / V) |mdot| dt, limited to |p - reservoir|: within a step the
+        # flow cannot carry a chamber past the reservoir it is connected to (monotone limiter).
         flow *= self._k * dt
         flow /= vol
-        # Monotone limiter: flow cannot carry a chamber past its reservoir within a step.
-        np.subtract(p, res, out=work)           # p - reservoir before ...
+        np.subtract(res, p, out=work)           # signed distance to the reservoir
+        np.abs(work, out=area)
+        np.minimum(flow, area, out=flow)
+        np.copysign(flow, work, out=flow)       # flow runs toward the reservoir
         p += flow
-        np.subtract(p, res, out=area)           # ... and after the flow
-        work *= area
-        np.less(work, 0.0, out=mask)
-        np.copyto(p, res, where=mask)
         p += comp
         np.maximum(p, 0.05 * prm.atmosphere_pa, out=p)

@@ -346,6 +346,15 @@ class Walker:
         self._w_amp = np.vstack([np.zeros((N_BODY, 2 * n_h)), self._w[:N_BODY],
                                  2.0 * self._w[N_BODY:2 * N_BODY]])
         self._w_all = np.vstack([self._w, self._w_amp])
+        # The same rows as complex coefficients C - jS on e^{j 2 pi n phi} (one exp, one matmul).
+        self._w_complex = self._w_all[:, :n_h] - 1j * self._w_all[:, n_h:]    # (72, n_h)
+        self._j_two_pi_n = 1j * self._two_pi_n
+        self._cang = np.zeros(n_h, dtype=complex)
+        self._cbasis = np.zeros(n_h, dtype=complex)
+        self._cg_flat = np.zeros(6 * N_BODY, dtype=complex)
+        self._cg = self._cg_flat.reshape(6, N_BODY)
+        self._amp_buf = np.zeros(N_BODY)
+        self._damp_buf = np.zeros(N_BODY)
         # First-harmonic complex amplitudes of lateral and rotation (phase reading).
         self._a1 = [complex(cmat[i, 0], -smat[i, 0]) for i in _PHASE_AXES]
         self._basis = np.empty(2 * n_h)
@@ -433,11 +442,11 @@ class Walker:
     # -- pattern --
     def _pattern(self, phi: float, phi_rate: float) -> None:
         """Fill q_star, qd_star, qdd_star at phase ``phi`` moving at ``phi_rate`` [1/s]."""
-        n_h = self._ang.size
-        np.multiply(self._two_pi_n, phi, out=self._ang)
-        np.cos(self._ang, out=self._basis[:n_h])
-        np.sin(self._ang, out=self._basis[n_h:])
-        g = np.matmul(self._w_all, self._basis, out=self._g.reshape(-1)).reshape(6, N_BODY)
+        # Basis e^{j 2 pi n phi}; Re(W_c e^{j 2 pi n phi}) = C cos + S sin for every row.
+        np.multiply(self._j_two_pi_n, phi, out=self._cang)
+        np.exp(self._cang, out=self._cbasis)
+        self._w_complex.dot(self._cbasis, out=self._cg_flat)
+        g = self._cg.real                        # (6, 12): G, G', G'', 0, G, 2 G'
         # Per-cycle amplitude blended with smoothstep (zero slope at the cycle ends keeps the
         # lateral minimum at phi = 0), times the stride factor on the stride axes:
         # q* = c + a G, dq*/dphi = a' G + a G', d2q*/dphi2 = a G'' + 2 a' G' (a'' neglected).
@@ -445,10 +454,16 @@ class Walker:
         db = 6.0 * phi * (1.0 - phi)
         sfv = self._sfv
         sfv[self._stride_idx] = self.stride_factor
-        amp = (self._amp_cur + self._amp_diff * b) * sfv
+        amp = self._amp_buf
+        np.multiply(self._amp_diff, b, out=amp)
+        amp += self._amp_cur
+        amp *= sfv
+        damp = self._damp_buf
+        np.multiply(self._amp_diff, db, out=damp)
+        damp *= sfv
         state = self._state
         np.multiply(g[:3], amp, out=state)
-        np.multiply(g[3:], self._amp_diff * (db * sfv), out=self._tmp)
+        np.multiply(g[3:], damp, out=self._tmp)
         state += self._tmp
         rates = self._rates
         rates[1, 0] = phi_rate
