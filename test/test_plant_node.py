@@ -420,3 +420,71 @@ def test_bad_subject_file_stops_the_node_with_a_reason(domain_id, tmp_path):
             time.sleep(0.1)
     assert dead and dead[0][1] == 2
     assert 'nobody.yaml' in graph.log_tail('plant', 20)
+
+
+def test_realtime_mode_keeps_the_wall_clock_schedule(domain_id, tmp_path, geom):
+    """lockstep:=false: 500 Hz on the wall clock, every sample published, no /clock, the newest
+    command applied whatever its step; the dead-man (plant clock) still vents."""
+    graph = Graph([NodeSpec('plant', 'pam_pogo_sim', 'plant',
+                            params={'subject_file': 'subjects/UNI3.yaml',
+                                    'deadman_timeout_s': 0.5})],
+                  domain_id=domain_id, time_mode='realtime', log_dir=tmp_path)
+    with graph, TestClient('plant_rt', domain_id=domain_id) as client:
+        drv = LockstepDriver(client)
+        drv.heartbeat = True
+        drv.run_until(200, timeout=60.0)
+        def newest_stamp() -> float:
+            with drv.lock:
+                s = drv.samples[-1]
+            return s[1] + s[2] * 1e-9
+        t0, k0, s0 = time.monotonic(), drv.newest_step(), newest_stamp()
+        time.sleep(3.0)
+        wall = time.monotonic() - t0
+        # Sample stamps follow the wall clock (a machine too loaded for 500 Hz skips steps,
+        # it does not slow time down); most steps are simulated even on a loaded machine.
+        assert (newest_stamp() - s0) / wall == pytest.approx(1.0, abs=0.15)
+        assert (drv.newest_step() - k0) / wall > 200.0
+        assert drv.reset_vent().success
+        full = np.ones(10)
+        drv.policy = lambda msg: (full, -full)
+        k1 = drv.newest_step()
+        drv.run_until(k1 + 300)
+        s = drv.sample(drv.newest_step())
+        assert not s[6] and np.all(s[4][:6] > 3.0e5)
+        drv.heartbeat = False
+        k2 = drv.newest_step()
+        drv.run_until(k2 + 500)
+        assert drv.sample(drv.newest_step())[6]
+        assert graph.alive('plant')
+    with drv.lock:
+        steps = np.array([s[0] for s in drv.samples])
+        stamps = np.array([s[1] * 1_000_000_000 + s[2] for s in drv.samples])
+        assert not drv.clock
+    # A slow reader may lose samples (keep-last QoS), but each sample carries its slot on the
+    # 500 Hz wall schedule: 2 ms per step (more only where the plant skipped ahead).
+    assert np.all(np.diff(steps) >= 1)
+    per_step = np.diff(stamps) / np.diff(steps)
+    assert np.median(per_step) == 2_000_000 and np.all(per_step >= 2_000_000)
+
+
+def test_new_subject_and_seed_at_run_time(geom):
+    """A new person steps on (subject_file at run time): time and device state go on."""
+    from pam_pogo_core.walker import load_subject
+    p = make_plant('subjects/UNI1.yaml', seed=0)
+    zero = np.zeros(10)
+    for _ in range(100):
+        p.step(zero, zero)
+    p.replace_subject(load_subject('subjects/SCI1.yaml'))
+    assert p.k == 100 and p.subject.id == 'SCI1' and p.vented
+    out = p.step(zero, zero)
+    assert out.step == 101 and out.natural_cadence_hz == pytest.approx(0.80)
+    # seed at run time restarts the one random stream: same new seed, same noise from there.
+    def noise_after_reseed(seed):
+        q = make_plant('subjects/UNI1.yaml', seed=0)
+        for _ in range(50):
+            q.step(zero, zero)
+        q.reseed(seed)
+        return np.array([q.step(zero, zero).length_m - q.out.cylinder_length_true_m
+                         for _ in range(50)])
+    assert np.array_equal(noise_after_reseed(7), noise_after_reseed(7))
+    assert not np.array_equal(noise_after_reseed(7), noise_after_reseed(8))
