@@ -239,10 +239,11 @@ def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0) -> None:
                         latency.append(t - t0)
                         modes.append(bool(np.any(np.asarray(msg.valve_a) != 0.0)))
                 node.create_subscription(ValveCommands, topics.VALVE_COMMANDS, on_valves, qos.LOOP)
-                client.wait_for(lambda: pub.get_subscription_count() >= 2, 60.0,
-                                'kinematics and controller to subscribe the cylinder states')
-                client.wait_for(lambda: node.count_publishers(topics.VALVE_COMMANDS) >= 1, 60.0,
-                                'controller to publish')
+                client.wait_for(lambda: pub.get_subscription_count() >= 1, 60.0,
+                                'kinematics to subscribe the cylinder states')
+                client.wait_for(lambda: node.count_subscribers(topics.KINEMATIC_STATE) >= 1
+                                and node.count_publishers(topics.VALVE_COMMANDS) >= 1, 60.0,
+                                'controller to subscribe the kinematic state and publish')
                 armed = SafetyStatus()
                 armed.state = SafetyStatus.STATE_ARMED
                 safety.publish(armed)

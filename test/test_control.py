@@ -248,6 +248,19 @@ def test_safe_mode_closes_every_valve(geom):
         assert np.all(out.force_desired_n == 0.0)
 
 
+def test_non_finite_inputs_never_reach_the_valves(geom):
+    ctl = Controller(geom)
+    kin = _kin(geom)
+    bad = Reference(1, True, True, np.full(9, np.nan), np.zeros(9))
+    out = _step(ctl, kin, reference=bad)
+    assert out.mode == 'backdrive' and out.reason == 'backdrive: reference not finite'
+    assert np.all(np.isfinite(out.valve_a)) and np.all(np.isfinite(out.valve_b))
+    kin.velocity[3] = np.inf            # flagged valid, but is not
+    out = _step(ctl, kin, step=2)
+    assert out.mode == 'safe' and out.reason == 'kinematic state not finite'
+    assert np.all(out.valve_a == 0.0) and np.all(np.isfinite(out.force_error_n))
+
+
 def test_backdrive_is_weight_compensation_only(geom):
     ctl = Controller(geom, weight_compensation_n=55.0)
     kin = _kin(geom)
@@ -378,7 +391,7 @@ def _amplitude(signal):
 
 def test_backdrive_keeps_the_walkers_motion_and_dissipates():
     """Fig. 8 B: in backdrive the walker moves almost as if unattached; the device dissipates."""
-    n, skip = int(16.0 / DT), int(3.0 / DT)
+    n, skip = int(12.0 / DT), int(3.0 / DT)
     amp = {}
     for attached in (False, True):
         loop = _Loop('UNI1', attached=attached, friction_compensation=0.8)

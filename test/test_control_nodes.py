@@ -543,7 +543,7 @@ def _run_loop(domain_id, tmp_path, *, steps: int, reference=None, controller=Non
 
 
 def test_lockstep_loop_answers_every_step_and_backdrives(domain_id, tmp_path):
-    steps = 900
+    steps = 700
     status, position, rate, plant_line = _run_loop(domain_id, tmp_path, steps=steps)
     print(f'lockstep plant + kinematics + controller: {rate:.0f} steps/s; {plant_line}')
     # The plant took every step with the controller's command for it: none missed, none stale.

@@ -376,6 +376,10 @@ class ControllerNode(Node):
         if out.mode == 'safe' and self._armed:
             self.get_logger().warn(f'step {step}: safe mode ({out.reason}), valves closed',
                                    throttle_duration_sec=_LOG_PERIOD_S)
+        elif out.reason == 'backdrive: reference not finite':
+            self.get_logger().warn(f'step {step}: reference {reference.step} has non-finite '
+                                   'values; ignored (backdrive)',
+                                   throttle_duration_sec=_LOG_PERIOD_S)
 
 
 def main() -> int:

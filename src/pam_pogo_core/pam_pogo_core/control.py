@@ -569,6 +569,16 @@ class Controller:
             return self._safe(out, 'plant vented', force_measured)
         if not kinematics_valid:
             return self._safe(out, 'kinematics invalid', force_measured)
+        if not (np.isfinite(position).all() and np.isfinite(velocity).all()
+                and np.isfinite(length_jacobian).all() and np.isfinite(cylinder_velocity).all()
+                and np.isfinite(pressure_a).all() and np.isfinite(pressure_b).all()
+                and np.isfinite(force_measured).all()):
+            # A state flagged valid that is not (another publisher): never act on it.
+            return self._safe(out, 'kinematic state not finite', np.nan_to_num(force_measured))
+        invalid_reference = reference is not None and not (
+            np.isfinite(reference.position).all() and np.isfinite(reference.velocity).all())
+        if invalid_reference:
+            reference = None                # no position control on a broken reference
         tau = self._tau
         tau[:] = 0.0
         pam_pos = pogo_pos = False
@@ -599,6 +609,8 @@ class Controller:
         out.mode = mode
         if mode == 'position':
             out.reason = _REASON_POSITION[(pam_pos, pogo_pos)]
+        elif invalid_reference:
+            out.reason = 'backdrive: reference not finite'
         else:
             out.reason = 'backdrive: no reference' if reference is None else 'backdrive'
         out.task_force_desired[:] = tau
