@@ -315,6 +315,19 @@ def test_plant_node_lockstep_sensors_reset_vent_and_deadman(domain_id, tmp_path,
         drv.heartbeat = False
         drv.run_until(2300)
         assert drv.sample(2300)[6]
+        # Stale and duplicate commands are ignored: the plant waits for its step.
+        drv.hold(2400)
+        stale = ValveCommands(step=2399)
+        future = ValveCommands(step=2450)
+        drv._cmd_pub.publish(stale)
+        drv._cmd_pub.publish(future)
+        time.sleep(1.0)
+        assert drv.newest_step() == 2400
+        # A missing command (controller dead): after lockstep_timeout_s the plant steps on with
+        # the valves closed, so sim time keeps running.
+        client.wait_for(lambda: drv.newest_step() >= 2401, 30.0, 'a step without a command')
+        drv.release()
+        drv.run_until(2450)
         assert graph.alive('plant')
 
     with drv.lock:
@@ -329,7 +342,7 @@ def test_plant_node_lockstep_sensors_reset_vent_and_deadman(domain_id, tmp_path,
     uniq, first = np.unique(steps, return_index=True)
     assert np.array_equal(uniq, np.arange(uniq[0], uniq[-1] + 1)) and uniq[-1] >= 2300
     np.testing.assert_array_equal(stamps[first], uniq * 2_000_000)
-    assert np.all(np.isin(uniq * 2_000_000, clock))
+    assert np.all(np.isin(uniq[:-10] * 2_000_000, clock))   # (the newest may still be in flight)
     # Plausible sensor values: lengths inside the strokes, pressures between atmosphere and supply.
     assert np.all(lengths >= geom.min_length_m - 1e-9) and np.all(lengths <= geom.max_length_m + 1e-9)
     assert pressures.min() > 0.95 * ATM and pressures.max() < 4.2e5

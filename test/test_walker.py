@@ -258,3 +258,60 @@ def test_walker_rejects_bad_runtime_settings():
     with pytest.raises(ValueError, match='trainer_assist'):
         walker.set_trainer_assist(1.5)
     assert len(BODY_AXES) == N_BODY == 12
+
+
+def test_resisting_power_makes_quicker_shorter_steps():
+    """Pure walker (no physics): sustained resisting power saturates the perceived perturbation;
+    the cadence rises by the reaction gain and the forward/hip amplitudes shrink with it
+    (constant treadmill speed: quicker steps are shorter steps)."""
+    from dataclasses import replace
+    subject = replace(load_subject('subjects/UNI3.yaml'), amplitude_variability=0.0)
+    walker = Walker(subject, np.ones(N_BODY), np.random.default_rng(0))
+    calm = Walker(subject, np.ones(N_BODY), np.random.default_rng(0))
+    phis = np.linspace(0.0, 1.0, 200, endpoint=False)
+    hip = BODY_AXES.index('left_hip')
+    rot = BODY_AXES.index('rotation')
+    for w, power in ((walker, -20.0), (calm, +20.0)):      # resisting vs assisting
+        for _ in range(int(8.0 / DT)):
+            q, qd = w.q_star.copy(), w.qd_star.copy()       # the body follows its intent
+            w.step(q, qd, power, DT)
+    assert walker.perturbation == pytest.approx(1.0) and calm.perturbation == 0.0
+    ratio = walker.cadence_hz / calm.cadence_hz
+    assert ratio == pytest.approx(1.0 + subject.reaction_gain, rel=0.01)
+    assert walker.stride_factor == pytest.approx(1.0 / (1.0 + subject.reaction_gain), rel=0.01)
+    assert calm.stride_factor == pytest.approx(1.0)
+    # The intended hip excursion shrinks by the stride factor; rotation does not.
+    def intended(w):
+        rows = []
+        for p in phis:
+            w._pattern(p, w.phase_rate)
+            rows.append(w.q_star.copy())
+        return np.array(rows)
+    short, normal = intended(walker), intended(calm)
+    assert np.ptp(short[:, hip]) / np.ptp(normal[:, hip]) == pytest.approx(
+        1.0 / (1.0 + subject.reaction_gain), rel=0.01)
+    assert np.ptp(short[:, rot]) == pytest.approx(np.ptp(normal[:, rot]), rel=1e-9)
+
+
+def test_footswitch_glitches():
+    """Glitches at the configured rate: spurious toggles and missed strikes; none at rate 0."""
+    from pam_pogo_sim.sensors import FootswitchSensor
+    subject = load_subject('subjects/UNI1.yaml')
+    walker = Walker(subject, np.ones(N_BODY), np.random.default_rng(0))
+    t = np.arange(0.0, 200.0, DT)
+    phase = (t * 0.85) % 1.0
+    truth = np.array([walker.heel_loaded(p) for p in phase])
+    clean = FootswitchSensor(np.random.default_rng(1), 0.0)
+    out = np.array([clean.sample(ti, l, r) for ti, (l, r) in zip(t, truth)])
+    assert np.array_equal(out, truth)
+    noisy = FootswitchSensor(np.random.default_rng(1), 0.5)
+    out = np.array([noisy.sample(ti, l, r) for ti, (l, r) in zip(t, truth)])
+    assert 60 <= noisy.glitches <= 140                  # Poisson, mean 100 in 200 s
+    wrong = out != truth
+    assert 0.0 < wrong.mean() < 0.1
+    # both kinds: short spurious toggles, and whole stances with the switch left open
+    rises_true = np.sum(np.diff(truth[:, 1].astype(int)) == 1)
+    rises_seen = np.sum(np.diff(out[:, 1].astype(int)) == 1)
+    assert rises_seen != rises_true
+    runs = np.diff(np.flatnonzero(np.diff(np.concatenate([[0], wrong[:, 1].astype(int), [0]]))))
+    assert runs.min() <= int(0.06 / DT) and runs.max() >= int(0.3 / DT)
