@@ -19,7 +19,7 @@ from pam_pogo_core.control import (TABLE_I_GAINS_D, TABLE_I_GAINS_P, Controller,
                                    cylinder_force_limits, task_pd)
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.kinematics import KinematicsEstimator, PamPogoKinematics
-from pam_pogo_core.pneumatics import CylinderBank, PneumaticParams, valve_flow_in
+from pam_pogo_core.pneumatics import CylinderBank, valve_flow_in
 
 DT = 0.002
 

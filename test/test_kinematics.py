@@ -80,7 +80,8 @@ def test_length_jacobian_matches_finite_differences(geom, solver):
         for j in range(9):
             e = np.zeros(9)
             e[j] = h
-            num[:, j] = (g.cylinder_lengths(geom, t + e) - g.cylinder_lengths(geom, t - e)) / (2 * h)
+            diff = g.cylinder_lengths(geom, t + e) - g.cylinder_lengths(geom, t - e)
+            num[:, j] = diff / (2 * h)
         np.testing.assert_allclose(jac, num, atol=1e-7)
 
 

@@ -206,9 +206,8 @@ class ControllerNode(Node):
                                                  qos.LOOP)
         # The wait for a late reference is wall time: in lockstep sim time stands still
         # while the plant waits for this very answer.
-        self._wait_timer = self.create_timer(max(p['reference_wait_s'], 1e-4), self._on_wait_timeout,
-                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self._wait_timer.cancel()
+        self._wait_timer = None
+        self._rebuild_wait_timer(p['reference_wait_s'])
         self.create_subscription(ReferenceState, topics.REFERENCE, self._on_reference, qos.LOOP)
         self.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_safety, qos.LATCHED)
         self.create_subscription(ModeState, topics.MODE, self._on_mode, qos.LATCHED)
@@ -269,7 +268,8 @@ class ControllerNode(Node):
         return result
 
     def _rebuild_wait_timer(self, wait_s: float) -> None:
-        self.destroy_timer(self._wait_timer)
+        if self._wait_timer is not None:
+            self.destroy_timer(self._wait_timer)
         self._wait_timer = self.create_timer(max(wait_s, 1e-4), self._on_wait_timeout,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._wait_timer.cancel()
