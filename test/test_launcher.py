@@ -40,6 +40,7 @@ def test_lockstep_command_lines():
     (dict(only=['nope']), 'no such nodes'),
     (dict(time_mode='fast'), 'time_mode'),
     (dict(domain_id=300), 'ros_domain_id'),
+    (dict(domain_id=150), 'ros_domain_id'),
 ])
 def test_bad_graph_requests_are_refused(kwargs, match):
     with pytest.raises(ConfigError, match=match):

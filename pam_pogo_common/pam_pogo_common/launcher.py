@@ -70,8 +70,9 @@ class Graph:
             raise ConfigError(f'time_mode must be one of {TIME_MODES}, got {time_mode!r}')
         if discovery_range not in DISCOVERY_RANGES:
             raise ConfigError(f'discovery_range must be one of {DISCOVERY_RANGES}')
-        if not 0 <= int(domain_id) <= 101:
-            raise ConfigError(f'ros_domain_id must be in [0, 101], got {domain_id}')
+        # 0..101 are safe on Linux; 215..232 also fit the DDS port formula (ROS 2 docs).
+        if not (0 <= int(domain_id) <= 101 or 215 <= int(domain_id) <= 232):
+            raise ConfigError(f'ros_domain_id must be in 0..101 or 215..232, got {domain_id}')
         names = [n.name for n in nodes]
         if len(set(names)) != len(names):
             raise ConfigError(f'duplicate node names in graph: {names}')
