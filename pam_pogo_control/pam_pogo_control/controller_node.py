@@ -22,7 +22,9 @@ Modes, and who decides them:
 
 Lockstep determinism (ARCHITECTURE.md "Time"): for kinematic state k the reference with
 ``step == k`` is used if it has arrived; if a reference stream is active and it has not, the
-answer waits (wall clock, at most ``reference_wait_s``) for it, then takes the newest. The
+answer waits (wall clock, at most ``reference_wait_s``) for it, then takes the newest. In
+realtime (``use_sim_time`` false) the wait is capped at half a sample period: the plant does
+not wait there, and a late answer is worse than one with the previous reference. The
 chamber pressures come with the kinematic state (forwarded from the same CylinderStates sample),
 so one message carries everything a step needs. A repeated kinematic state of the same step is
 answered with the same command again.
@@ -187,7 +189,8 @@ class ControllerNode(Node):
             valve_lag_compensation=p['valve_lag_compensation'],
             valve_area_scale=p['valve_area_scale'], piston_area_scale=p['piston_area_scale'],
             dead_volume_scale=p['dead_volume_scale'])
-        self.selector = ReferenceSelector(wait_s=p['reference_wait_s'],
+        self._realtime = not bool(self.get_parameter('use_sim_time').value)
+        self.selector = ReferenceSelector(wait_s=self._wait_bound(p['reference_wait_s']),
                                           active_window_s=p['reference_timeout_s'])
         self._validator = make_validator(self._rules)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -207,7 +210,7 @@ class ControllerNode(Node):
         # The wait for a late reference is wall time: in lockstep sim time stands still
         # while the plant waits for this very answer.
         self._wait_timer = None
-        self._rebuild_wait_timer(p['reference_wait_s'])
+        self._rebuild_wait_timer(self.selector.wait_s)
         self.create_subscription(ReferenceState, topics.REFERENCE, self._on_reference, qos.LOOP)
         self.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_safety, qos.LATCHED)
         self.create_subscription(ModeState, topics.MODE, self._on_mode, qos.LATCHED)
@@ -261,11 +264,15 @@ class ControllerNode(Node):
         if 'force_rate_feedforward' in values:
             ctl.force_rate_feedforward = bool(values['force_rate_feedforward'])
         if 'reference_wait_s' in values:
-            self.selector.wait_s = float(values['reference_wait_s'])
+            self.selector.wait_s = self._wait_bound(float(values['reference_wait_s']))
             self._rebuild_wait_timer(self.selector.wait_s)
         if 'reference_timeout_s' in values:
             self.selector.active_window_s = float(values['reference_timeout_s'])
         return result
+
+    def _wait_bound(self, wait_s: float) -> float:
+        period = float(self.get_parameter('sample_period_s').value)
+        return min(wait_s, 0.5 * period) if self._realtime else wait_s
 
     def _rebuild_wait_timer(self, wait_s: float) -> None:
         if self._wait_timer is not None:
