@@ -19,3 +19,4 @@ plant:
     pressure_sensor_full_scale_pa: 700000.0
     lockstep_timeout_s: 0.05           # wall time: re-publish before the first command / step with closed valves
     deadman_timeout_s: 0.02            # plant clock: vent when the safety heartbeat is older (once armed)
+    lockstep_heartbeat_lag_steps: 0    # lockstep, armed: step k waits for the safety heartbeat of step k - this

@@ -23,17 +23,20 @@ while the safety heartbeat is alive; a reset without a live heartbeat is refused
 reason. A ``VentCommand`` with ``vent: true`` vents at once (a repeat of one already handled,
 e.g. a transient-local redelivery, is ignored); ``vent: false`` never un-vents. Dead-man: once
 armed, the plant vents on its own if ``/safety/heartbeat`` stops for ``deadman_timeout_s`` of the
-plant's clock. In lockstep the heartbeat's ``step`` is compared with the plant's: if it lags by
-more than ``deadman_timeout_s`` the plant waits for it (at most ``lockstep_timeout_s`` of wall
-time, like for a command) before it vents, so a slow but live safety node gives the same run on
-a loaded machine as on an idle one. In realtime the age of the newest heartbeat counts.
+plant's clock (realtime: the age of the newest heartbeat). In lockstep the heartbeat's ``step``
+is compared with the plant's: an armed plant steps k only once a heartbeat for a step
+>= k - ``lockstep_heartbeat_lag_steps`` (default 0) has arrived, waiting for it like for a
+command (at most ``lockstep_timeout_s`` of wall time, then it vents). The safety node publishes
+that heartbeat after its vent decision on the sample, so a slow but live safety node gives the
+same run, vents on the same step, on a loaded machine as on an idle one.
 
 Parameters (``config/plant.yaml``), validated at start-up and on set (rejected with a reason):
 read-only ``lockstep``, ``geometry_file``, ``belt_piece_kg``; at run time ``subject_file`` (a new
 person steps on), ``seed`` (restarts the random stream), ``walker.cadence_scale``,
 ``walker.trainer_assist``, ``robot_attached``, ``pogo_attached``, ``footswitch_glitch_rate_hz``,
 ``length_noise_sd_m``, ``pressure_noise_sd_pa``, ``length_adc_bits``, ``pressure_adc_bits``,
-``pressure_sensor_full_scale_pa``, ``lockstep_timeout_s``, ``deadman_timeout_s``.
+``pressure_sensor_full_scale_pa``, ``lockstep_timeout_s``, ``deadman_timeout_s``,
+``lockstep_heartbeat_lag_steps``.
 """
 from __future__ import annotations
 
@@ -123,6 +126,7 @@ class PlantNode(Node):
                                                                 self._p('belt_piece_kg')))
         self._lockstep_timeout = float(self._p('lockstep_timeout_s'))
         self._deadman_s = float(self._p('deadman_timeout_s'))
+        self._hb_lag_steps = int(self._p('lockstep_heartbeat_lag_steps'))
         self._check_each = make_validator(self._rules)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -206,6 +210,10 @@ class PlantNode(Node):
           're-published (no command yet ever) or the plant advances with closed valves [s]')
         d(self, 'deadman_timeout_s', 0.02, 'vent when the safety heartbeat is older than this on '
           'the plant\'s clock (once armed) [s]')
+        d(self, 'lockstep_heartbeat_lag_steps', 0, 'lockstep, armed: the plant steps k only once '
+          'a safety heartbeat for step >= k - this has arrived (0: the safety node has judged '
+          'every sample before the next step, so a vent lands on the same step in every run); '
+          'at most deadman_timeout_s of steps')
         geometry_file = self.get_parameter('geometry_file').value
         supply = load_geometry(geometry_file).supply_pressure_pa
         self._rules = {
@@ -222,6 +230,7 @@ class PlantNode(Node):
             'pressure_sensor_full_scale_pa': _range(supply, 5.0e6),
             'lockstep_timeout_s': _range(0.001, 60.0),
             'deadman_timeout_s': _range(STEP_S, 10.0),
+            'lockstep_heartbeat_lag_steps': _range(0, 5000, integer=True),
         }
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -266,6 +275,8 @@ class PlantNode(Node):
                 self._lockstep_timeout = float(value)
             elif name == 'deadman_timeout_s':
                 self._deadman_s = float(value)
+            elif name == 'lockstep_heartbeat_lag_steps':
+                self._hb_lag_steps = int(value)
         if 'robot_attached' in new or 'pogo_attached' in new:
             plant.set_attached(robot, pogo)
 
@@ -309,6 +320,8 @@ class PlantNode(Node):
         self._last_vent_key = key
         if msg.vent:
             self._vent(f'vent command: {msg.reason or "(no reason given)"}')
+            if self._pending:          # a vented plant does not wait for the heartbeat
+                self._try_advance()
 
     def _on_reset_vent(self, request: Trigger.Request, response: Trigger.Response):
         alive, why = self._heartbeat_alive()
@@ -350,7 +363,7 @@ class PlantNode(Node):
 
     def _try_advance(self) -> None:
         """Lockstep: step with the pending command unless an armed plant awaits the heartbeat."""
-        if not self.plant.vented and self.plant.k - self._hb_step > self._deadman_steps():
+        if not self.plant.vented and self.plant.k - self._hb_step > self._hb_lag_steps:
             return    # the lockstep timer vents if it does not come in time
         self._pending = False
         self._advance(self._va, self._vb)
@@ -366,7 +379,7 @@ class PlantNode(Node):
         if self._pending:
             self.stats['deadman_vents'] += 1
             self._vent(f'dead-man: no safety heartbeat for step >= '
-                       f'{self.plant.k - self._deadman_steps()} within {self._lockstep_timeout} s')
+                       f'{self.plant.k - self._hb_lag_steps} within {self._lockstep_timeout} s')
             self._try_advance()
         elif not self._commands_flowing:
             self.stats['republished'] += 1
