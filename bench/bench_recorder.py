@@ -11,7 +11,8 @@ Figures (one line each, ``name: value unit``):
   recorder CPU, bag size. ``deep``: publishers keep 2000 samples for reliable repair, so a loss
   is the recorder's own; ``loop``: the graph's LOOP profile (depth 10). Realtime: the default
   run takes ~22 min; ``python bench/bench_recorder.py --duration 60`` for a quick look.
-* analysis_load_rate: messages per second the analysis decodes from that bag.
+* analysis_decode_rate: messages per second read and decoded from that bag (the analysis's
+  reading cost).
 
 Run on an otherwise idle machine: with LOOP's depth of 10, a receiver starved of CPU for more
 than 20 ms loses samples in DDS before any subscriber (recorder or controller) sees them.
@@ -30,13 +31,15 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / 'test'))
 
-TOPICS = {
+# The graph's 10 loop streams, under a namespace of this run: another graph or test that drew
+# the same ROS domain cannot add messages to the counts.
+_NS = f'/bench{os.getpid()}'
+TOPICS = {_NS + name: typ for name, typ in {
     '/pam/cylinder_states': 'CylinderStates', '/pam/footswitches': 'Footswitches',
     '/pam/valve_commands': 'ValveCommands', '/safety/heartbeat': 'Heartbeat',
     '/sim/ground_truth': 'GroundTruth', '/pam/kinematic_state': 'KinematicState',
     '/pam/reference': 'ReferenceState', '/pam/gait_phase': 'GaitPhase',
-    '/pam/controller_status': 'ControllerStatus', '/clock': 'Clock',
-}
+    '/pam/controller_status': 'ControllerStatus', '/clock': 'Clock'}.items()}
 
 
 def line(name: str, value: float, unit: str) -> None:
@@ -155,7 +158,6 @@ def main() -> int:
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     from pam_pogo_common import qos
-    from pam_pogo_core import analysis
     tmp = Path(tempfile.mkdtemp(prefix='bench_recorder_'))
     try:
         bench_writer(tmp)
@@ -192,11 +194,16 @@ def main() -> int:
             line(f'{name}_bag_size', size / 2**20, 'MiB')
             if label != chosen[-1]:
                 shutil.rmtree(path.parent)
+        # What the analysis pays per message: read the MCAP and decode with rosbags.
+        from pam_pogo_core import bag
+        reader = bag.BagReader(path)
+        store = reader.typestore()
         t0 = time.perf_counter()
-        session = analysis.load_session(path)
-        dt = time.perf_counter() - t0
-        decoded = sum(s.t.size for s in session.series.values())
-        line('analysis_load_rate', decoded / dt, 'messages/s')
+        decoded = 0
+        for m in reader.messages():
+            store.deserialize_cdr(m.data, m.type)
+            decoded += 1
+        line('analysis_decode_rate', decoded / (time.perf_counter() - t0), 'messages/s')
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return 0

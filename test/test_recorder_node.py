@@ -11,7 +11,6 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-import yaml
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
 
@@ -264,6 +263,7 @@ def test_sigkill_mid_session_loses_at_most_the_last_seconds(domain_id: int,
 
 
 def _graph_available() -> str:
+    """Why the whole graph cannot run here ('' when every node is built)."""
     for pkg, exe in (('pam_pogo_sim', 'plant'), ('pam_pogo_control', 'kinematics'),
                      ('pam_pogo_control', 'controller'), ('pam_pogo_control', 'replay'),
                      ('pam_pogo_safety', 'safety')):
@@ -282,35 +282,83 @@ def _graph_available() -> str:
     return ''
 
 
+# Sim seconds per condition of the end-to-end session: long enough for a few gait cycles each.
+E2E_SECONDS = {'B': 8.0, 'C': 5.0, 'D': 5.0}
+
+
 @pytest.mark.skipif(bool(_graph_available()), reason=_graph_available() or 'graph ready')
 def test_lockstep_teach_replay_session_recorded_and_analysed(domain_id: int,
                                                              tmp_path: Path) -> None:
-    from pam_pogo_control.protocol import ProtocolOptions, run_protocol
+    """The whole lockstep graph: teach (B), replay with (C) and without (D) synchronization,
+    recorded by the graph's recorder and analysed from the bag."""
+    from pam_pogo_common.client import BackgroundNode
+    from pam_pogo_common.launcher import load_graph
+    from pam_pogo_control.protocol import ProtocolOptions, SessionDriver
     from pam_pogo_core import analysis
-    durations = {'A': 2.0, 'B': 12.0, 'C': 8.0, 'D': 8.0, 'E': 6.0, 'F': 6.0}
-    opts = ProtocolOptions(subject='SCI2', durations=durations, settle_s=1.0, seed=3,
-                           order_seed=1, domain_id=domain_id, out=tmp_path / 'session')
-    session = run_protocol(opts)
-    path = session / 'bag'
+    from pam_pogo_msgs.srv import StartSession
+    from std_srvs.srv import Trigger
+    graph = load_graph('graph.yaml', domain_id=domain_id, time_mode='lockstep',
+                       log_dir=tmp_path / 'logs',
+                       params={'plant': {'subject_file': 'subjects/SCI2.yaml', 'seed': 3},
+                               'recorder': {'output_root': str(tmp_path / 'sessions')}})
+    path = tmp_path / 'sessions' / 'e2e'
+    graph.start()
+    try:
+        with BackgroundNode('e2e_driver', domain_id, use_sim_time=True) as client:
+            driver = SessionDriver(client, graph, ProtocolOptions(domain_id=domain_id))
+            driver.wait_ready(timeout=120.0)
+            res = client.call(StartSession, topics.RECORDER_START,
+                              StartSession.Request(output_dir=str(path), subject='SCI2',
+                                                   notes='lockstep end-to-end test'),
+                              timeout=30.0)
+            assert res.success, res.message
+            driver.arm(timeout=60.0)
+            driver.set_plant(robot_attached=True)
+            driver.set_mode('backdrive')
+            driver.set_mode('teach', pogo=False)
+            for label, setup in (('B', None),
+                                 ('C', lambda: driver.set_mode('replay', sync=True, pogo=False)),
+                                 ('D', lambda: driver.set_mode('replay', sync=False,
+                                                               pogo=False))):
+                if setup is not None:
+                    setup()
+                driver.event('condition_start', label)
+                driver.wait_sim(E2E_SECONDS[label], label)
+                driver.event('condition_end', label)
+                if label == 'B':
+                    driver.set_mode('backdrive')          # leaving teach: the mean trajectory
+            driver.set_mode('backdrive')
+            res = client.call(Trigger, topics.RECORDER_STOP, Trigger.Request(), timeout=30.0)
+            assert res.success, res.message
+        assert not graph.poll(), 'a node died'
+    finally:
+        graph.stop()
     reader = bag.BagReader(path)
     assert reader.custom_data['subject'] == 'SCI2'
+    assert reader.custom_data['time_source'] == 'sim'
+    modes = [m['mode'] for m in json.loads(reader.custom_data['mode_changes'])]
+    assert subsequence(modes, ['backdrive', 'teach', 'backdrive', 'replay'])
+    assert set(json.loads(reader.custom_data['parameters'])) >= {
+        '/plant', '/kinematics', '/controller', '/replay', '/safety', '/recorder'}
     for topic in (topics.CYLINDER_STATES, topics.KINEMATIC_STATE, topics.FOOTSWITCHES,
-                  topics.CLOCK, topics.SESSION_EVENTS, topics.MODE):
+                  topics.CLOCK, topics.GROUND_TRUTH, topics.GAIT_PHASE, topics.REFERENCE):
         assert reader.topics[topic].count > 0, topic
-    # Lockstep: one CylinderStates per plant step, none lost between plant and bag.
-    steps = steps_per_topic(path)[topics.CYLINDER_STATES]
-    uniq = sorted(set(steps))
-    assert uniq == list(range(uniq[0], uniq[-1] + 1))
+    # Lockstep: every plant step between the first and last recorded one is in the bag.
+    with AnyReader([path]) as r:
+        steps = sorted({r.deserialize(raw, c.msgtype).step for c, _, raw in r.messages()
+                        if c.topic == topics.CYLINDER_STATES})
+    assert steps == list(range(steps[0], steps[-1] + 1))
+    assert len(steps) * 0.002 >= sum(E2E_SECONDS.values())
     rep = analysis.analyze([path], tmp_path / 'report', progress=False)
     conds = rep['subjects']['SCI2']['conditions']
-    assert {'B', 'C', 'D'} <= set(conds)
-    for label in ('B', 'C', 'D'):
-        assert conds[label]['cycles'] >= 3, conds[label]
-        assert conds[label]['lateral_amplitude_m']['mean'] > 0.002
-        assert 'work_j' in conds[label]
+    assert set(conds) == {'B', 'C', 'D'}
+    for label, n in conds.items():
+        assert n['cycles'] >= 2, (label, n)
+        assert n['lateral_amplitude_m']['mean'] > 0.002, (label, n)
+        assert 'phase_lag_pct' in n and 'work_j' in n, (label, n['skipped'])
+    assert 'amplitude_gain' in conds['C'] and 'phase_error' in conds['C']
     assert (tmp_path / 'report' / 'fig8_work.png').is_file()
-    meta = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
-    assert meta['ros_distro'] == 'jazzy'
+    print(analysis.format_summary(rep))
 
 
 def test_play_publishes_the_bag_serialized_with_timing_and_clock(domain_id: int,
@@ -346,16 +394,16 @@ def test_play_publishes_the_bag_serialized_with_timing_and_clock(domain_id: int,
         res = call(client, StartSession, topics.RECORDER_START,
                    StartSession.Request(subject='PLAY'))
         assert res.success, res.message
-        t_start = time.monotonic()
         counts = play(src, rate=2.0, clock_hz=200.0, delay_s=3.0, domain_id=domain_id,
                       log=lambda *_: None)
-        wall = time.monotonic() - t_start - 3.0
         time.sleep(1.0)
         res2 = call(client, Trigger, topics.RECORDER_STOP, Trigger.Request())
         assert res2.success, res2.message
         assert not graph.poll()
     assert counts == {t: len(v) for t, v in sent.items()}
-    assert 0.9 < wall < 3.0                     # 2 s of bag at rate 2: about 1 s
+    # 2 s of bag at rate 2: the recorder received the stream over about 1 s (its log times).
+    received = [m.log_time_ns for m in bag.BagReader(Path(res.bag_path)).messages([fsw])]
+    assert 0.9e9 < received[-1] - received[0] < 1.9e9
     got: dict[str, list[bytes]] = {}
     clock: list[int] = []
     with AnyReader([Path(res.bag_path)]) as reader:

@@ -133,6 +133,10 @@ def play(path: Path | str, *, rate: float = 1.0, topics: list[str] | None = None
                 counts[m.topic] += 1
             if not loop or not context.ok():
                 break
+        # Reliable subscribers get the last samples too: the writers must outlive their ack.
+        from rclpy.duration import Duration
+        for pub in pubs.values():
+            pub.wait_for_all_acked(Duration(seconds=5.0))
         return counts
     finally:
         node.destroy_node()

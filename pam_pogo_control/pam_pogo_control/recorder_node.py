@@ -42,6 +42,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+from rclpy.task import Future
 from std_srvs.srv import Trigger
 
 from pam_pogo_common import topics as names
@@ -55,6 +56,7 @@ from pam_pogo_msgs.srv import StartSession
 _WARN_PERIOD_S = 5.0
 _PARAM_RETRIES = 20
 _MAX_DRAIN = 200          # samples taken per callback beyond the one the executor delivered
+_MATCH_TIMEOUT_S = 3.0    # /recorder/start answers at the latest after this [s, wall time]
 _COMPRESSIONS = ('none', 'zstd', 'lz4')
 
 
@@ -188,6 +190,7 @@ class RecorderNode(Node):
         self._param_pending: dict[str, int] = {}
         self._param_clients: dict[str, tuple[Any, Any]] = {}
         self._retired_clients: list[Any] = []
+        self._retired_timers: list[Any] = []
         self._last_mode: tuple | None = None
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         # Wall-clock timers: in lockstep sim time stands still until the plant runs.
@@ -346,6 +349,8 @@ class RecorderNode(Node):
     def _housekeeping(self) -> None:
         while self._retired_clients:
             self.destroy_client(self._retired_clients.pop())
+        while self._retired_timers:
+            self.destroy_timer(self._retired_timers.pop())
         if self._writer is not None:
             try:
                 self._writer.maybe_flush()
@@ -535,14 +540,44 @@ class RecorderNode(Node):
         self.get_logger().info(msg)
         return True, msg
 
-    def _on_start(self, req: StartSession.Request, res: StartSession.Response) -> Any:
+    async def _on_start(self, req: StartSession.Request, res: StartSession.Response) -> Any:
         try:
             res.success, res.message, res.bag_path = self.start_session(
                 req.output_dir, req.subject, req.notes)
         except Exception as exc:  # noqa: BLE001 - a bad request must not kill the recorder
             self.get_logger().error(f'start refused: {exc!r}')
             res.success, res.message = False, f'start failed: {exc!r}'
+            return res
+        if res.success:
+            # Answer once every stream's subscription has matched its publishers, so what is
+            # published after the answer is in the bag. The executor keeps running meanwhile.
+            deadline = time.monotonic() + _MATCH_TIMEOUT_S
+            while not self._all_matched() and time.monotonic() < deadline:
+                await self._wall_sleep(0.02)
+            if not self._all_matched():
+                res.message += '; some publishers not matched yet: ' + ', '.join(
+                    t for t in self._subs if not self._matched(t))
         return res
+
+    def _matched(self, topic: str) -> bool:
+        publishers = [p for p in self.get_publishers_info_by_topic(topic)
+                      if p.node_name != self.get_name()]
+        return self._subs[topic].get_publisher_count() >= len(publishers)
+
+    def _all_matched(self) -> bool:
+        return all(self._matched(t) for t in self._subs)
+
+    def _wall_sleep(self, seconds: float) -> Future:
+        """A future done after ``seconds`` of wall time (awaitable in a callback, no blocking)."""
+        done = Future()
+
+        def fire() -> None:
+            timer.cancel()
+            self._retired_timers.append(timer)
+            if not done.done():
+                done.set_result(None)
+        timer = self.create_timer(seconds, fire, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        return done
 
     def _on_stop(self, _req: Trigger.Request, res: Trigger.Response) -> Any:
         try:

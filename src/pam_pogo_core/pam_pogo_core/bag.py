@@ -849,14 +849,20 @@ class BagReader:
                 if s.statistics.message_count]
         return max(ends) if ends else 0
 
-    def messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
-        """Messages in log-time order (file by file; files are consecutive in time)."""
-        wanted = None if topics is None else set(topics)
+    def messages(self, topics: Iterable[str] | None = None, *,
+                 log_time_order: bool = False) -> Iterator[BagMessage]:
+        """Messages file by file (files are consecutive in time).
+
+        Within a file, in the order they were written, which for a recorder is the order they
+        arrived (log time, up to samples taken in one batch); ``log_time_order`` sorts strictly
+        by log time, at about twice the cost (the mcap reader merges chunks through a heap).
+        """
+        wanted = None if topics is None else sorted(set(topics))
         for file in self.files:
             with open(file, 'rb') as f:
                 reader = make_reader(f)
-                sel = None if wanted is None else [t for t in wanted]
-                for schema, channel, msg in reader.iter_messages(topics=sel, log_time_order=True):
+                for schema, channel, msg in reader.iter_messages(topics=wanted,
+                                                                 log_time_order=log_time_order):
                     yield BagMessage(channel.topic, schema.name if schema else '', msg.log_time,
                                      msg.publish_time, msg.data, msg.sequence)
 
