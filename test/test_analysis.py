@@ -288,7 +288,7 @@ def test_per_condition_measures_match_the_known_answers(report: tuple, subjects:
             assert amp['sd'] == pytest.approx(np.std(a['amplitudes_m'][k[:-1]], ddof=1),
                                               rel=0.2, abs=2e-4)
             lags = np.asarray(n['phase_lag_pct']['per_cycle'])
-            assert np.max(np.abs(lags - a['lag_pct'][k])) < 1.5, (subject, label, lags - a['lag_pct'][k])
+            assert np.max(np.abs(lags - a['lag_pct'][k])) < 1.5, (subject, label)
             assert n['work_j']['pam'] == pytest.approx(a['work_pam'], rel=0.02, abs=0.05)
             assert n['work_j']['pogo'] == pytest.approx(a['work_pogo'], rel=0.02, abs=0.05)
         # Paper's Fig. 8 signs: B dissipates, C delivers power.

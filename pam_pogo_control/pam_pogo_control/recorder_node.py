@@ -2,11 +2,11 @@
 
 Records every topic of the graph as it is discovered (or the configured ``topics``), with *raw*
 subscriptions: the CDR bytes go straight into the bag, so the recorder keeps up with ~10 topics
-at 500 Hz without deserializing anything. Streams are subscribed while a session runs (the
-subscriptions match within milliseconds of ``/recorder/start``); latched topics all the time. Each subscription requests what the
-publishers offer (reliable only if all of them are, transient-local only if all of them are,
-as ``ros2 bag record`` adapts its QoS) with a deep queue, and the offered profiles are stored
-per topic in the bag.
+at 500 Hz without deserializing anything. Streams are subscribed while a session runs
+(``/recorder/start`` answers once they have matched their publishers), latched topics all the
+time. Each subscription requests what the publishers offer (reliable only if all of them are,
+transient-local only if all of them are, as ``ros2 bag record`` adapts its QoS) with a deep
+queue, and the offered profiles are stored per topic in the bag.
 
 ``/recorder/start`` (pam_pogo_msgs/StartSession) opens a session bag, ``/recorder/stop``
 (std_srvs/Trigger) closes it. Before a session starts, the newest sample of each latched
@@ -199,9 +199,9 @@ class RecorderNode(Node):
         self._flush_timer = self.create_timer(0.1, self._housekeeping, clock=wall)
         self.create_service(StartSession, names.RECORDER_START, self._on_start)
         self.create_service(Trigger, names.RECORDER_STOP, self._on_stop)
-        self.get_logger().info(
-            f'recorder up: {"topics " + ", ".join(self.only_topics) if self.only_topics else "every topic"}'
-            f', sessions under {self.output_root}, software {self._git}')
+        what = 'topics ' + ', '.join(self.only_topics) if self.only_topics else 'every topic'
+        self.get_logger().info(f'recorder up: {what}, sessions under {self.output_root}, '
+                               f'software {self._git}')
         self._discover()
         if self.get_parameter('autostart').value:
             ok, message, _ = self.start_session('', self.get_parameter('subject').value, '')

@@ -57,7 +57,7 @@ METADATA_FILE = 'metadata.yaml'
 DEFINITION_SEPARATOR = '=' * 80
 _MCAP_MAGIC = b'\x89MCAP0\r\n'
 _RIHS01 = re.compile(r'^RIHS01_[0-9a-f]{64}$')
-# Field types in a .msg text, as rosbag2's definition source finds them (line start, before the name).
+# Field types in a .msg text as rosbag2's definition source finds them (line start, before name).
 _MSG_FIELD_TYPE = re.compile(r'(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+')
 _TYPE_NAME = re.compile(r'^([a-zA-Z][a-zA-Z0-9_]*)/(?:(msg|srv)/)?([a-zA-Z][a-zA-Z0-9_]*)$')
 _PRIMITIVES = frozenset({'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16',
@@ -499,7 +499,8 @@ class BagWriter:
         if self.path.exists():
             raise BagError(f'{self.path} exists already; a session bag is never overwritten')
         if compression not in _COMPRESSION:
-            raise BagError(f'compression must be one of {sorted(_COMPRESSION)}, got {compression!r}')
+            raise BagError(f'compression must be one of {sorted(_COMPRESSION)}, '
+                           f'got {compression!r}')
         if split_duration_s is not None and split_duration_s < 0:
             raise BagError(f'split_duration_s must be >= 0, got {split_duration_s}')
         if not flush_period_s > 0:
