@@ -524,6 +524,7 @@ def test_manual_switch(wc, switch):
 
 # ------------------------------------------------------------------ the full graph
 FULL_NODES = ['plant', 'kinematics', 'controller', 'replay', 'safety']
+PLANT_LOCKSTEP_TIMEOUT_S = 0.5
 needs_full_graph = pytest.mark.skipif(bool(missing_nodes()),
                                       reason=f'graph not built yet: {", ".join(missing_nodes())}')
 
@@ -607,20 +608,32 @@ class FullGraph:
         from std_srvs.srv import Trigger
         deadline = time.monotonic() + WAIT
         while True:
+            n = len(self.statuses)
             res = self.client.call(Trigger, '/safety/reset', Trigger.Request(), WAIT)
             if res.success:
                 break
             assert time.monotonic() < deadline, res.message + '\n' + self.logs()
             self.run(0.05)
-        self.wait_until(lambda: self.status.state == self.status.STATE_ARMED, 'ARMED')
-        self.wait_until(lambda: self.samples and not self.samples[-1].vented, 'plant armed')
+        if res.message != 'already armed':
+            self.wait_until(lambda: any(st.state == st.STATE_ARMED
+                                        for st in self.statuses[n:]), 'ARMED')
         self.run(0.3)                    # the controller pressurizes in backdrive
-        assert self.status.state == self.status.STATE_ARMED, self.status.message
+        assert self.status.state == self.status.STATE_ARMED, \
+            f'vented again after arming: {self.status.message}\n{self.logs()}'
         assert not self.samples[-1].vented
 
     def reset(self):
         from std_srvs.srv import Trigger
         return self.client.call(Trigger, '/safety/reset', Trigger.Request(), WAIT)
+
+    def restart(self, node: str) -> None:
+        """Start a killed node again and wait until the loop runs through it again."""
+        self.graph.start_node(node)
+        attr = {'controller': 'controller_t', 'safety': 'heartbeat_t'}.get(node)
+        if attr is not None:
+            self.wait_until(lambda: getattr(self, attr) >= self.now - 0.01,
+                            f'{node} answering again', timeout=WAIT + 30.0)
+            self.run(0.1)                # its first, slow steps
 
     def set_param(self, node: str, name: str, value) -> None:
         from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
@@ -666,8 +679,12 @@ def full_graph(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv('ROS_DOMAIN_ID', str(domain))
         mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        # lockstep_timeout_s: on this shared 2-core machine the controller's answer takes more
+        # than the plant's default 50 ms now and then; the plant then steps without it, and
+        # ten such steps are a (true) 20 ms controller watchdog trip in sim time.
         graph = load_graph('graph.yaml', domain_id=domain, only=FULL_NODES, log_dir=log_dir,
-                           params={'plant': {'subject_file': 'subjects/UNI1.yaml', 'seed': 5}})
+                           params={'plant': {'subject_file': 'subjects/UNI1.yaml', 'seed': 5,
+                                             'lockstep_timeout_s': PLANT_LOCKSTEP_TIMEOUT_S}})
         graph.start()
         try:
             with TestClient('safety_full_graph', domain_id=domain, use_sim_time=True) as client:
@@ -683,7 +700,7 @@ def full_graph(tmp_path_factory):
 def fg(full_graph):
     for name in FULL_NODES:
         if not full_graph.graph.alive(name):
-            full_graph.graph.start_node(name)
+            full_graph.restart(name)
     full_graph.arm()
     yield full_graph
     dead = full_graph.graph.poll()
@@ -694,9 +711,10 @@ def fg(full_graph):
 def test_full_graph_killed_controller_vents(fg):
     fg.graph.kill('controller')
     fg.wait_until(lambda: not fg.graph.alive('controller'), 'controller to die')
-    onset = fg.controller_t              # its last status
     fg.wait_until(lambda: fg.status.state == fg.status.STATE_VENTED, 'the watchdog vent')
     assert fg.status.fault_name == 'watchdog_controller_status', fg.status.message
+    onset = _t(fg.status.fault_stamp)    # its last status the safety node saw
+    assert onset <= fg.controller_t + 1e-9
     fg.run(0.05)
     lat = fg.latency(onset, 'watchdog_controller_status')
     assert lat['to_vent_command_ms'] == pytest.approx(20.0, abs=0.01)
@@ -704,7 +722,7 @@ def test_full_graph_killed_controller_vents(fg):
     res = fg.reset()
     assert not res.success and 'controller_status' in res.message
     assert [n for n, _ in fg.graph.poll()] == ['controller']
-    fg.graph.start_node('controller')
+    fg.restart('controller')
     fg.arm()
 
 
@@ -712,7 +730,7 @@ def test_full_graph_killed_controller_vents(fg):
 def test_full_graph_killed_safety_plant_dead_man_vents(fg):
     fg.graph.kill('safety')
     fg.wait_until(lambda: not fg.graph.alive('safety'), 'safety to die')
-    onset = fg.heartbeat_t               # the last heartbeat
+    onset = fg.heartbeat_t               # the last heartbeat (the plant may have seen it later)
     fg.wait_until(lambda: fg.samples[-1].vented, "the plant's dead-man")
     fg.run(0.05)
     lat = fg._plant_latency(onset, 'plant dead-man (safety killed)', math.nan)
@@ -720,8 +738,8 @@ def test_full_graph_killed_safety_plant_dead_man_vents(fg):
     assert lat['to_atmosphere_ms'] <= 20.0 + 2 * DT * 1e3 + VENT_DUMP_S * 1e3
     assert [n for n, _ in fg.graph.poll()] == ['safety']
     # A restarted safety node starts vented and re-arms the plant on reset.
-    fg.graph.start_node('safety')
-    fg.wait_until(lambda: fg.status.message.startswith('vented at start-up'), 'safety back')
+    fg.restart('safety')
+    assert fg.status.message.startswith('vented at start-up'), fg.status.message
     fg.arm()
 
 
@@ -747,10 +765,15 @@ def test_full_graph_rotation_past_a_lowered_limit(fg):
 @pytest.mark.parametrize('switch', ['operator_vent', 'patient_vent'])
 def test_full_graph_manual_switch(fg, switch):
     from std_srvs.srv import Trigger
-    onset = fg.now
+    n = len(fg.vents)
     assert fg.client.call(Trigger, f'/safety/{switch}', Trigger.Request(), WAIT).success
-    fg.wait_until(lambda: fg.vented_after(onset), 'chambers at atmosphere')
-    fg.latency(onset, switch)
+    fg.wait_until(lambda: any(v.vent and v.reason == switch for v in fg.vents[n:]), 'the vent')
+    # The press is timed by the safety node (the service runs in wall time while the graph
+    # steps on): the latency that matters is from its vent command to the relief valves.
+    pressed = next(_t(v.header.stamp) for v in fg.vents[n:] if v.reason == switch)
+    fg.wait_until(lambda: fg.vented_after(pressed), 'chambers at atmosphere')
+    lat = fg.latency(pressed, switch)
+    assert lat['to_relief_open_ms'] <= 3 * DT * 1e3 + 1e-6
     assert fg.status.fault_name == switch
     fg.arm()
 

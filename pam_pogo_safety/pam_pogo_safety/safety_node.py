@@ -150,10 +150,11 @@ class SafetyNode(Node):
             'gait_phase': (GaitPhase, topics.GAIT_PHASE, self._on_gait_phase),
         }
         self._topic_of = {name: handlers[name][1] for name in STREAMS}
-        self._subs = [self.create_subscription(
+        self._subs = {name: self.create_subscription(
             t, topic, cb, qos.LOOP,
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
-            for name, (t, topic, cb) in handlers.items() if name in watched]
+            for name, (t, topic, cb) in handlers.items() if name in watched}
+        self._handlers = {name: handlers[name][2] for name in self._subs}
 
         self.create_service(Trigger, topics.SAFETY_RESET, self._on_reset)
         self.create_service(Trigger, topics.OPERATOR_VENT,
@@ -273,9 +274,37 @@ class SafetyNode(Node):
 
     def _on_clock_tick(self, jump: Any) -> None:
         try:
+            # The time source keeps only the newest tick, so when this node lags, the tick is
+            # ahead of samples still queued here: take those first, or a stream that is merely
+            # waiting in our own queue would look stale.
+            self._drain_queues()
             self._check_watchdogs(self.get_clock().now().nanoseconds * 1e-9)
         except Exception as exc:  # noqa: BLE001 - never break the time source's callback chain
             self.get_logger().error(f'watchdog check failed: {exc!r}', throttle_duration_sec=1.0)
+
+    def _drain_queues(self, limit: int = 20) -> None:
+        """Process the samples already queued on the watched streams (bounded).
+
+        One sample of each stream per round, in the loop's order (as the executor takes them),
+        so the streams stay aligned: draining one stream ahead of the others would make those
+        look stale to the in-loop watchdog.
+        """
+        takers = []
+        for name, sub in self._subs.items():
+            take = getattr(sub.handle, 'take_message', None)
+            if take is None:        # another rclpy: the executor will deliver them
+                return
+            takers.append((sub, take, self._handlers[name]))
+        for _ in range(limit):
+            taken_any = False
+            for sub, take, handler in takers:
+                with sub.handle:
+                    taken = take(sub.msg_type, False)
+                if taken is not None:
+                    handler(taken[0])
+                    taken_any = True
+            if not taken_any:
+                return
 
     def _on_watchdog_timer(self) -> None:
         self._check_watchdogs(self.get_clock().now().nanoseconds * 1e-9)
