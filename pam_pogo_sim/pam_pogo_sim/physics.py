@@ -26,7 +26,7 @@ real weight to carry.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -313,11 +313,7 @@ class PlantSettings:
     cadence_scale: float = 1.0
     trainer_assist: float = 0.0
     footswitch_glitch_rate_hz: float = 0.05
-    sensors: SensorSettings = None  # type: ignore[assignment]
-
-    def __post_init__(self) -> None:
-        if self.sensors is None:
-            self.sensors = SensorSettings()
+    sensors: SensorSettings = field(default_factory=SensorSettings)
 
 
 class PlantOutputs:
@@ -414,8 +410,6 @@ class Plant:
 
     def replace_subject(self, subject: Subject) -> None:
         """A new person steps onto the treadmill; device state, time and randomness go on."""
-        self.out.cylinder_length_true_m = self._len     # views, refreshed by every sample
-        self.out.cylinder_force_n = self._force
         self._build_person(subject)
         self._sample()
 
