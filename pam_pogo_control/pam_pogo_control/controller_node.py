@@ -50,6 +50,7 @@ import time
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 
 from pam_pogo_common import qos, topics
@@ -204,20 +205,26 @@ class ControllerNode(Node):
 
         self._valves = ValveCommands()
         self._status = ControllerStatus()
-        self._valves_pub = self.create_publisher(ValveCommands, topics.VALVE_COMMANDS, qos.LOOP)
+        # No QoS event handlers on the 500 Hz streams: each would be one more waitable the
+        # single-threaded executor polls on every sample (the latched ones keep the defaults).
+        quiet_pub = PublisherEventCallbacks(use_default_callbacks=False)
+        quiet_sub = SubscriptionEventCallbacks(use_default_callbacks=False)
+        self._valves_pub = self.create_publisher(ValveCommands, topics.VALVE_COMMANDS, qos.LOOP,
+                                                 event_callbacks=quiet_pub)
         self._status_pub = self.create_publisher(ControllerStatus, topics.CONTROLLER_STATUS,
-                                                 qos.LOOP)
+                                                 qos.LOOP, event_callbacks=quiet_pub)
         # The wait for a late reference is wall time: in lockstep sim time stands still
         # while the plant waits for this very answer.
         self._wait_timer = None
         self._rebuild_wait_timer(self.selector.wait_s)
-        self.create_subscription(ReferenceState, topics.REFERENCE, self._on_reference, qos.LOOP)
+        self.create_subscription(ReferenceState, topics.REFERENCE, self._on_reference, qos.LOOP,
+                                 event_callbacks=quiet_sub)
         self.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_safety, qos.LATCHED)
         self.create_subscription(ModeState, topics.MODE, self._on_mode, qos.LATCHED)
         self.create_subscription(MeanTrajectory, topics.MEAN_TRAJECTORY, self._on_mean_trajectory,
                                  qos.LATCHED)
         self.create_subscription(KinematicState, topics.KINEMATIC_STATE,
-                                 self._on_kinematic_state, qos.LOOP)
+                                 self._on_kinematic_state, qos.LOOP, event_callbacks=quiet_sub)
         self.get_logger().info(
             f'controller up: geometry {self.geometry_file}, weight compensation '
             f'{p["weight_compensation_n"]} N, k_f {p["force_gain"]} 1/s, mean pressure '

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import threading
 
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 
 from pam_pogo_common import qos, topics
@@ -92,9 +93,14 @@ class KinematicsNode(Node):
         self._msg = KinematicState()
         self._msg.header.frame_id = 'pam_base'
         self._was_valid = True
-        self._pub = self.create_publisher(KinematicState, topics.KINEMATIC_STATE, qos.LOOP)
-        self._sub = self.create_subscription(CylinderStates, topics.CYLINDER_STATES,
-                                             self._on_cylinder_states, qos.LOOP)
+        # No QoS event handlers on the 500 Hz streams: each would be one more waitable the
+        # single-threaded executor polls on every sample.
+        self._pub = self.create_publisher(
+            KinematicState, topics.KINEMATIC_STATE, qos.LOOP,
+            event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+        self._sub = self.create_subscription(
+            CylinderStates, topics.CYLINDER_STATES, self._on_cylinder_states, qos.LOOP,
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         self.get_logger().info(
             f'kinematics up: geometry {self.geometry_file}, velocity cutoff '
             f'{p["velocity_cutoff_hz"]} Hz (order {int(p["velocity_filter_order"])}), '
