@@ -105,7 +105,7 @@ def bench_node(trials: int = 30) -> None:
             graph.stop(timeout=5.0)
 
 
-def bench_soak(minutes: float) -> None:
+def bench_soak(minutes: float, plant_lockstep_timeout_s: float | None) -> None:
     sys.path.insert(0, str(ROOT / 'test'))
     try:
         import test_safety_faults as tf
@@ -116,7 +116,7 @@ def bench_soak(minutes: float) -> None:
     if missing:
         print(f'# soak skipped: not built yet: {", ".join(missing)}', flush=True)
         return
-    tf.run_soak(minutes)
+    tf.run_soak(minutes, plant_lockstep_timeout_s=plant_lockstep_timeout_s)
 
 
 def main(argv: list[str]) -> int:
@@ -125,13 +125,15 @@ def main(argv: list[str]) -> int:
     ap.add_argument('--soak-minutes', type=float, default=0.0,
                     help='minutes of sim time of normal replay with the real safety node '
                          '(the no-false-trip evidence; 10 for the issue target)')
+    ap.add_argument('--plant-lockstep-timeout', type=float, default=None,
+                    help="override the plant's lockstep_timeout_s for the soak [s]")
     ap.add_argument('--no-node', action='store_true', help='in-process figures only')
     args = ap.parse_args(argv)
     bench_core()
     if not args.no_node:
         bench_node()
     if args.soak_minutes > 0:
-        bench_soak(args.soak_minutes)
+        bench_soak(args.soak_minutes, args.plant_lockstep_timeout)
     return 0
 
 

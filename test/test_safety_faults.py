@@ -778,48 +778,73 @@ def test_full_graph_manual_switch(fg, switch):
     fg.arm()
 
 
-def run_soak(minutes: float) -> None:
+def run_soak(minutes: float, *, subject: str = 'UNI1',
+             plant_lockstep_timeout_s: float | None = None) -> None:
     """Normal synchronized replay with the real safety node armed (the no-false-trip figure).
 
-    Teaches a subject in backdrive, replays with synchronization for ``minutes`` of sim time in
-    the lockstep graph, and prints ``safety.soak_*`` lines: sim minutes run, false trips (any
-    vent), and the peak fraction of each threshold seen (from the safety diagnostics).
+    Teaches ``subject`` in backdrive, then replays with synchronization for ``minutes`` of sim
+    time in the lockstep graph (test/test_sync_graph.py's driver, with the real safety node)
+    and prints ``safety.soak_*`` lines: sim and wall minutes, trips (every vent, with its fault
+    name; the graph is re-armed and the replay resumed after each), and the peak fraction of
+    each threshold seen (safety diagnostics), i.e. the margin left.
     """
     import tempfile
 
     os.environ['PAM_POGO_TEST_REAL_SAFETY'] = '1'
     import test_sync_graph as sg
     from diagnostic_msgs.msg import DiagnosticArray
+    from pam_pogo_msgs.msg import SafetyStatus
 
     from pam_pogo_common import qos, topics
     sg.REAL_SAFETY = True
     domain = 1 + (os.getpid() * 7 + 5) % 100
     diags: list = []
+    trips: list[str] = []
+    plant = {} if plant_lockstep_timeout_s is None else {
+        'lockstep_timeout_s': plant_lockstep_timeout_s}
+
+    def on_status(m) -> None:
+        if m.state == SafetyStatus.STATE_VENTED and m.fault_name and \
+                (not trips or trips[-1] != m.message):
+            trips.append(m.message)
+
     with tempfile.TemporaryDirectory() as logs, \
-            sg.SyncGraph('UNI1', domain, Path(logs)) as g:
+            sg.SyncGraph(subject, domain, Path(logs), plant_params=plant) as g:
         g.client.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diags.append,
                                           qos.EVENTS)
+        g.client.node.create_subscription(SafetyStatus, topics.SAFETY_STATUS, on_status,
+                                          qos.LATCHED)
         g.arm()
         g.teach(14.0)
+        trips.clear()                        # only the replay counts
         g.set_mode('replay', sync=True)
         t0 = time.monotonic()
         done = 0.0
-        trips = 0
-        try:
-            while done < minutes * 60.0:
-                g.run(min(30.0, minutes * 60.0 - done))
-                done += 30.0
-        except RuntimeError as exc:          # the graph vented: a false trip
-            trips += 1
-            print(f'# soak: vented after {done:.0f} s: {exc}', flush=True)
+        while done < minutes * 60.0:
+            chunk = min(30.0, minutes * 60.0 - done)
+            start = g.now_s
+            try:
+                g.run(chunk)
+            except RuntimeError as exc:      # the graph vented
+                print(f'# soak: vented after {done + g.now_s - start:.1f} s of replay: '
+                      f'{trips[-1] if trips else exc}', flush=True)
+                time.sleep(1.0)
+                g.arm()
+                g.set_mode('replay', sync=True)
+            done += g.now_s - start
+            print(f'# soak: {done:.0f} s of replay, {len(trips)} trips, '
+                  f'{(time.monotonic() - t0) / 60.0:.1f} min wall', flush=True)
         wall = time.monotonic() - t0
-    print(f'safety.soak_sim_min: {done / 60.0:.1f} min', flush=True)
+        time.sleep(1.0)                      # one more diagnostics message
+    print(f'safety.soak_sim_min: {done / 60.0:.2f} min', flush=True)
     print(f'safety.soak_wall_min: {wall / 60.0:.1f} min', flush=True)
-    print(f'safety.soak_false_trips: {trips} count', flush=True)
+    print(f'safety.soak_false_trips: {len(trips)} count', flush=True)
+    for msg in trips:
+        print(f'# trip: {msg}', flush=True)
     if diags:
         for st in diags[-1].status:
             vals = {kv.key: kv.value for kv in st.values}
-            if 'peak_ratio' in vals and vals['peak_ratio'] != 'nan':
+            if vals.get('peak_ratio', 'nan') != 'nan':
                 name = st.name.replace('safety: ', '')
                 print(f'safety.soak_peak.{name}: {float(vals["peak_ratio"]):.3f} ratio',
                       flush=True)
