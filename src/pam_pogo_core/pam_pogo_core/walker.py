@@ -132,7 +132,7 @@ class WalkerModel:
     trainer_bandwidth_hz: float = 1.5
     damping_ratio: float = 0.7
     phase_coupling_hz: float = 0.15       # kappa [1/s per cycle of phase error]
-    reference_power_w: float = 4.0        # resisting power perceived as full perturbation
+    reference_power_w: float = 2.0        # resisting power perceived as full perturbation
     perturbation_time_constant_s: float = 1.5
     stride_time_constant_s: float = 0.5
     harness_length_m: float = 1.5         # BWS cable: lateral/forward pendulum of the unloaded weight
