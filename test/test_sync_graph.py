@@ -1,0 +1,530 @@
+"""Whole-graph evidence of phase synchronization (issue 4), in lockstep on simulated subjects.
+
+Plant, kinematics, controller and replay run as their own processes (pam_pogo_common.launcher);
+the test client plays the safety node until the real one is in the graph (SafetyStatus ARMED,
+latched; a Heartbeat for every CylinderStates; /plant/reset_vent). Ground truth
+(/sim/ground_truth) is only read here, to evaluate:
+
+* robot-walker phase lag: ``wrap(true walker phase - T_rep)``, sampled once per walker cycle
+  (at the walker's own lateral minimum, where its phase wraps);
+* estimator error: ``wrap(T_est - true walker phase)`` on every replaying sample: bias (mean) and
+  SD separately;
+* lateral amplitude: half the peak-to-peak true lateral position in each walker cycle.
+
+The same driver runs the longer per-subject benchmark (bench/bench_replay.py).
+"""
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from pam_pogo_core import phase
+
+MODULES = {
+    'plant': 'pam_pogo_sim.plant_node',
+    'kinematics': 'pam_pogo_control.kinematics_node',
+    'controller': 'pam_pogo_control.controller_node',
+    'replay': 'pam_pogo_control.replay_node',
+}
+STEP_S = 0.002
+WALL_TIMEOUT_S = 120.0
+# Replay uses the real safety node when asked to (and it is built); else the stand-in.
+REAL_SAFETY = os.environ.get('PAM_POGO_TEST_REAL_SAFETY', '') == '1'
+
+
+def missing_nodes() -> list[str]:
+    """Nodes of the graph whose module is not there yet."""
+    return [name for name, mod in MODULES.items() if importlib.util.find_spec(mod) is None]
+
+
+def _taker(sub: Any):
+    """Take the next queued message of ``sub`` (None when empty), as rclpy's executor does."""
+    take = sub.handle.take_message
+
+    def take_next():
+        try:
+            with sub.handle:
+                got = take(sub.msg_type, False)
+        except Exception:  # noqa: BLE001 - InvalidHandle while shutting down: nothing to take
+            return None
+        return None if got is None else got[0]
+    return take_next
+
+
+# ------------------------------------------------------------------ evaluation (pure numpy)
+def cycle_starts(gt_phase: np.ndarray) -> np.ndarray:
+    """Indices where the walker's true phase wraps (its own lateral minimum)."""
+    return np.flatnonzero(np.diff(gt_phase) < -0.5) + 1
+
+
+def lag_per_cycle(gt_phase: np.ndarray, t_rep: np.ndarray) -> np.ndarray:
+    """Robot-walker phase lag wrap(phase_walker - T_rep) at each walker cycle start [cycle]."""
+    idx = cycle_starts(gt_phase)
+    return phase.wrap_phase(gt_phase[idx] - t_rep[idx])
+
+
+def circular_sd(x: np.ndarray) -> float:
+    """SD of phases [cycle] about their circular mean (wrap-safe)."""
+    ang = 2 * np.pi * np.asarray(x)
+    mean = math.atan2(np.sin(ang).mean(), np.cos(ang).mean()) / (2 * np.pi)
+    return float(np.std(phase.wrap_phase(np.asarray(x) - mean)))
+
+
+def amplitude_per_cycle(gt_phase: np.ndarray, y: np.ndarray) -> np.ndarray:
+    idx = cycle_starts(gt_phase)
+    return np.array([0.5 * np.ptp(y[a:b]) for a, b in zip(idx[:-1], idx[1:])])
+
+
+@dataclass
+class Window:
+    """Per-step recordings over a stretch of sim time (arrays aligned on plant steps)."""
+
+    t: np.ndarray
+    gt_phase: np.ndarray
+    gt_y: np.ndarray
+    gt_cadence: np.ndarray
+    t_est: np.ndarray
+    t_rep: np.ndarray
+    speed: np.ndarray
+    replaying: np.ndarray
+
+    def lags(self) -> np.ndarray:
+        return lag_per_cycle(self.gt_phase, self.t_rep)
+
+    def estimator_error(self) -> np.ndarray:
+        r = self.replaying
+        return phase.wrap_phase(self.t_est[r] - self.gt_phase[r])
+
+    def amplitudes(self) -> np.ndarray:
+        return amplitude_per_cycle(self.gt_phase, self.gt_y)
+
+    def mean_period(self) -> float:
+        return float(1.0 / np.mean(self.gt_cadence))
+
+
+# ------------------------------------------------------------------ the graph driver
+class SyncGraph:
+    """Brings up plant + kinematics + controller + replay in lockstep and plays the safety node."""
+
+    def __init__(self, subject: str, domain_id: int, log_dir: Path, *, seed: int = 1,
+                 plant_params: dict[str, Any] | None = None) -> None:
+        from pam_pogo_common.launcher import load_graph
+        nodes = list(MODULES) + (['safety'] if REAL_SAFETY else [])
+        # Lockstep waits (wall clock) generous enough for this shared, loaded machine: a late
+        # command, heartbeat or reference is waited for instead of stepping without it, so a
+        # run is the same on a loaded machine as on an idle one.
+        params = {'plant': {'subject_file': f'subjects/{subject}.yaml', 'seed': seed,
+                            'lockstep_timeout_s': 3.0, **(plant_params or {})},
+                  'controller': {'reference_wait_s': 1.0, 'reference_timeout_s': 10.0}}
+        self.graph = load_graph('graph.yaml', domain_id=domain_id, only=nodes, params=params,
+                                log_dir=log_dir, time_mode='lockstep')
+        self.subject = subject
+        self.domain_id = domain_id
+        self.client = None
+        self._takers: list = []
+        cap = 400_000
+        self._gt = np.full((cap, 4), np.nan)     # phase, y, cadence, filled
+        self._gp = np.full((cap, 5), np.nan)     # t_est, t_rep, speed, replaying, filled
+        self.last_step = -1
+        self.mode = None
+        self.safety_state = None
+
+    # -- lifecycle --
+    def __enter__(self) -> 'SyncGraph':
+        from pam_pogo_msgs.msg import (CylinderStates, GaitPhase, GroundTruth, Heartbeat,
+                                       ModeState, SafetyStatus)
+        from rclpy.event_handler import SubscriptionEventCallbacks
+        from rclpy.node import Node
+        from rostest_helpers import TestClient
+
+        from pam_pogo_common import qos, topics
+        self.graph.start()
+        try:
+            self.client = TestClient('sync_graph_test', domain_id=self.domain_id,
+                                     use_sim_time=True)
+            n = self.client.node
+            quiet = SubscriptionEventCallbacks(use_default_callbacks=False)
+            # The two 500 Hz evaluation streams are read from a node the executor never wakes
+            # for: taken in the heartbeat callback (one wake-up per plant step, not three).
+            self._side = Node('sync_graph_recorder', context=self.client.context)
+            self._takers = [
+                (_taker(self._side.create_subscription(GroundTruth, topics.GROUND_TRUTH,
+                                                       self._on_gt, qos.LOOP,
+                                                       event_callbacks=quiet)), self._on_gt),
+                (_taker(self._side.create_subscription(GaitPhase, topics.GAIT_PHASE,
+                                                       self._on_gp, qos.LOOP,
+                                                       event_callbacks=quiet)), self._on_gp)]
+            n.create_subscription(ModeState, topics.MODE, self._on_mode, qos.LATCHED)
+            n.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_safety,
+                                  qos.LATCHED)
+            if not REAL_SAFETY:
+                self._hb = Heartbeat()
+                self._hb.node = '/safety'
+                self.pub_hb = n.create_publisher(Heartbeat, topics.SAFETY_HEARTBEAT, qos.LOOP)
+                self.pub_safety = n.create_publisher(SafetyStatus, topics.SAFETY_STATUS,
+                                                     qos.LATCHED)
+                n.create_subscription(CylinderStates, topics.CYLINDER_STATES, self._on_cyl,
+                                      qos.LOOP, event_callbacks=quiet)
+            else:
+                self.client.node.create_timer(0.005, self._drain)
+            self.client.wait_for(lambda: self.last_step > 0 or self._dead(), WALL_TIMEOUT_S,
+                                 'the plant stepping')
+            self._check_alive()
+        except BaseException:
+            self.__exit__()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.client is not None:
+            self._takers = []
+            time.sleep(0.1)            # a drain in progress on the spin thread ends
+            self._side.destroy_node()
+            self.client.close()
+            self.client = None
+        self.graph.stop()
+
+    def _dead(self) -> bool:
+        return any(not self.graph.alive(nm) for nm in self.graph.nodes)
+
+    def _check_alive(self) -> None:
+        for name in self.graph.nodes:
+            if not self.graph.alive(name):
+                raise RuntimeError(f'node {name} died:\n{self.graph.log_tail(name, 30)}')
+
+    # -- callbacks (keep them cheap: 500 Hz each) --
+    def _on_gt(self, m) -> None:
+        k = m.step
+        if k < self._gt.shape[0]:
+            self._gt[k] = (m.gait_phase, m.position[1], m.cadence_hz, 1.0)
+        if k > self.last_step:
+            self.last_step = k
+
+    def _on_gp(self, m) -> None:
+        k = m.step
+        if k < self._gp.shape[0]:
+            self._gp[k] = (m.t_est, m.t_rep, m.speed, float(m.replaying), 1.0)
+
+    def _on_cyl(self, m) -> None:
+        hb = self._hb
+        hb.header.stamp = m.header.stamp
+        hb.step = m.step
+        self.pub_hb.publish(hb)
+        self._drain()
+
+    def _drain(self) -> None:
+        for take, handle in self._takers:
+            while (m := take()) is not None:
+                handle(m)
+
+    def _on_mode(self, m) -> None:
+        self.mode = m
+
+    def _on_safety(self, m) -> None:
+        self.safety_state = m.state
+
+    # -- commands --
+    @property
+    def now_s(self) -> float:
+        return self.last_step * STEP_S
+
+    def arm(self) -> None:
+        from pam_pogo_msgs.msg import SafetyStatus
+        from std_srvs.srv import Trigger
+        if REAL_SAFETY:
+            name = '/safety/reset'
+        else:
+            s = SafetyStatus()
+            s.state = SafetyStatus.STATE_ARMED
+            s.message = 'armed by the test stand-in'
+            s.header.stamp = self.client.node.get_clock().now().to_msg()
+            self.pub_safety.publish(s)
+            name = '/plant/reset_vent'
+        deadline = time.monotonic() + WALL_TIMEOUT_S
+        while True:
+            res = self.client.call(Trigger, name, Trigger.Request(), timeout=WALL_TIMEOUT_S)
+            if res.success:
+                break
+            if time.monotonic() > deadline:
+                raise RuntimeError(f'{name} refused: {res.message}')
+            time.sleep(0.5)
+        self.client.wait_for(lambda: self.mode is not None and self.mode.mode == 'backdrive',
+                             WALL_TIMEOUT_S, 'mode backdrive')
+
+    def set_plant(self, **params: Any) -> None:
+        from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+        from rcl_interfaces.srv import SetParameters
+        req = SetParameters.Request()
+        for name, value in params.items():
+            pv = ParameterValue()
+            if isinstance(value, bool):
+                pv.type, pv.bool_value = ParameterType.PARAMETER_BOOL, value
+            else:
+                pv.type, pv.double_value = ParameterType.PARAMETER_DOUBLE, float(value)
+            req.parameters.append(Parameter(name=name.replace('__', '.'), value=pv))
+        res = self.client.call(SetParameters, '/plant/set_parameters', req,
+                               timeout=WALL_TIMEOUT_S)
+        bad = [f'{p.name}: {r.reason}' for p, r in zip(req.parameters, res.results)
+               if not r.successful]
+        if bad:
+            raise RuntimeError(f'plant refused parameters: {bad}')
+
+    def set_mode(self, mode: str, **kw: Any) -> str:
+        from pam_pogo_msgs.srv import SetMode
+        req = SetMode.Request()
+        req.mode = mode
+        for k, v in kw.items():
+            setattr(req, k, v)
+        res = self.client.call(SetMode, '/replay/set_mode', req, timeout=WALL_TIMEOUT_S)
+        if not res.success:
+            raise RuntimeError(f'set_mode {mode} {kw} refused: {res.message}')
+        return res.message
+
+    def run(self, seconds: float) -> Window:
+        """Let ``seconds`` of sim time pass; return the recordings of that stretch."""
+        start = self.last_step + 1
+        end = start + int(round(seconds / STEP_S))
+        deadline = time.monotonic() + WALL_TIMEOUT_S + 20.0 * seconds
+        while self.last_step < end:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f'sim time stalled at {self.now_s:.2f} s')
+            if self._dead():
+                self._check_alive()
+            if self.safety_state == 0 and self.mode is not None and self.mode.mode == 'vented':
+                raise RuntimeError(f'the graph vented: {self.mode.message}')
+            time.sleep(0.05)
+        self.client.wait_for(lambda: np.all(self._gp[end - 5:end, 4] == 1.0), WALL_TIMEOUT_S,
+                             'the replay node\'s answers for the last steps')
+        gt = self._gt[start:end]
+        gp = self._gp[start:end]
+        ok = (gt[:, 3] == 1.0) & (gp[:, 4] == 1.0)
+        steps = np.arange(start, end)[ok]
+        return Window(t=steps * STEP_S, gt_phase=gt[ok, 0], gt_y=gt[ok, 1],
+                      gt_cadence=gt[ok, 2], t_est=gp[ok, 0], t_rep=gp[ok, 1],
+                      speed=gp[ok, 2], replaying=gp[ok, 3] == 1.0)
+
+    def teach(self, seconds: float, *, assist: float = 0.6) -> str:
+        """Backdrive teach of PAM with the trainers assisting; return the teach summary."""
+        self.set_plant(robot_attached=True, walker__trainer_assist=assist)
+        self.set_mode('teach', pogo=False)
+        self.run(seconds)
+        return self.set_mode('backdrive')
+
+
+def relock_time(w: Window, step_at_s: float, *, tol: float = 0.05) -> float:
+    """Time from ``step_at_s`` until the robot-walker lag stays within ``tol`` of its new mean.
+
+    The new mean lag is taken over the last half of the window; "stays" means for the rest of
+    the window. Returns NaN if it never re-locks.
+    """
+    after = w.t >= step_at_s
+    lag = phase.wrap_phase(w.gt_phase - w.t_rep)
+    tail = lag[after][lag[after].size // 2:]
+    ang = 2 * np.pi * tail
+    ref = math.atan2(np.sin(ang).mean(), np.cos(ang).mean()) / (2 * np.pi)
+    dev = np.abs(phase.wrap_phase(lag - ref))
+    bad = np.flatnonzero(after & (dev > tol))
+    if bad.size == 0:
+        return 0.0
+    if bad[-1] >= w.t.size - 1:
+        return float('nan')
+    return float(w.t[bad[-1] + 1] - step_at_s)
+
+
+# ------------------------------------------------------------------ the CI scenario
+CI_SUBJECT = 'UNI1'
+CI_CADENCE_SCALE = 1.08   # walker 8% faster than taught (beyond what UNI1's entrainment can pull)
+GLITCH_RATE_HZ = 1.0
+
+
+def run_scenario(g: SyncGraph, *, teach_s: float = 9.0, off_s: float = 12.0,
+                 on_s: float = 8.0, step_s: float = 4.0, fs_s: float = 5.0,
+                 cadence_scale: float = CI_CADENCE_SCALE) -> dict[str, Any]:
+    """One session: teach, sync off, sync on, cadence steps +-15%, footswitch glitches.
+
+    After the teach the walker's cadence is set ``cadence_scale`` off the taught one; out of
+    sync it also reacts to the robot with quicker steps (walker model, paper sections I, V).
+    """
+    r: dict[str, Any] = {}
+    g.arm()
+    g.set_plant(footswitch_glitch_rate_hz=0.0)
+    r['teach'] = g.teach(teach_s)
+    r['T0'] = g_period(r['teach'])
+    g.set_plant(walker__trainer_assist=0.0, walker__cadence_scale=cadence_scale)
+    g.set_mode('replay', sync=False)
+    g.run(1.0)
+    r['off'] = g.run(off_s)
+    g.set_mode('replay', sync=True)
+    g.run(3.0)
+    r['on'] = g.run(on_s)
+    g.set_plant(walker__cadence_scale=cadence_scale * 1.15)
+    r['step_up'] = g.run(step_s)
+    g.set_plant(walker__cadence_scale=cadence_scale)
+    g.run(3.0)
+    g.set_plant(walker__cadence_scale=cadence_scale * 0.85)
+    r['step_down'] = g.run(step_s)
+    g.set_plant(walker__cadence_scale=cadence_scale)
+    g.set_mode('replay', sync=True, estimator='footswitch')
+    g.run(2.0)
+    r['fs_clean'] = g.run(fs_s)
+    g.set_plant(footswitch_glitch_rate_hz=GLITCH_RATE_HZ)
+    g.run(1.0)
+    r['fs_glitch'] = g.run(fs_s)
+    g.set_mode('replay', sync=True, estimator='state')
+    g.run(1.0)
+    r['state_glitch'] = g.run(fs_s)
+    return r
+
+
+def g_period(summary: str) -> float:
+    """T0 from the replay node's teach summary ('... T0 = 1.234 s ...')."""
+    return float(summary.split('T0 = ')[1].split(' s')[0])
+
+
+needs_graph = pytest.mark.skipif(bool(missing_nodes()),
+                                 reason=f'graph not built yet: {", ".join(missing_nodes())}')
+
+
+@pytest.fixture(scope='module')
+def session(tmp_path_factory):
+    from conftest import _next_domain    # the suite's domain allocation (module scope here)
+    with SyncGraph(CI_SUBJECT, _next_domain(), tmp_path_factory.mktemp('sync_graph')) as g:
+        yield run_scenario(g)
+
+
+@needs_graph
+def test_sync_off_drifts_and_beats(session):
+    off, t0 = session['off'], session['T0']
+    lag = np.unwrap(off.lags(), period=1.0)
+    amp = off.amplitudes()
+    cadence_diff = np.mean(off.gt_cadence) - 1.0 / t0
+    drift_hz = (lag[-1] - lag[0]) / (off.t[-1] - off.t[0])
+    depth = (amp.max() - amp.min()) / amp.mean()
+    print(f'sync off: walker {100 * cadence_diff * t0:+.1f}% off the taught cadence, lag drift '
+          f'{np.ptp(lag):.2f} cycle in {off.t[-1] - off.t[0]:.0f} s ({drift_hz:.3f} Hz vs cadence '
+          f'difference {cadence_diff:.3f} Hz), lateral amplitude {1000 * amp.min():.1f}..'
+          f'{1000 * amp.max():.1f} mm')
+    assert cadence_diff * t0 > 0.05                   # 8% set, plus its reaction: quicker steps
+    assert np.ptp(lag) > 0.5                          # more than half a cycle of drift
+    assert drift_hz == pytest.approx(cadence_diff, rel=0.3)   # beats at the cadence difference
+    assert depth > 0.25                               # the lateral amplitude waxes and wanes
+
+
+@needs_graph
+def test_sync_on_holds_the_phase_lag(session):
+    on, t0 = session['on'], session['T0']
+    lag_sd = circular_sd(on.lags())
+    amp = on.amplitudes()
+    print(f'sync on: walker {100 * (np.mean(on.gt_cadence) * t0 - 1):+.1f}% off the taught '
+          f'cadence, lag SD {100 * lag_sd:.2f}% of the period, amplitude {1000 * amp.min():.1f}..'
+          f'{1000 * amp.max():.1f} mm')
+    assert lag_sd < 0.05
+    assert (amp.max() - amp.min()) / amp.mean() < 0.5 * (
+        np.ptp(session['off'].amplitudes()) / session['off'].amplitudes().mean())
+
+
+@needs_graph
+def test_state_estimator_accuracy_on_one_subject(session):
+    err = session['on'].estimator_error()
+    print(f'{CI_SUBJECT}: estimator bias {100 * err.mean():+.2f}% SD {100 * err.std():.2f}% '
+          f'of the cycle ({err.size} samples)')
+    assert err.size > 0.9 * session['on'].t.size
+    assert err.std() < 0.03
+    assert abs(err.mean()) < 0.03
+
+
+@needs_graph
+def test_cadence_step_relocks_within_two_cycles(session):
+    for key, label in (('step_up', '+15%'), ('step_down', '-15%')):
+        w = session[key]
+        t_lock = relock_time(w, w.t[0], tol=0.02)
+        period = w.mean_period()
+        print(f'cadence step {label}: re-locked after {t_lock:.2f} s ({t_lock / period:.2f} '
+              f'cycles of {period:.2f} s)')
+        assert t_lock < 2 * period, label
+
+
+@needs_graph
+def test_footswitch_glitches_hurt_the_baseline_not_the_state_estimator(session):
+    sd = {k: session[k].estimator_error().std() for k in
+          ('on', 'fs_clean', 'fs_glitch', 'state_glitch')}
+    lag = {k: circular_sd(session[k].lags()) for k in sd}
+    print('estimator error SD / lag SD [% of cycle]: ' + ', '.join(
+        f'{k} {100 * sd[k]:.2f} / {100 * lag[k]:.2f}' for k in sd))
+    assert sd['state_glitch'] < sd['on'] + 0.005       # unaffected by the glitches
+    assert lag['state_glitch'] < 0.05
+    assert sd['fs_glitch'] > 2 * sd['fs_clean']        # the footswitch baseline degrades
+    assert sd['fs_glitch'] > 2 * sd['state_glitch']
+
+
+def run_benchmarks(subjects: list[str] | None = None, quick: bool = False) -> None:
+    """bench/bench_replay.py: per-subject estimator accuracy, then the scenario at length.
+
+    Per subject: teach (trainers assisting), then synchronized replay with the walker 5% faster
+    than taught, no trainer: estimator bias and SD against the true phase, the robot-walker lag
+    SD, and the mean robot lead wrap(T_rep - true phase) that explains the bias.
+    """
+    import tempfile
+
+    from pam_pogo_core.config import config_dir
+    all_subjects = sorted(p.stem for p in (config_dir() / 'subjects').glob('*.yaml'))
+    subjects = subjects or all_subjects
+    teach_s, walk_s = (12.0, 20.0) if quick else (20.0, 60.0)
+    from conftest import _next_domain
+
+    def out(name: str, value: float, unit: str) -> None:
+        print(f'{name}: {value:.2f} {unit}', flush=True)
+
+    with tempfile.TemporaryDirectory(prefix='bench_replay_') as tmp:
+        for subj in subjects:
+            with SyncGraph(subj, _next_domain(), Path(tmp) / subj) as g:
+                g.arm()
+                g.set_plant(footswitch_glitch_rate_hz=0.0)
+                g.teach(teach_s)
+                g.set_plant(walker__trainer_assist=0.0, walker__cadence_scale=1.05)
+                g.set_mode('replay', sync=True)
+                g.run(3.0)
+                w = g.run(walk_s)
+            err = w.estimator_error()
+            lead = phase.wrap_phase(w.t_rep - w.gt_phase)
+            out(f'phase.error_bias_pct.{subj}', 100 * err.mean(), '%')
+            out(f'phase.error_sd_pct.{subj}', 100 * err.std(), '%')
+            out(f'sync.lag_sd_pct.{subj}', 100 * circular_sd(w.lags()), '%')
+            out(f'sync.robot_lead_pct.{subj}', 100 * lead.mean(), '%')
+
+        subj = CI_SUBJECT
+        with SyncGraph(subj, _next_domain(), Path(tmp) / 'scenario') as g:
+            r = run_scenario(g, teach_s=teach_s, off_s=walk_s, on_s=walk_s / 2,
+                             step_s=8.0, fs_s=walk_s / 3)
+    t0 = r['T0']
+    off, on = r['off'], r['on']
+    lag = np.unwrap(off.lags(), period=1.0)
+    amp_off, amp_on = off.amplitudes(), on.amplitudes()
+    out(f'sync_off.cadence_difference_pct.{subj}', 100 * (np.mean(off.gt_cadence) * t0 - 1), '%')
+    out(f'sync_off.lag_range_cycles.{subj}', float(np.ptp(lag)), 'cycle')
+    out(f'sync_off.lag_drift_hz.{subj}', (lag[-1] - lag[0]) / (off.t[-1] - off.t[0]), 'Hz')
+    out(f'sync_off.cadence_difference_hz.{subj}', np.mean(off.gt_cadence) - 1 / t0, 'Hz')
+    out(f'sync_off.amplitude_range_pct.{subj}', 100 * np.ptp(amp_off) / amp_off.mean(), '%')
+    out(f'sync_off.error_bias_pct.{subj}', 100 * off.estimator_error().mean(), '%')
+    out(f'sync_off.error_sd_pct.{subj}', 100 * off.estimator_error().std(), '%')
+    out(f'sync_on.cadence_difference_pct.{subj}', 100 * (np.mean(on.gt_cadence) * t0 - 1), '%')
+    out(f'sync_on.lag_sd_pct.{subj}', 100 * circular_sd(on.lags()), '%')
+    out(f'sync_on.amplitude_range_pct.{subj}', 100 * np.ptp(amp_on) / amp_on.mean(), '%')
+    for key, label in (('step_up', 'plus15pct'), ('step_down', 'minus15pct')):
+        w = r[key]
+        t_lock = relock_time(w, w.t[0], tol=0.02)
+        out(f'sync.relock_s.{label}.{subj}', t_lock, 's')
+        out(f'sync.relock_cycles.{label}.{subj}', t_lock / w.mean_period(), 'cycle')
+    for key, label in (('on', 'state.clean'), ('fs_clean', 'footswitch.clean'),
+                       ('fs_glitch', f'footswitch.glitch{GLITCH_RATE_HZ:g}hz'),
+                       ('state_glitch', f'state.glitch{GLITCH_RATE_HZ:g}hz')):
+        out(f'{label}.error_sd_pct.{subj}', 100 * r[key].estimator_error().std(), '%')
+        out(f'{label}.lag_sd_pct.{subj}', 100 * circular_sd(r[key].lags()), '%')
