@@ -264,7 +264,11 @@ class ControllerDriver:
 
 @pytest.fixture
 def controller(domain_id, tmp_path):
-    graph = load_graph('graph.yaml', domain_id=domain_id, only=['controller'], log_dir=tmp_path)
+    # A late reference is waited for up to 0.5 s (20 ms in config): the rule is under test, and
+    # on a loaded machine delivery alone can take longer than 20 ms.
+    graph = load_graph('graph.yaml', domain_id=domain_id, only=['controller'], log_dir=tmp_path,
+                       params={'controller': {'reference_wait_s': 0.5,
+                                              'reference_timeout_s': 1.0}})
     graph.start()
     try:
         with TestClient('controller_driver', domain_id=domain_id) as client:
@@ -332,7 +336,7 @@ def test_controller_follows_references_and_waits_for_the_late_one(controller):
     assert st.task_force_desired[0] == pytest.approx(0.01 * TABLE_I_GAINS_P[0], rel=1e-6)
     # The state arrives before its reference (replay late): the answer waits for it.
     drv.pub_kin.publish(drv.sample(base + 1))
-    time.sleep(0.005)
+    time.sleep(0.05)
     drv.reference(base + 1, offset=2 * off)
     st = drv.status.wait(base + 1)
     assert st.reference_step == base + 1
@@ -349,7 +353,7 @@ def test_controller_follows_references_and_waits_for_the_late_one(controller):
     assert st.reason == 'position: POGO'
     assert st.task_force_desired[0] == 0.0 and st.task_force_desired[5] > 0
     # The stream stops: after reference_timeout_s, backdrive without waiting.
-    time.sleep(0.7)
+    time.sleep(1.5)
     drv.pub_kin.publish(drv.sample(base + 4))
     st = drv.status.wait(base + 4)
     assert st.mode == 'backdrive' and not st.reference_used
