@@ -9,11 +9,13 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 
-def run_node(factory: Callable[[], Node], *, events_executor: bool = True) -> int:
+def run_node(factory: Callable[[], Node], *, events_executor: bool = False) -> int:
     """Create the node with ``factory`` and spin it until shutdown.
 
-    Uses ``rclpy.experimental.EventsExecutor`` when available (about half the executor CPU of
-    the single-threaded executor, which matters for the 500 Hz loop). A node whose start-up
+    Spins a SingleThreadedExecutor. ``events_executor=True`` tries
+    ``rclpy.experimental.EventsExecutor`` instead; measured here (rclpy 7.1.6) it busy-spins at
+    idle (25-57 % of a core), does not fire timers and ignores SIGINT, so no node uses it. A
+    node whose start-up
     validation fails raises ValueError/ConfigError in the factory: the reason is printed and the
     process exits with status 2 (nothing is half-started).
     """
