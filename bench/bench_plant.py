@@ -7,6 +7,8 @@ Prints one line per figure, ``name: value unit``:
   chambers busy.
 * ``plant.lockstep_speed`` (target >= 2 x real time): the plant node as its own process in
   lockstep, answered by a minimal command client (one ValveCommands per CylinderStates).
+* ``plant.*_cpu*``: CPU time per step (in this process; in the plant node's process), which
+  does not depend on how loaded the shared machine is, and the speed it would allow.
 * ``plant.force_*``: PAM's largest pure force at 300 kPa from the geometry's Jacobian and the
   cylinder force bounds (linear program), against the paper's ~600 N horizontal / ~300 N
   vertical (section II.A.1).
@@ -39,7 +41,14 @@ def inprocess_speed(seconds: float = 20.0) -> tuple[float, float]:
     return n * plant.dt / wall, cpu / n * 1e6
 
 
-def lockstep_speed(seconds: float = 15.0) -> float:
+def _cpu_s(pid: int) -> float:
+    """User + system CPU time of a process [s] (Linux /proc)."""
+    with open(f'/proc/{pid}/stat') as f:
+        fields = f.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def lockstep_speed(seconds: float = 15.0) -> tuple[float, float]:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
@@ -77,14 +86,17 @@ def lockstep_speed(seconds: float = 15.0) -> float:
                 executor.spin_once(timeout_sec=0.1)
             if seen['first'] is None:
                 raise RuntimeError('plant node never answered: ' + graph.log_tail('plant'))
+            pid = graph.procs['plant'].pid
+            cpu0, k_cpu0 = _cpu_s(pid), seen['last'][1]
             t_end = time.perf_counter() + seconds
             while time.perf_counter() < t_end:
                 executor.spin_once(timeout_sec=0.1)
+            cpu1, k_cpu1 = _cpu_s(pid), seen['last'][1]
             (t0, k0), (t1, k1) = seen['first'], seen['last']
             executor.shutdown()
             node.destroy_node()
             rclpy.try_shutdown(context=ctx)
-    return (k1 - k0) * 0.002 / (t1 - t0)
+    return (k1 - k0) * 0.002 / (t1 - t0), (cpu1 - cpu0) / max(1, k_cpu1 - k_cpu0) * 1e6
 
 
 def force_capability() -> dict[str, float]:
@@ -107,8 +119,12 @@ def force_capability() -> dict[str, float]:
 def main() -> None:
     speed, cpu_us = inprocess_speed()
     print(f'plant.inprocess_speed: {speed:.1f} x_realtime', flush=True)
+    # Load-independent companions: CPU time per step, and the speed that CPU time allows.
     print(f'plant.inprocess_step_cpu: {cpu_us:.1f} us', flush=True)
-    print(f'plant.lockstep_speed: {lockstep_speed():.2f} x_realtime', flush=True)
+    print(f'plant.inprocess_speed_cpu: {2000.0 / cpu_us:.1f} x_realtime', flush=True)
+    lock, lock_cpu_us = lockstep_speed()
+    print(f'plant.lockstep_speed: {lock:.2f} x_realtime', flush=True)
+    print(f'plant.lockstep_node_cpu_per_step: {lock_cpu_us:.0f} us', flush=True)
     for name, value in force_capability().items():
         print(f'{name}: {value:.0f} N', flush=True)
     print(f'plant.machine_load_1min: {os.getloadavg()[0]:.2f} processes', flush=True)

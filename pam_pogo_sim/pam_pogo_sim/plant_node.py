@@ -47,6 +47,7 @@ import time
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -151,14 +152,25 @@ class PlantNode(Node):
         self._gt_msg = GroundTruth()
         self._gt_msg.header.frame_id = 'pam_base'
 
-        self._clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, qos.LOOP) \
+        # No QoS event handlers on the plant's own endpoints: each is a waitable the
+        # single-threaded executor rebuilds into its wait set on every wake-up (about 40 % of
+        # its per-step cost here). The peers' default handlers still report incompatible QoS.
+        quiet_pub = dict(event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+        quiet_sub = dict(event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+        self._clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, qos.LOOP, **quiet_pub) \
             if self.lockstep else None
-        self._cyl_pub = self.create_publisher(CylinderStates, topics.CYLINDER_STATES, qos.LOOP)
-        self._fs_pub = self.create_publisher(Footswitches, topics.FOOTSWITCHES, qos.LOOP)
-        self._gt_pub = self.create_publisher(GroundTruth, topics.GROUND_TRUTH, qos.LOOP)
-        self.create_subscription(ValveCommands, topics.VALVE_COMMANDS, self._on_valves, qos.LOOP)
-        self.create_subscription(VentCommand, topics.VENT, self._on_vent, qos.LATCHED)
-        self.create_subscription(Heartbeat, topics.SAFETY_HEARTBEAT, self._on_heartbeat, qos.LOOP)
+        self._cyl_pub = self.create_publisher(CylinderStates, topics.CYLINDER_STATES, qos.LOOP,
+                                              **quiet_pub)
+        self._fs_pub = self.create_publisher(Footswitches, topics.FOOTSWITCHES, qos.LOOP,
+                                             **quiet_pub)
+        self._gt_pub = self.create_publisher(GroundTruth, topics.GROUND_TRUTH, qos.LOOP,
+                                             **quiet_pub)
+        self.create_subscription(ValveCommands, topics.VALVE_COMMANDS, self._on_valves, qos.LOOP,
+                                 **quiet_sub)
+        self.create_subscription(VentCommand, topics.VENT, self._on_vent, qos.LATCHED,
+                                 **quiet_sub)
+        self.create_subscription(Heartbeat, topics.SAFETY_HEARTBEAT, self._on_heartbeat, qos.LOOP,
+                                 **quiet_sub)
         self.create_service(Trigger, topics.PLANT_RESET_VENT, self._on_reset_vent)
         self._rt_t0 = time.monotonic()
         self._rt_k0 = 0
