@@ -501,3 +501,10 @@ def test_new_subject_and_seed_at_run_time(geom):
                          for _ in range(50)])
     assert np.array_equal(noise_after_reseed(7), noise_after_reseed(7))
     assert not np.array_equal(noise_after_reseed(7), noise_after_reseed(8))
+
+
+def test_divergence_is_an_error_not_a_silent_reset():
+    p = make_plant('subjects/UNI1.yaml', seed=0)
+    p.physics.qvel[:] = 1e200
+    with pytest.raises(RuntimeError, match='diverged'):
+        p.step(np.zeros(10), np.zeros(10))

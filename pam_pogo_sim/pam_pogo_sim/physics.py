@@ -216,6 +216,7 @@ class Physics:
         self.qfrc_applied = d.qfrc_applied
         self.qfrc_actuator = d.qfrc_actuator
         self._joined = np.zeros(N_BODY + N_CYL)
+        self._bad_qacc = d.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)]
         mujoco.mj_step1(m, d)
 
     # -- configuration --
@@ -298,10 +299,20 @@ class Physics:
         mujoco.mj_fwdActuation(self.model, self.data)
 
     def step(self, body_force: np.ndarray) -> None:
-        """Integrate one step with the set cylinder forces and the person's ``body_force``."""
+        """Integrate one step with the set cylinder forces and the person's ``body_force``.
+
+        Raises:
+            RuntimeError: the integration diverged. MuJoCo would silently reset the state to
+                the model's initial pose; a session must not go on from there unnoticed.
+        """
         self.qfrc_applied[:] = body_force
         mujoco.mj_step2(self.model, self.data)
         mujoco.mj_step1(self.model, self.data)
+        if self._bad_qacc.number:
+            dof = self._bad_qacc.lastinfo
+            name = BODY_AXES[dof] if 0 <= dof < N_BODY else str(dof)
+            raise RuntimeError(f'MuJoCo integration diverged (bad acceleration of {name}); '
+                               'check the subject file and the commanded forces')
 
 
 @dataclass
