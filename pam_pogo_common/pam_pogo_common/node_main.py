@@ -45,6 +45,11 @@ def run_node(factory: Callable[[], Node], *, events_executor: bool = False) -> i
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:  # noqa: BLE001
+        # A take or wait-set build racing the SIGINT shutdown raises RCLError/RuntimeError once
+        # the context is gone: that is a clean stop, not a crash. Anything else is re-raised.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()
