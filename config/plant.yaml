@@ -19,7 +19,7 @@ plant:
     pressure_sensor_full_scale_pa: 700000.0
     # Wall time: re-publish before the first command / step with closed valves / wait for the
     # safety heartbeat. Long enough that a slow (not dead) node on a loaded machine never makes a
-    # lockstep run depend on the wall clock; a dead controller then costs ~10 s to the watchdog.
+    # lockstep run depend on the wall clock; a dead controller then costs ~5 s to the watchdog.
     lockstep_timeout_s: 0.5
     deadman_timeout_s: 0.02            # plant clock: vent when the safety heartbeat is older (once armed)
     lockstep_heartbeat_lag_steps: 0    # lockstep, armed: step k waits for the safety heartbeat of step k - this
