@@ -125,7 +125,9 @@ def run_session(tmp: Path, domain: int, name: str, profile, *, duration_s: float
                 delay = nxt - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
-        # Wait until the recorder has taken everything (its CPU stops rising).
+        # Wait until the recorder has taken everything (its CPU stops rising), giving reliable
+        # repairs in flight a few seconds first.
+        time.sleep(3.0)
         last = -1.0
         while True:
             time.sleep(1.0)
@@ -137,6 +139,27 @@ def run_session(tmp: Path, domain: int, name: str, profile, *, duration_s: float
         res = client.call(Trigger, '/recorder/stop', Trigger.Request(), timeout=60.0)
         assert res.success, res.message
     return sent, Path(next((tmp / name).iterdir())), cpu, wall
+
+
+def where_lost(path: Path, topic: str, sent: int) -> str:
+    """Which steps of a topic are missing: at the start, the end, or inside the session."""
+    from pam_pogo_core import bag
+    reader = bag.BagReader(path)
+    store = reader.typestore()
+    steps = set()
+    for m in reader.messages([topic]):
+        msg = store.deserialize_cdr(m.data, m.type)
+        steps.add(int(msg.step) if hasattr(msg, 'step') else
+                  (msg.clock.sec * 1_000_000_000 + msg.clock.nanosec) // 2_000_000)
+    missing = sorted(set(range(sent)) - steps)
+    if not missing:
+        return 'none missing'
+    runs, start = [], missing[0]
+    for a, b in zip(missing, missing[1:] + [None]):
+        if b != a + 1:
+            runs.append(f'{start}-{a}')
+            start = b
+    return f'{len(missing)} missing of {sent}: steps {", ".join(runs[:10])}'
 
 
 def recorded_counts(path: Path) -> dict[str, int]:
@@ -182,6 +205,8 @@ def main() -> int:
                                                 count=None)
             got = recorded_counts(path)
             lost = {t: sent[t] - got.get(t, 0) for t in TOPICS}
+            for topic in (t for t, n in lost.items() if n):
+                print(f'# {label} {topic}: {where_lost(path, topic, sent[topic])}', flush=True)
             name = f'full_rate_{label}'
             line(f'{name}_duration', args.duration, 's')
             line(f'{name}_published', sum(sent.values()), 'messages')
