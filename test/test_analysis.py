@@ -393,3 +393,18 @@ def test_progress_bar_and_no_events_fallback(tmp_path: Path, capsys: pytest.Capt
     assert list(rep['subjects']['S']['conditions']) == ['all']
     assert 'analyze [' in capsys.readouterr().err
     shutil.rmtree(tmp_path / 'out')
+
+
+def test_two_bags_of_one_subject_keep_both_repeats(tmp_path: Path) -> None:
+    rng = np.random.default_rng(9)
+    bags = []
+    for i in range(2):
+        p = tmp_path / f'part{i}'
+        write_session(p, 'SCI3', three_conditions(rng, 0.02, 0.3)[:1], rate_hz=50.0,
+                      topics={analysis.KINEMATIC_STATE})
+        bags.append(p)
+    rep = analysis.analyze(bags, tmp_path / 'out', progress=False, plots=False)
+    conds = rep['subjects']['SCI3']['conditions']
+    assert set(conds) == {'B', 'B#2'}
+    assert rep['subjects']['SCI3']['bags'] == [str(b) for b in bags]
+    assert all(c['lateral_amplitude_m']['n'] == 12 for c in conds.values())

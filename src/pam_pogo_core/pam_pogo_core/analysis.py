@@ -823,7 +823,14 @@ def analyze(bags: Sequence[Path | str], out_dir: Path | str, *,
         segs = condition_segments(s)
         if not segs:
             skipped.append({'bag': str(s.path), 'measure': '*', 'reason': 'no data'})
+        taken = {c.segment.label for c in results.get(s.subject, [])}
         for seg in segs:
+            # A condition repeated in another bag of the same subject is kept as 'C#2', ...
+            base, n = seg.label, 2
+            while seg.label in taken:
+                seg.label = f'{base.split("#")[0]}#{n}'
+                n += 1
+            taken.add(seg.label)
             r = analyze_condition(s, seg, geom, opts, avail, power)
             results.setdefault(s.subject, []).append(r)
         bags_of.setdefault(s.subject, []).append(str(s.path))
