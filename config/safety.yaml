@@ -19,17 +19,21 @@ safety:
     arm_wall_timeout_s: 1.0           # arming also needs every stream seen within this wall time
 
     # Inconsistent kinematics: six PAM cylinders sense five DOF (paper, section II.A.1).
-    redundancy_residual_max_m: 0.001  # RMS misfit of the six lengths to the best 5-DOF pose
+    # Normal walking (simulated subjects, potentiometer noise): up to 0.1 mm.
+    redundancy_residual_max_m: 0.0005 # RMS misfit of the six lengths to the best 5-DOF pose
     redundancy_window_s: 0.01
     kinematics_invalid_window_s: 0.004  # solver reports valid=false this long
 
-    # Abnormally high velocity (filtered task velocities of the kinematics node).
-    pelvis_velocity_limit: [1.0, 1.0, 1.0, 4.0, 3.0]   # x, y, z [m/s], rotation, obliquity [rad/s]
+    # Abnormally high velocity (filtered task velocities of the kinematics node). About four
+    # times the peaks of normal treadmill walking of the simulated subjects (0.17 m/s, 0.65 rad/s).
+    pelvis_velocity_limit: [0.6, 0.6, 0.6, 2.5, 2.0]   # x, y, z [m/s], rotation, obliquity [rad/s]
     pogo_velocity_limit: [8.0, 0.8, 8.0, 0.8]          # left hip [rad/s], left knee cyl [m/s], right ...
     overspeed_window_s: 0.01
 
     # Large force-tracking error |desired - measured| net cylinder force, while controlling.
-    force_error_max_n: [80.0, 80.0, 80.0, 80.0, 80.0, 80.0, 50.0, 50.0, 50.0, 50.0]
+    # Normal: under 6 N in replay, up to 47 N for tens of ms while the chambers fill at arming,
+    # never sustained. A valve stuck open to supply leaves 30-50 N that does not go away.
+    force_error_max_n: [15.0, 15.0, 15.0, 15.0, 15.0, 15.0, 10.0, 10.0, 10.0, 10.0]
     force_error_window_s: 0.25
 
     # Hard-stop limits (paper: +-40 deg rotation, +-15 deg obliquity, adjustable). Must not

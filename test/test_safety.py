@@ -318,7 +318,7 @@ def test_force_tracking_is_ignored_while_the_controller_is_safe_or_vented(loop):
     loop.controlling = True
     loop.step(200)
     assert loop.sup.latched.name == 'force_tracking'
-    assert loop.sup.latched.message.startswith('force_tracking: |pogo_left_hip| = 500 N > 50 N')  # worst ratio
+    assert loop.sup.latched.message.startswith('force_tracking: |pogo_left_hip| = 500 N > 10 N')  # worst ratio
 
 
 @pytest.mark.parametrize('stream, field', [
@@ -454,7 +454,7 @@ def test_peak_ratio_records_the_margin_used(loop):
     loop.step(3)
     loop.velocity[0] = 0.1
     loop.step(3)
-    assert loop.sup.pelvis_speed.peak_ratio == pytest.approx(0.5)
+    assert loop.sup.pelvis_speed.peak_ratio == pytest.approx(0.5 / loop.sup.config.pelvis_velocity_limit[0])
     # cylinder_states k is checked before controller_status k arrives: one sample of lag.
     assert loop.sup.streams['controller_status'].watchdog.peak_ratio == pytest.approx(DT / 0.02)
 

@@ -400,13 +400,13 @@ class SafetyConfig:
     watched_streams: tuple[str, ...] = STREAMS
     watchdog_timeout_s: tuple[float, ...] = (0.02, 0.02, 0.02, 0.02)
     arm_wall_timeout_s: float = 1.0
-    redundancy_residual_max_m: float = 0.001
+    redundancy_residual_max_m: float = 0.0005
     redundancy_window_s: float = 0.01
     kinematics_invalid_window_s: float = 0.004
-    pelvis_velocity_limit: tuple[float, ...] = (1.0, 1.0, 1.0, 4.0, 3.0)
+    pelvis_velocity_limit: tuple[float, ...] = (0.6, 0.6, 0.6, 2.5, 2.0)
     pogo_velocity_limit: tuple[float, ...] = (8.0, 0.8, 8.0, 0.8)
     overspeed_window_s: float = 0.01
-    force_error_max_n: tuple[float, ...] = (80.0,) * 6 + (50.0,) * 4
+    force_error_max_n: tuple[float, ...] = (15.0,) * 6 + (10.0,) * 4
     force_error_window_s: float = 0.25
     rotation_limit_rad: float = 0.6981
     obliquity_limit_rad: float = 0.2618
