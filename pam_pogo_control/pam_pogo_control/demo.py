@@ -103,4 +103,6 @@ def main(argv: list[str]) -> int:
             print(f'pam-pogo demo: {exc}', file=sys.stderr)
             return 2
     from pam_pogo_control import protocol
-    return protocol.main(['--subject', Path(args.subject).stem, '--out', args.out] + rest)
+    subject = Path(args.subject).stem
+    session = Path(args.out) / f'{subject}_{time.strftime("%Y%m%d_%H%M%S")}'
+    return protocol.main(['--subject', subject, '--out', str(session)] + rest)
