@@ -66,12 +66,11 @@ def bench_core(cycles: int = 20000) -> None:
 def bench_node(trials: int = 30) -> None:
     sys.path.insert(0, str(ROOT / 'test'))
     from pam_pogo_msgs.msg import SafetyStatus
-    from std_srvs.srv import Trigger
     from rostest_helpers import TestClient
-    from test_safety_node import StandIn
+    from test_safety_node import StandIn, quiet_domain
 
     from pam_pogo_common.launcher import load_graph
-    domain = 1 + (os.getpid() * 7 + 3) % 100    # the allocation of test/conftest.py
+    domain = quiet_domain(1 + (os.getpid() * 7 + 3) % 100)   # conftest's allocation
     with tempfile.TemporaryDirectory() as logs:
         graph = load_graph('graph.yaml', domain_id=domain, only=['safety'], log_dir=logs)
         graph.start()
@@ -94,8 +93,7 @@ def bench_node(trials: int = 30) -> None:
                                - (s.k - 1) * DT)
                     s.wait_until(lambda: s.status.state == SafetyStatus.STATE_VENTED, 'VENTED')
                     s.length[3] = 0.60
-                    s.step(2)
-                    client.call(Trigger, '/safety/reset', Trigger.Request())
+                    s.step(110)                      # the 0.2 s reset hold-off
             print(f'safety.node_fault_to_vent_median_ms: {np.median(wall) * 1e3:.2f} ms',
                   flush=True)
             print(f'safety.node_fault_to_vent_p95_ms: {np.percentile(wall, 95) * 1e3:.2f} ms',

@@ -1003,8 +1003,11 @@ class SafetySupervisor:
             elif wall_s is not None and wall_s - s.last_wall_s > self.config.arm_wall_timeout_s:
                 reasons.append(f'{s.name} not received for {wall_s - s.last_wall_s:.2f} s of wall '
                                f'time (graph stalled?)')
-            if s.nonfinite.pending(now, clear):
-                reasons.append(s.nonfinite.describe())
+            nf = s.nonfinite
+            if nf.pending(now, clear):
+                reasons.append(nf.describe() if nf.holds else
+                               f'{nf.name} held {now - nf.last_held_s:.3f} s ago (a reset '
+                               f'needs {clear:.3f} s clear)')
         for m in (self.redundancy, self.kin_invalid, self.pelvis_speed, self.pogo_speed,
                   self.rotation, self.obliquity, self.force, self.chamber, self.supply,
                   self.length):
