@@ -2,9 +2,10 @@
 
 Prints one line per figure, ``name: value unit``:
 
-* ``safety.core_cycle_median_us`` / ``safety.core_cycle_p99_us``: every in-loop monitor for one
-  500 Hz cycle (cylinder states, kinematic state, controller status, gait phase, watchdogs) in
-  process. Target: far below the 2 ms cycle.
+* ``safety.core_cycle_median_us`` / ``safety.core_cycle_p99_us`` (wall) and
+  ``safety.core_cycle_cpu_mean_us`` (thread CPU): every in-loop monitor for one 500 Hz cycle
+  (cylinder states, kinematic state, controller status, gait phase, watchdogs) in process.
+  Target: far below the 2 ms cycle.
 * ``safety.node_fault_to_vent_median_ms`` / ``_p95_ms``: wall time from publishing a sample with
   a NaN (a zero-window in-loop monitor) to receiving the vent command, through DDS, with the
   safety node in its own process. Target: within one 2 ms cycle plus transport.
@@ -42,11 +43,13 @@ def bench_core(cycles: int = 20000) -> None:
     pos, vel, err = np.zeros(9), np.zeros(9), np.zeros(10)
     phase = (0.3, 0.3, 0.0, 1.0)
     times = np.empty(cycles)
-    clock = time.perf_counter
+    cpu = np.empty(cycles)
+    clock, thread = time.perf_counter, time.thread_time
     wall = 0.0
     for k in range(cycles):
         t = k * DT
         wall += DT
+        c0 = thread()
         t0 = clock()
         sup.on_cylinder_states(t, length, p, p, 401325.0, k <= 10, wall)
         sup.on_kinematic_state(t, pos, vel, 1e-4, True, wall)
@@ -54,13 +57,18 @@ def bench_core(cycles: int = 20000) -> None:
         sup.on_gait_phase(t, phase, wall)
         sup.check_watchdogs(t)
         times[k] = clock() - t0
+        cpu[k] = thread() - c0
         if k == 10:
             ok, msg = sup.try_reset(t, wall)
             assert ok, msg
             sup.plant_reset_done(True, '', t)
     assert sup.latched is None, sup.latched
     print(f'safety.core_cycle_median_us: {np.median(times[100:]) * 1e6:.1f} us', flush=True)
-    print(f'safety.core_cycle_p99_us: {np.percentile(times[100:], 99) * 1e6:.1f} us', flush=True)
+    print(f'safety.core_cycle_p99_us: {np.percentile(times[100:], 99) * 1e6:.1f} us '
+          '(wall: includes preemption on a loaded machine)', flush=True)
+    # Thread CPU time excludes the time the process was not scheduled; its clock ticks coarsely,
+    # so the mean is the honest figure.
+    print(f'safety.core_cycle_cpu_mean_us: {np.mean(cpu[100:]) * 1e6:.1f} us', flush=True)
 
 
 def bench_node(trials: int = 30) -> None:
