@@ -1,15 +1,20 @@
 """Fault injection into a running lockstep graph (issue 5): one test per fault class.
 
-The kinematics, replay and safety nodes run as their own processes (pam_pogo_common.launcher);
-this process plays the plant and the controller in lockstep, with the project's pneumatics
-(:class:`pam_pogo_core.pneumatics.CylinderBank`: relief valves, chamber law) and geometry
-(cylinder lengths of a walking-like pelvis/POGO motion), so faults are injected where the
-hardware would produce them: a corrupted potentiometer length goes through the real kinematics
-solver and its redundancy residual, an over-speed through its velocity filter, a stopped
-process is really killed. The stand-in plant publishes step k (``/clock``, cylinder states), then
-waits (bounded, like the plant's lockstep timeout) for the kinematic state, gait phase and safety
-heartbeat of step k, publishes the controller status and advances with the vent command it
-received.
+Three graphs, every node a real process started by pam_pogo_common.launcher:
+
+* kinematics, replay and safety, with this process as plant and controller. The stand-in plant
+  uses the project's pneumatics (:class:`pam_pogo_core.pneumatics.CylinderBank`: relief valves,
+  chamber law) and geometry (cylinder lengths of a walking-like pelvis/POGO motion), so sensor
+  faults are injected where the hardware would produce them (the simulated plant has no
+  fault-injection hook yet): a corrupted potentiometer length goes through the real kinematics
+  solver and its redundancy residual, an over-speed through its velocity filter, a NaN, a
+  stopped stream, a killed kinematics or replay process. It publishes step k (``/clock``,
+  cylinder states), waits (bounded, like the plant's lockstep timeout) for the kinematic state,
+  gait phase and safety heartbeat of step k, and advances with the vent command it received.
+* the same plus the real controller, whose valve commands the stand-in plant applies: a valve
+  stuck open to supply makes force tracking fail.
+* the real plant, kinematics, controller, replay and safety: the controller or the safety
+  process killed (the plant's dead-man), rotation past a limit, the manual switches.
 
 Each test asserts: vented within the monitor's configured reaction time (the sim-time latency
 from fault onset to the vent command and to every chamber at atmosphere is printed and
