@@ -226,7 +226,13 @@ class SessionDriver:
             self.set_mode('replay', sync=False, pogo=False)
 
         def setup_e() -> None:
+            # Strap POGO on with the robot vented (its cylinders jump from their parked
+            # lengths to the legs' pose), then re-arm; the PAM reference is kept.
+            self.armed = False
+            self.trigger('/safety/operator_vent')
             self.set_plant(pogo_attached=True, walker__trainer_assist=o.trainer_assist_teach)
+            self.wait_sim(0.5, 'attaching POGO')
+            self.arm()
             self.set_mode('replay', sync=True, pogo=False, teach_pogo=True)
 
         def setup_f() -> None:
