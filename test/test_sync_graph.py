@@ -45,6 +45,26 @@ def missing_nodes() -> list[str]:
     return [name for name, mod in MODULES.items() if importlib.util.find_spec(mod) is None]
 
 
+def free_domain(tries: int = 20, listen_s: float = 1.5) -> int:
+    """A ROS domain with no other participant on this host (the suite's allocation first).
+
+    A whole graph uses fixed topic names, so another test's nodes on the same domain would mix
+    in (a stray safety node's VENTED status, a second plant's samples); a domain where nothing
+    is discovered within ``listen_s`` is taken instead.
+    """
+    from conftest import _next_domain
+    from rostest_helpers import TestClient
+    for _ in range(tries):
+        d = _next_domain()
+        with TestClient(f'domain_probe_{os.getpid()}', domain_id=d) as probe:
+            time.sleep(listen_s)
+            others = [n for n, _ns in probe.node.get_node_names_and_namespaces()
+                      if n != probe.node.get_name()]
+        if not others:
+            return d
+    raise RuntimeError(f'no free ROS domain found in {tries} tries')
+
+
 def _taker(sub: Any):
     """Take the next queued message of ``sub`` (None when empty), as rclpy's executor does."""
     take = sub.handle.take_message
@@ -395,8 +415,7 @@ needs_graph = pytest.mark.skipif(bool(missing_nodes()),
 
 @pytest.fixture(scope='module')
 def session(tmp_path_factory):
-    from conftest import _next_domain    # the suite's domain allocation (module scope here)
-    with SyncGraph(CI_SUBJECT, _next_domain(), tmp_path_factory.mktemp('sync_graph')) as g:
+    with SyncGraph(CI_SUBJECT, free_domain(), tmp_path_factory.mktemp('sync_graph')) as g:
         yield run_scenario(g)
 
 
@@ -478,14 +497,13 @@ def run_benchmarks(subjects: list[str] | None = None, quick: bool = False) -> No
     all_subjects = sorted(p.stem for p in (config_dir() / 'subjects').glob('*.yaml'))
     subjects = subjects or all_subjects
     teach_s, walk_s = (12.0, 20.0) if quick else (20.0, 60.0)
-    from conftest import _next_domain
 
     def out(name: str, value: float, unit: str) -> None:
         print(f'{name}: {value:.2f} {unit}', flush=True)
 
     with tempfile.TemporaryDirectory(prefix='bench_replay_') as tmp:
         for subj in subjects:
-            with SyncGraph(subj, _next_domain(), Path(tmp) / subj) as g:
+            with SyncGraph(subj, free_domain(), Path(tmp) / subj) as g:
                 g.arm()
                 g.set_plant(footswitch_glitch_rate_hz=0.0)
                 g.teach(teach_s)
@@ -501,7 +519,7 @@ def run_benchmarks(subjects: list[str] | None = None, quick: bool = False) -> No
             out(f'sync.robot_lead_pct.{subj}', 100 * lead.mean(), '%')
 
         subj = CI_SUBJECT
-        with SyncGraph(subj, _next_domain(), Path(tmp) / 'scenario') as g:
+        with SyncGraph(subj, free_domain(), Path(tmp) / 'scenario') as g:
             r = run_scenario(g, teach_s=teach_s, off_s=walk_s, on_s=walk_s / 2,
                              step_s=8.0, fs_s=walk_s / 3)
     t0 = r['T0']
