@@ -24,7 +24,7 @@ from pam_pogo_core.control import TABLE_I_GAINS_P
 from rostest_helpers import TestClient
 
 DT = 0.002
-WAIT = 30.0                 # generous wall-clock timeouts: the machine is shared
+WAIT = 90.0                 # generous wall-clock timeouts: the machine is shared
 GEOM = g.load_geometry()
 
 
