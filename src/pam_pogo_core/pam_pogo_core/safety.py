@@ -30,7 +30,7 @@ operations, no string formatting unless a monitor trips.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -603,7 +603,6 @@ class _Stream:
     last_stamp_s: float = -math.inf
     last_wall_s: float = -math.inf
     received: int = 0
-    extra: dict = field(default_factory=dict)
 
 
 class SafetySupervisor:
