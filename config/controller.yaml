@@ -32,5 +32,8 @@ controller:
     piston_area_scale: 1.0
     dead_volume_scale: 1.0
     # Lockstep reference handshake (wall clock).
-    reference_wait_s: 0.02              # wait this long for the reference of the current step
-    reference_timeout_s: 0.5            # no reference for this long: no stream, backdrive
+    # Lockstep: wait (wall clock) for the reference of the current step, so a replay node slowed
+    # by a loaded machine holds the loop instead of falling behind (realtime caps this at half a
+    # period). 20 ms let the replay lag past the 20 ms safety watchdog at load 14.
+    reference_wait_s: 1.0
+    reference_timeout_s: 10.0           # no reference for this long (wall): no stream, backdrive
