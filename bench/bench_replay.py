@@ -96,13 +96,15 @@ def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('--quick', action='store_true', help='short graph runs')
-    ap.add_argument('--subjects', default=None, help='comma-separated subjects (default: all)')
+    ap.add_argument('--subjects', default=None,
+                    help='comma-separated subjects (default: all; "" for the scenario only)')
     ap.add_argument('--no-graph', action='store_true', help='in-process figures only')
     args = ap.parse_args(argv)
     bench_estimate()
     bench_teach()
     if not args.no_graph:
-        bench_graph(args.subjects.split(',') if args.subjects else None, args.quick)
+        subjects = None if args.subjects is None else [s for s in args.subjects.split(',') if s]
+        bench_graph(subjects, args.quick)
     return 0
 
 

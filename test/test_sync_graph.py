@@ -339,19 +339,24 @@ class SyncGraph:
         return self.set_mode('backdrive')
 
 
-def relock_time(w: Window, step_at_s: float, *, tol: float = 0.05) -> float:
-    """Time from ``step_at_s`` until the robot-walker lag stays within ``tol`` of its new mean.
+def relock_time(w: Window, step_at_s: float, nominal_speed: float, *, gain: float = 2.5,
+                tol: float = 0.02) -> float:
+    """Time from ``step_at_s`` until the replay timer is locked to the walker again.
 
-    The new mean lag is taken over the last half of the window; "stays" means for the rest of
-    the window. Returns NaN if it never re-locks.
+    With the proportional law u = f0 + K e the locked timer lags a walker of cadence f by
+    (f - f0) / K; after a cadence step the walker's own cadence keeps settling for seconds (its
+    perturbation-driven speed-up decays), so "locked" is measured against that moving target:
+    the robot-walker lag minus (f(t) - f0) / K must stay within ``tol`` of its value at the end
+    of the window (which holds the estimator's bias) for the rest of the window. NaN if never.
     """
     after = w.t >= step_at_s
     lag = phase.wrap_phase(w.gt_phase - w.t_rep)
-    tail = lag[after][lag[after].size // 2:]
+    dev = phase.wrap_phase(lag - (w.gt_cadence - nominal_speed) / gain)
+    tail = dev[after][dev[after].size // 2:]
     ang = 2 * np.pi * tail
     ref = math.atan2(np.sin(ang).mean(), np.cos(ang).mean()) / (2 * np.pi)
-    dev = np.abs(phase.wrap_phase(lag - ref))
-    bad = np.flatnonzero(after & (dev > tol))
+    off = np.abs(phase.wrap_phase(dev - ref))
+    bad = np.flatnonzero(after & (off > tol))
     if bad.size == 0:
         return 0.0
     if bad[-1] >= w.t.size - 1:
@@ -464,7 +469,7 @@ def test_state_estimator_accuracy_on_one_subject(session):
 def test_cadence_step_relocks_within_two_cycles(session):
     for key, label in (('step_up', '+15%'), ('step_down', '-15%')):
         w = session[key]
-        t_lock = relock_time(w, w.t[0], tol=0.02)
+        t_lock = relock_time(w, w.t[0], 1.0 / session['T0'])
         period = w.mean_period()
         print(f'cadence step {label}: re-locked after {t_lock:.2f} s ({t_lock / period:.2f} '
               f'cycles of {period:.2f} s)')
@@ -495,7 +500,7 @@ def run_benchmarks(subjects: list[str] | None = None, quick: bool = False) -> No
 
     from pam_pogo_core.config import config_dir
     all_subjects = sorted(p.stem for p in (config_dir() / 'subjects').glob('*.yaml'))
-    subjects = subjects or all_subjects
+    subjects = all_subjects if subjects is None else subjects
     teach_s, walk_s = (12.0, 20.0) if quick else (20.0, 60.0)
 
     def out(name: str, value: float, unit: str) -> None:
@@ -538,7 +543,7 @@ def run_benchmarks(subjects: list[str] | None = None, quick: bool = False) -> No
     out(f'sync_on.amplitude_range_pct.{subj}', 100 * np.ptp(amp_on) / amp_on.mean(), '%')
     for key, label in (('step_up', 'plus15pct'), ('step_down', 'minus15pct')):
         w = r[key]
-        t_lock = relock_time(w, w.t[0], tol=0.02)
+        t_lock = relock_time(w, w.t[0], 1.0 / t0)
         out(f'sync.relock_s.{label}.{subj}', t_lock, 's')
         out(f'sync.relock_cycles.{label}.{subj}', t_lock / w.mean_period(), 'cycle')
     for key, label in (('on', 'state.clean'), ('fs_clean', 'footswitch.clean'),
@@ -546,3 +551,23 @@ def run_benchmarks(subjects: list[str] | None = None, quick: bool = False) -> No
                        ('state_glitch', f'state.glitch{GLITCH_RATE_HZ:g}hz')):
         out(f'{label}.error_sd_pct.{subj}', 100 * r[key].estimator_error().std(), '%')
         out(f'{label}.lag_sd_pct.{subj}', 100 * circular_sd(r[key].lags()), '%')
+
+
+def test_evaluation_tells_a_locked_timer_from_a_drifting_one():
+    """The metrics above on synthetic windows: they can fail, and measure what they claim."""
+    f0, f = 1.0, 1.1
+    t = np.arange(0, 10, STEP_S)
+    walker = (f * t) % 1.0
+    steady = (f - f0) / 2.5
+    # Locked after 1 s: the lag decays from 0.3 to the P-law's steady lag.
+    lag = steady + (0.3 - steady) * np.exp(-t / 0.2)
+    w_lock = Window(t, walker, np.zeros_like(t), np.full_like(t, f), walker,
+                    (walker - lag) % 1.0, np.zeros_like(t), np.ones_like(t, bool))
+    assert 0.5 < relock_time(w_lock, 0.0, f0) < 1.5
+    assert circular_sd(w_lock.lags()[3:]) < 0.01
+    # Sync off: the lag drifts at f - f0 and never settles.
+    w_off = Window(t, walker, np.zeros_like(t), np.full_like(t, f), walker, (f0 * t) % 1.0,
+                   np.zeros_like(t), np.ones_like(t, bool))
+    assert math.isnan(relock_time(w_off, 0.0, f0)) or relock_time(w_off, 0.0, f0) > 5.0
+    assert np.ptp(np.unwrap(w_off.lags(), period=1.0)) > 0.8
+    assert circular_sd(w_off.lags()) > 0.2
