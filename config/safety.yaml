@@ -31,10 +31,11 @@ safety:
     overspeed_window_s: 0.01
 
     # Large force-tracking error |desired - measured| net cylinder force, while controlling.
-    # Normal: under 6 N in replay, up to 47 N for tens of ms while the chambers fill at arming,
-    # never sustained. A valve stuck open to supply leaves 30-50 N that does not go away.
-    force_error_max_n: [15.0, 15.0, 15.0, 15.0, 15.0, 15.0, 10.0, 10.0, 10.0, 10.0]
-    force_error_window_s: 0.25
+    # Normal: mostly under 6 N in replay, up to 47 N for tens of ms while the chambers fill at
+    # arming, and (once in 10 minutes of replay) 30 N for a quarter of a second. A valve stuck
+    # open to supply leaves 30-50 N (POGO 30 N) that does not go away.
+    force_error_max_n: [25.0, 25.0, 25.0, 25.0, 25.0, 25.0, 15.0, 15.0, 15.0, 15.0]
+    force_error_window_s: 1.0
 
     # Hard-stop limits (paper: +-40 deg rotation, +-15 deg obliquity, adjustable). Must not
     # exceed the mechanical stops of geometry.yaml, or the monitor could never trip.

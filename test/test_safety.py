@@ -264,7 +264,7 @@ def test_each_monitor_trips_by_name_within_its_window(loop, cfg, name, change, e
     loop.step(3)
     onset = loop.t
     change(loop)
-    vents = loop.step(200)
+    vents = loop.step(int(cfg.force_error_window_s / DT) + 50)
     assert any(vents), f'{name} did not trip'
     tripped_at = onset + vents.index(True) * DT
     f = loop.sup.latched
@@ -287,11 +287,11 @@ def test_each_monitor_trips_by_name_within_its_window(loop, cfg, name, change, e
 def test_force_fault_that_persists_trips_again_after_rearming(loop, cfg):
     loop.arm()
     loop.force_error[2] = 120.0                         # e.g. a blocked valve
-    loop.step(200)
+    loop.step(int(cfg.force_error_window_s / DT) + 50)
     assert loop.sup.latched.name == 'force_tracking'
     loop.step(int(cfg.reset_clear_s / DT))
     loop.arm()
-    vents = loop.step(200)
+    vents = loop.step(int(cfg.force_error_window_s / DT) + 50)
     assert loop.sup.latched.name == 'force_tracking'
     assert vents.index(True) * DT == pytest.approx(cfg.force_error_window_s)
 
@@ -316,9 +316,9 @@ def test_force_tracking_is_ignored_while_the_controller_is_safe_or_vented(loop):
     loop.step(300)
     assert loop.sup.state is SafetyState.ARMED
     loop.controlling = True
-    loop.step(200)
+    loop.step(int(loop.sup.config.force_error_window_s / DT) + 50)
     assert loop.sup.latched.name == 'force_tracking'
-    assert loop.sup.latched.message.startswith('force_tracking: |pogo_left_hip| = 500 N > 10 N')  # worst ratio
+    assert loop.sup.latched.message.startswith('force_tracking: |pogo_left_hip| = 500 N > 15 N')  # worst ratio
 
 
 @pytest.mark.parametrize('stream, field', [
@@ -474,3 +474,14 @@ def test_reset_refused_between_the_peaks_of_an_oscillating_fault(loop, cfg):
     loop.velocity[1] = 0.0
     loop.step(int(cfg.reset_clear_s / DT) + 1)      # clear for the hold-off
     assert loop.sup.try_reset(loop.t, loop.wall)[0]
+
+
+def test_peak_ratio_is_tracked_only_while_armed(loop):
+    loop.velocity[0] = 0.5                              # vented: the walker moves the robot
+    loop.step(3)
+    assert math.isnan(loop.sup.pelvis_speed.peak_ratio)
+    loop.velocity[0] = 0.0
+    loop.arm()
+    loop.velocity[0] = 0.3
+    loop.step(3)
+    assert loop.sup.pelvis_speed.peak_ratio == pytest.approx(0.3 / 0.6)

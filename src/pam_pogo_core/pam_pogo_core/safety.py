@@ -110,8 +110,10 @@ class Monitor:
         self.label = ''
         self.trips = 0
         self.evaluated = False
-        #: largest value / threshold seen since start-up (margin for tuning; NaN if not a ratio)
+        #: largest value / threshold seen while armed since start-up (the margin left, for
+        #: tuning; NaN if not a ratio or never armed). Set by the supervisor.
         self.peak_ratio = math.nan
+        self.track_peak = False
         self._counter_s = 0.0
         self._last_t: float | None = None
         self._last_holds = False
@@ -222,7 +224,7 @@ class LimitMonitor(Monitor):
         i = int(np.argmax(ratio))       # argmax returns the first NaN, which is what we want
         r = float(ratio[i])
         self.holds = not r <= 1.0
-        if not r <= self.peak_ratio:    # also replaces the initial NaN
+        if self.track_peak and not r <= self.peak_ratio:   # also replaces the initial NaN
             self.peak_ratio = r
         self.value = float(values[i])
         self.threshold = float(self.limits[i])
@@ -346,7 +348,7 @@ class WatchdogMonitor(Monitor):
     def set_age(self, t: float, age_s: float, last_stamp_s: float) -> bool:
         self.value = age_s
         r = age_s / self.threshold
-        if not r <= self.peak_ratio:
+        if self.track_peak and not r <= self.peak_ratio:
             self.peak_ratio = r
         # Stale once the age reaches the timeout (a tolerance absorbs float sums of 2 ms steps).
         self.holds = age_s >= self.threshold - 1e-9
@@ -406,8 +408,8 @@ class SafetyConfig:
     pelvis_velocity_limit: tuple[float, ...] = (0.6, 0.6, 0.6, 2.5, 2.0)
     pogo_velocity_limit: tuple[float, ...] = (8.0, 0.8, 8.0, 0.8)
     overspeed_window_s: float = 0.01
-    force_error_max_n: tuple[float, ...] = (15.0,) * 6 + (10.0,) * 4
-    force_error_window_s: float = 0.25
+    force_error_max_n: tuple[float, ...] = (25.0,) * 6 + (15.0,) * 4
+    force_error_window_s: float = 1.0
     rotation_limit_rad: float = 0.6981
     obliquity_limit_rad: float = 0.2618
     hard_stop_window_s: float = 0.004
@@ -742,12 +744,18 @@ class SafetySupervisor:
         for name, s in self.streams.items():
             o = old_streams[name]
             s.last_stamp_s, s.last_wall_s, s.received = o.last_stamp_s, o.last_wall_s, o.received
+        self._set_peak_tracking(self.state is SafetyState.ARMED)
 
     # -- the trip / latch --
+    def _set_peak_tracking(self, on: bool) -> None:
+        for m in self.monitors:
+            m.track_peak = on
+
     def _trip(self, mon: Monitor, t: float) -> bool:
         mon.trips += 1
         if self.state is SafetyState.ARMED:
             self.state = SafetyState.VENTED
+            self._set_peak_tracking(False)
             self.latched = mon.fault(t)
             self.vent_reason = mon.name
             self.version += 1
@@ -1040,6 +1048,7 @@ class SafetySupervisor:
         for m in self.monitors:
             m.clear()
         self.state = SafetyState.ARMED
+        self._set_peak_tracking(True)
         self.latched = None
         self.vent_reason = ''
         self._plant_reset_pending = True
