@@ -580,10 +580,10 @@ def test_stuck_valve_fails_force_tracking(with_controller):
     wc = with_controller
     wc.step(100)                          # backdrive, tracking the weight compensation
     assert wc.armed and max(np.max(np.abs(e)) for k, e in wc.ctl_error.items()
-                            if k > wc.k - 50) < 80.0
+                            if k > wc.k - 50) < wc.cfg.force_error_max_n[3]
     k_stuck = wc.k
     wc.stuck_valve_a[3] = 1.0             # cap-side valve of pam_r1 stuck open to supply
-    wc.run_until_vented(max_steps=400)
+    wc.run_until_vented(max_steps=int(wc.cfg.force_error_window_s / DT) + 200)
     limit = wc.cfg.force_error_max_n[3]
     onset_k = min(k for k, e in wc.ctl_error.items() if k >= k_stuck and abs(e[3]) > limit)
     wc.check_fault('force_tracking', onset_k * DT)
@@ -591,7 +591,7 @@ def test_stuck_valve_fails_force_tracking(with_controller):
     # Vented, tracking cannot be judged: the reset is accepted after the hold-off, and with the
     # valve still stuck the fault trips again one window after re-arming.
     wc.arm()
-    wc.run_until_vented(max_steps=400)
+    wc.run_until_vented(max_steps=int(wc.cfg.force_error_window_s / DT) + 200)
     assert wc.status.fault_name == 'force_tracking'
     wc.stuck_valve_a[3] = np.nan          # valve repaired
     wc.arm()
@@ -780,13 +780,18 @@ def fg(full_graph):
         if not full_graph.graph.alive(name):
             full_graph.restart(name)
     full_graph.arm()
+    # Every stream the tests time against reaches the test client before a fault is injected.
+    full_graph.wait_until(lambda: min(full_graph.controller_t, full_graph.heartbeat_t)
+                          >= full_graph.now - 0.01, 'controller status and safety heartbeat')
+    full_graph.killed = set()
     yield full_graph
-    dead = full_graph.graph.poll()
+    dead = [(n, rc) for n, rc in full_graph.graph.poll() if n not in full_graph.killed]
     assert not dead, f'nodes died: {dead}\n{full_graph.logs()}'
 
 
 @needs_full_graph
 def test_full_graph_killed_controller_vents(fg):
+    fg.killed.add('controller')
     fg.graph.kill('controller')
     fg.wait_until(lambda: not fg.graph.alive('controller'), 'controller to die')
     fg.wait_until(lambda: fg.status.state == fg.status.STATE_VENTED, 'the watchdog vent')
@@ -806,6 +811,7 @@ def test_full_graph_killed_controller_vents(fg):
 
 @needs_full_graph
 def test_full_graph_killed_safety_plant_dead_man_vents(fg):
+    fg.killed.add('safety')
     fg.graph.kill('safety')
     fg.wait_until(lambda: not fg.graph.alive('safety'), 'safety to die')
     onset = fg.heartbeat_t               # the last heartbeat (the plant may have seen it later)
