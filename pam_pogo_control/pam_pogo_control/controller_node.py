@@ -342,14 +342,17 @@ class ControllerNode(Node):
     def _try_answer(self, msg: KinematicState, waited: bool) -> None:
         step = int(msg.step)
         reference = None
-        if self._armed and msg.valid:
+        if msg.valid:
+            # Wait for step k's reference even while safe: in lockstep that keeps the replay
+            # node in step with the loop, so it is not ten samples behind (a gait_phase
+            # watchdog trip) the moment the workcell arms.
             decision, ref = self.selector.select(step, time.monotonic(), waited)
             if decision == ReferenceSelector.WAIT and not waited:
                 if self._pending is not msg:
                     self._pending = msg
                     self._wait_timer.reset()
                 return
-            if decision == ReferenceSelector.USE:
+            if decision == ReferenceSelector.USE and self._armed:
                 reference = Reference(int(ref.step), bool(ref.pam_active),
                                       bool(ref.pogo_active), ref.position, ref.velocity)
         if self._pending is not None:
