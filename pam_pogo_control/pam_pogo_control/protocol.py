@@ -53,7 +53,9 @@ class ProtocolOptions:
     out: Path = Path('sessions')
 
 
-QUICK_DURATIONS = {'A': 4.0, 'B': 14.0, 'C': 12.0, 'D': 12.0, 'E': 12.0, 'F': 10.0}
+# D is the longest: the beats of the No-Synch condition come at 0.05-0.1 Hz (section III.B), so a
+# shorter D may hold only the slow start of one.
+QUICK_DURATIONS = {'A': 4.0, 'B': 14.0, 'C': 12.0, 'D': 24.0, 'E': 12.0, 'F': 10.0}
 
 
 class ProtocolError(RuntimeError):
@@ -178,11 +180,16 @@ class SessionDriver:
                 self.trigger('/safety/reset')
                 self.client.wait_for(lambda: self.safety is not None and self.safety.state == 1,
                                      10.0, 'safety ARMED')
-                self.armed = True
-                return
-            except ProtocolError as exc:
+                # Still armed a moment later (a stream that lagged at the reset vents at once).
+                t_armed = self.now
+                self.client.wait_for(lambda: self.now >= t_armed + 0.1, 10.0, '0.1 s armed')
+                if self.safety.state == 1:
+                    self.armed = True
+                    return
+                last = f'vented again after arming: {self.safety.message}'
+            except (ProtocolError, TimeoutError) as exc:
                 last = str(exc)
-                time.sleep(0.5)
+            time.sleep(0.5)
         raise ProtocolError(f'could not arm the workcell: {last}')
 
     # -- the protocol --
