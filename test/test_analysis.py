@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.integrate import trapezoid
 from rclpy.serialization import serialize_message
 
 from pam_pogo_core import analysis, bag
@@ -222,6 +223,10 @@ def write_session(path: Path, subject: str, conds: list[Cond], *, rate_hz: float
             dur = t - start
             exact = lambda coefs: float(np.sum(coefs * (0.02 * np.linspace(0.5, 1.5, 10)) ** 2)
                                         * wl * wl * (dur / 2 + np.sin(2 * wl * dur) / (4 * wl)))
+            # Seal friction work (geometry.yaml's model) at the true velocities, finely sampled.
+            tf = np.linspace(0.0, dur, 20001)
+            vf = 0.02 * wl * np.cos(wl * tf)[:, None] * np.linspace(0.5, 1.5, 10)
+            friction = trapezoid(analysis.belt_friction(geom, vf) * vf, tf, axis=0)
             answers[c.label] = {
                 'start_s': start, 'period_s': c.period_s,
                 'amplitudes_m': np.asarray(c.amplitudes_m, dtype=float),
@@ -230,6 +235,8 @@ def write_session(path: Path, subject: str, conds: list[Cond], *, rate_hz: float
                     np.diff(start + c.period_s * (np.arange(c.cycles) - c.lag_frac))),
                 'work_pam': exact(np.r_[np.full(6, c.power_pam), np.zeros(4)]),
                 'work_pogo': exact(np.r_[np.zeros(6), np.full(4, c.power_pogo)]),
+                'friction_pam': float(friction[:6].sum()),
+                'friction_pogo': float(friction[6:].sum()),
             }
     return answers
 
@@ -240,7 +247,7 @@ def three_conditions(rng: np.random.Generator, base: float, d_beat: float) -> li
         Cond('B', n, 1.0, base * (1 + 0.03 * rng.standard_normal(n)), np.full(n, 0.15),
              power_pam=-40.0),
         Cond('C', n, 1.0, 1.2 * base * (1 + 0.03 * rng.standard_normal(n)), np.full(n, 0.05),
-             power_pam=80.0, replaying=True, phase_error=0.02),
+             power_pam=200.0, replaying=True, phase_error=0.02),
         Cond('D', n, 1.1, base * (1 + d_beat * np.sin(2 * np.pi * np.arange(n) / 7)),
              0.05 + 0.09 * np.arange(n), power_pam=10.0, power_pogo=-20.0, replaying=True),
     ]
@@ -289,8 +296,17 @@ def test_per_condition_measures_match_the_known_answers(report: tuple, subjects:
                                               rel=0.2, abs=2e-4)
             lags = np.asarray(n['phase_lag_pct']['per_cycle'])
             assert np.max(np.abs(lags - a['lag_pct'][k])) < 1.5, (subject, label)
-            assert n['work_j']['pam'] == pytest.approx(a['work_pam'], rel=0.02, abs=0.05)
-            assert n['work_j']['pogo'] == pytest.approx(a['work_pogo'], rel=0.02, abs=0.05)
+            # The paper's pressure-only work, and the work at the belt (seal friction off).
+            assert n['work_pressure_only_j']['pam'] == pytest.approx(a['work_pam'], rel=0.02,
+                                                                     abs=0.05)
+            assert n['work_pressure_only_j']['pogo'] == pytest.approx(a['work_pogo'], rel=0.02,
+                                                                      abs=0.05)
+            assert a['friction_pam'] > 1.0 and a['friction_pogo'] > 0.5
+            assert n['work_force'] == 'belt'
+            assert n['work_j']['pam'] == pytest.approx(a['work_pam'] - a['friction_pam'],
+                                                       rel=0.02, abs=0.1)
+            assert n['work_j']['pogo'] == pytest.approx(a['work_pogo'] - a['friction_pogo'],
+                                                        rel=0.02, abs=0.1)
         # Paper's Fig. 8 signs: B dissipates, C delivers power.
         assert conds['B']['work_j']['pam'] < 0 < conds['C']['work_j']['pam']
         # D's lag keeps growing past 100 %, the beat of the paper's No-Synch condition.

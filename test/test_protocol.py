@@ -51,6 +51,13 @@ def test_no_synch_drifts_and_beats_where_backdrive_and_synch_do_not(session):
     check_beats(session[2])
 
 
-def test_synchronized_replay_delivers_power(session):
+def test_backdrive_dissipates(session):
+    # Fig. 8: the device dissipates in backdrive, PAM in (B), POGO in (E). Work at the belt
+    # (measured pressures minus the modelled seal friction): the controller's friction
+    # compensation makes the pressure-only estimate read positive there.
     conditions = session[2]
-    assert conditions['C']['mean_power_w']['pam'] > 0, conditions['C']['mean_power_w']
+    assert conditions['B']['work_force'] == 'belt'
+    assert conditions['B']['mean_power_w']['pam'] < 0, conditions['B']
+    assert conditions['E']['mean_power_w']['pogo'] < 0, conditions['E']
+    assert conditions['B']['mean_power_pressure_only_w']['pam'] > \
+        conditions['B']['mean_power_w']['pam']

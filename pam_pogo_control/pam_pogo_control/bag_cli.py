@@ -181,6 +181,9 @@ def analyze_main(argv: list[str]) -> int:
                     help='compute only these (default: all the bags allow)')
     ap.add_argument('--base-condition', default='B',
                     help='condition whose mean amplitude is unit gain (Fig. 7); default B')
+    ap.add_argument('--work-force', choices=analysis.WORK_FORCES, default='belt',
+                    help='force in the work of Fig. 8: belt = measured pressures minus the '
+                         'modelled seal friction (default), pressure = pressures alone (the paper)')
     ap.add_argument('--geometry', default=None, help='geometry file (default geometry.yaml)')
     ap.add_argument('--overwrite', action='store_true', help='write into a non-empty folder')
     ap.add_argument('--no-plots', action='store_true', help='numbers only')
@@ -196,7 +199,8 @@ def analyze_main(argv: list[str]) -> int:
     try:
         from pam_pogo_core.geometry import load_geometry
         geom = load_geometry(args.geometry) if args.geometry else None
-        opts = analysis.AnalysisOptions(base_condition=args.base_condition)
+        opts = analysis.AnalysisOptions(base_condition=args.base_condition,
+                                        work_force=args.work_force)
         report = analysis.analyze(args.bags, out, measures=args.measures, geometry=geom,
                                   options=opts, progress=False if args.quiet else None,
                                   overwrite=args.overwrite, plots=not args.no_plots)

@@ -35,7 +35,7 @@ from pam_pogo_core.config import load_yaml
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import (HIP_CYLINDERS, KNEE_CYLINDERS, N_CYL, N_PAM_CYL, N_TASK,
                                     Geometry, pam_lengths)
-from pam_pogo_core.pneumatics import CylinderBank
+from pam_pogo_core.pneumatics import SEAL_FRICTION_SMOOTHING_MPS, CylinderBank
 from pam_pogo_core.walker import BODY_AXES, N_BODY, Subject, Walker
 
 from pam_pogo_sim.sensors import CylinderSensors, FootswitchSensor, SensorSettings
@@ -59,7 +59,6 @@ _ORTHOSIS_LINK_KG = 0.2       # POGO abduction link (moving part of the orthosis
 _BELT_PIECE_KG = 2.4          # belt piece and ball joints; with 6 x 0.6 kg of rods: 6 kg
 _TILT_SPRING_NM_PER_RAD = 40.0  # BWS harness keeps tilt stabilized (section II.A.1)
 _TILT_DAMPING_NMS_PER_RAD = 4.0
-_FRICTION_SMOOTHING_MPS = 0.005   # Coulomb seal friction as F_c tanh(v / v0)
 
 # qpos/qvel indices (one DOF per joint, order of BODY_AXES)
 _Q = {name: i for i, name in enumerate(BODY_AXES)}
@@ -511,7 +510,7 @@ class Plant:
         # F = F_pneu - b v - F_c tanh(v / v0).
         pneu = self.bank.force()
         fr = self._friction
-        np.divide(self._vel, _FRICTION_SMOOTHING_MPS, out=fr)
+        np.divide(self._vel, SEAL_FRICTION_SMOOTHING_MPS, out=fr)
         np.tanh(fr, out=fr)
         fr *= self._neg_coulomb
         np.multiply(self._viscous, self._vel, out=self._tmp)

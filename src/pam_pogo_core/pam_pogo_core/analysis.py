@@ -13,8 +13,14 @@ Per subject and condition (A-F, from the ``condition_start`` / ``condition_end``
 * amplitude gain (relative to the mean amplitude of the base condition, B) versus phase lag,
   per cycle (Fig. 7);
 * cumulative work of PAM (cylinders 0-5) and POGO (6-9), W(t) = integral of sum_i F_i v_i dt with
-  F_i from the measured chamber pressures and v_i the filtered numerical derivative of the
-  measured lengths (Fig. 8, section IV.B);
+  v_i the filtered numerical derivative of the measured lengths (Fig. 8, section IV.B). The
+  paper's F_i is the force from the measured chamber pressures alone (``work_force='pressure'``,
+  always reported as ``work_pressure_only_j``). By default (``'belt'``) F_i is that force minus
+  the cylinder's modelled seal friction (geometry.yaml, :func:`pneumatics.seal_friction`): the
+  force that reaches the belt. The difference matters once the controller compensates seal
+  friction (controller ``friction_compensation``): the pressures then carry the compensation, and
+  the pressure-only estimate reads positive in backdrive although the device, friction included,
+  still dissipates;
 * phase-estimation error T_est - true phase when ``/sim/ground_truth`` and ``/pam/gait_phase``
   are recorded.
 
@@ -44,9 +50,9 @@ from scipy.integrate import cumulative_trapezoid
 
 from pam_pogo_core.bag import BagReader
 from pam_pogo_core.errors import AnalysisError, BagError
-from pam_pogo_core.geometry import N_PAM_CYL, TASK_AXIS_NAMES, TASK_AXIS_UNITS, Geometry, \
+from pam_pogo_core.geometry import N_CYL, N_PAM_CYL, TASK_AXIS_NAMES, TASK_AXIS_UNITS, Geometry, \
     load_geometry
-from pam_pogo_core.pneumatics import net_force
+from pam_pogo_core.pneumatics import net_force, seal_friction
 
 # Topic names of the graph contract (mirrors pam_pogo_common.topics, which the core cannot import).
 KINEMATIC_STATE = '/pam/kinematic_state'
@@ -77,6 +83,9 @@ _FIELDS: dict[str, tuple[str, ...]] = {
     GROUND_TRUTH: ('step', 'gait_phase', 'robot_attached', 'pogo_attached'),
 }
 LATERAL_AXIS = 1
+WORK_FORCES = ('belt', 'pressure')
+_WORK_BASIS = {'belt': 'minus the modelled seal friction (the force on the belt)',
+               'pressure': 'alone (the paper, section IV.B)'}
 MEAN_CYCLE_SAMPLES = 100
 CSV_RATE_HZ = 100.0
 
@@ -93,6 +102,8 @@ class AnalysisOptions:
         velocity_cutoff_hz: low-pass cutoff before differentiating cylinder lengths (Fig. 8).
         min_cycles: fewest complete cycles for per-cycle statistics.
         ttest_pairs: (larger, smaller) condition pairs of the across-subject SD t test.
+        work_force: ``'belt'`` (pressure force minus modelled seal friction) or ``'pressure'``
+            (the paper's pressure-only force) for ``work_j`` / ``mean_power_w`` and Fig. 8.
     """
 
     base_condition: str = 'B'
@@ -102,6 +113,12 @@ class AnalysisOptions:
     velocity_cutoff_hz: float = 10.0
     min_cycles: int = 2
     ttest_pairs: tuple[tuple[str, str], ...] = (('D', 'B'), ('D', 'C'))
+    work_force: str = 'belt'
+
+    def __post_init__(self) -> None:
+        if self.work_force not in WORK_FORCES:
+            raise ValueError(f'work_force must be one of {", ".join(WORK_FORCES)}, '
+                             f'got {self.work_force!r}')
 
 
 # --------------------------------------------------------------------------------------------
@@ -304,6 +321,13 @@ def measured_forces(geom: Geometry, p_a: np.ndarray, p_b: np.ndarray) -> np.ndar
     """Net piston forces [N] from measured absolute chamber pressures (pneumatics.net_force)."""
     return net_force(np.asarray(p_a, dtype=float), np.asarray(p_b, dtype=float),
                      geom.area_a_m2, geom.area_b_m2, geom.atmosphere_pa)
+
+
+def belt_friction(geom: Geometry, velocity: np.ndarray) -> np.ndarray:
+    """Modelled seal friction [N] of every cylinder at rod velocities (..., 10) [m/s]."""
+    specs = [geom.cylinder_spec(i) for i in range(N_CYL)]
+    return seal_friction(velocity, np.array([c.friction_n for c in specs]),
+                         np.array([c.viscous_n_s_per_m for c in specs]))
 
 
 def cumulative_work(t: np.ndarray, power_w: np.ndarray) -> np.ndarray:
@@ -666,16 +690,22 @@ def analyze_condition(session: Session, seg: Segment, geom: Geometry, opts: Anal
             res.skipped['work'] = f'fewer than two {CYLINDER_STATES} samples in the condition'
         else:
             tw = power['t'][sel]
-            w_pam = cumulative_work(tw, power['pam'][sel])
-            w_pogo = cumulative_work(tw, power['pogo'][sel])
-            res.work = {'t': tw, 'pam': w_pam, 'pogo': w_pogo}
+            works = {k: cumulative_work(tw, power[k][sel]) for k in
+                     ('pam', 'pogo', 'pam_pressure', 'pogo_pressure')}
+            res.work = {'t': tw, 'pam': works['pam'], 'pogo': works['pogo']}
             dur = max(tw[-1] - tw[0], 1e-9)
-            num['work_j'] = {'pam': float(w_pam[-1]), 'pogo': float(w_pogo[-1])}
-            # The slope of W(t) is the steady power delivery Fig. 8 is read for.
-            num['mean_power_w'] = {'pam': float(np.polyfit(tw - tw[0], w_pam, 1)[0]) if
-                                   tw.size > 2 else float(w_pam[-1] / dur),
-                                   'pogo': float(np.polyfit(tw - tw[0], w_pogo, 1)[0]) if
-                                   tw.size > 2 else float(w_pogo[-1] / dur)}
+
+            def slope(w: np.ndarray) -> float:
+                # The slope of W(t) is the steady power delivery Fig. 8 is read for.
+                return float(np.polyfit(tw - tw[0], w, 1)[0]) if tw.size > 2 else float(w[-1] / dur)
+
+            num['work_force'] = opts.work_force
+            num['work_j'] = {'pam': float(works['pam'][-1]), 'pogo': float(works['pogo'][-1])}
+            num['mean_power_w'] = {'pam': slope(works['pam']), 'pogo': slope(works['pogo'])}
+            num['work_pressure_only_j'] = {'pam': float(works['pam_pressure'][-1]),
+                                           'pogo': float(works['pogo_pressure'][-1])}
+            num['mean_power_pressure_only_w'] = {'pam': slope(works['pam_pressure']),
+                                                 'pogo': slope(works['pogo_pressure'])}
     if 'phase_error' in measures:
         if not (session.has(GROUND_TRUTH) and session.has(GAIT_PHASE)):
             res.skipped['phase_error'] = f'needs {GROUND_TRUTH} and {GAIT_PHASE}'
@@ -699,8 +729,16 @@ def _power(session: Session, geom: Geometry, opts: AnalysisOptions) -> dict[str,
     if cs.t.size < 16:
         raise AnalysisError(f'{session.path}: too few {CYLINDER_STATES} samples for work')
     force = measured_forces(geom, cs['pressure_a_pa'], cs['pressure_b_pa'])
-    p = cylinder_power(cs.t, cs['length_m'], force, opts.velocity_cutoff_hz)
-    return {'t': cs.t, 'pam': p[:, :N_PAM_CYL].sum(axis=1), 'pogo': p[:, N_PAM_CYL:].sum(axis=1)}
+    v = filtered_derivative(cs.t, cs['length_m'], opts.velocity_cutoff_hz)
+    p_pressure = force * v
+    p_belt = (force - belt_friction(geom, v)) * v
+    out = {'t': cs.t,
+           'pam_pressure': p_pressure[:, :N_PAM_CYL].sum(axis=1),
+           'pogo_pressure': p_pressure[:, N_PAM_CYL:].sum(axis=1),
+           'pam_belt': p_belt[:, :N_PAM_CYL].sum(axis=1),
+           'pogo_belt': p_belt[:, N_PAM_CYL:].sum(axis=1)}
+    out['pam'], out['pogo'] = out[f'pam_{opts.work_force}'], out[f'pogo_{opts.work_force}']
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -888,8 +926,9 @@ def analyze(bags: Sequence[Path | str], out_dir: Path | str, *,
             'cycle_start': 'minimum of y (REP 103, y left): the rightmost pelvic position',
             'phase_lag_pct': 'rightmost pelvic position minus right heel strike, % of the mean '
                              'step period; positive: pelvis after the foot',
-            'work': 'integral of sum F v dt, F from measured pressures, v filtered d/dt of '
-                    'measured lengths; PAM cylinders 0-5, POGO 6-9 [J]',
+            'work': f'integral of sum F v dt, F from measured pressures {_WORK_BASIS[opts.work_force]}'
+                    ', v filtered d/dt of measured lengths; PAM cylinders 0-5, POGO 6-9 [J]; '
+                    'work_pressure_only_j: the pressure force alone',
             'phase_error': 'T_est minus ground-truth phase, wrapped to [-0.5, 0.5) [cycle]',
         },
         'subjects': {
@@ -1111,7 +1150,9 @@ def _write_plots(out: Path, results: Mapping[str, list[ConditionResult]],
             ax.set_xlabel('time [s]')
             ax.legend(fontsize=6)
         axes[0].set_ylabel('cumulative work [J]')
-        fig.suptitle('Fig. 8: cumulative work of PAM (solid) and POGO (dashed)')
+        basis = ('pressure force minus seal friction' if opts.work_force == 'belt'
+                 else 'pressure force')
+        fig.suptitle(f'Fig. 8: cumulative work of PAM (solid) and POGO (dashed), {basis}')
         save(fig, 'fig8_work.png')
 
     errs = [(s, c) for s, cs in results.items() for c in cs if c.phase_error is not None]
@@ -1176,7 +1217,7 @@ def format_summary(report: Mapping[str, Any]) -> str:
 __all__ = [
     'AnalysisOptions', 'ConditionResult', 'Event', 'LateralCycles', 'MEASURES', 'Progress',
     'Segment', 'Series', 'Session', 'analyze', 'analyze_condition', 'condition_segments',
-    'cumulative_work', 'cycle_amplitudes', 'cylinder_power', 'dominant_period',
+    'belt_friction', 'cumulative_work', 'cycle_amplitudes', 'cylinder_power', 'dominant_period',
     'filtered_derivative', 'format_summary', 'lateral_cycles', 'load_session', 'lowpass',
     'mean_cycle', 'measured_forces', 'paired_t_test', 'phase_error_stats', 'phase_lag_percent',
     'rising_edges', 'uniform', 'wrap_phase',

@@ -106,6 +106,20 @@ def net_force(p_a: np.ndarray, p_b: np.ndarray, area_a: np.ndarray, area_b: np.n
     return p_a * area_a - p_b * area_b - atmosphere_pa * (area_a - area_b)
 
 
+#: Velocity scale v0 of the smoothed Coulomb seal friction F_c tanh(v / v0) of the plant [m/s].
+SEAL_FRICTION_SMOOTHING_MPS = 0.005
+
+
+def seal_friction(velocity: np.ndarray, coulomb_n: np.ndarray, viscous_n_s_per_m: np.ndarray,
+                  smoothing_mps: float = SEAL_FRICTION_SMOOTHING_MPS) -> np.ndarray:
+    """Seal friction [N] opposing the rod: ``F_c tanh(v / v0) + b v`` (positive for v > 0).
+
+    The force on the load is the pneumatic force minus this (geometry.yaml's seal model).
+    """
+    v = np.asarray(velocity, dtype=float)
+    return coulomb_n * np.tanh(v / smoothing_mps) + viscous_n_s_per_m * v
+
+
 class CylinderBank:
     """Chamber pressures of N cylinders, integrated at the plant step (vectorized, no loops).
 
