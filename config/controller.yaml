@@ -14,10 +14,8 @@ controller:
     # the device still dissipates (the pressure-only work estimate then reads positive).
     friction_compensation: 0.8
     friction_smoothing_mps: 0.01
-    # Operator trim on top of the replay's SetMode scaling: scale about the mean-trajectory
-    # midrange (must start at 1; set at run time) and offset per axis.
-    amplitude_scale: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
-    offset: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    # Amplitude scale and offset of the reference are the replay's (SetMode, checked against
+    # the workspace and hard stops), not trimmed again here.
     # Inner loop: nonlinear force tracking, two valves per cylinder.
     force_gain: 150.0                   # k_f [1/s] of dF/dt = Fdot_d + k_f (F_d - F)
     pressure_sum_gain: 20.0             # k_s [1/s] of the pressure-sum regulation

@@ -292,25 +292,11 @@ def test_position_only_where_the_reference_says(geom):
     assert out.task_force_desired[5] == pytest.approx(0.1 * TABLE_I_GAINS_P[5])
 
 
-def test_trim_scales_about_the_midrange(geom):
-    ctl = Controller(geom, gains_d=np.zeros(9))
-    kin = _kin(geom)
-    with pytest.raises(ConfigError, match='mean trajectory'):
-        ctl.set_trim(np.full(9, 2.0), np.zeros(9))
-    ctl.set_midrange(kin.position - 0.01)
-    ctl.set_trim(np.full(9, 2.0), np.r_[0.0, 0.005, np.zeros(7)])
-    out = _step(ctl, kin, reference=Reference(1, True, True, kin.position, np.zeros(9)))
-    # x_d' = m + 2 (x_d - m) + offset = x + 0.01 (+ 0.005 on y).
-    expected = np.array(TABLE_I_GAINS_P) * (0.01 + np.r_[0.0, 0.005, np.zeros(7)])
-    expected[2] += ctl.weight_compensation_n
-    np.testing.assert_allclose(out.task_force_desired, expected)
-
-
 @pytest.mark.parametrize('kwargs, match', [
     (dict(gains_p=[1.0] * 8), 'gains_p'),
     (dict(gains_d=[-1.0] + [1.0] * 8), 'non-negative'),
     (dict(weight_compensation_n=-5.0), 'weight_compensation'),
-    (dict(offset=[np.nan] * 9), 'offset'),
+    (dict(gains_p=[np.nan] * 9), 'gains_p'),
     (dict(friction_compensation=1.5), 'friction_compensation'),
 ])
 def test_bad_settings_are_rejected(geom, kwargs, match):

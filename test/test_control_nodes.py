@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
 from pam_pogo_msgs.msg import (ControllerStatus, CylinderStates, Heartbeat, KinematicState,
-                               MeanTrajectory, ReferenceState, SafetyStatus, ValveCommands)
+                               ReferenceState, SafetyStatus, ValveCommands)
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 
@@ -205,7 +205,6 @@ class ControllerDriver:
         self.pub_kin = n.create_publisher(KinematicState, topics.KINEMATIC_STATE, qos.LOOP)
         self.pub_ref = n.create_publisher(ReferenceState, topics.REFERENCE, qos.LOOP)
         self.pub_safety = n.create_publisher(SafetyStatus, topics.SAFETY_STATUS, qos.LATCHED)
-        self.pub_mean = n.create_publisher(MeanTrajectory, topics.MEAN_TRAJECTORY, qos.LATCHED)
         self.valves = Collector(client, ValveCommands, topics.VALVE_COMMANDS)
         self.status = Collector(client, ControllerStatus, topics.CONTROLLER_STATUS)
         from pam_pogo_core.kinematics import KinematicsEstimator
@@ -364,7 +363,6 @@ def test_controller_parameters_validated_at_run_time(controller):
     client = drv.client
     bad = [({'gains_p': [1.0] * 8}, '9 values'), ({'gains_d': [-1.0] + [1.0] * 8}, 'non-negative'),
            ({'weight_compensation_n': -3.0}, '[0.0, 300.0]'),
-           ({'amplitude_scale': [2.0] * 9}, 'mean trajectory'),
            ({'friction_compensation': 1.2}, '[0.0, 1.0]')]
     for values, reason in bad:
         res = _set_params(client, 'controller', **values)
@@ -380,15 +378,6 @@ def test_controller_parameters_validated_at_run_time(controller):
     st = drv.status.wait(k)
     assert st.task_force_desired[0] == pytest.approx(10.0, rel=1e-6)
     assert st.task_force_desired[2] == pytest.approx(45.0, rel=1e-6)
-    # With a mean trajectory latched, amplitude scaling is accepted.
-    mean = MeanTrajectory()
-    mean.samples = 2
-    mean.position = np.r_[drv.task - 0.01, drv.task + 0.01].tolist()
-    mean.velocity = [0.0] * 18
-    drv.pub_mean.publish(mean)
-    client.wait_for(lambda: _set_params(client, 'controller',
-                                        amplitude_scale=[2.0] * 9)[0].successful,
-                    WAIT, 'scale accepted once the mean trajectory is known')
 
 
 def test_controller_refuses_bad_startup_parameters(domain_id, tmp_path):

@@ -31,9 +31,7 @@ answered with the same command again.
 
 Parameters (``config/controller.yaml``), settable at run time where not read-only, validated
 (rejected with a reason, never clamped): ``gains_p``, ``gains_d`` (9 non-negative values each,
-Table I by default), ``weight_compensation_n``, ``amplitude_scale`` (9 non-negative values,
-about the midrange of the latched ``/pam/mean_trajectory``; identity by default) and ``offset``
-(9 values), applied on top of the replay node's own SetMode scaling; ``friction_compensation``
+Table I by default), ``weight_compensation_n``; ``friction_compensation``
 (fraction of the modelled seal friction added to the desired forces, see
 :mod:`pam_pogo_core.control`) and ``friction_smoothing_mps``; the force tracker's
 ``force_gain``, ``pressure_sum_gain``, ``mean_pressure_pa``, ``pressure_margin_pa``,
@@ -60,7 +58,7 @@ from pam_pogo_core.control import (TABLE_I_GAINS_D, TABLE_I_GAINS_P, Controller,
                                    ReferenceSelector)
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import N_CYL, N_TASK, load_geometry
-from pam_pogo_msgs.msg import (ControllerStatus, KinematicState, MeanTrajectory, ModeState,
+from pam_pogo_msgs.msg import (ControllerStatus, KinematicState, ModeState,
                                ReferenceState, SafetyStatus, ValveCommands)
 
 _LOG_PERIOD_S = 2.0
@@ -114,10 +112,6 @@ class ControllerNode(Node):
                 'G_D of eq. (1) per task axis (Table I) [N s/m or N m s/rad]')
         declare(self, 'weight_compensation_n', 60.0,
                 'constant upward force on z that partially carries the device (paper: 40-80 N)')
-        declare(self, 'amplitude_scale', [1.0] * N_TASK,
-                'operator trim: reference scaled about the mean-trajectory midrange per axis [1]')
-        declare(self, 'offset', [0.0] * N_TASK,
-                'operator trim: offset added to the reference per axis [m or rad]')
         declare(self, 'friction_compensation', 0.8,
                 'fraction of the modelled seal friction (geometry.yaml) added to the desired '
                 'forces; 0 = the paper\'s zero-force backdrive, < 1 keeps the device dissipative')
@@ -154,8 +148,6 @@ class ControllerNode(Node):
             'gains_p': _nine(non_negative=True),
             'gains_d': _nine(non_negative=True),
             'weight_compensation_n': _number(0.0, 300.0),
-            'amplitude_scale': _nine(non_negative=True),
-            'offset': _nine(),
             'friction_compensation': _number(0.0, 1.0),
             'friction_smoothing_mps': _number(0.0, 1.0, open_lo=True),
             'force_gain': _number(0.0, 450.0, open_lo=True),
@@ -173,13 +165,9 @@ class ControllerNode(Node):
         validate_startup(self, self._rules)
         p = {name: self.get_parameter(name).value
              for name in (*self._rules, 'force_rate_feedforward', 'valve_lag_compensation')}
-        if any(float(v) != 1.0 for v in p['amplitude_scale']):
-            raise ValueError('controller: amplitude_scale must start at 1 (it scales about the '
-                             'midrange of a mean trajectory, which arrives later); set it at '
-                             'run time once /pam/mean_trajectory is published')
         self.controller = Controller(
             geom, gains_p=p['gains_p'], gains_d=p['gains_d'],
-            weight_compensation_n=p['weight_compensation_n'], offset=p['offset'],
+            weight_compensation_n=p['weight_compensation_n'],
             force_rate_feedforward=p['force_rate_feedforward'],
             force_rate_cutoff_hz=p['force_rate_cutoff_hz'], period_s=p['sample_period_s'],
             force_limit_fraction=p['force_limit_fraction'],
@@ -221,8 +209,6 @@ class ControllerNode(Node):
                                  event_callbacks=quiet_sub)
         self.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_safety, qos.LATCHED)
         self.create_subscription(ModeState, topics.MODE, self._on_mode, qos.LATCHED)
-        self.create_subscription(MeanTrajectory, topics.MEAN_TRAJECTORY, self._on_mean_trajectory,
-                                 qos.LATCHED)
         self.create_subscription(KinematicState, topics.KINEMATIC_STATE,
                                  self._on_kinematic_state, qos.LOOP, event_callbacks=quiet_sub)
         self.get_logger().info(
@@ -241,14 +227,7 @@ class ControllerNode(Node):
         try:
             gains_p = values.get('gains_p', ctl.gains_p)
             gains_d = values.get('gains_d', ctl.gains_d)
-            scale = values.get('amplitude_scale', ctl.amplitude_scale)
-            offset = values.get('offset', ctl.offset)
-            if 'amplitude_scale' in values and ctl.midrange is None \
-                    and any(float(v) != 1.0 for v in scale):
-                raise ConfigError('amplitude_scale: no mean trajectory received yet, so there is '
-                                  'no midrange to scale about')
             ctl.set_gains(gains_p, gains_d)
-            ctl.set_trim(scale, offset)
             if 'weight_compensation_n' in values:
                 ctl.set_weight_compensation(values['weight_compensation_n'])
             if 'friction_compensation' in values or 'friction_smoothing_mps' in values:
@@ -304,14 +283,6 @@ class ControllerNode(Node):
             self.get_logger().info(f'workcell mode {msg.mode!r} (informational; the references '
                                    'decide position or backdrive)')
         self._mode_state = msg.mode
-
-    def _on_mean_trajectory(self, msg: MeanTrajectory) -> None:
-        pos = np.asarray(msg.position, dtype=float)
-        if msg.samples == 0 or pos.size != msg.samples * N_TASK or not np.all(np.isfinite(pos)):
-            self.get_logger().warn('ignoring a mean trajectory without usable samples')
-            return
-        pos = pos.reshape(-1, N_TASK)
-        self.controller.set_midrange(0.5 * (pos.max(axis=0) + pos.min(axis=0)))
 
     def _on_reference(self, msg: ReferenceState) -> None:
         step = int(msg.step)

@@ -427,9 +427,6 @@ class Controller:
         geom: device geometry.
         gains_p, gains_d: Table I gains (9 each, non-negative).
         weight_compensation_n: upward force on z [N].
-        amplitude_scale, offset: operator trim of the reference (9 each): ``x_d' = m +
-            scale (x_d - m) + offset``, ``xdot_d' = scale xdot_d`` about the midrange ``m``
-            of the mean trajectory (see :meth:`set_midrange`); identity by default.
         force_rate_feedforward: feed the filtered derivative of the desired cylinder forces
             to the force tracker (``Fdot_d``).
         force_rate_cutoff_hz: cutoff of that derivative's low-pass [Hz].
@@ -443,8 +440,7 @@ class Controller:
     """
 
     def __init__(self, geom: Geometry, *, gains_p=TABLE_I_GAINS_P, gains_d=TABLE_I_GAINS_D,
-                 weight_compensation_n: float = 60.0, amplitude_scale=(1.0,) * N_TASK,
-                 offset=(0.0,) * N_TASK, force_rate_feedforward: bool = True,
+                 weight_compensation_n: float = 60.0, force_rate_feedforward: bool = True,
                  force_rate_cutoff_hz: float = 20.0, period_s: float = 0.002,
                  force_limit_fraction: float = 0.9, friction_compensation: float = 0.0,
                  friction_smoothing_mps: float = 0.01, **tracker: object) -> None:
@@ -457,8 +453,6 @@ class Controller:
         self.period_s = float(period_s)
         self.set_gains(gains_p, gains_d)
         self.set_weight_compensation(weight_compensation_n)
-        self.midrange: np.ndarray | None = None
-        self.set_trim(amplitude_scale, offset)
         self.distributor = ForceDistributor(geom, force_limit_fraction=force_limit_fraction)
         self.tracker = ForceTracker(geom, period_s=period_s, **tracker)
         self.force_rate_feedforward = bool(force_rate_feedforward)
@@ -493,22 +487,6 @@ class Controller:
             raise ConfigError(f'friction_smoothing_mps must be positive, got {smoothing_mps}')
         self.friction_compensation, self.friction_smoothing_mps = fraction, smoothing_mps
 
-    def set_trim(self, amplitude_scale, offset) -> None:
-        scale = _vector('amplitude_scale', amplitude_scale, non_negative=True)
-        off = _vector('offset', offset)
-        if self.midrange is None and np.any(scale != 1.0):
-            raise ConfigError('amplitude_scale: scaling about the reference midrange needs a '
-                              'mean trajectory (none received yet); only offsets apply now')
-        self.amplitude_scale, self.offset = scale, off
-
-    def set_midrange(self, midrange: np.ndarray | None) -> None:
-        """Midrange (9,) of the mean trajectory the reference replays (None: unknown)."""
-        if midrange is None:
-            if np.any(self.amplitude_scale != 1.0):
-                raise ConfigError('amplitude_scale is not 1: the midrange cannot be dropped')
-            self.midrange = None
-            return
-        self.midrange = _vector('midrange', midrange)
 
     def reset(self) -> None:
         """Forget the history (valve model, force-rate filter)."""
@@ -586,12 +564,6 @@ class Controller:
             xd, vd = self._xd, self._vd
             xd[:] = reference.position
             vd[:] = reference.velocity
-            if self.midrange is not None:
-                xd -= self.midrange
-                xd *= self.amplitude_scale
-                xd += self.midrange
-                vd *= self.amplitude_scale
-            xd += self.offset
             task_pd(position, velocity, xd, vd, self.gains_p, self.gains_d, out=self._pd)
             if reference.pam_active:
                 tau[:N_PAM] = self._pd[:N_PAM]
