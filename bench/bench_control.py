@@ -23,7 +23,8 @@ Prints one line per figure, ``name: value unit``:
 * ``loop.latency_p50_ms`` / ``loop.latency_p99_ms``: wall time from publishing a CylinderStates
   sample to receiving the ValveCommands that answers it, through the kinematics and controller
   processes, realtime mode at 500 Hz, armed, in backdrive. Target: p99 < 2 ms (one period).
-  ``loop.answered_fraction``: share of the samples answered.
+  ``loop.answered_fraction``: share of the samples answered. With ``--hops``, the first hop
+  alone (sample -> KinematicState received here): ``loop.kinematics_hop_p50_ms`` / ``_p99_ms``.
 """
 from __future__ import annotations
 
@@ -209,9 +210,9 @@ def bench_backdrive(subjects: list[str], seconds: float = 16.0) -> None:
         _line(f'backdrive.{subject}.pressure_work_j', bd[3], 'J')
 
 
-def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0) -> None:
+def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0, hops: bool = False) -> None:
     sys.path.insert(0, str(ROOT / 'test'))
-    from pam_pogo_msgs.msg import CylinderStates, SafetyStatus, ValveCommands
+    from pam_pogo_msgs.msg import CylinderStates, KinematicState, SafetyStatus, ValveCommands
     from rostest_helpers import TestClient
 
     from pam_pogo_common import qos, topics
@@ -228,16 +229,29 @@ def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0) -> None:
                 pub = node.create_publisher(CylinderStates, topics.CYLINDER_STATES, qos.LOOP)
                 safety = node.create_publisher(SafetyStatus, topics.SAFETY_STATUS, qos.LATCHED)
                 sent: dict[int, float] = {}
+                kin_seen: dict[int, float] = {}
                 latency: list[float] = []
+                first_hop: list[float] = []
                 modes: list[bool] = []
+
+                def on_kinematics(msg: KinematicState) -> None:
+                    t = time.perf_counter()
+                    t0 = sent.get(int(msg.step))
+                    if t0 is not None:
+                        kin_seen[int(msg.step)] = t
+                        first_hop.append(t - t0)
 
                 def on_valves(msg: ValveCommands) -> None:
                     t = time.perf_counter()
                     t0 = sent.pop(int(msg.step), None)
+                    kin_seen.pop(int(msg.step), None)
                     if t0 is not None:
                         latency.append(t - t0)
                         modes.append(bool(np.any(np.asarray(msg.valve_a) != 0.0)))
                 node.create_subscription(ValveCommands, topics.VALVE_COMMANDS, on_valves, qos.LOOP)
+                if hops:   # one more reader of the kinematic state: only when asked
+                    node.create_subscription(KinematicState, topics.KINEMATIC_STATE,
+                                             on_kinematics, qos.LOOP)
                 client.wait_for(lambda: pub.get_subscription_count() >= 1, 60.0,
                                 'kinematics to subscribe the cylinder states')
                 client.wait_for(lambda: node.count_subscribers(topics.KINEMATIC_STATE) >= 1
@@ -270,6 +284,7 @@ def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0) -> None:
                         time.sleep(min(due - now, 0.0005))
                     if k == warmup:
                         latency.clear()
+                        first_hop.clear()
                         modes.clear()
                     sent[k] = time.perf_counter()
                     pub.publish(msg)
@@ -277,6 +292,13 @@ def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0) -> None:
                 lat = np.array(latency) * 1e3
                 _line('loop.latency_p50_ms', np.percentile(lat, 50), 'ms')
                 _line('loop.latency_p99_ms', np.percentile(lat, 99), 'ms')
+                # Where the time goes: sensor sample -> kinematic state seen here (first hop,
+                # through the kinematics process), and how many states never came back.
+                if hops and first_hop:
+                    hop = np.array(first_hop) * 1e3
+                    _line('loop.kinematics_hop_p50_ms', np.percentile(hop, 50), 'ms')
+                    _line('loop.kinematics_hop_p99_ms', np.percentile(hop, 99), 'ms')
+                    _line('loop.kinematics_answered_fraction', hop.size / (n - warmup), '1')
                 _line('loop.answered_fraction', lat.size / (n - warmup), '1')
                 _line('loop.active_commands_fraction', np.mean(modes) if modes else 0.0, '1')
         finally:
@@ -290,19 +312,21 @@ def main() -> None:
                         help='backdrive figures for UNI1 only (else UNI1, SCI1, SCI3)')
     parser.add_argument('--no-latency', action='store_true', help='skip the multi-process loop')
     parser.add_argument('--latency-only', action='store_true', help='only the multi-process loop')
+    parser.add_argument('--hops', action='store_true',
+                        help='also time the first hop (one more reader of the kinematic state)')
     parser.add_argument('--rate', type=float, default=500.0,
                         help='sample rate of the latency loop [Hz] (the plant: 500)')
     args = parser.parse_args()
     geom = g.load_geometry()
     if args.latency_only:
-        bench_latency(rate_hz=args.rate)
+        bench_latency(rate_hz=args.rate, hops=args.hops)
         return
     bench_kinematics(geom)
     bench_controller(geom)
     bench_force(geom)
     bench_backdrive(['UNI1'] if args.quick else ['UNI1', 'SCI1', 'SCI3'])
     if not args.no_latency:
-        bench_latency(rate_hz=args.rate)
+        bench_latency(rate_hz=args.rate, hops=args.hops)
 
 
 if __name__ == '__main__':
