@@ -218,6 +218,10 @@ def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0, hops: bool = Fa
     from pam_pogo_common import qos, topics
     from pam_pogo_common.launcher import load_graph
     geom = g.load_geometry()
+    # This process publishes on the main thread and receives on the client's spin thread: with
+    # Python's default 5 ms GIL switch interval one thread can hold the other off for 5 ms,
+    # which this benchmark would then report as the loop's latency.
+    sys.setswitchinterval(1e-4)
     domain = 1 + (os.getpid() * 7 + 5) % 100          # the allocation of test/conftest.py
     with tempfile.TemporaryDirectory() as logs:
         graph = load_graph('graph.yaml', domain_id=domain, only=['kinematics', 'controller'],
