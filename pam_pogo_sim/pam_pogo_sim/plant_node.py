@@ -28,7 +28,10 @@ is compared with the plant's: an armed plant steps k only once a heartbeat for a
 >= k - ``lockstep_heartbeat_lag_steps`` (default 0) has arrived, waiting for it like for a
 command (at most ``lockstep_timeout_s`` of wall time, then it vents). The safety node publishes
 that heartbeat after its vent decision on the sample, so a slow but live safety node gives the
-same run, vents on the same step, on a loaded machine as on an idle one.
+same run, vents on the same step, on a loaded machine as on an idle one. A vented plant waits
+for it too while heartbeats are arriving (one within ``lockstep_timeout_s`` of wall time), so a
+slow safety node is never samples behind the loop when it arms; with no live safety node a
+vented plant steps on without it.
 
 Parameters (``config/plant.yaml``), validated at start-up and on set (rejected with a reason):
 read-only ``lockstep``, ``geometry_file``, ``belt_piece_kg``; at run time ``subject_file`` (a new
@@ -140,6 +143,7 @@ class PlantNode(Node):
         self._published_wall = 0.0
         self._hb_step = -1                 # newest Heartbeat.step (lockstep)
         self._hb_rx_step = -1              # plant step when the newest heartbeat arrived
+        self._hb_rx_wall = -math.inf       # wall time of the newest heartbeat (lockstep)
         self._last_vent_key: tuple | None = None
         self.stats = {'stale_commands': 0, 'missed_commands': 0, 'republished': 0,
                       'bad_commands': 0, 'deadman_vents': 0, 'overruns': 0}
@@ -322,6 +326,7 @@ class PlantNode(Node):
         if step > self._hb_step:
             self._hb_step = step
         self._hb_rx_step = self.plant.k
+        self._hb_rx_wall = time.monotonic()
         if self._pending:
             self._try_advance()
 
@@ -373,10 +378,18 @@ class PlantNode(Node):
             self.get_logger().warn('non-finite valve command: those valves held closed',
                                    throttle_duration_sec=_WARN_PERIOD_S)
 
+    def _awaits_heartbeat(self) -> bool:
+        if self.plant.k - self._hb_step <= self._hb_lag_steps:
+            return False
+        if not self.plant.vented:
+            return True       # the lockstep timer vents if it does not come in time
+        # Vented: keep a live safety node in step (it arms from what it has processed).
+        return time.monotonic() - self._hb_rx_wall < self._lockstep_timeout
+
     def _try_advance(self) -> None:
-        """Lockstep: step with the pending command unless an armed plant awaits the heartbeat."""
-        if not self.plant.vented and self.plant.k - self._hb_step > self._hb_lag_steps:
-            return    # the lockstep timer vents if it does not come in time
+        """Lockstep: step with the pending command unless the plant awaits the heartbeat."""
+        if self._awaits_heartbeat():
+            return
         self._pending = False
         self._advance(self._va, self._vb)
 
@@ -389,10 +402,12 @@ class PlantNode(Node):
         if waited < self._lockstep_timeout:
             return
         if self._pending:
-            self.stats['deadman_vents'] += 1
-            self._vent(f'dead-man: no safety heartbeat for step >= '
-                       f'{self.plant.k - self._hb_lag_steps} within {self._lockstep_timeout} s')
-            self._try_advance()
+            if not self.plant.vented:
+                self.stats['deadman_vents'] += 1
+                self._vent(f'dead-man: no safety heartbeat for step >= '
+                           f'{self.plant.k - self._hb_lag_steps} within {self._lockstep_timeout} s')
+            self._pending = False
+            self._advance(self._va, self._vb)
         elif not self._commands_flowing:
             self.stats['republished'] += 1
             self._publish()
