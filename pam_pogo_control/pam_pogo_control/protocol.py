@@ -53,9 +53,10 @@ class ProtocolOptions:
     out: Path = Path('sessions')
 
 
-# D is the longest: the beats of the No-Synch condition come at 0.05-0.1 Hz (section III.B), so a
-# shorter D may hold only the slow start of one.
-QUICK_DURATIONS = {'A': 4.0, 'B': 14.0, 'C': 12.0, 'D': 24.0, 'E': 12.0, 'F': 10.0}
+# D is the longest: in the paper the beats of the No-Synch condition come at 0.05-0.1 Hz (section
+# III.B); the simulated walker drifts out of phase more slowly (it must first quicken its steps
+# against a lagging robot), and a 12-24 s D sometimes held only the start of one.
+QUICK_DURATIONS = {'A': 4.0, 'B': 14.0, 'C': 12.0, 'D': 40.0, 'E': 12.0, 'F': 10.0}
 
 
 class ProtocolError(RuntimeError):

@@ -1044,12 +1044,16 @@ def _write_plots(out: Path, results: Mapping[str, list[ConditionResult]],
         save(fig, 'fig3_mean_trajectories.png')
 
     # Fig. 4: lateral trajectory, desired and actual, one row per condition, one column per subject.
-    if any(c.lateral is not None for cs in results.values() for c in cs):
-        fig = Figure(figsize=(5 * len(subjects), 1.8 * len(labels) + 1))
-        axes = fig.subplots(len(labels), len(subjects), squeeze=False)
+    # Only conditions with a lateral trajectory get a row (A, no robot, has none).
+    rows = [lab for lab in labels if any(c.segment.label == lab and c.lateral is not None
+                                         for cs in results.values() for c in cs)]
+    if rows:
+        fig = Figure(figsize=(5 * len(subjects), 1.8 * len(rows) + 1))
+        axes = fig.subplots(len(rows), len(subjects), squeeze=False)
         for j, s in enumerate(subjects):
             by = {c.segment.label: c for c in results[s]}
-            for i, lab in enumerate(labels):
+            legend_done = False
+            for i, lab in enumerate(rows):
                 ax = axes[i, j]
                 c = by.get(lab)
                 if c is None or c.lateral is None:
@@ -1062,10 +1066,12 @@ def _write_plots(out: Path, results: Mapping[str, list[ConditionResult]],
                 if np.isfinite(c.lateral['y_desired']).any():
                     ax.plot(t, 1e3 * (c.lateral['y_desired'] - off), 'b--', lw=0.8,
                             label='desired')
+                    if not legend_done:
+                        ax.legend(fontsize=7, loc='upper right')
+                        legend_done = True
                 ax.set_ylabel(f'{lab}: y [mm]', fontsize=8)
                 if i == 0:
                     ax.set_title(s, fontsize=9)
-                    ax.legend(fontsize=7, loc='upper right')
             axes[-1, j].set_xlabel('time in condition [s]')
         fig.suptitle('Fig. 4: lateral pelvic trajectory (zero mean)')
         save(fig, 'fig4_lateral.png')
