@@ -35,7 +35,7 @@ from pam_pogo_core.config import load_yaml
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import (HIP_CYLINDERS, KNEE_CYLINDERS, N_CYL, N_PAM_CYL, N_TASK,
                                     Geometry, pam_lengths)
-from pam_pogo_core.pneumatics import SEAL_FRICTION_SMOOTHING_MPS, CylinderBank
+from pam_pogo_core.pneumatics import CylinderBank, seal_friction
 from pam_pogo_core.walker import BODY_AXES, N_BODY, Subject, Walker
 
 from pam_pogo_sim.sensors import CylinderSensors, FootswitchSensor, SensorSettings
@@ -389,7 +389,7 @@ class Plant:
             pam_lengths(geom, np.zeros(5)),
             [geom.hip_cylinder.length(0.0), geom.knee_cylinder.length(0.0)] * 2])
         self._viscous = np.array([geom.cylinder_spec(i).viscous_n_s_per_m for i in range(N_CYL)])
-        self._neg_coulomb = -np.array([geom.cylinder_spec(i).friction_n for i in range(N_CYL)])
+        self._coulomb = np.array([geom.cylinder_spec(i).friction_n for i in range(N_CYL)])
         self._any_detached = False
         self._attached = np.zeros(N_CYL, dtype=bool)
         self._detached = np.zeros(N_CYL, dtype=bool)
@@ -468,7 +468,7 @@ class Plant:
         ph = self.physics
         if ideal_force is not None:
             f = self._force
-            np.add(ideal_force, self._friction, out=f)
+            np.subtract(ideal_force, self._friction, out=f)
             if self._any_detached:
                 f[self._detached] = 0.0
             ph.apply_cylinder_force(f)
@@ -506,17 +506,13 @@ class Plant:
         if self._any_detached:
             np.copyto(self._len, self._parked, where=self._detached)
             self._vel[self._detached] = 0.0
-        # Force of sample k (acts during step k): chambers plus seal friction
-        # F = F_pneu - b v - F_c tanh(v / v0).
+        # Force of sample k (acts during step k): chambers less seal friction
+        # F = F_pneu - (F_c tanh(v / v0) + b v).
         pneu = self.bank.force()
-        fr = self._friction
-        np.divide(self._vel, SEAL_FRICTION_SMOOTHING_MPS, out=fr)
-        np.tanh(fr, out=fr)
-        fr *= self._neg_coulomb
-        np.multiply(self._viscous, self._vel, out=self._tmp)
-        fr -= self._tmp
+        fr = seal_friction(self._vel, self._coulomb, self._viscous, out=self._friction,
+                           tmp=self._tmp)
         f = self._force
-        np.add(pneu, fr, out=f)
+        np.subtract(pneu, fr, out=f)
         if self._any_detached:
             f[self._detached] = 0.0
         ph.apply_cylinder_force(f)

@@ -55,7 +55,7 @@ from scipy.linalg.lapack import dgels
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import (HIP_CYLINDERS, KNEE_CYLINDERS, N_CYL, N_PAM, N_PAM_CYL,
                                     N_TASK, Geometry)
-from pam_pogo_core.pneumatics import PneumaticParams, mass_flow
+from pam_pogo_core.pneumatics import PneumaticParams, mass_flow, seal_friction
 
 #: Table I proportional gains in task-axis order (x forward, y lateral, z up, rotation,
 #: obliquity, left hip, left knee, right hip, right knee) [N/m or N m/rad].
@@ -450,6 +450,7 @@ class Controller:
                                   for i in range(N_CYL)])
         self.set_friction_compensation(friction_compensation, friction_smoothing_mps)
         self._fric = np.zeros(N_CYL)
+        self._fric_tmp = np.zeros(N_CYL)
         self.period_s = float(period_s)
         self.set_gains(gains_p, gains_d)
         self.set_weight_compensation(weight_compensation_n)
@@ -588,11 +589,8 @@ class Controller:
         out.task_force_desired[:] = tau
         f_d = self.distributor.distribute(length_jacobian, tau)
         if self.friction_compensation > 0.0:
-            fr = self._fric
-            np.divide(cylinder_velocity, self.friction_smoothing_mps, out=fr)
-            np.tanh(fr, out=fr)
-            fr *= self._coulomb
-            fr += self._viscous * cylinder_velocity
+            fr = seal_friction(cylinder_velocity, self._coulomb, self._viscous,
+                               self.friction_smoothing_mps, out=self._fric, tmp=self._fric_tmp)
             fr *= self.friction_compensation
             f_d += fr
             dist = self.distributor

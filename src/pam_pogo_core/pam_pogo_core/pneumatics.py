@@ -111,13 +111,24 @@ SEAL_FRICTION_SMOOTHING_MPS = 0.005
 
 
 def seal_friction(velocity: np.ndarray, coulomb_n: np.ndarray, viscous_n_s_per_m: np.ndarray,
-                  smoothing_mps: float = SEAL_FRICTION_SMOOTHING_MPS) -> np.ndarray:
+                  smoothing_mps: float = SEAL_FRICTION_SMOOTHING_MPS, *,
+                  out: np.ndarray | None = None, tmp: np.ndarray | None = None) -> np.ndarray:
     """Seal friction [N] opposing the rod: ``F_c tanh(v / v0) + b v`` (positive for v > 0).
 
-    The force on the load is the pneumatic force minus this (geometry.yaml's seal model).
+    The force on the load is the pneumatic force minus this (geometry.yaml's seal model). The
+    plant applies it with v0 = :data:`SEAL_FRICTION_SMOOTHING_MPS`; the controller's friction
+    compensation and the analysis's belt force use the same function. ``out`` and ``tmp``
+    (arrays shaped like ``velocity``) make it allocation-free for the 500 Hz loops.
     """
     v = np.asarray(velocity, dtype=float)
-    return coulomb_n * np.tanh(v / smoothing_mps) + viscous_n_s_per_m * v
+    out = np.empty_like(v) if out is None else out
+    tmp = np.empty_like(v) if tmp is None else tmp
+    np.divide(v, smoothing_mps, out=out)
+    np.tanh(out, out=out)
+    out *= coulomb_n
+    np.multiply(viscous_n_s_per_m, v, out=tmp)
+    out += tmp
+    return out
 
 
 class CylinderBank:
