@@ -233,7 +233,6 @@ def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0, hops: bool = Fa
                 pub = node.create_publisher(CylinderStates, topics.CYLINDER_STATES, qos.LOOP)
                 safety = node.create_publisher(SafetyStatus, topics.SAFETY_STATUS, qos.LATCHED)
                 sent: dict[int, float] = {}
-                kin_seen: dict[int, float] = {}
                 latency: list[float] = []
                 first_hop: list[float] = []
                 modes: list[bool] = []
@@ -242,13 +241,11 @@ def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0, hops: bool = Fa
                     t = time.perf_counter()
                     t0 = sent.get(int(msg.step))
                     if t0 is not None:
-                        kin_seen[int(msg.step)] = t
                         first_hop.append(t - t0)
 
                 def on_valves(msg: ValveCommands) -> None:
                     t = time.perf_counter()
                     t0 = sent.pop(int(msg.step), None)
-                    kin_seen.pop(int(msg.step), None)
                     if t0 is not None:
                         latency.append(t - t0)
                         modes.append(bool(np.any(np.asarray(msg.valve_a) != 0.0)))
