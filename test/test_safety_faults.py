@@ -792,12 +792,18 @@ def fg(full_graph):
 @needs_full_graph
 def test_full_graph_killed_controller_vents(fg):
     fg.killed.add('controller')
+    seen_before_kill = fg.controller_t
     fg.graph.kill('controller')
     fg.wait_until(lambda: not fg.graph.alive('controller'), 'controller to die')
     fg.wait_until(lambda: fg.status.state == fg.status.STATE_VENTED, 'the watchdog vent')
     assert fg.status.fault_name == 'watchdog_controller_status', fg.status.message
     onset = _t(fg.status.fault_stamp)    # its last status the safety node saw
-    assert onset <= fg.controller_t + 1e-9
+    # The watchdog counts from the controller's last status: no older than one this client had
+    # already heard before the kill, and at most a few steps newer (the controller may publish
+    # a status or two before the signal lands, and a status can reach the safety node and not
+    # this client when the process dies between the two sends).
+    assert seen_before_kill - 1e-9 <= onset <= seen_before_kill + 5 * DT + 1e-9, \
+        (onset, seen_before_kill)
     fg.run(0.05)
     lat = fg.latency(onset, 'watchdog_controller_status')
     assert lat['to_vent_command_ms'] == pytest.approx(20.0, abs=0.01)
