@@ -30,6 +30,8 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
+import subprocess
 import sys
 import tempfile
 import time
@@ -210,7 +212,42 @@ def bench_backdrive(subjects: list[str], seconds: float = 16.0) -> None:
         _line(f'backdrive.{subject}.pressure_work_j', bd[3], 'J')
 
 
-def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0, hops: bool = False) -> None:
+class _EchoGraph:
+    """bench/loop_echo.py in place of the kinematics and controller processes."""
+
+    def __init__(self, domain: int, logs: str, priorities: dict[str, int]) -> None:
+        self.env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED='1')
+        self.logs = Path(logs)
+        self.priorities = priorities
+        self.procs: list[subprocess.Popen] = []
+
+    def start(self) -> None:
+        for role in ('kinematics', 'controller'):
+            with open(self.logs / f'{role}_echo.log', 'w') as log:
+                self.procs.append(subprocess.Popen(
+                    [sys.executable, str(ROOT / 'bench' / 'loop_echo.py'), role, '--ros-args',
+                     '-p', f'realtime_priority:={self.priorities.get(role, 0)}'],
+                    env=self.env, stdout=log, stderr=subprocess.STDOUT))
+
+    def stop(self) -> None:
+        for p in self.procs:
+            p.send_signal(signal.SIGINT)
+        for p in self.procs:
+            try:
+                p.wait(5.0)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+
+def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0, hops: bool = False,
+                  echo: bool = False, realtime_priority: bool = True) -> None:
+    """The loop through the real nodes, or with ``echo`` through bench/loop_echo.py (figures
+    named ``loop.echo_*``: the same chain with no computation, what this machine allows).
+
+    With ``realtime_priority`` every process runs at the SCHED_FIFO priority graph.yaml gives
+    it in realtime mode, this one (standing in for the plant) at the plant's."""
+    from pam_pogo_common.realtime import set_process_fifo
     sys.path.insert(0, str(ROOT / 'test'))
     from pam_pogo_msgs.msg import CylinderStates, KinematicState, SafetyStatus, ValveCommands
     from rostest_helpers import TestClient
@@ -223,12 +260,19 @@ def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0, hops: bool = Fa
     # which this benchmark would then report as the loop's latency.
     sys.setswitchinterval(1e-4)
     domain = 1 + (os.getpid() * 7 + 5) % 100          # the allocation of test/conftest.py
+    specs = load_graph('graph.yaml', only=['plant', 'kinematics', 'controller']).nodes
+    prio = {n: (s.realtime_priority if realtime_priority else 0) for n, s in specs.items()}
     with tempfile.TemporaryDirectory() as logs:
-        graph = load_graph('graph.yaml', domain_id=domain, only=['kinematics', 'controller'],
-                           time_mode='realtime', log_dir=logs)
+        graph = (_EchoGraph(domain, logs, prio) if echo else
+                 load_graph('graph.yaml', domain_id=domain, only=['kinematics', 'controller'],
+                            time_mode='realtime', log_dir=logs,
+                            params={n: {'realtime_priority': prio[n]}
+                                    for n in ('kinematics', 'controller')}))
+        prefix = 'loop.echo_' if echo else 'loop.'
         graph.start()
         try:
             with TestClient('bench_control', domain_id=domain) as client:
+                set_process_fifo(prio['plant'])      # the plant's scheduling, for all threads
                 node = client.node
                 pub = node.create_publisher(CylinderStates, topics.CYLINDER_STATES, qos.LOOP)
                 safety = node.create_publisher(SafetyStatus, topics.SAFETY_STATUS, qos.LATCHED)
@@ -291,19 +335,45 @@ def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0, hops: bool = Fa
                     pub.publish(msg)
                 time.sleep(0.5)
                 lat = np.array(latency) * 1e3
-                _line('loop.latency_p50_ms', np.percentile(lat, 50), 'ms')
-                _line('loop.latency_p99_ms', np.percentile(lat, 99), 'ms')
+                _line(f'{prefix}latency_p50_ms', np.percentile(lat, 50), 'ms')
+                _line(f'{prefix}latency_p99_ms', np.percentile(lat, 99), 'ms')
                 # Where the time goes: sensor sample -> kinematic state seen here (first hop,
                 # through the kinematics process), and how many states never came back.
                 if hops and first_hop:
                     hop = np.array(first_hop) * 1e3
-                    _line('loop.kinematics_hop_p50_ms', np.percentile(hop, 50), 'ms')
-                    _line('loop.kinematics_hop_p99_ms', np.percentile(hop, 99), 'ms')
-                    _line('loop.kinematics_answered_fraction', hop.size / (n - warmup), '1')
-                _line('loop.answered_fraction', lat.size / (n - warmup), '1')
-                _line('loop.active_commands_fraction', np.mean(modes) if modes else 0.0, '1')
+                    _line(f'{prefix}kinematics_hop_p50_ms', np.percentile(hop, 50), 'ms')
+                    _line(f'{prefix}kinematics_hop_p99_ms', np.percentile(hop, 99), 'ms')
+                    _line(f'{prefix}kinematics_answered_fraction', hop.size / (n - warmup), '1')
+                _line(f'{prefix}answered_fraction', lat.size / (n - warmup), '1')
+                _line(f'{prefix}active_commands_fraction', np.mean(modes) if modes else 0.0, '1')
         finally:
+            set_process_fifo(0)
             graph.stop()
+
+
+_STALL_PROBE = '''
+import os, sys, time
+os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+T, gaps, t0 = float(sys.argv[1]), [], time.perf_counter()
+last = t0
+while last - t0 < T:
+    now = time.perf_counter()
+    if now - last > 5e-4:
+        gaps.append(now - last)
+    last = now
+print(len([g for g in gaps if g > 2e-3]) / T, 1e3 * max(gaps, default=0.0), sum(gaps) / T)
+'''
+
+
+def bench_platform(seconds: float = 5.0) -> None:
+    """How often this machine takes the CPU away from a running thread: one process spins on
+    the clock and counts the gaps (an idle 2-core machine, nothing else of ours running)."""
+    out = subprocess.run([sys.executable, '-c', _STALL_PROBE, str(seconds)], check=True,
+                         capture_output=True, text=True).stdout.split()
+    rate, worst, lost = (float(v) for v in out)
+    _line('platform.stalls_over_2ms_per_s', rate, '1/s')
+    _line('platform.stall_max_ms', worst, 'ms')
+    _line('platform.time_lost_fraction', lost, '1')
 
 
 def main() -> None:
@@ -315,19 +385,27 @@ def main() -> None:
     parser.add_argument('--latency-only', action='store_true', help='only the multi-process loop')
     parser.add_argument('--hops', action='store_true',
                         help='also time the first hop (one more reader of the kinematic state)')
+    parser.add_argument('--normal-scheduling', action='store_true',
+                        help="the latency loop without graph.yaml's real-time priorities")
     parser.add_argument('--rate', type=float, default=500.0,
                         help='sample rate of the latency loop [Hz] (the plant: 500)')
     args = parser.parse_args()
     geom = g.load_geometry()
     if args.latency_only:
-        bench_latency(rate_hz=args.rate, hops=args.hops)
+        rt = not args.normal_scheduling
+        bench_latency(rate_hz=args.rate, hops=args.hops, realtime_priority=rt)
+        bench_latency(rate_hz=args.rate, hops=args.hops, echo=True, realtime_priority=rt)
+        bench_platform()
         return
     bench_kinematics(geom)
     bench_controller(geom)
     bench_force(geom)
     bench_backdrive(['UNI1'] if args.quick else ['UNI1', 'SCI1', 'SCI3'])
     if not args.no_latency:
-        bench_latency(rate_hz=args.rate, hops=args.hops)
+        rt = not args.normal_scheduling
+        bench_latency(rate_hz=args.rate, hops=args.hops, realtime_priority=rt)
+        bench_latency(rate_hz=args.rate, hops=args.hops, echo=True, realtime_priority=rt)
+        bench_platform()
 
 
 if __name__ == '__main__':

@@ -2,27 +2,36 @@
 ros_domain_id: 42               # DDS domain of this workcell
 discovery_range: LOCALHOST      # reachable from this host only; SUBNET opens it to the network
 time_mode: lockstep             # lockstep (plant steps when the command arrives, /clock) or realtime
+# realtime_priority: SCHED_FIFO priority of a node process in realtime mode only (never in
+# lockstep, which runs flat out); 0 or absent: the normal scheduler. The loop's nodes preempt
+# everything else (recorder, clients); safety above the loop, so it vents even if the loop
+# overruns. Needs root/CAP_SYS_NICE/an rtprio limit, else the node warns and runs normally.
 nodes:
   plant:
     package: pam_pogo_sim
     executable: plant
     params: [plant.yaml]
+    realtime_priority: 50
   kinematics:
     package: pam_pogo_control
     executable: kinematics
     params: [kinematics.yaml]
+    realtime_priority: 50
   controller:
     package: pam_pogo_control
     executable: controller
     params: [controller.yaml]
+    realtime_priority: 50
   replay:
     package: pam_pogo_control
     executable: replay
     params: [replay.yaml]
+    realtime_priority: 48
   safety:
     package: pam_pogo_safety
     executable: safety
     params: [safety.yaml]
+    realtime_priority: 60
   recorder:
     package: pam_pogo_control
     executable: recorder

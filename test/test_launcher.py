@@ -95,3 +95,68 @@ def test_pam_pogo_up_starts_and_stops_cleanly(tmp_path, domain_id):
         out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 0, out
     assert 'plant=0' in out, out
+
+
+def test_realtime_priorities_only_in_realtime_mode(tmp_path):
+    realtime = load_graph('graph.yaml', domain_id=7, time_mode='realtime')
+    lockstep = load_graph('graph.yaml', domain_id=7)
+    for name in ('plant', 'kinematics', 'controller', 'replay', 'safety'):
+        prio = realtime.nodes[name].realtime_priority
+        assert prio > 0
+        assert f'realtime_priority:={prio}' in realtime.command(realtime.nodes[name])
+        assert not any('realtime_priority' in a for a in lockstep.command(lockstep.nodes[name]))
+    # Safety above the loop, the recorder (disk writes) under the normal scheduler.
+    assert realtime.nodes['safety'].realtime_priority > realtime.nodes['controller'].realtime_priority
+    assert not any('realtime_priority' in a
+                   for a in realtime.command(realtime.nodes['recorder']))
+    for bad in (99, -1, 'high', True):
+        f = tmp_path / 'g.yaml'
+        f.write_text(yaml.safe_dump({'nodes': {'plant': {
+            'package': 'pam_pogo_sim', 'executable': 'plant', 'realtime_priority': bad}}}))
+        with pytest.raises(ConfigError, match='realtime_priority'):
+            load_graph(f)
+
+
+def _may_use_fifo() -> bool:
+    import resource
+    return os.geteuid() == 0 or resource.getrlimit(resource.RLIMIT_RTPRIO)[0] >= 30
+
+
+def _policies(pid: int) -> set[int]:
+    out = set()
+    for tid in os.listdir(f'/proc/{pid}/task'):
+        try:
+            out.add(os.sched_getscheduler(int(tid)))
+        except ProcessLookupError:
+            pass
+    return out
+
+
+@pytest.mark.parametrize('time_mode', ['realtime', 'lockstep'])
+def test_node_runs_under_its_realtime_priority(tmp_path, domain_id, time_mode):
+    """A node started with realtime_priority runs every thread under SCHED_FIFO in realtime
+    mode; in lockstep it refuses (a flat-out loop at real-time priority would starve the
+    machine) and says so; without the permission it says that and runs normally."""
+    # The launcher passes graph.yaml's priority in realtime mode only; in lockstep it is given
+    # by hand here, as a user of `ros2 run ... -p realtime_priority:=30` could.
+    spec = NodeSpec('kinematics', 'pam_pogo_control', 'kinematics', realtime_priority=30,
+                    params={'realtime_priority': 30} if time_mode == 'lockstep' else {})
+    graph = Graph([spec], domain_id=domain_id, log_dir=tmp_path, time_mode=time_mode)
+    fifo_expected = time_mode == 'realtime' and _may_use_fifo()
+    with graph:
+        log = tmp_path / 'kinematics.log'
+        deadline = time.monotonic() + 60
+        text = ''
+        while time.monotonic() < deadline and not ('SCHED_FIFO priority' in text
+                                                   or 'realtime_priority 30' in text):
+            time.sleep(0.1)
+            text = log.read_text() if log.exists() else ''
+        assert 'kinematics up' in text, text
+        policies = _policies(graph.procs['kinematics'].pid)
+    if fifo_expected:
+        assert policies == {os.SCHED_FIFO}, policies
+        assert 'SCHED_FIFO priority 30' in text
+    else:
+        assert os.SCHED_FIFO not in policies, policies
+        reason = 'ignored: lockstep' if time_mode == 'lockstep' else 'no permission'
+        assert reason in text, text

@@ -32,6 +32,7 @@ class NodeSpec:
     executable: str
     params_files: list[Path] = field(default_factory=list)
     params: dict[str, Any] = field(default_factory=dict)
+    realtime_priority: int = 0       # SCHED_FIFO priority in realtime mode (0: normal)
 
 
 def find_executable(package: str, executable: str) -> Path:
@@ -108,6 +109,8 @@ class Graph:
             params.setdefault('lockstep', self.time_mode == 'lockstep')
         else:
             params.setdefault('use_sim_time', self.time_mode == 'lockstep')
+        if self.time_mode == 'realtime' and spec.realtime_priority > 0:
+            params.setdefault('realtime_priority', spec.realtime_priority)
         for k, v in params.items():
             cmd += ['-p', f'{k}:={_param_literal(v)}']
         return cmd
@@ -214,7 +217,11 @@ def load_graph(path: Path | str = 'graph.yaml', *, domain_id: int | None = None,
                 raise ConfigError(f'{path}: node {name!r}: parameters file {f} not found')
         node_params = dict(nd.get('parameters', {}) or {})
         node_params.update((params or {}).get(name, {}))
-        specs.append(NodeSpec(name, nd['package'], nd['executable'], files, node_params))
+        prio = nd.get('realtime_priority', 0)
+        if isinstance(prio, bool) or not isinstance(prio, int) or not 0 <= prio <= 98:
+            raise ConfigError(f'{path}: node {name!r}: realtime_priority must be an integer in '
+                              f'0..98, got {prio!r}')
+        specs.append(NodeSpec(name, nd['package'], nd['executable'], files, node_params, prio))
     if only is not None:
         missing = set(only) - {s.name for s in specs}
         if missing:

@@ -6,7 +6,10 @@ from typing import Callable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
+
+from pam_pogo_common.realtime import apply_realtime_priority
 
 
 def run_node(factory: Callable[[], Node], *, events_executor: bool = False) -> int:
@@ -14,7 +17,8 @@ def run_node(factory: Callable[[], Node], *, events_executor: bool = False) -> i
 
     Spins a SingleThreadedExecutor. ``events_executor=True`` tries
     ``rclpy.experimental.EventsExecutor`` instead; measured here (rclpy 7.1.6) it busy-spins at
-    idle (25-57 % of a core), does not fire timers and ignores SIGINT, so no node uses it. A
+    idle (25-57 % of a core), does not fire timers and ignores SIGINT, so no node uses it.
+    Every node gets the ``realtime_priority`` parameter (:mod:`pam_pogo_common.realtime`). A
     node whose start-up
     validation fails raises ValueError/ConfigError in the factory: the reason is printed and the
     process exits with status 2 (nothing is half-started).
@@ -24,6 +28,10 @@ def run_node(factory: Callable[[], Node], *, events_executor: bool = False) -> i
     try:
         try:
             node = factory()
+            apply_realtime_priority(node)
+        except InvalidParameterValueException as exc:
+            print(f'[FATAL] {exc}', file=sys.stderr)
+            return 2
         except (ValueError, KeyError) as exc:
             print(f'[FATAL] {exc}', file=sys.stderr)
             return 2
