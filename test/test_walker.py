@@ -315,3 +315,24 @@ def test_footswitch_glitches():
     assert rises_seen != rises_true
     runs = np.diff(np.flatnonzero(np.diff(np.concatenate([[0], wrong[:, 1].astype(int), [0]]))))
     assert runs.min() <= int(0.06 / DT) and runs.max() >= int(0.3 / DT)
+
+
+def _lateral_amplitude(sid: str, **settings) -> tuple[float, float]:
+    """(mean peak-to-peak lateral amplitude walked, the same of the intended pattern) [m]."""
+    y, plant = _walk(sid, 16.0, robot_attached=False, **settings)
+    y = y[int(4.0 / DT):]                      # past the start-up transient
+    minima = (_lateral_minima_times(y, plant.subject.natural_cadence_hz) / DT).astype(int) - 1
+    walked = np.mean([y[a:b].max() - y[a] for a, b in zip(minima[:-1], minima[1:])])
+    pattern = plant.walker.nominal_pattern(np.linspace(0.0, 1.0, 400, endpoint=False))[:, 1]
+    return walked, pattern.max() - pattern.min()
+
+
+def test_a_weak_walker_falls_short_of_their_own_pattern_and_trainers_make_it_up():
+    """Strength scales the force the person produces for their pattern: unimpaired UNI1 walks
+    theirs unaided, SCI1 (strength 0.1) well short of it, and trainers bring SCI1 closer."""
+    uni, uni_pattern = _lateral_amplitude('UNI1')
+    sci, sci_pattern = _lateral_amplitude('SCI1')
+    sci_trained, _ = _lateral_amplitude('SCI1', trainer_assist=0.6)
+    assert uni / uni_pattern > 0.85
+    assert sci / sci_pattern < 0.8 * (uni / uni_pattern)
+    assert sci_trained > 1.15 * sci

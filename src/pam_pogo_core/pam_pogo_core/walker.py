@@ -42,13 +42,18 @@ REP 103 y left; paper section II.E):
   quicker steps are shorter steps.
 * Muscles (generalized forces on the 12 body joints, order :data:`BODY_AXES`)::
 
-      tau = K (q* - q) + D (qdot* - qdot) + M(q) qddot*
+      tau = K (q* - q) + D (s qdot* - qdot) + s M(q) qddot*
             + K_t (q_n - q) + D_t (qdot_n - qdot) - K_h q
 
-  The feed-forward (M(q) the body's joint-space inertia) produces the intended motion in the
-  absence of disturbances; strength (1 - impairment) sets how firmly it is defended:
-  ``K = (strength w_m^2 + w_p^2) M`` and ``D = 2 zeta sqrt(K M)``, M the person's diagonal
-  inertia, w_m the muscle and w_p the passive-tissue bandwidth. The trainer term pulls toward
+  s is the strength (1 - impairment). It sets how firmly the pattern is defended,
+  ``K = (s w_m^2 + w_p^2) M`` and ``D = 2 zeta sqrt(K M)`` (M the person's diagonal inertia,
+  w_m the muscle and w_p the passive-tissue bandwidth), and how much of the force that drives
+  the pattern the person can produce: the feed-forward of the intended velocity and
+  acceleration (M(q) the body's joint-space inertia) is scaled by s. An unimpaired walker
+  (s = 1) produces the intended motion unaided; a weak one falls short of it, by more the weaker
+  they are, and the trainers' pull (or the robot's replay) makes up the difference: that is
+  why the robot delivers net power to a person with SCI in synchronized replay (paper Fig. 8)
+  and hardly any to an unimpaired one. The trainer term pulls toward
   the nominal pattern ``q_n`` (without the per-cycle amplitude variability) with
   ``K_t = assist w_t^2 M``: trainers make a weak walker's pattern consistent. ``K_h`` is the BWS harness (a pendulum of the unloaded weight
   laterally and forward, a spring vertically). The person's weight itself is carried by the BWS
@@ -379,6 +384,9 @@ class Walker:
         s = subject.strength
         self.muscle_stiffness = (s * w_m ** 2 + w_p ** 2) * self.inertia
         self.muscle_damping = 2.0 * m.damping_ratio * np.sqrt(self.muscle_stiffness * self.inertia)
+        # The share of the pattern's driving force the person produces (module docstring).
+        self.drive = s
+        self._drive_damping = s * self.muscle_damping
         self._kt_unit = (2.0 * np.pi * m.trainer_bandwidth_hz) ** 2 * self.inertia
         # State.
         self.cadence_scale = 1.0
@@ -543,9 +551,10 @@ class Walker:
         tau = self.tau
         np.multiply(self.muscle_stiffness, self.q_star, out=tau)
         tau -= self._k_sum * q
-        tau += self.muscle_damping * self.qd_star
+        tau += self._drive_damping * self.qd_star
         tau -= self._d_sum * qd
         self._inertia_product(self.qdd_star, self._ff_force)
+        self._ff_force *= self.drive
         tau += self._ff_force
         if self.trainer_assist > 0.0:
             nom = self._nom_amp
