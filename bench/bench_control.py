@@ -25,6 +25,15 @@ Prints one line per figure, ``name: value unit``:
   processes, realtime mode at 500 Hz, armed, in backdrive. Target: p99 < 2 ms (one period).
   ``loop.answered_fraction``: share of the samples answered. With ``--hops``, the first hop
   alone (sample -> KinematicState received here): ``loop.kinematics_hop_p50_ms`` / ``_p99_ms``.
+  Every process runs at the SCHED_FIFO priority config/graph.yaml gives it in realtime mode
+  (this one at the plant's); ``--normal-scheduling`` runs them all under the normal scheduler.
+* ``loop.echo_latency_p50_ms`` / ``_p99_ms`` / ``loop.echo_answered_fraction``: the same loop
+  through bench/loop_echo.py, stand-ins that answer without computing: the floor that rclpy,
+  DDS and this machine set under ``loop.latency_*``.
+* ``platform.stalls_over_2ms_per_s`` / ``platform.stall_max_ms`` / ``platform.time_lost_fraction``:
+  one process spinning on the clock, nothing else of ours running: how often the machine takes
+  the CPU away from a running thread for more than one 500 Hz period (on a virtual machine: the
+  host preempting its cores), the longest such gap and the share of time lost to gaps > 0.5 ms.
 """
 from __future__ import annotations
 

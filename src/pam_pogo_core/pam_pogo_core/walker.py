@@ -17,8 +17,14 @@ REP 103 y left; paper section II.E):
   and velocity) leads the walker's own intended state at phi: with, for axis i in {y, rotation},
   the first harmonic ``A_i e^{j 2 pi phi}`` of the intended pattern,
   ``Z = sum_i ((q_i - c_i) - j qdot_i / omega) / A_i`` (omega = 2 pi f_c) is ``e^{j 2 pi phi}``
-  for a pure sinusoid, so ``wrap(phi_body - phi) = arg(Z_body / Z_intended) / (2 pi)``.
-  ``g = min(1, |Z_body| / |Z_intended|)`` fades the pull when the body hardly moves. Because
+  for a pure sinusoid, so ``wrap(phi_body - phi) = arg(Z_body / Z_expected) / (2 pi)``, with
+  ``Z_expected = sum_i H_i(omega) Z_intended,i``: the body compared with what the person expects
+  of it, H_i the first-harmonic response of axis i to the intent under the muscle law below (the
+  person's own inertia, strength, trainers, harness). A weak walker's body lags and falls short
+  of the intent on its own, which is no perturbation to them; they time their drive ahead by
+  that lag (the pattern is evaluated at ``phi - arg(H_y) / (2 pi)``) so that the body's lateral
+  minimum, not the intent's, falls at phi = 0.
+  ``g = min(1, |Z_body| / |Z_expected|)`` fades the pull when the body hardly moves. Because
   phi_body follows whatever moves the body, a weak walker (low muscle stiffness) is pulled along
   by the robot (entrained and led, like SCI1 in Fig. 6) while a strong one keeps its rhythm.
 * Cadence::
@@ -419,6 +425,8 @@ class Walker:
         if not (math.isfinite(value) and value > 0):
             raise ValueError(f'cadence_scale must be positive, got {value}')
         self.cadence_scale = float(value)
+        if hasattr(self, '_k_sum'):
+            self._update_advance()
 
     def set_trainer_assist(self, value: float) -> None:
         """Set the trainer assistance level in [0, 1] and the gains that go with it."""
@@ -430,6 +438,24 @@ class Walker:
         self._dt = 2.0 * self.subject.model.damping_ratio * np.sqrt(self._kt * self.inertia)
         self._k_sum = self.muscle_stiffness + self._kt + self._harness
         self._d_sum = self.muscle_damping + self._dt
+        self._update_advance()
+
+    def _update_advance(self) -> None:
+        # The person times their drive ahead by the lag of their own response, so that the
+        # body (not the intent) reaches its lateral minimum at phi = 0.
+        h = self._own_response(_PHASE_AXES[0], 2.0 * math.pi * self.natural_cadence_hz)
+        self._advance = -math.atan2(h.imag, h.real) / (2.0 * math.pi)
+
+    def _own_response(self, i: int, omega: float) -> complex:
+        """The person's expectation of how body axis ``i`` follows their intended motion at
+        ``omega`` (first harmonic; their own diagonal inertia, muscles, trainers, harness):
+        q = H q*, from ``tau`` above with q* = e^{j omega t}."""
+        m = self.inertia[i]
+        w2 = omega * omega
+        num = complex(self.muscle_stiffness[i] + self._kt[i] - self.drive * m * w2,
+                      omega * (self._drive_damping[i] + self._dt[i]))
+        den = complex(self._k_sum[i] - m * w2, omega * self._d_sum[i])
+        return num / den
 
     @property
     def natural_cadence_hz(self) -> float:
@@ -452,7 +478,7 @@ class Walker:
     def _pattern(self, phi: float, phi_rate: float) -> None:
         """Fill q_star, qd_star, qdd_star at phase ``phi`` moving at ``phi_rate`` [1/s]."""
         # Basis e^{j 2 pi n phi}; Re(W_c e^{j 2 pi n phi}) = C cos + S sin for every row.
-        np.multiply(self._j_two_pi_n, phi, out=self._cang)
+        np.multiply(self._j_two_pi_n, phi + self._advance, out=self._cang)
         np.exp(self._cang, out=self._cbasis)
         self._w_complex.dot(self._cbasis, out=self._cg_flat)
         g = self._cg.real                        # (6, 12): G, G', G'', 0, G, 2 G'
@@ -490,7 +516,11 @@ class Walker:
         for a1, i in zip(self._a1, _PHASE_AXES):
             c = self.offset[i]
             zb += complex(q[i] - c, -qd[i] * inv_w) / a1
-            zs += complex(self.q_star[i] - c, -self.qd_star[i] * inv_w) / a1
+            # Compared with the motion the person expects of their body, not with the intent
+            # itself: a weak walker's body lags and falls short of the intent on its own, and
+            # that is no perturbation to them.
+            zs += self._own_response(i, omega) * complex(self.q_star[i] - c,
+                                                         -self.qd_star[i] * inv_w) / a1
         mag_s = abs(zs)
         if mag_s < 1e-9:
             return 0.0, 0.0
