@@ -19,7 +19,8 @@ Prints one line per figure, ``name: value unit``:
 * ``backdrive.<subject>.lateral_ratio`` / ``.rotation_ratio`` / ``.device_work_j`` /
   ``.pressure_work_j``: walker walking with the device in backdrive (16 s), amplitudes relative
   to the unattached walker, the device's true mechanical work (ground truth, seal friction
-  included) and the paper's pressure-only estimate (with ``--quick`` only UNI1).
+  included) and the paper's pressure-only estimate (with ``--quick`` only UNI1). As in (B),
+  trainers assist the subjects with SCI (both runs), an unimpaired one walks alone.
 * ``loop.latency_p50_ms`` / ``loop.latency_p99_ms``: wall time from publishing a CylinderStates
   sample to receiving the ValveCommands that answers it, through the kinematics and controller
   processes, realtime mode at 500 Hz, armed, in backdrive. Target: p99 < 2 ms (one period).
@@ -181,10 +182,16 @@ def bench_force(geom: g.Geometry) -> None:
 
 
 def _loop_run(subject: str, attached: bool, seconds: float) -> tuple[float, float, float, float]:
+    from pam_pogo_control.protocol import ProtocolOptions
+    from pam_pogo_core.walker import load_subject
     from pam_pogo_sim.physics import PlantSettings, make_plant
     geom = g.load_geometry()
-    plant = make_plant(f'subjects/{subject}.yaml', seed=1,
-                       settings=PlantSettings(robot_attached=attached))
+    path = f'subjects/{subject}.yaml'
+    # As in condition B: the trainers assist a walker with SCI (the protocol's teach level),
+    # an unimpaired one walks alone.
+    assist = ProtocolOptions().trainer_assist_teach if load_subject(path).strength < 1 else 0.0
+    plant = make_plant(path, seed=1,
+                       settings=PlantSettings(robot_attached=attached, trainer_assist=assist))
     plant.vented = not attached
     kin = KinematicsEstimator(geom)
     ctl = Controller(geom, friction_compensation=0.8)
