@@ -49,7 +49,7 @@ class ProtocolOptions:
     f_amplitude_scale: float = 1.3
     f_knee_offset_m: float = -0.01
     trainer_assist_teach: float = 0.6
-    trainer_assist_replay: float = 0.0
+    trainer_assist_replay: float = 0.1
     out: Path = Path('sessions')
 
 
