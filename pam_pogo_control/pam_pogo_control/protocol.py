@@ -49,7 +49,7 @@ class ProtocolOptions:
     f_amplitude_scale: float = 1.3
     f_knee_offset_m: float = -0.01
     trainer_assist_teach: float = 0.6
-    trainer_assist_replay: float = 0.1
+    trainer_assist_replay: float = 0.0
     out: Path = Path('sessions')
 
 
@@ -328,7 +328,10 @@ def run_protocol(opts: ProtocolOptions) -> Path:
         signal.signal(signal.SIGINT, old)
         (session / 'protocol.json').write_text(json.dumps(
             {'subject': opts.subject, 'order': order, 'order_seed': order_seed,
-             'seed': opts.seed, 'durations': opts.durations, 'conditions': log,
+             'seed': opts.seed, 'durations': opts.durations,
+             'trainer_assist': {'teach': opts.trainer_assist_teach,
+                                'replay': opts.trainer_assist_replay},
+             'conditions': log,
              'interrupted': interrupted['flag']}, indent=2))
     if interrupted['flag']:
         raise KeyboardInterrupt
@@ -358,7 +361,13 @@ def main(argv: list[str]) -> int:
     ap.add_argument('--realtime', action='store_true', help='realtime instead of lockstep')
     ap.add_argument('--domain-id', type=int, default=None, help='ROS_DOMAIN_ID')
     ap.add_argument('--no-analysis', action='store_true', help='skip the analysis at the end')
+    ap.add_argument('--trainer-assist-replay', type=float,
+                    default=ProtocolOptions.trainer_assist_replay, metavar='LEVEL',
+                    help='trainer assistance during the replays, 0..1 (default %(default)s; the '
+                         'weakest walkers need a little, e.g. 0.1 for SCI1)')
     args = ap.parse_args(argv)
+    if not 0.0 <= args.trainer_assist_replay <= 1.0:
+        ap.error(f'--trainer-assist-replay must be in [0, 1], got {args.trainer_assist_replay}')
 
     from pam_pogo_core.config import config_dir
     subjects = sorted(p.stem for p in (config_dir() / 'subjects').glob('*.yaml'))
@@ -382,6 +391,7 @@ def main(argv: list[str]) -> int:
                                    time_mode='realtime' if args.realtime else 'lockstep',
                                    domain_id=args.domain_id,
                                    settle_s=1.0 if args.quick else 3.0,
+                                   trainer_assist_replay=args.trainer_assist_replay,
                                    out=base / subj if args.all_subjects else base)
             session = run_protocol(opts)
             sessions.append(session)
