@@ -435,10 +435,12 @@ class SafetyAndReplayStandIn:
                 self.ref_pub.publish(ref)
         with self.cond:
             self.position[int(msg.step)] = np.asarray(msg.position).copy()
+            self.cond.notify_all()
 
     def _on_status(self, msg: ControllerStatus) -> None:
         with self.cond:
             self.status[int(msg.step)] = msg
+            self.cond.notify_all()
 
     def arm(self) -> None:
         from std_srvs.srv import Trigger
@@ -459,12 +461,18 @@ class SafetyAndReplayStandIn:
         self.client.wait_for(reset, WAIT, 'the plant to accept the reset')
 
     def wait_step(self, step: int, timeout: float) -> None:
+        """Until the plant's sample ``step`` and the kinematic state and controller status of
+        step - 1 are in (they come on other topics: under load the next sample can be here
+        before them)."""
         deadline = time.monotonic() + timeout
         with self.cond:
-            while self.last_sample < step:
+            while (self.last_sample < step or (step - 1) not in self.status
+                   or (step - 1) not in self.position):
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    raise TimeoutError(f'plant did not reach step {step} (at {self.last_sample})')
+                    raise TimeoutError(f'step {step}: plant at sample {self.last_sample}, status and '
+                                       f'kinematic state of step {step - 1} in: '
+                                       f'{(step - 1) in self.status}, {(step - 1) in self.position}')
                 self.cond.wait(min(left, 1.0))
 
 

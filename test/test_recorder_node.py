@@ -394,16 +394,21 @@ def test_play_publishes_the_bag_serialized_with_timing_and_clock(domain_id: int,
         res = call(client, StartSession, topics.RECORDER_START,
                    StartSession.Request(subject='PLAY'))
         assert res.success, res.message
+        started = time.monotonic()
         counts = play(src, rate=2.0, clock_hz=200.0, delay_s=3.0, domain_id=domain_id,
                       log=lambda *_: None)
+        elapsed = time.monotonic() - started
         time.sleep(1.0)
         res2 = call(client, Trigger, topics.RECORDER_STOP, Trigger.Request())
         assert res2.success, res2.message
         assert not graph.poll()
     assert counts == {t: len(v) for t, v in sent.items()}
-    # 2 s of bag at rate 2: the recorder received the stream over about 1 s (its log times).
+    # 2 s of bag at rate 2: the player paced it over 1 s after its 3 s discovery delay, and the
+    # recorder received it spread over about that (its log times; on a loaded machine the first
+    # messages can queue, which shortens the received span, so its lower bound is looser).
+    assert elapsed > 3.0 + 0.95, elapsed
     received = [m.log_time_ns for m in bag.BagReader(Path(res.bag_path)).messages([fsw])]
-    assert 0.9e9 < received[-1] - received[0] < 1.9e9
+    assert 0.5e9 < received[-1] - received[0] < 1.9e9
     got: dict[str, list[bytes]] = {}
     clock: list[int] = []
     with AnyReader([Path(res.bag_path)]) as reader:
