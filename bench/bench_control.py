@@ -406,22 +406,24 @@ def main() -> None:
     parser.add_argument('--rate', type=float, default=500.0,
                         help='sample rate of the latency loop [Hz] (the plant: 500)')
     args = parser.parse_args()
-    geom = g.load_geometry()
-    if args.latency_only:
+
+    def latency() -> None:
+        # The loop, the same chain through do-nothing stand-ins, and the machine's own stalls.
         rt = not args.normal_scheduling
-        bench_latency(rate_hz=args.rate, hops=args.hops, realtime_priority=rt)
-        bench_latency(rate_hz=args.rate, hops=args.hops, echo=True, realtime_priority=rt)
+        for echo in (False, True):
+            bench_latency(rate_hz=args.rate, hops=args.hops, echo=echo, realtime_priority=rt)
         bench_platform()
+
+    if args.latency_only:
+        latency()
         return
+    geom = g.load_geometry()
     bench_kinematics(geom)
     bench_controller(geom)
     bench_force(geom)
     bench_backdrive(['UNI1'] if args.quick else ['UNI1', 'SCI1', 'SCI3'])
     if not args.no_latency:
-        rt = not args.normal_scheduling
-        bench_latency(rate_hz=args.rate, hops=args.hops, realtime_priority=rt)
-        bench_latency(rate_hz=args.rate, hops=args.hops, echo=True, realtime_priority=rt)
-        bench_platform()
+        latency()
 
 
 if __name__ == '__main__':

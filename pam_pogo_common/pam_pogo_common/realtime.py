@@ -54,10 +54,7 @@ def apply_realtime_priority(node: Node) -> bool:
                     'scheduler); refused in lockstep and without the permission',
         read_only=True, integer_range=[IntegerRange(from_value=0, to_value=MAX_PRIORITY,
                                                     step=1)])
-    if node.has_parameter(PARAM):
-        priority = int(node.get_parameter(PARAM).value)
-    else:
-        priority = int(node.declare_parameter(PARAM, 0, desc).value)
+    priority = int(node.declare_parameter(PARAM, 0, desc).value)
     if priority <= 0:
         return False
     lockstep = (bool(node.get_parameter('use_sim_time').value)

@@ -397,8 +397,8 @@ class Walker:
         # State.
         self.cadence_scale = 1.0
         self.trainer_assist = 0.0
-        self.set_cadence_scale(cadence_scale)
         self.set_trainer_assist(trainer_assist)
+        self.set_cadence_scale(cadence_scale)
         self.phase = 0.0
         self.cycles = 0
         self.perturbation = 0.0
@@ -425,8 +425,7 @@ class Walker:
         if not (math.isfinite(value) and value > 0):
             raise ValueError(f'cadence_scale must be positive, got {value}')
         self.cadence_scale = float(value)
-        if hasattr(self, '_k_sum'):
-            self._update_advance()
+        self._update_advance()
 
     def set_trainer_assist(self, value: float) -> None:
         """Set the trainer assistance level in [0, 1] and the gains that go with it."""
