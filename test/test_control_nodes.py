@@ -484,28 +484,57 @@ def _plant_stop_line(graph) -> str:
 
 def _probe_controller_armed(client: TestClient, stand_in) -> None:
     """Make sure the controller has the latched ARMED status before the loop starts: feed it a
-    kinematic state of an out-of-band step (the plant ignores the answer as stale)."""
+    kinematic state of an out-of-band step (the plant ignores the answer as stale).
+
+    With a reference stand-in, each probe also carries an active reference at the probe's own
+    pose (zero PD error: the forces of backdrive), and the probe passes only when the controller
+    answered it in position control on that reference: the stand-in's references reach the
+    controller before the loop starts (discovery can lag the other topics by hundreds of ms,
+    and a reference lost to it would turn position steps into backdrive).
+    """
     pub = client.node.create_publisher(KinematicState, topics.KINEMATIC_STATE, qos.LOOP)
     _wait_subscribed(client, pub, 'controller to subscribe the kinematic state')
+    with_ref = stand_in.reference is not None
+    if with_ref:
+        _wait_subscribed(client, stand_in.ref_pub, 'controller to subscribe the references')
     probe = ControllerDriver.__new__(ControllerDriver)
     from pam_pogo_core.kinematics import KinematicsEstimator
     probe.kin = KinematicsEstimator(GEOM)
     probe.task = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.1, 0.40, 0.1, 0.40])
     step = PROBE_STEP
 
+    def reference(step: int, active: bool, position) -> ReferenceState:
+        ref = ReferenceState()
+        ref.header.stamp = _stamp(step % 10 ** 6)
+        ref.step = step
+        ref.pam_active = active
+        ref.position = np.asarray(position, dtype=float)
+        ref.velocity = np.zeros(9)
+        return ref
+
     def armed() -> bool:
         nonlocal step
         step += 1
-        pub.publish(probe.sample(step))
+        kin = probe.sample(step)
+        if with_ref:
+            stand_in.ref_pub.publish(reference(step, True, kin.position))
+        pub.publish(kin)
         deadline = time.monotonic() + 2.0
         while time.monotonic() < deadline:
             with stand_in.cond:
                 st = stand_in.status.pop(step, None)
             if st is not None:
+                if with_ref:
+                    return st.mode == 'position' and st.reference_step == step
                 return st.mode == 'backdrive'
             time.sleep(0.01)
         return False
-    client.wait_for(armed, WAIT, 'the controller to see ARMED')
+    client.wait_for(armed, WAIT, 'the controller to see ARMED'
+                    + (' and the references' if with_ref else ''))
+    if with_ref:
+        # An inactive reference for step 0: to the controller an older step is the replay
+        # restarting, so the probes' references are dropped before the loop begins.
+        stand_in.ref_pub.publish(reference(0, False, np.zeros(9)))
     client.node.destroy_publisher(pub)
 
 

@@ -1,7 +1,11 @@
 """The Jazzy ``main()`` shared by every node executable."""
 from __future__ import annotations
 
+import faulthandler
+import os
 import sys
+import threading
+import time
 from typing import Callable
 
 import rclpy
@@ -10,6 +14,59 @@ from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 
 from pam_pogo_common.realtime import apply_realtime_priority
+
+SHUTDOWN_GRACE_S = 5.0
+
+
+class _ShutdownWatchdog:
+    """Ends a process whose shutdown is stuck, after printing every thread's stack.
+
+    Armed when the shutdown is requested (SIGINT/SIGTERM, through the context's on-shutdown
+    hook) and again for the middleware teardown after the node is destroyed. The node's own
+    cleanup (``destroy_node``: the recorder closes its bag there) is never cut short. A spin
+    that has not returned ``grace_s`` after the request exits with status 1; a teardown
+    (``rclpy.try_shutdown``, the DDS participant) stuck after everything of ours is done exits
+    with 0, since nothing is lost. Either way the stacks in the log say where it hung.
+    """
+
+    def __init__(self, grace_s: float = SHUTDOWN_GRACE_S) -> None:
+        self.grace_s = grace_s
+        self._stage = 'spin'
+        self._armed_stage: str | None = None
+        self._generation = 0
+        self._lock = threading.Lock()
+
+    def arm(self, stage: str) -> None:
+        """Start the clock for ``stage``; ``'spin'`` only while spinning, and only once (the
+        on-shutdown hook also runs when the teardown shuts the context down)."""
+        with self._lock:
+            if stage == 'spin' and (self._stage != 'spin' or self._armed_stage == 'spin'):
+                return
+            self._stage = self._armed_stage = stage
+            self._generation += 1
+            gen = self._generation
+        threading.Thread(target=self._expire, args=(gen, stage), daemon=True,
+                         name=f'shutdown-watchdog-{stage}').start()
+
+    def disarm(self, stage: str) -> None:
+        """Enter ``stage`` with no clock running."""
+        with self._lock:
+            self._stage = stage
+            self._armed_stage = None
+            self._generation += 1
+
+    def _expire(self, gen: int, stage: str) -> None:
+        time.sleep(self.grace_s)
+        with self._lock:
+            if gen != self._generation:
+                return
+        code = 1 if stage == 'spin' else 0
+        sys.stderr.write(f'[ERROR] shutdown stuck for {self.grace_s:.0f} s in {stage}; '
+                         f'stacks of every thread follow; exiting with status {code}\n')
+        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+        sys.stderr.flush()
+        sys.stdout.flush()
+        os._exit(code)
 
 
 def run_node(factory: Callable[[], Node], *, events_executor: bool = False) -> int:
@@ -21,13 +78,16 @@ def run_node(factory: Callable[[], Node], *, events_executor: bool = False) -> i
     Every node gets the ``realtime_priority`` parameter (:mod:`pam_pogo_common.realtime`). A
     node whose start-up
     validation fails raises ValueError/ConfigError in the factory: the reason is printed and the
-    process exits with status 2 (nothing is half-started).
+    process exits with status 2 (nothing is half-started). A shutdown that hangs is ended by
+    :class:`_ShutdownWatchdog` after ``SHUTDOWN_GRACE_S``, with the thread stacks logged.
     """
     rclpy.init(args=sys.argv)
     node = None
+    watchdog = _ShutdownWatchdog()
     try:
         try:
             node = factory()
+            node.context.on_shutdown(lambda: watchdog.arm('spin'))
             apply_realtime_priority(node)
         except InvalidParameterValueException as exc:
             print(f'[FATAL] {exc}', file=sys.stderr)
@@ -59,7 +119,10 @@ def run_node(factory: Callable[[], Node], *, events_executor: bool = False) -> i
         if rclpy.ok():
             raise
     finally:
+        watchdog.disarm('destroy_node')
         if node is not None:
             node.destroy_node()
+        watchdog.arm('teardown')
         rclpy.try_shutdown()
+        watchdog.disarm('done')
     return 0
