@@ -40,15 +40,12 @@ def check_session(out: Path, stdout: str, conditions: dict) -> None:
 def check_beats(conditions: dict) -> None:
     # Without synchronization the robot's replay and the walker's steps drift apart: the phase
     # error between the walker's estimated phase and the replay's (GaitPhase e) spreads far more
-    # in (D) than in (C), and the lateral amplitude varies more than in backdrive. Not asserted:
-    # D's amplitude SD against C's and the spread of the heel-strike-to-lateral-maximum lag
-    # (Fig. 6). The simulated walker in (D) sometimes locks to a replay that leads it by about
-    # a tenth of a cycle instead of beating (bistable, the open issue 7); those two measures
-    # then come out about equal to C's.
+    # in (D) than in (C), and the lateral amplitude varies more than in backdrive and in
+    # synchronized replay (Fig. 5).
     err_sd = {c: conditions[c]['phase_error']['sd'] for c in 'CD'}
     assert err_sd['D'] > 2 * err_sd['C'], err_sd
     sd = {c: conditions[c]['lateral_amplitude_m']['sd'] for c in 'BCD'}
-    assert sd['D'] > sd['B'], sd
+    assert sd['D'] > sd['B'] and sd['D'] > sd['C'], sd
 
 
 def work_slope(out: Path, condition: str, device: str) -> float:
@@ -80,19 +77,14 @@ def test_backdrive_dissipates(session):
 
 
 def test_synchronized_replay_delivers_power(session):
-    # Fig. 8: the device adds energy in synchronized replay and dissipates in backdrive. POGO in
-    # (F): the cumulative work rises (positive mean power and slope). PAM in (C): it delivers
-    # more than in backdrive (B), where it only dissipates. The sign of (C) itself is not
-    # asserted: in this model it is set by a phase offset of about 1 % between the replay and
-    # the walker (about 1 W per 1 % of the taught cadence, in-process), and a 14 s teach
-    # estimates the cadence only to about 1 %; graph runs of this session read -0.75 to +1.6 W
-    # (the open issue 7). B, C and F: the simulated SCI2 produces 65 % of the force of their own
-    # pattern; the robot replaying the pattern taught with trainers makes up part of the rest.
+    # Fig. 8: the device adds energy in synchronized replay, PAM in (C), POGO in (F): the
+    # cumulative work rises (positive slope), and falls in backdrive. (The simulated SCI2
+    # produces 65 % of the force of their own pattern, and steps quicker in backdrive, where
+    # the device drags, than when it assists: the replay of the cadence taught in (B) leads
+    # them a little and makes up part of the missing force.)
     out, _, conditions = session
-    power = {c: conditions[c]['mean_power_w'] for c in 'BCF'}
-    assert power['F']['pogo'] > 0, power['F']
-    assert work_slope(out, 'F', 'pogo') > 0
-    assert power['C']['pam'] > power['B']['pam'] + 0.2, power
-    assert work_slope(out, 'C', 'pam') > work_slope(out, 'B', 'pam') + 0.2
+    for c, device in (('C', 'pam'), ('F', 'pogo')):
+        assert conditions[c]['mean_power_w'][device] > 0, (c, conditions[c]['mean_power_w'])
+        assert work_slope(out, c, device) > 0, (c, device)
     for c, device in (('B', 'pam'), ('E', 'pogo')):
         assert work_slope(out, c, device) < 0, (c, device)

@@ -55,9 +55,12 @@ def _walk(sid: str, seconds: float, *, seed: int = 7, phases: list | None = None
 
 
 def _pd_replay(plant, seconds: float, replay_hz: float, phase_offset: float,
-               *, track_walker: bool = False) -> tuple[np.ndarray, np.ndarray]:
+               *, track_walker: bool = False,
+               compensate_friction: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Drive PAM with eq. (1) toward the walker's own nominal pattern, replayed at a constant
     speed (``track_walker`` False) or locked to the walker's phase plus ``phase_offset``.
+    ``compensate_friction`` adds the plant's seal friction to the ideal force (a device with no
+    drag of its own: only the PD forces act on the walker).
 
     Returns the walker's cadence f_c, its actual phase rate (f_c plus the entrainment pull) and
     its phase lead over the replay, every step.
@@ -81,6 +84,8 @@ def _pd_replay(plant, seconds: float, replay_hz: float, phase_offset: float,
         jac = plant.physics.task_jacobian()[:6, :5]
         force = np.zeros(10)
         force[:6] = np.linalg.lstsq(jac.T, tau, rcond=None)[0]
+        if compensate_friction:
+            force += plant._friction             # the friction this step's force will meet
         plant.step(zero, zero, ideal_force=force)
         cadence[k] = walker.cadence_hz
         rate[k] = walker.phase_rate
@@ -223,21 +228,49 @@ def test_strong_walker_keeps_his_rhythm_and_beats():
     assert weak_ratio < strong_ratio - 0.08 and weak_slips < strong_slips
 
 
+def test_a_backdriven_device_drags_and_the_walker_steps_quicker():
+    """Attached in backdrive (zero net force plus the weight compensation), the device's seals
+    drag on balance, and the walker takes quicker steps than walking alone ("a tendency to
+    take shorter and quicker steps on average when they were attached to the device"): the
+    cadence taught in backdrive is quicker than the walker's own."""
+    ratio, perturbation = {}, {}
+    zero = np.zeros(10)
+    for attached in (False, True):
+        plant = make_plant('subjects/SCI2.yaml', seed=5,
+                           settings=PlantSettings(robot_attached=attached))
+        n = int(14.0 / DT)
+        cadence = np.empty(n)
+        force = np.zeros(10)
+        for k in range(n):
+            if attached:
+                tau = np.array([0.0, 0.0, 9.81 * plant.device_mass_kg, 0.0, 0.0])
+                jac = plant.physics.task_jacobian()[:6, :5]
+                force[:6] = np.linalg.lstsq(jac.T, tau, rcond=None)[0]
+            plant.step(zero, zero, ideal_force=force)
+            cadence[k] = plant.walker.cadence_hz
+        ratio[attached] = cadence[n // 3:].mean() / plant.subject.natural_cadence_hz
+        perturbation[attached] = plant.walker.perturbation
+    gain = load_subject('subjects/SCI2.yaml').reaction_gain
+    assert perturbation[False] == 0.0 and perturbation[True] > 0.2, perturbation
+    assert ratio[True] > ratio[False] + 0.25 * gain, ratio
+
+
 def test_out_of_phase_forces_make_quicker_steps():
     """Robot forces held half a cycle out of phase speed the walker up by about its reaction
-    gain (5-10 %, sections I and V); forces in phase with it do not."""
+    gain (5-10 %, sections I and V); forces in phase with it do not. (A device without drag:
+    a backdriven device's seal friction also reads as resistance, see the next test.)"""
     ratios = {}
     for offset in (0.5, 0.0):
         plant = make_plant('subjects/UNI2.yaml', seed=5)
         cadence, _, _ = _pd_replay(plant, 12.0, plant.subject.natural_cadence_hz, offset,
-                                   track_walker=True)
+                                   track_walker=True, compensate_friction=True)
         ratios[offset] = cadence[len(cadence) // 2:].mean() / plant.subject.natural_cadence_hz
         if offset == 0.5:
             assert plant.walker.perturbation > 0.5
     gain = load_subject('subjects/UNI2.yaml').reaction_gain
     assert ratios[0.5] - 1.0 == pytest.approx(gain, abs=0.035)
     assert abs(ratios[0.0] - 1.0) < 0.03
-    assert ratios[0.5] > ratios[0.0] + 0.04
+    assert ratios[0.5] > ratios[0.0] + 0.3 * gain
 
 
 def test_trainer_makes_a_weak_walkers_pattern_consistent():

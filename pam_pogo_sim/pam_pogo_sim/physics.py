@@ -399,7 +399,6 @@ class Plant:
         self._friction = np.zeros(N_CYL)
         self._tmp = np.zeros(N_CYL)
         self.power_w = 0.0
-        self.active_power_w = 0.0
         self.out.cylinder_length_true_m = self._len     # views, refreshed by every sample
         self.out.cylinder_force_n = self._force
         self._build_person(subject)
@@ -473,7 +472,6 @@ class Plant:
                 f[self._detached] = 0.0
             ph.apply_cylinder_force(f)
             self.power_w = float(np.dot(f, self._vel))
-            self.active_power_w = float(np.dot(ideal_force, self._vel))  # detached: v = 0
         tau = self.walker.step(ph.qpos, ph.qvel, self.person_power_w(), self.dt)
         self.bank.step(self._len, self._vel, valve_a, valve_b, self.vented, self.dt)
         ph.step(tau)
@@ -482,20 +480,23 @@ class Plant:
         return self.out
 
     def person_power_w(self) -> float:
-        """Power the device delivers into the person: its active (pneumatic) cylinder force, less
-        what goes into carrying and accelerating the device's own moving mass on the belt.
+        """Power the device delivers into the person at the belt: its cylinder forces (pneumatic
+        less seal friction), less what goes into carrying and accelerating the device's own
+        moving mass.
 
-        The person reacts to this (section V: "unexpected" forces). Seal friction is left out:
-        a steady damping the person habituates to ("walked with PAM for a minute or two to get
-        used to it", III.B). Without the mass terms, the controller's constant weight
-        compensation (II.C) would look like a +-10 W oscillation to the walker.
+        The person reacts to its low-passed resisting part (walker docstring; section V). Seal
+        friction is in: a backdriven device drags, and the paper's participants took "shorter
+        and quicker steps on average when they were attached to the device", so the cadence
+        taught in backdrive is quicker than the one they settle into when the device assists.
+        The mass terms are out: they swing the power by about +-10 W within a step (the
+        controller's constant weight compensation, II.C, lifts the device) with no net effect.
         """
         if not self.settings.robot_attached:
-            return self.active_power_w
+            return self.power_w
         ph = self.physics
         v, a = ph.qvel, ph.data.qacc
         carry = self.device_mass_kg * (9.81 * v[2] + a[0] * v[0] + a[1] * v[1] + a[2] * v[2])
-        return self.active_power_w - carry
+        return self.power_w - carry
 
     def _sample(self) -> None:
         ph = self.physics
@@ -517,9 +518,6 @@ class Plant:
             f[self._detached] = 0.0
         ph.apply_cylinder_force(f)
         self.power_w = float(np.dot(f, self._vel))
-        # The person reacts to the device's active (pneumatic) force; the steady seal friction is
-        # habituated to ("walked with PAM for a minute or two to get used to it", III.B).
-        self.active_power_w = float(np.dot(pneu, self._vel))   # detached: v = 0
         # Sensors.
         out.step = self.k
         out.vented = self.vented

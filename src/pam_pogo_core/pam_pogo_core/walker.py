@@ -32,11 +32,14 @@ REP 103 y left; paper section II.E):
       f_c = f_nat * cadence_scale * (1 + sigma_c * eps_n) * (1 + reaction_gain * p)
 
   ``eps_n`` ~ N(0, 1) drawn once per cycle (cycle-to-cycle variability, clipped at 3 SD), ``p``
-  the perceived perturbation ``min(1, LP(max(0, -P_robot)) / reference_power_w)``, LP a
-  first-order low-pass with time constant ``perturbation_time_constant_s``. Robot power that
-  resists the walker (out-of-phase forces) makes quicker steps (paper sections I and V);
-  in-phase assistance (P_robot > 0) does not. P_robot is the power the device delivers into the
-  person (the plant passes its active cylinder power less the work of carrying the device).
+  the perceived perturbation ``min(1, max(0, -LP(P_robot)) / reference_power_w)``, LP a
+  first-order low-pass with time constant ``perturbation_time_constant_s``. A device that
+  resists the walker on balance (out-of-phase forces, or the drag of a backdriven device's
+  seals) makes quicker steps (paper sections I and V: "a tendency to take shorter and quicker
+  steps on average when they were attached to the device"); net assistance (P_robot > 0) does
+  not. Low-passed before it is rectified: within a step power flows both ways. P_robot is
+  the power the device delivers into the person at the belt (the plant passes its cylinder
+  forces, seal friction included, less the work of carrying the device's own mass).
 * Intended pattern: per body axis a short Fourier series,
   ``q*_i(phi) = c_i + s_i(phi) * sum_k a_ik cos(2 pi n_k (phi - phi0_i) + p_ik)``, with
   phi0 = 0 for the pelvis and the leg's heel-strike phase for the legs (right at
@@ -402,6 +405,7 @@ class Walker:
         self.phase = 0.0
         self.cycles = 0
         self.perturbation = 0.0
+        self.robot_power_lp = 0.0
         self.resisting_power_w = 0.0
         self.cadence_hz = subject.natural_cadence_hz * self.cadence_scale
         self.phase_rate = self.cadence_hz
@@ -590,8 +594,11 @@ class Walker:
             nom[self._stride_idx] = self.stride_factor
             tau += self._kt * (self.offset + nom * self._g0)
             tau += self._dt * (nom * self._g1 * rate)
-        # Perceived perturbation: low-pass of the resisting power, normalized (section V).
-        self.resisting_power_w += (max(0.0, -robot_power_w) - self.resisting_power_w) * self._a_pert
+        # Perceived perturbation: the resisting part of the low-passed robot power, normalized
+        # (section V). Filtered before rectified: the power a compliant device exchanges with
+        # the body swings both ways within a step, and only a net resistance is felt as one.
+        self.robot_power_lp += (robot_power_w - self.robot_power_lp) * self._a_pert
+        self.resisting_power_w = max(0.0, -self.robot_power_lp)
         self.perturbation = min(1.0, self.resisting_power_w / mdl.reference_power_w)
         self.stride_factor += (self._stride_target() - self.stride_factor) * self._a_stride
         # Advance the phase; a new cycle draws its cadence and next amplitude factors.
