@@ -55,12 +55,13 @@ def _walk(sid: str, seconds: float, *, seed: int = 7, phases: list | None = None
 
 
 def _pd_replay(plant, seconds: float, replay_hz: float, phase_offset: float,
-               *, track_walker: bool = False,
-               compensate_friction: bool = False) -> tuple[np.ndarray, np.ndarray]:
+               *, track_walker: bool = False, compensate_friction: bool = False,
+               gains: tuple[np.ndarray, np.ndarray] = (GP, GD)) -> tuple[np.ndarray, np.ndarray]:
     """Drive PAM with eq. (1) toward the walker's own nominal pattern, replayed at a constant
     speed (``track_walker`` False) or locked to the walker's phase plus ``phase_offset``.
     ``compensate_friction`` adds the plant's seal friction to the ideal force (a device with no
-    drag of its own: only the PD forces act on the walker).
+    drag of its own: only the PD forces act on the walker). ``gains`` (P, D) of zero is
+    backdrive: only the weight compensation.
 
     Returns the walker's cadence f_c, its actual phase rate (f_c plus the entrainment pull) and
     its phase lead over the replay, every step.
@@ -79,7 +80,7 @@ def _pd_replay(plant, seconds: float, replay_hz: float, phase_offset: float,
         x_d = q[0, :5]
         v_d = (q[1, :5] - q[0, :5]) / 1e-5 * replay_hz
         out = plant.out
-        tau = GP * (x_d - out.position[:5]) + GD * (v_d - out.velocity[:5])
+        tau = gains[0] * (x_d - out.position[:5]) + gains[1] * (v_d - out.velocity[:5])
         tau[2] += 9.81 * plant.device_mass_kg          # weight compensation (section II.C)
         jac = plant.physics.task_jacobian()[:6, :5]
         force = np.zeros(10)
@@ -234,21 +235,13 @@ def test_a_backdriven_device_drags_and_the_walker_steps_quicker():
     take shorter and quicker steps on average when they were attached to the device"): the
     cadence taught in backdrive is quicker than the walker's own."""
     ratio, perturbation = {}, {}
-    zero = np.zeros(10)
+    backdrive = (np.zeros(5), np.zeros(5))
     for attached in (False, True):
         plant = make_plant('subjects/SCI2.yaml', seed=5,
                            settings=PlantSettings(robot_attached=attached))
-        n = int(14.0 / DT)
-        cadence = np.empty(n)
-        force = np.zeros(10)
-        for k in range(n):
-            if attached:
-                tau = np.array([0.0, 0.0, 9.81 * plant.device_mass_kg, 0.0, 0.0])
-                jac = plant.physics.task_jacobian()[:6, :5]
-                force[:6] = np.linalg.lstsq(jac.T, tau, rcond=None)[0]
-            plant.step(zero, zero, ideal_force=force)
-            cadence[k] = plant.walker.cadence_hz
-        ratio[attached] = cadence[n // 3:].mean() / plant.subject.natural_cadence_hz
+        natural = plant.subject.natural_cadence_hz
+        cadence, _, _ = _pd_replay(plant, 14.0, natural, 0.0, gains=backdrive)
+        ratio[attached] = cadence[len(cadence) // 3:].mean() / natural
         perturbation[attached] = plant.walker.perturbation
     gain = load_subject('subjects/SCI2.yaml').reaction_gain
     assert perturbation[False] == 0.0 and perturbation[True] > 0.2, perturbation

@@ -406,7 +406,6 @@ class Walker:
         self.cycles = 0
         self.perturbation = 0.0
         self.robot_power_lp = 0.0
-        self.resisting_power_w = 0.0
         self.cadence_hz = subject.natural_cadence_hz * self.cadence_scale
         self.phase_rate = self.cadence_hz
         self.stride_factor = self._stride_target()
@@ -459,6 +458,11 @@ class Walker:
                       omega * (self._drive_damping[i] + self._dt[i]))
         den = complex(self._k_sum[i] - m * w2, omega * self._d_sum[i])
         return num / den
+
+    @property
+    def resisting_power_w(self) -> float:
+        """Net power the device takes from the person, low-passed (0 while it assists) [W]."""
+        return max(0.0, -self.robot_power_lp)
 
     @property
     def natural_cadence_hz(self) -> float:
@@ -598,7 +602,6 @@ class Walker:
         # (section V). Filtered before rectified: the power a compliant device exchanges with
         # the body swings both ways within a step, and only a net resistance is felt as one.
         self.robot_power_lp += (robot_power_w - self.robot_power_lp) * self._a_pert
-        self.resisting_power_w = max(0.0, -self.robot_power_lp)
         self.perturbation = min(1.0, self.resisting_power_w / mdl.reference_power_w)
         self.stride_factor += (self._stride_target() - self.stride_factor) * self._a_stride
         # Advance the phase; a new cycle draws its cadence and next amplitude factors.
