@@ -339,29 +339,47 @@ class SyncGraph:
         return self.set_mode('backdrive')
 
 
+def ideal_timer(w: Window, start: int, nominal_speed: float, gain: float) -> np.ndarray:
+    """The P-law timer u = f0 + K e driven by the walker's *true* phase, from sample ``start``.
+
+    It starts at the steady lag of the walker's cadence there, (f - f0) / K: where a perfect
+    estimator would have the timer once the step's own transient is over. Afterwards it follows
+    the walker's true phase, so it also carries the lag the P-law adds while the walker's
+    cadence is still settling (a ramp of rate a adds a / K^2).
+    """
+    phi = w.gt_phase[start:]
+    dt = np.diff(w.t[start:])
+    out = np.empty_like(phi)
+    out[0] = phi[0] - (w.gt_cadence[start] - nominal_speed) / gain
+    for k in range(dt.size):   # a recursion through wrap(): evaluation only, not a hot path
+        out[k + 1] = out[k] + dt[k] * (nominal_speed + gain * phase.wrap_phase(phi[k] - out[k]))
+    return out
+
+
 def relock_time(w: Window, step_at_s: float, nominal_speed: float, *, gain: float = 2.5,
                 tol: float = 0.02) -> float:
     """Time from ``step_at_s`` until the replay timer is locked to the walker again.
 
-    With the proportional law u = f0 + K e the locked timer lags a walker of cadence f by
-    (f - f0) / K; after a cadence step the walker's own cadence keeps settling for seconds (its
-    perturbation-driven speed-up decays), so "locked" is measured against that moving target:
-    the robot-walker lag minus (f(t) - f0) / K must stay within ``tol`` of its value at the end
-    of the window (which holds the estimator's bias) for the rest of the window. NaN if never.
+    "Locked" is measured against the timer an ideal P-law would run on the walker's true phase
+    (:func:`ideal_timer`): with u = f0 + K e the locked timer lags a walker of cadence f by
+    (f - f0) / K, and after a cadence step the walker's own cadence keeps settling for seconds
+    (its perturbation-driven speed-up decays), which the ideal timer follows with the P-law's
+    own lag. The replay timer minus the ideal one must stay within ``tol`` of its circular mean
+    over the second half of the window (which holds the estimator's bias) for the rest of the
+    window. NaN if never.
     """
-    after = w.t >= step_at_s
-    lag = phase.wrap_phase(w.gt_phase - w.t_rep)
-    dev = phase.wrap_phase(lag - (w.gt_cadence - nominal_speed) / gain)
-    tail = dev[after][dev[after].size // 2:]
+    start = int(np.searchsorted(w.t, step_at_s))
+    dev = phase.wrap_phase(ideal_timer(w, start, nominal_speed, gain) - w.t_rep[start:])
+    tail = dev[dev.size // 2:]
     ang = 2 * np.pi * tail
     ref = math.atan2(np.sin(ang).mean(), np.cos(ang).mean()) / (2 * np.pi)
     off = np.abs(phase.wrap_phase(dev - ref))
-    bad = np.flatnonzero(after & (off > tol))
+    bad = np.flatnonzero(off > tol)
     if bad.size == 0:
         return 0.0
-    if bad[-1] >= w.t.size - 1:
+    if bad[-1] >= dev.size - 1:
         return float('nan')
-    return float(w.t[bad[-1] + 1] - step_at_s)
+    return float(w.t[start + bad[-1] + 1] - step_at_s)
 
 
 # ------------------------------------------------------------------ the CI scenario
@@ -571,3 +589,27 @@ def test_evaluation_tells_a_locked_timer_from_a_drifting_one():
     assert math.isnan(relock_time(w_off, 0.0, f0)) or relock_time(w_off, 0.0, f0) > 5.0
     assert np.ptp(np.unwrap(w_off.lags(), period=1.0)) > 0.8
     assert circular_sd(w_off.lags()) > 0.2
+
+
+def test_relock_follows_a_settling_walker_and_still_sees_a_slow_timer():
+    """After a step the walker's cadence keeps settling: a timer that tracks it the way the
+    P-law does is locked at once, one that converges slowly is not."""
+    f0, gain = 1.0, 2.5
+    t = np.arange(0, 6, STEP_S)
+    # The walker slows from 1.15 to 0.95 Hz between 2 and 3 s (faster than the P-law follows:
+    # a ramp of 0.2 Hz/s adds 0.2 / 2.5^2 = 0.032 cycle of lag).
+    f = 1.15 - 0.2 * np.clip(t - 2.0, 0.0, 1.0)
+    walker_unwrapped = np.concatenate([[0.0], np.cumsum(f[:-1] * STEP_S)])
+    walker = walker_unwrapped % 1.0
+    base = Window(t, walker, np.zeros_like(t), f, walker, walker, np.zeros_like(t),
+                  np.ones_like(t, bool))
+    tracking = ideal_timer(base, 0, f0, gain) + 0.01   # the P-law on a biased estimate
+    w_track = Window(t, walker, np.zeros_like(t), f, walker, tracking % 1.0,
+                     np.zeros_like(t), np.ones_like(t, bool))
+    assert relock_time(w_track, 0.0, f0) < 0.05
+    # The same, converging from 0.06 cycle off with a 1.5 s time constant: not locked for
+    # ln(0.06 / 0.02) * 1.5 = 1.6 s, nowhere near "at once".
+    slow = tracking - 0.06 * np.exp(-t / 1.5)
+    w_slow = Window(t, walker, np.zeros_like(t), f, walker, slow % 1.0,
+                    np.zeros_like(t), np.ones_like(t, bool))
+    assert 1.2 < relock_time(w_slow, 0.0, f0) < 2.0
