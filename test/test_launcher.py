@@ -160,3 +160,47 @@ def test_node_runs_under_its_realtime_priority(tmp_path, domain_id, time_mode):
         assert os.SCHED_FIFO not in policies, policies
         reason = 'ignored: lockstep' if time_mode == 'lockstep' else 'no permission'
         assert reason in text, text
+
+
+def test_nodes_stop_when_their_launcher_is_killed(tmp_path, domain_id):
+    """A launcher that dies without stopping its graph (SIGKILL here; an uncaught SIGTERM is the
+    same) leaves no node behind: each gets the SIGINT of a normal stop from the kernel."""
+    script = (
+        'import sys, time\n'
+        'from pam_pogo_common.launcher import Graph, NodeSpec\n'
+        f'g = Graph([NodeSpec("kinematics", "pam_pogo_control", "kinematics")], '
+        f'domain_id={domain_id}, log_dir={str(tmp_path)!r})\n'
+        'g.start()\n'
+        'print(g.procs["kinematics"].pid, flush=True)\n'
+        'time.sleep(600)\n')
+    launcher = subprocess.Popen([sys.executable, '-c', script], stdout=subprocess.PIPE,
+                                text=True, start_new_session=True)
+    node_pid = 0
+    try:
+        node_pid = int(launcher.stdout.readline())
+        log = tmp_path / 'kinematics.log'
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and 'kinematics up' not in (
+                log.read_text() if log.exists() else ''):
+            time.sleep(0.1)
+        assert 'kinematics up' in log.read_text()
+        launcher.kill()
+        launcher.wait(10)
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and _running(node_pid):
+            time.sleep(0.1)
+        assert not _running(node_pid), 'the node outlived its launcher'
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+        if node_pid and _running(node_pid):
+            os.kill(node_pid, signal.SIGKILL)
+
+
+def _running(pid: int) -> bool:
+    """True while ``pid`` exists and is not a zombie (its parent is gone: init reaps it)."""
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            return f.read().rsplit(')', 1)[1].split()[0] != 'Z'
+    except FileNotFoundError:
+        return False

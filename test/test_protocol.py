@@ -1,6 +1,9 @@
 """Issue 7: the whole Table IV protocol through the real multi-process graph (short conditions)."""
 import json
+import os
+import signal
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -88,3 +91,56 @@ def test_synchronized_replay_delivers_power(session):
         assert work_slope(out, c, device) > 0, (c, device)
     for c, device in (('B', 'pam'), ('E', 'pogo')):
         assert work_slope(out, c, device) < 0, (c, device)
+
+
+def _launched_by(pid: int) -> list[int]:
+    """Processes started by the project's launcher in process ``pid`` that are still running."""
+    mark = f'PAM_POGO_LAUNCHER_PID={pid}'.encode()
+    found = []
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            env = (entry / 'environ').read_bytes()
+            state = (entry / 'stat').read_text().rsplit(')', 1)[1].split()[0]
+        except (FileNotFoundError, ProcessLookupError, PermissionError):
+            continue
+        if mark in env.split(b'\0') and state != 'Z':
+            found.append(int(entry.name))
+    return found
+
+
+def test_ctrl_c_vents_stops_the_graph_and_keeps_the_bag(tmp_path):
+    """Ctrl-C in the middle of a condition: exit 130, the robot vented, every node stopped, the
+    bag closed and readable with what was recorded, the session file marked interrupted."""
+    out = tmp_path / 'SCI2'
+    log = tmp_path / 'stdout.txt'
+    domain = 1 + (abs(hash(str(out))) % 100)
+    with open(log, 'w') as f:
+        proc = subprocess.Popen(
+            [str(ROOT / 'pam-pogo'), 'protocol', '--quick', '--subject', 'SCI2', '--out',
+             str(out), '--order-seed', '3', '--domain-id', str(domain), '--no-analysis'],
+            stdout=f, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline and proc.poll() is None and '(B)' not in log.read_text():
+            time.sleep(0.2)
+        assert '(B)' in log.read_text(), log.read_text()[-3000:]
+        time.sleep(2.0)
+        nodes = _launched_by(proc.pid)
+        assert len(nodes) >= 5, nodes
+        os.killpg(proc.pid, signal.SIGINT)      # what a terminal sends on Ctrl-C
+        assert proc.wait(90) == 130, log.read_text()[-3000:]
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    text = log.read_text()
+    assert 'interrupted: robot vented, graph stopping, bag kept' in text
+    assert _launched_by(proc.pid) == []
+    assert 'vent command: operator_vent' in (out / 'logs' / 'plant.log').read_text()
+    meta = json.loads((out / 'protocol.json').read_text())
+    assert meta['interrupted'] and [c['condition'] for c in meta['conditions']] == ['A']
+    session = analysis.load_session(out / 'bag', topics=[])
+    kinds = [(e.kind, e.label) for e in session.events]
+    assert ('condition_start', 'A') in kinds and ('condition_end', 'A') in kinds
+    assert ('condition_end', 'B') not in kinds

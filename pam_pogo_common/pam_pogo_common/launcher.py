@@ -20,6 +20,7 @@ from pam_pogo_core.config import config_dir, load_yaml, resolve
 from pam_pogo_core.errors import ConfigError
 
 TIME_MODES = ('lockstep', 'realtime')
+LAUNCHER_PID_ENV = 'PAM_POGO_LAUNCHER_PID'   # read by node_main._stop_with_launcher
 DISCOVERY_RANGES = ('LOCALHOST', 'SUBNET', 'OFF', 'SYSTEM_DEFAULT')
 
 
@@ -93,6 +94,10 @@ class Graph:
         env['ROS_DOMAIN_ID'] = str(self.domain_id)
         env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = self.discovery_range
         env['PYTHONUNBUFFERED'] = '1'
+        # Each node asks for a SIGINT when this process dies (node_main._stop_with_launcher):
+        # no graph outlives a launcher that was killed. The kernel ties it to the thread that
+        # starts the node, so start nodes from a thread that lives as long as the graph.
+        env[LAUNCHER_PID_ENV] = str(os.getpid())
         # One BLAS thread per node: threaded BLAS on small matrices is much slower under load.
         env.setdefault('OPENBLAS_NUM_THREADS', '1')
         env.setdefault('OMP_NUM_THREADS', '1')

@@ -1,8 +1,10 @@
 """The Jazzy ``main()`` shared by every node executable."""
 from __future__ import annotations
 
+import ctypes
 import faulthandler
 import os
+import signal
 import sys
 import threading
 import time
@@ -13,6 +15,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 
+from pam_pogo_common.launcher import LAUNCHER_PID_ENV
 from pam_pogo_common.realtime import apply_realtime_priority
 
 SHUTDOWN_GRACE_S = 5.0
@@ -69,6 +72,39 @@ class _ShutdownWatchdog:
         os._exit(code)
 
 
+_PR_SET_PDEATHSIG = 1
+
+
+def _stop_with_launcher() -> None:
+    """Ask the kernel for a SIGINT when the launcher that started this node dies.
+
+    The launcher (:mod:`pam_pogo_common.launcher`) starts each node in its own session, so a
+    terminal's Ctrl-C reaches only the launcher, which stops the graph. If the launcher dies
+    without doing so (SIGKILL, or SIGTERM to a script that does not catch it) the nodes would
+    run on, spinning: with ``PR_SET_PDEATHSIG`` they get the SIGINT of a normal stop instead
+    (the recorder still closes its bag). Only when the launcher named in the environment is
+    this process's parent: a node started by ``ros2 run`` or ``ros2 launch`` is left alone.
+    """
+    launcher = os.environ.get(LAUNCHER_PID_ENV, '')
+    if not launcher.isdigit() or not sys.platform.startswith('linux'):
+        return
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return
+    prctl(_PR_SET_PDEATHSIG, int(signal.SIGINT), 0, 0, 0)
+    if os.getppid() == int(launcher):
+        return
+    prctl(_PR_SET_PDEATHSIG, 0, 0, 0, 0)   # started by something else in between
+    try:
+        os.kill(int(launcher), 0)
+    except ProcessLookupError:             # the launcher died before the link was made
+        print('[FATAL] the launcher that started this node is gone', file=sys.stderr)
+        raise SystemExit(1) from None
+    except PermissionError:
+        pass
+
+
 def run_node(factory: Callable[[], Node], *, events_executor: bool = False) -> int:
     """Create the node with ``factory`` and spin it until shutdown.
 
@@ -79,8 +115,11 @@ def run_node(factory: Callable[[], Node], *, events_executor: bool = False) -> i
     node whose start-up
     validation fails raises ValueError/ConfigError in the factory: the reason is printed and the
     process exits with status 2 (nothing is half-started). A shutdown that hangs is ended by
-    :class:`_ShutdownWatchdog` after ``SHUTDOWN_GRACE_S``, with the thread stacks logged.
+    :class:`_ShutdownWatchdog` after ``SHUTDOWN_GRACE_S``, with the thread stacks logged. A node
+    the project's launcher started stops (SIGINT) when the launcher dies
+    (:func:`_stop_with_launcher`).
     """
+    _stop_with_launcher()
     rclpy.init(args=sys.argv)
     node = None
     watchdog = _ShutdownWatchdog()

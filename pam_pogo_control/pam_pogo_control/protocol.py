@@ -10,8 +10,9 @@ same service calls a user would make, recording everything in one session bag:
   (E) PAM synchronized replay, POGO backdrive, teach the legs
   (F) PAM and POGO synchronized replay, amplitude increased, negative knee offset
 
-At the end the bag is analysed and a one-screen summary per condition is printed. Ctrl-C vents
-the robot, stops the graph and keeps the bag.
+At the end the bag is analysed and a one-screen summary per condition is printed. Ctrl-C (or a
+SIGTERM) vents the robot, stops the graph and keeps the bag; ``protocol.json`` then lists the
+conditions completed and says ``"interrupted": true``.
 """
 from __future__ import annotations
 
@@ -154,11 +155,11 @@ class SessionDriver:
             if wall - last_print > 0.5:
                 done = min(1.0, (self.now - start) / seconds)
                 bar = '#' * int(30 * done) + '.' * (30 - int(30 * done))
-                print(f'\r  [{bar}] {self.now - start:5.1f}/{seconds:.0f} s  {label}', end='',
+                print(f'\r  [{bar}] {self.now - start:5.1f}/{seconds:.1f} s  {label}', end='',
                       flush=True)
                 last_print = wall
             time.sleep(0.05)
-        print(f'\r  [{"#" * 30}] {seconds:5.1f}/{seconds:.0f} s  {label}', flush=True)
+        print(f'\r  [{"#" * 30}] {seconds:5.1f}/{seconds:.1f} s  {label}', flush=True)
 
     def wait_ready(self, timeout: float = 90.0) -> None:
         from pam_pogo_msgs.srv import SetMode
@@ -194,9 +195,10 @@ class SessionDriver:
         raise ProtocolError(f'could not arm the workcell: {last}')
 
     # -- the protocol --
-    def run(self, order: list[str]) -> list[dict[str, Any]]:
+    def run(self, order: list[str], log: list[dict[str, Any]]) -> None:
+        """Run the conditions in ``order``, appending each finished one to ``log`` (so an
+        interrupted session still says which conditions it completed)."""
         o = self.opts
-        log: list[dict[str, Any]] = []
 
         def condition(c: str, setup: Any) -> None:
             print(f'({c}) {LABELS[c]}', flush=True)
@@ -261,7 +263,6 @@ class SessionDriver:
                 msg = self.set_mode('replay', sync=True, pogo=False)
                 print(f'  mean trajectory with legs: {msg}', flush=True)
         self.set_mode('backdrive')
-        return log
 
 
 def run_protocol(opts: ProtocolOptions) -> Path:
@@ -293,7 +294,8 @@ def run_protocol(opts: ProtocolOptions) -> Path:
         interrupted['flag'] = True
         raise KeyboardInterrupt
 
-    old = signal.signal(signal.SIGINT, on_sigint)
+    # SIGTERM (a `timeout`, a job scheduler) ends the session the way Ctrl-C does.
+    old = {sig: signal.signal(sig, on_sigint) for sig in (signal.SIGINT, signal.SIGTERM)}
     log: list[dict[str, Any]] = []
     graph.start()
     try:
@@ -310,7 +312,7 @@ def run_protocol(opts: ProtocolOptions) -> Path:
             driver.event('protocol', opts.subject, {'order': order, 'order_seed': order_seed,
                                                     'durations': opts.durations})
             try:
-                log = driver.run(order)
+                driver.run(order, log)
             finally:
                 try:
                     driver.trigger('/safety/operator_vent')
@@ -325,7 +327,8 @@ def run_protocol(opts: ProtocolOptions) -> Path:
         print('\nprotocol: interrupted: robot vented, graph stopping, bag kept', file=sys.stderr)
     finally:
         graph.stop()
-        signal.signal(signal.SIGINT, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
         (session / 'protocol.json').write_text(json.dumps(
             {'subject': opts.subject, 'order': order, 'order_seed': order_seed,
              'seed': opts.seed, 'durations': opts.durations,
