@@ -17,7 +17,7 @@ natural_cadence_hz: 0.80   # stride frequency at this treadmill speed and BWS
 cadence_variability: 0.050  # SD of the stride frequency from cycle to cycle [fraction]
 amplitude_variability: 0.12  # SD of each axis amplitude from cycle to cycle [fraction]
 reaction_gain: 0.05          # cadence gain per unit perceived perturbation (quicker, shorter steps)
-phase_coupling_hz: 0.50      # pull of the body's actual phase on the walker's own (entrainment)
+phase_coupling_hz: 0.75      # pull of the body's actual phase on the walker's own (entrainment)
 right_heel_strike_phase: 0.70  # lateral minimum follows right heel strike by 30 % (Fig. 6)
 stance_fraction: 0.60
 pattern:

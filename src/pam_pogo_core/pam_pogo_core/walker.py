@@ -11,7 +11,7 @@ REP 103 y left; paper section II.E):
 
 * Phase dynamics::
 
-      dphi/dt = f_c(t) + kappa * g * wrap(phi_body - phi)
+      dphi/dt = f_c(t) + kappa * g * sin(2 pi wrap(phi_body - phi)) / (2 pi)
 
   ``phi_body - phi`` is the phase by which the body's actual lateral and rotation state (position
   and velocity) leads the walker's own intended state at phi: with, for axis i in {y, rotation},
@@ -27,6 +27,9 @@ REP 103 y left; paper section II.E):
   ``g = min(1, |Z_body| / |Z_expected|)`` fades the pull when the body hardly moves. Because
   phi_body follows whatever moves the body, a weak walker (low muscle stiffness) is pulled along
   by the robot (entrained and led, like SCI1 in Fig. 6) while a strong one keeps its rhythm.
+  The sine (Adler's equation of a forced oscillator) pulls with slope kappa near lock and at
+  most kappa / (2 pi): a walker further than about that from the robot's cadence slips through
+  its phase (the beats of condition D) instead of being held.
 * Cadence::
 
       f_c = f_nat * cadence_scale * (1 + sigma_c * eps_n) * (1 + reaction_gain * p)
@@ -101,6 +104,8 @@ _STRIDE_AXES = (0, 7, 10)
 _PELVIS_IDX = slice(0, 6)
 _LEG_IDX = slice(6, 12)
 _PHASE_AXES = (1, 3)   # lateral and rotation: the body phase is read from them
+_TWO_PI = 2.0 * math.pi
+_INV_TWO_PI = 1.0 / _TWO_PI
 _STRIDE_FACTOR_MAX = 1.2   # longest step relative to natural: legs do not stretch further
 
 
@@ -581,7 +586,9 @@ class Walker:
         self._pattern(phi, self.phase_rate)
         lead, weight = self._phase_lead(q, qd, 2.0 * math.pi * f_c)
         self.phase_error = lead
-        rate = f_c + subj.phase_coupling_hz * weight * lead
+        # Adler's coupling: slope kappa near lock, capture range kappa / 2 pi. (A sawtooth,
+        # kappa * lead, held walkers up to kappa / 2 away: (D) locked instead of beating.)
+        rate = f_c + subj.phase_coupling_hz * weight * math.sin(_TWO_PI * lead) * _INV_TWO_PI
         self.phase_rate = rate
         # Muscles pull toward the intended pattern (computed at the previous step's phase rate,
         # which changes slowly); the trainer toward the nominal one (no per-cycle amplitude noise).
