@@ -390,8 +390,13 @@ GLITCH_RATE_HZ = 1.0
 
 def run_scenario(g: SyncGraph, *, teach_s: float = 9.0, off_s: float = 12.0,
                  on_s: float = 8.0, step_s: float = 4.0, fs_s: float = 5.0,
+                 glitch_s: float = 15.0,
                  cadence_scale: float = CI_CADENCE_SCALE) -> dict[str, Any]:
     """One session: teach, sync off, sync on, cadence steps +-15%, footswitch glitches.
+
+    Glitches are a Poisson process over both switches, and the footswitch baseline reads the
+    right heel only: ``glitch_s`` at GLITCH_RATE_HZ must hold several of them (15 s at 1 Hz:
+    about 7 on the right heel, none at all with probability 0.06 %; 5 s left none in 8 %).
 
     After the teach the walker's cadence is set ``cadence_scale`` off the taught one; out of
     sync it also reacts to the robot with quicker steps (walker model, paper sections I, V).
@@ -420,7 +425,7 @@ def run_scenario(g: SyncGraph, *, teach_s: float = 9.0, off_s: float = 12.0,
     r['fs_clean'] = g.run(fs_s)
     g.set_plant(footswitch_glitch_rate_hz=GLITCH_RATE_HZ)
     g.run(1.0)
-    r['fs_glitch'] = g.run(fs_s)
+    r['fs_glitch'] = g.run(glitch_s)
     g.set_mode('replay', sync=True, estimator='state')
     g.run(1.0)
     r['state_glitch'] = g.run(fs_s)
@@ -544,7 +549,7 @@ def run_benchmarks(subjects: list[str] | None = None, quick: bool = False) -> No
         subj = CI_SUBJECT
         with SyncGraph(subj, free_domain(), Path(tmp) / 'scenario') as g:
             r = run_scenario(g, teach_s=teach_s, off_s=walk_s, on_s=walk_s / 2,
-                             step_s=8.0, fs_s=walk_s / 3)
+                             step_s=8.0, fs_s=walk_s / 3, glitch_s=max(15.0, walk_s / 3))
     t0 = r['T0']
     off, on = r['off'], r['on']
     lag = np.unwrap(off.lags(), period=1.0)
