@@ -827,8 +827,12 @@ def test_full_graph_killed_safety_plant_dead_man_vents(fg):
     assert lat['to_relief_open_ms'] <= 20.0 + 2 * DT * 1e3 + 1e-6
     assert lat['to_atmosphere_ms'] <= 20.0 + 2 * DT * 1e3 + VENT_DUMP_S * 1e3
     assert [n for n, _ in fg.graph.poll()] == ['safety']
-    # A restarted safety node starts vented and re-arms the plant on reset.
+    # A restarted safety node starts vented and re-arms the plant on reset. Its heartbeats
+    # (which restart() waits for) and its latched status are matched separately: wait for its
+    # first status before reading it, not for the message itself.
+    seen = len(fg.statuses)
     fg.restart('safety')
+    fg.wait_until(lambda: len(fg.statuses) > seen, "the restarted node's status")
     assert fg.status.message.startswith('vented at start-up'), fg.status.message
     fg.arm()
 
