@@ -376,9 +376,14 @@ def _scripted_run(domain_id: int, tmp_path) -> tuple[np.ndarray, ...]:
         truth = {t[0]: t for t in drv.truth if t[0] <= 1300}
     steps = sorted(keep)
     assert steps == list(range(steps[0], 1301))
+    # Sample 0 may go out before this client's subscription is matched (volatile QoS): compare
+    # from step 1, which the plant re-publishes until the graph answers.
+    assert steps[0] <= 1 and min(truth) <= 1
+    steps = steps[steps.index(1):]
+    tsteps = [k for k in sorted(truth) if k >= 1]
     return (np.array([keep[k][3] for k in steps]), np.array([keep[k][4] for k in steps]),
-            np.array([keep[k][5] for k in steps]), np.array([truth[k][1] for k in sorted(truth)]),
-            np.array([truth[k][2] for k in sorted(truth)]))
+            np.array([keep[k][5] for k in steps]), np.array([truth[k][1] for k in tsteps]),
+            np.array([truth[k][2] for k in tsteps]))
 
 
 def test_same_seed_same_lockstep_run_twice(domain_id, tmp_path):

@@ -302,11 +302,15 @@ class Workcell:
     def arm(self) -> None:
         """Reset until accepted (the graph may need a few steps to be healthy), then settle."""
         Trigger = self.msgs['Trigger']
-        for _ in range(20):
+        # A restarted node's streams reach this client and the safety node through separate
+        # discoveries: retry for WAIT seconds of wall time, not a fixed number of tries.
+        deadline = time.monotonic() + WAIT
+        while True:
             self.step(15)
             res = self.client.call(Trigger, '/safety/reset', Trigger.Request(), WAIT)
-            if res.success:
+            if res.success or time.monotonic() > deadline:
                 break
+            time.sleep(0.05)
         assert res.success, res.message
         self.wait_until(lambda: self.armed, 'status ARMED')
         self.step(60)                    # re-arm, pressurize
@@ -829,11 +833,14 @@ def test_full_graph_killed_safety_plant_dead_man_vents(fg):
     assert [n for n, _ in fg.graph.poll()] == ['safety']
     # A restarted safety node starts vented and re-arms the plant on reset. Its heartbeats
     # (which restart() waits for) and its latched status are matched separately: wait for its
-    # first status before reading it, not for the message itself.
+    # first status before reading it.
     seen = len(fg.statuses)
     fg.restart('safety')
     fg.wait_until(lambda: len(fg.statuses) > seen, "the restarted node's status")
-    assert fg.status.message.startswith('vented at start-up'), fg.status.message
+    # Latched depth 1: the first status this client gets is the node's newest, which may
+    # already name a stream not yet heard from (still vented).
+    assert fg.status.state == fg.status.STATE_VENTED, fg.status.message
+    assert fg.status.message.startswith('vented'), fg.status.message
     fg.arm()
 
 
