@@ -53,7 +53,7 @@ class Collector:
         self.cond = threading.Condition()
         self.by_step: dict[int, list] = {}
         self.count = 0
-        client.node.create_subscription(msg_type, topic, self._on, profile)
+        self.sub = client.node.create_subscription(msg_type, topic, self._on, profile)
 
     def _on(self, msg) -> None:
         with self.cond:
@@ -214,10 +214,12 @@ class ControllerDriver:
     def connect(self) -> None:
         for pub, what in ((self.pub_kin, 'kinematic state'), (self.pub_ref, 'reference')):
             _wait_subscribed(self.client, pub, f'controller to subscribe the {what}')
+        # Our own subscriptions matched to the controller's publishers (not just the
+        # publishers discovered): a reply to a sample published once is otherwise lost.
         self.client.wait_for(
-            lambda: self.client.node.count_subscribers(topics.VALVE_COMMANDS) >= 1
-            and self.client.node.count_publishers(topics.VALVE_COMMANDS) >= 1,
-            WAIT, 'controller to publish valve commands')
+            lambda: self.valves.sub.get_publisher_count() >= 1
+            and self.status.sub.get_publisher_count() >= 1,
+            WAIT, 'controller\'s valve commands and status to reach this client')
 
     def arm(self, armed: bool = True) -> None:
         msg = SafetyStatus()
