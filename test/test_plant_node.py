@@ -376,8 +376,8 @@ def _scripted_run(domain_id: int, tmp_path) -> tuple[np.ndarray, ...]:
         truth = {t[0]: t for t in drv.truth if t[0] <= 1300}
     steps = sorted(keep)
     assert steps == list(range(steps[0], 1301))
-    # Sample 0 may go out before this client's subscription is matched (volatile QoS): compare
-    # from step 1, which the plant re-publishes until the graph answers.
+    # Whether this client keeps sample 0 varies between runs (a CI run: 1300 against 1301
+    # samples; the cause was not pinned down): compare from step 1, which both runs must have.
     assert steps[0] <= 1 and min(truth) <= 1
     steps = steps[steps.index(1):]
     tsteps = [k for k in sorted(truth) if k >= 1]
