@@ -6,6 +6,9 @@ time_mode: lockstep             # lockstep (plant steps when the command arrives
 # lockstep, which runs flat out); 0 or absent: the normal scheduler. The loop's nodes preempt
 # everything else (recorder, clients); safety above the loop, so it vents even if the loop
 # overruns. Needs root/CAP_SYS_NICE/an rtprio limit, else the node warns and runs normally.
+# Nodes are brought up (configure, then activate) in the order listed: each node's required
+# inputs come from nodes above it, and the controller, which closes the loop, comes last, so the
+# lockstep loop starts with every other node active and in step (pam_pogo_common.manager).
 nodes:
   plant:
     package: pam_pogo_sim
@@ -16,11 +19,6 @@ nodes:
     package: pam_pogo_control
     executable: kinematics
     params: [kinematics.yaml]
-    realtime_priority: 50
-  controller:
-    package: pam_pogo_control
-    executable: controller
-    params: [controller.yaml]
     realtime_priority: 50
   replay:
     package: pam_pogo_control
@@ -36,3 +34,8 @@ nodes:
     package: pam_pogo_control
     executable: recorder
     params: [recorder.yaml]
+  controller:
+    package: pam_pogo_control
+    executable: controller
+    params: [controller.yaml]
+    realtime_priority: 50

@@ -12,6 +12,6 @@ recorder:
     queue_depth: 2000                # subscription depth: 4 s of a 500 Hz stream while busy
     compression: none                # MCAP chunk compression: none (rosbag2's default), zstd, lz4
     query_parameters: true           # store every node's parameters in the bag's custom_data
-    autostart: false                 # start a session at start-up (with `subject`)
+    record_on_activate: false        # start a session when the node becomes active (with `subject`)
     subject: ''
     source_dir: ''                   # tree whose `git describe --always --dirty` is stored

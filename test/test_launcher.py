@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from pam_pogo_common.launcher import Graph, NodeSpec, find_executable, load_graph
+from pam_pogo_common.launcher import BringUpError, Graph, NodeSpec, find_executable, load_graph
 from pam_pogo_core.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,38 +63,98 @@ def test_unknown_executable_is_a_clear_error():
         find_executable('pam_pogo_sim', 'no_such_node')
 
 
-def test_graph_reports_a_dead_node_and_stops_the_rest(tmp_path, domain_id):
+def test_bad_parameter_fails_configure_naming_it_and_stops_the_rest(tmp_path, domain_id):
     graph = Graph([NodeSpec('plant', 'pam_pogo_sim', 'plant',
-                            params={'subject_file': 'subjects/does_not_exist.yaml'})],
+                            params={'subject_file': 'subjects/does_not_exist.yaml'}),
+                   NodeSpec('kinematics', 'pam_pogo_control', 'kinematics')],
                   domain_id=domain_id, log_dir=tmp_path)
-    with graph:
-        deadline = time.monotonic() + 60
-        dead = []
-        while not dead and time.monotonic() < deadline:
-            dead = graph.poll()
-            time.sleep(0.1)
-    assert dead and dead[0][0] == 'plant' and dead[0][1] != 0
+    graph.start()
+    try:
+        with pytest.raises(BringUpError, match='plant: configure failed: .*does_not_exist'):
+            graph.bring_up()
+        # The manager stopped at the failing node: the next one was never configured.
+        assert graph.manager.get_state('kinematics') == 'unconfigured'
+    finally:
+        codes = graph.stop()
+    assert codes == {'plant': 0, 'kinematics': 0}, codes
     assert 'does_not_exist' in graph.log_tail('plant', 50)
 
 
-def test_pam_pogo_up_starts_and_stops_cleanly(tmp_path, domain_id):
-    """`./pam-pogo up` with the plant alone: runs, then Ctrl-C stops every node with status 0."""
-    proc = subprocess.Popen(
-        [str(ROOT / 'pam-pogo'), 'up', '--graph', 'graph_plant.yaml', '--domain-id',
-         str(domain_id), '--log-dir', str(tmp_path)],
+def _up(tmp_path, domain_id, *args):
+    return subprocess.Popen(
+        [str(ROOT / 'pam-pogo'), 'up', '--domain-id', str(domain_id), '--log-dir',
+         str(tmp_path), *args],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+
+
+def test_node_whose_input_never_appears_fails_activate_naming_it(tmp_path, domain_id):
+    """The controller's reference and the kinematics' cylinder states never come (no replay,
+    no plant): the launcher reports the first node whose activation fails, with the missing
+    stream, and stops every node cleanly."""
+    proc = _up(tmp_path, domain_id, '--only', 'kinematics,controller',
+               '--param', 'kinematics.activate_timeout_s=1.0')
     try:
-        log = tmp_path / 'plant.log'
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and not (log.exists() and log.stat().st_size > 0):
-            time.sleep(0.2)
-        time.sleep(2.0)
-        assert proc.poll() is None, proc.stdout.read()
+        out, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 1, out
+    assert 'bring-up failed: kinematics: activate failed' in out, out
+    assert '/pam/cylinder_states: no publisher matched' in out, out
+    assert 'graph ready' not in out
+    assert 'stopped (kinematics=0, controller=0)' in out, out
+
+
+def test_pam_pogo_up_starts_and_stops_cleanly(tmp_path, domain_id):
+    """`./pam-pogo up` with the plant alone: ready, runs, then Ctrl-C stops every node with
+    status 0."""
+    proc = _up(tmp_path, domain_id, '--graph', 'graph_plant.yaml')
+    try:
+        lines = []
+        for line in proc.stdout:
+            lines.append(line)
+            if 'graph ready' in line or 'bring-up failed' in line:
+                break
+        assert 'graph ready in' in lines[-1], ''.join(lines)
+        time.sleep(1.0)
+        assert proc.poll() is None, ''.join(lines)
     finally:
         os.killpg(proc.pid, signal.SIGINT)
         out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 0, out
     assert 'plant=0' in out, out
+
+
+def test_full_graph_up_then_sigint_every_node_exits_0_within_2_s_and_the_bag_reads(
+        tmp_path, domain_id):
+    from rosbags.highlevel import AnyReader
+
+    sessions = tmp_path / 'sessions'
+    proc = _up(tmp_path / 'logs', domain_id, '--param', 'recorder.record_on_activate=true',
+               '--param', f'recorder.output_root={sessions}', '--param', 'recorder.subject=UP')
+    try:
+        lines = []
+        for line in proc.stdout:
+            lines.append(line)
+            if 'graph ready' in line or 'bring-up failed' in line:
+                break
+        assert 'graph ready in' in lines[-1], ''.join(lines)
+        time.sleep(2.0)
+    finally:
+        os.killpg(proc.pid, signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 0, out
+    stopped = next(ln for ln in out.splitlines() if 'stopped (' in ln)
+    codes = dict(kv.split('=') for kv in stopped.split('(', 1)[1].split(')')[0].split(', '))
+    assert set(codes) == {'plant', 'kinematics', 'replay', 'safety', 'recorder', 'controller'}
+    assert set(codes.values()) == {'0'}, stopped
+    took = float(out.split('stop took ')[1].split(' s')[0])
+    assert took <= 2.0, out
+    bags = list(sessions.glob('UP_*'))
+    assert len(bags) == 1, bags
+    with AnyReader([bags[0]]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts.get('/pam/cylinder_states', 0) > 100, counts
 
 
 def test_realtime_priorities_only_in_realtime_mode(tmp_path):
@@ -143,7 +203,9 @@ def test_node_runs_under_its_realtime_priority(tmp_path, domain_id, time_mode):
                     params={'realtime_priority': 30} if time_mode == 'lockstep' else {})
     graph = Graph([spec], domain_id=domain_id, log_dir=tmp_path, time_mode=time_mode)
     fifo_expected = time_mode == 'realtime' and _may_use_fifo()
-    with graph:
+    graph.start()
+    try:
+        graph.configure()
         log = tmp_path / 'kinematics.log'
         deadline = time.monotonic() + 60
         text = ''
@@ -151,8 +213,10 @@ def test_node_runs_under_its_realtime_priority(tmp_path, domain_id, time_mode):
                                                    or 'realtime_priority 30' in text):
             time.sleep(0.1)
             text = log.read_text() if log.exists() else ''
-        assert 'kinematics up' in text, text
+        assert 'kinematics configured' in text, text
         policies = _policies(graph.procs['kinematics'].pid)
+    finally:
+        graph.stop()
     if fifo_expected:
         assert policies == {os.SCHED_FIFO}, policies
         assert 'SCHED_FIFO priority 30' in text
@@ -171,6 +235,7 @@ def test_nodes_stop_when_their_launcher_is_killed(tmp_path, domain_id):
         f'g = Graph([NodeSpec("kinematics", "pam_pogo_control", "kinematics")], '
         f'domain_id={domain_id}, log_dir={str(tmp_path)!r})\n'
         'g.start()\n'
+        'g.configure()\n'
         'print(g.procs["kinematics"].pid, flush=True)\n'
         'time.sleep(600)\n')
     launcher = subprocess.Popen([sys.executable, '-c', script], stdout=subprocess.PIPE,
@@ -180,10 +245,10 @@ def test_nodes_stop_when_their_launcher_is_killed(tmp_path, domain_id):
         node_pid = int(launcher.stdout.readline())
         log = tmp_path / 'kinematics.log'
         deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and 'kinematics up' not in (
+        while time.monotonic() < deadline and 'kinematics configured' not in (
                 log.read_text() if log.exists() else ''):
             time.sleep(0.1)
-        assert 'kinematics up' in log.read_text()
+        assert 'kinematics configured' in log.read_text()
         launcher.kill()
         launcher.wait(10)
         deadline = time.monotonic() + 20

@@ -1,9 +1,11 @@
-"""Bring up the workcell graph: every node executable as its own process.
+"""Bring up the workcell graph: every node executable as its own process, then managed.
 
 ``ros2 launch`` is not available on every machine this runs on, so ``pam-pogo up`` (and the
 tests) start the same executables ``ros2 run`` would, from a YAML description in ``config/``
-(which nodes, their parameter files, lockstep or realtime, ROS domain), watch them, report a node
-that dies, and shut them all down cleanly.
+(which nodes in bring-up order, their parameter files, lockstep or realtime, ROS domain). The
+launcher is the graph's lifecycle manager (:mod:`pam_pogo_common.manager`): it configures and
+activates the nodes in order and holds a ready barrier (:meth:`Graph.bring_up`); it watches
+the processes, reports a node that dies, and stops them all with SIGINT.
 """
 from __future__ import annotations
 
@@ -16,8 +18,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pam_pogo_common.manager import BringUpError, LifecycleManager
+from pam_pogo_common.topics import LINKS
 from pam_pogo_core.config import config_dir, load_yaml, resolve
 from pam_pogo_core.errors import ConfigError
+
+__all__ = ['BringUpError', 'Graph', 'NodeSpec', 'find_executable', 'load_graph']
 
 TIME_MODES = ('lockstep', 'realtime')
 LAUNCHER_PID_ENV = 'PAM_POGO_LAUNCHER_PID'   # read by node_main._stop_with_launcher
@@ -87,6 +93,10 @@ class Graph:
         self.procs: dict[str, subprocess.Popen] = {}
         self._logs: dict[str, Any] = {}
         self.reported_dead: set[str] = set()
+        self._manager: LifecycleManager | None = None
+        self._started_at = time.monotonic()
+        self.ready_s: float | None = None
+        self.stop_s = 0.0       # seconds the last stop() took, SIGINT to the last exit
 
     # -- environment and command lines --
     def env(self) -> dict[str, str]:
@@ -122,6 +132,8 @@ class Graph:
 
     # -- lifecycle --
     def start(self, names: list[str] | None = None) -> None:
+        """Start the node processes (unconfigured until :meth:`bring_up`)."""
+        self._started_at = time.monotonic()
         for name in names or list(self.nodes):
             self.start_node(name)
 
@@ -137,6 +149,47 @@ class Graph:
             self.command(spec), env=self.env(), stdout=out, stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL, start_new_session=True)
         self.reported_dead.discard(name)
+
+    # -- lifecycle management --
+    @property
+    def manager(self) -> LifecycleManager:
+        """The graph's lifecycle manager (a node of its own, created on first use)."""
+        if self._manager is None:
+            self._manager = LifecycleManager(self.domain_id, list(self.nodes), alive=self.alive,
+                                             log_tail=lambda n: self.log_tail(n, 30))
+        return self._manager
+
+    def configure(self, names: list[str] | None = None, timeout_s: float = 60.0) -> None:
+        """Configure the nodes (all, in graph order); BringUpError names a failure."""
+        mgr = self.manager
+        for name in names or list(self.nodes):
+            mgr.configure_one(name, timeout_s)
+
+    def activate(self, names: list[str] | None = None, timeout_s: float = 60.0) -> None:
+        """Activate the nodes in graph order; each waits (bounded) for its inputs."""
+        mgr = self.manager
+        for name in names or list(self.nodes):
+            mgr.change_state(name, 'activate', timeout_s)
+
+    def wait_ready(self, timeout_s: float = 30.0) -> None:
+        """The ready barrier: every node active, every link between them seen, and in
+        lockstep the loop closed (the plant stepped)."""
+        links = [ln for ln in LINKS if ln[1] in self.nodes and ln[2] in self.nodes]
+        lockstep = self.time_mode == 'lockstep' and 'plant' in self.nodes and (
+            'controller' in self.nodes)
+        self.manager.wait_ready(links, lockstep=lockstep, timeout_s=timeout_s)
+
+    def bring_up(self, timeout_s: float = 60.0) -> float:
+        """Configure and activate every node in order, then hold the ready barrier.
+
+        Returns the seconds it took since the processes were started. Raises BringUpError
+        naming the node, the transition and the reason.
+        """
+        self.configure(timeout_s=timeout_s)
+        self.activate(timeout_s=timeout_s)
+        self.wait_ready(timeout_s)
+        self.ready_s = time.monotonic() - self._started_at
+        return self.ready_s
 
     def poll(self) -> list[tuple[str, int]]:
         """Return (name, exit code) of nodes that died since the last poll."""
@@ -167,9 +220,14 @@ class Graph:
         return '\n'.join(path.read_text(errors='replace').splitlines()[-lines:])
 
     def stop(self, timeout: float = 8.0) -> dict[str, int]:
-        """SIGINT every node (clean rclpy shutdown), then SIGTERM/SIGKILL stragglers."""
+        """SIGINT every node (each does its own cleanup and exits within 2 s), then
+        SIGTERM/SIGKILL stragglers (a defect: the exit codes show it)."""
+        if self._manager is not None:
+            self._manager.close()
+            self._manager = None
+        t0 = time.monotonic()
         for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
-            running = [p for p in self.procs.values() if p.poll() is None]
+            running = [p for p in reversed(list(self.procs.values())) if p.poll() is None]
             if not running:
                 break
             for p in running:
@@ -183,6 +241,7 @@ class Graph:
                     p.wait(max(0.0, deadline - time.monotonic()))
                 except subprocess.TimeoutExpired:
                     pass
+        self.stop_s = time.monotonic() - t0
         codes = {name: p.returncode for name, p in self.procs.items()}
         for f in self._logs.values():
             f.close()
@@ -191,6 +250,11 @@ class Graph:
 
     def __enter__(self) -> 'Graph':
         self.start()
+        try:
+            self.bring_up()
+        except BaseException:
+            self.stop()
+            raise
         return self
 
     def __exit__(self, *exc: object) -> None:

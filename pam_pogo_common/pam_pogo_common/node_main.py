@@ -16,6 +16,7 @@ from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 
 from pam_pogo_common.launcher import LAUNCHER_PID_ENV
+from pam_pogo_common.lifecycle import SUCCESS, ManagedNode
 from pam_pogo_common.realtime import apply_realtime_priority
 
 SHUTDOWN_GRACE_S = 5.0
@@ -123,10 +124,15 @@ def run_node(factory: Callable[[], Node], *, events_executor: bool = False) -> i
     rclpy.init(args=sys.argv)
     node = None
     watchdog = _ShutdownWatchdog()
+    stopping = threading.Event()
+
+    def on_shutdown() -> None:
+        stopping.set()
+        watchdog.arm('spin')
     try:
         try:
             node = factory()
-            node.context.on_shutdown(lambda: watchdog.arm('spin'))
+            node.context.on_shutdown(on_shutdown)
             apply_realtime_priority(node)
         except InvalidParameterValueException as exc:
             print(f'[FATAL] {exc}', file=sys.stderr)
@@ -139,6 +145,9 @@ def run_node(factory: Callable[[], Node], *, events_executor: bool = False) -> i
                 print(f'[FATAL] {exc}', file=sys.stderr)
                 return 2
             raise
+        if isinstance(node, ManagedNode) and node.autostart:
+            if node.trigger('configure') != SUCCESS:
+                return 2
         executor = None
         if events_executor:
             try:
@@ -149,13 +158,16 @@ def run_node(factory: Callable[[], Node], *, events_executor: bool = False) -> i
         if executor is None:
             executor = SingleThreadedExecutor()
         executor.add_node(node)
+        if isinstance(node, ManagedNode) and node.autostart:
+            executor.create_task(node.autostart_activate)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:  # noqa: BLE001
-        # A take or wait-set build racing the SIGINT shutdown raises RCLError/RuntimeError once
-        # the context is gone: that is a clean stop, not a crash. Anything else is re-raised.
-        if rclpy.ok():
+        # A take or wait-set build racing the SIGINT shutdown raises RCLError/RuntimeError
+        # ("Unable to convert call argument") once the context is going: that is a clean stop,
+        # not a crash. Anything else is re-raised.
+        if rclpy.ok() and not stopping.is_set():
             raise
     finally:
         watchdog.disarm('destroy_node')

@@ -32,3 +32,24 @@ DIAGNOSTICS = '/diagnostics'                # diagnostic_msgs/DiagnosticArray
 SESSION_EVENTS = '/session/events'          # pam_pogo_msgs/SessionEvent
 RECORDER_START = '/recorder/start'          # pam_pogo_msgs/StartSession
 RECORDER_STOP = '/recorder/stop'            # std_srvs/Trigger
+
+# The topic links between the nodes of the full graph (node names as in config/graph.yaml):
+# (topic, publishing node, subscribing node). The launcher's ready barrier waits for every link
+# whose two nodes are in the graph it brought up.
+LINKS = (
+    (CYLINDER_STATES, 'plant', 'kinematics'),
+    (CYLINDER_STATES, 'plant', 'safety'),
+    (FOOTSWITCHES, 'plant', 'replay'),
+    (KINEMATIC_STATE, 'kinematics', 'controller'),
+    (KINEMATIC_STATE, 'kinematics', 'replay'),
+    (KINEMATIC_STATE, 'kinematics', 'safety'),
+    (REFERENCE, 'replay', 'controller'),
+    (GAIT_PHASE, 'replay', 'safety'),
+    (MODE, 'replay', 'controller'),
+    (VALVE_COMMANDS, 'controller', 'plant'),
+    (CONTROLLER_STATUS, 'controller', 'safety'),
+    (SAFETY_STATUS, 'safety', 'controller'),
+    (SAFETY_STATUS, 'safety', 'replay'),
+    (SAFETY_HEARTBEAT, 'safety', 'plant'),
+    (VENT, 'safety', 'plant'),
+)

@@ -40,8 +40,9 @@ def _default_domain() -> int | None:
 
 
 def up_main(argv: list[str]) -> int:
-    """``pam-pogo up``: start the graph, watch it, stop it cleanly on Ctrl-C."""
-    from pam_pogo_common.launcher import load_graph
+    """``pam-pogo up``: start the graph, bring it up (lifecycle), watch it, stop it cleanly
+    on Ctrl-C or SIGTERM."""
+    from pam_pogo_common.launcher import BringUpError, load_graph
     from pam_pogo_core.errors import ConfigError
 
     ap = argparse.ArgumentParser(prog='pam-pogo up', description=up_main.__doc__)
@@ -62,6 +63,9 @@ def up_main(argv: list[str]) -> int:
                     help='write each node\'s output to DIR/<node>.log (default: print it)')
     ap.add_argument('--param', action='append', default=[], metavar='NODE.NAME=VALUE',
                     help='override a node parameter, e.g. plant.subject_file=subjects/SCI2.yaml')
+    ap.add_argument('--timeout', type=float, default=60.0, metavar='S',
+                    help='longest wait for each bring-up stage (process start, configure, '
+                         'activate, the ready barrier) [s]; default %(default)s')
     args = ap.parse_args(argv)
     try:
         overrides = _parse_param_overrides(args.param)
@@ -75,19 +79,34 @@ def up_main(argv: list[str]) -> int:
     print(f'pam-pogo up: starting {", ".join(graph.nodes)} on ROS_DOMAIN_ID={graph.domain_id} '
           f'({graph.time_mode}, discovery {graph.discovery_range}); Ctrl-C stops them all',
           flush=True)
-    stopping = {'flag': False}
+    stopping = {'flag': False, 'bringing_up': True}
 
     def _stop(signum: int, _frame: object) -> None:
         stopping['flag'] = True
+        if stopping['bringing_up']:
+            raise KeyboardInterrupt      # abandon the bring-up, stop what was started
 
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
     try:
         graph.start()
+        ready_s = graph.bring_up(timeout_s=args.timeout)
     except ConfigError as exc:
         print(f'pam-pogo up: {exc}', file=sys.stderr)
         graph.stop()
         return 2
+    except BringUpError as exc:
+        print(f'pam-pogo up: bring-up failed: {exc}', file=sys.stderr, flush=True)
+        codes = graph.stop()
+        print('pam-pogo up: stopped (' + ', '.join(f'{n}={c}' for n, c in codes.items()) + ')',
+              flush=True)
+        return 1
+    except KeyboardInterrupt:
+        ready_s = None
+    stopping['bringing_up'] = False
+    if ready_s is not None and not stopping['flag']:
+        print(f'pam-pogo up: graph ready in {ready_s:.1f} s ({", ".join(graph.nodes)} active, '
+              f'{graph.time_mode})', flush=True)
     status = 0
     while not stopping['flag']:
         for name, rc in graph.poll():
@@ -101,8 +120,8 @@ def up_main(argv: list[str]) -> int:
             break
         time.sleep(0.2)
     codes = graph.stop()
-    print('pam-pogo up: stopped (' + ', '.join(f'{n}={c}' for n, c in codes.items()) + ')',
-          flush=True)
+    print('pam-pogo up: stopped (' + ', '.join(f'{n}={c}' for n, c in codes.items()) + ')'
+          f'; stop took {graph.stop_s:.2f} s', flush=True)
     return status
 
 

@@ -43,15 +43,14 @@ Table I by default), ``weight_compensation_n``; ``friction_compensation``
 from __future__ import annotations
 
 import math
-import threading
 import time
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.node import Node
 
 from pam_pogo_common import qos, topics
+from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
 from pam_pogo_common.params import declare, make_validator, validate_startup
 from pam_pogo_core.control import (TABLE_I_GAINS_D, TABLE_I_GAINS_P, Controller, Reference,
@@ -94,17 +93,13 @@ def _positive_factor(value: object) -> str | None:
     return None if 0.0 < v <= 100.0 else 'must be a factor in (0, 100]'
 
 
-class ControllerNode(Node):
+class ControllerNode(ManagedNode):
     """Thin adapter around :class:`pam_pogo_core.control.Controller`."""
 
     def __init__(self) -> None:
         super().__init__('controller')
-        self.geometry_file = declare(self, 'geometry_file', 'geometry.yaml',
-                                     'device geometry and pneumatics (the plant\'s file)',
-                                     read_only=True)
-        geom = load_geometry(self.geometry_file)
-        supply = geom.supply_pressure_pa
-        atm = geom.atmosphere_pa
+        declare(self, 'geometry_file', 'geometry.yaml',
+                'device geometry and pneumatics (the plant\'s file)', read_only=True)
         declare(self, 'sample_period_s', 0.002, 'plant sample period [s]', read_only=True)
         declare(self, 'gains_p', list(TABLE_I_GAINS_P),
                 'G_P of eq. (1) per task axis (Table I) [N/m or N m/rad]')
@@ -143,6 +138,13 @@ class ControllerNode(Node):
                 'longest wall-clock wait for the reference of the current step [s]')
         declare(self, 'reference_timeout_s', 0.5,
                 'no reference within this wall time: no reference stream, backdrive [s]')
+        self.controller: Controller | None = None
+
+    def configure_node(self) -> None:
+        self.geometry_file = self.get_parameter('geometry_file').value
+        geom = load_geometry(self.geometry_file)
+        supply = geom.supply_pressure_pa
+        atm = geom.atmosphere_pa
         self._rules = {
             'sample_period_s': _number(0.0, 1.0, open_lo=True),
             'gains_p': _nine(non_negative=True),
@@ -182,7 +184,7 @@ class ControllerNode(Node):
         self.selector = ReferenceSelector(wait_s=self._wait_bound(p['reference_wait_s']),
                                           active_window_s=p['reference_timeout_s'])
         self._validator = make_validator(self._rules)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.on_set_parameters(self._on_set_parameters)
 
         # State from the latched and side streams.
         self._armed = False
@@ -201,18 +203,24 @@ class ControllerNode(Node):
                                                  event_callbacks=quiet_pub)
         self._status_pub = self.create_publisher(ControllerStatus, topics.CONTROLLER_STATUS,
                                                  qos.LOOP, event_callbacks=quiet_pub)
+        # The plant must hear the commands before this node may close the loop.
+        self.require_output(self._valves_pub, 'the plant')
         # The wait for a late reference is wall time: in lockstep sim time stands still
         # while the plant waits for this very answer.
-        self._wait_timer = None
-        self._rebuild_wait_timer(self.selector.wait_s)
-        self.create_subscription(ReferenceState, topics.REFERENCE, self._on_reference, qos.LOOP,
-                                 event_callbacks=quiet_sub)
-        self.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_safety, qos.LATCHED)
-        self.create_subscription(ModeState, topics.MODE, self._on_mode, qos.LATCHED)
-        self.create_subscription(KinematicState, topics.KINEMATIC_STATE,
-                                 self._on_kinematic_state, qos.LOOP, event_callbacks=quiet_sub)
+        self._wait_timer = self.create_timer(max(self.selector.wait_s, 1e-4),
+                                             self._on_wait_timeout,
+                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._wait_timer.cancel()
+        # Inputs: the safety status (latched; safety comes up before the controller, which
+        # closes the loop) and the reference are needed to activate; the mode is informational.
+        self.add_input(SafetyStatus, topics.SAFETY_STATUS, self._on_safety, qos.LATCHED)
+        self.add_input(ModeState, topics.MODE, self._on_mode, qos.LATCHED, required=False)
+        self.add_input(ReferenceState, topics.REFERENCE, self._on_reference, qos.LOOP,
+                       event_callbacks=quiet_sub)
+        self.add_input(KinematicState, topics.KINEMATIC_STATE, self._on_kinematic_state,
+                       qos.LOOP, event_callbacks=quiet_sub)
         self.get_logger().info(
-            f'controller up: geometry {self.geometry_file}, weight compensation '
+            f'controller configured: geometry {self.geometry_file}, weight compensation '
             f'{p["weight_compensation_n"]} N, k_f {p["force_gain"]} 1/s, mean pressure '
             f'{p["mean_pressure_pa"] / 1e3:.0f} kPa; safe until /safety/status is ARMED')
 
@@ -261,11 +269,18 @@ class ControllerNode(Node):
         return min(wait_s, 0.5 * period) if self._realtime else wait_s
 
     def _rebuild_wait_timer(self, wait_s: float) -> None:
-        if self._wait_timer is not None:
-            self.destroy_timer(self._wait_timer)
-        self._wait_timer = self.create_timer(max(wait_s, 1e-4), self._on_wait_timeout,
-                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._wait_timer.timer_period_ns = int(max(wait_s, 1e-4) * 1e9)
         self._wait_timer.cancel()
+
+    def deactivate_node(self) -> None:
+        # Inactive, the controller commands nothing: the plant closes its valves (lockstep:
+        # steps without a command after its timeout; realtime: a command gone stale).
+        self._wait_timer.cancel()
+        self._pending = None
+        self._last_step = None
+
+    def cleanup_node(self) -> None:
+        self.controller = None
 
     # -- side streams ------------------------------------------------------------------------
     def _on_safety(self, msg: SafetyStatus) -> None:
@@ -371,22 +386,7 @@ class ControllerNode(Node):
 
 
 def main() -> int:
-    shutting_down = threading.Event()
-
-    def factory() -> ControllerNode:
-        node = ControllerNode()
-        node.context.on_shutdown(shutting_down.set)
-        return node
-    # The EventsExecutor of this rclpy spins a core at idle and ignores SIGINT/SIGTERM here;
-    # the single-threaded executor is used until that is resolved.
-    try:
-        return run_node(factory, events_executor=False)
-    except RuntimeError:
-        # rclpy under load: a message take racing the SIGINT shutdown raises from spin()
-        # ("Unable to convert call argument"); after a requested shutdown that is a clean exit.
-        if shutting_down.is_set():
-            return 0
-        raise
+    return run_node(ControllerNode)
 
 
 if __name__ == '__main__':

@@ -95,11 +95,12 @@ def main(argv: list[str]) -> int:
     args, rest = ap.parse_known_args(argv)
     has_protocol = importlib.util.find_spec('pam_pogo_control.protocol') is not None
     if args.walker or not has_protocol:
+        from pam_pogo_common.launcher import BringUpError
         from pam_pogo_core.errors import ConfigError
         try:
             return walker_demo(seconds=args.seconds, subject=args.subject, out=Path(args.out),
                                domain_id=args.domain_id)
-        except ConfigError as exc:
+        except (ConfigError, BringUpError) as exc:
             print(f'pam-pogo demo: {exc}', file=sys.stderr)
             return 2
     from pam_pogo_control import protocol

@@ -14,6 +14,10 @@ Bad input (non-finite or beyond-stroke readings, no convergence) is published wi
 ``valid=false`` and the last good values (never a NaN); the reason is counted and logged
 throttled.
 
+A managed node (:mod:`pam_pogo_common.lifecycle`): ``configure`` validates the parameters and
+builds the solver; ``activate`` waits for ``/pam/cylinder_states``; inactive, it publishes
+nothing.
+
 Parameters (``config/kinematics.yaml``): ``geometry_file``, ``sample_period_s``,
 ``velocity_cutoff_hz``, ``velocity_filter_order``, ``redundancy_bound_m``, ``length_margin_m``,
 ``max_gap_steps``, ``max_iterations``, ``tolerance``. Those marked settable below can be changed
@@ -21,12 +25,10 @@ at run time and are validated (rejected with a reason, never clamped).
 """
 from __future__ import annotations
 
-import threading
-
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.node import Node
 
 from pam_pogo_common import qos, topics
+from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
 from pam_pogo_common.params import (declare, in_range, make_validator, non_negative, positive,
                                     validate_startup)
@@ -47,14 +49,13 @@ def _int_at_least(lo: int):
     return check
 
 
-class KinematicsNode(Node):
+class KinematicsNode(ManagedNode):
     """Thin adapter around :class:`pam_pogo_core.kinematics.KinematicsEstimator`."""
 
     def __init__(self) -> None:
         super().__init__('kinematics')
-        self.geometry_file = declare(self, 'geometry_file', 'geometry.yaml',
-                                     'device geometry (the one the plant uses), a path or a '
-                                     'name under the config directory', read_only=True)
+        declare(self, 'geometry_file', 'geometry.yaml', 'device geometry (the one the plant '
+                'uses), a path or a name under the config directory', read_only=True)
         declare(self, 'sample_period_s', 0.002, 'plant sample period [s]', read_only=True)
         declare(self, 'velocity_cutoff_hz', 20.0,
                 'cutoff of the Butterworth low-pass after the numerical derivative [Hz]')
@@ -68,6 +69,8 @@ class KinematicsNode(Node):
         declare(self, 'max_iterations', 10, 'Gauss-Newton iteration cap', read_only=True)
         declare(self, 'tolerance', 1.0e-6,
                 'Gauss-Newton stops when the pose step is below this [m or rad]', read_only=True)
+
+    def configure_node(self) -> None:
         period = self.get_parameter('sample_period_s').value
         self._rules = {
             'sample_period_s': positive,
@@ -81,6 +84,7 @@ class KinematicsNode(Node):
             'tolerance': in_range(1e-12, 1e-3),
         }
         validate_startup(self, self._rules)
+        self.geometry_file = self.get_parameter('geometry_file').value
         geom = load_geometry(self.geometry_file)
         p = {name: self.get_parameter(name).value for name in self._rules}
         self.estimator = KinematicsEstimator(
@@ -89,7 +93,7 @@ class KinematicsNode(Node):
             redundancy_bound_m=p['redundancy_bound_m'], length_margin_m=p['length_margin_m'],
             max_gap_steps=int(p['max_gap_steps']), max_iterations=int(p['max_iterations']),
             tolerance=p['tolerance'])
-        self.add_on_set_parameters_callback(make_validator(self._rules, self._apply))
+        self.on_set_parameters(make_validator(self._rules, self._apply))
         self._msg = KinematicState()
         self._msg.header.frame_id = 'pam_base'
         self._was_valid = True
@@ -98,13 +102,16 @@ class KinematicsNode(Node):
         self._pub = self.create_publisher(
             KinematicState, topics.KINEMATIC_STATE, qos.LOOP,
             event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
-        self._sub = self.create_subscription(
+        self.add_input(
             CylinderStates, topics.CYLINDER_STATES, self._on_cylinder_states, qos.LOOP,
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         self.get_logger().info(
-            f'kinematics up: geometry {self.geometry_file}, velocity cutoff '
+            f'kinematics configured: geometry {self.geometry_file}, velocity cutoff '
             f'{p["velocity_cutoff_hz"]} Hz (order {int(p["velocity_filter_order"])}), '
             f'redundancy bound {p["redundancy_bound_m"] * 1e3:.2f} mm')
+
+    def cleanup_node(self) -> None:
+        self.estimator = None
 
     def _apply(self, params: list) -> None:
         est = self.estimator
@@ -161,22 +168,7 @@ class KinematicsNode(Node):
 
 
 def main() -> int:
-    shutting_down = threading.Event()
-
-    def factory() -> KinematicsNode:
-        node = KinematicsNode()
-        node.context.on_shutdown(shutting_down.set)
-        return node
-    # The EventsExecutor of this rclpy spins a core at idle and ignores SIGINT/SIGTERM here;
-    # the single-threaded executor is used until that is resolved.
-    try:
-        return run_node(factory, events_executor=False)
-    except RuntimeError:
-        # rclpy under load: a message take racing the SIGINT shutdown raises from spin()
-        # ("Unable to convert call argument"); after a requested shutdown that is a clean exit.
-        if shutting_down.is_set():
-            return 0
-        raise
+    return run_node(KinematicsNode)
 
 
 if __name__ == '__main__':

@@ -268,7 +268,7 @@ class SessionDriver:
 def run_protocol(opts: ProtocolOptions) -> Path:
     """Run one subject's session; return the session folder (bag + report)."""
     from pam_pogo_common.client import BackgroundNode
-    from pam_pogo_common.launcher import load_graph
+    from pam_pogo_common.launcher import BringUpError, load_graph
     from pam_pogo_msgs.srv import StartSession
     from std_srvs.srv import Trigger
 
@@ -299,6 +299,11 @@ def run_protocol(opts: ProtocolOptions) -> Path:
     log: list[dict[str, Any]] = []
     graph.start()
     try:
+        try:
+            ready_s = graph.bring_up()
+        except BringUpError as exc:
+            raise ProtocolError(f'bring-up failed: {exc}') from None
+        print(f'protocol: graph ready in {ready_s:.1f} s', flush=True)
         with BackgroundNode('pam_pogo_protocol', graph.domain_id,
                             use_sim_time=opts.time_mode == 'lockstep') as client:
             driver = SessionDriver(client, graph, opts)

@@ -22,7 +22,10 @@ discovers, subscribes and hands bytes over.
 
 Parameters (``config/recorder.yaml``): ``output_root``, ``topics``, ``exclude_topics``,
 ``discovery_period_s``, ``split_duration_s``, ``flush_period_s``, ``queue_depth``,
-``compression``, ``query_parameters``, ``autostart``, ``subject``, ``source_dir``.
+``compression``, ``query_parameters``, ``record_on_activate``, ``subject``, ``source_dir``.
+
+A managed node (:mod:`pam_pogo_common.lifecycle`) with no required input: it discovers and
+records while active; deactivation (or SIGINT/SIGTERM) closes a running session's bag.
 """
 from __future__ import annotations
 
@@ -31,6 +34,7 @@ import importlib
 import json
 import os
 import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -38,7 +42,6 @@ from typing import Any
 from rcl_interfaces.srv import GetParameters, ListParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterUninitializedException
-from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -46,6 +49,7 @@ from rclpy.task import Future
 from std_srvs.srv import Trigger
 
 from pam_pogo_common import topics as names
+from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
 from pam_pogo_common.params import declare, in_range, make_validator, validate_startup
 from pam_pogo_core import bag
@@ -129,7 +133,7 @@ def _share_dir(package: str) -> str | None:
         return None
 
 
-class RecorderNode(Node):
+class RecorderNode(ManagedNode):
     """Discovers topics, subscribes raw, and writes sessions through :class:`bag.BagWriter`."""
 
     def __init__(self) -> None:
@@ -154,11 +158,16 @@ class RecorderNode(Node):
         declare(self, 'compression', 'none', 'MCAP chunk compression: none, zstd or lz4')
         declare(self, 'query_parameters', True,
                 'store every node\'s parameters in the session metadata')
-        declare(self, 'autostart', False, 'start a session at start-up (subject from subject)',
+        declare(self, 'record_on_activate', False, 'start a session when the node becomes '
+                'active (subject from subject)', read_only=True)
+        declare(self, 'subject', '', 'subject id of a session started on activation',
                 read_only=True)
-        declare(self, 'subject', '', 'subject id of an autostarted session', read_only=True)
         declare(self, 'source_dir', '',
                 'source tree whose git revision is stored ("" finds it)', read_only=True)
+        self._writer: bag.BagWriter | None = None
+
+    def configure_node(self) -> None:
+        self.output_root = self.get_parameter('output_root').value
         self._rules = {
             'discovery_period_s': in_range(0.05, 10.0),
             'split_duration_s': in_range(0.0, 86400.0),
@@ -172,7 +181,7 @@ class RecorderNode(Node):
         for name in (self.only_topics or []) + (self.exclude or []):
             if not name.startswith('/'):
                 raise ValueError(f'recorder: topic {name!r} must be an absolute name')
-        self.add_on_set_parameters_callback(make_validator(self._rules, self._apply))
+        self.on_set_parameters(make_validator(self._rules, self._apply))
         self._library = bag.InterfaceLibrary(_share_dir)
         self._git = git_revision(self.get_parameter('source_dir').value or None)
         self._known: dict[str, tuple[Any, QoSProfile]] = {}   # topic -> (type, request QoS)
@@ -193,19 +202,48 @@ class RecorderNode(Node):
         self._retired_timers: list[Any] = []
         self._last_mode: tuple | None = None
         wall = Clock(clock_type=ClockType.STEADY_TIME)
-        # Wall-clock timers: in lockstep sim time stands still until the plant runs.
+        # Wall-clock timers: in lockstep sim time stands still until the plant runs. They run
+        # while the node is active.
         self._discovery_timer = self.create_timer(
             self.get_parameter('discovery_period_s').value, self._discover, clock=wall)
         self._flush_timer = self.create_timer(0.1, self._housekeeping, clock=wall)
-        self.create_service(StartSession, names.RECORDER_START, self._on_start)
+        self._discovery_timer.cancel()
+        self._flush_timer.cancel()
+        # /recorder/start is a coroutine that waits (wall-clock timers) for the subscriptions
+        # to match: in a reentrant group, or its own group would hold the timers it awaits.
+        self.create_service(StartSession, names.RECORDER_START, self._on_start,
+                            callback_group=self.lifecycle_group)
         self.create_service(Trigger, names.RECORDER_STOP, self._on_stop)
         what = 'topics ' + ', '.join(self.only_topics) if self.only_topics else 'every topic'
-        self.get_logger().info(f'recorder up: {what}, sessions under {self.output_root}, '
-                               f'software {self._git}')
+        self.get_logger().info(f'recorder configured: {what}, sessions under '
+                               f'{self.output_root}, software {self._git}')
+
+    def activate_node(self) -> None:
+        self._discovery_timer.reset()
+        self._flush_timer.reset()
         self._discover()
-        if self.get_parameter('autostart').value:
+        if self.get_parameter('record_on_activate').value:
             ok, message, _ = self.start_session('', self.get_parameter('subject').value, '')
             (self.get_logger().info if ok else self.get_logger().error)(message)
+
+    def deactivate_node(self) -> None:
+        # A running session is closed (its bag readable); the recorder records nothing while
+        # inactive.
+        self._discovery_timer.cancel()
+        self._flush_timer.cancel()
+        if self._writer is not None:
+            ok, msg = self.stop_session()
+            print(f'[recorder] deactivated: {msg}', file=sys.stderr, flush=True)
+        for topic in list(self._subs):
+            self.destroy_subscription(self._subs.pop(topic))
+            self._takers.pop(topic, None)
+
+    def cleanup_node(self) -> None:
+        self._known.clear()
+        self._infos.clear()
+        self._latched.clear()
+        self._latched_cache.clear()
+        self._skipped.clear()
 
     def _apply(self, params: list) -> None:
         for p in params:
@@ -467,6 +505,8 @@ class RecorderNode(Node):
         while a session runs or when the directory exists."""
         if self._writer is not None:
             return False, f'a session is running ({self._writer.path}); stop it first', ''
+        if not self.active:
+            return False, f'the recorder is {self.lifecycle_state}, not active', ''
         subject = subject.strip()
         if output_dir:
             path = Path(output_dir).expanduser()
@@ -576,7 +616,8 @@ class RecorderNode(Node):
             self._retired_timers.append(timer)
             if not done.done():
                 done.set_result(None)
-        timer = self.create_timer(seconds, fire, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        timer = self.create_timer(seconds, fire, clock=Clock(clock_type=ClockType.STEADY_TIME),
+                                  callback_group=self.lifecycle_group)
         return done
 
     def _on_stop(self, _req: Trigger.Request, res: Trigger.Response) -> Any:
@@ -586,14 +627,6 @@ class RecorderNode(Node):
             self.get_logger().error(f'stop failed: {exc!r}')
             res.success, res.message = False, f'stop failed: {exc!r}; run pam-pogo recover'
         return res
-
-    def destroy_node(self) -> None:
-        # Shutting down (Ctrl-C, SIGTERM) closes the session properly.
-        if self._writer is not None:
-            ok, msg = self.stop_session()
-            (self.get_logger().info if ok else self.get_logger().error)(f'at shutdown: {msg}')
-        super().destroy_node()
-
 
 def main() -> int:
     # rclpy's experimental EventsExecutor.spin() (Jazzy wheels here) never dispatches timers,

@@ -24,9 +24,9 @@ from pam_pogo_msgs.msg import (Footswitches, GaitPhase, KinematicState, MeanTraj
                                ReferenceState, SafetyStatus)
 from pam_pogo_msgs.srv import FilePath, SetMode
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.node import Node
 
 from pam_pogo_common import params, qos, topics
+from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
 from pam_pogo_core import phase
 from pam_pogo_core.errors import TeachError
@@ -78,12 +78,15 @@ def _taker(sub):
     return take_next
 
 
-class ReplayNode(Node):
+class ReplayNode(ManagedNode):
     """Mode manager, teach buffer, phase estimation and replay timer."""
 
     def __init__(self) -> None:
         super().__init__('replay')
         self._declare_parameters()
+
+    def configure_node(self) -> None:
+        self._validate_parameters()
         self.geometry = load_geometry()
         self.mode = 'vented'
         self.sync = True
@@ -119,13 +122,15 @@ class ReplayNode(Node):
                                                event_callbacks=quiet_pub)
         self.pub_mode = self.create_publisher(ModeState, topics.MODE, qos.LATCHED)
         self.pub_mean = self.create_publisher(MeanTrajectory, topics.MEAN_TRAJECTORY, qos.LATCHED)
-        self.create_subscription(KinematicState, topics.KINEMATIC_STATE, self._on_state, qos.LOOP,
-                                 event_callbacks=quiet_sub)
-        fs_sub = self.create_subscription(Footswitches, topics.FOOTSWITCHES,
-                                          self._on_footswitches, qos.LOOP,
-                                          event_callbacks=quiet_sub)
+        # The safety node comes up after this one (it watches the gait phase): its latched
+        # status is followed, not waited for; the graph is vented until it says otherwise.
+        self.add_input(SafetyStatus, topics.SAFETY_STATUS, self._on_safety, qos.LATCHED,
+                       required=False)
+        self.add_input(KinematicState, topics.KINEMATIC_STATE, self._on_state, qos.LOOP,
+                       event_callbacks=quiet_sub)
+        fs_sub = self.add_input(Footswitches, topics.FOOTSWITCHES, self._on_footswitches,
+                                qos.LOOP, event_callbacks=quiet_sub)
         self._take_footswitches = _taker(fs_sub)
-        self.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_safety, qos.LATCHED)
         self.create_service(SetMode, topics.SET_MODE, self._on_set_mode)
         self.create_service(FilePath, topics.SAVE_REFERENCE, self._on_save)
         self.create_service(FilePath, topics.LOAD_REFERENCE, self._on_load)
@@ -134,9 +139,8 @@ class ReplayNode(Node):
         if ref_file:
             # A bad start-up reference refuses to start (run_node prints the reason, exit 2).
             self._install(phase.MeanTrajectory.load(ref_file))
-        self._publish_mode()
         self.get_logger().info(
-            f'replay ready: K={self._p("feedback_gain")}, reference '
+            f'replay configured: K={self._p("feedback_gain")}, reference '
             f'{"loaded from " + ref_file if ref_file else "none (teach or load one)"}')
 
     # ------------------------------------------------------------------ parameters
@@ -178,6 +182,8 @@ class ReplayNode(Node):
           'the hard stops or a cylinder stroke')
         d(self, 'reference_file', '', 'Mean-trajectory .npz loaded at start-up ("" for none)',
           read_only=True)
+
+    def _validate_parameters(self) -> None:
         self._rules = {
             'step_period_s': params.positive,
             'feedback_gain': params.non_negative,
@@ -203,7 +209,26 @@ class ReplayNode(Node):
         }
         params.validate_startup(self, self._rules)
         self._teach_config()  # cross-checks (min < max period) at start-up too
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.on_set_parameters(self._on_set_parameters)
+
+    def activate_node(self) -> None:
+        if self.mean is not None:
+            self._publish_mean()
+        self._publish_mode()
+
+    def deactivate_node(self) -> None:
+        if self.recording is not None:
+            self.get_logger().warning('deactivated: the teach recording is discarded')
+        self._stop_recording()
+        # No references while inactive: the controller backdrives (or is safe, vented).
+        self.mode = 'backdrive' if self._safety_state == SafetyStatus.STATE_ARMED else 'vented'
+        self.message = 'the replay node is inactive: no references'
+        if self.context.ok():
+            self._publish_mode(final=True)     # the latched mode says so
+
+    def cleanup_node(self) -> None:
+        self.mean = None
+        self.engine = None
 
     def _check_weights(self, value) -> str | None:
         reason = _floats(phase.N_STATE, 0.0)(value)
@@ -401,7 +426,10 @@ class ReplayNode(Node):
 
     # ------------------------------------------------------------------ services
     def _on_set_mode(self, req: SetMode.Request, res: SetMode.Response) -> SetMode.Response:
-        ok, message = self._set_mode(req)
+        if self.active:
+            ok, message = self._set_mode(req)
+        else:
+            ok, message = False, f'the replay node is {self.lifecycle_state}, not active'
         res.success = ok
         res.message = message
         res.mode = self.mode
@@ -561,7 +589,9 @@ class ReplayNode(Node):
         return res
 
     # ------------------------------------------------------------------ latched outputs
-    def _publish_mode(self) -> None:
+    def _publish_mode(self, final: bool = False) -> None:
+        if not (self.active or final):
+            return
         m = ModeState()
         m.header.stamp = self.get_clock().now().to_msg()
         m.mode = self.mode
@@ -578,6 +608,8 @@ class ReplayNode(Node):
 
     def _publish_mean(self) -> None:
         mean = self.mean
+        if not self.active:
+            return
         m = MeanTrajectory()
         m.header.stamp = self.get_clock().now().to_msg()
         m.period_s = float(mean.period_s)

@@ -32,17 +32,22 @@ from rclpy.clock import Clock, ClockType, JumpThreshold
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidParameterTypeException
-from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from pam_pogo_common import qos, topics
+from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
+from pam_pogo_common.writers import SingleWriterWatch
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import load_geometry
 from pam_pogo_core.safety import (STREAM_SOURCE, STREAMS, Fault, Monitor, SafetyConfig,
                                   SafetyState, SafetySupervisor, WatchdogMonitor)
 
 _HARDWARE_ID = 'pam_pogo'
+_WRITER_CHECK_PERIOD_S = 0.1
+# Streams that must have exactly one writer (the plant watches its own inputs among them).
+_SINGLE_WRITER_TOPICS = (topics.VALVE_COMMANDS, topics.VENT, topics.REFERENCE,
+                         topics.SAFETY_HEARTBEAT)
 
 # name -> (default, description, read_only). Defaults are SafetyConfig's; config/safety.yaml
 # sets them explicitly. Units are in the names.
@@ -110,12 +115,16 @@ def _to_time(t: float, msg: Any) -> Any:
     return msg
 
 
-class SafetyNode(Node):
+class SafetyNode(ManagedNode):
     """The ``safety`` node (see the module docstring)."""
 
     def __init__(self) -> None:
         super().__init__('safety')
-        values = self._declare_parameters()
+        self._declare_parameters()
+        self._sup: SafetySupervisor | None = None
+
+    def configure_node(self) -> None:
+        values = {name: self.get_parameter(name).value for name in _PARAMETERS}
         self._geom = load_geometry(values['geometry_file'])
         self._params = {k: v for k, v in values.items() if k not in _NODE_ONLY}
         for key in ('watchdog_check_period_s', 'diagnostics_period_s'):
@@ -123,7 +132,7 @@ class SafetyNode(Node):
                 raise ValueError(f'{self.get_name()}: parameter {key}={values[key]!r} must be '
                                  'positive')
         self._sup = SafetySupervisor(SafetyConfig.from_mapping(self._params, self._geom))
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.on_set_parameters(self._on_set_parameters)
 
         self._vent_pub = self.create_publisher(VentCommand, topics.VENT, qos.LATCHED)
         self._status_pub = self.create_publisher(SafetyStatus, topics.SAFETY_STATUS, qos.LATCHED)
@@ -135,6 +144,7 @@ class SafetyNode(Node):
         self._hb_pub = self.create_publisher(Heartbeat, topics.SAFETY_HEARTBEAT, qos.LOOP,
                                              event_callbacks=PublisherEventCallbacks(
                                                  use_default_callbacks=False))
+        self.require_output(self._hb_pub, 'the plant (its dead-man)')
         self._heartbeat = Heartbeat()
         self._heartbeat.header.frame_id = ''
         self._heartbeat.node = self.get_fully_qualified_name()
@@ -150,8 +160,10 @@ class SafetyNode(Node):
             'gait_phase': (GaitPhase, topics.GAIT_PHASE, self._on_gait_phase),
         }
         self._topic_of = {name: handlers[name][1] for name in STREAMS}
-        self._subs = {name: self.create_subscription(
-            t, topic, cb, qos.LOOP,
+        # Activation waits for every watched stream but the controller's: the controller closes
+        # the loop and comes up after this node (its status only flows once it is active).
+        self._subs = {name: self.add_input(
+            t, topic, cb, qos.LOOP, required=name != 'controller_status',
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
             for name, (t, topic, cb) in handlers.items() if name in watched}
         self._handlers = {name: handlers[name][2] for name in self._subs}
@@ -169,6 +181,7 @@ class SafetyNode(Node):
         # is exactly the timeout in lockstep; a sim-time timer would fire once per burst of
         # ticks when the node lags. Realtime: a wall-clock timer.
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._jump = None
         if self._use_sim_time():
             self._jump = self.get_clock().create_jump_callback(
                 JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=None,
@@ -180,15 +193,37 @@ class SafetyNode(Node):
         self.create_timer(values['diagnostics_period_s'], self._on_diagnostics_timer,
                           clock=self._steady)
 
+        self._writers = SingleWriterWatch(self, _SINGLE_WRITER_TOPICS)
+        self.create_timer(_WRITER_CHECK_PERIOD_S, self._check_writers, clock=self._steady)
+
         self._published_version = -1
         self._fault_active = True
         self._last_vent_resend_s = -math.inf
-        self._publish_vent(True, 'start-up', 0.0)
-        self._publish_status()
         self.get_logger().info(
-            f'safety node up, VENTED; watching {", ".join(watched)} with timeouts '
+            f'safety node configured, VENTED; watching {", ".join(watched)} with timeouts '
             f'{list(self._sup.config.watchdog_timeout_s)} s '
             f'({"sim" if self._use_sim_time() else "system"} time)')
+
+    def activate_node(self) -> None:
+        self._publish_vent(True, self._sup.vent_reason or 'start-up', self._sup.now_s
+                           if math.isfinite(self._sup.now_s) else 0.0)
+        self._publish_status()
+
+    def deactivate_node(self) -> None:
+        # An inactive safety node judges nothing: the workcell must not stay armed under it.
+        sup = self._sup
+        if sup is not None and sup.state is SafetyState.ARMED:
+            sup.manual_vent('operator_vent', sup.now_s)
+            if self.context.ok():
+                self._publish_vent(True, 'safety node deactivated', sup.now_s)
+                self._publish_status()
+            self.get_logger().warning('deactivated while armed: vented')
+
+    def cleanup_node(self) -> None:
+        if self._jump is not None:
+            self._jump.unregister()
+            self._jump = None
+        self._sup = None
 
     # -- parameters --
     def _declare_parameters(self) -> dict[str, Any]:
@@ -273,6 +308,8 @@ class SafetyNode(Node):
             self._publish_status()
 
     def _on_clock_tick(self, jump: Any) -> None:
+        if not self.active:
+            return
         try:
             # The time source keeps only the newest tick, so when this node lags, the tick is
             # ahead of samples still queued here: take those first, or a stream that is merely
@@ -307,6 +344,8 @@ class SafetyNode(Node):
                 return
 
     def _on_watchdog_timer(self) -> None:
+        if not self.active:
+            return
         self._check_watchdogs(self.get_clock().now().nanoseconds * 1e-9)
 
     def _check_watchdogs(self, now: float) -> None:
@@ -367,6 +406,10 @@ class SafetyNode(Node):
         return response
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if not self.active:
+            response.success = False
+            response.message = f'reset refused: the safety node is {self.lifecycle_state}'
+            return response
         was_armed = self._sup.state is SafetyState.ARMED
         ok, message = self._sup.try_reset(self._now_s(), time.monotonic())
         response.success = ok
@@ -401,8 +444,20 @@ class SafetyNode(Node):
         if self._sup.plant_reset_done(success, text, self._now_s()):
             self._vent_now(self._sup.now_s)
 
+    # -- one writer per command stream (wall-clock timer, 10 Hz) --
+    def _check_writers(self) -> None:
+        problems = self._writers.problems()
+        most = max((len(self._writers.writers(t)) for t in _SINGLE_WRITER_TOPICS), default=0) \
+            if problems else 1
+        if self._sup.on_writers(self._now_s(), problems, most):
+            self._vent_now(self._sup.now_s)
+        if self.active and self._sup.version != self._published_version:
+            self._publish_status()
+
     # -- diagnostics (wall-clock timer, a few Hz) --
     def _on_diagnostics_timer(self) -> None:
+        if not self.active:
+            return
         sup = self._sup
         active = bool(sup.blocking_reasons())
         if active != self._fault_active or sup.version != self._published_version:

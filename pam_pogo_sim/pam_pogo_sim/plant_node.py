@@ -51,13 +51,14 @@ import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
 from pam_pogo_common import qos, topics
+from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
+from pam_pogo_common.writers import SingleWriterWatch
 from pam_pogo_common.params import declare, make_validator, validate_startup
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import N_CYL, load_geometry
@@ -71,6 +72,7 @@ from pam_pogo_sim.sensors import SensorSettings
 _NS_PER_STEP = int(round(STEP_S * 1e9))
 _WARN_PERIOD_S = 2.0
 _REALTIME_MAX_CATCH_UP = 25     # steps (50 ms) one late timer tick may catch up
+_WRITER_CHECK_PERIOD_S = 0.1    # graph introspection of the command streams' writers
 
 
 def _range(lo: float, hi: float, *, open_lo: bool = False, integer: bool = False):
@@ -100,12 +102,16 @@ def _check_subject(geometry_file: str, subject) -> None:
     check_pattern_in_range(load_geometry(geometry_file), subject, walker)
 
 
-class PlantNode(Node):
+class PlantNode(ManagedNode):
     """ROS adapter of the simulated plant (see the module docstring)."""
 
     def __init__(self) -> None:
         super().__init__('plant')
         self._declare_parameters()
+        self.plant: Plant | None = None
+
+    def configure_node(self) -> None:
+        self._rules = self._validation_rules()
         validate_startup(self, self._rules)
         if self._p('pogo_attached') and not self._p('robot_attached'):
             raise ValueError('plant: pogo_attached needs robot_attached (POGO is an attachment '
@@ -131,8 +137,9 @@ class PlantNode(Node):
         self._lockstep_timeout = float(self._p('lockstep_timeout_s'))
         self._deadman_s = float(self._p('deadman_timeout_s'))
         self._hb_lag_steps = int(self._p('lockstep_heartbeat_lag_steps'))
+        self._command_timeout_s = float(self._p('command_timeout_s'))
         self._check_each = make_validator(self._rules)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.on_set_parameters(self._on_set_parameters)
 
         # Lockstep / dead-man state.
         self._va = np.zeros(N_CYL)
@@ -141,12 +148,14 @@ class PlantNode(Node):
         self._commands_flowing = False
         self._pending = False              # command k received, waiting for the heartbeat
         self._published_wall = 0.0
+        self._command_wall = -math.inf     # wall time of the newest valve command (realtime)
         self._hb_step = -1                 # newest Heartbeat.step (lockstep)
         self._hb_rx_step = -1              # plant step when the newest heartbeat arrived
         self._hb_rx_wall = -math.inf       # wall time of the newest heartbeat (lockstep)
         self._last_vent_key: tuple | None = None
         self.stats = {'stale_commands': 0, 'missed_commands': 0, 'republished': 0,
-                      'bad_commands': 0, 'deadman_vents': 0, 'overruns': 0}
+                      'bad_commands': 0, 'deadman_vents': 0, 'overruns': 0,
+                      'stale_command_steps': 0, 'writer_vents': 0}
 
         # Preallocated messages.
         self._clock_msg = ClockMsg()
@@ -169,29 +178,56 @@ class PlantNode(Node):
                                              **quiet_pub)
         self._gt_pub = self.create_publisher(GroundTruth, topics.GROUND_TRUTH, qos.LOOP,
                                              **quiet_pub)
-        self.create_subscription(ValveCommands, topics.VALVE_COMMANDS, self._on_valves, qos.LOOP,
-                                 **quiet_sub)
-        self.create_subscription(VentCommand, topics.VENT, self._on_vent, qos.LATCHED,
-                                 **quiet_sub)
-        self.create_subscription(Heartbeat, topics.SAFETY_HEARTBEAT, self._on_heartbeat, qos.LOOP,
-                                 **quiet_sub)
+        # The plant is the root of the loop: it needs none of its inputs to activate (a
+        # missing controller means closed valves, a missing safety node a vented plant).
+        self.add_input(ValveCommands, topics.VALVE_COMMANDS, self._on_valves, qos.LOOP,
+                       required=False, **quiet_sub)
+        self.add_input(VentCommand, topics.VENT, self._on_vent, qos.LATCHED, required=False,
+                       **quiet_sub)
+        self.add_input(Heartbeat, topics.SAFETY_HEARTBEAT, self._on_heartbeat, qos.LOOP,
+                       required=False, **quiet_sub)
         self.create_service(Trigger, topics.PLANT_RESET_VENT, self._on_reset_vent)
-        self._rt_t0 = time.monotonic()
-        self._rt_k0 = 0
-        self._rt_stamp0_ns = self.get_clock().now().nanoseconds
-        self._rt_stamp = self._clock_msg.clock     # a Time to reuse (no /clock in realtime)
+        self._writers = SingleWriterWatch(self, (topics.VALVE_COMMANDS, topics.VENT,
+                                                 topics.SAFETY_HEARTBEAT))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._writer_timer = self.create_timer(_WRITER_CHECK_PERIOD_S, self._check_writers,
+                                               clock=steady)
+        self._rt_stamp = self._clock_msg.clock     # a Time to reuse (no /clock in realtime)
         if self.lockstep:
             self._timer = self.create_timer(self._lockstep_timeout / 4.0, self._on_lockstep_timer,
                                             clock=steady)
         else:
             self._timer = self.create_timer(STEP_S, self._on_realtime_timer, clock=steady)
-        self._publish()
+        self._timer.cancel()                      # runs while active
         self.get_logger().info(
-            f'plant up: subject {subject.id}, {"lockstep" if self.lockstep else "realtime"}, '
+            f'plant configured: subject {subject.id}, '
+            f'{"lockstep" if self.lockstep else "realtime"}, '
             f'robot {"attached" if settings.robot_attached else "detached"}, POGO '
             f'{"attached" if settings.pogo_attached else "detached"}, vented until '
             f'{topics.PLANT_RESET_VENT}')
+
+    def activate_node(self) -> None:
+        self._rt_t0 = time.monotonic()
+        self._rt_k0 = -self.plant.k
+        self._rt_stamp0_ns = self.get_clock().now().nanoseconds   # sample k of activation
+        self._commands_flowing = False
+        self._pending = False
+        self._timer.reset()
+        self._publish()
+        self.get_logger().info(f'plant active at step {self.plant.k}: publishing')
+
+    def deactivate_node(self) -> None:
+        # Like a driver stopped on a rig: nothing more is commanded, the relief valves open.
+        self._timer.cancel()
+        self._pending = False
+        if self.plant is not None and not self.plant.vented:
+            self.plant.vented = True
+            self._log_stderr(f'VENTED at step {self.plant.k}: plant deactivated')
+
+    def cleanup_node(self) -> None:
+        if self.plant is not None:
+            self._log_stderr(self._stats_line())
+        self.plant = None
 
     # -- parameters --
     def _p(self, name: str):
@@ -230,9 +266,13 @@ class PlantNode(Node):
           'a safety heartbeat for step >= k - this has arrived (0: the safety node has judged '
           'every sample before the next step, so a vent lands on the same step in every run); '
           'at most deadman_timeout_s of steps')
+        d(self, 'command_timeout_s', 0.01, 'realtime: a valve command older than this (wall '
+          'time) is not applied any more, the valves close (a dead or inactive controller) [s]')
+
+    def _validation_rules(self) -> dict:
         geometry_file = self.get_parameter('geometry_file').value
         supply = load_geometry(geometry_file).supply_pressure_pa
-        self._rules = {
+        return {
             'belt_piece_kg': _range(0.0, 50.0),
             'subject_file': _subject_rule(geometry_file),
             'seed': _range(0, 2 ** 63 - 1, integer=True),
@@ -247,6 +287,7 @@ class PlantNode(Node):
             'lockstep_timeout_s': _range(0.001, 60.0),
             'deadman_timeout_s': _range(STEP_S, 10.0),
             'lockstep_heartbeat_lag_steps': _range(0, 5000, integer=True),
+            'command_timeout_s': _range(STEP_S, 10.0),
         }
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -293,6 +334,8 @@ class PlantNode(Node):
                 self._deadman_s = float(value)
             elif name == 'lockstep_heartbeat_lag_steps':
                 self._hb_lag_steps = int(value)
+            elif name == 'command_timeout_s':
+                self._command_timeout_s = float(value)
         if 'robot_attached' in new or 'pogo_attached' in new:
             plant.set_attached(robot, pogo)
 
@@ -342,6 +385,12 @@ class PlantNode(Node):
 
     def _on_reset_vent(self, request: Trigger.Request, response: Trigger.Response):
         alive, why = self._heartbeat_alive()
+        if not self.active:
+            alive, why = False, f'the plant is {self.lifecycle_state}, not active'
+        elif alive:
+            problems = self._writers.problems()
+            if problems:
+                alive, why = False, '; '.join(problems)
         if not alive:
             response.success = False
             response.message = f'reset refused: {why}'
@@ -366,6 +415,7 @@ class PlantNode(Node):
             self._try_advance()
         else:
             self._take(msg)
+            self._command_wall = time.monotonic()
 
     def _take(self, msg: ValveCommands) -> None:
         np.copyto(self._va, msg.valve_a)
@@ -430,12 +480,18 @@ class PlantNode(Node):
                                    'ahead', throttle_duration_sec=_WARN_PERIOD_S)
             self._rt_k0 += behind - 1
             behind = 1
+        fresh = time.monotonic() - self._command_wall <= self._command_timeout_s
+        if not fresh and behind > 0:
+            self.stats['stale_command_steps'] += behind
         for _ in range(behind):
             if not self.plant.vented and self._hb_step >= 0 and \
                     (self.plant.k - self._hb_rx_step) * STEP_S > self._deadman_s:
                 self.stats['deadman_vents'] += 1
                 self._vent(f'dead-man: safety heartbeat older than {self._deadman_s} s')
-            self._advance(self._va, self._vb)
+            if fresh:
+                self._advance(self._va, self._vb)
+            else:
+                self._advance(self._closed, self._closed)
 
     # -- publishing --
     def _publish(self) -> None:
@@ -490,14 +546,25 @@ class PlantNode(Node):
             return          # shutting down (SIGINT mid-step): nothing left to publish to
         self._published_wall = time.monotonic()
 
-    def destroy_node(self) -> None:
+    # -- one writer per command stream --
+    def _check_writers(self) -> None:
+        problems = self._writers.problems()
+        if problems and not self.plant.vented:
+            self.stats['writer_vents'] += 1
+            self._vent('; '.join(problems))
+
+    def _stats_line(self) -> str:
         s = self.stats
+        return (f'stopped at step {self.plant.k}: {s["missed_commands"]} missed, '
+                f'{s["stale_commands"]} stale, {s["bad_commands"]} non-finite commands, '
+                f'{s["republished"]} re-publishes, {s["deadman_vents"]} dead-man vents, '
+                f'{s["writer_vents"]} second-writer vents, {s["stale_command_steps"]} steps '
+                'with a stale command (realtime)')
+
+    @staticmethod
+    def _log_stderr(text: str) -> None:
         # print, not the node logger: after SIGINT the context (and /rosout) is already gone.
-        print(f'[plant] stopped at step {self.plant.k}: {s["missed_commands"]} missed, '
-              f'{s["stale_commands"]} stale, {s["bad_commands"]} non-finite commands, '
-              f'{s["republished"]} re-publishes, {s["deadman_vents"]} dead-man vents',
-              file=sys.stderr, flush=True)
-        super().destroy_node()
+        print(f'[plant] {text}', file=sys.stderr, flush=True)
 
 
 def main() -> int:

@@ -48,6 +48,8 @@ STREAM_SOURCE = {'cylinder_states': 'plant', 'kinematic_state': 'kinematics',
 MANUAL_SWITCHES = ('operator_vent', 'patient_vent')
 #: Fault raised when the plant refuses or fails the re-arm request.
 PLANT_RESET_REFUSED = 'plant_reset_refused'
+#: Fault raised when a command stream that must have one writer has more.
+SECOND_WRITER = 'second_writer'
 
 _PAM_AXES = range(0, 5)
 _POGO_AXES = range(5, 9)
@@ -386,6 +388,29 @@ class EventMonitor(Monitor):
         return self.message or f'{self.name}: not triggered'
 
 
+class WriterMonitor(Monitor):
+    """A command stream that must have one writer has more (graph introspection by the node):
+    trips on the first check that sees it; ``value`` is the largest writer count."""
+
+    kind = 'writers'
+
+    def __init__(self, name: str, *, description: str) -> None:
+        super().__init__(name, window_s=0.0, unit='writers', description=description)
+        self.threshold = 1.0
+        self.problems: tuple[str, ...] = ()
+
+    def update(self, t: float, problems: Sequence[str], most_writers: int) -> bool:
+        self.problems = tuple(problems)
+        self.holds = bool(self.problems)
+        self.value = float(most_writers)
+        return self._debounce(t)
+
+    def describe(self) -> str:
+        if not self.holds:
+            return f'{self.name}: every command stream has at most one writer'
+        return f'{self.name}: ' + '; '.join(self.problems)
+
+
 # ---------------------------------------------------------------------------------------------
 # Configuration
 # ---------------------------------------------------------------------------------------------
@@ -708,6 +733,9 @@ class SafetySupervisor:
                                         description='the plant refused or failed the re-arm')
         self.time_jump = EventMonitor('time_jump',
                                       description='cylinder_states stamps went backwards')
+        self.writers = WriterMonitor(SECOND_WRITER, description='a command stream (valve '
+                                     'commands, vent, reference, safety heartbeat) that must '
+                                     'have one writer has more')
         self._pressure_buf = np.empty(2 * N_CYL)
         self._supply_buf = np.empty(1)
         self._scalar_buf = np.empty(1)
@@ -721,7 +749,7 @@ class SafetySupervisor:
         out += [self.redundancy, self.kin_invalid, self.pelvis_speed, self.pogo_speed,
                 self.rotation, self.obliquity, self.force, self.chamber, self.supply, self.length,
                 self.plant_vented, self.plant_ignores_vent, *self.switches.values(),
-                self.plant_reset, self.time_jump]
+                self.plant_reset, self.time_jump, self.writers]
         return out
 
     def monitor(self, name: str) -> Monitor:
@@ -739,8 +767,10 @@ class SafetySupervisor:
         if config.watched_streams != self.config.watched_streams:
             raise ConfigError('safety: watched_streams cannot change at run time')
         old_streams = self.streams
+        old_writers = self.writers
         self.config = config
         self._build(config)
+        self.writers = old_writers          # no thresholds: keep what the node last saw
         for name, s in self.streams.items():
             o = old_streams[name]
             s.last_stamp_s, s.last_wall_s, s.received = o.last_stamp_s, o.last_wall_s, o.received
@@ -956,6 +986,15 @@ class SafetySupervisor:
                 m.clear()
         return self._trip(mon, stamp_s)
 
+    # -- writers of the command streams (checked by the node a few times a second) --
+    def on_writers(self, now_s: float, problems: Sequence[str], most_writers: int) -> bool:
+        """The node's latest look at the command streams' writers (``problems``: one phrase
+        per stream with more than one). Returns True when this vented an armed workcell."""
+        self._advance(now_s)
+        if self.writers.update(self.now_s, problems, most_writers):
+            return self._trip(self.writers, self.now_s)
+        return False
+
     # -- switches, plant reset --
     def manual_vent(self, switch: str, now_s: float) -> bool:
         """A manual vent switch was pressed: vent now, latched.
@@ -1015,6 +1054,8 @@ class SafetySupervisor:
                 reasons.append(nf.describe() if nf.holds else
                                f'{nf.name} held {now - nf.last_held_s:.3f} s ago (a reset '
                                f'needs {clear:.3f} s clear)')
+        if self.writers.holds:
+            reasons.append(self.writers.describe())
         for m in (self.redundancy, self.kin_invalid, self.pelvis_speed, self.pogo_speed,
                   self.rotation, self.obliquity, self.force, self.chamber, self.supply,
                   self.length):

@@ -1,0 +1,192 @@
+"""The lifecycle manager of the workcell graph, after nav2's ``lifecycle_manager``.
+
+It drives the graph's managed nodes (:mod:`pam_pogo_common.lifecycle`) through ``configure`` and
+then ``activate`` over their ``lifecycle_msgs`` services, one node at a time in the graph's
+order (each node's required inputs come from nodes before it; the controller, which closes the
+loop, comes last, so the lockstep loop starts with every other node already active and in
+step). A failed transition stops the bring-up with :class:`BringUpError` naming the node, the
+transition and the reason: the node's own error line, read from ``/rosout``, or the log tail of
+a node process that died.
+
+The ready barrier (:meth:`LifecycleManager.wait_ready`) holds until every node reports
+``active`` and every topic link between the graph's nodes is in the manager's graph view; in
+lockstep also until ``/clock`` has passed step 0 (the plant stepped: the controller's command
+and, when a safety node runs, its heartbeat reached it).
+"""
+from __future__ import annotations
+
+import time
+from typing import Any, Callable
+
+from pam_pogo_common.client import BackgroundNode
+
+_ERROR = 40            # rcl_interfaces/Log level ERROR
+_POLL_S = 0.01
+
+
+class BringUpError(RuntimeError):
+    """A node failed a transition or the ready barrier; the message says which and why."""
+
+    def __init__(self, node: str, transition: str, reason: str) -> None:
+        self.node = node
+        self.transition = transition
+        self.reason = reason
+        super().__init__(f'{node}: {transition} failed: {reason}')
+
+
+class LifecycleManager:
+    """Brings a set of managed nodes up in order; one per graph, in its own context."""
+
+    def __init__(self, domain_id: int, nodes: list[str], *,
+                 alive: Callable[[str], bool] | None = None,
+                 log_tail: Callable[[str], str] | None = None) -> None:
+        from lifecycle_msgs.srv import ChangeState, GetState
+        from rcl_interfaces.msg import Log
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        self.nodes = list(nodes)
+        self._alive = alive or (lambda name: True)
+        self._log_tail = log_tail or (lambda name: '')
+        self._client = BackgroundNode('pam_pogo_lifecycle_manager', domain_id)
+        node = self._client.node
+        self._errors: dict[str, str] = {}
+        rosout_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                                reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        node.create_subscription(Log, '/rosout', self._on_log, rosout_qos)
+        self._change = {n: node.create_client(ChangeState, f'/{n}/change_state') for n in nodes}
+        self._get = {n: node.create_client(GetState, f'/{n}/get_state') for n in nodes}
+        self._types = (ChangeState, GetState)
+        self._clock_advanced = False
+        self._clock_sub = None
+
+    @property
+    def node(self) -> Any:
+        return self._client.node
+
+    def close(self) -> None:
+        self._client.close()
+
+    # -- transitions --------------------------------------------------------------------------
+    def configure(self, timeout_s: float = 60.0) -> None:
+        """Configure each node in order."""
+        for name in self.nodes:
+            self.configure_one(name, timeout_s)
+
+    def configure_one(self, name: str, timeout_s: float = 60.0) -> None:
+        """Wait for the node's lifecycle services (the process starting), then configure it."""
+        self._wait_service(name, timeout_s)
+        self.change_state(name, 'configure', timeout_s)
+
+    def activate(self, timeout_s: float = 60.0) -> None:
+        """Activate each node in order (each waits in itself for its inputs, bounded)."""
+        for name in self.nodes:
+            self.change_state(name, 'activate', timeout_s)
+
+    def change_state(self, name: str, label: str, timeout_s: float = 60.0) -> None:
+        """Request transition ``label`` of node ``name``; raise BringUpError unless it succeeds."""
+        ChangeState, _ = self._types
+        req = ChangeState.Request()
+        req.transition.label = label
+        self._errors.pop(name, None)
+        res = self._call(name, label, self._change[name], req, timeout_s)
+        if not res.success:
+            raise BringUpError(name, label, self._reason(name))
+
+    def get_state(self, name: str, timeout_s: float = 10.0) -> str:
+        _, GetState = self._types
+        return self._call(name, 'get_state', self._get[name], GetState.Request(),
+                          timeout_s).current_state.label
+
+    # -- the ready barrier --------------------------------------------------------------------
+    def wait_ready(self, links: list[tuple[str, str, str]], *, lockstep: bool,
+                   timeout_s: float = 30.0) -> None:
+        """Every node active, every ``(topic, publisher node, subscriber node)`` link seen, and
+        in lockstep the plant's clock past step 0."""
+        for name in self.nodes:
+            state = self.get_state(name, timeout_s)
+            if state != 'active':
+                raise BringUpError(name, 'ready barrier', f'state is {state}, not active')
+        deadline = time.monotonic() + timeout_s
+        node = self._client.node
+        pending = list(links)
+        while pending:
+            pending = [ln for ln in pending if not self._link_seen(node, *ln)]
+            if not pending:
+                break
+            if time.monotonic() > deadline:
+                topic, pub, sub = pending[0]
+                raise BringUpError(sub, 'ready barrier', f'{topic} from {pub} not matched '
+                                   f'within {timeout_s} s')
+            self._check_alive()
+            time.sleep(_POLL_S)
+        if not lockstep:
+            return
+        self._watch_clock()
+        while not self._clock_advanced:
+            if time.monotonic() > deadline:
+                raise BringUpError('plant', 'ready barrier', 'the lockstep loop did not close '
+                                   f'(no /clock past step 0 within {timeout_s} s)')
+            self._check_alive()
+            time.sleep(_POLL_S)
+
+    # -- internals ----------------------------------------------------------------------------
+    @staticmethod
+    def _link_seen(node: Any, topic: str, pub: str, sub: str) -> bool:
+        pubs = {i.node_name for i in node.get_publishers_info_by_topic(topic)}
+        subs = {i.node_name for i in node.get_subscriptions_info_by_topic(topic)}
+        return pub in pubs and sub in subs
+
+    def _watch_clock(self) -> None:
+        if self._clock_sub is not None:
+            return
+        from rosgraph_msgs.msg import Clock
+
+        from pam_pogo_common import qos, topics
+
+        def on_clock(msg: Any) -> None:
+            if msg.clock.sec or msg.clock.nanosec:
+                self._clock_advanced = True
+        self._clock_sub = self._client.node.create_subscription(Clock, topics.CLOCK, on_clock,
+                                                                qos.LOOP)
+
+    def _on_log(self, msg: Any) -> None:
+        if msg.level >= _ERROR:
+            self._errors[msg.name.split('.')[-1]] = msg.msg
+
+    def _check_alive(self) -> None:
+        for name in self.nodes:
+            if not self._alive(name):
+                raise BringUpError(name, 'bring-up', 'the process died:\n' + self._log_tail(name))
+
+    def _wait_service(self, name: str, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        client = self._change[name]
+        while not client.service_is_ready():
+            if not self._alive(name):
+                raise BringUpError(name, 'start', 'the process died:\n' + self._log_tail(name))
+            if time.monotonic() > deadline:
+                raise BringUpError(name, 'start', f'no lifecycle service /{name}/change_state '
+                                   f'within {timeout_s} s (is it a managed node?)')
+            time.sleep(_POLL_S)
+
+    def _call(self, name: str, what: str, client: Any, request: Any, timeout_s: float) -> Any:
+        if not client.service_is_ready():
+            self._wait_service(name, timeout_s)
+        future = client.call_async(request)
+        deadline = time.monotonic() + timeout_s
+        while not future.done():
+            if not self._alive(name):
+                raise BringUpError(name, what, 'the process died:\n' + self._log_tail(name))
+            if time.monotonic() > deadline:
+                raise BringUpError(name, what, f'no answer within {timeout_s} s')
+            time.sleep(_POLL_S)
+        return future.result()
+
+    def _reason(self, name: str, wait_s: float = 1.0) -> str:
+        """The node's error line from /rosout (it can trail the service response a little)."""
+        deadline = time.monotonic() + wait_s
+        while name not in self._errors and time.monotonic() < deadline:
+            time.sleep(_POLL_S)
+        return self._errors.get(name) or ('the transition was refused (see the node log)\n'
+                                          + self._log_tail(name))
