@@ -19,6 +19,8 @@ export PAM_POGO_ROOT="$_pp_root"
 # Reachable from this host only unless the user opens it explicitly.
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
+# The workcell's DDS participant settings (a 3 s lease: a killed node leaves the graph in 3 s).
+export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-$_pp_root/config/fastdds.xml}"
 # Small-matrix numpy in the 500 Hz nodes is far slower with threaded BLAS on a 2-core machine
 # under load (measured: an 8 ms SVD took 150 ms): one BLAS thread per process.
 export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}"

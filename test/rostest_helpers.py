@@ -15,8 +15,10 @@ class TestClient(BackgroundNode):
 
 
 def bring_up_feeding(graph, feed, *, period_s: float = 0.02, timeout_s: float = 60.0,
-                     wait_ready: bool = False) -> float:
-    """Configure and activate ``graph`` while ``feed()`` runs every ``period_s`` on a thread.
+                     configure: bool = True, wait_ready: bool = False,
+                     names: list[str] | None = None) -> float:
+    """Configure (unless ``configure`` is false: done already) and activate ``graph`` (or its
+    nodes ``names``) while ``feed()`` runs every ``period_s`` on a thread.
 
     The test client stands in for the nodes upstream of the graph's nodes: their activation
     waits for its samples. Returns the seconds the bring-up took.
@@ -39,8 +41,9 @@ def bring_up_feeding(graph, feed, *, period_s: float = 0.02, timeout_s: float = 
     thread = threading.Thread(target=pump, daemon=True, name='bring-up-feed')
     thread.start()
     try:
-        graph.configure(timeout_s=timeout_s)
-        graph.activate(timeout_s=timeout_s)
+        if configure:
+            graph.configure(names, timeout_s=timeout_s)
+        graph.activate(names, timeout_s=timeout_s)
         if wait_ready:
             graph.wait_ready(timeout_s)
     finally:
@@ -49,3 +52,44 @@ def bring_up_feeding(graph, feed, *, period_s: float = 0.02, timeout_s: float = 
     if errors:
         raise errors[0]
     return time.monotonic() - t0
+
+
+def wait_matched(client: TestClient, endpoints, timeout: float = 60.0) -> None:
+    """Wait until each publisher has a matched subscriber and each subscription a matched
+    publisher (so nothing sent from now on is lost to discovery)."""
+    def unmatched():
+        out = []
+        for e in endpoints:
+            count = e.get_subscription_count() if hasattr(e, 'get_subscription_count') \
+                else e.get_publisher_count()
+            if count == 0:
+                out.append(e.topic_name)
+        return out
+    client.wait_for(lambda: not unmatched(), timeout,
+                    f'endpoints matched ({", ".join(unmatched())} not yet)')
+
+
+def refuses_bad_startup_parameter(domain_id, tmp_path, node: str, params: dict, name: str):
+    """Configure fails naming the parameter; started alone with autostart, the node exits 2."""
+    import time
+
+    import pytest
+
+    from pam_pogo_common.launcher import BringUpError, load_graph
+    graph = load_graph('graph.yaml', domain_id=domain_id, only=[node], log_dir=tmp_path / 'a',
+                       params={node: params})
+    graph.start()
+    try:
+        with pytest.raises(BringUpError, match=f'{node}: configure failed: .*{name}'):
+            graph.configure()
+    finally:
+        assert graph.stop()[node] == 0
+    graph = load_graph('graph.yaml', domain_id=domain_id, only=[node], log_dir=tmp_path / 'b',
+                       params={node: {**params, 'autostart': True}})
+    graph.start()
+    deadline = time.monotonic() + 60.0
+    while graph.alive(node) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    codes = graph.stop()
+    assert codes[node] == 2
+    assert name in graph.log_tail(node)

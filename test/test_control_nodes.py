@@ -18,10 +18,11 @@ from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 
 from pam_pogo_common import qos, topics
-from pam_pogo_common.launcher import load_graph
+from pam_pogo_common.launcher import BringUpError, load_graph
 from pam_pogo_core import geometry as g
 from pam_pogo_core.control import TABLE_I_GAINS_P
-from rostest_helpers import TestClient
+from rostest_helpers import (TestClient, bring_up_feeding, refuses_bad_startup_parameter,
+                             wait_matched)
 
 DT = 0.002
 WAIT = 90.0                 # generous wall-clock timeouts: the machine is shared
@@ -92,6 +93,11 @@ def _wait_subscribed(client: TestClient, pub, what: str) -> None:
 
 
 # -- kinematics node --------------------------------------------------------------------------
+# The stand-ins feed this out-of-band step while a node comes up (its activation waits for a
+# sample); a test's own steps then start afresh (a step going back restarts the filters).
+PRIME_STEP = 10 ** 8
+
+
 @pytest.fixture
 def kinematics(domain_id, tmp_path):
     graph = load_graph('graph.yaml', domain_id=domain_id, only=['kinematics'], log_dir=tmp_path)
@@ -100,9 +106,11 @@ def kinematics(domain_id, tmp_path):
         with TestClient('kinematics_driver', domain_id=domain_id) as client:
             pub = client.node.create_publisher(CylinderStates, topics.CYLINDER_STATES, qos.LOOP)
             states = Collector(client, KinematicState, topics.KINEMATIC_STATE)
-            _wait_subscribed(client, pub, 'kinematics to subscribe the cylinder states')
-            client.wait_for(lambda: client.node.count_publishers(topics.KINEMATIC_STATE) > 0,
-                            WAIT, 'kinematics to publish')
+            prime = _cylinder_states(PRIME_STEP, np.array([0, 0, 0, 0, 0, 0, 0.40, 0, 0.40]))
+            graph.configure()
+            wait_matched(client, [pub, states.sub])
+            bring_up_feeding(graph, lambda: pub.publish(prime), configure=False)
+            states.wait(PRIME_STEP)
             yield client, pub, states, graph
     finally:
         assert graph.stop()['kinematics'] == 0, graph.log_tail('kinematics')
@@ -184,15 +192,8 @@ def test_kinematics_parameters_are_validated(kinematics):
 
 
 def test_kinematics_refuses_bad_startup_parameters(domain_id, tmp_path):
-    graph = load_graph('graph.yaml', domain_id=domain_id, only=['kinematics'], log_dir=tmp_path,
-                       params={'kinematics': {'velocity_filter_order': 3}})
-    graph.start()
-    deadline = time.monotonic() + WAIT
-    while graph.alive('kinematics') and time.monotonic() < deadline:
-        time.sleep(0.1)
-    codes = graph.stop()
-    assert codes['kinematics'] == 2
-    assert 'velocity_filter_order' in graph.log_tail('kinematics')
+    refuses_bad_startup_parameter(domain_id, tmp_path, 'kinematics',
+                                   {'velocity_filter_order': 3}, 'velocity_filter_order')
 
 
 # -- controller node --------------------------------------------------------------------------
@@ -211,15 +212,23 @@ class ControllerDriver:
         self.kin = KinematicsEstimator(GEOM)
         self.task = np.array([0.01, 0.0, 0.0, 0.0, 0.0, 0.1, 0.40, 0.1, 0.40])
 
-    def connect(self) -> None:
-        for pub, what in ((self.pub_kin, 'kinematic state'), (self.pub_ref, 'reference')):
-            _wait_subscribed(self.client, pub, f'controller to subscribe the {what}')
-        # Our own subscriptions matched to the controller's publishers (not just the
-        # publishers discovered): a reply to a sample published once is otherwise lost.
-        self.client.wait_for(
-            lambda: self.valves.sub.get_publisher_count() >= 1
-            and self.status.sub.get_publisher_count() >= 1,
-            WAIT, 'controller\'s valve commands and status to reach this client')
+    def bring_up(self, graph) -> None:
+        """Configure the controller, match this client to it, and activate it: vented, with
+        a backdrive reference and a kinematic state of an out-of-band step fed meanwhile."""
+        self.arm(False)
+        graph.configure()
+        wait_matched(self.client, [self.pub_kin, self.pub_ref, self.pub_safety,
+                                   self.valves.sub, self.status.sub])
+        kin = self.sample(PRIME_STEP)
+
+        def feed() -> None:
+            self.reference(PRIME_STEP, pam=False)
+            self.pub_kin.publish(kin)
+        bring_up_feeding(graph, feed, configure=False)
+        self.status.wait(PRIME_STEP)
+        # The fed references are a stream gone quiet only after reference_timeout_s: the tests
+        # start with no reference stream, as before the replay node sends any.
+        time.sleep(float(REFERENCE_TIMEOUT_S) + 0.1)
 
     def arm(self, armed: bool = True) -> None:
         msg = SafetyStatus()
@@ -263,18 +272,21 @@ class ControllerDriver:
         self.pub_ref.publish(ref)
 
 
+REFERENCE_TIMEOUT_S = 1.0
+
+
 @pytest.fixture
 def controller(domain_id, tmp_path):
     # A late reference is waited for up to 0.5 s (20 ms in config): the rule is under test, and
     # on a loaded machine delivery alone can take longer than 20 ms.
     graph = load_graph('graph.yaml', domain_id=domain_id, only=['controller'], log_dir=tmp_path,
                        params={'controller': {'reference_wait_s': 0.5,
-                                              'reference_timeout_s': 1.0}})
+                                              'reference_timeout_s': REFERENCE_TIMEOUT_S}})
     graph.start()
     try:
         with TestClient('controller_driver', domain_id=domain_id) as client:
             driver = ControllerDriver(client)
-            driver.connect()
+            driver.bring_up(graph)
             yield driver, graph
     finally:
         assert graph.stop()['controller'] == 0, graph.log_tail('controller')
@@ -383,42 +395,36 @@ def test_controller_parameters_validated_at_run_time(controller):
 
 
 def test_controller_refuses_bad_startup_parameters(domain_id, tmp_path):
-    graph = load_graph('graph.yaml', domain_id=domain_id, only=['controller'], log_dir=tmp_path,
-                       params={'controller': {'gains_p': [1.0, 2.0]}})
-    graph.start()
-    deadline = time.monotonic() + WAIT
-    while graph.alive('controller') and time.monotonic() < deadline:
-        time.sleep(0.1)
-    codes = graph.stop()
-    assert codes['controller'] == 2
-    assert 'gains_p' in graph.log_tail('controller')
+    refuses_bad_startup_parameter(domain_id, tmp_path, 'controller', {'gains_p': [1.0, 2.0]},
+                                   'gains_p')
 
 
 # -- the lockstep loop: real plant, kinematics and controller processes ------------------------
-PROBE_STEP = 10 ** 9
-
-
 class SafetyAndReplayStandIn:
-    """Plays the safety node (heartbeat per sample, ARMED, plant reset) and, optionally, the
-    replay node (the reference for step k + 1 published on kinematic state k)."""
+    """Plays the safety node (heartbeat per sample, ARMED, plant reset) and the replay node
+    (``reference(k + 1)`` published on kinematic state k)."""
 
-    def __init__(self, client: TestClient, reference=None) -> None:
+    def __init__(self, client: TestClient, reference) -> None:
         n = client.node
         self.client = client
         self.reference = reference          # callable(step) -> ReferenceState or None
         self.hb_pub = n.create_publisher(Heartbeat, topics.SAFETY_HEARTBEAT, qos.LOOP)
         self.safety_pub = n.create_publisher(SafetyStatus, topics.SAFETY_STATUS, qos.LATCHED)
         self.ref_pub = n.create_publisher(ReferenceState, topics.REFERENCE, qos.LOOP)
+        self.endpoints = [self.hb_pub, self.safety_pub, self.ref_pub]
         self.cond = threading.Condition()
         self.last_sample = -1
         self.position: dict[int, np.ndarray] = {}
         self.status: dict[int, ControllerStatus] = {}
         self._hb = Heartbeat()
         self._hb.node = '/safety'
-        n.create_subscription(CylinderStates, topics.CYLINDER_STATES, self._on_sample, qos.LOOP)
-        n.create_subscription(KinematicState, topics.KINEMATIC_STATE, self._on_kin, qos.LOOP)
-        n.create_subscription(ControllerStatus, topics.CONTROLLER_STATUS, self._on_status,
-                              qos.LOOP)
+        self.endpoints += [
+            n.create_subscription(CylinderStates, topics.CYLINDER_STATES, self._on_sample,
+                                  qos.LOOP),
+            n.create_subscription(KinematicState, topics.KINEMATIC_STATE, self._on_kin,
+                                  qos.LOOP),
+            n.create_subscription(ControllerStatus, topics.CONTROLLER_STATUS, self._on_status,
+                                  qos.LOOP)]
 
     def _on_sample(self, msg: CylinderStates) -> None:
         self._hb.header.stamp = msg.header.stamp
@@ -429,12 +435,9 @@ class SafetyAndReplayStandIn:
             self.cond.notify_all()
 
     def _on_kin(self, msg: KinematicState) -> None:
-        if msg.step >= PROBE_STEP:
-            return                      # the test's own probe of the controller
-        if self.reference is not None:
-            ref = self.reference(int(msg.step) + 1)
-            if ref is not None:
-                self.ref_pub.publish(ref)
+        ref = self.reference(int(msg.step) + 1)
+        if ref is not None:
+            self.ref_pub.publish(ref)
         with self.cond:
             self.position[int(msg.step)] = np.asarray(msg.position).copy()
             self.cond.notify_all()
@@ -444,13 +447,15 @@ class SafetyAndReplayStandIn:
             self.status[int(msg.step)] = msg
             self.cond.notify_all()
 
-    def arm(self) -> None:
-        from std_srvs.srv import Trigger
+    def publish_armed(self) -> None:
         status = SafetyStatus()
         status.state = SafetyStatus.STATE_ARMED
         self.safety_pub.publish(status)
+
+    def arm(self) -> None:
+        """Re-arm the plant (heartbeat, then /plant/reset_vent) while it holds sample 0."""
+        from std_srvs.srv import Trigger
         self.client.wait_for(lambda: self.last_sample >= 0, WAIT, 'the plant to publish')
-        _wait_subscribed(self.client, self.hb_pub, 'the plant to subscribe the heartbeat')
         # The plant refuses a reset until a heartbeat has reached it: send one for its sample
         # and retry, as an operator would.
 
@@ -484,85 +489,42 @@ def _plant_stop_line(graph) -> str:
     return lines[-1]
 
 
-def _probe_controller_armed(client: TestClient, stand_in) -> None:
-    """Make sure the controller has the latched ARMED status before the loop starts: feed it a
-    kinematic state of an out-of-band step (the plant ignores the answer as stale).
-
-    With a reference stand-in, each probe also carries an active reference at the probe's own
-    pose (zero PD error: the forces of backdrive), and the probe passes only when the controller
-    answered it in position control on that reference: the stand-in's references reach the
-    controller before the loop starts (discovery can lag the other topics by hundreds of ms,
-    and a reference lost to it would turn position steps into backdrive).
-    """
-    pub = client.node.create_publisher(KinematicState, topics.KINEMATIC_STATE, qos.LOOP)
-    _wait_subscribed(client, pub, 'controller to subscribe the kinematic state')
-    with_ref = stand_in.reference is not None
-    if with_ref:
-        _wait_subscribed(client, stand_in.ref_pub, 'controller to subscribe the references')
-    probe = ControllerDriver.__new__(ControllerDriver)
-    from pam_pogo_core.kinematics import KinematicsEstimator
-    probe.kin = KinematicsEstimator(GEOM)
-    probe.task = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.1, 0.40, 0.1, 0.40])
-    step = PROBE_STEP
-
-    def reference(step: int, active: bool, position) -> ReferenceState:
-        ref = ReferenceState()
-        ref.header.stamp = _stamp(step % 10 ** 6)
-        ref.step = step
-        ref.pam_active = active
-        ref.position = np.asarray(position, dtype=float)
-        ref.velocity = np.zeros(9)
-        return ref
-
-    def armed() -> bool:
-        nonlocal step
-        step += 1
-        kin = probe.sample(step)
-        if with_ref:
-            stand_in.ref_pub.publish(reference(step, True, kin.position))
-        pub.publish(kin)
-        deadline = time.monotonic() + 2.0
-        while time.monotonic() < deadline:
-            with stand_in.cond:
-                st = stand_in.status.pop(step, None)
-            if st is not None:
-                if with_ref:
-                    return st.mode == 'position' and st.reference_step == step
-                return st.mode == 'backdrive'
-            time.sleep(0.01)
-        return False
-    client.wait_for(armed, WAIT, 'the controller to see ARMED'
-                    + (' and the references' if with_ref else ''))
-    if with_ref:
-        # An inactive reference for step 0: to the controller an older step is the replay
-        # restarting, so the probes' references are dropped before the loop begins.
-        stand_in.ref_pub.publish(reference(0, False, np.zeros(9)))
-    client.node.destroy_publisher(pub)
+def _backdrive_reference(step: int) -> ReferenceState:
+    """What the replay node sends while not replaying: an inactive reference every step."""
+    ref = ReferenceState()
+    ref.header.stamp = _stamp(step)
+    ref.step = step
+    return ref
 
 
 def _run_loop(domain_id, tmp_path, *, steps: int, reference=None, controller=None):
     """Plant, kinematics and controller in lockstep, armed from step 0.
 
-    The plant holds sample 0 until the first command; it is armed (heartbeat, reset) and the
-    controller is shown ARMED before the kinematics starts, so every run starts the same.
-    ``deadman_timeout_s`` of 2 steps: the plant also waits for this client's heartbeat whenever
-    the client falls 2 samples behind, so the client's readers (LOOP QoS, depth 10) never
-    overflow and it sees every step.
+    Brought up in the graph's order with this client as the safety and replay nodes (ARMED
+    status latched before anything is configured, a reference for k + 1 on every kinematic
+    state k): the plant and the kinematics are activated, the plant is armed (heartbeat,
+    reset) while it holds sample 0, and the controller, activated last, closes the loop, so
+    every run starts the same. ``deadman_timeout_s`` of 2 steps: the plant also waits for this
+    client's heartbeat whenever the client falls 2 samples behind, so the client's readers
+    (LOOP QoS, depth 10) never overflow and it sees every step.
     """
     graph = load_graph('graph.yaml', domain_id=domain_id,
                        only=['plant', 'kinematics', 'controller'], log_dir=tmp_path,
                        params={'plant': {'subject_file': 'subjects/UNI1.yaml', 'seed': 3,
                                          'lockstep_timeout_s': 3.0, 'deadman_timeout_s': 0.004},
                                'controller': controller or {}})
-    graph.start(['plant', 'controller'])
+    graph.start()
     try:
         with TestClient('safety_replay_stand_in', domain_id=domain_id) as client:
-            stand_in = SafetyAndReplayStandIn(client, reference)
+            stand_in = SafetyAndReplayStandIn(client, reference or _backdrive_reference)
+            stand_in.publish_armed()
+            graph.configure()
+            wait_matched(client, stand_in.endpoints)
+            graph.activate(['plant', 'kinematics'])
             stand_in.arm()
             assert stand_in.last_sample == 0
-            _probe_controller_armed(client, stand_in)
-            graph.start_node('kinematics')
             t0 = time.monotonic()
+            graph.activate(['controller'])
             stand_in.wait_step(steps, timeout=steps * 0.1 + WAIT)
             rate = steps / (time.monotonic() - t0)
             with stand_in.cond:
@@ -579,8 +541,7 @@ def test_lockstep_loop_answers_every_step_and_backdrives(domain_id, tmp_path):
     status, position, rate, plant_line = _run_loop(domain_id, tmp_path, steps=steps)
     print(f'lockstep plant + kinematics + controller: {rate:.0f} steps/s; {plant_line}')
     # The plant took every step with the controller's command for it: none missed, none stale.
-    # (stale: only the out-of-band probes of the controller before the loop started)
-    assert ' 0 missed, ' in plant_line and ' 0 non-finite' in plant_line
+    assert ' 0 missed, 0 stale, ' in plant_line and ' 0 non-finite' in plant_line
     assert '0 dead-man' in plant_line
     seen = sorted(k for k in status if k <= steps)
     assert seen == list(range(seen[0], seen[-1] + 1)) and seen[0] == 0

@@ -2,6 +2,7 @@
 node as its own process, driven in lockstep by a test client over DDS."""
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 
@@ -12,13 +13,13 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
 from pam_pogo_common import qos, topics
-from pam_pogo_common.launcher import Graph, NodeSpec
+from pam_pogo_common.launcher import BringUpError, Graph, NodeSpec
 from pam_pogo_core.geometry import apex_points, load_geometry, pam_lengths
 from pam_pogo_core.walker import BODY_AXES
 from pam_pogo_msgs.msg import (CylinderStates, Footswitches, GroundTruth, Heartbeat,
                                ValveCommands, VentCommand)
 from pam_pogo_sim.physics import PlantSettings, make_plant
-from rostest_helpers import TestClient
+from rostest_helpers import TestClient, wait_matched
 
 Q = {name: i for i, name in enumerate(BODY_AXES)}
 ATM = 101325.0
@@ -152,7 +153,9 @@ class LockstepDriver:
     Heartbeat and a ValveCommands of the same step, computed from the sample only, so the whole
     run is a deterministic function of the plant's output."""
 
-    def __init__(self, client: TestClient) -> None:
+    endpoints: list
+
+    def __init__(self, client: TestClient, lockstep: bool = True) -> None:
         node = client.node
         self.client = client
         self.lock = threading.Lock()
@@ -170,10 +173,15 @@ class LockstepDriver:
         self._cmd_pub = node.create_publisher(ValveCommands, topics.VALVE_COMMANDS, qos.LOOP)
         self._hb_pub = node.create_publisher(Heartbeat, topics.SAFETY_HEARTBEAT, qos.LOOP)
         self.vent_pub = node.create_publisher(VentCommand, topics.VENT, qos.LATCHED)
-        node.create_subscription(CylinderStates, topics.CYLINDER_STATES, self._on_states, qos.LOOP)
-        node.create_subscription(GroundTruth, topics.GROUND_TRUTH, self._on_truth, qos.LOOP)
-        node.create_subscription(Footswitches, topics.FOOTSWITCHES, self._on_feet, qos.LOOP)
-        node.create_subscription(ClockMsg, topics.CLOCK, self._on_clock, qos.LOOP)
+        self.endpoints = [
+            self._cmd_pub, self._hb_pub, self.vent_pub,
+            node.create_subscription(CylinderStates, topics.CYLINDER_STATES, self._on_states,
+                                     qos.LOOP),
+            node.create_subscription(GroundTruth, topics.GROUND_TRUTH, self._on_truth, qos.LOOP),
+            node.create_subscription(Footswitches, topics.FOOTSWITCHES, self._on_feet, qos.LOOP)]
+        if lockstep:
+            self.endpoints.append(node.create_subscription(ClockMsg, topics.CLOCK,
+                                                           self._on_clock, qos.LOOP))
 
     @staticmethod
     def closed_valves(msg: CylinderStates) -> tuple[np.ndarray, np.ndarray]:
@@ -265,6 +273,22 @@ def _plant_graph(domain_id: int, tmp_path, **params) -> Graph:
                  domain_id=domain_id, time_mode='lockstep', log_dir=tmp_path)
 
 
+@contextlib.contextmanager
+def plant_up(graph: Graph, name: str):
+    """The plant process configured, this test's driver matched to it, then activated: the
+    driver sees every sample from the first."""
+    graph.start()
+    try:
+        with TestClient(name, domain_id=graph.domain_id) as client:
+            drv = LockstepDriver(client, lockstep=graph.time_mode == 'lockstep')
+            graph.configure()
+            wait_matched(client, drv.endpoints)
+            graph.activate()
+            yield graph, client, drv
+    finally:
+        graph.stop()
+
+
 def _net_force(geom, sample) -> np.ndarray:
     _, _, _, _, pa, pb, _, _ = sample
     return pa * geom.area_a_m2 - pb * geom.area_b_m2 - ATM * (geom.area_a_m2 - geom.area_b_m2)
@@ -274,9 +298,7 @@ def test_plant_node_lockstep_sensors_reset_vent_and_deadman(domain_id, tmp_path,
     """Plant as its own process, lockstep-driven: 500 Hz of sim time with plausible values;
     reset refused without a heartbeat, accepted with one; a vent command zeroes the force; the
     dead-man vents when the heartbeat stops."""
-    with _plant_graph(domain_id, tmp_path) as graph, \
-            TestClient('plant_test', domain_id=domain_id) as client:
-        drv = LockstepDriver(client)
+    with plant_up(_plant_graph(domain_id, tmp_path), 'plant_test') as (graph, client, drv):
         drv.run_until(1, timeout=60.0)
         # Starts vented; no heartbeat yet: a reset is refused with the reason.
         refused = drv.reset_vent()
@@ -338,9 +360,10 @@ def test_plant_node_lockstep_sensors_reset_vent_and_deadman(domain_id, tmp_path,
         truth = list(drv.truth)
         feet = list(drv.feet)
         clock = np.array(drv.clock)
-    # Every sample of the run, once (re-publishes before the first command aside), at 500 Hz.
+    # Every sample of the run from the first, once (re-publishes before the first command
+    # aside), at 500 Hz.
     uniq, first = np.unique(steps, return_index=True)
-    assert np.array_equal(uniq, np.arange(uniq[0], uniq[-1] + 1)) and uniq[-1] >= 2300
+    assert np.array_equal(uniq, np.arange(0, uniq[-1] + 1)) and uniq[-1] >= 2300
     np.testing.assert_array_equal(stamps[first], uniq * 2_000_000)
     assert np.all(np.isin(uniq[:-10] * 2_000_000, clock))   # (the newest may still be in flight)
     # Plausible sensor values: lengths inside the strokes, pressures between atmosphere and supply.
@@ -358,9 +381,8 @@ def test_plant_node_lockstep_sensors_reset_vent_and_deadman(domain_id, tmp_path,
 
 
 def _scripted_run(domain_id: int, tmp_path) -> tuple[np.ndarray, ...]:
-    with _plant_graph(domain_id, tmp_path, seed=9, subject_file='subjects/SCI4.yaml'), \
-            TestClient('plant_determinism', domain_id=domain_id) as client:
-        drv = LockstepDriver(client)
+    graph = _plant_graph(domain_id, tmp_path, seed=9, subject_file='subjects/SCI4.yaml')
+    with plant_up(graph, 'plant_determinism') as (graph, client, drv):
         drv.heartbeat = True
         drv.run_until(1, timeout=60.0)
         drv.hold(300)
@@ -374,13 +396,11 @@ def _scripted_run(domain_id: int, tmp_path) -> tuple[np.ndarray, ...]:
             if s[0] <= 1300:
                 keep[s[0]] = s
         truth = {t[0]: t for t in drv.truth if t[0] <= 1300}
+    # Matched before the plant was activated, the driver has every sample from step 0.
     steps = sorted(keep)
-    assert steps == list(range(steps[0], 1301))
-    # Whether this client keeps sample 0 varies between runs (a CI run: 1300 against 1301
-    # samples; the cause was not pinned down): compare from step 1, which both runs must have.
-    assert steps[0] <= 1 and min(truth) <= 1
-    steps = steps[steps.index(1):]
-    tsteps = [k for k in sorted(truth) if k >= 1]
+    assert steps == list(range(0, 1301))
+    tsteps = sorted(truth)
+    assert tsteps == steps
     return (np.array([keep[k][3] for k in steps]), np.array([keep[k][4] for k in steps]),
             np.array([keep[k][5] for k in steps]), np.array([truth[k][1] for k in tsteps]),
             np.array([truth[k][2] for k in tsteps]))
@@ -398,8 +418,8 @@ def test_same_seed_same_lockstep_run_twice(domain_id, tmp_path):
 
 
 def test_bad_parameters_are_refused(domain_id, tmp_path):
-    with _plant_graph(domain_id, tmp_path, robot_attached=True) as graph, \
-            TestClient('plant_params', domain_id=domain_id) as client:
+    with plant_up(_plant_graph(domain_id, tmp_path, robot_attached=True),
+                  'plant_params') as (graph, client, drv):
         from rcl_interfaces.msg import Parameter as ParamMsg
         from rcl_interfaces.msg import ParameterType, ParameterValue
         from rcl_interfaces.srv import SetParameters
@@ -428,14 +448,24 @@ def test_bad_parameters_are_refused(domain_id, tmp_path):
         assert graph.alive('plant')
 
 
-def test_bad_subject_file_stops_the_node_with_a_reason(domain_id, tmp_path):
-    graph = _plant_graph(domain_id, tmp_path, subject_file='subjects/nobody.yaml')
-    with graph:
-        deadline = time.monotonic() + 60
-        dead = []
-        while not dead and time.monotonic() < deadline:
-            dead = graph.poll()
-            time.sleep(0.1)
+def test_bad_subject_file_fails_configure_with_a_reason(domain_id, tmp_path):
+    graph = _plant_graph(domain_id, tmp_path / 'managed', subject_file='subjects/nobody.yaml')
+    graph.start()
+    try:
+        with pytest.raises(BringUpError, match='plant: configure failed: .*nobody.yaml'):
+            graph.bring_up()
+    finally:
+        assert graph.stop() == {'plant': 0}
+    # Started alone with autostart (as `ros2 run ... -p autostart:=true`): exits 2, says why.
+    graph = _plant_graph(domain_id, tmp_path / 'alone', subject_file='subjects/nobody.yaml',
+                         autostart=True)
+    graph.start()
+    deadline = time.monotonic() + 60
+    dead = []
+    while not dead and time.monotonic() < deadline:
+        dead = graph.poll()
+        time.sleep(0.1)
+    graph.stop()
     assert dead and dead[0][1] == 2
     assert 'nobody.yaml' in graph.log_tail('plant', 20)
 
@@ -447,8 +477,7 @@ def test_realtime_mode_keeps_the_wall_clock_schedule(domain_id, tmp_path, geom):
                             params={'subject_file': 'subjects/UNI3.yaml',
                                     'deadman_timeout_s': 0.5})],
                   domain_id=domain_id, time_mode='realtime', log_dir=tmp_path)
-    with graph, TestClient('plant_rt', domain_id=domain_id) as client:
-        drv = LockstepDriver(client)
+    with plant_up(graph, 'plant_rt') as (graph, client, drv):
         drv.heartbeat = True
         drv.run_until(200, timeout=60.0)
         def newest_stamp() -> float:

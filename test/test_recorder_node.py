@@ -233,6 +233,7 @@ def test_sigkill_mid_session_loses_at_most_the_last_seconds(domain_id: int,
                            topics=sorted(three))
     graph.start()
     try:
+        graph.bring_up()
         with TestClient('killer', domain_id=domain_id) as client:
             pub = Publisher(client, three)
             client.wait_for(lambda: graph.log_tail('recorder').count('found /') >= 3, 30.0,
@@ -304,6 +305,7 @@ def test_lockstep_teach_replay_session_recorded_and_analysed(domain_id: int,
     path = tmp_path / 'sessions' / 'e2e'
     graph.start()
     try:
+        graph.bring_up()
         with BackgroundNode('e2e_driver', domain_id, use_sim_time=True) as client:
             driver = SessionDriver(client, graph, ProtocolOptions(domain_id=domain_id))
             driver.wait_ready(timeout=120.0)

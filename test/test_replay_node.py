@@ -12,7 +12,7 @@ from pam_pogo_msgs.msg import (Footswitches, GaitPhase, KinematicState, MeanTraj
 from pam_pogo_msgs.srv import FilePath, SetMode
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from rostest_helpers import TestClient
+from rostest_helpers import TestClient, bring_up_feeding, wait_matched
 from test_phase import rising_edges, synthetic_walk
 
 from pam_pogo_common import qos, topics
@@ -21,6 +21,7 @@ from pam_pogo_core import phase
 
 DT = 0.002
 TIMEOUT = 60.0
+PRIME_STEP = 10 ** 8
 
 
 class ReplayDriver:
@@ -36,11 +37,34 @@ class ReplayDriver:
         self.refs: dict[int, ReferenceState] = {}
         self.modes: list[ModeState] = []
         self.means: list[MeanTrajectory] = []
-        n.create_subscription(GaitPhase, topics.GAIT_PHASE, lambda m: self.phases.__setitem__(m.step, m), qos.LOOP)
-        n.create_subscription(ReferenceState, topics.REFERENCE, lambda m: self.refs.__setitem__(m.step, m), qos.LOOP)
-        n.create_subscription(ModeState, topics.MODE, self.modes.append, qos.LATCHED)
-        n.create_subscription(MeanTrajectory, topics.MEAN_TRAJECTORY, self.means.append, qos.LATCHED)
+        self.endpoints = [
+            self.pub_state, self.pub_fs, self.pub_safety,
+            n.create_subscription(GaitPhase, topics.GAIT_PHASE,
+                                  lambda m: self.phases.__setitem__(m.step, m), qos.LOOP),
+            n.create_subscription(ReferenceState, topics.REFERENCE,
+                                  lambda m: self.refs.__setitem__(m.step, m), qos.LOOP),
+            n.create_subscription(ModeState, topics.MODE, self.modes.append, qos.LATCHED)]
+        n.create_subscription(MeanTrajectory, topics.MEAN_TRAJECTORY, self.means.append,
+                              qos.LATCHED)
         self.step = 0
+
+    def bring_up(self, graph) -> None:
+        """Configure the node, match this client, activate it with a sample of an out-of-band
+        step fed meanwhile (the test's steps from 0 then read as a plant that restarted)."""
+        graph.configure()
+        wait_matched(self.client, self.endpoints)
+        kin = KinematicState()
+        kin.step = PRIME_STEP
+        kin.valid = True
+        fs = Footswitches()
+        fs.step = PRIME_STEP
+
+        def feed() -> None:
+            self.pub_fs.publish(fs)
+            self.pub_state.publish(kin)
+        bring_up_feeding(graph, feed, configure=False)
+        self.client.wait_for(lambda: PRIME_STEP in self.phases and self.mode is not None,
+                             TIMEOUT, 'the primed answer and the latched mode')
 
     @property
     def mode(self) -> ModeState | None:
@@ -104,7 +128,7 @@ def replay_node(domain_id, tmp_path):
     try:
         with TestClient('replay_test', domain_id=domain_id) as client:
             driver = ReplayDriver(client)
-            client.wait_for(lambda: driver.mode is not None, TIMEOUT, 'the latched mode')
+            driver.bring_up(graph)
             yield graph, client, driver
     finally:
         codes = graph.stop()

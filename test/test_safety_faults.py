@@ -145,15 +145,21 @@ class Workcell:
             'controller_status': n.create_publisher(ControllerStatus, topics.CONTROLLER_STATUS,
                                                     qos.LOOP),
         }
-        n.create_subscription(Heartbeat, topics.SAFETY_HEARTBEAT, self._on_heartbeat, qos.LOOP)
-        n.create_subscription(KinematicState, topics.KINEMATIC_STATE, self._on_kin, qos.LOOP)
-        n.create_subscription(GaitPhase, topics.GAIT_PHASE, self._on_phase, qos.LOOP)
-        n.create_subscription(VentCommand, topics.VENT, self._on_vent, qos.LATCHED)
-        n.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_status, qos.LATCHED)
+        self.endpoints = [
+            self.pub['cylinder_states'], self.pub['footswitches'],
+            n.create_subscription(Heartbeat, topics.SAFETY_HEARTBEAT, self._on_heartbeat,
+                                  qos.LOOP),
+            n.create_subscription(KinematicState, topics.KINEMATIC_STATE, self._on_kin,
+                                  qos.LOOP),
+            n.create_subscription(GaitPhase, topics.GAIT_PHASE, self._on_phase, qos.LOOP),
+            n.create_subscription(VentCommand, topics.VENT, self._on_vent, qos.LATCHED),
+            n.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_status,
+                                  qos.LATCHED)]
         n.create_service(Trigger, topics.PLANT_RESET_VENT, self._on_reset_vent)
         if real_controller:
             from pam_pogo_msgs.msg import ValveCommands
-            n.create_subscription(ValveCommands, topics.VALVE_COMMANDS, self._on_valves, qos.LOOP)
+            self.endpoints.append(n.create_subscription(
+                ValveCommands, topics.VALVE_COMMANDS, self._on_valves, qos.LOOP))
             n.create_subscription(ControllerStatus, topics.CONTROLLER_STATUS, self._on_ctl,
                                   qos.LOOP)
 
@@ -258,24 +264,7 @@ class Workcell:
             if self.nan_length:
                 sensed = sensed.copy()
                 sensed[4] = math.nan
-            clock = m['Clock']()
-            _stamp(t, clock.clock)
-            self.pub['clock'].publish(clock)
-            if 'cylinder_states' not in self.silent:
-                cs = m['CylinderStates']()
-                _stamp(t, cs.header.stamp)
-                cs.header.frame_id = 'pam_base'
-                cs.step = k
-                cs.length_m = sensed
-                cs.pressure_a_pa = self.bank.p_a.copy()
-                cs.pressure_b_pa = self.bank.p_b.copy()
-                cs.supply_pressure_pa = self.bank.params.supply_pa
-                cs.vented = self.vented
-                self.pub['cylinder_states'].publish(cs)
-                fs = m['Footswitches']()
-                _stamp(t, fs.header.stamp)
-                fs.step = k
-                self.pub['footswitches'].publish(fs)
+            self._publish_sample(k, t, sensed)
             self.samples.append(Sample(t, self.vented,
                                        float(np.max(np.abs(self.bank.p - self.atm)))))
             if 'cylinder_states' not in self.silent:
@@ -298,6 +287,43 @@ class Workcell:
             # The plant applies the newest vent command when it advances.
             self.vented = self.vent_cmd
             self.k += 1
+
+    def _publish_sample(self, k: int, t: float, sensed: np.ndarray) -> None:
+        m = self.msgs
+        clock = m['Clock']()
+        _stamp(t, clock.clock)
+        self.pub['clock'].publish(clock)
+        if 'cylinder_states' not in self.silent:
+            cs = m['CylinderStates']()
+            _stamp(t, cs.header.stamp)
+            cs.header.frame_id = 'pam_base'
+            cs.step = k
+            cs.length_m = sensed
+            cs.pressure_a_pa = self.bank.p_a.copy()
+            cs.pressure_b_pa = self.bank.p_b.copy()
+            cs.supply_pressure_pa = self.bank.params.supply_pa
+            cs.vented = self.vented
+            self.pub['cylinder_states'].publish(cs)
+            fs = m['Footswitches']()
+            _stamp(t, fs.header.stamp)
+            fs.step = k
+            self.pub['footswitches'].publish(fs)
+
+    def prime(self) -> None:
+        """Publish the current step's sample without stepping (as a lockstep plant re-publishes
+        its sample until the loop closes): what the nodes' activation waits for."""
+        from pam_pogo_core.geometry import cylinder_lengths
+        t = self.k * DT
+        sensed = cylinder_lengths(self.geom, self.pose(t)) + self.length_offset
+        self._publish_sample(self.k, t, sensed)
+
+    def bring_up(self, names: list[str] | None = None) -> None:
+        """Configure and activate the graph's nodes (or ``names``), this stand-in matched to
+        them first and feeding its current sample meanwhile."""
+        from rostest_helpers import bring_up_feeding, wait_matched
+        self.graph.configure(names)
+        wait_matched(self.client, self.endpoints)
+        bring_up_feeding(self.graph, self.prime, configure=False, names=names)
 
     def arm(self) -> None:
         """Reset until accepted (the graph may need a few steps to be healthy), then settle."""
@@ -331,8 +357,9 @@ class Workcell:
             time.sleep(0.02)             # the nodes import and discover in wall time
 
     def restart(self, node: str) -> None:
-        """Start a killed node again and step until its stream is back."""
+        """Start a killed node again, bring it up and step until its stream is back."""
         self.graph.start_node(node)
+        self.bring_up([node])
         self.wait_streams()
 
     def reset(self):
@@ -412,10 +439,8 @@ def workcell(tmp_path_factory):
         try:
             with TestClient('safety_faults_plant', domain_id=domain, use_sim_time=False) as client:
                 wc = Workcell(graph, client)
+                wc.bring_up()
                 wc.wait_until(lambda: wc.status is not None, 'the latched safety status')
-                pub = wc.pub['cylinder_states']
-                wc.wait_until(lambda: pub.get_subscription_count() >= 2,
-                              'kinematics and safety to subscribe the cylinder states')
                 wc.wait_streams()
                 yield wc
         finally:
@@ -570,6 +595,7 @@ def with_controller(tmp_path, domain_id, monkeypatch):
     try:
         with TestClient('safety_valve_plant', domain_id=domain_id) as client:
             wc = Workcell(graph, client, real_controller=True)
+            wc.bring_up()
             wc.wait_until(lambda: wc.status is not None, 'the latched safety status')
             wc.wait_streams()
             wc.arm()
@@ -708,8 +734,11 @@ class FullGraph:
         return self.client.call(Trigger, '/safety/reset', Trigger.Request(), WAIT)
 
     def restart(self, node: str) -> None:
-        """Start a killed node again and wait until the loop runs through it again."""
+        """Start a killed node again, bring it up (the running loop feeds its activation)
+        and wait until the loop runs through it again."""
         self.graph.start_node(node)
+        self.graph.configure([node])
+        self.graph.activate([node])
         attr = {'controller': 'controller_t', 'safety': 'heartbeat_t'}.get(node)
         if attr is not None:
             self.wait_until(lambda: getattr(self, attr) >= self.now - 0.01,
@@ -771,6 +800,7 @@ def full_graph(tmp_path_factory):
         try:
             with TestClient('safety_full_graph', domain_id=domain, use_sim_time=True) as client:
                 fg = FullGraph(graph, client)
+                graph.bring_up()
                 fg.wait_until(lambda: fg.status is not None and fg.step > 10,
                               'the plant stepping and the safety status')
                 yield fg

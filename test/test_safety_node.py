@@ -21,7 +21,8 @@ from std_srvs.srv import Trigger
 
 from pam_pogo_common import qos, topics
 from pam_pogo_common.launcher import load_graph
-from rostest_helpers import TestClient
+from rostest_helpers import (TestClient, bring_up_feeding, refuses_bad_startup_parameter,
+                             wait_matched)
 
 DT = 0.002
 WAIT = 30.0         # generous wall-clock timeouts: the machine is shared
@@ -62,9 +63,13 @@ class StandIn:
                                                     qos.LOOP),
             'gait_phase': n.create_publisher(GaitPhase, topics.GAIT_PHASE, qos.LOOP),
         }
-        n.create_subscription(Heartbeat, topics.SAFETY_HEARTBEAT, self._on_heartbeat, qos.LOOP)
-        n.create_subscription(VentCommand, topics.VENT, self._on_vent, qos.LATCHED)
-        n.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_status, qos.LATCHED)
+        self.endpoints = [
+            *(p for name, p in self.pub.items() if not (realtime and name == 'clock')),
+            n.create_subscription(Heartbeat, topics.SAFETY_HEARTBEAT, self._on_heartbeat,
+                                  qos.LOOP),
+            n.create_subscription(VentCommand, topics.VENT, self._on_vent, qos.LATCHED),
+            n.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_status,
+                                  qos.LATCHED)]
         n.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self.diagnostics.append,
                               qos.EVENTS)
         n.create_service(Trigger, topics.PLANT_RESET_VENT, self._on_reset_vent)
@@ -95,14 +100,25 @@ class StandIn:
         return response
 
     # -- helpers (test thread) --
-    def wait_connected(self) -> None:
-        """Until discovery is done: the latched status is in and every stream is matched."""
+    def bring_up(self, graph) -> None:
+        """Configure the node, match this stand-in to it, and activate it while the sample of
+        the current step is re-published (as a lockstep plant does until the loop closes):
+        the streams it needs to activate, all but the controller's (which comes up later)."""
+        graph.configure()
+        wait_matched(self.client, self.endpoints)
+        silent = self.silent
+        self.silent = silent | {'controller_status'}
+
+        def feed() -> None:
+            if self.realtime:
+                self.k = int(time.time() / DT)
+            self.step(1, wait_heartbeat=False)
+            self.k -= 1
+        try:
+            bring_up_feeding(graph, feed, configure=False)
+        finally:
+            self.silent = silent
         self.wait_until(lambda: self.status is not None, 'the latched safety status')
-        for name, pub in self.pub.items():
-            if name == 'clock' and self.realtime:
-                continue
-            self.client.wait_for(lambda: pub.get_subscription_count() > 0, WAIT,
-                                 f'the safety node to subscribe {name}')
 
     @property
     def status(self) -> SafetyStatus | None:
@@ -217,7 +233,7 @@ def safety(domain_id, tmp_path, monkeypatch):
     graph.start()
     with TestClient('safety_stand_in', domain_id=domain_id) as client:
         stand_in = StandIn(client)
-        stand_in.wait_connected()
+        stand_in.bring_up(graph)
         try:
             yield graph, stand_in
         finally:
@@ -255,11 +271,13 @@ def test_starts_vented_arms_only_with_every_stream_and_heartbeats_each_sample(sa
     s.wait_until(lambda: s.status is not None and s.vents, 'latched status and vent')
     assert s.status.state == SafetyStatus.STATE_VENTED and s.status.fault_active
     assert s.vents[-1][1].vent and s.vents[-1][1].reason == 'start-up'
+    # Active, it has heard the streams it waited for, not yet the controller's.
     res = s.reset()
-    assert not res.success and 'no cylinder_states received yet' in res.message
-    # Every stream but the replay's: still refused, naming it.
+    assert not res.success and 'no controller_status received yet' in res.message
+    assert 'cylinder_states' not in res.message
+    # Every stream but the replay's, longer than its watchdog timeout: still refused, naming it.
     s.silent = {'gait_phase'}
-    s.step(5)
+    s.step(15)
     res = s.reset()
     assert not res.success and 'gait_phase' in res.message
     assert 'kinematic_state' not in res.message
@@ -401,19 +419,9 @@ def test_parameters_are_validated_on_set_and_diagnostics_list_every_monitor(safe
 
 
 def test_bad_startup_parameter_refuses_to_start(domain_id, tmp_path):
-    graph = load_graph('graph.yaml', domain_id=domain_id, only=['safety'], log_dir=tmp_path,
-                       params={'safety': {'chamber_pressure_max_pa': 300000.0}})
-    graph.start()
-    try:
-        deadline = time.monotonic() + 60
-        dead = []
-        while not dead and time.monotonic() < deadline:
-            dead = graph.poll()
-            time.sleep(0.1)
-        assert dead == [('safety', 2)]
-        assert 'chamber_pressure_max_pa' in graph.log_tail('safety')
-    finally:
-        graph.stop(timeout=3.0)
+    refuses_bad_startup_parameter(domain_id, tmp_path, 'safety',
+                                  {'chamber_pressure_max_pa': 300000.0},
+                                  'chamber_pressure_max_pa')
 
 
 def test_realtime_wall_clock_watchdog(domain_id, tmp_path, monkeypatch):
@@ -425,7 +433,7 @@ def test_realtime_wall_clock_watchdog(domain_id, tmp_path, monkeypatch):
     try:
         with TestClient('safety_stand_in_rt', domain_id=domain_id) as client:
             s = StandIn(client, realtime=True)
-            s.wait_connected()
+            s.bring_up(graph)
             running = threading.Event()
             running.set()
             last_stamp = [0.0]

@@ -166,6 +166,7 @@ class SyncGraph:
         from rostest_helpers import TestClient
 
         from pam_pogo_common import qos, topics
+        from rostest_helpers import wait_matched
         self.graph.start()
         try:
             self.client = TestClient('sync_graph_test', domain_id=self.domain_id,
@@ -175,14 +176,13 @@ class SyncGraph:
             # The two 500 Hz evaluation streams are read from a node the executor never wakes
             # for: taken in the heartbeat callback (one wake-up per plant step, not three).
             self._side = Node('sync_graph_recorder', context=self.client.context)
-            self._takers = [
-                (_taker(self._side.create_subscription(GroundTruth, topics.GROUND_TRUTH,
-                                                       self._on_gt, qos.LOOP,
-                                                       event_callbacks=quiet)), self._on_gt),
-                (_taker(self._side.create_subscription(GaitPhase, topics.GAIT_PHASE,
-                                                       self._on_gp, qos.LOOP,
-                                                       event_callbacks=quiet)), self._on_gp)]
-            n.create_subscription(ModeState, topics.MODE, self._on_mode, qos.LATCHED)
+            subs = [self._side.create_subscription(GroundTruth, topics.GROUND_TRUTH,
+                                                   self._on_gt, qos.LOOP, event_callbacks=quiet),
+                    self._side.create_subscription(GaitPhase, topics.GAIT_PHASE, self._on_gp,
+                                                   qos.LOOP, event_callbacks=quiet)]
+            self._takers = [(_taker(subs[0]), self._on_gt), (_taker(subs[1]), self._on_gp)]
+            subs.append(n.create_subscription(ModeState, topics.MODE, self._on_mode,
+                                              qos.LATCHED))
             n.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_safety,
                                   qos.LATCHED)
             if not REAL_SAFETY:
@@ -191,10 +191,17 @@ class SyncGraph:
                 self.pub_hb = n.create_publisher(Heartbeat, topics.SAFETY_HEARTBEAT, qos.LOOP)
                 self.pub_safety = n.create_publisher(SafetyStatus, topics.SAFETY_STATUS,
                                                      qos.LATCHED)
-                n.create_subscription(CylinderStates, topics.CYLINDER_STATES, self._on_cyl,
-                                      qos.LOOP, event_callbacks=quiet)
+                self._publish_safety(SafetyStatus.STATE_VENTED, 'vented by the test stand-in')
+                subs += [self.pub_hb, self.pub_safety,
+                         n.create_subscription(CylinderStates, topics.CYLINDER_STATES,
+                                               self._on_cyl, qos.LOOP, event_callbacks=quiet)]
             else:
                 self.client.node.create_timer(0.005, self._drain)
+            # Matched to the nodes' endpoints before the loop closes: every sample is seen.
+            self.graph.configure()
+            wait_matched(self.client, subs)
+            self.graph.activate()
+            self.graph.wait_ready()
             self.client.wait_for(lambda: self.last_step > 0 or self._dead(), WALL_TIMEOUT_S,
                                  'the plant stepping')
             self._check_alive()
@@ -256,17 +263,21 @@ class SyncGraph:
     def now_s(self) -> float:
         return self.last_step * STEP_S
 
+    def _publish_safety(self, state: int, message: str) -> None:
+        from pam_pogo_msgs.msg import SafetyStatus
+        s = SafetyStatus()
+        s.state = state
+        s.message = message
+        s.header.stamp = self.client.node.get_clock().now().to_msg()
+        self.pub_safety.publish(s)
+
     def arm(self) -> None:
         from pam_pogo_msgs.msg import SafetyStatus
         from std_srvs.srv import Trigger
         if REAL_SAFETY:
             name = '/safety/reset'
         else:
-            s = SafetyStatus()
-            s.state = SafetyStatus.STATE_ARMED
-            s.message = 'armed by the test stand-in'
-            s.header.stamp = self.client.node.get_clock().now().to_msg()
-            self.pub_safety.publish(s)
+            self._publish_safety(SafetyStatus.STATE_ARMED, 'armed by the test stand-in')
             name = '/plant/reset_vent'
         deadline = time.monotonic() + WALL_TIMEOUT_S
         while True:

@@ -28,6 +28,8 @@ __all__ = ['BringUpError', 'Graph', 'NodeSpec', 'find_executable', 'load_graph']
 TIME_MODES = ('lockstep', 'realtime')
 LAUNCHER_PID_ENV = 'PAM_POGO_LAUNCHER_PID'   # read by node_main._stop_with_launcher
 DISCOVERY_RANGES = ('LOCALHOST', 'SUBNET', 'OFF', 'SYSTEM_DEFAULT')
+FASTDDS_PROFILES_ENV = 'FASTRTPS_DEFAULT_PROFILES_FILE'
+_LEASE_S = 3.0          # participant lease of config/fastdds.xml
 
 
 @dataclass
@@ -112,6 +114,8 @@ class Graph:
         env.setdefault('OPENBLAS_NUM_THREADS', '1')
         env.setdefault('OMP_NUM_THREADS', '1')
         env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
+        # The workcell's DDS settings (a 3 s participant lease: config/fastdds.xml).
+        env.setdefault(FASTDDS_PROFILES_ENV, str(config_dir() / 'fastdds.xml'))
         return env
 
     def command(self, spec: NodeSpec) -> list[str]:
@@ -138,7 +142,17 @@ class Graph:
             self.start_node(name)
 
     def start_node(self, name: str) -> None:
+        """Start one node's process. A node started again after its process died first waits
+        for the dead one to leave the graph (its DDS lease): until then its endpoints would
+        answer for the new one (service requests lost, a second writer on its topics)."""
         spec = self.nodes[name]
+        old = self.procs.get(name)
+        if old is not None:
+            if old.poll() is None:
+                raise ConfigError(f'node {name} is running already')
+            if not self.manager.wait_gone(name, _LEASE_S + 5.0):
+                raise ConfigError(f'node {name}: the dead process is still in the graph after '
+                                  f'{_LEASE_S + 5.0:.0f} s')
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
             out = open(self.log_dir / f'{name}.log', 'ab')

@@ -130,6 +130,17 @@ class LifecycleManager:
             self._check_alive()
             time.sleep(_POLL_S)
 
+    def wait_gone(self, name: str, timeout_s: float = 10.0) -> bool:
+        """Until no node ``name`` is in the graph (a killed process stays in it for the DDS
+        participant lease, config/fastdds.xml). Returns whether it left in time."""
+        deadline = time.monotonic() + timeout_s
+        node = self._client.node
+        while any(n == name for n, _ in node.get_node_names_and_namespaces()):
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.05)
+        return True
+
     # -- internals ----------------------------------------------------------------------------
     @staticmethod
     def _link_seen(node: Any, topic: str, pub: str, sub: str) -> bool:

@@ -155,7 +155,7 @@ class PlantNode(ManagedNode):
         self._last_vent_key: tuple | None = None
         self.stats = {'stale_commands': 0, 'missed_commands': 0, 'republished': 0,
                       'bad_commands': 0, 'deadman_vents': 0, 'overruns': 0,
-                      'stale_command_steps': 0, 'writer_vents': 0}
+                      'stale_command_steps': 0, 'writer_vents': 0, 'no_controller_steps': 0}
 
         # Preallocated messages.
         self._clock_msg = ClockMsg()
@@ -180,8 +180,8 @@ class PlantNode(ManagedNode):
                                              **quiet_pub)
         # The plant is the root of the loop: it needs none of its inputs to activate (a
         # missing controller means closed valves, a missing safety node a vented plant).
-        self.add_input(ValveCommands, topics.VALVE_COMMANDS, self._on_valves, qos.LOOP,
-                       required=False, **quiet_sub)
+        self._valve_sub = self.add_input(ValveCommands, topics.VALVE_COMMANDS, self._on_valves,
+                                         qos.LOOP, required=False, **quiet_sub)
         self.add_input(VentCommand, topics.VENT, self._on_vent, qos.LATCHED, required=False,
                        **quiet_sub)
         self.add_input(Heartbeat, topics.SAFETY_HEARTBEAT, self._on_heartbeat, qos.LOOP,
@@ -448,6 +448,9 @@ class PlantNode(ManagedNode):
         self._publish()
 
     def _on_lockstep_timer(self) -> None:
+        if self._pending and not self._awaits_heartbeat():
+            self._try_advance()          # no controller, no heartbeat to wait for
+            return
         waited = time.monotonic() - self._published_wall
         if waited < self._lockstep_timeout:
             return
@@ -545,6 +548,15 @@ class PlantNode(ManagedNode):
                 raise
             return          # shutting down (SIGINT mid-step): nothing left to publish to
         self._published_wall = time.monotonic()
+        if self.lockstep and self._commands_flowing and \
+                self._valve_sub.get_publisher_count() == 0:
+            # The controller is gone (no writer left, its lease expired): no command can come.
+            # Step on with closed valves, paced by the safety heartbeat as a command would be,
+            # rather than lockstep_timeout_s of wall time per step.
+            self._va[:] = 0.0
+            self._vb[:] = 0.0
+            self._pending = True
+            self.stats['no_controller_steps'] += 1
 
     # -- one writer per command stream --
     def _check_writers(self) -> None:
@@ -559,7 +571,8 @@ class PlantNode(ManagedNode):
                 f'{s["stale_commands"]} stale, {s["bad_commands"]} non-finite commands, '
                 f'{s["republished"]} re-publishes, {s["deadman_vents"]} dead-man vents, '
                 f'{s["writer_vents"]} second-writer vents, {s["stale_command_steps"]} steps '
-                'with a stale command (realtime)')
+                f'with a stale command (realtime), {s["no_controller_steps"]} steps without a '
+                'controller')
 
     @staticmethod
     def _log_stderr(text: str) -> None:
