@@ -21,3 +21,14 @@ def domain_id(monkeypatch: pytest.MonkeyPatch) -> int:
     monkeypatch.setenv('ROS_DOMAIN_ID', str(d))
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     return d
+
+
+def pytest_sessionfinish(session, exitstatus) -> None:
+    """Nodes killed on purpose (fault tests) leave Fast DDS segments in /dev/shm: remove them."""
+    try:
+        from pam_pogo_common.shm import clean_dead_segments
+    except ImportError:
+        return
+    removed = clean_dead_segments()
+    if removed:
+        print(f'\n/dev/shm: removed {len(removed)} Fast DDS segment(s) of killed processes')

@@ -17,6 +17,11 @@ class BackgroundNode:
 
     Callbacks run on the spin thread. :meth:`wait_for` blocks the caller (never a callback)
     until a condition holds; :meth:`call` calls a service and waits for its response.
+
+    Service clients are kept, one per service: a server sends its response only once it has
+    discovered the client's response reader (rmw_fastrtps waits 100 ms for that, then drops
+    the response), so a client created for each call would race the server's discovery on
+    every call, and lose the response on a loaded machine.
     """
 
     def __init__(self, name: str, domain_id: int | None = None, *,
@@ -28,6 +33,8 @@ class BackgroundNode:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._stop = False
+        self._clients: dict[tuple[Any, str], Any] = {}
+        self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
@@ -51,16 +58,21 @@ class BackgroundNode:
             time.sleep(0.01)
         raise TimeoutError(f'timed out after {timeout} s waiting for {what}')
 
+    def client(self, srv_type: Any, name: str) -> Any:
+        """The kept client of service ``name`` (created on first use)."""
+        with self._lock:
+            key = (srv_type, name)
+            if key not in self._clients:
+                self._clients[key] = self.node.create_client(srv_type, name)
+            return self._clients[key]
+
     def call(self, srv_type: Any, name: str, request: Any, timeout: float = 10.0) -> Any:
         """Call service ``name`` and return its response (TimeoutError if it does not answer)."""
-        client = self.node.create_client(srv_type, name)
-        try:
-            self.wait_for(client.service_is_ready, timeout, f'service {name}')
-            future = client.call_async(request)
-            self.wait_for(future.done, timeout, f'response of {name}')
-            return future.result()
-        finally:
-            self.node.destroy_client(client)
+        client = self.client(srv_type, name)
+        self.wait_for(client.service_is_ready, timeout, f'service {name}')
+        future = client.call_async(request)
+        self.wait_for(future.done, timeout, f'response of {name}')
+        return future.result()
 
     def close(self) -> None:
         self._stop = True

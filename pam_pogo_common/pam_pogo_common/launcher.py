@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from pam_pogo_common.manager import BringUpError, LifecycleManager
+from pam_pogo_common.shm import clean_dead_segments
 from pam_pogo_common.topics import LINKS
 from pam_pogo_core.config import config_dir, load_yaml, resolve
 from pam_pogo_core.errors import ConfigError
@@ -99,6 +100,8 @@ class Graph:
         self._started_at = time.monotonic()
         self.ready_s: float | None = None
         self.stop_s = 0.0       # seconds the last stop() took, SIGINT to the last exit
+        self.stop_times: dict[str, float] = {}
+        self.escalated: dict[str, str] = {}
 
     # -- environment and command lines --
     def env(self) -> dict[str, str]:
@@ -234,33 +237,59 @@ class Graph:
         return '\n'.join(path.read_text(errors='replace').splitlines()[-lines:])
 
     def stop(self, timeout: float = 8.0) -> dict[str, int]:
-        """SIGINT every node (each does its own cleanup and exits within 2 s), then
-        SIGTERM/SIGKILL stragglers (a defect: the exit codes show it)."""
-        if self._manager is not None:
-            self._manager.close()
-            self._manager = None
+        """Stop the nodes one at a time, in the reverse of the bring-up order, each with SIGINT
+        (it does its own cleanup and exits within 2 s), escalating to SIGTERM and SIGKILL
+        only for a node that does not (a defect: :attr:`escalated` and the exit codes say so).
+
+        One at a time, as nav2's lifecycle manager shuts a graph down: a Fast DDS participant
+        being destroyed while it processes another participant's departure can deadlock
+        (measured: 1 node in about 300 stopped together hung in ``set_listener`` under
+        ``rmw_destroy_node``; docs/ARCHITECTURE.md, "Stopping"). The manager's node leaves last.
+
+        Sets :attr:`stop_s` (first SIGINT to the last exit) and :attr:`stop_times` (per node,
+        from its own SIGINT).
+        """
         t0 = time.monotonic()
-        for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
-            running = [p for p in reversed(list(self.procs.values())) if p.poll() is None]
-            if not running:
-                break
-            for p in running:
+        self.stop_times = {}
+        self.escalated = {}
+        for name, p in reversed(list(self.procs.items())):
+            if p.poll() is not None:
+                continue
+            t_node = time.monotonic()
+            for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0),
+                              (signal.SIGKILL, 3.0)):
+                if sig != signal.SIGINT:
+                    self.escalated[name] = signal.Signals(sig).name
                 try:
+                    if sig == signal.SIGTERM:
+                        os.killpg(p.pid, signal.SIGUSR1)    # its stacks into its log first
+                        time.sleep(0.2)
                     os.killpg(p.pid, sig)
                 except ProcessLookupError:
                     pass
-            deadline = time.monotonic() + wait
-            for p in running:
                 try:
-                    p.wait(max(0.0, deadline - time.monotonic()))
+                    p.wait(wait)
+                    break
                 except subprocess.TimeoutExpired:
-                    pass
+                    continue
+            self.stop_times[name] = time.monotonic() - t_node
+        if self._manager is not None:
+            self._manager.close()
+            self._manager = None
         self.stop_s = time.monotonic() - t0
         codes = {name: p.returncode for name, p in self.procs.items()}
+        if any(c is not None and c < 0 for c in codes.values()):
+            clean_dead_segments(min_age_s=0.0)   # a killed node left its DDS segments behind
         for f in self._logs.values():
             f.close()
         self._logs.clear()
         return codes
+
+    def stop_report(self) -> str:
+        """The nodes that stopped slowly (over 2 s) or needed another signal, or ''."""
+        slow = [f'{n} {t:.2f} s' for n, t in self.stop_times.items() if t > 2.0]
+        slow += [f'{n} needed {sig}' for n, sig in self.escalated.items()]
+        return ', '.join(slow)
 
     def __enter__(self) -> 'Graph':
         self.start()

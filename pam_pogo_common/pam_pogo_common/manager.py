@@ -22,6 +22,10 @@ from pam_pogo_common.client import BackgroundNode
 
 _ERROR = 40            # rcl_interfaces/Log level ERROR
 _POLL_S = 0.01
+_ANSWER_S = 3.0        # a request unanswered this long was lost (or its answer was)
+_CHANGE_TRIES = 3
+_GOAL_STATE = {'configure': 'inactive', 'activate': 'active', 'deactivate': 'inactive',
+               'cleanup': 'unconfigured', 'shutdown': 'finalized'}
 
 
 class BringUpError(RuntimeError):
@@ -84,19 +88,50 @@ class LifecycleManager:
             self.change_state(name, 'activate', timeout_s)
 
     def change_state(self, name: str, label: str, timeout_s: float = 60.0) -> None:
-        """Request transition ``label`` of node ``name``; raise BringUpError unless it succeeds."""
+        """Request transition ``label`` of node ``name``; raise BringUpError unless it succeeds.
+
+        A node that has just started may not have discovered this manager's response reader
+        yet: its response is then dropped (rmw_fastrtps gives up after 100 ms). So the state is
+        read first (get_state, re-sent until answered: by then both sides know each other), and
+        a request left unanswered is settled by reading the state again: at the goal, it
+        succeeded; still at the start, it is sent again; anything else is a failure.
+        """
         ChangeState, _ = self._types
-        req = ChangeState.Request()
-        req.transition.label = label
-        self._errors.pop(name, None)
-        res = self._call(name, label, self._change[name], req, timeout_s)
-        if not res.success:
-            raise BringUpError(name, label, self._reason(name))
+        goal = _GOAL_STATE.get(label)
+        start = self.get_state(name, timeout_s)
+        deadline = time.monotonic() + timeout_s
+        for attempt in range(_CHANGE_TRIES):
+            req = ChangeState.Request()
+            req.transition.label = label
+            self._errors.pop(name, None)
+            left = max(deadline - time.monotonic(), 1.0)
+            # An activation waits in the node for its inputs: give it the whole budget.
+            answer_s = left if label == 'activate' else min(left, _ANSWER_S)
+            res = self._call(name, label, self._change[name], req, answer_s, required=False)
+            if res is not None:
+                if res.success:
+                    return
+                raise BringUpError(name, label, self._reason(name))
+            state = self.get_state(name, timeout_s)
+            if state == goal:
+                return                      # done; only the answer was lost
+            if state != start or time.monotonic() > deadline:
+                break
+        raise BringUpError(name, label, f'no answer to the request ({attempt + 1} sent); the '
+                           f'node is {self.get_state(name, timeout_s)}')
 
     def get_state(self, name: str, timeout_s: float = 10.0) -> str:
+        """The node's lifecycle state label (the request re-sent until it is answered)."""
         _, GetState = self._types
-        return self._call(name, 'get_state', self._get[name], GetState.Request(),
-                          timeout_s).current_state.label
+        deadline = time.monotonic() + timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            res = self._call(name, 'get_state', self._get[name], GetState.Request(),
+                             max(min(left, _ANSWER_S), 0.1), required=False)
+            if res is not None:
+                return res.current_state.label
+            if time.monotonic() > deadline:
+                raise BringUpError(name, 'get_state', f'no answer within {timeout_s} s')
 
     # -- the ready barrier --------------------------------------------------------------------
     def wait_ready(self, links: list[tuple[str, str, str]], *, lockstep: bool,
@@ -181,7 +216,10 @@ class LifecycleManager:
                                    f'within {timeout_s} s (is it a managed node?)')
             time.sleep(_POLL_S)
 
-    def _call(self, name: str, what: str, client: Any, request: Any, timeout_s: float) -> Any:
+    def _call(self, name: str, what: str, client: Any, request: Any, timeout_s: float, *,
+              required: bool = True) -> Any:
+        """Send ``request``; its response, or None (``required`` false) / BringUpError when
+        none came within ``timeout_s``."""
         if not client.service_is_ready():
             self._wait_service(name, timeout_s)
         future = client.call_async(request)
@@ -190,6 +228,9 @@ class LifecycleManager:
             if not self._alive(name):
                 raise BringUpError(name, what, 'the process died:\n' + self._log_tail(name))
             if time.monotonic() > deadline:
+                client.remove_pending_request(future)
+                if not required:
+                    return None
                 raise BringUpError(name, what, f'no answer within {timeout_s} s')
             time.sleep(_POLL_S)
         return future.result()

@@ -3,15 +3,18 @@ from __future__ import annotations
 
 import ctypes
 import faulthandler
+import gc
 import os
 import signal
 import sys
 import threading
 import time
+import traceback
 from typing import Callable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 
@@ -19,14 +22,14 @@ from pam_pogo_common.launcher import LAUNCHER_PID_ENV
 from pam_pogo_common.lifecycle import SUCCESS, ManagedNode
 from pam_pogo_common.realtime import apply_realtime_priority
 
-SHUTDOWN_GRACE_S = 5.0
+SHUTDOWN_GRACE_S = 1.5     # a stop must take under 2 s: a spin stuck this long is ended
 
 
 class _ShutdownWatchdog:
     """Ends a process whose shutdown is stuck, after printing every thread's stack.
 
-    Armed when the shutdown is requested (SIGINT/SIGTERM, through the context's on-shutdown
-    hook) and again for the middleware teardown after the node is destroyed. The node's own
+    Armed when the stop is requested (SIGINT/SIGTERM, :class:`_SignalStop`) and again for the
+    middleware teardown after the node is destroyed. The node's own
     cleanup (``destroy_node``: the recorder closes its bag there) is never cut short. A spin
     that has not returned ``grace_s`` after the request exits with status 1; a teardown
     (``rclpy.try_shutdown``, the DDS participant) stuck after everything of ours is done exits
@@ -41,8 +44,7 @@ class _ShutdownWatchdog:
         self._lock = threading.Lock()
 
     def arm(self, stage: str) -> None:
-        """Start the clock for ``stage``; ``'spin'`` only while spinning, and only once (the
-        on-shutdown hook also runs when the teardown shuts the context down)."""
+        """Start the clock for ``stage``; ``'spin'`` only while spinning, and only once."""
         with self._lock:
             if stage == 'spin' and (self._stage != 'spin' or self._armed_stage == 'spin'):
                 return
@@ -106,74 +108,147 @@ def _stop_with_launcher() -> None:
         pass
 
 
+_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+class _SignalStop:
+    """SIGINT and SIGTERM, taken by a thread of ours, end the spin at a defined point.
+
+    Measured here (tools/graph-cycles, 80 start/stop cycles of the graph): with rclpy's own
+    handling, 2-9 % of the nodes ignored the SIGINT of a normal stop. The stuck process had
+    its main thread in ``rcl_wait`` and rclpy's deferred signal thread idle in ``sem_wait``
+    (gdb): the wake-up never came, until the launcher's SIGTERM seconds later. Python's own
+    SIGINT handler, under rclpy's, adds a KeyboardInterrupt raised at whatever bytecode runs
+    next: in a callback half-way through its work, or inside a pybind11 call, where it came
+    out as a RuntimeError ("Unable to convert call argument '0' to Python object") and an
+    exit status of 1.
+
+    So both signals are blocked in every thread (set before ``rclpy.init``, inherited by the
+    DDS and rclpy threads created after it; rclpy installs no handlers), and one thread waits
+    for them with ``sigwait``: it sets :attr:`requested` and triggers a guard condition that
+    wakes the executor. The node's own cleanup then runs with the context still valid, and
+    rclpy is shut down after it.
+    """
+
+    def __init__(self) -> None:
+        self.requested = threading.Event()
+        self.signal_name = ''
+        self._wake: Callable[[], None] | None = None
+        self._on_request: list[Callable[[], None]] = []
+        signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+        threading.Thread(target=self._wait, daemon=True, name='stop-signals').start()
+
+    def attach(self, wake: Callable[[], None], on_request: Callable[[], None]) -> None:
+        """``wake`` is called (from the signal thread) to wake the executor."""
+        self._wake = wake
+        self._on_request.append(on_request)
+        if self.requested.is_set():
+            wake()
+
+    def _wait(self) -> None:
+        sig = signal.sigwait(_STOP_SIGNALS)
+        self.signal_name = signal.Signals(sig).name
+        self.requested.set()
+        for cb in self._on_request:
+            cb()
+        if self._wake is not None:
+            self._wake()
+
+
 def run_node(factory: Callable[[], Node], *, events_executor: bool = False) -> int:
-    """Create the node with ``factory`` and spin it until shutdown.
+    """Create the node with ``factory``, spin it until SIGINT/SIGTERM, and end the process.
 
     Spins a SingleThreadedExecutor. ``events_executor=True`` tries
     ``rclpy.experimental.EventsExecutor`` instead; measured here (rclpy 7.1.6) it busy-spins at
     idle (25-57 % of a core), does not fire timers and ignores SIGINT, so no node uses it.
-    Every node gets the ``realtime_priority`` parameter (:mod:`pam_pogo_common.realtime`). A
-    node whose start-up
-    validation fails raises ValueError/ConfigError in the factory: the reason is printed and the
-    process exits with status 2 (nothing is half-started). A shutdown that hangs is ended by
-    :class:`_ShutdownWatchdog` after ``SHUTDOWN_GRACE_S``, with the thread stacks logged. A node
-    the project's launcher started stops (SIGINT) when the launcher dies
-    (:func:`_stop_with_launcher`).
-    """
-    _stop_with_launcher()
-    rclpy.init(args=sys.argv)
-    node = None
-    watchdog = _ShutdownWatchdog()
-    stopping = threading.Event()
+    Every node gets the ``realtime_priority`` parameter (:mod:`pam_pogo_common.realtime`).
+    A node whose parameters cannot even be declared (a wrong type) exits with status 2; with
+    ``autostart`` a failed configure does too (the reason printed). SIGINT and SIGTERM end the
+    spin (:class:`_SignalStop`).
 
-    def on_shutdown() -> None:
-        stopping.set()
-        watchdog.arm('spin')
+    The stop, in order: the executor lets go of the node's handles; ``destroy_node`` runs the
+    node's own cleanup (the recorder closes its bag) and destroys its endpoints; rclpy is shut
+    down and its context destroyed, which deletes the DDS participant (its shared-memory
+    segments unlinked, its departure announced); then the process exits at once with
+    ``os._exit``: nothing of ours is left to run, and the interpreter's finalization and the
+    C++ libraries' static destructors (a fixed 100 ms sleep among them) would only add 150 ms
+    to every node's stop. A teardown that hangs is ended by :class:`_ShutdownWatchdog` after
+    ``SHUTDOWN_GRACE_S``, with the thread stacks logged. A node the project's launcher started
+    stops when the launcher dies (:func:`_stop_with_launcher`). Never returns.
+    """
+    stop = _SignalStop()
+    _stop_with_launcher()
+    # SIGUSR1 prints every thread's stack (the launcher sends it to a node that has not
+    # stopped on SIGINT before it escalates, so the log says where it was).
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
+    rclpy.init(args=sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+    context = rclpy.get_default_context()
+    watchdog = _ShutdownWatchdog()
+    code = 0
+    node = executor = None
     try:
-        try:
-            node = factory()
-            node.context.on_shutdown(on_shutdown)
-            apply_realtime_priority(node)
-        except InvalidParameterValueException as exc:
-            print(f'[FATAL] {exc}', file=sys.stderr)
-            return 2
-        except (ValueError, KeyError) as exc:
-            print(f'[FATAL] {exc}', file=sys.stderr)
-            return 2
-        except Exception as exc:  # ConfigError and friends carry the reason
-            if exc.__class__.__module__.startswith('pam_pogo_core'):
-                print(f'[FATAL] {exc}', file=sys.stderr)
-                return 2
-            raise
-        if isinstance(node, ManagedNode) and node.autostart:
-            if node.trigger('configure') != SUCCESS:
-                return 2
-        executor = None
-        if events_executor:
-            try:
-                from rclpy.experimental import EventsExecutor
-                executor = EventsExecutor()
-            except ImportError:
-                executor = None
-        if executor is None:
-            executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        if isinstance(node, ManagedNode) and node.autostart:
-            executor.create_task(node.autostart_activate)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:  # noqa: BLE001
-        # A take or wait-set build racing the SIGINT shutdown raises RCLError/RuntimeError
-        # ("Unable to convert call argument") once the context is going: that is a clean stop,
-        # not a crash. Anything else is re-raised.
-        if rclpy.ok() and not stopping.is_set():
-            raise
+        code, node, executor = _spin(factory, stop, watchdog, events_executor)
+    except BaseException:  # noqa: BLE001 - a crash still gets the orderly teardown below
+        traceback.print_exc()
+        code = 1
     finally:
         watchdog.disarm('destroy_node')
-        if node is not None:
-            node.destroy_node()
+        try:
+            if executor is not None:
+                executor.shutdown(timeout_sec=0.5)
+            if node is not None:
+                node.destroy_node()
+        except BaseException:  # noqa: BLE001
+            traceback.print_exc()
+            code = code or 1
         watchdog.arm('teardown')
+        node = executor = None
+        gc.collect()                 # the last references to rcl handles, so that...
         rclpy.try_shutdown()
+        context.destroy()            # ...this deletes the DDS participant now
         watchdog.disarm('done')
-    return 0
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+
+
+def _spin(factory: Callable[[], Node], stop: _SignalStop, watchdog: _ShutdownWatchdog,
+          events_executor: bool) -> tuple[int, Node | None, object | None]:
+    """Create the node and spin it until a stop; returns (exit code, node, executor)."""
+    try:
+        node = factory()
+        apply_realtime_priority(node)
+    except InvalidParameterValueException as exc:
+        print(f'[FATAL] {exc}', file=sys.stderr)
+        return 2, None, None
+    except (ValueError, KeyError) as exc:
+        print(f'[FATAL] {exc}', file=sys.stderr)
+        return 2, None, None
+    except Exception as exc:  # ConfigError and friends carry the reason
+        if exc.__class__.__module__.startswith('pam_pogo_core'):
+            print(f'[FATAL] {exc}', file=sys.stderr)
+            return 2, None, None
+        raise
+    if isinstance(node, ManagedNode) and node.autostart:
+        if node.trigger('configure') != SUCCESS:
+            return 2, node, None
+    executor = None
+    if events_executor:
+        try:
+            from rclpy.experimental import EventsExecutor
+            executor = EventsExecutor()
+        except ImportError:
+            executor = None
+    if executor is None:
+        executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    wake = node.create_guard_condition(lambda: None)
+    stop.attach(wake.trigger, lambda: watchdog.arm('spin'))
+    if isinstance(node, ManagedNode) and node.autostart:
+        executor.create_task(node.autostart_activate)
+    try:
+        while not stop.requested.is_set() and node.context.ok():
+            executor.spin_once()
+    except ExternalShutdownException:
+        pass                    # the context was shut down by someone else
+    return 0, node, executor

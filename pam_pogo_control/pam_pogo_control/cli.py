@@ -120,8 +120,12 @@ def up_main(argv: list[str]) -> int:
             break
         time.sleep(0.2)
     codes = graph.stop()
+    slow = graph.stop_report()
     print('pam-pogo up: stopped (' + ', '.join(f'{n}={c}' for n, c in codes.items()) + ')'
-          f'; stop took {graph.stop_s:.2f} s', flush=True)
+          f'; stop took {graph.stop_s:.2f} s' + (f' (slow: {slow})' if slow else ''),
+          flush=True)
+    if slow or any(c != 0 for c in codes.values()):
+        status = status or 1
     return status
 
 

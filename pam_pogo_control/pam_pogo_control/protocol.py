@@ -168,9 +168,8 @@ class SessionDriver:
                              'the plant\'s /clock')
         self.client.wait_for(lambda: self.safety is not None, timeout, 'the safety status')
         for srv, name in ((SetMode, '/replay/set_mode'), (Trigger, '/safety/reset')):
-            cli = self.node.create_client(srv, name)
-            self.client.wait_for(cli.service_is_ready, timeout, f'service {name}')
-            self.node.destroy_client(cli)
+            self.client.wait_for(self.client.client(srv, name).service_is_ready, timeout,
+                                 f'service {name}')
 
     def arm(self, timeout: float = 30.0) -> None:
         """Reset/arm the safety node; retried while the streams come up after start."""

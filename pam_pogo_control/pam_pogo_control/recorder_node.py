@@ -59,6 +59,7 @@ from pam_pogo_msgs.srv import StartSession
 
 _WARN_PERIOD_S = 5.0
 _PARAM_RETRIES = 20
+_PARAM_ANSWER_S = 3.0     # a parameter query unanswered this long is sent again [s, wall]
 _MAX_DRAIN = 200          # samples taken per callback beyond the one the executor delivered
 _MATCH_TIMEOUT_S = 3.0    # /recorder/start answers at the latest after this [s, wall time]
 _COMPRESSIONS = ('none', 'zstd', 'lz4')
@@ -197,6 +198,8 @@ class RecorderNode(ManagedNode):
         self._session: dict[str, Any] = {}
         self._param_values: dict[str, dict[str, Any]] = {}
         self._param_pending: dict[str, int] = {}
+        self._param_tries: dict[str, int] = {}
+        self._param_sent: dict[str, float] = {}
         self._param_clients: dict[str, tuple[Any, Any]] = {}
         self._retired_clients: list[Any] = []
         self._retired_timers: list[Any] = []
@@ -458,6 +461,11 @@ class RecorderNode(ManagedNode):
             if full == own or name.startswith('_') or full in self._param_values:
                 continue
             tries = self._param_pending.get(full, 0)
+            if tries < 0 and time.monotonic() - self._param_sent.get(full, 0.0) > \
+                    _PARAM_ANSWER_S:
+                # No answer: the request or the response was lost (a server drops a response
+                # to a client it has not discovered yet). Ask again, counted.
+                tries = self._param_tries.get(full, 0) + 1
             if tries < 0 or tries >= _PARAM_RETRIES:
                 continue                      # answered/in flight, or given up
             if full not in self._param_clients:
@@ -469,21 +477,28 @@ class RecorderNode(ManagedNode):
                 self._param_pending[full] = tries + 1
                 continue
             self._param_pending[full] = -1
+            self._param_tries[full] = tries
+            self._param_sent[full] = time.monotonic()
             future = lister.call_async(ListParameters.Request())
             future.add_done_callback(lambda f, n=full: self._on_parameter_names(n, f))
 
     def _on_parameter_names(self, node: str, future: Any) -> None:
         result = future.result()
+        if node not in self._param_clients:
+            return                            # answered meanwhile (a re-sent request)
         if result is None:
             self._param_pending[node] = 0
             return
         names_ = list(result.result.names)
         _, getter = self._param_clients[node]
+        self._param_sent[node] = time.monotonic()
         future2 = getter.call_async(GetParameters.Request(names=names_))
         future2.add_done_callback(lambda f, n=node, k=names_: self._on_parameter_values(n, k, f))
 
     def _on_parameter_values(self, node: str, keys: list[str], future: Any) -> None:
         result = future.result()
+        if node in self._param_values:
+            return                            # answered meanwhile (a re-sent request)
         if result is None:
             self._param_pending[node] = 0
             return
