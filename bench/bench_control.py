@@ -265,8 +265,9 @@ def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0, hops: bool = Fa
     it in realtime mode, this one (standing in for the plant) at the plant's."""
     from pam_pogo_common.realtime import set_process_fifo
     sys.path.insert(0, str(ROOT / 'test'))
-    from pam_pogo_msgs.msg import CylinderStates, KinematicState, SafetyStatus, ValveCommands
-    from rostest_helpers import TestClient
+    from pam_pogo_msgs.msg import (CylinderStates, KinematicState, ReferenceState, SafetyStatus,
+                                   ValveCommands)
+    from rostest_helpers import TestClient, bring_up_feeding, wait_matched
 
     from pam_pogo_common import qos, topics
     from pam_pogo_common.launcher import load_graph
@@ -292,6 +293,10 @@ def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0, hops: bool = Fa
                 node = client.node
                 pub = node.create_publisher(CylinderStates, topics.CYLINDER_STATES, qos.LOOP)
                 safety = node.create_publisher(SafetyStatus, topics.SAFETY_STATUS, qos.LATCHED)
+                # The replay node's backdrive references (the controller needs a reference
+                # stream to activate): the one for step k goes out just before sample k.
+                ref_pub = node.create_publisher(ReferenceState, topics.REFERENCE, qos.LOOP)
+                ref = ReferenceState()
                 sent: dict[int, float] = {}
                 latency: list[float] = []
                 first_hop: list[float] = []
@@ -309,15 +314,11 @@ def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0, hops: bool = Fa
                     if t0 is not None:
                         latency.append(t - t0)
                         modes.append(bool(np.any(np.asarray(msg.valve_a) != 0.0)))
-                node.create_subscription(ValveCommands, topics.VALVE_COMMANDS, on_valves, qos.LOOP)
+                valves = node.create_subscription(ValveCommands, topics.VALVE_COMMANDS,
+                                                  on_valves, qos.LOOP)
                 if hops:   # one more reader of the kinematic state: only when asked
                     node.create_subscription(KinematicState, topics.KINEMATIC_STATE,
                                              on_kinematics, qos.LOOP)
-                client.wait_for(lambda: pub.get_subscription_count() >= 1, 60.0,
-                                'kinematics to subscribe the cylinder states')
-                client.wait_for(lambda: node.count_subscribers(topics.KINEMATIC_STATE) >= 1
-                                and node.count_publishers(topics.VALVE_COMMANDS) >= 1, 60.0,
-                                'controller to subscribe the kinematic state and publish')
                 armed = SafetyStatus()
                 armed.state = SafetyStatus.STATE_ARMED
                 safety.publish(armed)
@@ -327,6 +328,23 @@ def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0, hops: bool = Fa
                 msg.supply_pressure_pa = geom.supply_pressure_pa
                 msg.pressure_a_pa = np.full(10, 1.6e5)
                 msg.pressure_b_pa = np.full(10, 1.6e5)
+                if echo:
+                    client.wait_for(lambda: pub.get_subscription_count() >= 1
+                                    and valves.get_publisher_count() >= 1, 60.0,
+                                    'the echo nodes to subscribe and publish')
+                else:
+                    # Managed nodes: configured, this client matched, then activated while the
+                    # sample of an out-of-band step is fed (what their activation waits for).
+                    graph.configure()
+                    wait_matched(client, [pub, safety, ref_pub, valves])
+                    prime = CylinderStates(step=10 ** 8, supply_pressure_pa=msg.supply_pressure_pa)
+                    prime.length_m = g.cylinder_lengths(geom, np.array(
+                        [0.0, 0.0, 0.0, 0.0, 0.0, 0.1, 0.4, 0.1, 0.4]))
+
+                    def feed() -> None:
+                        ref_pub.publish(ReferenceState(step=10 ** 8))
+                        pub.publish(prime)
+                    bring_up_feeding(graph, feed, configure=False)
                 period = 1.0 / rate_hz
                 warmup = int(2.0 / period)
                 n = warmup + int(seconds / period)
@@ -347,6 +365,8 @@ def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0, hops: bool = Fa
                         latency.clear()
                         first_hop.clear()
                         modes.clear()
+                    ref.step = k
+                    ref_pub.publish(ref)
                     sent[k] = time.perf_counter()
                     pub.publish(msg)
                 time.sleep(0.5)

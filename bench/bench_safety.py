@@ -85,7 +85,7 @@ def bench_node(trials: int = 30) -> None:
         try:
             with TestClient('bench_safety', domain_id=domain) as client:
                 s = StandIn(client)
-                s.wait_connected()
+                s.bring_up(graph)
                 s.step(5)
                 wall, sim = [], []
                 for _ in range(trials):

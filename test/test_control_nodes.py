@@ -593,3 +593,43 @@ def test_lockstep_loop_is_deterministic_with_late_references(domain_id, tmp_path
     for k in range(steps):
         np.testing.assert_array_equal(s0[k].force_desired_n, s1[k].force_desired_n)
         np.testing.assert_array_equal(s0[k].force_measured_n, s1[k].force_measured_n)
+
+
+def test_inactive_controller_sends_nothing_and_the_plant_closes_its_valves(domain_id, tmp_path):
+    """The controller deactivated while the loop runs armed: no valve command at all from it,
+    and the lockstep plant steps on its timeout with the valves closed (as with a dead
+    controller); activated again, the loop runs through it again."""
+    graph = load_graph('graph.yaml', domain_id=domain_id,
+                       only=['plant', 'kinematics', 'controller'], log_dir=tmp_path,
+                       params={'plant': {'subject_file': 'subjects/UNI1.yaml', 'seed': 3,
+                                         'lockstep_timeout_s': 0.1}})
+    graph.start()
+    try:
+        with TestClient('inactive_controller', domain_id=domain_id) as client:
+            stand_in = SafetyAndReplayStandIn(client, _backdrive_reference)
+            valves = Collector(client, ValveCommands, topics.VALVE_COMMANDS)
+            stand_in.publish_armed()
+            graph.configure()
+            wait_matched(client, stand_in.endpoints + [valves.sub])
+            graph.activate(['plant', 'kinematics'])
+            stand_in.arm()
+            graph.activate(['controller'])
+            stand_in.wait_step(200, timeout=WAIT)
+            graph.manager.change_state('controller', 'deactivate')
+            sent = valves.count
+            k0 = stand_in.last_sample
+            client.wait_for(lambda: stand_in.last_sample >= k0 + 10, WAIT,
+                            'the plant stepping without the controller')
+            assert valves.count == sent, 'an inactive controller published valve commands'
+            assert graph.manager.get_state('controller') == 'inactive'
+            graph.manager.change_state('controller', 'activate')
+            k1 = stand_in.last_sample
+            stand_in.wait_step(k1 + 200, timeout=WAIT)
+            assert valves.count > sent + 150
+    finally:
+        codes = graph.stop()
+    assert set(codes.values()) == {0}, codes
+    line = _plant_stop_line(graph)
+    missed = int(line.split(': ')[1].split(' missed')[0])
+    assert missed >= 10, line
+    assert 'stepping with valves closed' in graph.log_tail('plant', 50)

@@ -269,3 +269,31 @@ def _running(pid: int) -> bool:
             return f.read().rsplit(')', 1)[1].split()[0] != 'Z'
     except FileNotFoundError:
         return False
+
+
+def test_autostart_brings_a_node_up_alone_and_waits_for_its_inputs(tmp_path, domain_id):
+    """As `ros2 run ... -p autostart:=true`: the plant (no required input) becomes active by
+    itself; the kinematics, with no plant, stays inactive and says what it waits for, then
+    activates once the plant is there. `ros2 lifecycle get` is the GetState service."""
+    from lifecycle_msgs.srv import GetState
+    from rostest_helpers import TestClient
+    kin = Graph([NodeSpec('kinematics', 'pam_pogo_control', 'kinematics',
+                          params={'autostart': True, 'activate_timeout_s': 0.5})],
+                domain_id=domain_id, log_dir=tmp_path / 'kin')
+    plant = Graph([NodeSpec('plant', 'pam_pogo_sim', 'plant', params={'autostart': True})],
+                  domain_id=domain_id, log_dir=tmp_path / 'plant')
+    kin.start()
+    try:
+        with TestClient('lifecycle_get', domain_id=domain_id) as client:
+            def state(name: str) -> str:
+                return client.call(GetState, f'/{name}/get_state', GetState.Request(),
+                                   timeout=30.0).current_state.label
+            client.wait_for(lambda: 'still waiting for /pam/cylinder_states'
+                            in kin.log_tail('kinematics', 20), 60.0, 'the autostart wait')
+            assert state('kinematics') == 'inactive'
+            plant.start()
+            client.wait_for(lambda: state('plant') == 'active', 60.0, 'the plant active')
+            client.wait_for(lambda: state('kinematics') == 'active', 60.0, 'kinematics active')
+    finally:
+        codes = {**plant.stop(), **kin.stop()}
+    assert codes == {'plant': 0, 'kinematics': 0}, codes

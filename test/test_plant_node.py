@@ -380,6 +380,29 @@ def test_plant_node_lockstep_sensors_reset_vent_and_deadman(domain_id, tmp_path,
     assert 0.03 < (pos[:, 1].max() - pos[:, 1].min()) / 2 < 0.07     # lateral amplitude [m]
 
 
+def test_second_writer_of_a_command_stream_vents_the_plant_and_blocks_its_reset(domain_id,
+                                                                               tmp_path):
+    """The plant watches the writers of its command streams itself (valve commands, vent,
+    safety heartbeat): armed, a second one vents it naming both; its reset is refused while
+    it is there and accepted once it is gone."""
+    with plant_up(_plant_graph(domain_id, tmp_path), 'plant_writers') as (graph, client, drv):
+        drv.heartbeat = True
+        drv.run_until(1, timeout=60.0)
+        client.wait_for(lambda: drv.reset_vent().success, 60.0, 'the plant armed')
+        drv.run_until(drv.newest_step() + 50)
+        assert not drv.sample(drv.newest_step())[6]
+        stray = client.node.create_publisher(Heartbeat, topics.SAFETY_HEARTBEAT, qos.LOOP)
+        try:
+            client.wait_for(lambda: drv.sample(drv.newest_step())[6], 60.0, 'the plant vented')
+            log = graph.log_tail('plant', 50)
+            assert f'{topics.SAFETY_HEARTBEAT} has 2 writers' in log, log
+            refused = drv.reset_vent()
+            assert not refused.success and 'has 2 writers' in refused.message, refused.message
+        finally:
+            client.node.destroy_publisher(stray)
+        client.wait_for(lambda: drv.reset_vent().success, 60.0, 'the re-arm once it is gone')
+
+
 def _scripted_run(domain_id: int, tmp_path) -> tuple[np.ndarray, ...]:
     graph = _plant_graph(domain_id, tmp_path, seed=9, subject_file='subjects/SCI4.yaml')
     with plant_up(graph, 'plant_determinism') as (graph, client, drv):

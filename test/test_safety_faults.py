@@ -912,6 +912,30 @@ def test_full_graph_manual_switch(fg, switch):
     fg.arm()
 
 
+@needs_full_graph
+def test_full_graph_second_writer_on_valve_commands_vents_naming_both(fg):
+    """A second writer on /pam/valve_commands (a stray `ros2 topic pub`, a controller started
+    twice) while armed: the workcell vents naming both; while it is there a reset is refused;
+    once it is gone the workcell re-arms."""
+    from pam_pogo_msgs.msg import ValveCommands
+
+    from pam_pogo_common import qos, topics
+    node = fg.client.node
+    stray = node.create_publisher(ValveCommands, topics.VALVE_COMMANDS, qos.LOOP)
+    try:
+        fg.wait_until(lambda: fg.status.state == fg.status.STATE_VENTED, 'the second-writer vent')
+        st = fg.status
+        assert st.fault_name == 'second_writer', st.message
+        assert topics.VALVE_COMMANDS in st.message
+        assert '/controller' in st.message and f'/{node.get_name()}' in st.message, st.message
+        fg.wait_until(lambda: fg.samples[-1].vented, 'the plant vented')
+        res = fg.reset()
+        assert not res.success and 'has 2 writers' in res.message, res.message
+    finally:
+        node.destroy_publisher(stray)
+    fg.arm()                              # accepted once the stray writer left the graph
+
+
 def run_soak(minutes: float, *, subject: str = 'UNI1',
              plant_lockstep_timeout_s: float | None = None) -> None:
     """Normal synchronized replay with the real safety node armed (the no-false-trip figure).

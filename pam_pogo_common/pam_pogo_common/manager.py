@@ -22,8 +22,8 @@ from pam_pogo_common.client import BackgroundNode
 
 _ERROR = 40            # rcl_interfaces/Log level ERROR
 _POLL_S = 0.01
-_ANSWER_S = 3.0        # a request unanswered this long was lost (or its answer was)
-_CHANGE_TRIES = 3
+_ANSWER_S = 3.0        # a get_state unanswered this long was lost (or its answer was)
+_CHANGE_TRIES = 2
 _GOAL_STATE = {'configure': 'inactive', 'activate': 'active', 'deactivate': 'inactive',
                'cleanup': 'unconfigured', 'shutdown': 'finalized'}
 
@@ -92,9 +92,11 @@ class LifecycleManager:
 
         A node that has just started may not have discovered this manager's response reader
         yet: its response is then dropped (rmw_fastrtps gives up after 100 ms). So the state is
-        read first (get_state, re-sent until answered: by then both sides know each other), and
-        a request left unanswered is settled by reading the state again: at the goal, it
-        succeeded; still at the start, it is sent again; anything else is a failure.
+        read first (get_state, re-sent until answered: by then both sides know each other).
+        A transition may take long (configure builds models, activate waits for inputs): the
+        answer is awaited for the whole budget; one that never comes is settled by reading the
+        state: at the goal, it succeeded (only the answer was lost); still at the start, the
+        request is sent once more.
         """
         ChangeState, _ = self._types
         goal = _GOAL_STATE.get(label)
@@ -105,9 +107,7 @@ class LifecycleManager:
             req.transition.label = label
             self._errors.pop(name, None)
             left = max(deadline - time.monotonic(), 1.0)
-            # An activation waits in the node for its inputs: give it the whole budget.
-            answer_s = left if label == 'activate' else min(left, _ANSWER_S)
-            res = self._call(name, label, self._change[name], req, answer_s, required=False)
+            res = self._call(name, label, self._change[name], req, left, required=False)
             if res is not None:
                 if res.success:
                     return
@@ -115,7 +115,7 @@ class LifecycleManager:
             state = self.get_state(name, timeout_s)
             if state == goal:
                 return                      # done; only the answer was lost
-            if state != start or time.monotonic() > deadline:
+            if state != start:
                 break
         raise BringUpError(name, label, f'no answer to the request ({attempt + 1} sent); the '
                            f'node is {self.get_state(name, timeout_s)}')

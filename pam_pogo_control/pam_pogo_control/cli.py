@@ -92,10 +92,12 @@ def up_main(argv: list[str]) -> int:
         graph.start()
         ready_s = graph.bring_up(timeout_s=args.timeout)
     except ConfigError as exc:
+        stopping['bringing_up'] = False          # a Ctrl-C from now on does not cut the stop
         print(f'pam-pogo up: {exc}', file=sys.stderr)
         graph.stop()
         return 2
     except BringUpError as exc:
+        stopping['bringing_up'] = False
         print(f'pam-pogo up: bring-up failed: {exc}', file=sys.stderr, flush=True)
         codes = graph.stop()
         print('pam-pogo up: stopped (' + ', '.join(f'{n}={c}' for n, c in codes.items()) + ')',
