@@ -12,13 +12,17 @@ BUILD_INPUTS := $(shell find $(PKG_DIRS) -name package.xml -o -name setup.py -o 
 BENCH ?=
 PYTEST_ARGS ?=
 
-.PHONY: demo test bench deps build lock clean
+.PHONY: demo test test-quick bench deps build lock clean
 
 demo: $(BUILD_STAMP)
 	./pam-pogo demo
 
 test: $(BUILD_STAMP)
 	tools/run-tests $(PYTEST_ARGS)
+
+# The edit-test loop: the unit tests that start no node process (no DDS), under 90 s.
+test-quick: $(BUILD_STAMP)
+	tools/run-tests -m "not graph" $(PYTEST_ARGS)
 
 bench: $(BUILD_STAMP)
 	tools/run-bench $(BENCH)

@@ -9,6 +9,11 @@ import pytest
 _counter = itertools.count()
 
 
+def pytest_configure(config) -> None:
+    config.addinivalue_line(
+        'markers', 'graph: starts node processes and talks DDS (left out by make test-quick)')
+
+
 def _next_domain() -> int:
     # Spread over 1..100 by pid so parallel runs of the suite do not cross-talk either.
     return 1 + (os.getpid() * 7 + next(_counter)) % 100

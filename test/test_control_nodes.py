@@ -24,6 +24,8 @@ from pam_pogo_core.control import TABLE_I_GAINS_P
 from rostest_helpers import (TestClient, bring_up_feeding, refuses_bad_startup_parameter,
                              wait_matched)
 
+pytestmark = pytest.mark.graph   # node processes over DDS (not in make test-quick)
+
 DT = 0.002
 WAIT = 90.0                 # generous wall-clock timeouts: the machine is shared
 GEOM = g.load_geometry()

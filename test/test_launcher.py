@@ -63,6 +63,7 @@ def test_unknown_executable_is_a_clear_error():
         find_executable('pam_pogo_sim', 'no_such_node')
 
 
+@pytest.mark.graph
 def test_bad_parameter_fails_configure_naming_it_and_stops_the_rest(tmp_path, domain_id):
     graph = Graph([NodeSpec('plant', 'pam_pogo_sim', 'plant',
                             params={'subject_file': 'subjects/does_not_exist.yaml'}),
@@ -87,6 +88,7 @@ def _up(tmp_path, domain_id, *args):
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
 
 
+@pytest.mark.graph
 def test_node_whose_input_never_appears_fails_activate_naming_it(tmp_path, domain_id):
     """The controller's reference and the kinematics' cylinder states never come (no replay,
     no plant): the launcher reports the first node whose activation fails, with the missing
@@ -105,6 +107,7 @@ def test_node_whose_input_never_appears_fails_activate_naming_it(tmp_path, domai
     assert 'stopped (kinematics=0, controller=0)' in out, out
 
 
+@pytest.mark.graph
 def test_pam_pogo_up_starts_and_stops_cleanly(tmp_path, domain_id):
     """`./pam-pogo up` with the plant alone: ready, runs, then Ctrl-C stops every node with
     status 0."""
@@ -125,6 +128,7 @@ def test_pam_pogo_up_starts_and_stops_cleanly(tmp_path, domain_id):
     assert 'plant=0' in out, out
 
 
+@pytest.mark.graph
 def test_full_graph_up_then_sigint_every_node_exits_0_within_2_s_and_the_bag_reads(
         tmp_path, domain_id):
     from rosbags.highlevel import AnyReader
@@ -192,6 +196,7 @@ def _policies(pid: int) -> set[int]:
     return out
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize('time_mode', ['realtime', 'lockstep'])
 def test_node_runs_under_its_realtime_priority(tmp_path, domain_id, time_mode):
     """A node started with realtime_priority runs every thread under SCHED_FIFO in realtime
@@ -226,6 +231,7 @@ def test_node_runs_under_its_realtime_priority(tmp_path, domain_id, time_mode):
         assert reason in text, text
 
 
+@pytest.mark.graph
 def test_nodes_stop_when_their_launcher_is_killed(tmp_path, domain_id):
     """A launcher that dies without stopping its graph (SIGKILL here; an uncaught SIGTERM is the
     same) leaves no node behind: each gets the SIGINT of a normal stop from the kernel."""
@@ -271,6 +277,7 @@ def _running(pid: int) -> bool:
         return False
 
 
+@pytest.mark.graph
 def test_autostart_brings_a_node_up_alone_and_waits_for_its_inputs(tmp_path, domain_id):
     """As `ros2 run ... -p autostart:=true`: the plant (no required input) becomes active by
     itself; the kinematics, with no plant, stays inactive and says what it waits for, then

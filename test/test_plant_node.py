@@ -294,6 +294,7 @@ def _net_force(geom, sample) -> np.ndarray:
     return pa * geom.area_a_m2 - pb * geom.area_b_m2 - ATM * (geom.area_a_m2 - geom.area_b_m2)
 
 
+@pytest.mark.graph
 def test_plant_node_lockstep_sensors_reset_vent_and_deadman(domain_id, tmp_path, geom):
     """Plant as its own process, lockstep-driven: 500 Hz of sim time with plausible values;
     reset refused without a heartbeat, accepted with one; a vent command zeroes the force; the
@@ -380,6 +381,7 @@ def test_plant_node_lockstep_sensors_reset_vent_and_deadman(domain_id, tmp_path,
     assert 0.03 < (pos[:, 1].max() - pos[:, 1].min()) / 2 < 0.07     # lateral amplitude [m]
 
 
+@pytest.mark.graph
 def test_second_writer_of_a_command_stream_vents_the_plant_and_blocks_its_reset(domain_id,
                                                                                tmp_path):
     """The plant watches the writers of its command streams itself (valve commands, vent,
@@ -429,6 +431,7 @@ def _scripted_run(domain_id: int, tmp_path) -> tuple[np.ndarray, ...]:
             np.array([truth[k][2] for k in tsteps]))
 
 
+@pytest.mark.graph
 def test_same_seed_same_lockstep_run_twice(domain_id, tmp_path):
     """Determinism under seed: the same lockstep run through the node, bit for bit."""
     first = _scripted_run(domain_id, tmp_path / 'a')
@@ -440,6 +443,7 @@ def test_same_seed_same_lockstep_run_twice(domain_id, tmp_path):
     assert first[1][-1].min() > 2.0e5
 
 
+@pytest.mark.graph
 def test_bad_parameters_are_refused(domain_id, tmp_path):
     with plant_up(_plant_graph(domain_id, tmp_path, robot_attached=True),
                   'plant_params') as (graph, client, drv):
@@ -471,6 +475,7 @@ def test_bad_parameters_are_refused(domain_id, tmp_path):
         assert graph.alive('plant')
 
 
+@pytest.mark.graph
 def test_bad_subject_file_fails_configure_with_a_reason(domain_id, tmp_path):
     graph = _plant_graph(domain_id, tmp_path / 'managed', subject_file='subjects/nobody.yaml')
     graph.start()
@@ -493,6 +498,7 @@ def test_bad_subject_file_fails_configure_with_a_reason(domain_id, tmp_path):
     assert 'nobody.yaml' in graph.log_tail('plant', 20)
 
 
+@pytest.mark.graph
 def test_realtime_mode_keeps_the_wall_clock_schedule(domain_id, tmp_path, geom):
     """lockstep:=false: 500 Hz on the wall clock, every sample published, no /clock, the newest
     command applied whatever its step; the dead-man (plant clock) still vents."""

@@ -11,6 +11,8 @@ import pytest
 
 from pam_pogo_core import analysis
 
+pytestmark = pytest.mark.graph   # node processes over DDS (not in make test-quick)
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -21,6 +21,8 @@ from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.config import resolve
 from rostest_helpers import TestClient
 
+pytestmark = pytest.mark.graph   # node processes over DDS (not in make test-quick)
+
 RATE_HZ = 500.0
 # The graph's 500 Hz streams (ARCHITECTURE.md), each with a step counter or a clock to check.
 LOOP_TOPICS = {

@@ -19,6 +19,8 @@ from pam_pogo_common import qos, topics
 from pam_pogo_common.launcher import load_graph
 from pam_pogo_core import phase
 
+pytestmark = pytest.mark.graph   # node processes over DDS (not in make test-quick)
+
 DT = 0.002
 TIMEOUT = 60.0
 PRIME_STEP = 10 ** 8

@@ -34,6 +34,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.graph   # node processes over DDS (not in make test-quick)
+
 DT = 0.002
 WAIT = 60.0              # wall-clock bound for anything that should happen (shared machine)
 LOCKSTEP_TIMEOUT_S = 2.0  # a node silent this long (wall) is not waited for (it is dead)

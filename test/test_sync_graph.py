@@ -458,6 +458,7 @@ def session(tmp_path_factory):
         yield run_scenario(g)
 
 
+@pytest.mark.graph
 @needs_graph
 def test_sync_off_drifts_and_beats(session):
     off, t0 = session['off'], session['T0']
@@ -476,6 +477,7 @@ def test_sync_off_drifts_and_beats(session):
     assert depth > 0.25                               # the lateral amplitude waxes and wanes
 
 
+@pytest.mark.graph
 @needs_graph
 def test_sync_on_holds_the_phase_lag(session):
     on, t0 = session['on'], session['T0']
@@ -489,6 +491,7 @@ def test_sync_on_holds_the_phase_lag(session):
         np.ptp(session['off'].amplitudes()) / session['off'].amplitudes().mean())
 
 
+@pytest.mark.graph
 @needs_graph
 def test_state_estimator_accuracy_on_one_subject(session):
     err = session['on'].estimator_error()
@@ -499,6 +502,7 @@ def test_state_estimator_accuracy_on_one_subject(session):
     assert abs(err.mean()) < 0.03
 
 
+@pytest.mark.graph
 @needs_graph
 def test_cadence_step_relocks_within_two_cycles(session):
     for key, label in (('step_up', '+15%'), ('step_down', '-15%')):
@@ -510,6 +514,7 @@ def test_cadence_step_relocks_within_two_cycles(session):
         assert t_lock < 2 * period, label
 
 
+@pytest.mark.graph
 @needs_graph
 def test_footswitch_glitches_hurt_the_baseline_not_the_state_estimator(session):
     sd = {k: session[k].estimator_error().std() for k in
