@@ -147,7 +147,8 @@ def test_records_every_message_at_full_rate_with_session_metadata(domain_id: int
         latched.publish(SafetyStatus(state=SafetyStatus.STATE_ARMED, message=TOKEN))
         mode = client.node.create_publisher(ModeState, topics.MODE, qos.LATCHED)
         mode.publish(ModeState(mode='backdrive', message=TOKEN))
-        events = client.node.create_publisher(SessionEvent, topics.SESSION_EVENTS, qos.EVENTS)
+        events = client.node.create_publisher(SessionEvent, topics.SESSION_EVENTS,
+                                              qos.SESSION_EVENTS)
         pub = Publisher(client, LOOP_TOPICS)
         # Between sessions the recorder follows only latched topics (the mode, not the streams).
         client.wait_for(lambda: mode.get_subscription_count() > 0, 30.0, 'latched subscription')
@@ -224,6 +225,44 @@ def test_records_every_message_at_full_rate_with_session_metadata(domain_id: int
     assert params['/subject_station']['treadmill_speed_mps'] == 0.89
     assert params['/recorder']['flush_period_s'] == 0.5
     assert params['/recorder']['topics'] == recorded
+
+
+def test_an_event_sent_before_the_recorder_found_its_writer_is_recorded(domain_id: int,
+                                                                        tmp_path: Path) -> None:
+    """/session/events is transient-local: a session event published before the recorder
+    discovered its publisher (here: discovery only every 2 s) is still in the session's bag,
+    and the history of before the session is not."""
+    from pam_pogo_msgs.msg import SessionEvent
+    from pam_pogo_msgs.srv import StartSession
+    from std_srvs.srv import Trigger
+    with recorder_graph(domain_id, tmp_path, discovery_period_s=2.0) as graph, \
+            TestClient('late_events', domain_id=domain_id) as client:
+        def event(kind: str, label: str) -> SessionEvent:
+            ev = SessionEvent(kind=kind, label=label, detail=TOKEN)
+            ev.header.stamp = client.node.get_clock().now().to_msg()
+            return ev
+        old = client.node.create_publisher(SessionEvent, topics.SESSION_EVENTS,
+                                           qos.SESSION_EVENTS)
+        old.publish(event('note', 'before the session'))
+        client.wait_for(lambda: old.get_subscription_count() > 0, 30.0,
+                        'the recorder to follow the events topic')
+        res = call(client, StartSession, topics.RECORDER_START,
+                   StartSession.Request(subject='LATE'))
+        assert res.success, res.message
+        # A writer the recorder has not discovered (its next look is up to 2 s away): the
+        # event goes out before anyone listens to this writer, and is still recorded.
+        events = client.node.create_publisher(SessionEvent, topics.SESSION_EVENTS,
+                                              qos.SESSION_EVENTS)
+        events.publish(event('condition_start', 'A'))
+        client.wait_for(lambda: events.get_subscription_count() > 0, 30.0,
+                        'the recorder to find the new events publisher')
+        events.publish(event('condition_end', 'A'))
+        time.sleep(0.5)
+        res = call(client, Trigger, topics.RECORDER_STOP, Trigger.Request())
+        assert res.success, res.message
+    reader = bag.BagReader(Path(tmp_path / 'sessions').glob('LATE_*').__next__())
+    labels = [(e['kind'], e['label']) for e in json.loads(reader.custom_data['events'])]
+    assert labels == [('condition_start', 'A'), ('condition_end', 'A')], labels
 
 
 def test_sigkill_mid_session_loses_at_most_the_last_seconds(domain_id: int,

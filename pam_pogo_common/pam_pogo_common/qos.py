@@ -1,17 +1,29 @@
-"""QoS profiles chosen per stream kind.
+"""QoS profiles chosen per stream kind (docs/ARCHITECTURE.md, "Streams a late joiner must not
+miss", says why each).
 
-* ``LOOP``: the 500 Hz control-loop streams. Reliable (a lost sample would stall lockstep),
-  keep-last with a small depth so a slow reader sees fresh data, volatile.
+* ``LOOP``: the readers of the 500 Hz control-loop streams. Reliable (a lost sample would stall
+  lockstep), keep-last 10 so a slow reader sees fresh data, volatile.
+* ``LOOP_WRITER``: the writers of those streams: the same with keep-last 100 (200 ms), so a
+  reliable reader that was starved (the recorder, which asks for 2000) is repaired from the
+  writer's history instead of losing samples; the loop's own readers keep their 10.
 * ``LATCHED``: state a late joiner must see (mode, safety status, vent, mean trajectory):
   reliable, transient-local, depth 1.
-* ``EVENTS``: commands and events, reliable, keep a longer history.
+* ``SESSION_EVENTS``: the session's events (condition start/end): reliable, transient-local,
+  keep-last 100, so a recorder that subscribes late still gets the session's first events.
+* ``EVENTS``: periodic reports (diagnostics), reliable, keep a longer history, volatile.
 """
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 LOOP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                   reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+LOOP_WRITER = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 EVENTS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+SESSION_EVENTS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                            reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.TRANSIENT_LOCAL)

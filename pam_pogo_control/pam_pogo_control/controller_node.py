@@ -199,10 +199,10 @@ class ControllerNode(ManagedNode):
         # single-threaded executor polls on every sample (the latched ones keep the defaults).
         quiet_pub = PublisherEventCallbacks(use_default_callbacks=False)
         quiet_sub = SubscriptionEventCallbacks(use_default_callbacks=False)
-        self._valves_pub = self.create_publisher(ValveCommands, topics.VALVE_COMMANDS, qos.LOOP,
-                                                 event_callbacks=quiet_pub)
+        self._valves_pub = self.create_publisher(ValveCommands, topics.VALVE_COMMANDS,
+                                                 qos.LOOP_WRITER, event_callbacks=quiet_pub)
         self._status_pub = self.create_publisher(ControllerStatus, topics.CONTROLLER_STATUS,
-                                                 qos.LOOP, event_callbacks=quiet_pub)
+                                                 qos.LOOP_WRITER, event_callbacks=quiet_pub)
         # The plant must hear the commands before this node may close the loop.
         self.require_output(self._valves_pub, 'the plant')
         # The wait for a late reference is wall time: in lockstep sim time stands still

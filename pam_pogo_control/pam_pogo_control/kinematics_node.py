@@ -100,7 +100,7 @@ class KinematicsNode(ManagedNode):
         # No QoS event handlers on the 500 Hz streams: each would be one more waitable the
         # single-threaded executor polls on every sample.
         self._pub = self.create_publisher(
-            KinematicState, topics.KINEMATIC_STATE, qos.LOOP,
+            KinematicState, topics.KINEMATIC_STATE, qos.LOOP_WRITER,
             event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
         self.add_input(
             CylinderStates, topics.CYLINDER_STATES, self._on_cylinder_states, qos.LOOP,

@@ -82,7 +82,8 @@ class SessionDriver:
         self.node.create_subscription(Clock, topics.CLOCK, self._on_clock, qos.LOOP)
         self.node.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_safety,
                                       qos.LATCHED)
-        self.events = self.node.create_publisher(SessionEvent, topics.SESSION_EVENTS, qos.EVENTS)
+        self.events = self.node.create_publisher(SessionEvent, topics.SESSION_EVENTS,
+                                                 qos.SESSION_EVENTS)
         self._event_type = SessionEvent
 
     def _on_clock(self, msg: Any) -> None:

@@ -41,6 +41,7 @@ from typing import Any
 
 from rcl_interfaces.srv import GetParameters, ListParameters
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -166,6 +167,7 @@ class RecorderNode(ManagedNode):
         declare(self, 'source_dir', '',
                 'source tree whose git revision is stored ("" finds it)', read_only=True)
         self._writer: bag.BagWriter | None = None
+        self._session_start_ns = 0
 
     def configure_node(self) -> None:
         self.output_root = self.get_parameter('output_root').value
@@ -292,8 +294,12 @@ class RecorderNode(ManagedNode):
             self._known[topic] = (cls, qos)
             self._infos[topic] = info
             if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL:
-                # Latched state is followed all the time, so a session starts with it.
-                self._latched.add(topic)
+                # Transient-local topics are followed all the time. Depth 1 is state (mode,
+                # safety status, mean trajectory): a session starts with the one in force.
+                # Deeper is an event log (/session/events, /rosout): its history only fills in
+                # what a late subscription missed, and a session records what happens in it.
+                if all(p.depth <= 1 for p in offered):
+                    self._latched.add(topic)
                 self._subscribe(topic)
             elif self._writer is not None:
                 self._subscribe(topic)
@@ -309,8 +315,12 @@ class RecorderNode(ManagedNode):
         if topic in self._subs:
             return
         cls, qos = self._known[topic]
+        # No QoS event handlers: each is one more waitable the executor rebuilds into its wait
+        # set on every wake-up, and with 25 topics that was 3/4 of this node's CPU (py-spy).
+        # The subscription requests what the publishers offer, so it always matches them.
         sub = self.create_subscription(
-            cls, topic, lambda data, t=topic: self._on_message(t, data), qos, raw=True)
+            cls, topic, lambda data, t=topic: self._on_message(t, data), qos, raw=True,
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         self._subs[topic] = sub
         self._takers[topic] = self._taker(sub)
 
@@ -374,6 +384,12 @@ class RecorderNode(ManagedNode):
         writer = self._writer
         if writer is None:
             return
+        event = None
+        if topic == names.SESSION_EVENTS:
+            event = deserialize_message(data, SessionEvent)
+            stamp = event.header.stamp.sec * 1_000_000_000 + event.header.stamp.nanosec
+            if stamp and stamp < self._session_start_ns:
+                return            # history of before this session (a late subscription)
         self._received[topic] = self._received.get(topic, 0) + 1
         try:
             writer.write(topic, data, now)
@@ -382,8 +398,8 @@ class RecorderNode(ManagedNode):
             self.get_logger().error(f'bag write failed ({exc}); {self._lost} messages lost',
                                     throttle_duration_sec=_WARN_PERIOD_S)
             return
-        if topic == names.SESSION_EVENTS:
-            self._on_session_event(data, now)
+        if event is not None:
+            self._on_session_event(event, now)
         elif topic == names.MODE:
             self._on_mode(data, now)
 
@@ -411,8 +427,7 @@ class RecorderNode(ManagedNode):
             self.get_logger().error(f'session metadata not written: {exc}',
                                     throttle_duration_sec=_WARN_PERIOD_S)
 
-    def _on_session_event(self, data: bytes, now: int) -> None:
-        ev = deserialize_message(data, SessionEvent)
+    def _on_session_event(self, ev: SessionEvent, now: int) -> None:
         stamp = ev.header.stamp.sec * 1_000_000_000 + ev.header.stamp.nanosec
         entry = {'t_ns': stamp or now, 'kind': ev.kind, 'label': ev.label, 'detail': ev.detail}
         s = self._session
@@ -531,6 +546,7 @@ class RecorderNode(ManagedNode):
         if path.exists():
             return False, f'{path} exists already; a session bag is never overwritten', ''
         started = time.time()
+        self._session_start_ns = self.get_clock().now().nanoseconds
         self._session = {'events': [], 'conditions': [], 'mode_changes': []}
         self._last_mode = None
         custom = {

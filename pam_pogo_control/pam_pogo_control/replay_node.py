@@ -116,9 +116,9 @@ class ReplayNode(ManagedNode):
         # scans on every wake-up, a large share of this node's CPU at 500 Hz.
         quiet_pub = PublisherEventCallbacks(use_default_callbacks=False)
         quiet_sub = SubscriptionEventCallbacks(use_default_callbacks=False)
-        self.pub_reference = self.create_publisher(ReferenceState, topics.REFERENCE, qos.LOOP,
+        self.pub_reference = self.create_publisher(ReferenceState, topics.REFERENCE, qos.LOOP_WRITER,
                                                    event_callbacks=quiet_pub)
-        self.pub_phase = self.create_publisher(GaitPhase, topics.GAIT_PHASE, qos.LOOP,
+        self.pub_phase = self.create_publisher(GaitPhase, topics.GAIT_PHASE, qos.LOOP_WRITER,
                                                event_callbacks=quiet_pub)
         self.pub_mode = self.create_publisher(ModeState, topics.MODE, qos.LATCHED)
         self.pub_mean = self.create_publisher(MeanTrajectory, topics.MEAN_TRAJECTORY, qos.LATCHED)

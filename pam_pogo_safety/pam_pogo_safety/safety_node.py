@@ -141,7 +141,7 @@ class SafetyNode(ManagedNode):
         # executor scans on every wake-up (a third of this node's CPU at 500 Hz). An
         # incompatible publisher still shows: its stream is "never received" and arming is
         # refused naming it.
-        self._hb_pub = self.create_publisher(Heartbeat, topics.SAFETY_HEARTBEAT, qos.LOOP,
+        self._hb_pub = self.create_publisher(Heartbeat, topics.SAFETY_HEARTBEAT, qos.LOOP_WRITER,
                                              event_callbacks=PublisherEventCallbacks(
                                                  use_default_callbacks=False))
         self.require_output(self._hb_pub, 'the plant (its dead-man)')

@@ -170,13 +170,13 @@ class PlantNode(ManagedNode):
         # its per-step cost here). The peers' default handlers still report incompatible QoS.
         quiet_pub = dict(event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
         quiet_sub = dict(event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
-        self._clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, qos.LOOP, **quiet_pub) \
+        self._clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, qos.LOOP_WRITER, **quiet_pub) \
             if self.lockstep else None
-        self._cyl_pub = self.create_publisher(CylinderStates, topics.CYLINDER_STATES, qos.LOOP,
+        self._cyl_pub = self.create_publisher(CylinderStates, topics.CYLINDER_STATES, qos.LOOP_WRITER,
                                               **quiet_pub)
-        self._fs_pub = self.create_publisher(Footswitches, topics.FOOTSWITCHES, qos.LOOP,
+        self._fs_pub = self.create_publisher(Footswitches, topics.FOOTSWITCHES, qos.LOOP_WRITER,
                                              **quiet_pub)
-        self._gt_pub = self.create_publisher(GroundTruth, topics.GROUND_TRUTH, qos.LOOP,
+        self._gt_pub = self.create_publisher(GroundTruth, topics.GROUND_TRUTH, qos.LOOP_WRITER,
                                              **quiet_pub)
         # The plant is the root of the loop: it needs none of its inputs to activate (a
         # missing controller means closed valves, a missing safety node a vented plant).
