@@ -18,7 +18,7 @@ from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 
 from pam_pogo_common import qos, topics
-from pam_pogo_common.launcher import BringUpError, load_graph
+from pam_pogo_common.launcher import load_graph
 from pam_pogo_core import geometry as g
 from pam_pogo_core.control import TABLE_I_GAINS_P
 from rostest_helpers import (TestClient, bring_up_feeding, refuses_bad_startup_parameter,

@@ -65,6 +65,44 @@ def test_bag_holds_all_six_labelled_conditions(session):
     check_session(*session)
 
 
+def test_the_session_bag_is_complete_and_analysed(session):
+    """The graph's recorder in a lockstep session: the session's metadata (subject, sim time,
+    mode changes, every node's parameters), every stream, every plant step between the first
+    and the last, and the paper's measures from the bag alone."""
+    from rosbags.highlevel import AnyReader
+
+    from pam_pogo_common import topics
+    from pam_pogo_core import bag
+    out, _, conditions = session
+    reader = bag.BagReader(out / 'bag')
+    assert reader.custom_data['subject'] == 'SCI2'
+    assert reader.custom_data['time_source'] == 'sim'
+    modes = [m['mode'] for m in json.loads(reader.custom_data['mode_changes'])]
+    it = iter(modes)
+    assert all(any(m == w for m in it) for w in ['backdrive', 'teach', 'backdrive', 'replay'])
+    assert set(json.loads(reader.custom_data['parameters'])) >= {
+        '/plant', '/kinematics', '/controller', '/replay', '/safety', '/recorder'}
+    for topic in (topics.CYLINDER_STATES, topics.KINEMATIC_STATE, topics.FOOTSWITCHES,
+                  topics.CLOCK, topics.GROUND_TRUTH, topics.GAIT_PHASE, topics.REFERENCE,
+                  topics.VALVE_COMMANDS, topics.CONTROLLER_STATUS, topics.SAFETY_HEARTBEAT):
+        assert reader.topics[topic].count > 0, topic
+    # Lockstep: every plant step between the first and the last recorded one is in the bag.
+    with AnyReader([out / 'bag']) as r:
+        conns = [c for c in r.connections if c.topic == topics.CYLINDER_STATES]
+        steps = np.array(sorted({r.deserialize(raw, c.msgtype).step
+                                 for c, _, raw in r.messages(connections=conns)}))
+    assert np.array_equal(steps, np.arange(steps[0], steps[-1] + 1))
+    meta = json.loads((out / 'protocol.json').read_text())
+    assert steps.size * 0.002 >= sum(meta['durations'].values())
+    for label in 'BCDEF':
+        n = conditions[label]
+        assert n['cycles'] >= 2, (label, n)
+        assert n['lateral_amplitude_m']['mean'] > 0.002, (label, n)
+        assert 'phase_lag_pct' in n and 'work_j' in n, (label, n['skipped'])
+    assert 'amplitude_gain' in conditions['C'] and 'phase_error' in conditions['C']
+    assert (out / 'report' / 'fig8_work.png').is_file()
+
+
 def test_no_synch_drifts_and_beats_where_backdrive_and_synch_do_not(session):
     check_beats(session[2])
 

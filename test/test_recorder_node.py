@@ -1,5 +1,6 @@
-"""Recorder node: every message at full rate, session metadata, refusals, SIGKILL + recover,
-and (when the graph's nodes exist) a lockstep teach + replay session analysed end to end."""
+"""Recorder node: every message at full rate, session metadata, refusals, SIGKILL + recover, a
+late writer's session events, play back. (The recorder in a whole lockstep session, analysed
+end to end, is checked on the protocol's session bag: test/test_protocol.py.)"""
 from __future__ import annotations
 
 import json
@@ -15,9 +16,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosbags.highlevel import AnyReader
 
 from pam_pogo_common import qos, topics
-from pam_pogo_common.launcher import Graph, NodeSpec, find_executable
+from pam_pogo_common.launcher import Graph, NodeSpec
 from pam_pogo_core import bag
-from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.config import resolve
 from rostest_helpers import TestClient
 
@@ -118,11 +118,6 @@ def steps_per_topic(path: Path) -> dict[str, list[int]]:
                     (msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
                      - CLOCK_BASE_S * 1_000_000_000) // 2_000_000)
     return out
-
-
-def subsequence(items: list, wanted: list) -> bool:
-    it = iter(items)
-    return all(any(x == w for x in it) for w in wanted)
 
 
 def call(client: TestClient, srv: Any, name: str, req: Any) -> Any:
@@ -235,7 +230,7 @@ def test_an_event_sent_before_the_recorder_found_its_writer_is_recorded(domain_i
     from pam_pogo_msgs.msg import SessionEvent
     from pam_pogo_msgs.srv import StartSession
     from std_srvs.srv import Trigger
-    with recorder_graph(domain_id, tmp_path, discovery_period_s=2.0) as graph, \
+    with recorder_graph(domain_id, tmp_path, discovery_period_s=2.0), \
             TestClient('late_events', domain_id=domain_id) as client:
         def event(kind: str, label: str) -> SessionEvent:
             ev = SessionEvent(kind=kind, label=label, detail=TOKEN)
@@ -302,106 +297,6 @@ def test_sigkill_mid_session_loses_at_most_the_last_seconds(domain_id: int,
         print(f"{topic}: sent {n} before the kill, recovered {len(steps)}")
         assert len(steps) >= n - 3 * RATE_HZ, (topic, n, len(steps))   # lost < 3 s
     assert bag.read_metadata(path)['custom_data']['subject'] == 'KILLED'
-
-
-def _graph_available() -> str:
-    """Why the whole graph cannot run here ('' when every node is built)."""
-    for pkg, exe in (('pam_pogo_sim', 'plant'), ('pam_pogo_control', 'kinematics'),
-                     ('pam_pogo_control', 'controller'), ('pam_pogo_control', 'replay'),
-                     ('pam_pogo_safety', 'safety')):
-        try:
-            find_executable(pkg, exe)
-        except ConfigError:
-            return f'{pkg}/{exe} is not installed'
-        module = {'plant': 'pam_pogo_sim.plant_node', 'kinematics':
-                  'pam_pogo_control.kinematics_node', 'controller':
-                  'pam_pogo_control.controller_node', 'replay': 'pam_pogo_control.replay_node',
-                  'safety': 'pam_pogo_safety.safety_node'}[exe]
-        try:
-            __import__(module)
-        except ImportError as exc:
-            return f'{module} is not written yet ({exc})'
-    return ''
-
-
-# Sim seconds per condition of the end-to-end session: long enough for a few gait cycles each.
-E2E_SECONDS = {'B': 8.0, 'C': 5.0, 'D': 5.0}
-
-
-@pytest.mark.skipif(bool(_graph_available()), reason=_graph_available() or 'graph ready')
-def test_lockstep_teach_replay_session_recorded_and_analysed(domain_id: int,
-                                                             tmp_path: Path) -> None:
-    """The whole lockstep graph: teach (B), replay with (C) and without (D) synchronization,
-    recorded by the graph's recorder and analysed from the bag."""
-    from pam_pogo_common.client import BackgroundNode
-    from pam_pogo_common.launcher import load_graph
-    from pam_pogo_control.protocol import ProtocolOptions, SessionDriver
-    from pam_pogo_core import analysis
-    from pam_pogo_msgs.srv import StartSession
-    from std_srvs.srv import Trigger
-    graph = load_graph('graph.yaml', domain_id=domain_id, time_mode='lockstep',
-                       log_dir=tmp_path / 'logs',
-                       params={'plant': {'subject_file': 'subjects/SCI2.yaml', 'seed': 3},
-                               'recorder': {'output_root': str(tmp_path / 'sessions')}})
-    path = tmp_path / 'sessions' / 'e2e'
-    graph.start()
-    try:
-        graph.bring_up()
-        with BackgroundNode('e2e_driver', domain_id, use_sim_time=True) as client:
-            driver = SessionDriver(client, graph, ProtocolOptions(domain_id=domain_id))
-            driver.wait_ready(timeout=120.0)
-            res = client.call(StartSession, topics.RECORDER_START,
-                              StartSession.Request(output_dir=str(path), subject='SCI2',
-                                                   notes='lockstep end-to-end test'),
-                              timeout=30.0)
-            assert res.success, res.message
-            driver.arm(timeout=60.0)
-            driver.set_plant(robot_attached=True)
-            driver.set_mode('backdrive')
-            driver.set_mode('teach', pogo=False)
-            for label, setup in (('B', None),
-                                 ('C', lambda: driver.set_mode('replay', sync=True, pogo=False)),
-                                 ('D', lambda: driver.set_mode('replay', sync=False,
-                                                               pogo=False))):
-                if setup is not None:
-                    setup()
-                driver.event('condition_start', label)
-                driver.wait_sim(E2E_SECONDS[label], label)
-                driver.event('condition_end', label)
-                if label == 'B':
-                    driver.set_mode('backdrive')          # leaving teach: the mean trajectory
-            driver.set_mode('backdrive')
-            res = client.call(Trigger, topics.RECORDER_STOP, Trigger.Request(), timeout=30.0)
-            assert res.success, res.message
-        assert not graph.poll(), 'a node died'
-    finally:
-        graph.stop()
-    reader = bag.BagReader(path)
-    assert reader.custom_data['subject'] == 'SCI2'
-    assert reader.custom_data['time_source'] == 'sim'
-    modes = [m['mode'] for m in json.loads(reader.custom_data['mode_changes'])]
-    assert subsequence(modes, ['backdrive', 'teach', 'backdrive', 'replay'])
-    assert set(json.loads(reader.custom_data['parameters'])) >= {
-        '/plant', '/kinematics', '/controller', '/replay', '/safety', '/recorder'}
-    for topic in (topics.CYLINDER_STATES, topics.KINEMATIC_STATE, topics.FOOTSWITCHES,
-                  topics.CLOCK, topics.GROUND_TRUTH, topics.GAIT_PHASE, topics.REFERENCE):
-        assert reader.topics[topic].count > 0, topic
-    # Lockstep: every plant step between the first and last recorded one is in the bag.
-    with AnyReader([path]) as r:
-        steps = sorted({r.deserialize(raw, c.msgtype).step for c, _, raw in r.messages()
-                        if c.topic == topics.CYLINDER_STATES})
-    assert steps == list(range(steps[0], steps[-1] + 1))
-    assert len(steps) * 0.002 >= sum(E2E_SECONDS.values())
-    rep = analysis.analyze([path], tmp_path / 'report', progress=False)
-    conds = rep['subjects']['SCI2']['conditions']
-    assert set(conds) == {'B', 'C', 'D'}
-    for label, n in conds.items():
-        assert n['cycles'] >= 2, (label, n)
-        assert n['lateral_amplitude_m']['mean'] > 0.002, (label, n)
-        assert 'phase_lag_pct' in n and 'work_j' in n, (label, n['skipped'])
-    assert 'amplitude_gain' in conds['C'] and 'phase_error' in conds['C']
-    assert (tmp_path / 'report' / 'fig8_work.png').is_file()
-    print(analysis.format_summary(rep))
 
 
 def test_play_publishes_the_bag_serialized_with_timing_and_clock(domain_id: int,

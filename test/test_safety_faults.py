@@ -835,11 +835,11 @@ def test_full_graph_killed_controller_vents(fg):
     assert fg.status.fault_name == 'watchdog_controller_status', fg.status.message
     onset = _t(fg.status.fault_stamp)    # its last status the safety node saw
     # The watchdog counts from the controller's last status: no older than one this client had
-    # already heard before the kill, and at most a few steps newer (the controller may publish
-    # a status or two before the signal lands, and a status can reach the safety node and not
-    # this client when the process dies between the two sends).
-    assert seen_before_kill - 1e-9 <= onset <= seen_before_kill + 5 * DT + 1e-9, \
-        (onset, seen_before_kill)
+    # already heard before the kill, and no newer than the last one this client got (by the
+    # vent, 10 steps later, every status sent has arrived) plus one step: a status can reach
+    # the safety node and not this client when the process dies between the two deliveries.
+    assert seen_before_kill - 1e-9 <= onset <= fg.controller_t + DT + 1e-9, \
+        (onset, seen_before_kill, fg.controller_t)
     fg.run(0.05)
     lat = fg.latency(onset, 'watchdog_controller_status')
     assert lat['to_vent_command_ms'] == pytest.approx(20.0, abs=0.01)
@@ -929,7 +929,10 @@ def test_full_graph_second_writer_on_valve_commands_vents_naming_both(fg):
         st = fg.status
         assert st.fault_name == 'second_writer', st.message
         assert topics.VALVE_COMMANDS in st.message
-        assert '/controller' in st.message and f'/{node.get_name()}' in st.message, st.message
+        # Both named (a node's name can reach the graph a moment after its endpoint: the
+        # status then says so once it does).
+        fg.wait_until(lambda: '/controller' in fg.status.message
+                      and f'/{node.get_name()}' in fg.status.message, 'both writers named')
         fg.wait_until(lambda: fg.samples[-1].vented, 'the plant vented')
         res = fg.reset()
         assert not res.success and 'has 2 writers' in res.message, res.message

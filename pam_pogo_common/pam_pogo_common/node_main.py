@@ -18,10 +18,12 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 
+from pam_pogo_common.executor import LeanExecutor
 from pam_pogo_common.launcher import LAUNCHER_PID_ENV
 from pam_pogo_common.lifecycle import SUCCESS, ManagedNode
 from pam_pogo_common.realtime import apply_realtime_priority
 
+EXECUTOR_ENV = 'PAM_POGO_EXECUTOR'   # lean (default), rclpy or events: for measuring them
 SHUTDOWN_GRACE_S = 1.5     # a stop must take under 2 s: a spin stuck this long is ended
 
 
@@ -158,9 +160,11 @@ class _SignalStop:
 def run_node(factory: Callable[[], Node], *, events_executor: bool = False) -> int:
     """Create the node with ``factory``, spin it until SIGINT/SIGTERM, and end the process.
 
-    Spins a SingleThreadedExecutor. ``events_executor=True`` tries
-    ``rclpy.experimental.EventsExecutor`` instead; measured here (rclpy 7.1.6) it busy-spins at
-    idle (25-57 % of a core), does not fire timers and ignores SIGINT, so no node uses it.
+    Spins the node with :class:`pam_pogo_common.executor.LeanExecutor` (subscriptions on a fast
+    path); ``PAM_POGO_EXECUTOR=rclpy`` takes rclpy's SingleThreadedExecutor instead and
+    ``events`` (or ``events_executor=True``) ``rclpy.experimental.EventsExecutor``, for
+    measuring them side by side (measured here, rclpy 7.1.6, the events executor busy-spins at
+    idle, 25-57 % of a core, does not fire timers and ignores SIGINT).
     Every node gets the ``realtime_priority`` parameter (:mod:`pam_pogo_common.realtime`).
     A node whose parameters cannot even be declared (a wrong type) exits with status 2; with
     ``autostart`` a failed configure does too (the reason printed). SIGINT and SIGTERM end the
@@ -233,15 +237,19 @@ def _spin(factory: Callable[[], Node], stop: _SignalStop, watchdog: _ShutdownWat
         if node.trigger('configure') != SUCCESS:
             return 2, node, None
     executor = None
-    if events_executor:
+    kind = os.environ.get(EXECUTOR_ENV, 'lean')
+    if events_executor or kind == 'events':
         try:
             from rclpy.experimental import EventsExecutor
             executor = EventsExecutor()
+            executor.add_node(node)
         except ImportError:
             executor = None
-    if executor is None:
+    if executor is None and kind == 'rclpy':
         executor = SingleThreadedExecutor()
-    executor.add_node(node)
+        executor.add_node(node)
+    if executor is None:
+        executor = LeanExecutor(node)
     wake = node.create_guard_condition(lambda: None)
     stop.attach(wake.trigger, lambda: watchdog.arm('spin'))
     if isinstance(node, ManagedNode) and node.autostart:

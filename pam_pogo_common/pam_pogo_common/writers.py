@@ -12,9 +12,16 @@ from __future__ import annotations
 from typing import Any, Iterable
 
 
+_UNKNOWN = '_NODE_NAME_UNKNOWN_'     # rmw's name for an endpoint whose node is not known yet
+
+
 def _node_label(info: Any) -> str:
+    if not info.node_name or info.node_name == _UNKNOWN:
+        # The DDS endpoint is discovered a moment before the ROS discovery info that names
+        # its node: the next look names it.
+        return '(a writer not identified yet)'
     ns = info.node_namespace.rstrip('/')
-    return f'{ns}/{info.node_name}' if info.node_name else '(an unnamed participant)'
+    return f'{ns}/{info.node_name}'
 
 
 class SingleWriterWatch:

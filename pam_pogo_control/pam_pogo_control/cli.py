@@ -19,7 +19,6 @@ import os
 import signal
 import sys
 import time
-from pathlib import Path
 
 # subcommand -> (module, function, one-line help); modules are imported only when used, so
 # `pam-pogo up` starts fast and a broken optional piece does not break the others.

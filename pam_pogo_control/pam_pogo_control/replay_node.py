@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 from pam_pogo_msgs.msg import (Footswitches, GaitPhase, KinematicState, MeanTrajectory, ModeState,

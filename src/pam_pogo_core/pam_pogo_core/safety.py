@@ -29,6 +29,7 @@ operations, no string formatting unless a monitor trips.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from enum import IntEnum
@@ -991,8 +992,16 @@ class SafetySupervisor:
         """The node's latest look at the command streams' writers (``problems``: one phrase
         per stream with more than one). Returns True when this vented an armed workcell."""
         self._advance(now_s)
+        before = self.writers.describe()
         if self.writers.update(self.now_s, problems, most_writers):
             return self._trip(self.writers, self.now_s)
+        latched = self.latched
+        if latched is not None and latched.name == SECOND_WRITER and self.writers.holds and \
+                self.writers.describe() != before:
+            # The same condition, better told: a writer's node name reaches the graph a moment
+            # after its endpoint (the ROS discovery info trails the DDS one).
+            self.latched = dataclasses.replace(latched, message=self.writers.describe())
+            self.version += 1
         return False
 
     # -- switches, plant reset --
