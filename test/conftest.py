@@ -9,14 +9,35 @@ import pytest
 _counter = itertools.count()
 
 
+# The longest files first: under pytest-xdist (--dist loadfile) each starts at once on a worker
+# of its own while the others share the rest, instead of one of them ending the run alone.
+_FIRST = ('test_protocol.py', 'test_sync_graph.py')
+
+
+def pytest_collection_modifyitems(session, config, items) -> None:
+    def rank(item) -> int:
+        name = item.path.name
+        return _FIRST.index(name) if name in _FIRST else len(_FIRST)
+    items.sort(key=rank)        # stable: the order within a file is kept
+
+
 def pytest_configure(config) -> None:
     config.addinivalue_line(
         'markers', 'graph: starts node processes and talks DDS (left out by make test-quick)')
 
 
 def _next_domain() -> int:
-    # Spread over 1..100 by pid so parallel runs of the suite do not cross-talk either.
-    return 1 + (os.getpid() * 7 + next(_counter)) % 100
+    """A ROS domain for the next graph of this process.
+
+    Under pytest-xdist each worker draws from its own share of 1..100 (``make test`` runs the
+    suite on the machine's cores), so two graphs of one suite never share a domain; within the
+    share the pid spreads parallel runs of the suite.
+    """
+    worker = os.environ.get('PYTEST_XDIST_WORKER', 'gw0')
+    workers = max(1, int(os.environ.get('PYTEST_XDIST_WORKER_COUNT', '1')))
+    index = int(worker[2:]) if worker[2:].isdigit() else 0
+    span = max(1, 100 // workers)
+    return 1 + (index % workers) * span + (os.getpid() * 7 + next(_counter)) % span
 
 
 @pytest.fixture

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import _next_domain
 from pam_pogo_core import analysis
 
 pytestmark = pytest.mark.graph   # node processes over DDS (not in make test-quick)
@@ -19,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope='module')
 def session(tmp_path_factory):
     out = tmp_path_factory.mktemp('protocol') / 'SCI2'
-    domain = 1 + (abs(hash(str(out))) % 100)
+    domain = _next_domain()
     proc = subprocess.run(
         [str(ROOT / 'pam-pogo'), 'protocol', '--quick', '--subject', 'SCI2', '--out', str(out),
          '--order-seed', '3', '--domain-id', str(domain)],
@@ -155,7 +156,7 @@ def test_ctrl_c_vents_stops_the_graph_and_keeps_the_bag(tmp_path):
     bag closed and readable with what was recorded, the session file marked interrupted."""
     out = tmp_path / 'SCI2'
     log = tmp_path / 'stdout.txt'
-    domain = 1 + (abs(hash(str(out))) % 100)
+    domain = _next_domain()
     with open(log, 'w') as f:
         proc = subprocess.Popen(
             [str(ROOT / 'pam-pogo'), 'protocol', '--quick', '--subject', 'SCI2', '--out',

@@ -960,7 +960,8 @@ def run_soak(minutes: float, *, subject: str = 'UNI1',
 
     from pam_pogo_common import qos, topics
     sg.REAL_SAFETY = True
-    domain = 1 + (os.getpid() * 7 + 5) % 100
+    from conftest import _next_domain
+    domain = _next_domain()
     diags: list = []
     trips: list[str] = []
     plant = {} if plant_lockstep_timeout_s is None else {
