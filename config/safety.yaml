@@ -17,6 +17,13 @@ safety:
     watchdog_check_period_s: 0.004    # realtime: wall timer that catches a stream stopping entirely
                                       # (in sim time the ages are checked on every /clock tick)
     arm_wall_timeout_s: 1.0           # arming also needs every stream seen within this wall time
+    # Realtime deadlines: the command answering plant sample k is due before the plant steps k + 1;
+    # the plant counts the cycles in a row it stepped without it (CylinderStates.missed_cycles).
+    # The run is how many of the newest samples had no answer when the plant took the next (a loop
+    # one cycle late throughout has a run of 1). 10 cycles = 20 ms, the controller watchdog's
+    # timeout: a stopped controller in realtime is named by this monitor, a stalled loop too.
+    # Measured on an idle 2-core VM: runs up to 8 in 4 s. Lockstep: always 0 (the plant waits).
+    missed_cycles_max: 10.0
 
     # Inconsistent kinematics: six PAM cylinders sense five DOF (paper, section II.A.1).
     # Normal walking (simulated subjects, potentiometer noise): up to 0.1 mm.

@@ -329,7 +329,20 @@ def test_plant_node_lockstep_sensors_reset_vent_and_deadman(domain_id, tmp_path,
         s = drv.sample(1610)                       # within 10 steps (20 ms)
         assert np.all(np.abs(s[4] - ATM) < 3000.0) and np.all(np.abs(s[5] - ATM) < 3000.0)
         assert np.all(np.abs(_net_force(geom, s)) < 3.0)
-        # Re-arm, then the safety node "dies": the plant vents on its own.
+        # A heartbeat counting one more vent command vents the plant by itself (the command on
+        # /pam/vent may arrive later): the armed plant steps past that heartbeat only vented.
+        drv.hold(1700)
+        assert drv.reset_vent().success
+        drv.release()
+        drv.run_until(1750)
+        drv.hold(1760)
+        assert not drv.sample(1760)[6]
+        drv._hb.vents += 1
+        drv.release()
+        drv.run_until(1770)
+        assert drv.sample(1761)[6]
+        # Re-arm, then the safety node "dies": the plant vents on its own. (Its heartbeats keep
+        # the count already seen: no second vent.)
         drv.hold(2000)
         assert drv.reset_vent().success
         drv.release()

@@ -47,6 +47,7 @@ class Loop:
         self.phase = [0.2, 0.2, 0.0, 1.0]
         self.silent: set[str] = set()
         self.wall = 0.0
+        self.missed_cycles = 0          # the plant's run of unanswered cycles (realtime)
 
     @property
     def t(self) -> float:
@@ -60,7 +61,7 @@ class Loop:
             self.wall += DT
             if 'cylinder_states' not in self.silent:
                 v |= sup.on_cylinder_states(t, self.length, self.p_a, self.p_b, self.supply,
-                                            self.vented, self.wall)
+                                            self.vented, self.wall, self.missed_cycles)
             if 'kinematic_state' not in self.silent:
                 v |= sup.on_kinematic_state(t, self.position, self.velocity, self.residual,
                                             self.valid, self.wall)
@@ -122,6 +123,9 @@ def test_shipped_yaml_is_valid_and_matches_the_hard_stops(geom):
     ({'rotation_limit_rad': 'big'}, 'must be a number'),
     ({'rotation_limt_rad': 0.5}, 'unknown parameter'),
     ({'cylinder_length_margin_m': -0.01}, 'non-negative'),
+    ({'missed_cycles_max': 0.0}, 'missed_cycles_max'),
+    ({'missed_cycles_max': 2.5}, 'whole number'),
+    ({'missed_cycles_max': 51.0}, r'\[1, 50\]'),
 ])
 def test_bad_configuration_is_refused_with_the_reason(geom, params, match):
     with pytest.raises(ConfigError, match=match):
@@ -360,6 +364,34 @@ def test_watchdog_trips_in_the_loop_when_a_node_stops(loop, cfg, stream):
     assert not ok and f'{stream} stale' in msg
     loop.silent = set()
     loop.step(1)
+    assert loop.sup.try_reset(loop.t, loop.wall)[0]
+
+
+def test_missed_cycles_vent_once_the_plants_run_reaches_the_limit(loop, cfg):
+    """The plant's count of cycles stepped without their command (realtime deadlines): a run
+    shorter than the limit is tolerated, the limit vents in that sample's call, named, with the
+    run's first sample as onset; arming is refused until the commands are on time again."""
+    n = int(cfg.missed_cycles_max)
+    loop.arm()
+    for run in range(1, n):                   # late, but not for long enough
+        loop.missed_cycles = run
+        assert not any(loop.step(1))
+    loop.missed_cycles = 0
+    loop.step(2)
+    first = loop.t
+    vents = []
+    for run in range(1, n + 1):
+        loop.missed_cycles = run
+        vents += loop.step(1)
+    assert vents == [False] * (n - 1) + [True]
+    f = loop.sup.latched
+    assert f.name == 'missed_cycles' and f.value == n and f.threshold == n
+    assert f.onset_s == pytest.approx(first)
+    assert f'{n} cycles in a row' in f.message
+    assert cfg.reaction_time_s('missed_cycles') == pytest.approx(n * DT)
+    assert not loop.sup.try_reset(loop.t, loop.wall)[0]
+    loop.missed_cycles = 0
+    loop.step(int(cfg.reset_clear_s / DT) + 1)
     assert loop.sup.try_reset(loop.t, loop.wall)[0]
 
 

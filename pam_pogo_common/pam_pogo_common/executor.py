@@ -5,17 +5,19 @@ wake-up and runs each callback inside a Task: measured here about 0.2 ms of Pyth
 beyond taking it (``bench/bench_control.py``, ``executor.*``), paid by every node for every
 message of the 500 Hz loop, a dozen times per plant step. :class:`LeanExecutor` waits on the
 same entities with a wait set it keeps (rebuilt only when the node's entities change) and
-dispatches a ready subscription itself: it takes the message and calls the callback, as
-rclpy's executor does, minus the Task (the subscription is moved to a callback group that
-rclpy's executor never runs, so the two do not compete for its messages). Everything else
-that becomes ready (timers, services,
-clients, guard conditions, QoS event handlers) and every coroutine (a lifecycle activation
+dispatches a ready subscription or timer itself: it takes the message (or calls the timer)
+and runs the callback, as rclpy's executor does, minus the Task (the entity is moved to a
+callback group that rclpy's executor never runs, so the two do not compete for it). A
+realtime plant's 500 Hz step timer is one of them: on rclpy's path each tick cost three
+rebuilt wait sets and the plant fell behind its own schedule. Everything else that becomes
+ready (services, clients, guard conditions, QoS event handlers) and every coroutine (a
+lifecycle activation
 waiting for its inputs, ``/recorder/start``) is left to an rclpy ``SingleThreadedExecutor``
 holding the same node, spun without waiting; it also runs every ``_SLOW_PERIOD_S`` so that a
 pending task always progresses.
 
-Only for nodes whose subscription callbacks are plain functions (every node here); a
-coroutine subscription callback is handed to the rclpy executor too.
+Subscription and timer callbacks that are coroutine functions are handed to the rclpy
+executor.
 """
 from __future__ import annotations
 
@@ -63,6 +65,7 @@ class LeanExecutor:
         self._stack: ExitStack | None = None
         self._wait_set: Any = None
         self._fast: list[tuple[Any, Subscription, Callable | None]] = []
+        self._fast_timers: list[Any] = []
         self._others: dict[str, list[Any]] = {}
         self._node_guards: list[Any] = []
         self._next_slow = 0.0
@@ -84,6 +87,8 @@ class LeanExecutor:
         ws.clear_entities()
         for handle, _, _ in self._fast:
             ws.add_subscription(handle)
+        for t in self._fast_timers:
+            ws.add_timer(t.handle)
         for t in self._others['timers']:
             ws.add_timer(t.handle)
         for c in self._others['clients']:
@@ -115,14 +120,26 @@ class LeanExecutor:
                     cb(taken[0], taken[1])
                 else:
                     cb(taken[0])
+        timers = ws.get_ready_entities('timer')
+        if timers:
+            for t in self._fast_timers:
+                if t.handle.pointer in timers:
+                    try:
+                        t.handle.call_timer()
+                    except _rclpy.RCLError:
+                        continue        # cancelled by a callback of this same round
+                    self.stats['fast'] += 1
+                    t.callback()
         # A guard condition's trigger is consumed by this wait: run the node's own guard
         # callbacks here (rclpy's executor would not see them ready any more).
         guards = ws.get_ready_entities('guard_condition')
         for g in self._node_guards:
             if g.handle.pointer in guards and g.callback is not None:
                 g.callback()
-        slow += len(ws.get_ready_entities('timer')) + len(ws.get_ready_entities('client')) + \
-            len(ws.get_ready_entities('service')) + len(guards)
+        if timers:
+            slow += sum(1 for t in self._others['timers'] if t.handle.pointer in timers)
+        slow += len(ws.get_ready_entities('client')) + len(ws.get_ready_entities('service')) + \
+            len(guards)
         slow += sum(1 for w in self._others['waitables'] if w.is_ready(ws))
         if slow or time.monotonic() >= self._next_slow:
             self._spin_slow(slow + 2)
@@ -158,10 +175,22 @@ class LeanExecutor:
                 self._fast_group.add_entity(sub)
                 sub.callback_group = self._fast_group
             fast.append((sub.handle, sub, sub.callback))
-        for kind in ('timers', 'clients', 'services', 'guards'):
+        fast_timers, slow_timers = [], []
+        for t in lists['timers']:
+            stack.enter_context(t.handle)
+            if inspect.iscoroutinefunction(t.callback):
+                slow_timers.append(t)
+                continue
+            if t.callback_group is not self._fast_group:
+                self._fast_group.add_entity(t)
+                t.callback_group = self._fast_group
+            fast_timers.append(t)
+        lists['timers'] = slow_timers
+        for kind in ('clients', 'services', 'guards'):
             for e in lists[kind]:
                 stack.enter_context(e.handle)
-        count = NumberOfEntities(len(fast), len(lists['guards']), len(lists['timers']),
+        count = NumberOfEntities(len(fast), len(lists['guards']), len(lists['timers']) +
+                                 len(fast_timers),
                                  len(lists['clients']), len(lists['services']))
         for w in lists['waitables']:
             stack.enter_context(w)
@@ -172,6 +201,7 @@ class LeanExecutor:
             count.num_clients, count.num_services, count.num_events, self.context.handle)
         self._stack = stack
         self._fast = fast
+        self._fast_timers = fast_timers
         self._others = lists
         self._node_guards = node_guards
         self._signature = signature

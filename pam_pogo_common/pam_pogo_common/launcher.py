@@ -191,10 +191,20 @@ class Graph:
     def wait_ready(self, timeout_s: float = 30.0) -> None:
         """The ready barrier: every node active, every link between them seen, and in
         lockstep the loop closed (the plant stepped)."""
-        links = [ln for ln in LINKS if ln[1] in self.nodes and ln[2] in self.nodes]
+        links = [ln for ln in LINKS if ln[1] in self.nodes and ln[2] in self.nodes
+                 and not self._unwatched(ln)]
         lockstep = self.time_mode == 'lockstep' and 'plant' in self.nodes and (
             'controller' in self.nodes)
         self.manager.wait_ready(links, lockstep=lockstep, timeout_s=timeout_s)
+
+    def _unwatched(self, link: tuple[str, str, str]) -> bool:
+        """A safety link the safety node does not subscribe: its ``watched_streams`` (given
+        in the graph's parameters) leaves the stream out."""
+        topic, _, sub = link
+        spec = self.nodes.get(sub)
+        watched = spec.params.get('watched_streams') if spec is not None else None
+        return sub == 'safety' and watched is not None and \
+            topic.rsplit('/', 1)[-1] not in watched
 
     def bring_up(self, timeout_s: float = 60.0) -> float:
         """Configure and activate every node in order, then hold the ready barrier.

@@ -9,3 +9,6 @@ float64[10] pressure_a_pa     # cap-side (extending) chamber pressure, absolute 
 float64[10] pressure_b_pa     # rod-side (retracting) chamber pressure, absolute [Pa]
 float64 supply_pressure_pa    # supply pressure, absolute [Pa]
 bool vented                   # true while the relief valves hold every chamber open to atmosphere
+uint32 missed_cycles          # cycles in a row, up to this sample, the plant stepped without their valve command
+                              # (realtime: the command answering sample k is due before step k + 1; 0 in lockstep,
+                              # where the plant waits for it)

@@ -95,6 +95,8 @@ _PARAMETERS: dict[str, tuple[Any, str, bool]] = {
                                  False),
     'plant_vent_grace_s': (_DEFAULTS.plant_vent_grace_s, 'plant vent state may disagree with '
                            'the command this long [s]', False),
+    'missed_cycles_max': (_DEFAULTS.missed_cycles_max, 'vent after this many plant cycles in a '
+                          'row stepped without their valve command (realtime deadlines)', False),
     'reset_clear_s': (_DEFAULTS.reset_clear_s, 'a reset is refused until every fault condition '
                       'has been clear this long [s]', False),
     'diagnostics_period_s': (0.5, 'period of /diagnostics and of the fault_active refresh, wall '
@@ -266,7 +268,8 @@ class SafetyNode(ManagedNode):
         t = _stamp_s(msg.header.stamp)
         sup = self._sup
         if sup.on_cylinder_states(t, msg.length_m, msg.pressure_a_pa, msg.pressure_b_pa,
-                                  msg.supply_pressure_pa, msg.vented, time.monotonic()):
+                                  msg.supply_pressure_pa, msg.vented, time.monotonic(),
+                                  msg.missed_cycles):
             self._vent_now(t)
         elif sup.plant_ignores_vent.active and t - self._last_vent_resend_s >= \
                 sup.config.plant_vent_grace_s:
@@ -372,6 +375,10 @@ class SafetyNode(ManagedNode):
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
         msg.vent = vent
         msg.reason = reason
+        if vent:
+            # Also said by every heartbeat from now on: the plant steps on the heartbeat, so in
+            # lockstep it vents on the very step, whatever order the two topics arrive in.
+            self._heartbeat.vents += 1
         self._vent_pub.publish(msg)
 
     def _publish_status(self) -> None:

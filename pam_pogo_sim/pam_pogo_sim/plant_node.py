@@ -15,13 +15,20 @@ Time (ARCHITECTURE.md "Time"), parameter ``lockstep`` (read-only, default true):
   flowed, a command missing for ``lockstep_timeout_s`` advances the plant with the valves
   closed (counted, throttled warning), so sim time runs on and the safety watchdog can trip.
 * Realtime (``lockstep:=false``): a 500 Hz wall timer steps with the newest command; no
-  ``/clock``; stamps are wall time.
+  ``/clock``; stamps are wall time. Deadlines: the command answering sample k is due before the
+  plant steps k + 1. A step taken without it is a missed cycle; a command that comes after its
+  deadline is also counted late (the rest of the missed cycles were never answered). With each
+  sample goes the run: how many of the newest samples had no answer when it was taken
+  (``CylinderStates.missed_cycles``); the safety node vents once it reaches
+  ``missed_cycles_max`` (docs/SAFETY.md). The counts (cycles, missed, late, never answered, the
+  longest run) are in the plant's ``/diagnostics`` status once a second and in its stop line.
 
 Venting (fail-safe): the plant starts vented and stays vented (relief valves open, servo
 commands ignored, supply shut off) until ``/plant/reset_vent`` (std_srvs/Trigger) is called
 while the safety heartbeat is alive; a reset without a live heartbeat is refused with the
 reason. A ``VentCommand`` with ``vent: true`` vents at once (a repeat of one already handled,
-e.g. a transient-local redelivery, is ignored); ``vent: false`` never un-vents. Dead-man: once
+e.g. a transient-local redelivery, is ignored); ``vent: false`` never un-vents. A heartbeat whose
+``vents`` count went up vents too (the command it counts may be delivered later). Dead-man: once
 armed, the plant vents on its own if ``/safety/heartbeat`` stops for ``deadman_timeout_s`` of the
 plant's clock (realtime: the age of the newest heartbeat). In lockstep the heartbeat's ``step``
 is compared with the plant's: an armed plant steps k only once a heartbeat for a step
@@ -48,6 +55,7 @@ import sys
 import time
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
@@ -73,6 +81,7 @@ _NS_PER_STEP = int(round(STEP_S * 1e9))
 _WARN_PERIOD_S = 2.0
 _REALTIME_MAX_CATCH_UP = 25     # steps (50 ms) one late timer tick may catch up
 _WRITER_CHECK_PERIOD_S = 0.1    # graph introspection of the command streams' writers
+_DIAGNOSTICS_PERIOD_S = 1.0     # the deadline counts on /diagnostics (wall time)
 
 
 def _range(lo: float, hi: float, *, open_lo: bool = False, integer: bool = False):
@@ -152,10 +161,15 @@ class PlantNode(ManagedNode):
         self._hb_step = -1                 # newest Heartbeat.step (lockstep)
         self._hb_rx_step = -1              # plant step when the newest heartbeat arrived
         self._hb_rx_wall = -math.inf       # wall time of the newest heartbeat (lockstep)
+        self._hb_vents = -1                # Heartbeat.vents of the newest heartbeat
         self._last_vent_key: tuple | None = None
         self.stats = {'stale_commands': 0, 'missed_commands': 0, 'republished': 0,
                       'bad_commands': 0, 'deadman_vents': 0, 'overruns': 0,
                       'stale_command_steps': 0, 'writer_vents': 0, 'no_controller_steps': 0}
+        # Realtime deadline accounting (module docstring): cycles stepped, cycles stepped without
+        # their command, commands that came after their deadline, the current and longest runs.
+        self._cmd_step = -1                # step of the newest valve command taken (realtime)
+        self.deadlines = {'cycles': 0, 'missed': 0, 'late': 0, 'run': 0, 'longest_run': 0}
 
         # Preallocated messages.
         self._clock_msg = ClockMsg()
@@ -187,11 +201,17 @@ class PlantNode(ManagedNode):
         self.add_input(Heartbeat, topics.SAFETY_HEARTBEAT, self._on_heartbeat, qos.LOOP,
                        required=False, **quiet_sub)
         self.create_service(Trigger, topics.PLANT_RESET_VENT, self._on_reset_vent)
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.EVENTS,
+                                               **quiet_pub)
+        self._diag_msg = DiagnosticArray(status=[DiagnosticStatus(
+            name='plant: loop deadlines', hardware_id='pam_pogo_sim')])
         self._writers = SingleWriterWatch(self, (topics.VALVE_COMMANDS, topics.VENT,
                                                  topics.SAFETY_HEARTBEAT))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._writer_timer = self.create_timer(_WRITER_CHECK_PERIOD_S, self._check_writers,
                                                clock=steady)
+        self._diag_timer = self.create_timer(_DIAGNOSTICS_PERIOD_S, self._publish_diagnostics,
+                                             clock=steady)
         self._rt_stamp = self._clock_msg.clock     # a Time to reuse (no /clock in realtime)
         if self.lockstep:
             self._timer = self.create_timer(self._lockstep_timeout / 4.0, self._on_lockstep_timer,
@@ -365,6 +385,13 @@ class PlantNode(ManagedNode):
 
     # -- callbacks --
     def _on_heartbeat(self, msg: Heartbeat) -> None:
+        vents = int(msg.vents)
+        if vents != self._hb_vents:
+            # A vent command the safety node sent (its /pam/vent may come later or not at
+            # all); a smaller count is a restarted safety node, nothing to do.
+            if vents > self._hb_vents >= 0 or (self._hb_vents < 0 < vents):
+                self._vent(f'safety heartbeat: vent command #{vents} (ahead of its message)')
+            self._hb_vents = vents
         step = int(msg.step)
         if step > self._hb_step:
             self._hb_step = step
@@ -414,7 +441,14 @@ class PlantNode(ManagedNode):
             self._pending = True
             self._try_advance()
         else:
+            step = int(msg.step)
+            if step < self._cmd_step:
+                self.stats['stale_commands'] += 1      # older than one already applied
+                return
+            if step < self.plant.k and self._cmd_step >= 0:
+                self.deadlines['late'] += 1            # its sample's deadline has passed
             self._take(msg)
+            self._cmd_step = step
             self._command_wall = time.monotonic()
 
     def _take(self, msg: ValveCommands) -> None:
@@ -486,7 +520,18 @@ class PlantNode(ManagedNode):
         fresh = time.monotonic() - self._command_wall <= self._command_timeout_s
         if not fresh and behind > 0:
             self.stats['stale_command_steps'] += behind
+        d = self.deadlines
         for _ in range(behind):
+            # Sample plant.k's deadline is now: was its command here (module docstring)? The
+            # run is how many of the newest samples are unanswered (a loop one cycle late
+            # throughout misses every deadline, but its run stays 1).
+            d['cycles'] += 1
+            run = self.plant.k - self._cmd_step if self._cmd_step >= 0 else 0
+            d['run'] = run
+            if run:
+                d['missed'] += 1
+                if run > d['longest_run']:
+                    d['longest_run'] = run
             if not self.plant.vented and self._hb_step >= 0 and \
                     (self.plant.k - self._hb_rx_step) * STEP_S > self._deadman_s:
                 self.stats['deadman_vents'] += 1
@@ -517,6 +562,7 @@ class PlantNode(ManagedNode):
         np.copyto(cyl.pressure_b_pa, out.pressure_b_pa)
         cyl.supply_pressure_pa = out.supply_pressure_pa
         cyl.vented = bool(out.vented)
+        cyl.missed_cycles = self.deadlines['run']
         fs = self._fs_msg
         fs.header.stamp = stamp
         fs.step = k
@@ -565,14 +611,39 @@ class PlantNode(ManagedNode):
             self.stats['writer_vents'] += 1
             self._vent('; '.join(problems))
 
+    def _publish_diagnostics(self) -> None:
+        """The deadline counts (realtime; in lockstep the plant waits, so there are none)."""
+        d = self.deadlines
+        status = self._diag_msg.status[0]
+        status.level = DiagnosticStatus.OK
+        if self.lockstep:
+            status.message = 'lockstep: the plant waits for every command'
+        elif self._cmd_step < 0:
+            status.message = 'no valve command yet: stepping with the valves closed'
+        else:
+            status.message = f'{d["missed"]} of {d["cycles"]} cycles without their command'
+            if d['run']:
+                status.level = DiagnosticStatus.WARN
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in (
+            ('cycles', d['cycles']), ('missed_cycles', d['missed']),
+            ('late_commands', d['late']), ('never_answered', d['missed'] - d['late']),
+            ('consecutive_missed', d['run']), ('longest_missed_run', d['longest_run']),
+            ('lockstep_missed_commands', self.stats['missed_commands']))]
+        self._diag_msg.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(self._diag_msg)
+
     def _stats_line(self) -> str:
         s = self.stats
+        d = self.deadlines
+        deadlines = '' if self.lockstep else (
+            f'; deadlines: {d["missed"]} of {d["cycles"]} cycles missed ({d["late"]} late, '
+            f'{d["missed"] - d["late"]} never answered, longest run {d["longest_run"]})')
         return (f'stopped at step {self.plant.k}: {s["missed_commands"]} missed, '
                 f'{s["stale_commands"]} stale, {s["bad_commands"]} non-finite commands, '
                 f'{s["republished"]} re-publishes, {s["deadman_vents"]} dead-man vents, '
                 f'{s["writer_vents"]} second-writer vents, {s["stale_command_steps"]} steps '
                 f'with a stale command (realtime), {s["no_controller_steps"]} steps without a '
-                'controller')
+                f'controller{deadlines}')
 
     @staticmethod
     def _log_stderr(text: str) -> None:

@@ -51,10 +51,13 @@ MANUAL_SWITCHES = ('operator_vent', 'patient_vent')
 PLANT_RESET_REFUSED = 'plant_reset_refused'
 #: Fault raised when a command stream that must have one writer has more.
 SECOND_WRITER = 'second_writer'
+#: Fault raised when the plant stepped ``missed_cycles_max`` cycles in a row unanswered.
+MISSED_CYCLES = 'missed_cycles'
 
 _PAM_AXES = range(0, 5)
 _POGO_AXES = range(5, 9)
 _MAX_WATCHDOG_TIMEOUT_S = 0.1
+_MAX_MISSED_CYCLES = 50           # 0.1 s at 500 Hz, the longest watchdog timeout
 
 
 class SafetyState(IntEnum):
@@ -389,6 +392,43 @@ class EventMonitor(Monitor):
         return self.message or f'{self.name}: not triggered'
 
 
+class MissedCycleMonitor(Monitor):
+    """Plant cycles in a row stepped without their valve command (missed deadlines).
+
+    The plant counts them (``CylinderStates.missed_cycles``: in realtime the command answering
+    sample k is due before the plant steps k + 1; in lockstep the plant waits, so the count
+    stays 0). ``value`` is the run reported with the newest sample; it trips once the run reaches
+    ``threshold`` cycles. The onset is the stamp of the first sample of the run the monitor saw.
+    """
+
+    kind = 'cycles'
+
+    def __init__(self, name: str, limit_cycles: int, *, description: str) -> None:
+        super().__init__(name, window_s=0.0, unit='cycles', description=description)
+        self.threshold = float(limit_cycles)
+        self._run_start_s: float | None = None
+
+    def update(self, t: float, run: int) -> bool:
+        self.value = float(run)
+        if run <= 0:
+            self._run_start_s = None
+        elif self._run_start_s is None:
+            self._run_start_s = t
+        r = self.value / self.threshold
+        if self.track_peak and not r <= self.peak_ratio:
+            self.peak_ratio = r
+        self.holds = self.value >= self.threshold
+        tripped = self._debounce(t)
+        if self.holds:
+            self.onset_s = self._run_start_s
+        return tripped
+
+    def describe(self) -> str:
+        rel = '>=' if self.holds else '<'
+        return (f'{self.name}: the plant stepped {int(self.value)} cycles in a row without the '
+                f"controller's valve command {rel} limit {int(self.threshold)}")
+
+
 class WriterMonitor(Monitor):
     """A command stream that must have one writer has more (graph introspection by the node):
     trips on the first check that sees it; ``value`` is the largest writer count."""
@@ -449,6 +489,7 @@ class SafetyConfig:
     cylinder_length_window_s: float = 0.004
     plant_vent_grace_s: float = 0.1
     reset_clear_s: float = 0.2
+    missed_cycles_max: float = 10.0
 
     # -- construction --
     @classmethod
@@ -527,6 +568,10 @@ class SafetyConfig:
         _positive('rotation_limit_rad', self.rotation_limit_rad)
         _positive('obliquity_limit_rad', self.obliquity_limit_rad)
         _positive('plant_vent_grace_s', self.plant_vent_grace_s)
+        n = self.missed_cycles_max
+        if not (n == int(n) and 1 <= n <= _MAX_MISSED_CYCLES):
+            raise ConfigError(f'safety: missed_cycles_max = {n} must be a whole number of cycles '
+                              f'in [1, {_MAX_MISSED_CYCLES}]')
         for key in ('redundancy_window_s', 'kinematics_invalid_window_s', 'overspeed_window_s',
                     'force_error_window_s', 'hard_stop_window_s', 'pressure_window_s',
                     'cylinder_length_window_s', 'reset_clear_s'):
@@ -585,6 +630,8 @@ class SafetyConfig:
         """
         if monitor.startswith('watchdog_'):
             return self.timeout(monitor[len('watchdog_'):])
+        if monitor == MISSED_CYCLES:
+            return self.missed_cycles_max * cycle_s
         windows = {
             'kinematics_redundancy': self.redundancy_window_s,
             'kinematics_invalid': self.kinematics_invalid_window_s,
@@ -734,6 +781,10 @@ class SafetySupervisor:
                                         description='the plant refused or failed the re-arm')
         self.time_jump = EventMonitor('time_jump',
                                       description='cylinder_states stamps went backwards')
+        self.missed_cycles = MissedCycleMonitor(
+            MISSED_CYCLES, int(cfg.missed_cycles_max),
+            description="the plant stepped cycles in a row without the controller's valve "
+                        'command (realtime deadlines; the plant counts them)')
         self.writers = WriterMonitor(SECOND_WRITER, description='a command stream (valve '
                                      'commands, vent, reference, safety heartbeat) that must '
                                      'have one writer has more')
@@ -750,7 +801,7 @@ class SafetySupervisor:
         out += [self.redundancy, self.kin_invalid, self.pelvis_speed, self.pogo_speed,
                 self.rotation, self.obliquity, self.force, self.chamber, self.supply, self.length,
                 self.plant_vented, self.plant_ignores_vent, *self.switches.values(),
-                self.plant_reset, self.time_jump, self.writers]
+                self.plant_reset, self.time_jump, self.missed_cycles, self.writers]
         return out
 
     def monitor(self, name: str) -> Monitor:
@@ -809,7 +860,7 @@ class SafetySupervisor:
     # -- per-message monitors (the hot path) --
     def on_cylinder_states(self, stamp_s: float, length_m: np.ndarray, pressure_a_pa: np.ndarray,
                            pressure_b_pa: np.ndarray, supply_pressure_pa: float, vented: bool,
-                           wall_s: float | None = None) -> bool:
+                           wall_s: float | None = None, missed_cycles: int = 0) -> bool:
         """Check one potentiometer/pressure sample; also runs the watchdog of the other streams.
 
         Args:
@@ -818,6 +869,7 @@ class SafetySupervisor:
             supply_pressure_pa: [Pa absolute].
             vented: the plant's relief valves are open.
             wall_s: arrival time on a monotonic wall clock [s] (arming needs fresh streams).
+            missed_cycles: the plant's run of cycles stepped without their valve command.
 
         Returns:
             True when this sample vented the workcell (command the vent now).
@@ -850,6 +902,8 @@ class SafetySupervisor:
             vent |= self._trip(self.plant_vented, stamp_s)
         if self.plant_ignores_vent.update(stamp_s, (not armed) and not vented):
             self._trip(self.plant_ignores_vent, stamp_s)
+        if self.missed_cycles.update(stamp_s, missed_cycles):
+            vent |= self._trip(self.missed_cycles, stamp_s)
         vent |= self._check_others(stamp_s)
         return vent
 
@@ -1067,7 +1121,7 @@ class SafetySupervisor:
             reasons.append(self.writers.describe())
         for m in (self.redundancy, self.kin_invalid, self.pelvis_speed, self.pogo_speed,
                   self.rotation, self.obliquity, self.force, self.chamber, self.supply,
-                  self.length):
+                  self.length, self.missed_cycles):
             if m.enabled and m.pending(now, clear):
                 reasons.append(m.describe() if m.holds else
                                f'{m.name} held {now - m.last_held_s:.3f} s ago (a reset needs '
