@@ -30,12 +30,18 @@ def _next_domain() -> int:
     """A ROS domain for the next graph of this process.
 
     Under pytest-xdist each worker draws from its own share of 1..100 (``make test`` runs the
-    suite on the machine's cores), so two graphs of one suite never share a domain; within the
-    share the pid spreads parallel runs of the suite.
+    suite on the machine's cores), and so does each run of ``tools/flake-hunt -j``, so two
+    graphs of one suite never share a domain; within the share the pid spreads parallel runs of
+    the suite.
     """
     worker = os.environ.get('PYTEST_XDIST_WORKER', 'gw0')
     workers = max(1, int(os.environ.get('PYTEST_XDIST_WORKER_COUNT', '1')))
     index = int(worker[2:]) if worker[2:].isdigit() else 0
+    # tools/flake-hunt -j: whole pytest runs side by side, each with a slot of its own.
+    slots = max(1, int(os.environ.get('PAM_POGO_TEST_SLOTS', '1')))
+    if slots > 1:
+        index = index * slots + int(os.environ.get('PAM_POGO_TEST_SLOT', '0'))
+        workers *= slots
     span = max(1, 100 // workers)
     return 1 + (index % workers) * span + (os.getpid() * 7 + next(_counter)) % span
 
