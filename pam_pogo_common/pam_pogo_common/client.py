@@ -8,8 +8,11 @@ from typing import Any, Callable
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+
+InvalidHandle = _rclpy.InvalidHandle
 
 
 class BackgroundNode:
@@ -42,6 +45,11 @@ class BackgroundNode:
         while not self._stop and self.context.ok():
             try:
                 self.executor.spin_once(timeout_sec=0.05)
+            except InvalidHandle:
+                # An entity destroyed by the caller's thread (a test's stray publisher) while
+                # this one put it into the wait set: the next wait set leaves it out. Ending the
+                # thread here left every later service call of the client unanswered.
+                continue
             except Exception:  # noqa: BLE001 - shutdown races end the thread
                 if self._stop or not self.context.ok():
                     return
