@@ -83,13 +83,16 @@ def realtime_graph(tmp_path_factory):
         # The watchdogs widened to their longest (0.1 s) so that the deadline monitor is the one
         # that speaks: in realtime on a shared VM the plant itself stalls 20 ms now and then, and
         # the replay node (not watched here) was seen to stall 100 ms.
+        # Normal scheduling (realtime_priority 0): under graph.yaml's SCHED_FIFO this graph took
+        # the CPU from the test running beside it (make test runs two at a time): a lockstep
+        # protocol there crawled at 4 steps/s and its plant's dead-man vented.
+        params = {name: {'realtime_priority': 0} for name in NODES}
+        params['safety'].update({
+            'missed_cycles_max': float(LIMIT_CYCLES),
+            'watched_streams': ['cylinder_states', 'kinematic_state', 'controller_status'],
+            'watchdog_timeout_s': [0.1, 0.1, 0.1]})
         graph = load_graph('graph.yaml', domain_id=domain, only=NODES, log_dir=log_dir,
-                           time_mode='realtime',
-                           params={'safety': {
-                               'missed_cycles_max': float(LIMIT_CYCLES),
-                               'watched_streams': ['cylinder_states', 'kinematic_state',
-                                                   'controller_status'],
-                               'watchdog_timeout_s': [0.1, 0.1, 0.1]}})
+                           time_mode='realtime', params=params)
         graph.start()
         try:
             with TestClient('deadlines', domain_id=domain) as client:
