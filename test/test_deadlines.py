@@ -15,7 +15,7 @@ NODES = ['plant', 'kinematics', 'controller', 'replay', 'safety']
 WAIT = 30.0
 # The test's limit: 25 cycles (50 ms). A stall of the shared machine that long during the short
 # armed window before the controller is stopped is rare, and such an attempt is retried (it is
-# told apart by its onset, before the stop); the shipped 5 cycles are checked in the core tests.
+# told apart by its onset, before the stop); the shipped limit is checked in the core tests.
 LIMIT_CYCLES = 25
 STOP_S = 0.3
 
