@@ -19,11 +19,25 @@ def pytest_collection_modifyitems(session, config, items) -> None:
         name = item.path.name
         return _FIRST.index(name) if name in _FIRST else len(_FIRST)
     items.sort(key=rank)        # stable: the order within a file is kept
+    # tools/run-tests: the tests that need the machine to themselves (marked solo) run after the
+    # rest, one at a time (PAM_POGO_SOLO=only), and are left out of the parallel part (=exclude).
+    # Unset (plain pytest, tools/flake-hunt) runs everything.
+    solo = os.environ.get('PAM_POGO_SOLO', '')
+    if solo in ('only', 'exclude'):
+        want = solo == 'only'
+        keep = [item for item in items if (item.get_closest_marker('solo') is not None) == want]
+        drop = [item for item in items if (item.get_closest_marker('solo') is not None) != want]
+        if drop:
+            config.hook.pytest_deselected(items=drop)
+            items[:] = keep
 
 
 def pytest_configure(config) -> None:
     config.addinivalue_line(
         'markers', 'graph: starts node processes and talks DDS (left out by make test-quick)')
+    config.addinivalue_line(
+        'markers', 'solo: a realtime claim that needs the machine to itself (wall-clock rates '
+        'and deadlines); make test runs these after the rest, one at a time')
 
 
 def _next_domain() -> int:

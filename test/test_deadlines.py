@@ -9,7 +9,10 @@ import time
 
 import pytest
 
-pytestmark = pytest.mark.graph   # node processes over DDS (not in make test-quick)
+# Node processes over DDS (not in make test-quick), in realtime: a second test file running beside
+# it on a 2-core machine trips the deadlines before the controller is stopped (solo: make test
+# runs it after the rest, alone).
+pytestmark = [pytest.mark.graph, pytest.mark.solo]
 
 NODES = ['plant', 'kinematics', 'controller', 'replay', 'safety']
 WAIT = 30.0
@@ -126,7 +129,7 @@ def test_a_controller_that_stops_answering_vents_on_missed_cycles(realtime_graph
     naming the fault; the counts add up (late commands are among the missed ones)."""
     graph, w = realtime_graph
     pid = graph.procs['controller'].pid
-    for attempt in range(5):
+    for attempt in range(8):
         _arm(graph, w)
         time.sleep(0.1)                  # armed and pressurizing
         before = dict(w.deadlines)

@@ -220,6 +220,12 @@ class LockstepDriver:
         self._cmd.valve_b = np.ascontiguousarray(vb, dtype=float)
         self._cmd_pub.publish(self._cmd)
 
+    def beat(self, step: int) -> None:
+        self._hb.step = step
+        self._hb.header.stamp.sec, self._hb.header.stamp.nanosec = divmod(step * 2_000_000,
+                                                                          1_000_000_000)
+        self._hb_pub.publish(self._hb)
+
     def release(self) -> None:
         with self.lock:
             held, self.held, self.hold_at = self.held, None, None
@@ -456,6 +462,55 @@ def test_same_seed_same_lockstep_run_twice(domain_id, tmp_path):
     assert first[1][-1].min() > 2.0e5
 
 
+def _set_param(client, name, value):
+    from rcl_interfaces.msg import Parameter as ParamMsg
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    v = ParameterValue()
+    if isinstance(value, bool):
+        v.type, v.bool_value = ParameterType.PARAMETER_BOOL, value
+    elif isinstance(value, int):
+        v.type, v.integer_value = ParameterType.PARAMETER_INTEGER, value
+    elif isinstance(value, float):
+        v.type, v.double_value = ParameterType.PARAMETER_DOUBLE, value
+    else:
+        v.type, v.string_value = ParameterType.PARAMETER_STRING, value
+    req = SetParameters.Request(parameters=[ParamMsg(name=name, value=v)])
+    return client.call(SetParameters, '/plant/set_parameters', req, timeout=30.0).results[0]
+
+
+@pytest.mark.graph
+def test_hold_at_step_holds_the_plant_without_timeouts_until_released(domain_id, tmp_path):
+    """hold_at_step: the plant stops at that step with its command and heartbeat there, runs
+    no wall-clock timeout while held (no dead-man vent, no closed-valve step), takes a reset
+    while held, and steps on when the hold is moved on; set ahead, it stops there."""
+    graph = _plant_graph(domain_id, tmp_path, lockstep_timeout_s=0.05, hold_at_step=1)
+    with plant_up(graph, 'plant_hold') as (graph, client, drv):
+        drv.heartbeat = True
+        drv.run_until(1, timeout=60.0)
+        time.sleep(1.0)                     # 20 lockstep timeouts
+        assert drv.newest_step() == 1
+        drv.beat(1)                         # (step 1 may have been answered before the flag)
+        time.sleep(0.2)
+        assert drv.reset_vent().success     # armed while held: heartbeat 1 is there
+        time.sleep(0.3)                     # armed, held: the dead-man does not run
+        assert _set_param(client, 'hold_at_step', 200).successful
+        drv.run_until(200)
+        time.sleep(0.5)
+        assert drv.newest_step() == 200
+        assert not drv.sample(200)[6]       # not vented: no dead-man while held
+        bad = _set_param(client, 'hold_at_step', 1.5)
+        assert not bad.successful
+        assert _set_param(client, 'hold_at_step', -1).successful
+        drv.run_until(400)
+        assert not drv.sample(400)[6]
+        with drv.lock:
+            steps = [s[0] for s in drv.samples]
+        assert sorted(set(steps))[:401] == list(range(401))
+        assert 'dead-man' not in graph.log_tail('plant', 50)
+        assert 'stepping with valves closed' not in graph.log_tail('plant', 50)
+
+
 @pytest.mark.graph
 def test_bad_parameters_are_refused(domain_id, tmp_path):
     with plant_up(_plant_graph(domain_id, tmp_path, robot_attached=True),
@@ -544,6 +599,8 @@ def test_realtime_mode_keeps_the_wall_clock_schedule(domain_id, tmp_path, geom):
         k2 = drv.newest_step()
         drv.run_until(k2 + 500)
         assert drv.sample(drv.newest_step())[6]
+        held = _set_param(client, 'hold_at_step', drv.newest_step() + 10)
+        assert not held.successful and 'lockstep only' in held.reason
         assert graph.alive('plant')
     with drv.lock:
         steps = np.array([s[0] for s in drv.samples])

@@ -124,6 +124,7 @@ def call(client: TestClient, srv: Any, name: str, req: Any) -> Any:
     return client.call(srv, name, req, timeout=30.0)
 
 
+@pytest.mark.solo        # wall-clock rate: a second test file beside it slows the recorder
 def test_records_every_message_at_full_rate_with_session_metadata(domain_id: int,
                                                                    tmp_path: Path) -> None:
     from pam_pogo_msgs.msg import ModeState, SafetyStatus, SessionEvent
@@ -299,6 +300,7 @@ def test_sigkill_mid_session_loses_at_most_the_last_seconds(domain_id: int,
     assert bag.read_metadata(path)['custom_data']['subject'] == 'KILLED'
 
 
+@pytest.mark.solo        # wall-clock rate: a second test file beside it slows the recorder
 def test_play_publishes_the_bag_serialized_with_timing_and_clock(domain_id: int,
                                                                  tmp_path: Path) -> None:
     """Record -> play (twice as fast, generated /clock) -> record again: identical bytes."""

@@ -212,3 +212,23 @@ class LeanExecutor:
         self._stack = None
         self._wait_set = None
         self._signature = None
+
+
+def taker(sub: Any) -> Callable[[], Any] | None:
+    """A function taking the next queued message of ``sub`` (None when empty), or None.
+
+    For a callback that must first see what another subscription has already been delivered
+    (the footswitches of the same step, a safety status published before the sample it is
+    about to answer): it uses the call rclpy's executor itself makes
+    (``handle.take_message``); without it (another rclpy) messages simply arrive through the
+    subscription callback.
+    """
+    take = getattr(sub.handle, 'take_message', None)
+    if take is None:
+        return None
+
+    def take_next() -> Any:
+        with sub.handle:
+            got = take(sub.msg_type, False)
+        return None if got is None else got[0]
+    return take_next

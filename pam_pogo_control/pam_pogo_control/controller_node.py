@@ -50,6 +50,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 
 from pam_pogo_common import qos, topics
+from pam_pogo_common.executor import taker
 from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
 from pam_pogo_common.params import declare, make_validator, validate_startup
@@ -213,7 +214,9 @@ class ControllerNode(ManagedNode):
         self._wait_timer.cancel()
         # Inputs: the safety status (latched; safety comes up before the controller, which
         # closes the loop) and the reference are needed to activate; the mode is informational.
-        self.add_input(SafetyStatus, topics.SAFETY_STATUS, self._on_safety, qos.LATCHED)
+        safety_sub = self.add_input(SafetyStatus, topics.SAFETY_STATUS, self._on_safety,
+                                    qos.LATCHED)
+        self._take_safety = taker(safety_sub)
         self.add_input(ModeState, topics.MODE, self._on_mode, qos.LATCHED, required=False)
         self.add_input(ReferenceState, topics.REFERENCE, self._on_reference, qos.LOOP,
                        event_callbacks=quiet_sub)
@@ -308,6 +311,13 @@ class ControllerNode(ManagedNode):
 
     # -- the loop ----------------------------------------------------------------------------
     def _on_kinematic_state(self, msg: KinematicState) -> None:
+        # A safety status delivered before this sample counts for it, whichever callback the
+        # executor would have run first (lockstep: the step the workcell arms on is the same
+        # in every run).
+        take = self._take_safety
+        if take is not None:
+            while (status := take()) is not None:
+                self._on_safety(status)
         if self._pending is not None:
             # A newer state while waiting (realtime): answer the old one now, with what is here.
             old = self._pending

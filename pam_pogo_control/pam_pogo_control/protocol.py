@@ -13,6 +13,13 @@ same service calls a user would make, recording everything in one session bag:
 At the end the bag is analysed and a one-screen summary per condition is printed. Ctrl-C (or a
 SIGTERM) vents the robot, stops the graph and keeps the bag; ``protocol.json`` then lists the
 conditions completed and says ``"interrupted": true``.
+
+In lockstep a session is the same on a loaded machine as on an idle one: the plant starts held
+at step 1 (its ``hold_at_step``) and every change the driver makes (a mode, a plant parameter,
+arming, venting) is made while the plant is held at a step the driver chose beforehand, with the
+replay node's answer to that step already out; the driver then releases it by setting the next
+hold. Service calls take wall time, which would otherwise land each change a varying number of
+steps later.
 """
 from __future__ import annotations
 
@@ -67,10 +74,15 @@ class ProtocolError(RuntimeError):
 class SessionDriver:
     """Drives a running graph through the protocol by service calls and parameter sets."""
 
+    #: The step the plant is launched held at in lockstep (``run_protocol``): its first step
+    #: (the ready barrier waits for /clock past step 0) is taken, then nothing until the driver.
+    FIRST_HOLD = 1
+
     def __init__(self, client: Any, graph: Any, opts: ProtocolOptions) -> None:
         from pam_pogo_common import qos, topics
-        from pam_pogo_msgs.msg import SafetyStatus, SessionEvent
+        from pam_pogo_msgs.msg import GaitPhase, SafetyStatus, SessionEvent
         from rosgraph_msgs.msg import Clock
+        from pam_pogo_sim.physics import STEP_S
 
         self.client = client
         self.graph = graph
@@ -79,7 +91,15 @@ class SessionDriver:
         self.now = 0.0
         self.safety: SafetyStatus | None = None
         self.armed = False   # faults only abort the protocol once the robot was armed
-        self.node.create_subscription(Clock, topics.CLOCK, self._on_clock, qos.LOOP)
+        # Lockstep: the step the plant is held at (None: realtime, nothing is held).
+        self.held_step: int | None = self.FIRST_HOLD if opts.time_mode == 'lockstep' else None
+        self.step_s = STEP_S
+        self.clock_step = -1
+        self.phase_step = -1
+        self._clock_sub = self.node.create_subscription(Clock, topics.CLOCK, self._on_clock,
+                                                        qos.LOOP)
+        self._phase_sub = self.node.create_subscription(GaitPhase, topics.GAIT_PHASE,
+                                                        self._on_phase, qos.LOOP)
         self.node.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_safety,
                                       qos.LATCHED)
         self.events = self.node.create_publisher(SessionEvent, topics.SESSION_EVENTS,
@@ -88,6 +108,11 @@ class SessionDriver:
 
     def _on_clock(self, msg: Any) -> None:
         self.now = msg.clock.sec + 1e-9 * msg.clock.nanosec
+        self.clock_step = (msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+                           + 500) // int(round(self.step_s * 1e9))
+
+    def _on_phase(self, msg: Any) -> None:
+        self.phase_step = max(self.phase_step, int(msg.step))
 
     def _on_safety(self, msg: Any) -> None:
         self.safety = msg
@@ -133,7 +158,9 @@ class SessionDriver:
             pv = ParameterValue()
             if isinstance(value, bool):
                 pv.type, pv.bool_value = ParameterType.PARAMETER_BOOL, value
-            elif isinstance(value, (int, float)):
+            elif isinstance(value, int):
+                pv.type, pv.integer_value = ParameterType.PARAMETER_INTEGER, value
+            elif isinstance(value, float):
                 pv.type, pv.double_value = ParameterType.PARAMETER_DOUBLE, float(value)
             else:
                 pv.type, pv.string_value = ParameterType.PARAMETER_STRING, str(value)
@@ -143,19 +170,34 @@ class SessionDriver:
             if not r.successful:
                 raise ProtocolError(f'plant parameter {p.name} refused: {r.reason}')
 
+    def _at_hold(self) -> bool:
+        # Held at the step, and the replay node has answered it (its reference for the next
+        # step is out), so a change made now counts from the same step in every run.
+        return self.clock_step >= self.held_step and self.phase_step >= self.held_step
+
     def wait_sim(self, seconds: float, label: str) -> None:
-        """Let ``seconds`` of sim time pass, showing progress; fail on a fault or a dead node."""
+        """Let ``seconds`` of sim time pass, showing progress; fail on a fault or a dead node.
+
+        Lockstep: the plant is released to the step ``seconds`` after the one it is held at, and
+        this returns once it is held there (module docstring)."""
         start = self.now
         last_print = 0.0
-        while self.now - start < seconds:
+        if self.held_step is not None:
+            self.held_step += max(1, int(round(seconds / self.step_s)))
+            self.set_plant(hold_at_step=self.held_step)
+            done = self._at_hold
+        else:
+            def done() -> bool:
+                return self.now - start >= seconds
+        while not done():
             self.check_graph()
             if self.armed and self.safety is not None and self.safety.state == 0:
                 raise ProtocolError(f'safety vented during {label}: {self.safety.fault_name} '
                                     f'({self.safety.message})')
             wall = time.monotonic()
             if wall - last_print > 0.5:
-                done = min(1.0, (self.now - start) / seconds)
-                bar = '#' * int(30 * done) + '.' * (30 - int(30 * done))
+                part = min(1.0, (self.now - start) / seconds)
+                bar = '#' * int(30 * part) + '.' * (30 - int(30 * part))
                 print(f'\r  [{bar}] {self.now - start:5.1f}/{seconds:.1f} s  {label}', end='',
                       flush=True)
                 last_print = wall
@@ -165,6 +207,13 @@ class SessionDriver:
     def wait_ready(self, timeout: float = 90.0) -> None:
         from pam_pogo_msgs.srv import SetMode
         from std_srvs.srv import Trigger
+        if self.held_step is not None:
+            # Held at FIRST_HOLD since the bring-up (its /clock may have gone out before this
+            # node's subscriptions were matched): one step on, seen by them.
+            for sub, name in ((self._clock_sub, '/clock'), (self._phase_sub, 'gait phase')):
+                self.client.wait_for(lambda s=sub: s.get_publisher_count() > 0 or
+                                     self.check_graph(), timeout, f'the {name} publisher')
+            self.wait_sim(self.step_s, 'starting')
         self.client.wait_for(lambda: self.now > 0.0 or self.check_graph(), timeout,
                              'the plant\'s /clock')
         self.client.wait_for(lambda: self.safety is not None, timeout, 'the safety status')
@@ -183,15 +232,14 @@ class SessionDriver:
                 self.client.wait_for(lambda: self.safety is not None and self.safety.state == 1,
                                      10.0, 'safety ARMED')
                 # Still armed a moment later (a stream that lagged at the reset vents at once).
-                t_armed = self.now
-                self.client.wait_for(lambda: self.now >= t_armed + 0.1, 10.0, '0.1 s armed')
+                self.wait_sim(0.1, 'armed')
                 if self.safety.state == 1:
                     self.armed = True
                     return
                 last = f'vented again after arming: {self.safety.message}'
             except (ProtocolError, TimeoutError) as exc:
                 last = str(exc)
-            time.sleep(0.5)
+            self.wait_sim(0.5, 'before arming again')
         raise ProtocolError(f'could not arm the workcell: {last}')
 
     # -- the protocol --
@@ -283,10 +331,11 @@ def run_protocol(opts: ProtocolOptions) -> Path:
     order = ['A', 'B'] + cd + ['E', 'F']
     print(f'protocol: subject {opts.subject}, order {" ".join(order)} (order seed {order_seed}), '
           f'{opts.time_mode}', flush=True)
+    hold = {'hold_at_step': SessionDriver.FIRST_HOLD} if opts.time_mode == 'lockstep' else {}
     graph = load_graph('graph.yaml', domain_id=opts.domain_id, time_mode=opts.time_mode,
                        log_dir=session / 'logs',
                        params={'plant': {'subject_file': f'subjects/{opts.subject}.yaml',
-                                         'seed': opts.seed}})
+                                         'seed': opts.seed, **hold}})
     bag_dir = session / 'bag'
     interrupted = {'flag': False}
 
@@ -299,14 +348,16 @@ def run_protocol(opts: ProtocolOptions) -> Path:
     log: list[dict[str, Any]] = []
     graph.start()
     try:
-        try:
-            ready_s = graph.bring_up()
-        except BringUpError as exc:
-            raise ProtocolError(f'bring-up failed: {exc}') from None
-        print(f'protocol: graph ready in {ready_s:.1f} s', flush=True)
+        # The driver's subscriptions exist before the graph steps (lockstep: it is held at
+        # SessionDriver.FIRST_HOLD until the driver releases it).
         with BackgroundNode('pam_pogo_protocol', graph.domain_id,
                             use_sim_time=opts.time_mode == 'lockstep') as client:
             driver = SessionDriver(client, graph, opts)
+            try:
+                ready_s = graph.bring_up()
+            except BringUpError as exc:
+                raise ProtocolError(f'bring-up failed: {exc}') from None
+            print(f'protocol: graph ready in {ready_s:.1f} s', flush=True)
             driver.wait_ready()
             req = StartSession.Request(output_dir=str(bag_dir.resolve()), subject=opts.subject,
                                        notes=json.dumps({'order': order, 'order_seed': order_seed,

@@ -24,6 +24,7 @@ from pam_pogo_msgs.srv import FilePath, SetMode
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 
 from pam_pogo_common import params, qos, topics
+from pam_pogo_common.executor import taker
 from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
 from pam_pogo_core import phase
@@ -57,23 +58,6 @@ def _window(value):
 
 def _int_at_least(lo: int):
     return lambda v: None if int(v) >= lo and float(v) == int(v) else f'must be an integer >= {lo}'
-
-
-def _taker(sub):
-    """A function taking the next queued message of ``sub`` (None when empty), or None.
-
-    Uses the call rclpy's executor itself makes (``handle.take_message``); without it (another
-    rclpy) messages simply arrive through the subscription callback.
-    """
-    take = getattr(sub.handle, 'take_message', None)
-    if take is None:
-        return None
-
-    def take_next():
-        with sub.handle:
-            got = take(sub.msg_type, False)
-        return None if got is None else got[0]
-    return take_next
 
 
 class ReplayNode(ManagedNode):
@@ -128,7 +112,7 @@ class ReplayNode(ManagedNode):
                        event_callbacks=quiet_sub)
         fs_sub = self.add_input(Footswitches, topics.FOOTSWITCHES, self._on_footswitches,
                                 qos.LOOP, event_callbacks=quiet_sub)
-        self._take_footswitches = _taker(fs_sub)
+        self._take_footswitches = taker(fs_sub)
         self.create_service(SetMode, topics.SET_MODE, self._on_set_mode)
         self.create_service(FilePath, topics.SAVE_REFERENCE, self._on_save)
         self.create_service(FilePath, topics.LOAD_REFERENCE, self._on_load)

@@ -14,6 +14,11 @@ Time (ARCHITECTURE.md "Time"), parameter ``lockstep`` (read-only, default true):
   ``lockstep_timeout_s`` of wall time (the graph is still discovering); after commands have
   flowed, a command missing for ``lockstep_timeout_s`` advances the plant with the valves
   closed (counted, throttled warning), so sim time runs on and the safety watchdog can trip.
+  Hold (``hold_at_step``, lockstep only, -1 = never): the plant does not step past that step
+  until the parameter is set again (to a later step, or -1), and no wall-clock timeout runs
+  while it is held. A client that makes its changes (modes, parameters, arming) while the plant
+  is held, and releases it by setting the next hold, makes them at the same step in every run:
+  ``pam-pogo protocol`` does, so a session is the same on a loaded machine as on an idle one.
 * Realtime (``lockstep:=false``): a 500 Hz wall timer steps with the newest command; no
   ``/clock``; stamps are wall time. Deadlines: the command answering sample k is due before the
   plant steps k + 1. A step taken without it is a missed cycle; a command that comes after its
@@ -46,7 +51,7 @@ person steps on), ``seed`` (restarts the random stream), ``walker.cadence_scale`
 ``walker.trainer_assist``, ``robot_attached``, ``pogo_attached``, ``footswitch_glitch_rate_hz``,
 ``length_noise_sd_m``, ``pressure_noise_sd_pa``, ``length_adc_bits``, ``pressure_adc_bits``,
 ``pressure_sensor_full_scale_pa``, ``lockstep_timeout_s``, ``deadman_timeout_s``,
-``lockstep_heartbeat_lag_steps``.
+``lockstep_heartbeat_lag_steps``, ``hold_at_step``.
 """
 from __future__ import annotations
 
@@ -162,6 +167,8 @@ class PlantNode(ManagedNode):
         self._hb_rx_step = -1              # plant step when the newest heartbeat arrived
         self._hb_rx_wall = -math.inf       # wall time of the newest heartbeat (lockstep)
         self._hb_vents = -1                # Heartbeat.vents of the newest heartbeat
+        self._hold_at = int(self._p('hold_at_step')) if self.lockstep else -1
+        self._release = self.create_guard_condition(self._on_release)
         self._last_vent_key: tuple | None = None
         self.stats = {'stale_commands': 0, 'missed_commands': 0, 'republished': 0,
                       'bad_commands': 0, 'deadman_vents': 0, 'overruns': 0,
@@ -286,6 +293,8 @@ class PlantNode(ManagedNode):
           'a safety heartbeat for step >= k - this has arrived (0: the safety node has judged '
           'every sample before the next step, so a vent lands on the same step in every run); '
           'at most deadman_timeout_s of steps')
+        d(self, 'hold_at_step', -1, 'lockstep: do not step past this step until it is set '
+          'again (a client changes things at the same step in every run); -1: never hold')
         d(self, 'command_timeout_s', 0.01, 'realtime: a valve command older than this (wall '
           'time) is not applied any more, the valves close (a dead or inactive controller) [s]')
 
@@ -308,6 +317,7 @@ class PlantNode(ManagedNode):
             'deadman_timeout_s': _range(STEP_S, 10.0),
             'lockstep_heartbeat_lag_steps': _range(0, 5000, integer=True),
             'command_timeout_s': _range(STEP_S, 10.0),
+            'hold_at_step': _range(-1, 2 ** 62, integer=True),
         }
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -316,6 +326,9 @@ class PlantNode(ManagedNode):
         if not result.successful:
             return result
         new = {p.name: p.value for p in params}
+        if not self.lockstep and new.get('hold_at_step', -1) != -1:
+            return SetParametersResult(successful=False, reason='hold_at_step: lockstep only (a '
+                                       'realtime plant follows the wall clock)')
         robot = new.get('robot_attached', self.plant.settings.robot_attached)
         pogo = new.get('pogo_attached', self.plant.settings.pogo_attached)
         if pogo and not robot:
@@ -356,6 +369,8 @@ class PlantNode(ManagedNode):
                 self._hb_lag_steps = int(value)
             elif name == 'command_timeout_s':
                 self._command_timeout_s = float(value)
+            elif name == 'hold_at_step':
+                self._set_hold(int(value))
         if 'robot_attached' in new or 'pogo_attached' in new:
             plant.set_attached(robot, pogo)
 
@@ -406,7 +421,11 @@ class PlantNode(ManagedNode):
             return
         self._last_vent_key = key
         if msg.vent:
-            self._vent(f'vent command: {msg.reason or "(no reason given)"}')
+            reason = f'vent command: {msg.reason or "(no reason given)"}'
+            if self.plant.vented:
+                # Usually the heartbeat's count got here first: the operator still reads why.
+                self.get_logger().info(f'{reason} at step {self.plant.k} (already vented)')
+            self._vent(reason)
             if self._pending:          # a vented plant does not wait for the heartbeat
                 self._try_advance()
 
@@ -470,9 +489,33 @@ class PlantNode(ManagedNode):
         # Vented: keep a live safety node in step (it arms from what it has processed).
         return time.monotonic() - self._hb_rx_wall < self._lockstep_timeout
 
+    def _held(self) -> bool:
+        return 0 <= self._hold_at <= self.plant.k
+
+    def _set_hold(self, step: int) -> None:
+        was = self._held()
+        self._hold_at = step
+        if was and not self._held():
+            # The time spent held is nobody's lateness: the wall-clock bounds restart now.
+            now = time.monotonic()
+            self._published_wall = now
+            if self._hb_rx_wall > -math.inf:
+                self._hb_rx_wall = now
+            if self._pending:
+                # Stepped from the executor's next round, not inside this parameter callback:
+                # a request that reached the plant before the release (the safety node's
+                # /plant/reset_vent when it arms) is handled first, whatever the executor's
+                # order of the two services.
+                self._release.trigger()
+
+    def _on_release(self) -> None:
+        if self._pending:
+            self._try_advance()
+
     def _try_advance(self) -> None:
-        """Lockstep: step with the pending command unless the plant awaits the heartbeat."""
-        if self._awaits_heartbeat():
+        """Lockstep: step with the pending command unless the plant awaits the heartbeat or is
+        held."""
+        if self._held() or self._awaits_heartbeat():
             return
         self._pending = False
         self._advance(self._va, self._vb)
@@ -482,6 +525,8 @@ class PlantNode(ManagedNode):
         self._publish()
 
     def _on_lockstep_timer(self) -> None:
+        if self._held() and self._commands_flowing:
+            return                       # held: no timeout runs (the loop already closed)
         if self._pending and not self._awaits_heartbeat():
             self._try_advance()          # no controller, no heartbeat to wait for
             return

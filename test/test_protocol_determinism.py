@@ -1,0 +1,88 @@
+"""A lockstep session is the same on a loaded machine as on an idle one (protocol.py docstring):
+the driver makes every change while the plant is held at a step it chose beforehand."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+
+import numpy as np
+import pytest
+
+# Node processes over DDS; solo: it loads both cores on purpose for one of its two runs.
+pytestmark = [pytest.mark.graph, pytest.mark.solo]
+
+ORDER = ['A', 'B', 'C']
+DURATIONS = {'A': 1.0, 'B': 9.0, 'C': 3.0, 'D': 3.0, 'E': 3.0, 'F': 3.0}
+
+
+class Samples:
+    """Every CylinderStates the test sees: step -> (lengths, pressures a, pressures b, vented)."""
+
+    def __init__(self, node) -> None:
+        from pam_pogo_msgs.msg import CylinderStates
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        from pam_pogo_common import topics
+        self.lock = threading.Lock()
+        self.by_step: dict[int, tuple] = {}
+        node.create_subscription(CylinderStates, topics.CYLINDER_STATES, self._on, QoSProfile(
+            depth=20000, reliability=ReliabilityPolicy.RELIABLE))
+
+    def _on(self, m) -> None:
+        with self.lock:
+            self.by_step[int(m.step)] = (m.length_m.copy(), m.pressure_a_pa.copy(),
+                                         m.pressure_b_pa.copy(), bool(m.vented))
+
+
+def _session(tmp_path, domain: int, hogs: int) -> tuple[dict, list]:
+    from pam_pogo_common.client import BackgroundNode
+    from pam_pogo_common.launcher import load_graph
+    from pam_pogo_control.protocol import ProtocolOptions, SessionDriver
+    opts = ProtocolOptions(subject='SCI2', durations=DURATIONS, settle_s=0.5, seed=5,
+                           domain_id=domain, out=tmp_path)
+    graph = load_graph('graph.yaml', domain_id=domain, log_dir=tmp_path / 'logs',
+                       params={'plant': {'subject_file': 'subjects/SCI2.yaml', 'seed': opts.seed,
+                                         'hold_at_step': SessionDriver.FIRST_HOLD}})
+    busy = [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(hogs)]
+    graph.start()
+    try:
+        with BackgroundNode('determinism_driver', domain, use_sim_time=True) as client:
+            samples = Samples(client.node)
+            driver = SessionDriver(client, graph, opts)   # subscribed before the graph steps
+            graph.bring_up()
+            driver.wait_ready()
+            log: list = []
+            driver.run(ORDER, log)
+            driver.armed = False
+            driver.trigger('/safety/operator_vent')
+            driver.wait_sim(0.1, 'vented')
+        with samples.lock:
+            return dict(samples.by_step), log
+    finally:
+        for p in busy:
+            p.kill()
+            p.wait()
+        graph.stop()
+
+
+def test_a_loaded_machine_gives_the_same_session(tmp_path):
+    """The same subject, seed and conditions, once on an idle machine and once with both cores
+    kept busy: the same condition boundaries and the same samples, bit for bit."""
+    from conftest import _next_domain
+    from test_safety_node import quiet_domain
+    idle, idle_log = _session(tmp_path / 'idle', quiet_domain(_next_domain()), hogs=0)
+    busy, busy_log = _session(tmp_path / 'busy', quiet_domain(_next_domain()), hogs=2)
+    assert [c['condition'] for c in idle_log] == ORDER
+    assert idle_log == busy_log
+    common = sorted(set(idle) & set(busy))
+    last = max(idle)
+    # The test's own reader may lose a few samples on the loaded run; the loop never does.
+    assert len(common) > 0.9 * last, (len(common), last)
+    armed = [k for k in common if not idle[k][3]]
+    assert len(armed) > 0.5 * last            # the robot was armed and working
+    for k in common:
+        a, b = idle[k], busy[k]
+        assert a[3] == b[3], k
+        for x, y in zip(a[:3], b[:3]):
+            assert np.array_equal(x, y), (k, x, y)
