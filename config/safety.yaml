@@ -22,7 +22,9 @@ safety:
     # The run is how many of the newest samples had no answer when the plant took the next (a loop
     # one cycle late throughout has a run of 1). 10 cycles = 20 ms, the controller watchdog's
     # timeout: a stopped controller in realtime is named by this monitor, a stalled loop too.
-    # Measured on an idle 2-core VM: runs up to 8 in 4 s. Lockstep: always 0 (the plant waits).
+    # Measured on an idle 2-core VM: runs up to 8 in 4 s (another day, the same VM: 10-60,
+    # issue 13). Lockstep: 0 unless the controller is silent for the plant's
+    # lockstep_timeout_s, when each step it takes with the valves closed counts.
     missed_cycles_max: 10.0
 
     # Inconsistent kinematics: six PAM cylinders sense five DOF (paper, section II.A.1).

@@ -1,5 +1,13 @@
-"""Realtime deadlines: the plant counts the cycles it stepped without their valve command, the
-safety node vents after ``missed_cycles_max`` of them in a row (docs/SAFETY.md)."""
+"""Missed cycles: the plant counts the cycles it stepped without their valve command, the safety
+node vents after ``missed_cycles_max`` of them in a row (docs/SAFETY.md "Realtime deadlines").
+
+Through the lockstep graph, where the count is exact: a stopped controller leaves the plant
+stepping with its valves closed once per ``lockstep_timeout_s``, and the vent lands on the very
+sample whose run reaches the limit, on a loaded machine as on an idle one. The realtime
+accounting (the same counters on the wall clock) is tested on the plant alone
+(test_plant_node.py); a realtime graph on a shared 2-core VM misses runs of 10-60 cycles with
+nothing stopped (issue 13), so it cannot tell a stopped controller from the machine.
+"""
 from __future__ import annotations
 
 import os
@@ -9,38 +17,33 @@ import time
 
 import pytest
 
-# Node processes over DDS (not in make test-quick), in realtime: a second test file running beside
-# it on a 2-core machine trips the deadlines before the controller is stopped (solo: make test
-# runs it after the rest, alone).
-pytestmark = [pytest.mark.graph, pytest.mark.solo]
+pytestmark = pytest.mark.graph   # node processes over DDS (not in make test-quick)
 
 NODES = ['plant', 'kinematics', 'controller', 'replay', 'safety']
 WAIT = 30.0
-# The test's limit: 25 cycles (50 ms). A stall of the shared machine that long during the short
-# armed window before the controller is stopped is rare, and such an attempt is retried (it is
-# told apart by its onset, before the stop); the shipped limit is checked in the core tests.
-LIMIT_CYCLES = 25
-STOP_S = 0.3
+LIMIT_CYCLES = 10           # the shipped missed_cycles_max
 
 
 class Watcher:
-    """Safety status, vents and the plant's diagnostics, as a client of the graph sees them."""
+    """Safety status, the plant's samples and its diagnostics, as a client of the graph sees
+    them."""
 
     def __init__(self, client) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from pam_pogo_msgs.msg import CylinderStates, SafetyStatus
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
 
         from pam_pogo_common import qos, topics
         self.client = client
         self.cond = threading.Condition()
         self.statuses: list = []
         self.deadlines: dict[str, int] = {}
-        self.newest_t = 0.0
-        self.max_run = 0
+        self.runs: dict[int, tuple[int, int]] = {}   # step -> (stamp ns, missed_cycles)
         n = client.node
         n.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_status, qos.LATCHED)
         n.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diag, qos.EVENTS)
-        n.create_subscription(CylinderStates, topics.CYLINDER_STATES, self._on_cyl, qos.LOOP)
+        n.create_subscription(CylinderStates, topics.CYLINDER_STATES, self._on_cyl, QoSProfile(
+            depth=5000, reliability=ReliabilityPolicy.RELIABLE))
 
     def _on_status(self, m) -> None:
         with self.cond:
@@ -55,8 +58,9 @@ class Watcher:
                     self.cond.notify_all()
 
     def _on_cyl(self, m) -> None:
-        self.newest_t = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
-        self.max_run = max(self.max_run, int(m.missed_cycles))
+        with self.cond:
+            self.runs[int(m.step)] = (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec,
+                                      int(m.missed_cycles))
 
     @property
     def status(self):
@@ -72,7 +76,7 @@ class Watcher:
 
 
 @pytest.fixture(scope='module')
-def realtime_graph(tmp_path_factory):
+def lockstep_graph(tmp_path_factory):
     from conftest import _next_domain
     from rostest_helpers import TestClient
     from test_safety_node import quiet_domain
@@ -83,19 +87,14 @@ def realtime_graph(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv('ROS_DOMAIN_ID', str(domain))
         mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-        # The watchdogs widened to their longest (0.1 s) so that the deadline monitor is the one
-        # that speaks: in realtime on a shared VM the plant itself stalls 20 ms now and then, and
-        # the replay node (not watched here) was seen to stall 100 ms.
-        # Normal scheduling (realtime_priority 0): under graph.yaml's SCHED_FIFO this graph took
-        # the CPU from the test running beside it (make test runs two at a time): a lockstep
-        # protocol there crawled at 4 steps/s and its plant's dead-man vented.
-        params = {name: {'realtime_priority': 0} for name in NODES}
-        params['safety'].update({
-            'missed_cycles_max': float(LIMIT_CYCLES),
-            'watched_streams': ['cylinder_states', 'kinematic_state', 'controller_status'],
-            'watchdog_timeout_s': [0.1, 0.1, 0.1]})
+        # A silent controller costs the plant lockstep_timeout_s (wall) per step: 20 ms here.
+        # The watchdogs widened to their longest (0.1 s of sim time, 50 steps) so that the
+        # missed-cycle monitor (10 steps) is the one that speaks.
+        params = {'plant': {'lockstep_timeout_s': 0.02},
+                  'safety': {'missed_cycles_max': float(LIMIT_CYCLES),
+                             'watchdog_timeout_s': [0.1, 0.1, 0.1, 0.1]}}
         graph = load_graph('graph.yaml', domain_id=domain, only=NODES, log_dir=log_dir,
-                           time_mode='realtime', params=params)
+                           params=params)
         graph.start()
         try:
             with TestClient('deadlines', domain_id=domain) as client:
@@ -108,8 +107,8 @@ def realtime_graph(tmp_path_factory):
             graph.stop(timeout=5.0)
 
 
-def _arm(graph, w) -> float:
-    """Arm (retrying while the streams settle); the time it was armed (the plant's clock)."""
+def _arm(graph, w) -> None:
+    """Arm (retrying while the streams settle)."""
     from std_srvs.srv import Trigger
     deadline = time.monotonic() + WAIT
     while True:
@@ -118,45 +117,45 @@ def _arm(graph, w) -> float:
         if res.success:
             w.wait_until(lambda: any(st.state == st.STATE_ARMED for st in w.statuses[n:]),
                          'ARMED')
-            return w.newest_t
+            return
         assert time.monotonic() < deadline, f'{res.message}\n{graph.log_tail("safety", 20)}'
         time.sleep(0.1)
 
 
-def test_a_controller_that_stops_answering_vents_on_missed_cycles(realtime_graph):
-    """SIGSTOP the controller for 0.3 s in realtime: the plant steps on without its commands,
-    counts every one of those cycles, and the safety node vents once the run reaches the limit,
-    naming the fault; the counts add up (late commands are among the missed ones)."""
-    graph, w = realtime_graph
+def test_a_controller_that_stops_answering_vents_on_missed_cycles(lockstep_graph):
+    """SIGSTOP the controller: the plant steps on without its commands (valves closed), counts
+    every such cycle in the run it sends with each sample, and the safety node vents on the
+    sample whose run reaches the limit, naming the fault; the diagnostics add up."""
+    graph, w = lockstep_graph
     pid = graph.procs['controller'].pid
-    for attempt in range(8):
-        _arm(graph, w)
-        time.sleep(0.1)                  # armed and pressurizing
-        before = dict(w.deadlines)
-        n = len(w.statuses)
-        stopped_at = w.newest_t
-        os.kill(pid, signal.SIGSTOP)
-        try:
-            time.sleep(STOP_S)
-        finally:
-            os.kill(pid, signal.SIGCONT)
-        w.wait_until(lambda: any(st.state == st.STATE_VENTED for st in w.statuses[n - 1:]),
+    _arm(graph, w)
+    time.sleep(0.3)                      # armed and pressurizing
+    before = dict(w.deadlines)
+    n = len(w.statuses)
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        w.wait_until(lambda: any(st.state == st.STATE_VENTED for st in w.statuses[n:]),
                      'the vent')
-        vent = next(st for st in w.statuses[n - 1:] if st.state == st.STATE_VENTED)
-        onset = vent.fault_stamp.sec + vent.fault_stamp.nanosec * 1e-9
-        if onset >= stopped_at - 0.005:
-            break
-        print(f'\nattempt {attempt}: the shared machine tripped {vent.fault_name} before the '
-              'controller was stopped; again')
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    vent = next(st for st in w.statuses[n:] if st.state == st.STATE_VENTED)
     assert vent.fault_name == 'missed_cycles', vent.message
     assert f'{LIMIT_CYCLES} cycles in a row' in vent.message
-    assert w.max_run >= LIMIT_CYCLES
-    # The plant's counts, a diagnostics period (1 s) after the stop.
-    w.wait_until(lambda: w.deadlines.get('cycles', 0) > before['cycles'] + 600,
+    onset = vent.fault_stamp.sec * 1_000_000_000 + vent.fault_stamp.nanosec
+    with w.cond:
+        runs = dict(w.runs)
+    # The run climbs one a step from the first cycle without a command; the vent is dated on
+    # that first sample of the run (the monitor's onset) and came on the one reaching the limit.
+    first = min(k for k, (_, run) in runs.items() if run >= LIMIT_CYCLES)
+    start = first - LIMIT_CYCLES + 1
+    assert runs[start] == (onset, 1)
+    assert [runs[k][1] for k in range(start, first + 1)] == list(range(1, LIMIT_CYCLES + 1))
+    # The plant's counts, at its next diagnostics (1 s).
+    w.wait_until(lambda: w.deadlines.get('cycles', 0) > before['cycles'] + LIMIT_CYCLES and
+                 w.deadlines.get('missed_cycles', 0) >= before['missed_cycles'] + LIMIT_CYCLES,
                  'the next plant diagnostics')
     d = w.deadlines
-    assert d['missed_cycles'] - before['missed_cycles'] >= 0.8 * STOP_S / 0.002
     assert d['longest_missed_run'] >= LIMIT_CYCLES
-    assert d['cycles'] >= d['missed_cycles'] >= d['late_commands'] >= 0
-    assert d['never_answered'] == d['missed_cycles'] - d['late_commands']
+    assert d['cycles'] >= d['missed_cycles'] >= d['late_commands'] == 0
+    assert d['lockstep_missed_commands'] >= d['missed_cycles'] - before['missed_cycles']
     assert graph.alive('controller') and not graph.poll()

@@ -162,6 +162,7 @@ class LockstepDriver:
         self.samples: list[tuple] = []
         self.truth: list[tuple] = []
         self.feet: list[tuple] = []
+        self.runs: dict[int, int] = {}       # step -> CylinderStates.missed_cycles
         self.clock: list[int] = []
         self.heartbeat = False
         self.hold_at: int | None = None
@@ -203,6 +204,7 @@ class LockstepDriver:
                                  msg.length_m.copy(), msg.pressure_a_pa.copy(),
                                  msg.pressure_b_pa.copy(), bool(msg.vented),
                                  float(msg.supply_pressure_pa)))
+            self.runs[int(msg.step)] = int(msg.missed_cycles)
             if self.hold_at is not None and msg.step >= self.hold_at:
                 self.held = msg
                 return
@@ -226,9 +228,11 @@ class LockstepDriver:
                                                                           1_000_000_000)
         self._hb_pub.publish(self._hb)
 
-    def release(self) -> None:
+    def release(self, then_hold: int | None = None) -> None:
+        """Answer the held sample; ``then_hold``: stop again at that step (set before the
+        plant can get there, so a hold is at an exact step however loaded the machine)."""
         with self.lock:
-            held, self.held, self.hold_at = self.held, None, None
+            held, self.held, self.hold_at = self.held, None, then_hold
         if held is not None:
             self.answer(held)
 
@@ -255,10 +259,12 @@ class LockstepDriver:
         self.client.wait_for(lambda: self.newest_step() >= step, timeout, f'plant step {step}')
 
     def hold(self, step: int, timeout: float = 120.0) -> None:
-        """Stop answering at ``step`` (the lockstep plant then waits there)."""
+        """Stop answering at ``step`` (the lockstep plant then waits there) and wait for it.
+        Set while the plant is far from it, or ahead with ``release(then_hold=step)``."""
         with self.lock:
             self.hold_at = step
         self.client.wait_for(lambda: self.held is not None, timeout, f'plant at step {step}')
+        assert int(self.held.step) == step, f'held at {self.held.step}, not {step}: set too late'
 
     def reset_vent(self) -> Trigger.Response:
         return self.client.call(Trigger, topics.PLANT_RESET_VENT, Trigger.Request(), timeout=30.0)
@@ -311,15 +317,14 @@ def test_plant_node_lockstep_sensors_reset_vent_and_deadman(domain_id, tmp_path,
         refused = drv.reset_vent()
         assert not refused.success and 'heartbeat' in refused.message
         drv.heartbeat = True
-        drv.run_until(1000)                      # 2 s of sim time, vented
+        drv.hold(1000)                           # 2 s of sim time, vented
         assert all(s[6] for s in drv.samples)
         # Arm at a known step, then push with the cap sides and pull with the rod sides.
-        drv.hold(1000)
         armed = drv.reset_vent()
         assert armed.success, armed.message
         full = np.ones(10)
         drv.policy = lambda msg: (full, -full)
-        drv.release()
+        drv.release(then_hold=1600)
         drv.run_until(1500)
         s = drv.sample(1500)
         assert not s[6]
@@ -329,7 +334,7 @@ def test_plant_node_lockstep_sensors_reset_vent_and_deadman(domain_id, tmp_path,
         drv.hold(1600)
         drv.vent_pub.publish(VentCommand(vent=True, reason='test vent'))
         time.sleep(0.5)
-        drv.release()
+        drv.release(then_hold=1700)
         drv.run_until(1610)
         assert drv.sample(1602)[6]
         s = drv.sample(1610)                       # within 10 steps (20 ms)
@@ -339,19 +344,18 @@ def test_plant_node_lockstep_sensors_reset_vent_and_deadman(domain_id, tmp_path,
         # /pam/vent may arrive later): the armed plant steps past that heartbeat only vented.
         drv.hold(1700)
         assert drv.reset_vent().success
-        drv.release()
-        drv.run_until(1750)
+        drv.release(then_hold=1760)
         drv.hold(1760)
         assert not drv.sample(1760)[6]
         drv._hb.vents += 1
-        drv.release()
+        drv.release(then_hold=2000)
         drv.run_until(1770)
         assert drv.sample(1761)[6]
         # Re-arm, then the safety node "dies": the plant vents on its own. (Its heartbeats keep
         # the count already seen: no second vent.)
         drv.hold(2000)
         assert drv.reset_vent().success
-        drv.release()
+        drv.release(then_hold=2400)
         drv.run_until(2100)
         assert not drv.sample(2100)[6]
         drv.heartbeat = False
@@ -428,12 +432,12 @@ def _scripted_run(domain_id: int, tmp_path) -> tuple[np.ndarray, ...]:
     graph = _plant_graph(domain_id, tmp_path, seed=9, subject_file='subjects/SCI4.yaml')
     with plant_up(graph, 'plant_determinism') as (graph, client, drv):
         drv.heartbeat = True
-        drv.run_until(1, timeout=60.0)
         drv.hold(300)
         assert drv.reset_vent().success
         drv.policy = LockstepDriver.pressure_servo
-        drv.release()
-        drv.run_until(1300)
+        drv.release(then_hold=1300)
+        drv.hold(1300)
+        client.wait_for(lambda: any(t[0] == 1300 for t in drv.truth), 30.0, 'truth of 1300')
     with drv.lock:
         keep = {}
         for s in drv.samples:
@@ -494,6 +498,8 @@ def test_hold_at_step_holds_the_plant_without_timeouts_until_released(domain_id,
         time.sleep(0.2)
         assert drv.reset_vent().success     # armed while held: heartbeat 1 is there
         time.sleep(0.3)                     # armed, held: the dead-man does not run
+        # (The held plant's own timeouts were the point; the driver answering may be slow.)
+        assert _set_param(client, 'lockstep_timeout_s', 2.0).successful
         assert _set_param(client, 'hold_at_step', 200).successful
         drv.run_until(200)
         time.sleep(0.5)
@@ -599,6 +605,18 @@ def test_realtime_mode_keeps_the_wall_clock_schedule(domain_id, tmp_path, geom):
         k2 = drv.newest_step()
         drv.run_until(k2 + 500)
         assert drv.sample(drv.newest_step())[6]
+        # Deadlines: the driver silent for 0.5 s; every sample after its last answer carries
+        # the run of unanswered samples, which climbs with each step the plant takes.
+        k3 = drv.newest_step()
+        with drv.lock:
+            drv.hold_at = k3 + 1
+        time.sleep(0.5)
+        k4 = drv.newest_step()
+        drv.release()
+        with drv.lock:
+            silent = [drv.runs[k] for k in range(k3 + 1, k4 + 1) if k in drv.runs]
+        assert k4 - k3 > 50
+        assert max(silent) >= 0.9 * (k4 - k3) - 5, (k3, k4, max(silent))
         held = _set_param(client, 'hold_at_step', drv.newest_step() + 10)
         assert not held.successful and 'lockstep only' in held.reason
         assert graph.alive('plant')

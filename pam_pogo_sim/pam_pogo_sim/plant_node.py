@@ -13,8 +13,9 @@ Time (ARCHITECTURE.md "Time"), parameter ``lockstep`` (read-only, default true):
   ignored and counted. Before the first command ever, sample k is re-published every
   ``lockstep_timeout_s`` of wall time (the graph is still discovering); after commands have
   flowed, a command missing for ``lockstep_timeout_s`` advances the plant with the valves
-  closed (counted, throttled warning), so sim time runs on and the safety watchdog can trip.
-  Hold (``hold_at_step``, lockstep only, -1 = never): the plant does not step past that step
+  closed (counted, throttled warning), so sim time runs on and the safety watchdog can trip;
+  such a step is a missed cycle, counted as in realtime (below), so the safety node's
+  ``missed_cycles_max`` holds in lockstep too. Hold (``hold_at_step``, lockstep only, -1 = never): the plant does not step past that step
   until the parameter is set again (to a later step, or -1), and no wall-clock timeout runs
   while it is held. A client that makes its changes (modes, parameters, arming) while the plant
   is held, and releases it by setting the next hold, makes them at the same step in every run:
@@ -518,7 +519,22 @@ class PlantNode(ManagedNode):
         if self._held() or self._awaits_heartbeat():
             return
         self._pending = False
+        self._count_lockstep_cycle(answered=True)
         self._advance(self._va, self._vb)
+
+    def _count_lockstep_cycle(self, answered: bool) -> None:
+        # Lockstep: the plant waits for every command, so a cycle is missed only when the
+        # controller stays silent for lockstep_timeout_s (dead or stopped) and the plant steps
+        # with the valves closed; the run is counted as in realtime.
+        d = self.deadlines
+        d['cycles'] += 1
+        if answered:
+            d['run'] = 0
+            return
+        d['missed'] += 1
+        d['run'] += 1
+        if d['run'] > d['longest_run']:
+            d['longest_run'] = d['run']
 
     def _advance(self, va: np.ndarray, vb: np.ndarray) -> None:
         self.plant.step(va, vb)
@@ -539,6 +555,7 @@ class PlantNode(ManagedNode):
                 self._vent(f'dead-man: no safety heartbeat for step >= '
                            f'{self.plant.k - self._hb_lag_steps} within {self._lockstep_timeout} s')
             self._pending = False
+            self._count_lockstep_cycle(answered=True)
             self._advance(self._va, self._vb)
         elif not self._commands_flowing:
             self.stats['republished'] += 1
@@ -549,6 +566,7 @@ class PlantNode(ManagedNode):
                 f'no valve command for step {self.plant.k} within {self._lockstep_timeout} s: '
                 f'stepping with valves closed ({self.stats["missed_commands"]} so far)',
                 throttle_duration_sec=_WARN_PERIOD_S)
+            self._count_lockstep_cycle(answered=False)
             self._advance(self._closed, self._closed)
 
     def _on_realtime_timer(self) -> None:
@@ -657,12 +675,16 @@ class PlantNode(ManagedNode):
             self._vent('; '.join(problems))
 
     def _publish_diagnostics(self) -> None:
-        """The deadline counts (realtime; in lockstep the plant waits, so there are none)."""
+        """The deadline counts (lockstep: only the cycles a silent controller left unanswered
+        for ``lockstep_timeout_s``, the plant waits for every command otherwise)."""
         d = self.deadlines
         status = self._diag_msg.status[0]
         status.level = DiagnosticStatus.OK
         if self.lockstep:
-            status.message = 'lockstep: the plant waits for every command'
+            status.message = (f'lockstep: {d["missed"]} of {d["cycles"]} cycles stepped without '
+                              'their command (the controller silent for lockstep_timeout_s)')
+            if d['run']:
+                status.level = DiagnosticStatus.WARN
         elif self._cmd_step < 0:
             status.message = 'no valve command yet: stepping with the valves closed'
         else:

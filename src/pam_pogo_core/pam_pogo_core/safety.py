@@ -397,7 +397,7 @@ class MissedCycleMonitor(Monitor):
 
     The plant counts them (``CylinderStates.missed_cycles``: in realtime the command answering
     sample k is due before the plant steps k + 1; in lockstep the plant waits, so the count
-    stays 0). ``value`` is the run reported with the newest sample; it trips once the run reaches
+    stays 0 unless the controller is silent for the plant's ``lockstep_timeout_s``). ``value`` is the run reported with the newest sample; it trips once the run reaches
     ``threshold`` cycles. The onset is the stamp of the first sample of the run the monitor saw.
     """
 
