@@ -87,10 +87,11 @@ def lockstep_graph(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv('ROS_DOMAIN_ID', str(domain))
         mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-        # A silent controller costs the plant lockstep_timeout_s (wall) per step: 20 ms here.
+        # A silent controller costs the plant lockstep_timeout_s (wall) per step: 50 ms here
+        # (a loaded machine can keep a live controller from answering for 20 ms).
         # The watchdogs widened to their longest (0.1 s of sim time, 50 steps) so that the
         # missed-cycle monitor (10 steps) is the one that speaks.
-        params = {'plant': {'lockstep_timeout_s': 0.02},
+        params = {'plant': {'lockstep_timeout_s': 0.05},
                   'safety': {'missed_cycles_max': float(LIMIT_CYCLES),
                              'watchdog_timeout_s': [0.1, 0.1, 0.1, 0.1]}}
         graph = load_graph('graph.yaml', domain_id=domain, only=NODES, log_dir=log_dir,
@@ -142,6 +143,9 @@ def test_a_controller_that_stops_answering_vents_on_missed_cycles(lockstep_graph
     assert vent.fault_name == 'missed_cycles', vent.message
     assert f'{LIMIT_CYCLES} cycles in a row' in vent.message
     onset = vent.fault_stamp.sec * 1_000_000_000 + vent.fault_stamp.nanosec
+    # (The status can reach this client before the sample it was judged on.)
+    w.wait_until(lambda: any(run >= LIMIT_CYCLES for _, run in w.runs.values()),
+                 'the sample whose run reached the limit')
     with w.cond:
         runs = dict(w.runs)
     # The run climbs one a step from the first cycle without a command; the vent is dated on
@@ -151,11 +155,10 @@ def test_a_controller_that_stops_answering_vents_on_missed_cycles(lockstep_graph
     assert runs[start] == (onset, 1)
     assert [runs[k][1] for k in range(start, first + 1)] == list(range(1, LIMIT_CYCLES + 1))
     # The plant's counts, at its next diagnostics (1 s).
-    w.wait_until(lambda: w.deadlines.get('cycles', 0) > before['cycles'] + LIMIT_CYCLES and
-                 w.deadlines.get('missed_cycles', 0) >= before['missed_cycles'] + LIMIT_CYCLES,
+    w.wait_until(lambda: w.deadlines.get('longest_missed_run', 0) >= LIMIT_CYCLES,
                  'the next plant diagnostics')
     d = w.deadlines
-    assert d['longest_missed_run'] >= LIMIT_CYCLES
+    assert d['missed_cycles'] >= before['missed_cycles'] + LIMIT_CYCLES
     assert d['cycles'] >= d['missed_cycles'] >= d['late_commands'] == 0
     assert d['lockstep_missed_commands'] >= d['missed_cycles'] - before['missed_cycles']
     assert graph.alive('controller') and not graph.poll()
