@@ -645,6 +645,7 @@ class FullGraph:
     def __init__(self, graph, client) -> None:
         from pam_pogo_msgs.msg import (ControllerStatus, CylinderStates, Heartbeat, ModeState,
                                        SafetyStatus, VentCommand)
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
 
         from pam_pogo_common import qos, topics
         from pam_pogo_core.geometry import load_geometry
@@ -659,7 +660,10 @@ class FullGraph:
         self.statuses: list = []
         self.mode = None
         n = client.node
-        n.create_subscription(CylinderStates, topics.CYLINDER_STATES, self._on_cyl, qos.LOOP)
+        # Every sample (a latency is the first vented one): a reader queue deep enough for this
+        # client starved for seconds; the loop's own keep-last 10 lost 40 steps on a loaded run.
+        n.create_subscription(CylinderStates, topics.CYLINDER_STATES, self._on_cyl,
+                              QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE))
         n.create_subscription(Heartbeat, topics.SAFETY_HEARTBEAT, self._on_hb, qos.LOOP)
         n.create_subscription(ControllerStatus, topics.CONTROLLER_STATUS, self._on_ctl, qos.LOOP)
         n.create_subscription(VentCommand, topics.VENT, self._on_vent, qos.LATCHED)
