@@ -15,11 +15,12 @@ Time (ARCHITECTURE.md "Time"), parameter ``lockstep`` (read-only, default true):
   flowed, a command missing for ``lockstep_timeout_s`` advances the plant with the valves
   closed (counted, throttled warning), so sim time runs on and the safety watchdog can trip;
   such a step is a missed cycle, counted as in realtime (below), so the safety node's
-  ``missed_cycles_max`` holds in lockstep too. Hold (``hold_at_step``, lockstep only, -1 = never): the plant does not step past that step
-  until the parameter is set again (to a later step, or -1), and no wall-clock timeout runs
-  while it is held. A client that makes its changes (modes, parameters, arming) while the plant
-  is held, and releases it by setting the next hold, makes them at the same step in every run:
-  ``pam-pogo protocol`` does, so a session is the same on a loaded machine as on an idle one.
+  ``missed_cycles_max`` holds in lockstep too. Hold (``hold_at_step``, lockstep only, -1 =
+  never): the plant does not step past that step until the parameter is set again (to a later
+  step, or -1), and no wall-clock timeout runs while it is held. A client that makes its
+  changes (modes, parameters, arming) while the plant is held, and releases it by setting the
+  next hold, makes them at the same step in every run: ``pam-pogo protocol`` does, so a session
+  is the same on a loaded machine as on an idle one. Refused (at start-up too) in realtime.
 * Realtime (``lockstep:=false``): a 500 Hz wall timer steps with the newest command; no
   ``/clock``; stamps are wall time. Deadlines: the command answering sample k is due before the
   plant steps k + 1. A step taken without it is a missed cycle; a command that comes after its
@@ -132,6 +133,9 @@ class PlantNode(ManagedNode):
             raise ValueError('plant: pogo_attached needs robot_attached (POGO is an attachment '
                              'to PAM, section II.A.2)')
         self.lockstep = bool(self._p('lockstep'))
+        if not self.lockstep and self._p('hold_at_step') != -1:
+            raise ValueError('plant: hold_at_step is lockstep only (a realtime plant follows '
+                             'the wall clock); leave it at -1')
         geometry_file = self._p('geometry_file')
         geom = load_geometry(geometry_file)
         subject = load_subject(self._p('subject_file'))
