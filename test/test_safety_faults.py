@@ -713,7 +713,10 @@ class FullGraph:
         return '\n'.join(f'--- {n} log:\n{self.graph.log_tail(n, 15)}' for n in FULL_NODES)
 
     def run(self, seconds: float) -> None:
-        end = self.now + seconds
+        """Let ``seconds`` of sim time pass from the graph's present (the heartbeat and the
+        controller status, whose readers keep the newest) and this client's samples catch up
+        to it (their deep queue may lag seconds behind on a loaded machine)."""
+        end = max(self.now, self.heartbeat_t, self.controller_t) + seconds
         self.wait_until(lambda: self.now >= end, f'{seconds} s of sim time',
                         timeout=WAIT + 30.0 * seconds)
 

@@ -154,7 +154,10 @@ class _SignalStop:
         for cb in self._on_request:
             cb()
         if self._wake is not None:
-            self._wake()
+            try:
+                self._wake()
+            except Exception:  # noqa: BLE001 - InvalidHandle: the node is already stopping
+                pass           # (its guard condition destroyed), nothing is left to wake
 
 
 def run_node(factory: Callable[[], Node], *, events_executor: bool = False) -> int:
