@@ -863,9 +863,11 @@ def test_full_graph_killed_safety_plant_dead_man_vents(fg):
     fg.killed.add('safety')
     fg.graph.kill('safety')
     fg.wait_until(lambda: not fg.graph.alive('safety'), 'safety to die')
-    onset = fg.heartbeat_t               # the last heartbeat (the plant may have seen it later)
     fg.wait_until(lambda: fg.samples[-1].vented, "the plant's dead-man")
     fg.run(0.05)
+    # The last heartbeat, read once no more can come (read at the kill, a loaded client had
+    # not yet taken the newest ones: 32 ms instead of 24).
+    onset = fg.heartbeat_t
     lat = fg._plant_latency(onset, 'plant dead-man (safety killed)', math.nan)
     assert lat['to_relief_open_ms'] <= 20.0 + 2 * DT * 1e3 + 1e-6
     assert lat['to_atmosphere_ms'] <= 20.0 + 2 * DT * 1e3 + VENT_DUMP_S * 1e3
