@@ -25,8 +25,9 @@ def pytest_collection_modifyitems(session, config, items) -> None:
     solo = os.environ.get('PAM_POGO_SOLO', '')
     if solo in ('only', 'exclude'):
         want = solo == 'only'
-        keep = [item for item in items if (item.get_closest_marker('solo') is not None) == want]
-        drop = [item for item in items if (item.get_closest_marker('solo') is not None) != want]
+        keep, drop = [], []
+        for item in items:
+            (keep if (item.get_closest_marker('solo') is not None) == want else drop).append(item)
         if drop:
             config.hook.pytest_deselected(items=drop)
             items[:] = keep
@@ -36,8 +37,8 @@ def pytest_configure(config) -> None:
     config.addinivalue_line(
         'markers', 'graph: starts node processes and talks DDS (left out by make test-quick)')
     config.addinivalue_line(
-        'markers', 'solo: a realtime claim that needs the machine to itself (wall-clock rates '
-        'and deadlines); make test runs these after the rest, one at a time')
+        'markers', 'solo: needs the machine to itself (a wall-clock rate) or loads it on '
+        'purpose; make test runs these after the rest, one at a time')
 
 
 def _next_domain() -> int:

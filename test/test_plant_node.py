@@ -467,19 +467,10 @@ def test_same_seed_same_lockstep_run_twice(domain_id, tmp_path):
 
 
 def _set_param(client, name, value):
-    from rcl_interfaces.msg import Parameter as ParamMsg
-    from rcl_interfaces.msg import ParameterType, ParameterValue
+    """Set one plant parameter (typed by rclpy from the Python value); its SetParametersResult."""
     from rcl_interfaces.srv import SetParameters
-    v = ParameterValue()
-    if isinstance(value, bool):
-        v.type, v.bool_value = ParameterType.PARAMETER_BOOL, value
-    elif isinstance(value, int):
-        v.type, v.integer_value = ParameterType.PARAMETER_INTEGER, value
-    elif isinstance(value, float):
-        v.type, v.double_value = ParameterType.PARAMETER_DOUBLE, value
-    else:
-        v.type, v.string_value = ParameterType.PARAMETER_STRING, value
-    req = SetParameters.Request(parameters=[ParamMsg(name=name, value=v)])
+    from rclpy.parameter import Parameter
+    req = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
     return client.call(SetParameters, '/plant/set_parameters', req, timeout=30.0).results[0]
 
 
@@ -521,30 +512,15 @@ def test_hold_at_step_holds_the_plant_without_timeouts_until_released(domain_id,
 def test_bad_parameters_are_refused(domain_id, tmp_path):
     with plant_up(_plant_graph(domain_id, tmp_path, robot_attached=True),
                   'plant_params') as (graph, client, drv):
-        from rcl_interfaces.msg import Parameter as ParamMsg
-        from rcl_interfaces.msg import ParameterType, ParameterValue
-        from rcl_interfaces.srv import SetParameters
-
-        def set_param(name, value):
-            v = ParameterValue()
-            if isinstance(value, bool):
-                v.type, v.bool_value = ParameterType.PARAMETER_BOOL, value
-            elif isinstance(value, float):
-                v.type, v.double_value = ParameterType.PARAMETER_DOUBLE, value
-            else:
-                v.type, v.string_value = ParameterType.PARAMETER_STRING, value
-            req = SetParameters.Request(parameters=[ParamMsg(name=name, value=v)])
-            return client.call(SetParameters, '/plant/set_parameters', req, timeout=30.0).results[0]
-
-        bad = set_param('walker.trainer_assist', 1.5)
+        bad = _set_param(client, 'walker.trainer_assist', 1.5)
         assert not bad.successful and 'walker.trainer_assist' in bad.reason
-        bad = set_param('subject_file', 'subjects/nobody.yaml')
+        bad = _set_param(client, 'subject_file', 'subjects/nobody.yaml')
         assert not bad.successful and 'not found' in bad.reason
-        bad = set_param('pogo_attached', True)
+        bad = _set_param(client, 'pogo_attached', True)
         assert bad.successful
-        bad = set_param('robot_attached', False)
+        bad = _set_param(client, 'robot_attached', False)
         assert not bad.successful and 'POGO' in bad.reason
-        ok = set_param('walker.cadence_scale', 1.15)
+        ok = _set_param(client, 'walker.cadence_scale', 1.15)
         assert ok.successful
         assert graph.alive('plant')
 

@@ -37,13 +37,10 @@ class Samples:
 
 def _session(tmp_path, domain: int, hogs: int) -> tuple[dict, list]:
     from pam_pogo_common.client import BackgroundNode
-    from pam_pogo_common.launcher import load_graph
-    from pam_pogo_control.protocol import ProtocolOptions, SessionDriver
+    from pam_pogo_control.protocol import ProtocolOptions, SessionDriver, session_graph
     opts = ProtocolOptions(subject='SCI2', durations=DURATIONS, settle_s=0.5, seed=5,
                            domain_id=domain, out=tmp_path)
-    graph = load_graph('graph.yaml', domain_id=domain, log_dir=tmp_path / 'logs',
-                       params={'plant': {'subject_file': 'subjects/SCI2.yaml', 'seed': opts.seed,
-                                         'hold_at_step': SessionDriver.FIRST_HOLD}})
+    graph = session_graph(opts, tmp_path / 'logs')
     busy = [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(hogs)]
     graph.start()
     try:

@@ -18,6 +18,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 
+from pam_pogo_common.client import InvalidHandle
 from pam_pogo_common.executor import LeanExecutor
 from pam_pogo_common.launcher import LAUNCHER_PID_ENV
 from pam_pogo_common.lifecycle import SUCCESS, ManagedNode
@@ -156,8 +157,8 @@ class _SignalStop:
         if self._wake is not None:
             try:
                 self._wake()
-            except Exception:  # noqa: BLE001 - InvalidHandle: the node is already stopping
-                pass           # (its guard condition destroyed), nothing is left to wake
+            except InvalidHandle:   # the node is already stopping (its guard condition
+                pass                # destroyed): nothing is left to wake
 
 
 def run_node(factory: Callable[[], Node], *, events_executor: bool = False) -> int:

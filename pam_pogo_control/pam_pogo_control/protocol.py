@@ -94,6 +94,7 @@ class SessionDriver:
         # Lockstep: the step the plant is held at (None: realtime, nothing is held).
         self.held_step: int | None = self.FIRST_HOLD if opts.time_mode == 'lockstep' else None
         self.step_s = STEP_S
+        self._step_ns = int(round(STEP_S * 1e9))
         self.clock_step = -1
         self.phase_step = -1
         self._clock_sub = self.node.create_subscription(Clock, topics.CLOCK, self._on_clock,
@@ -109,7 +110,7 @@ class SessionDriver:
     def _on_clock(self, msg: Any) -> None:
         self.now = msg.clock.sec + 1e-9 * msg.clock.nanosec
         self.clock_step = (msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
-                           + 500) // int(round(self.step_s * 1e9))
+                           + 500) // self._step_ns
 
     def _on_phase(self, msg: Any) -> None:
         self.phase_step = max(self.phase_step, int(msg.step))
@@ -151,20 +152,12 @@ class SessionDriver:
         return res.message
 
     def set_plant(self, **params: Any) -> None:
-        from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
         from rcl_interfaces.srv import SetParameters
-        req = SetParameters.Request()
-        for name, value in params.items():
-            pv = ParameterValue()
-            if isinstance(value, bool):
-                pv.type, pv.bool_value = ParameterType.PARAMETER_BOOL, value
-            elif isinstance(value, int):
-                pv.type, pv.integer_value = ParameterType.PARAMETER_INTEGER, value
-            elif isinstance(value, float):
-                pv.type, pv.double_value = ParameterType.PARAMETER_DOUBLE, float(value)
-            else:
-                pv.type, pv.string_value = ParameterType.PARAMETER_STRING, str(value)
-            req.parameters.append(Parameter(name=name.replace('__', '.'), value=pv))
+        from rclpy.parameter import Parameter
+        # rclpy's Parameter types each value (bool, int, float, str) as a ROS parameter.
+        req = SetParameters.Request(parameters=[
+            Parameter(name.replace('__', '.'), value=value).to_parameter_msg()
+            for name, value in params.items()])
         res = self.client.call(SetParameters, '/plant/set_parameters', req, timeout=30.0)
         for p, r in zip(req.parameters, res.results):
             if not r.successful:
@@ -313,10 +306,21 @@ class SessionDriver:
         self.set_mode('backdrive')
 
 
+def session_graph(opts: ProtocolOptions, log_dir: Path) -> Any:
+    """The graph a session runs on: graph.yaml with the subject and seed, and in lockstep the
+    plant held at ``SessionDriver.FIRST_HOLD`` until the driver releases it."""
+    from pam_pogo_common.launcher import load_graph
+    hold = {'hold_at_step': SessionDriver.FIRST_HOLD} if opts.time_mode == 'lockstep' else {}
+    return load_graph('graph.yaml', domain_id=opts.domain_id, time_mode=opts.time_mode,
+                      log_dir=log_dir,
+                      params={'plant': {'subject_file': f'subjects/{opts.subject}.yaml',
+                                        'seed': opts.seed, **hold}})
+
+
 def run_protocol(opts: ProtocolOptions) -> Path:
     """Run one subject's session; return the session folder (bag + report)."""
     from pam_pogo_common.client import BackgroundNode
-    from pam_pogo_common.launcher import BringUpError, load_graph
+    from pam_pogo_common.launcher import BringUpError
     from pam_pogo_msgs.srv import StartSession
     from std_srvs.srv import Trigger
 
@@ -331,11 +335,7 @@ def run_protocol(opts: ProtocolOptions) -> Path:
     order = ['A', 'B'] + cd + ['E', 'F']
     print(f'protocol: subject {opts.subject}, order {" ".join(order)} (order seed {order_seed}), '
           f'{opts.time_mode}', flush=True)
-    hold = {'hold_at_step': SessionDriver.FIRST_HOLD} if opts.time_mode == 'lockstep' else {}
-    graph = load_graph('graph.yaml', domain_id=opts.domain_id, time_mode=opts.time_mode,
-                       log_dir=session / 'logs',
-                       params={'plant': {'subject_file': f'subjects/{opts.subject}.yaml',
-                                         'seed': opts.seed, **hold}})
+    graph = session_graph(opts, session / 'logs')
     bag_dir = session / 'bag'
     interrupted = {'flag': False}
 
