@@ -33,3 +33,25 @@ def test_entities_destroyed_from_the_callers_thread_do_not_end_the_spin(domain_i
         bg.wait_for(lambda: echo.get_subscription_count() > 0, 10.0, 'the echo matched')
         echo.publish(Empty())
         bg.wait_for(lambda: got, 10.0, 'the echo delivered by the spin thread')
+
+
+def test_latest_is_taken_only_when_polled_and_gives_the_newest(domain_id):
+    """A polled subscription (the protocol driver's view of /clock): the spin thread never takes
+    its messages, a poll takes what is queued and returns the newest, and keeps it after."""
+    from rclpy.qos import QoSProfile
+    from std_msgs.msg import Int32
+
+    from pam_pogo_common.client import BackgroundNode
+    with BackgroundNode('client_latest', domain_id=domain_id) as bg:
+        latest = bg.latest(Int32, '/latest/count', QoSProfile(depth=10))
+        pub = bg.node.create_publisher(Int32, '/latest/count', QoSProfile(depth=10))
+        bg.wait_for(lambda: latest.get_publisher_count() > 0, 10.0, 'the writer matched')
+        assert latest.poll() is None
+        for i in range(5):
+            pub.publish(Int32(data=i))
+        time.sleep(0.5)                       # the spin thread runs meanwhile: takes nothing
+        assert bg.wait_for(lambda: (m := latest.poll()) is not None and m.data == 4 and m,
+                           10.0, 'the newest sample').data == 4
+        assert latest.poll().data == 4        # nothing new queued: the last one stays
+        pub.publish(Int32(data=5))
+        bg.wait_for(lambda: latest.poll().data == 5, 10.0, 'the next sample')

@@ -12,7 +12,39 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from pam_pogo_common.executor import NeverRun, taker
+
 InvalidHandle = _rclpy.InvalidHandle
+
+
+class Latest:
+    """The newest message of a topic, taken when asked for (:meth:`poll`), never delivered to a
+    callback.
+
+    For a tool that only needs to know how far a 500 Hz stream has got (the protocol driver
+    waiting for a held step, the ready barrier waiting for /clock to pass step 0): a callback
+    per message costs rclpy's executor about as much CPU as one of the graph's nodes, which in
+    lockstep is CPU taken from the loop itself. The subscription is in a callback group the
+    executor never runs; DDS keeps the newest ``qos.depth`` samples, :meth:`poll` takes them.
+    """
+
+    def __init__(self, node: Node, msg_type: Any, topic: str, qos: Any) -> None:
+        self.sub = node.create_subscription(msg_type, topic, lambda msg: None, qos,
+                                            callback_group=NeverRun())
+        self._take = taker(self.sub)
+        self.msg: Any = None
+
+    def poll(self) -> Any:
+        """Take what is queued; the newest message received so far (None before the first)."""
+        try:
+            while (msg := self._take()) is not None:
+                self.msg = msg
+        except InvalidHandle:       # destroyed (the node is closing): keep the last one
+            pass
+        return self.msg
+
+    def get_publisher_count(self) -> int:
+        return self.sub.get_publisher_count()
 
 
 class BackgroundNode:
@@ -65,6 +97,10 @@ class BackgroundNode:
                 return value
             time.sleep(0.01)
         raise TimeoutError(f'timed out after {timeout} s waiting for {what}')
+
+    def latest(self, msg_type: Any, topic: str, qos: Any) -> Latest:
+        """A subscription to ``topic`` whose newest message is taken on demand (:class:`Latest`)."""
+        return Latest(self.node, msg_type, topic, qos)
 
     def client(self, srv_type: Any, name: str) -> Any:
         """The kept client of service ``name`` (created on first use)."""

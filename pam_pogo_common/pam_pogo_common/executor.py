@@ -37,10 +37,9 @@ _WITH_INFO = Subscription.CallbackType.WithMessageInfo
 _KINDS = ('subscriptions', 'timers', 'clients', 'services', 'guards', 'waitables')
 
 
-class _FastPath(CallbackGroup):
-    """The group of the subscriptions the lean spin dispatches itself: rclpy's executor, which
-    handles everything else of the node, must leave them alone (or it would take their
-    messages on its slow path)."""
+class NeverRun(CallbackGroup):
+    """A callback group rclpy's executor never runs: it leaves its entities out of its wait
+    set, so whatever is queued for them stays there until someone takes it."""
 
     def can_execute(self, entity: Any) -> bool:
         return False
@@ -50,6 +49,12 @@ class _FastPath(CallbackGroup):
 
     def ending_execution(self, entity: Any) -> None:
         pass
+
+
+class _FastPath(NeverRun):
+    """The group of the subscriptions the lean spin dispatches itself: rclpy's executor, which
+    handles everything else of the node, must leave them alone (or it would take their
+    messages on its slow path)."""
 
 
 class LeanExecutor:

@@ -158,7 +158,7 @@ class LifecycleManager:
         if not lockstep:
             return
         self._watch_clock()
-        while not self._clock_advanced:
+        while not self._clock_moved():
             if time.monotonic() > deadline:
                 raise BringUpError('plant', 'ready barrier', 'the lockstep loop did not close '
                                    f'(no /clock past step 0 within {timeout_s} s)')
@@ -184,17 +184,22 @@ class LifecycleManager:
         return pub in pubs and sub in subs
 
     def _watch_clock(self) -> None:
-        if self._clock_sub is not None:
+        if self._clock_sub is not None or self._clock_advanced:
             return
         from rosgraph_msgs.msg import Clock
 
         from pam_pogo_common import qos, topics
+        # Polled, not a callback per 500 Hz sample, and dropped once the clock has moved.
+        self._clock_sub = self._client.latest(Clock, topics.CLOCK, qos.LOOP)
 
-        def on_clock(msg: Any) -> None:
-            if msg.clock.sec or msg.clock.nanosec:
+    def _clock_moved(self) -> bool:
+        if not self._clock_advanced and self._clock_sub is not None:
+            msg = self._clock_sub.poll()
+            if msg is not None and (msg.clock.sec or msg.clock.nanosec):
                 self._clock_advanced = True
-        self._clock_sub = self._client.node.create_subscription(Clock, topics.CLOCK, on_clock,
-                                                                qos.LOOP)
+                self._client.node.destroy_subscription(self._clock_sub.sub)
+                self._clock_sub = None
+        return self._clock_advanced
 
     def _on_log(self, msg: Any) -> None:
         if msg.level >= _ERROR:

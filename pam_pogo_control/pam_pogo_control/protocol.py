@@ -88,32 +88,41 @@ class SessionDriver:
         self.graph = graph
         self.opts = opts
         self.node = client.node
-        self.now = 0.0
         self.safety: SafetyStatus | None = None
         self.armed = False   # faults only abort the protocol once the robot was armed
         # Lockstep: the step the plant is held at (None: realtime, nothing is held).
         self.held_step: int | None = self.FIRST_HOLD if opts.time_mode == 'lockstep' else None
         self.step_s = STEP_S
         self._step_ns = int(round(STEP_S * 1e9))
-        self.clock_step = -1
-        self.phase_step = -1
-        self._clock_sub = self.node.create_subscription(Clock, topics.CLOCK, self._on_clock,
-                                                        qos.LOOP)
-        self._phase_sub = self.node.create_subscription(GaitPhase, topics.GAIT_PHASE,
-                                                        self._on_phase, qos.LOOP)
+        # How far the graph has got: polled, not a callback per 500 Hz sample (client.Latest).
+        self._clock = client.latest(Clock, topics.CLOCK, qos.LOOP)
+        self._phase = client.latest(GaitPhase, topics.GAIT_PHASE, qos.LOOP)
+        self._wall0 = time.monotonic()
         self.node.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_safety,
                                       qos.LATCHED)
         self.events = self.node.create_publisher(SessionEvent, topics.SESSION_EVENTS,
                                                  qos.SESSION_EVENTS)
         self._event_type = SessionEvent
 
-    def _on_clock(self, msg: Any) -> None:
-        self.now = msg.clock.sec + 1e-9 * msg.clock.nanosec
-        self.clock_step = (msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
-                           + 500) // self._step_ns
+    @property
+    def now(self) -> float:
+        """Session time [s]: the plant's /clock in lockstep, wall time since start in realtime."""
+        if self.held_step is None:
+            return time.monotonic() - self._wall0
+        msg = self._clock.poll()
+        return 0.0 if msg is None else msg.clock.sec + 1e-9 * msg.clock.nanosec
 
-    def _on_phase(self, msg: Any) -> None:
-        self.phase_step = max(self.phase_step, int(msg.step))
+    @property
+    def clock_step(self) -> int:
+        msg = self._clock.poll()
+        if msg is None:
+            return -1
+        return (msg.clock.sec * 1_000_000_000 + msg.clock.nanosec + 500) // self._step_ns
+
+    @property
+    def phase_step(self) -> int:
+        msg = self._phase.poll()
+        return -1 if msg is None else int(msg.step)
 
     def _on_safety(self, msg: Any) -> None:
         self.safety = msg
@@ -127,7 +136,10 @@ class SessionDriver:
 
     def event(self, kind: str, label: str, detail: dict | str = '') -> None:
         msg = self._event_type()
-        msg.header.stamp = self.node.get_clock().now().to_msg()
+        clock = self._clock.poll() if self.held_step is not None else None
+        # The session's time: sim time in lockstep (the driver's node keeps system time).
+        msg.header.stamp = clock.clock if clock is not None else \
+            self.node.get_clock().now().to_msg()
         msg.kind = kind
         msg.label = label
         msg.detail = detail if isinstance(detail, str) else json.dumps(detail)
@@ -203,7 +215,7 @@ class SessionDriver:
         if self.held_step is not None:
             # Held at FIRST_HOLD since the bring-up (its /clock may have gone out before this
             # node's subscriptions were matched): one step on, seen by them.
-            for sub, name in ((self._clock_sub, '/clock'), (self._phase_sub, 'gait phase')):
+            for sub, name in ((self._clock, '/clock'), (self._phase, 'gait phase')):
                 self.client.wait_for(lambda s=sub: s.get_publisher_count() > 0 or
                                      self.check_graph(), timeout, f'the {name} publisher')
             self.wait_sim(self.step_s, 'starting')
@@ -350,8 +362,7 @@ def run_protocol(opts: ProtocolOptions) -> Path:
     try:
         # The driver's subscriptions exist before the graph steps (lockstep: it is held at
         # SessionDriver.FIRST_HOLD until the driver releases it).
-        with BackgroundNode('pam_pogo_protocol', graph.domain_id,
-                            use_sim_time=opts.time_mode == 'lockstep') as client:
+        with BackgroundNode('pam_pogo_protocol', graph.domain_id) as client:
             driver = SessionDriver(client, graph, opts)
             try:
                 ready_s = graph.bring_up()
