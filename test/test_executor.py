@@ -167,3 +167,51 @@ def test_a_managed_node_activates_through_a_waiting_change_state(ctx):
         feeder_ex.shutdown()
         node.destroy_node()
         feeder.destroy_node()
+
+
+def test_the_sim_clock_is_taken_first_and_polled_subscriptions_are_left_alone(ctx):
+    """The time source's /clock does not get a dispatch of its own: it is taken at the start of
+    a round, so a sample of the same step already sees its time; a subscription in a foreign
+    never-run group (client.Latest) keeps its queue for its owner."""
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock as ClockMsg
+
+    from pam_pogo_common.executor import NeverRun, taker
+    node = Node('lean_sim', context=ctx,
+                parameter_overrides=[Parameter('use_sim_time', Parameter.Type.BOOL, True)])
+    feeder = Node('lean_sim_feeder', context=ctx)
+    seen: list[tuple[int, int]] = []          # (sample, node's sim time when it was handled)
+    node.create_subscription(
+        Int64, '/lean/step', lambda m: seen.append((m.data, node.get_clock().now().nanoseconds)),
+        DEEP)
+    polled = node.create_subscription(Int64, '/lean/polled', lambda m: seen.append((-1, 0)),
+                                      DEEP, callback_group=NeverRun())
+    clock_pub = feeder.create_publisher(ClockMsg, '/clock', DEEP)
+    step_pub = feeder.create_publisher(Int64, '/lean/step', DEEP)
+    polled_pub = feeder.create_publisher(Int64, '/lean/polled', DEEP)
+    ex = LeanExecutor(node)
+    clock_sub = node._time_source._clock_sub
+    try:
+        spin_until(ex, lambda: clock_sub.get_publisher_count() and
+                   step_pub.get_subscription_count() and polled_pub.get_subscription_count())
+        for k in range(1, 21):
+            msg = ClockMsg()
+            msg.clock.nanosec = k * 2_000_000
+            clock_pub.publish(msg)
+            polled_pub.publish(Int64(data=k))
+            # The step's sample only once its /clock is queued here, as the plant's stream
+            # follows its /clock.
+            time.sleep(0.005)
+            step_pub.publish(Int64(data=k))
+            spin_until(ex, lambda: len(seen) >= k)
+        assert seen == [(k, k * 2_000_000) for k in range(1, 21)]
+        assert ex.stats['fast'] == 20            # the samples; /clock was never dispatched
+        take = taker(polled)
+        left = []
+        while (m := take()) is not None:
+            left.append(m.data)
+        assert left == list(range(1, 21))
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        feeder.destroy_node()

@@ -71,6 +71,7 @@ class LeanExecutor:
         self._wait_set: Any = None
         self._fast: list[tuple[Any, Subscription, Callable | None]] = []
         self._fast_timers: list[Any] = []
+        self._polled: list[tuple[Any, Subscription]] = []
         self._others: dict[str, list[Any]] = {}
         self._node_guards: list[Any] = []
         self._next_slow = 0.0
@@ -109,6 +110,10 @@ class LeanExecutor:
         if timeout_sec is not None:
             wait_s = min(wait_s, timeout_sec)
         ws.wait(int(wait_s * 1e9))
+        for handle, sub in self._polled:      # the sim clock first, as if it had woken us
+            taken = handle.take_message(sub.msg_type, sub.raw)
+            if taken is not None:
+                sub.callback(taken[0])
         ready = ws.get_ready_entities('subscription')
         slow = 0
         for handle, sub, callback in self._fast:
@@ -170,9 +175,22 @@ class LeanExecutor:
             return
         self._release()
         stack = ExitStack()
-        fast = []
+        fast, polled = [], []
+        clock_sub = getattr(getattr(node, '_time_source', None), '_clock_sub', None)
         for sub in lists['subscriptions']:
+            if isinstance(sub.callback_group, NeverRun) and \
+                    sub.callback_group is not self._fast_group:
+                continue                  # its owner takes what it wants (client.Latest)
             stack.enter_context(sub.handle)
+            if sub is clock_sub:
+                # The sim-time source's /clock: taken at the start of every round instead of
+                # waking the node. It arrives beside the plant's samples of the same step, so
+                # waiting on it cost each node one more wake-up per step (~0.5 ms of CPU).
+                if sub.callback_group is not self._fast_group:
+                    self._fast_group.add_entity(sub)
+                    sub.callback_group = self._fast_group
+                polled.append((sub.handle, sub))
+                continue
             if inspect.iscoroutinefunction(sub.callback):
                 fast.append((sub.handle, sub, None))      # rclpy's executor runs this one
                 continue
@@ -206,6 +224,7 @@ class LeanExecutor:
             count.num_clients, count.num_services, count.num_events, self.context.handle)
         self._stack = stack
         self._fast = fast
+        self._polled = polled
         self._fast_timers = fast_timers
         self._others = lists
         self._node_guards = node_guards
