@@ -6,6 +6,7 @@ recorder:
     # topics: [/pam/cylinder_states, /pam/footswitches]   # record only these (unset: every topic)
     # exclude_topics: [/rosout]                            # never record these
     discovery_period_s: 0.5          # how often new topics (and nodes' parameters) are looked for
+    drain_period_s: 0.02             # samples are taken from the queues every 20 ms, not one by one
     split_duration_s: 60.0           # new <bag>_<i>.mcap every minute of recorded time; 0: one file
     flush_period_s: 1.0              # recorded data reaches the OS at least every second, so a
                                      # killed recorder loses at most about that (pam-pogo recover)

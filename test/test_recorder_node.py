@@ -217,10 +217,51 @@ def test_records_every_message_at_full_rate_with_session_metadata(domain_id: int
     assert conds and conds[0]['label'] == 'C' and conds[0]['end_ns'] == mine[1]['t_ns']
     modes = [m['mode'] for m in json.loads(custom['mode_changes']) if m['message'] == TOKEN]
     assert modes == ['backdrive', 'replay']
+    # System time: each sample is logged when it was received, inside the session's span.
+    start_ns = int(float(custom['session_start_unix_s']) * 1e9)
+    end_ns = int(float(custom['session_end_unix_s']) * 1e9)
+    logged = [m.log_time_ns for m in bag.BagReader(path).messages([topics.KINEMATIC_STATE])]
+    assert start_ns - 10**9 < min(logged) and max(logged) < end_ns, (start_ns, end_ns)
+    assert max(logged) - min(logged) > 5e9            # spread over the 7 s it was published
     params = json.loads(custom['parameters'])
     assert params['/subject_station']['treadmill_speed_mps'] == 0.89
     assert params['/recorder']['flush_period_s'] == 0.5
     assert params['/recorder']['topics'] == recorded
+
+
+def test_in_sim_time_each_sample_is_logged_at_the_clock_received_before_it(
+        domain_id: int, tmp_path: Path) -> None:
+    """The recorder takes its queues in batches (``drain_period_s``); with sim time a sample is
+    still logged at the sim time of the newest /clock received before it, i.e. its own step's
+    (the publisher sends each step's /clock first), not at the time of the batch."""
+    from pam_pogo_msgs.srv import StartSession
+    from std_srvs.srv import Trigger
+    streams = {topics.CLOCK: 'Clock', topics.KINEMATIC_STATE: 'KinematicState'}
+    with recorder_graph(domain_id, tmp_path, topics=list(streams), use_sim_time=True,
+                        drain_period_s=0.1) as graph, \
+            TestClient('sim_time_station', domain_id=domain_id) as client:
+        pub = Publisher(client, streams)
+        res = call(client, StartSession, topics.RECORDER_START,
+                   StartSession.Request(subject='SIM'))
+        assert res.success, res.message
+        pub.wait_matched(client)
+        pub.start()
+        time.sleep(2.0)
+        pub.stop()
+        time.sleep(0.3)
+        res2 = call(client, Trigger, topics.RECORDER_STOP, Trigger.Request())
+        assert res2.success, res2.message
+        assert not graph.poll(), graph.log_tail('recorder')
+    steps = steps_per_topic(Path(res.bag_path))[topics.KINEMATIC_STATE]
+    logged = [m.log_time_ns for m in bag.BagReader(Path(res.bag_path)).messages(
+        [topics.KINEMATIC_STATE])]
+    assert len(steps) == len(logged) and len(steps) > 500
+    lag = [(CLOCK_BASE_S * 1_000_000_000 + k * 2_000_000 - t) // 2_000_000
+           for k, t in zip(steps, logged)]
+    # Logged at its own step's clock, or (its /clock received after it) at the one before;
+    # a batch's time would put most of a 0.1 s batch (50 steps) behind by several steps.
+    assert all(0 <= d <= 1 for d in lag), sorted(set(lag))
+    assert lag.count(0) > 0.5 * len(lag)
 
 
 def test_an_event_sent_before_the_recorder_found_its_writer_is_recorded(domain_id: int,

@@ -17,18 +17,28 @@ with their times (from ``/pam/mode``), the parameters of every node (queried asy
 through their parameter services; no blocking wait in any callback), the software's git
 revision (``git describe --always --dirty``), and at stop the messages received per topic.
 
+Streams are not delivered sample by sample: every subscription sits in a callback group the
+executor never runs (:class:`pam_pogo_common.executor.NeverRun`) and a wall-clock timer
+(``drain_period_s``) takes what each has queued. In lockstep each sample had woken this node
+on its own (about 5 wake-ups per plant step, ~0.5 ms of CPU each, taken from the loop); the
+deep queues hold what arrives between two drains. A message's log time is when it was
+received (the middleware's reception timestamp), in sim time through the recorded ``/clock``
+(the sim time of the newest ``/clock`` received before it) when the node uses sim time.
+
 The bag layout, flushing, splitting and recovery are in :mod:`pam_pogo_core.bag`; this node only
 discovers, subscribes and hands bytes over.
 
 Parameters (``config/recorder.yaml``): ``output_root``, ``topics``, ``exclude_topics``,
-``discovery_period_s``, ``split_duration_s``, ``flush_period_s``, ``queue_depth``,
-``compression``, ``query_parameters``, ``record_on_activate``, ``subject``, ``source_dir``.
+``discovery_period_s``, ``drain_period_s``, ``split_duration_s``, ``flush_period_s``,
+``queue_depth``, ``compression``, ``query_parameters``, ``record_on_activate``, ``subject``,
+``source_dir``.
 
 A managed node (:mod:`pam_pogo_common.lifecycle`) with no required input: it discovers and
 records while active; deactivation (or SIGINT/SIGTERM) closes a running session's bag.
 """
 from __future__ import annotations
 
+import bisect
 import datetime
 import importlib
 import json
@@ -50,6 +60,7 @@ from rclpy.task import Future
 from std_srvs.srv import Trigger
 
 from pam_pogo_common import topics as names
+from pam_pogo_common.executor import NeverRun
 from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
 from pam_pogo_common.params import declare, in_range, make_validator, validate_startup
@@ -61,9 +72,17 @@ from pam_pogo_msgs.srv import StartSession
 _WARN_PERIOD_S = 5.0
 _PARAM_RETRIES = 20
 _PARAM_ANSWER_S = 3.0     # a parameter query unanswered this long is sent again [s, wall]
-_MAX_DRAIN = 200          # samples taken per callback beyond the one the executor delivered
+_MAX_DRAIN = 2000         # samples taken per topic per drain (bounded: services get their turn)
 _MATCH_TIMEOUT_S = 3.0    # /recorder/start answers at the latest after this [s, wall time]
 _COMPRESSIONS = ('none', 'zstd', 'lz4')
+
+
+def _clock_message_ns(data: bytes) -> int:
+    """The time of a serialized rosgraph_msgs/Clock [ns] (CDR: a 4-byte encapsulation header,
+    whose second byte says little endian, then int32 sec and uint32 nanosec)."""
+    order = 'little' if data[1] & 1 else 'big'
+    sec = int.from_bytes(data[4:8], order, signed=True)
+    return sec * 1_000_000_000 + int.from_bytes(data[8:12], order)
 
 
 def qos_from_rclpy(q: QoSProfile) -> bag.QosProfile:
@@ -149,6 +168,10 @@ class RecorderNode(ManagedNode):
                                'topics never recorded (unset: none)', read_only=True)
         declare(self, 'discovery_period_s', 0.5, 'period of topic discovery [s, wall time]',
                 read_only=True, range_=(0.05, 10.0))
+        declare(self, 'drain_period_s', 0.02,
+                'period of taking what the subscriptions queued [s, wall time]; the queues '
+                '(queue_depth) hold what arrives between two drains', read_only=True,
+                range_=(0.001, 0.5))
         declare(self, 'split_duration_s', 60.0,
                 'start a new bag file after this much recorded time; 0 disables [s]',
                 range_=(0.0, 86400.0))
@@ -173,6 +196,7 @@ class RecorderNode(ManagedNode):
         self.output_root = self.get_parameter('output_root').value
         self._rules = {
             'discovery_period_s': in_range(0.05, 10.0),
+            'drain_period_s': in_range(0.001, 0.5),
             'split_duration_s': in_range(0.0, 86400.0),
             'flush_period_s': in_range(0.01, 60.0),
             'queue_depth': lambda v: None if int(v) >= 1 else 'must be an integer >= 1',
@@ -206,14 +230,20 @@ class RecorderNode(ManagedNode):
         self._retired_clients: list[Any] = []
         self._retired_timers: list[Any] = []
         self._last_mode: tuple | None = None
+        self._polled = NeverRun()
+        self._sim_time = bool(self.get_parameter('use_sim_time').value)
+        self._clock_anchor: tuple[int, int] | None = None   # (received ns, its sim time ns)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         # Wall-clock timers: in lockstep sim time stands still until the plant runs. They run
         # while the node is active.
         self._discovery_timer = self.create_timer(
             self.get_parameter('discovery_period_s').value, self._discover, clock=wall)
         self._flush_timer = self.create_timer(0.1, self._housekeeping, clock=wall)
+        self._drain_timer = self.create_timer(self.get_parameter('drain_period_s').value,
+                                              self._drain, clock=wall)
         self._discovery_timer.cancel()
         self._flush_timer.cancel()
+        self._drain_timer.cancel()
         # /recorder/start is a coroutine that waits (wall-clock timers) for the subscriptions
         # to match: in a reentrant group, or its own group would hold the timers it awaits.
         self.create_service(StartSession, names.RECORDER_START, self._on_start,
@@ -226,6 +256,7 @@ class RecorderNode(ManagedNode):
     def activate_node(self) -> None:
         self._discovery_timer.reset()
         self._flush_timer.reset()
+        self._drain_timer.reset()
         self._discover()
         if self.get_parameter('record_on_activate').value:
             ok, message, _ = self.start_session('', self.get_parameter('subject').value, '')
@@ -236,6 +267,7 @@ class RecorderNode(ManagedNode):
         # inactive.
         self._discovery_timer.cancel()
         self._flush_timer.cancel()
+        self._drain_timer.cancel()
         if self._writer is not None:
             ok, msg = self.stop_session()
             print(f'[recorder] deactivated: {msg}', file=sys.stderr, flush=True)
@@ -318,8 +350,9 @@ class RecorderNode(ManagedNode):
         # No QoS event handlers: each is one more waitable the executor rebuilds into its wait
         # set on every wake-up, and with 25 topics that was 3/4 of this node's CPU (py-spy).
         # The subscription requests what the publishers offer, so it always matches them.
+        # Taken by the drain timer, never delivered by the executor (the callback is unused).
         sub = self.create_subscription(
-            cls, topic, lambda data, t=topic: self._on_message(t, data), qos, raw=True,
+            cls, topic, lambda _data: None, qos, raw=True, callback_group=self._polled,
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         self._subs[topic] = sub
         self._takers[topic] = self._taker(sub)
@@ -345,38 +378,57 @@ class RecorderNode(ManagedNode):
 
     @staticmethod
     def _taker(sub: Any) -> Any:
-        """A function taking the next queued sample of ``sub`` (None when empty), or None.
+        """A function taking the next queued sample of ``sub`` with its message info (None when
+        empty), by the very call rclpy's executor makes (``handle.take_message``)."""
+        take = sub.handle.take_message
 
-        rclpy's executor takes one sample per subscription per wait cycle, about 60 us of
-        Python per message; taking the rest of the queue in the callback, with the very call
-        the executor makes (``handle.take_message``), costs about 10 us. Without that method
-        (another rclpy), the recorder falls back to one sample per callback.
-        """
-        take = getattr(sub.handle, 'take_message', None)
-        if take is None:
-            return None
-
-        def take_next() -> bytes | None:
+        def take_next() -> tuple[bytes, dict] | None:
             with sub.handle:
-                info = take(sub.msg_type, True)
-            return None if info is None else info[0]
+                return take(sub.msg_type, True)
         return take_next
 
     # -- the hot path: bytes in, bytes out --
-    def _on_message(self, topic: str, data: bytes) -> None:
-        now = self.get_clock().now().nanoseconds
-        self._record(topic, data, now)
-        # Drain what queued meanwhile on every topic: the 10 samples of one plant step then
-        # cost one executor callback instead of ten. Bounded, so services and timers still get
-        # their turn; a subscription left empty is skipped cheaply by the executor.
-        for name, take in self._takers.items():
-            if take is None:
+    def _drain(self) -> None:
+        """Take what every subscription has queued and record it, each sample at its log time.
+
+        With sim time, ``/clock`` goes first: the samples are then stamped with the sim time
+        of the newest ``/clock`` received before them, as a recorder taking each sample the
+        moment it arrived would have stamped it.
+        """
+        recv_ns: list[int] = []
+        sim_ns: list[int] = []
+        if self._clock_anchor is not None:
+            recv_ns.append(self._clock_anchor[0])
+            sim_ns.append(self._clock_anchor[1])
+        clock_take = self._takers.get(names.CLOCK) if self._sim_time else None
+        if clock_take is not None:
+            for _ in range(_MAX_DRAIN):
+                got = clock_take()
+                if got is None:
+                    break
+                data, info = got
+                recv_ns.append(int(info['received_timestamp']))
+                sim_ns.append(_clock_message_ns(data))
+                self._record(names.CLOCK, data, sim_ns[-1])
+            if recv_ns:
+                self._clock_anchor = (recv_ns[-1], sim_ns[-1])
+        now_ns = self.get_clock().now().nanoseconds if self._sim_time and not sim_ns else 0
+        for topic, take in self._takers.items():
+            if take is clock_take:
                 continue
             for _ in range(_MAX_DRAIN):
-                more = take()
-                if more is None:
+                got = take()
+                if got is None:
                     break
-                self._record(name, more, now)
+                data, info = got
+                received = int(info['received_timestamp'])
+                if not self._sim_time:
+                    log_ns = received
+                elif sim_ns:
+                    log_ns = sim_ns[max(0, bisect.bisect_right(recv_ns, received) - 1)]
+                else:
+                    log_ns = now_ns             # no /clock recorded: the node's sim time
+                self._record(topic, data, log_ns)
 
     def _record(self, topic: str, data: bytes, now: int) -> None:
         if topic in self._latched:
@@ -545,6 +597,7 @@ class RecorderNode(ManagedNode):
             path = Path(self.output_root).expanduser() / f'{subject or "session"}_{stamp}'
         if path.exists():
             return False, f'{path} exists already; a session bag is never overwritten', ''
+        self._drain()                  # the latched samples received so far, into the cache
         started = time.time()
         self._session_start_ns = self.get_clock().now().nanoseconds
         self._session = {'events': [], 'conditions': [], 'mode_changes': []}
@@ -594,6 +647,7 @@ class RecorderNode(ManagedNode):
         writer = self._writer
         if writer is None:
             return False, 'no session is running'
+        self._drain()                  # everything received up to the stop is in the bag
         self._update_metadata(received_counts=self._received,
                               session_end_unix_s=f'{time.time():.3f}',
                               parameters=self._all_parameters())
