@@ -5,7 +5,8 @@ Figures (one line each, ``name: value unit``):
 * bag_write_cost: CPU of BagWriter.write per message (core library, no ROS).
 * recorder_ceiling: messages per CPU-second the recorder node takes from 10 topics published as
   fast as possible (deep publisher history, so only the recorder limits), and its CPU per
-  message.
+  message, beyond its CPU with nothing to record (its drain timer's ticks, measured first:
+  ``full_rate_*_recorder_idle_cpu``).
 * full_rate_deep_* / full_rate_loop_*: a session of ``--duration`` seconds (default 600: the
   issue's 10-minute figure) at 500 Hz on the graph's 10 loop topics; published vs recorded,
   recorder CPU, bag size. ``deep``: publishers keep 2000 samples for reliable repair, so a loss
@@ -89,7 +90,8 @@ def stamp(msg, k: int) -> None:
 
 def run_session(tmp: Path, domain: int, name: str, profile, *, duration_s: float | None,
                 count: int | None) -> tuple[dict, Path, float, float]:
-    """Record a session while publishing; returns (sent, bag path, recorder CPU s, wall s)."""
+    """Record a session while publishing; returns (sent, bag path, recorder CPU s, wall s,
+    the recorder's CPU with nothing to record [s/s])."""
     from pam_pogo_common.launcher import Graph, NodeSpec
     from pam_pogo_core.config import resolve
     from pam_pogo_msgs.srv import StartSession
@@ -110,6 +112,11 @@ def run_session(tmp: Path, domain: int, name: str, profile, *, duration_s: float
         client.wait_for(lambda: all(p.get_subscription_count() for p in pubs.values()), 60.0,
                         'recorder subscriptions')
         pid = graph.procs['recorder'].pid
+        # The recorder's own cost with nothing to record (its drain timer's ticks), measured
+        # first and subtracted: what is left is the cost of the messages.
+        idle0 = cpu_seconds(pid)
+        time.sleep(2.0)
+        idle_rate = (cpu_seconds(pid) - idle0) / 2.0
         cpu0, wall0 = cpu_seconds(pid), time.monotonic()
         k = 0
         nxt = time.monotonic()
@@ -132,13 +139,13 @@ def run_session(tmp: Path, domain: int, name: str, profile, *, duration_s: float
         while True:
             time.sleep(1.0)
             c = cpu_seconds(pid)
-            if c - last < 0.02:
+            if c - last < idle_rate + 0.02:
                 break
             last = c
         cpu, wall = cpu_seconds(pid) - cpu0, time.monotonic() - wall0
         res = client.call(Trigger, '/recorder/stop', Trigger.Request(), timeout=60.0)
         assert res.success, res.message
-    return sent, Path(next((tmp / name).iterdir())), cpu, wall
+    return sent, Path(next((tmp / name).iterdir())), cpu, wall, idle_rate
 
 
 def where_lost(path: Path, topic: str, sent: int) -> str:
@@ -189,8 +196,9 @@ def main() -> int:
                                reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.VOLATILE)
         n = 5000
-        sent, path, cpu, wall = run_session(tmp, args.domain_id, 'burst', deep, duration_s=None,
-                                            count=n)
+        sent, path, cpu, wall, idle = run_session(tmp, args.domain_id, 'burst', deep,
+                                                  duration_s=None, count=n)
+        cpu -= idle * wall                  # the messages' cost, not the drain timer's ticks
         got = recorded_counts(path)
         total = sum(got.get(t, 0) for t in TOPICS)
         line('recorder_ceiling', total / max(cpu, 1e-6), 'messages/s per core')
@@ -200,7 +208,7 @@ def main() -> int:
         chosen = ['deep', 'loop'] if args.qos == 'both' else [args.qos]
         path = None
         for label in chosen:
-            sent, path, cpu, wall = run_session(tmp, args.domain_id, f'full_rate_{label}',
+            sent, path, cpu, wall, idle = run_session(tmp, args.domain_id, f'full_rate_{label}',
                                                 profiles[label], duration_s=args.duration,
                                                 count=None)
             got = recorded_counts(path)
@@ -214,6 +222,7 @@ def main() -> int:
             line(f'{name}_lost', sum(lost.values()), 'messages')
             line(f'{name}_worst_topic_lost', max(lost.values()), 'messages')
             line(f'{name}_recorder_cpu', 100.0 * cpu / wall, '% of a core')
+            line(f'{name}_recorder_idle_cpu', 100.0 * idle, '% of a core')
             size = sum(f.stat().st_size for f in path.iterdir())
             line(f'{name}_bag_size', size / 2**20, 'MiB')
             if label != chosen[-1]:

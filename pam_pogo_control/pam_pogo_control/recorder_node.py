@@ -17,11 +17,12 @@ with their times (from ``/pam/mode``), the parameters of every node (queried asy
 through their parameter services; no blocking wait in any callback), the software's git
 revision (``git describe --always --dirty``), and at stop the messages received per topic.
 
-Streams are not delivered sample by sample: every subscription sits in a callback group the
-executor never runs (:class:`pam_pogo_common.executor.NeverRun`) and a wall-clock timer
-(``drain_period_s``) takes what each has queued. In lockstep each sample had woken this node
-on its own (about 5 wake-ups per plant step, ~0.5 ms of CPU each, taken from the loop); the
-deep queues hold what arrives between two drains. A message's log time is when it was
+Streams are not delivered sample by sample: their subscriptions sit in a callback group the
+executor never runs (:class:`pam_pogo_common.executor.NeverRun`) and, while a session runs, a
+wall-clock timer (``drain_period_s``) takes what each has queued; latched topics and event
+logs (transient-local, rare) are delivered one by one, each after a drain. In lockstep each
+sample had woken this node on its own (about 5 wake-ups per plant step, ~0.5 ms of CPU each,
+taken from the loop); the deep queues hold what arrives between two drains. A message's log time is when it was
 received (the middleware's reception timestamp), in sim time through the recorded ``/clock``
 (the sim time of the newest ``/clock`` received before it) when the node uses sim time.
 
@@ -232,7 +233,9 @@ class RecorderNode(ManagedNode):
         self._last_mode: tuple | None = None
         self._polled = NeverRun()
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
-        self._clock_anchor: tuple[int, int] | None = None   # (received ns, its sim time ns)
+        # The /clock samples of the last drain: when each was received, its sim time [ns].
+        self._clock_recv_ns: list[int] = []
+        self._clock_sim_ns: list[int] = []
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         # Wall-clock timers: in lockstep sim time stands still until the plant runs. They run
         # while the node is active.
@@ -256,7 +259,6 @@ class RecorderNode(ManagedNode):
     def activate_node(self) -> None:
         self._discovery_timer.reset()
         self._flush_timer.reset()
-        self._drain_timer.reset()
         self._discover()
         if self.get_parameter('record_on_activate').value:
             ok, message, _ = self.start_session('', self.get_parameter('subject').value, '')
@@ -350,12 +352,19 @@ class RecorderNode(ManagedNode):
         # No QoS event handlers: each is one more waitable the executor rebuilds into its wait
         # set on every wake-up, and with 25 topics that was 3/4 of this node's CPU (py-spy).
         # The subscription requests what the publishers offer, so it always matches them.
-        # Taken by the drain timer, never delivered by the executor (the callback is unused).
-        sub = self.create_subscription(
-            cls, topic, lambda _data: None, qos, raw=True, callback_group=self._polled,
-            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+        quiet = SubscriptionEventCallbacks(use_default_callbacks=False)
+        if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL:
+            # State and event logs, followed all the time and rare: delivered one by one.
+            sub = self.create_subscription(
+                cls, topic, lambda data, info, t=topic: self._on_followed(t, data, info), qos,
+                raw=True, event_callbacks=quiet)
+        else:
+            # A stream: taken by the drain timer, never delivered by the executor (the
+            # callback is unused).
+            sub = self.create_subscription(cls, topic, lambda _data: None, qos, raw=True,
+                                           callback_group=self._polled, event_callbacks=quiet)
+            self._takers[topic] = self._taker(sub)
         self._subs[topic] = sub
-        self._takers[topic] = self._taker(sub)
 
     def _unsubscribe_streams(self) -> None:
         """Between sessions only latched topics are followed: taking 500 Hz streams just to
@@ -389,17 +398,14 @@ class RecorderNode(ManagedNode):
 
     # -- the hot path: bytes in, bytes out --
     def _drain(self) -> None:
-        """Take what every subscription has queued and record it, each sample at its log time.
+        """Take what every stream has queued and record it, each sample at its log time.
 
         With sim time, ``/clock`` goes first: the samples are then stamped with the sim time
         of the newest ``/clock`` received before them, as a recorder taking each sample the
         moment it arrived would have stamped it.
         """
-        recv_ns: list[int] = []
-        sim_ns: list[int] = []
-        if self._clock_anchor is not None:
-            recv_ns.append(self._clock_anchor[0])
-            sim_ns.append(self._clock_anchor[1])
+        recv_ns, sim_ns = self._clock_recv_ns, self._clock_sim_ns
+        del recv_ns[:-1], sim_ns[:-1]          # keep the newest pair of the last drain
         clock_take = self._takers.get(names.CLOCK) if self._sim_time else None
         if clock_take is not None:
             for _ in range(_MAX_DRAIN):
@@ -410,9 +416,6 @@ class RecorderNode(ManagedNode):
                 recv_ns.append(int(info['received_timestamp']))
                 sim_ns.append(_clock_message_ns(data))
                 self._record(names.CLOCK, data, sim_ns[-1])
-            if recv_ns:
-                self._clock_anchor = (recv_ns[-1], sim_ns[-1])
-        now_ns = self.get_clock().now().nanoseconds if self._sim_time and not sim_ns else 0
         for topic, take in self._takers.items():
             if take is clock_take:
                 continue
@@ -420,15 +423,23 @@ class RecorderNode(ManagedNode):
                 got = take()
                 if got is None:
                     break
-                data, info = got
-                received = int(info['received_timestamp'])
-                if not self._sim_time:
-                    log_ns = received
-                elif sim_ns:
-                    log_ns = sim_ns[max(0, bisect.bisect_right(recv_ns, received) - 1)]
-                else:
-                    log_ns = now_ns             # no /clock recorded: the node's sim time
-                self._record(topic, data, log_ns)
+                self._record(topic, got[0], self._log_ns(int(got[1]['received_timestamp'])))
+
+    def _log_ns(self, received_ns: int) -> int:
+        """Log time of a sample received at ``received_ns`` (system time) [ns]."""
+        if not self._sim_time:
+            return received_ns
+        recv_ns = self._clock_recv_ns
+        if recv_ns:
+            return self._clock_sim_ns[max(0, bisect.bisect_right(recv_ns, received_ns) - 1)]
+        return self.get_clock().now().nanoseconds      # no /clock recorded: the node's time
+
+    def _on_followed(self, topic: str, data: bytes, info: Any) -> None:
+        """A latched topic's sample (or an event): the streams received before it go first,
+        and the clock is then up to date."""
+        if self._writer is not None:
+            self._drain()
+        self._record(topic, data, self._log_ns(int(info['received_timestamp'])))
 
     def _record(self, topic: str, data: bytes, now: int) -> None:
         if topic in self._latched:
@@ -597,7 +608,6 @@ class RecorderNode(ManagedNode):
             path = Path(self.output_root).expanduser() / f'{subject or "session"}_{stamp}'
         if path.exists():
             return False, f'{path} exists already; a session bag is never overwritten', ''
-        self._drain()                  # the latched samples received so far, into the cache
         started = time.time()
         self._session_start_ns = self.get_clock().now().nanoseconds
         self._session = {'events': [], 'conditions': [], 'mode_changes': []}
@@ -622,6 +632,9 @@ class RecorderNode(ManagedNode):
         self._writer = writer
         self._received = {}
         self._lost = 0
+        self._clock_recv_ns.clear()         # sim time may have restarted since the last one
+        self._clock_sim_ns.clear()
+        self._drain_timer.reset()
         for topic in self._known:
             self._subscribe(topic)
             self._add_topic(topic)
@@ -648,6 +661,7 @@ class RecorderNode(ManagedNode):
         if writer is None:
             return False, 'no session is running'
         self._drain()                  # everything received up to the stop is in the bag
+        self._drain_timer.cancel()
         self._update_metadata(received_counts=self._received,
                               session_end_unix_s=f'{time.time():.3f}',
                               parameters=self._all_parameters())
