@@ -266,6 +266,42 @@ def test_in_sim_time_each_sample_is_logged_at_the_clock_received_before_it(
     assert lag.count(0) > 0.5 * len(lag), sorted(set(lag))
 
 
+def test_a_recorder_stopped_for_two_seconds_is_repaired_from_the_writers_history(
+        domain_id: int, tmp_path: Path) -> None:
+    """The graph's stream writers (qos.LOOP_WRITER) keep enough history that a recorder which
+    lost samples while it could not run (SIGSTOP for 2 s: DDS drops what its transport cannot
+    hand over) gets every one of them back by reliable repair, which waits for the writer's
+    next heartbeat (up to 3 s)."""
+    from pam_pogo_msgs.srv import StartSession
+    from std_srvs.srv import Trigger
+    with recorder_graph(domain_id, tmp_path, topics=sorted(LOOP_TOPICS)) as graph, \
+            TestClient('starved_station', domain_id=domain_id) as client:
+        pub = Publisher(client, LOOP_TOPICS, profile=qos.LOOP_WRITER)
+        res = call(client, StartSession, topics.RECORDER_START,
+                   StartSession.Request(subject='STARVED'))
+        assert res.success, res.message
+        pub.wait_matched(client)
+        pid = graph.procs['recorder'].pid
+        pub.start()
+        time.sleep(1.0)
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            time.sleep(2.0)
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        time.sleep(0.5)
+        pub.stop()
+        time.sleep(4.5)                 # a heartbeat (every 3 s), the repair, a drain
+        res2 = call(client, Trigger, topics.RECORDER_STOP, Trigger.Request())
+        assert res2.success, res2.message
+        assert not graph.poll(), graph.log_tail('recorder')
+    sent = pub.sent
+    assert max(sent.values()) < 2000           # all of it still in the writers' history
+    got = steps_per_topic(Path(res.bag_path))
+    for topic, n in sent.items():
+        assert got.get(topic) == list(range(n)), (topic, n, len(got.get(topic, [])))
+
+
 def test_an_event_sent_before_the_recorder_found_its_writer_is_recorded(domain_id: int,
                                                                         tmp_path: Path) -> None:
     """/session/events is transient-local: a session event published before the recorder

@@ -3,9 +3,12 @@ miss", says why each).
 
 * ``LOOP``: the readers of the 500 Hz control-loop streams. Reliable (a lost sample would stall
   lockstep), keep-last 10 so a slow reader sees fresh data, volatile.
-* ``LOOP_WRITER``: the writers of those streams: the same with keep-last 100 (200 ms), so a
-  reliable reader that was starved (the recorder, which asks for 2000) is repaired from the
-  writer's history instead of losing samples; the loop's own readers keep their 10.
+* ``LOOP_WRITER``: the writers of those streams: the same with keep-last 2000 (4 s at 500 Hz),
+  so a reliable reader that lost samples (the recorder, which asks for 2000, starved of CPU
+  on a loaded machine) is repaired from the writer's history. The repair waits for the
+  writer's next heartbeat, every 3 s by Fast DDS's default: with the 100 samples kept before
+  (0.2 s, 0.4 s at lockstep speed) a recorder starved for a moment lost ~40 consecutive steps
+  of every stream in one fresh-clone suite out of five. The loop's own readers keep their 10.
 * ``LATCHED``: state a late joiner must see (mode, safety status, vent, mean trajectory):
   reliable, transient-local, depth 1.
 * ``SESSION_EVENTS``: the session's events (condition start/end): reliable, transient-local,
@@ -16,7 +19,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 LOOP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                   reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-LOOP_WRITER = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+LOOP_WRITER = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
