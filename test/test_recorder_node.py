@@ -271,7 +271,8 @@ def test_a_recorder_stopped_for_two_seconds_is_repaired_from_the_writers_history
     """The graph's stream writers (qos.LOOP_WRITER) keep enough history that a recorder which
     lost samples while it could not run (SIGSTOP for 2 s: DDS drops what its transport cannot
     hand over) gets every one of them back by reliable repair, which waits for the writer's
-    next heartbeat (up to 3 s)."""
+    next heartbeat (every 3 s) and, after a stall this long on a loaded machine, may take a
+    few rounds."""
     from pam_pogo_msgs.srv import StartSession
     from std_srvs.srv import Trigger
     with recorder_graph(domain_id, tmp_path, topics=sorted(LOOP_TOPICS)) as graph, \
@@ -291,7 +292,11 @@ def test_a_recorder_stopped_for_two_seconds_is_repaired_from_the_writers_history
             os.kill(pid, signal.SIGCONT)
         time.sleep(0.5)
         pub.stop()
-        time.sleep(4.5)                 # a heartbeat (every 3 s), the repair, a drain
+        # Repair waits for a heartbeat (every 3 s) and, on a loaded machine, can take a few
+        # rounds: wait until every writer knows its samples are in the recorder's queues.
+        from rclpy.duration import Duration
+        for topic, p in pub.pubs.items():
+            assert p.wait_for_all_acked(Duration(seconds=30)), topic
         res2 = call(client, Trigger, topics.RECORDER_STOP, Trigger.Request())
         assert res2.success, res2.message
         assert not graph.poll(), graph.log_tail('recorder')
