@@ -22,9 +22,10 @@ executor never runs (:class:`pam_pogo_common.executor.NeverRun`) and, while a se
 wall-clock timer (``drain_period_s``) takes what each has queued; latched topics and event
 logs (transient-local, rare) are delivered one by one, each after a drain. In lockstep each
 sample had woken this node on its own (about 5 wake-ups per plant step, ~0.5 ms of CPU each,
-taken from the loop); the deep queues hold what arrives between two drains. A message's log time is when it was
-received (the middleware's reception timestamp), in sim time through the recorded ``/clock``
-(the sim time of the newest ``/clock`` received before it) when the node uses sim time.
+taken from the loop); the deep queues hold what arrives between two drains. A message's log
+time is when it was received (the middleware's reception timestamp), in sim time through the
+recorded ``/clock`` (the sim time of the newest ``/clock`` received before it) when the node
+uses sim time.
 
 The bag layout, flushing, splitting and recovery are in :mod:`pam_pogo_core.bag`; this node only
 discovers, subscribes and hands bytes over.
