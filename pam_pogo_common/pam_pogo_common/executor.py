@@ -238,8 +238,12 @@ class LeanExecutor:
         self._signature = None
 
 
-def taker(sub: Any) -> Callable[[], Any] | None:
+def taker(sub: Any, *, with_info: bool = False) -> Callable[[], Any] | None:
     """A function taking the next queued message of ``sub`` (None when empty), or None.
+
+    The message is as the subscription delivers it (serialized bytes for a raw one); with
+    ``with_info`` the function returns ``(message, message info)``, whose
+    ``received_timestamp`` says when the middleware received it.
 
     For a callback that must first see what another subscription has already been delivered
     (the footswitches of the same step, a safety status published before the sample it is
@@ -253,6 +257,6 @@ def taker(sub: Any) -> Callable[[], Any] | None:
 
     def take_next() -> Any:
         with sub.handle:
-            got = take(sub.msg_type, False)
-        return None if got is None else got[0]
+            got = take(sub.msg_type, sub.raw)
+        return got if got is None or with_info else got[0]
     return take_next

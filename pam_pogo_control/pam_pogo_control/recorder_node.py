@@ -62,7 +62,7 @@ from rclpy.task import Future
 from std_srvs.srv import Trigger
 
 from pam_pogo_common import topics as names
-from pam_pogo_common.executor import NeverRun
+from pam_pogo_common.executor import NeverRun, taker
 from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
 from pam_pogo_common.params import declare, in_range, make_validator, validate_startup
@@ -364,7 +364,11 @@ class RecorderNode(ManagedNode):
             # callback is unused).
             sub = self.create_subscription(cls, topic, lambda _data: None, qos, raw=True,
                                            callback_group=self._polled, event_callbacks=quiet)
-            self._takers[topic] = self._taker(sub)
+            take = taker(sub, with_info=True)
+            if take is None:
+                raise RuntimeError('this rclpy has no Subscription.take_message: the recorder '
+                                   'cannot take its streams')
+            self._takers[topic] = take
         self._subs[topic] = sub
 
     def _unsubscribe_streams(self) -> None:
@@ -385,17 +389,6 @@ class RecorderNode(ManagedNode):
         except BagError as exc:
             self.get_logger().error(f'{topic}: {exc}')
         self._received.setdefault(topic, 0)
-
-    @staticmethod
-    def _taker(sub: Any) -> Any:
-        """A function taking the next queued sample of ``sub`` with its message info (None when
-        empty), by the very call rclpy's executor makes (``handle.take_message``)."""
-        take = sub.handle.take_message
-
-        def take_next() -> tuple[bytes, dict] | None:
-            with sub.handle:
-                return take(sub.msg_type, True)
-        return take_next
 
     # -- the hot path: bytes in, bytes out --
     def _drain(self) -> None:
