@@ -124,6 +124,16 @@ def call(client: TestClient, srv: Any, name: str, req: Any) -> Any:
     return client.call(srv, name, req, timeout=30.0)
 
 
+def start_recording(client: TestClient, pub: Publisher, subject: str) -> Any:
+    """Start a session of ``subject`` and wait until the recorder takes every stream of ``pub``
+    (which then may start); returns the StartSession response."""
+    from pam_pogo_msgs.srv import StartSession
+    res = call(client, StartSession, topics.RECORDER_START, StartSession.Request(subject=subject))
+    assert res.success, res.message
+    pub.wait_matched(client)
+    return res
+
+
 @pytest.mark.solo        # wall-clock rate: a second test file beside it slows the recorder
 def test_records_every_message_at_full_rate_with_session_metadata(domain_id: int,
                                                                    tmp_path: Path) -> None:
@@ -234,17 +244,13 @@ def test_in_sim_time_each_sample_is_logged_at_the_clock_received_before_it(
     """The recorder takes its queues in batches (``drain_period_s``); with sim time a sample is
     still logged at the sim time of the newest /clock received before it, i.e. its own step's
     (the publisher sends each step's /clock first), not at the time of the batch."""
-    from pam_pogo_msgs.srv import StartSession
     from std_srvs.srv import Trigger
     streams = {topics.CLOCK: 'Clock', topics.KINEMATIC_STATE: 'KinematicState'}
     with recorder_graph(domain_id, tmp_path, topics=list(streams), use_sim_time=True,
                         drain_period_s=0.1) as graph, \
             TestClient('sim_time_station', domain_id=domain_id) as client:
         pub = Publisher(client, streams)
-        res = call(client, StartSession, topics.RECORDER_START,
-                   StartSession.Request(subject='SIM'))
-        assert res.success, res.message
-        pub.wait_matched(client)
+        res = start_recording(client, pub, 'SIM')
         pub.start()
         time.sleep(2.0)
         pub.stop()
@@ -273,15 +279,11 @@ def test_a_recorder_stopped_for_two_seconds_is_repaired_from_the_writers_history
     hand over) gets every one of them back by reliable repair, which waits for the writer's
     next heartbeat (every 3 s) and, after a stall this long on a loaded machine, may take a
     few rounds."""
-    from pam_pogo_msgs.srv import StartSession
     from std_srvs.srv import Trigger
     with recorder_graph(domain_id, tmp_path, topics=sorted(LOOP_TOPICS)) as graph, \
             TestClient('starved_station', domain_id=domain_id) as client:
         pub = Publisher(client, LOOP_TOPICS, profile=qos.LOOP_WRITER)
-        res = call(client, StartSession, topics.RECORDER_START,
-                   StartSession.Request(subject='STARVED'))
-        assert res.success, res.message
-        pub.wait_matched(client)
+        res = start_recording(client, pub, 'STARVED')
         pid = graph.procs['recorder'].pid
         pub.start()
         time.sleep(1.0)
@@ -347,7 +349,6 @@ def test_an_event_sent_before_the_recorder_found_its_writer_is_recorded(domain_i
 
 def test_sigkill_mid_session_loses_at_most_the_last_seconds(domain_id: int,
                                                             tmp_path: Path) -> None:
-    from pam_pogo_msgs.srv import StartSession
     three = {t: LOOP_TOPICS[t] for t in (topics.CYLINDER_STATES, topics.KINEMATIC_STATE,
                                          topics.FOOTSWITCHES)}
     graph = recorder_graph(domain_id, tmp_path, split_duration_s=2.0, flush_period_s=0.5,
@@ -359,10 +360,7 @@ def test_sigkill_mid_session_loses_at_most_the_last_seconds(domain_id: int,
             pub = Publisher(client, three)
             client.wait_for(lambda: graph.log_tail('recorder').count('found /') >= 3, 30.0,
                             'the recorder to discover the streams')
-            res = call(client, StartSession, topics.RECORDER_START,
-                       StartSession.Request(subject='KILLED'))
-            assert res.success, res.message
-            pub.wait_matched(client)
+            res = start_recording(client, pub, 'KILLED')
             pub.start()
             time.sleep(5.0)
             graph.kill('recorder', signal.SIGKILL)
