@@ -32,6 +32,8 @@ controller:
     # Lockstep reference handshake (wall clock).
     # Lockstep: wait (wall clock) for the reference of the current step, so a replay node slowed
     # by a loaded machine holds the loop instead of falling behind (realtime caps this at half a
-    # period). 20 ms let the replay lag past the 20 ms safety watchdog at load 14.
-    reference_wait_s: 1.0
+    # period). 20 ms let the replay lag past the 20 ms safety watchdog at load 14; with one core
+    # kept busy live nodes were measured silent for 1.4 s. Below the plant's lockstep_timeout_s
+    # (3 s), so the plant never steps without the command while the controller waits.
+    reference_wait_s: 2.0
     reference_timeout_s: 10.0           # no reference for this long (wall): no stream, backdrive

@@ -17,9 +17,11 @@ plant:
     length_adc_bits: 12
     pressure_adc_bits: 12
     pressure_sensor_full_scale_pa: 700000.0
-    # Wall time: re-publish before the first command / step with closed valves / wait for the
-    # safety heartbeat. Long enough that a slow (not dead) node on a loaded machine never makes a
-    # lockstep run depend on the wall clock; a dead controller then costs ~5 s to the watchdog.
-    lockstep_timeout_s: 0.5
+    # Wall time a node may be silent in lockstep before it counts as dead (step with closed
+    # valves / vent for want of the safety heartbeat). Long enough that a slow (not dead) node
+    # on a loaded machine never makes a lockstep run depend on the wall clock: with one of the
+    # two cores kept busy, live nodes were measured silent for 1.4 s (0.5 s vented a protocol).
+    # What it costs when a node does die: measured below (ARCHITECTURE.md "Time").
+    lockstep_timeout_s: 3.0
     deadman_timeout_s: 0.02            # plant clock: vent when the safety heartbeat is older (once armed)
     lockstep_heartbeat_lag_steps: 0    # lockstep, armed: step k waits for the safety heartbeat of step k - this

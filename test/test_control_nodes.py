@@ -6,6 +6,7 @@ plays the safety node (ARMED status, heartbeats) and the replay node (references
 """
 from __future__ import annotations
 
+import re
 import threading
 import time
 
@@ -542,8 +543,13 @@ def test_lockstep_loop_answers_every_step_and_backdrives(domain_id, tmp_path):
     steps = 700
     status, position, rate, plant_line = _run_loop(domain_id, tmp_path, steps=steps)
     print(f'lockstep plant + kinematics + controller: {rate:.0f} steps/s; {plant_line}')
-    # The plant took every step with the controller's command for it: none missed, none stale.
-    assert ' 0 missed, 0 stale, ' in plant_line and ' 0 non-finite' in plant_line
+    # The plant took every step with the controller's command for it: none missed. Stale ones
+    # only answer the re-publishes of sample 0 while the plant waited for its first command
+    # (each copy is answered; the plant takes the first).
+    counts = {name: int(n) for n, name in re.findall(
+        r' (\d+) (missed|stale|non-finite commands|re-publishes)', plant_line)}
+    assert counts['missed'] == 0 and counts['non-finite commands'] == 0, plant_line
+    assert counts['stale'] <= counts['re-publishes'], plant_line
     assert '0 dead-man' in plant_line
     seen = sorted(k for k in status if k <= steps)
     assert seen == list(range(seen[0], seen[-1] + 1)) and seen[0] == 0

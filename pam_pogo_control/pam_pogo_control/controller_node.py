@@ -135,8 +135,9 @@ class ControllerNode(ManagedNode):
                 'model error: controller piston areas = plant value times this', read_only=True)
         declare(self, 'dead_volume_scale', 1.0,
                 'model error: controller dead volumes = plant value times this', read_only=True)
-        declare(self, 'reference_wait_s', 0.02,
-                'longest wall-clock wait for the reference of the current step [s]')
+        declare(self, 'reference_wait_s', 2.0,
+                'longest wall-clock wait for the reference of the current step (lockstep; keep '
+                'it below the plant\'s lockstep_timeout_s) [s]')
         declare(self, 'reference_timeout_s', 0.5,
                 'no reference within this wall time: no reference stream, backdrive [s]')
         self.controller: Controller | None = None
@@ -162,7 +163,7 @@ class ControllerNode(ManagedNode):
             'valve_area_scale': _positive_factor,
             'piston_area_scale': _positive_factor,
             'dead_volume_scale': _positive_factor,
-            'reference_wait_s': _number(0.0, 1.0),
+            'reference_wait_s': _number(0.0, 10.0),
             'reference_timeout_s': _number(0.0, 60.0, open_lo=True),
         }
         validate_startup(self, self._rules)

@@ -10,10 +10,12 @@ Time (ARCHITECTURE.md "Time"), parameter ``lockstep`` (read-only, default true):
 * Lockstep: sample k (stamp k * 2 ms, ``step = k``) and ``/clock`` are published, then the plant
   waits for the ``ValveCommands`` with ``step == k``, applies it, steps and publishes k + 1; the
   step runs inside the command callback. Commands with another step (stale, duplicates) are
-  ignored and counted. Before the first command ever, sample k is re-published every
-  ``lockstep_timeout_s`` of wall time (the graph is still discovering); after commands have
-  flowed, a command missing for ``lockstep_timeout_s`` advances the plant with the valves
-  closed (counted, throttled warning), so sim time runs on and the safety watchdog can trip;
+  ignored and counted. Before the first command ever, sample k is re-published every 0.25 s
+  of wall time (the graph is still discovering); after commands have flowed, a command missing
+  for ``lockstep_timeout_s`` (default 3 s: a slow node is waited for, only a dead one is not)
+  advances the plant with the valves closed (counted, throttled warning), so sim time runs on
+  and the safety watchdog can trip (a controller whose writer left the graph, its process gone
+  or its DDS lease expired, is not waited for at all);
   such a step is a missed cycle, counted as in realtime (below), so the safety node's
   ``missed_cycles_max`` holds in lockstep too. Hold (``hold_at_step``, lockstep only, -1 =
   never): the plant does not step past that step until the parameter is set again (to a later
@@ -89,6 +91,11 @@ _WARN_PERIOD_S = 2.0
 _REALTIME_MAX_CATCH_UP = 25     # steps (50 ms) one late timer tick may catch up
 _WRITER_CHECK_PERIOD_S = 0.1    # graph introspection of the command streams' writers
 _DIAGNOSTICS_PERIOD_S = 1.0     # the deadline counts on /diagnostics (wall time)
+# Lockstep, before the first command ever: sample k is re-published this often (or every
+# lockstep_timeout_s if shorter), so a reader that matched after it went out gets it soon; the
+# wall-clock checks run at least this often (a quarter of lockstep_timeout_s if shorter).
+_REPUBLISH_PERIOD_S = 0.25
+_LOCKSTEP_TICK_S = 0.05
 
 
 def _range(lo: float, hi: float, *, open_lo: bool = False, integer: bool = False):
@@ -226,8 +233,8 @@ class PlantNode(ManagedNode):
                                              clock=steady)
         self._rt_stamp = self._clock_msg.clock     # a Time to reuse (no /clock in realtime)
         if self.lockstep:
-            self._timer = self.create_timer(self._lockstep_timeout / 4.0, self._on_lockstep_timer,
-                                            clock=steady)
+            self._timer = self.create_timer(min(self._lockstep_timeout / 4.0, _LOCKSTEP_TICK_S),
+                                            self._on_lockstep_timer, clock=steady)
         else:
             self._timer = self.create_timer(STEP_S, self._on_realtime_timer, clock=steady)
         self._timer.cancel()                      # runs while active
@@ -290,8 +297,9 @@ class PlantNode(ManagedNode):
         d(self, 'pressure_adc_bits', 12, 'pressure ADC resolution over the full scale [bit]')
         d(self, 'pressure_sensor_full_scale_pa', 700000.0, 'pressure transducer range, absolute '
           '[Pa]')
-        d(self, 'lockstep_timeout_s', 0.05, 'lockstep: wall time after which sample k is '
-          're-published (no command yet ever) or the plant advances with closed valves [s]')
+        d(self, 'lockstep_timeout_s', 3.0, 'lockstep: wall time a node may be silent before it '
+          'counts as dead: the plant then advances with closed valves (no valve command) or vents '
+          '(armed, no safety heartbeat) [s]')
         d(self, 'deadman_timeout_s', 0.02, 'vent when the safety heartbeat is older than this on '
           'the plant\'s clock (once armed) [s]')
         d(self, 'lockstep_heartbeat_lag_steps', 0, 'lockstep, armed: the plant steps k only once '
@@ -551,6 +559,11 @@ class PlantNode(ManagedNode):
             self._try_advance()          # no controller, no heartbeat to wait for
             return
         waited = time.monotonic() - self._published_wall
+        if not self._commands_flowing:   # (so nothing is pending either)
+            if waited >= min(self._lockstep_timeout, _REPUBLISH_PERIOD_S):
+                self.stats['republished'] += 1
+                self._publish()
+            return
         if waited < self._lockstep_timeout:
             return
         if self._pending:
@@ -561,9 +574,6 @@ class PlantNode(ManagedNode):
             self._pending = False
             self._count_lockstep_cycle(answered=True)
             self._advance(self._va, self._vb)
-        elif not self._commands_flowing:
-            self.stats['republished'] += 1
-            self._publish()
         else:
             self.stats['missed_commands'] += 1
             self.get_logger().warn(
