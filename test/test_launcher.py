@@ -108,6 +108,28 @@ def test_node_whose_input_never_appears_fails_activate_naming_it(tmp_path, domai
 
 
 @pytest.mark.graph
+def test_the_ready_barrier_sees_a_loop_that_closed_before_it_was_asked(tmp_path, domain_id):
+    """The plant held at step 1 (as `pam-pogo protocol` holds it) publishes step 1's clock
+    once, as soon as the controller activates; a barrier asked a second later still sees the
+    loop closed. Its /clock reader exists, and has matched the plant's writer, before the plant
+    is activated: a reader created at the barrier missed that one clock (the protocol's
+    bring-up then failed after 60 s: 'no /clock past step 0')."""
+    graph = load_graph('graph.yaml', domain_id=domain_id, log_dir=tmp_path,
+                       only=['plant', 'kinematics', 'controller', 'replay', 'safety'],
+                       params={'plant': {'hold_at_step': 1}})
+    graph.start()
+    try:
+        graph.configure()
+        graph.activate()
+        time.sleep(1.0)                 # the loop has closed, the plant is held at step 1
+        graph.wait_ready(timeout_s=10.0)
+    finally:
+        codes = graph.stop()
+    assert set(codes.values()) == {0}, codes
+    assert 'stopped at step 1:' in graph.log_tail('plant', 5)
+
+
+@pytest.mark.graph
 def test_pam_pogo_up_starts_and_stops_cleanly(tmp_path, domain_id):
     """`./pam-pogo up` with the plant alone: ready, runs, then Ctrl-C stops every node with
     status 0."""

@@ -179,6 +179,8 @@ class Graph:
     def configure(self, names: list[str] | None = None, timeout_s: float = 60.0) -> None:
         """Configure the nodes (all, in graph order); BringUpError names a failure."""
         mgr = self.manager
+        if self._closes_lockstep_loop():
+            mgr.watch_clock()           # the barrier's reader, matched before the plant steps
         for name in names or list(self.nodes):
             mgr.configure_one(name, timeout_s)
 
@@ -186,16 +188,23 @@ class Graph:
         """Activate the nodes in graph order; each waits (bounded) for its inputs."""
         mgr = self.manager
         for name in names or list(self.nodes):
+            if name == 'plant' and self._closes_lockstep_loop():
+                mgr.wait_clock_matched(timeout_s)
             mgr.change_state(name, 'activate', timeout_s)
+
+    def _closes_lockstep_loop(self) -> bool:
+        """In lockstep with a plant and a controller: the ready barrier waits for the loop
+        to close (``/clock`` past step 0)."""
+        return self.time_mode == 'lockstep' and 'plant' in self.nodes and \
+            'controller' in self.nodes
 
     def wait_ready(self, timeout_s: float = 30.0) -> None:
         """The ready barrier: every node active, every link between them seen, and in
         lockstep the loop closed (the plant stepped)."""
         links = [ln for ln in LINKS if ln[1] in self.nodes and ln[2] in self.nodes
                  and not self._unwatched(ln)]
-        lockstep = self.time_mode == 'lockstep' and 'plant' in self.nodes and (
-            'controller' in self.nodes)
-        self.manager.wait_ready(links, lockstep=lockstep, timeout_s=timeout_s)
+        self.manager.wait_ready(links, lockstep=self._closes_lockstep_loop(),
+                                timeout_s=timeout_s)
 
     def _unwatched(self, link: tuple[str, str, str]) -> bool:
         """A safety link the safety node does not subscribe: its ``watched_streams`` (given

@@ -11,7 +11,9 @@ a node process that died.
 The ready barrier (:meth:`LifecycleManager.wait_ready`) holds until every node reports
 ``active`` and every topic link between the graph's nodes is in the manager's graph view; in
 lockstep also until ``/clock`` has passed step 0 (the plant stepped: the controller's command
-and, when a safety node runs, its heartbeat reached it).
+and, when a safety node runs, its heartbeat reached it). Its ``/clock`` reader is created before
+the nodes are configured and matched before the plant is activated (:meth:`watch_clock`,
+:meth:`wait_clock_matched`), so no clock the plant publishes can be missed.
 """
 from __future__ import annotations
 
@@ -157,7 +159,7 @@ class LifecycleManager:
             time.sleep(_POLL_S)
         if not lockstep:
             return
-        self._watch_clock()
+        self.watch_clock()
         while not self._clock_moved():
             if time.monotonic() > deadline:
                 raise BringUpError('plant', 'ready barrier', 'the lockstep loop did not close '
@@ -183,7 +185,10 @@ class LifecycleManager:
         subs = {i.node_name for i in node.get_subscriptions_info_by_topic(topic)}
         return pub in pubs and sub in subs
 
-    def _watch_clock(self) -> None:
+    def watch_clock(self) -> None:
+        """Subscribe to ``/clock`` for the ready barrier (idempotent). Done before the plant
+        is configured: its clock writer is volatile, and a plant held at step 1 (the protocol)
+        publishes step 1's clock once, so a reader matched after that never sees it move."""
         if self._clock_sub is not None or self._clock_advanced:
             return
         from rosgraph_msgs.msg import Clock
@@ -191,6 +196,20 @@ class LifecycleManager:
         from pam_pogo_common import qos, topics
         # Polled, not a callback per 500 Hz sample, and dropped once the clock has moved.
         self._clock_sub = self._client.latest(Clock, topics.CLOCK, qos.LOOP)
+
+    def wait_clock_matched(self, timeout_s: float) -> None:
+        """Until the barrier's ``/clock`` reader has matched the plant's writer (before the
+        plant is activated, so that no clock it publishes can be missed)."""
+        self.watch_clock()
+        if self._clock_sub is None:
+            return                          # the clock has moved already
+        deadline = time.monotonic() + timeout_s
+        while self._clock_sub.get_publisher_count() == 0:
+            if time.monotonic() > deadline:
+                raise BringUpError('plant', 'activate', "the plant's /clock writer was not "
+                                   f'matched by the lifecycle manager within {timeout_s} s')
+            self._check_alive()
+            time.sleep(_POLL_S)
 
     def _clock_moved(self) -> bool:
         if not self._clock_advanced and self._clock_sub is not None:
