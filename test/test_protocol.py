@@ -153,14 +153,23 @@ def _launched_by(pid: int) -> list[int]:
 
 def test_ctrl_c_vents_stops_the_graph_and_keeps_the_bag(tmp_path):
     """Ctrl-C in the middle of a condition: exit 130, the robot vented, every node stopped, the
-    bag closed and readable with what was recorded, the session file marked interrupted."""
+    bag closed and readable with what was recorded, the session file marked interrupted.
+
+    The person comes from a file outside config/ (``--subject-file``; SCI2 under another id):
+    the plant simulates that file, and the session keeps a copy of it."""
     out = tmp_path / 'SCI2'
     log = tmp_path / 'stdout.txt'
+    person = tmp_path / 'people' / 'visitor.yaml'
+    person.parent.mkdir()
+    text = (ROOT / 'config' / 'subjects' / 'SCI2.yaml').read_text()
+    assert '\nid: SCI2\n' in text
+    person.write_text(text.replace('\nid: SCI2\n', '\nid: VISITOR_7\n'))
     domain = _next_domain()
     with open(log, 'w') as f:
         proc = subprocess.Popen(
-            [str(ROOT / 'pam-pogo'), 'protocol', '--quick', '--subject', 'SCI2', '--out',
-             str(out), '--order-seed', '3', '--domain-id', str(domain), '--no-analysis'],
+            [str(ROOT / 'pam-pogo'), 'protocol', '--quick', '--subject-file', str(person),
+             '--out', str(out), '--order-seed', '3', '--domain-id', str(domain),
+             '--no-analysis'],
             stdout=f, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
         deadline = time.monotonic() + 300
@@ -181,6 +190,9 @@ def test_ctrl_c_vents_stops_the_graph_and_keeps_the_bag(tmp_path):
     assert 'vent command: operator_vent' in (out / 'logs' / 'plant.log').read_text()
     meta = json.loads((out / 'protocol.json').read_text())
     assert meta['interrupted'] and [c['condition'] for c in meta['conditions']] == ['A']
+    assert meta['subject'] == 'VISITOR_7' and meta['subject_file'] == str(person.resolve())
+    assert (out / 'subject.yaml').read_text() == person.read_text()
+    assert 'plant configured: subject VISITOR_7' in (out / 'logs' / 'plant.log').read_text()
     session = analysis.load_session(out / 'bag', topics=[])
     kinds = [(e.kind, e.label) for e in session.events]
     assert ('condition_start', 'A') in kinds and ('condition_end', 'A') in kinds

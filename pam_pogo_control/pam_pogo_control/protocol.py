@@ -10,6 +10,10 @@ same service calls a user would make, recording everything in one session bag:
   (E) PAM synchronized replay, POGO backdrive, teach the legs
   (F) PAM and POGO synchronized replay, amplitude increased, negative knee offset
 
+The person is a subject of config/subjects/ (``--subject``) or a file anywhere in the same
+schema (``--subject-file``, validated before anything starts); the session folder keeps a copy
+(``subject.yaml``) beside the bag, and ``protocol.json`` names the file.
+
 At the end the bag is analysed and a one-screen summary per condition is printed. Ctrl-C (or a
 SIGTERM) vents the robot, stops the graph and keeps the bag; ``protocol.json`` then lists the
 conditions completed and says ``"interrupted": true``.
@@ -26,6 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import random
+import shutil
 import signal
 import sys
 import time
@@ -46,6 +51,9 @@ class ProtocolOptions:
     """Durations [s of sim time] and settings of one protocol run."""
 
     subject: str = 'SCI2'
+    # The subject's file: None is config/subjects/<subject>.yaml; else an absolute path (a
+    # person anywhere, `--subject-file`), whose ``id`` is ``subject``.
+    subject_file: Path | None = None
     durations: dict[str, float] = field(default_factory=lambda: {
         'A': 30.0, 'B': 30.0, 'C': 30.0, 'D': 30.0, 'E': 30.0, 'F': 30.0})
     settle_s: float = 3.0            # walking in before a condition's recording counts
@@ -318,6 +326,14 @@ class SessionDriver:
         self.set_mode('backdrive')
 
 
+def subject_path(opts: ProtocolOptions) -> Path:
+    """The file of the session's subject (absolute: the plant runs in its own process)."""
+    if opts.subject_file is not None:
+        return Path(opts.subject_file).resolve()
+    from pam_pogo_core.config import config_dir
+    return config_dir() / 'subjects' / f'{opts.subject}.yaml'
+
+
 def session_graph(opts: ProtocolOptions, log_dir: Path) -> Any:
     """The graph a session runs on: graph.yaml with the subject and seed, and in lockstep the
     plant held at ``SessionDriver.FIRST_HOLD`` until the driver releases it."""
@@ -325,7 +341,7 @@ def session_graph(opts: ProtocolOptions, log_dir: Path) -> Any:
     hold = {'hold_at_step': SessionDriver.FIRST_HOLD} if opts.time_mode == 'lockstep' else {}
     return load_graph('graph.yaml', domain_id=opts.domain_id, time_mode=opts.time_mode,
                       log_dir=log_dir,
-                      params={'plant': {'subject_file': f'subjects/{opts.subject}.yaml',
+                      params={'plant': {'subject_file': str(subject_path(opts)),
                                         'seed': opts.seed, **hold}})
 
 
@@ -341,6 +357,8 @@ def run_protocol(opts: ProtocolOptions) -> Path:
         raise ProtocolError(f'session folder {session} exists and is not empty; choose another '
                             '--out (sessions are never overwritten)')
     session.mkdir(parents=True, exist_ok=True)
+    # The person as simulated, beside the bag (a file outside config/ may change or go).
+    shutil.copyfile(subject_path(opts), session / 'subject.yaml')
     order_seed = opts.order_seed if opts.order_seed is not None else random.SystemRandom().randrange(2**31)
     cd = ['C', 'D']
     random.Random(order_seed).shuffle(cd)
@@ -397,7 +415,7 @@ def run_protocol(opts: ProtocolOptions) -> Path:
         for sig, handler in old.items():
             signal.signal(sig, handler)
         (session / 'protocol.json').write_text(json.dumps(
-            {'subject': opts.subject, 'order': order, 'order_seed': order_seed,
+            {'subject': opts.subject, 'subject_file': str(subject_path(opts)), 'order': order, 'order_seed': order_seed,
              'seed': opts.seed, 'durations': opts.durations,
              'trainer_assist': {'teach': opts.trainer_assist_teach,
                                 'replay': opts.trainer_assist_replay},
@@ -419,9 +437,13 @@ def analyze_session(session: Path) -> dict[str, Any]:
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog='pam-pogo protocol', description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument('--subject', default='SCI2', help='subject id (config/subjects/<id>.yaml)')
-    ap.add_argument('--all-subjects', action='store_true',
-                    help='run every subject in config/subjects/ and the across-subject figures')
+    who = ap.add_mutually_exclusive_group()
+    who.add_argument('--subject', default='SCI2', help='subject id (config/subjects/<id>.yaml)')
+    who.add_argument('--subject-file', default=None, metavar='PATH',
+                     help='a subject file anywhere (the schema of config/subjects/*.yaml); '
+                          'checked before anything starts')
+    who.add_argument('--all-subjects', action='store_true',
+                     help='run every subject in config/subjects/ and the across-subject figures')
     ap.add_argument('--quick', action='store_true', help='short conditions (tests, smoke runs)')
     ap.add_argument('--duration', type=float, default=None,
                     help='seconds of sim time per condition (default 30; quick: shorter)')
@@ -440,13 +462,30 @@ def main(argv: list[str]) -> int:
         ap.error(f'--trainer-assist-replay must be in [0, 1], got {args.trainer_assist_replay}')
 
     from pam_pogo_core.config import config_dir
-    subjects = sorted(p.stem for p in (config_dir() / 'subjects').glob('*.yaml'))
-    chosen = subjects if args.all_subjects else [args.subject]
-    unknown = [s for s in chosen if s not in subjects]
-    if unknown:
-        print(f'pam-pogo protocol: unknown subject {unknown[0]}; have {", ".join(subjects)}',
-              file=sys.stderr)
-        return 2
+    from pam_pogo_core.errors import ConfigError
+    subject_file = None
+    if args.subject_file is not None:
+        # Validated here, before a folder or a process exists: a bad file changes nothing.
+        from pam_pogo_core.walker import load_subject
+        subject_file = Path(args.subject_file).expanduser().resolve()
+        if not subject_file.is_file():
+            print(f'pam-pogo protocol: --subject-file {args.subject_file}: no such file',
+                  file=sys.stderr)
+            return 2
+        try:
+            args.subject = load_subject(subject_file).id
+        except ConfigError as exc:
+            print(f'pam-pogo protocol: --subject-file: {exc}', file=sys.stderr)
+            return 2
+        chosen = [args.subject]
+    else:
+        subjects = sorted(p.stem for p in (config_dir() / 'subjects').glob('*.yaml'))
+        chosen = subjects if args.all_subjects else [args.subject]
+        unknown = [s for s in chosen if s not in subjects]
+        if unknown:
+            print(f'pam-pogo protocol: unknown subject {unknown[0]}; have {", ".join(subjects)} '
+                  '(or give a file with --subject-file)', file=sys.stderr)
+            return 2
     stamp = time.strftime('%Y%m%d_%H%M%S')
     base = Path(args.out) if args.out else Path('sessions') / (
         f'all_{stamp}' if args.all_subjects else f'{args.subject}_{stamp}')
@@ -456,7 +495,8 @@ def main(argv: list[str]) -> int:
             durations = dict(QUICK_DURATIONS if args.quick else ProtocolOptions().durations)
             if args.duration is not None:
                 durations = {c: args.duration for c in CONDITIONS}
-            opts = ProtocolOptions(subject=subj, durations=durations, seed=args.seed,
+            opts = ProtocolOptions(subject=subj, subject_file=subject_file,
+                                   durations=durations, seed=args.seed,
                                    order_seed=args.order_seed,
                                    time_mode='realtime' if args.realtime else 'lockstep',
                                    domain_id=args.domain_id,
