@@ -405,6 +405,36 @@ def test_plant_node_lockstep_sensors_reset_vent_and_deadman(domain_id, tmp_path,
 
 
 @pytest.mark.graph
+def test_a_step_without_its_command_waits_for_the_safety_heartbeat_like_one_with_it(
+        domain_id, tmp_path):
+    """Armed, the controller silent: the plant steps k with closed valves (a missed cycle) only
+    once the safety node has judged sample k, so a slow safety node sees every sample of the
+    run; with the safety node silent too, the dead-man vents (stepping on without the heartbeat,
+    the plant had stayed armed with both nodes gone)."""
+    graph = _plant_graph(domain_id, tmp_path)          # lockstep_timeout_s 2 s
+    with plant_up(graph, 'plant_missed') as (graph, client, drv):
+        drv.heartbeat = True
+        drv.hold(300, timeout=60.0)
+        assert drv.reset_vent().success
+        drv.release(then_hold=400)
+        drv.hold(400)                     # armed; from here on nothing answers but beat()
+        assert not drv.sample(400)[6]
+        # No command for 400, its heartbeat late (after the command timeout, 1.4 s before the
+        # dead-man's): step 400 is a missed cycle, taken when the heartbeat comes.
+        time.sleep(2.6)
+        assert 'no valve command for step 400 within 2.0 s' in graph.log_tail('plant', 5)
+        assert drv.newest_step() == 400   # waiting for the heartbeat, not stepping on
+        drv.beat(400)
+        drv.run_until(401, timeout=30.0)
+        s401 = drv.sample(401)
+        assert not s401[6] and drv.runs[401] == 1
+        # Neither a command nor a heartbeat for 401: the dead-man vents, then the plant steps.
+        drv.run_until(402, timeout=30.0)
+        assert drv.sample(402)[6] and drv.runs[402] == 2
+        assert 'dead-man: no safety heartbeat for step >= 401' in graph.log_tail('plant', 20)
+
+
+@pytest.mark.graph
 def test_second_writer_of_a_command_stream_vents_the_plant_and_blocks_its_reset(domain_id,
                                                                                tmp_path):
     """The plant watches the writers of its command streams itself (valve commands, vent,

@@ -13,7 +13,8 @@ Time (ARCHITECTURE.md "Time"), parameter ``lockstep`` (read-only, default true):
   ignored and counted. Before the first command ever, sample k is re-published every 0.25 s
   of wall time (the graph is still discovering); after commands have flowed, a command missing
   for ``lockstep_timeout_s`` (default 3 s: a slow node is waited for, only a dead one is not)
-  advances the plant with the valves closed (counted, throttled warning), so sim time runs on
+  advances the plant with the valves closed (counted, throttled warning; armed, only once the
+  safety heartbeat of that step is in, as with a command), so sim time runs on
   and the safety watchdog can trip (a controller whose writer left the graph, its process gone
   or its DDS lease expired, is not waited for at all);
   such a step is a missed cycle, counted as in realtime (below), so the safety node's
@@ -173,6 +174,7 @@ class PlantNode(ManagedNode):
         self._closed = np.zeros(N_CYL)
         self._commands_flowing = False
         self._pending = False              # command k received, waiting for the heartbeat
+        self._missed = False               # ... or none came in time: step k with valves closed
         self._published_wall = 0.0
         self._command_wall = -math.inf     # wall time of the newest valve command (realtime)
         self._hb_step = -1                 # newest Heartbeat.step (lockstep)
@@ -251,6 +253,7 @@ class PlantNode(ManagedNode):
         self._rt_stamp0_ns = self.get_clock().now().nanoseconds   # sample k of activation
         self._commands_flowing = False
         self._pending = False
+        self._missed = False
         self._timer.reset()
         self._publish()
         self.get_logger().info(f'plant active at step {self.plant.k}: publishing')
@@ -259,6 +262,7 @@ class PlantNode(ManagedNode):
         # Like a driver stopped on a rig: nothing more is commanded, the relief valves open.
         self._timer.cancel()
         self._pending = False
+        self._missed = False
         if self.plant is not None and not self.plant.vented:
             self.plant.vented = True
             self._log_stderr(f'VENTED at step {self.plant.k}: plant deactivated')
@@ -530,8 +534,12 @@ class PlantNode(ManagedNode):
         held."""
         if self._held() or self._awaits_heartbeat():
             return
+        self._step_pending()
+
+    def _step_pending(self) -> None:
         self._pending = False
-        self._count_lockstep_cycle(answered=True)
+        self._count_lockstep_cycle(answered=not self._missed)
+        self._missed = False
         self._advance(self._va, self._vb)
 
     def _count_lockstep_cycle(self, answered: bool) -> None:
@@ -571,17 +579,24 @@ class PlantNode(ManagedNode):
                 self.stats['deadman_vents'] += 1
                 self._vent(f'dead-man: no safety heartbeat for step >= '
                            f'{self.plant.k - self._hb_lag_steps} within {self._lockstep_timeout} s')
-            self._pending = False
-            self._count_lockstep_cycle(answered=True)
-            self._advance(self._va, self._vb)
+            self._step_pending()
         else:
             self.stats['missed_commands'] += 1
             self.get_logger().warn(
                 f'no valve command for step {self.plant.k} within {self._lockstep_timeout} s: '
                 f'stepping with valves closed ({self.stats["missed_commands"]} so far)',
                 throttle_duration_sec=_WARN_PERIOD_S)
-            self._count_lockstep_cycle(answered=False)
-            self._advance(self._closed, self._closed)
+            # Step k is a missed cycle, taken like a command: once the safety node has judged
+            # sample k (its heartbeat), so it sees every sample of the run however slow it is
+            # (stepping on without it, a starved safety node's depth-10 reader dropped the
+            # run's first sample and dated the vent one step late). A command for k that comes
+            # now is stale; the dead-man wait starts now.
+            self._va[:] = 0.0
+            self._vb[:] = 0.0
+            self._missed = True
+            self._pending = True
+            self._published_wall = time.monotonic()
+            self._try_advance()
 
     def _on_realtime_timer(self) -> None:
         # Sample k belongs to wall time t0 + k dt: a late tick catches up (every sample is
