@@ -430,12 +430,14 @@ class SafetyAndReplayStandIn:
                                   qos.LOOP)]
 
     def _on_sample(self, msg: CylinderStates) -> None:
-        self._hb.header.stamp = msg.header.stamp
-        self._hb.step = msg.step
-        self.hb_pub.publish(self._hb)
+        # last_sample first: the plant steps past k only on heartbeat k, so it is never more
+        # than one step ahead of what last_sample says.
         with self.cond:
             self.last_sample = max(self.last_sample, int(msg.step))
             self.cond.notify_all()
+        self._hb.header.stamp = msg.header.stamp
+        self._hb.step = msg.step
+        self.hb_pub.publish(self._hb)
 
     def _on_kin(self, msg: KinematicState) -> None:
         ref = self.reference(int(msg.step) + 1)
@@ -628,7 +630,13 @@ def test_inactive_controller_sends_nothing_and_the_plant_closes_its_valves(domai
             k0 = stand_in.last_sample
             client.wait_for(lambda: stand_in.last_sample >= k0 + 10, WAIT,
                             'the plant stepping without the controller')
-            assert valves.count == sent, 'an inactive controller published valve commands'
+            # When the deactivation returned the plant had published at most sample k0 + 1
+            # (it steps past k only on this client's heartbeat k): commands up to that step
+            # may still have been on their way (fc50: one arrived after the count was read);
+            # none may answer a later sample.
+            with valves.cond:
+                late = sorted(k for k in valves.by_step if k > k0 + 1)
+            assert not late, f'an inactive controller published valve commands for {late}'
             assert graph.manager.get_state('controller') == 'inactive'
             graph.manager.change_state('controller', 'activate')
             k1 = stand_in.last_sample
