@@ -358,7 +358,8 @@ def run_protocol(opts: ProtocolOptions) -> Path:
                             '--out (sessions are never overwritten)')
     session.mkdir(parents=True, exist_ok=True)
     # The person as simulated, beside the bag (a file outside config/ may change or go).
-    shutil.copyfile(subject_path(opts), session / 'subject.yaml')
+    subject_file = subject_path(opts)
+    shutil.copyfile(subject_file, session / 'subject.yaml')
     order_seed = opts.order_seed if opts.order_seed is not None else random.SystemRandom().randrange(2**31)
     cd = ['C', 'D']
     random.Random(order_seed).shuffle(cd)
@@ -415,8 +416,8 @@ def run_protocol(opts: ProtocolOptions) -> Path:
         for sig, handler in old.items():
             signal.signal(sig, handler)
         (session / 'protocol.json').write_text(json.dumps(
-            {'subject': opts.subject, 'subject_file': str(subject_path(opts)), 'order': order, 'order_seed': order_seed,
-             'seed': opts.seed, 'durations': opts.durations,
+            {'subject': opts.subject, 'subject_file': str(subject_file), 'order': order,
+             'order_seed': order_seed, 'seed': opts.seed, 'durations': opts.durations,
              'trainer_assist': {'teach': opts.trainer_assist_teach,
                                 'replay': opts.trainer_assist_replay},
              'conditions': log,

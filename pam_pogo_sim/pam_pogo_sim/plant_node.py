@@ -536,6 +536,14 @@ class PlantNode(ManagedNode):
             return
         self._step_pending()
 
+    def _pend_closed_valves(self, missed: bool) -> None:
+        """Lockstep: step k is to be taken with the valves closed, like a command (after the
+        safety heartbeat); ``missed``: it counts as a missed cycle."""
+        self._va[:] = 0.0
+        self._vb[:] = 0.0
+        self._missed = missed
+        self._pending = True
+
     def _step_pending(self) -> None:
         self._pending = False
         self._count_lockstep_cycle(answered=not self._missed)
@@ -591,10 +599,7 @@ class PlantNode(ManagedNode):
             # (stepping on without it, a starved safety node's depth-10 reader dropped the
             # run's first sample and dated the vent one step late). A command for k that comes
             # now is stale; the dead-man wait starts now.
-            self._va[:] = 0.0
-            self._vb[:] = 0.0
-            self._missed = True
-            self._pending = True
+            self._pend_closed_valves(missed=True)
             self._published_wall = time.monotonic()
             self._try_advance()
 
@@ -691,9 +696,7 @@ class PlantNode(ManagedNode):
             # The controller is gone (no writer left, its lease expired): no command can come.
             # Step on with closed valves, paced by the safety heartbeat as a command would be,
             # rather than lockstep_timeout_s of wall time per step.
-            self._va[:] = 0.0
-            self._vb[:] = 0.0
-            self._pending = True
+            self._pend_closed_valves(missed=False)
             self.stats['no_controller_steps'] += 1
 
     # -- one writer per command stream --
