@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
@@ -57,7 +58,9 @@ DEEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
 class Publisher:
     """Publishes one message per topic every 2 ms from a thread, counting what it sent."""
 
-    def __init__(self, client: TestClient, names: dict[str, str], profile: Any = DEEP) -> None:
+    def __init__(self, client: TestClient, names: dict[str, str], profile: Any = DEEP,
+                 limit: int | None = None) -> None:
+        """``limit``: publish that many steps, then stop by itself (``done`` is set)."""
         import pam_pogo_msgs.msg as m
         from rosgraph_msgs.msg import Clock
         self.pubs = {}
@@ -69,6 +72,8 @@ class Publisher:
             if hasattr(self.msgs[topic], 'header'):
                 self.msgs[topic].header.frame_id = TOKEN
         self.sent = {t: 0 for t in names}
+        self.limit = limit
+        self.done = threading.Event()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -82,7 +87,7 @@ class Publisher:
     def _run(self) -> None:
         k = 0
         nxt = time.monotonic()
-        while not self._stop.is_set():
+        while not self._stop.is_set() and (self.limit is None or k < self.limit):
             for topic, pub in self.pubs.items():
                 msg = self.msgs[topic]
                 if hasattr(msg, 'step'):
@@ -99,10 +104,18 @@ class Publisher:
             delay = nxt - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
+        self.done.set()
 
-    def stop(self) -> None:
+    def stop(self, *, acked: bool = True) -> None:
+        """Stop publishing and (``acked``) wait until the recorder has every sample in its
+        queues (each writer's samples acknowledged by its reliable reader; repair after a stall
+        can take a few of the writer's 3 s heartbeats): what a stop called next must find."""
+        from rclpy.duration import Duration
         self._stop.set()
         self._thread.join(timeout=5.0)
+        for topic, pub in self.pubs.items() if acked else ():
+            assert pub.wait_for_all_acked(Duration(seconds=30.0)), \
+                f'{topic}: the recorder has not acknowledged every sample'
 
 
 def steps_per_topic(path: Path) -> dict[str, list[int]]:
@@ -184,7 +197,6 @@ def test_records_every_message_at_full_rate_with_session_metadata(domain_id: int
         events.publish(SessionEvent(kind='condition_end', label='C', detail=TOKEN))
         time.sleep(3.0)
         pub.stop()
-        time.sleep(1.0)                  # let the last samples arrive
         res = call(client, Trigger, topics.RECORDER_STOP, Trigger.Request())
         assert res.success, res.message
         client.wait_for(lambda: all(p.get_subscription_count() == 0 for p in pub.pubs.values()),
@@ -254,7 +266,6 @@ def test_in_sim_time_each_sample_is_logged_at_the_clock_received_before_it(
         pub.start()
         time.sleep(2.0)
         pub.stop()
-        time.sleep(0.3)
         res2 = call(client, Trigger, topics.RECORDER_STOP, Trigger.Request())
         assert res2.success, res2.message
         assert not graph.poll(), graph.log_tail('recorder')
@@ -282,28 +293,25 @@ def test_a_recorder_stopped_for_two_seconds_is_repaired_from_the_writers_history
     from std_srvs.srv import Trigger
     with recorder_graph(domain_id, tmp_path, topics=sorted(LOOP_TOPICS)) as graph, \
             TestClient('starved_station', domain_id=domain_id) as client:
-        pub = Publisher(client, LOOP_TOPICS, profile=qos.LOOP_WRITER)
+        # 3.5 s at 500 Hz, counted, not timed: all of it fits the writers' 2000 samples however
+        # long this process itself is held up.
+        pub = Publisher(client, LOOP_TOPICS, profile=qos.LOOP_WRITER, limit=1750)
         res = start_recording(client, pub, 'STARVED')
         pid = graph.procs['recorder'].pid
         pub.start()
-        time.sleep(1.0)
+        client.wait_for(lambda: min(pub.sent.values()) >= 500, 30.0, '1 s of samples')
         os.kill(pid, signal.SIGSTOP)
         try:
-            time.sleep(2.0)
+            pub.done.wait(2.0)
         finally:
             os.kill(pid, signal.SIGCONT)
-        time.sleep(0.5)
-        pub.stop()
-        # Repair waits for a heartbeat (every 3 s) and, on a loaded machine, can take a few
-        # rounds: wait until every writer knows its samples are in the recorder's queues.
-        from rclpy.duration import Duration
-        for topic, p in pub.pubs.items():
-            assert p.wait_for_all_acked(Duration(seconds=30)), topic
+        assert pub.done.wait(30.0)
+        pub.stop()                       # every sample repaired into the recorder's queues
         res2 = call(client, Trigger, topics.RECORDER_STOP, Trigger.Request())
         assert res2.success, res2.message
         assert not graph.poll(), graph.log_tail('recorder')
     sent = pub.sent
-    assert max(sent.values()) < 2000           # all of it still in the writers' history
+    assert set(sent.values()) == {1750}        # all of it still in the writers' history
     got = steps_per_topic(Path(res.bag_path))
     for topic, n in sent.items():
         assert got.get(topic) == list(range(n)), (topic, n, len(got.get(topic, [])))
@@ -339,7 +347,10 @@ def test_an_event_sent_before_the_recorder_found_its_writer_is_recorded(domain_i
         client.wait_for(lambda: events.get_subscription_count() > 0, 30.0,
                         'the recorder to find the new events publisher')
         events.publish(event('condition_end', 'A'))
-        time.sleep(0.5)
+        # Acknowledged, then stop at once (as the protocol does): the recorder records what it
+        # has received even if its executor has not delivered it yet.
+        from rclpy.duration import Duration
+        assert events.wait_for_all_acked(Duration(seconds=30.0))
         res = call(client, Trigger, topics.RECORDER_STOP, Trigger.Request())
         assert res.success, res.message
     reader = bag.BagReader(Path(tmp_path / 'sessions').glob('LATE_*').__next__())
@@ -365,7 +376,7 @@ def test_sigkill_mid_session_loses_at_most_the_last_seconds(domain_id: int,
             time.sleep(5.0)
             graph.kill('recorder', signal.SIGKILL)
             sent_at_kill = dict(pub.sent)
-            pub.stop()
+            pub.stop(acked=False)
     finally:
         graph.stop()
     path = Path(res.bag_path)
@@ -419,18 +430,20 @@ def test_play_publishes_the_bag_serialized_with_timing_and_clock(domain_id: int,
         started = time.monotonic()
         counts = play(src, rate=2.0, clock_hz=200.0, delay_s=3.0, domain_id=domain_id,
                       log=lambda *_: None)
-        elapsed = time.monotonic() - started
-        time.sleep(1.0)
+        elapsed = time.monotonic() - started           # play returns once all is acknowledged
         res2 = call(client, Trigger, topics.RECORDER_STOP, Trigger.Request())
         assert res2.success, res2.message
         assert not graph.poll()
     assert counts == {t: len(v) for t, v in sent.items()}
     # 2 s of bag at rate 2: the player paced it over 1 s after its 3 s discovery delay, and the
-    # recorder received it spread over about that (its log times; on a loaded machine the first
-    # messages can queue, which shortens the received span, so its lower bound is looser).
+    # recorder received it at that pace: 1 ms apart as a rule (its log times, the middleware's
+    # reception times). The median, not the span: a player or recorder held up for a moment on
+    # a loaded machine sends or receives a burst and then a gap, and keeps the pace otherwise.
     assert elapsed > 3.0 + 0.95, elapsed
-    received = [m.log_time_ns for m in bag.BagReader(Path(res.bag_path)).messages([fsw])]
-    assert 0.5e9 < received[-1] - received[0] < 1.9e9
+    received = np.array([m.log_time_ns for m in bag.BagReader(Path(res.bag_path)).messages([fsw])])
+    assert len(received) == 1000
+    spacing_ms = np.median(np.diff(received)) * 1e-6
+    assert 0.5 < spacing_ms < 1.5, spacing_ms
     got: dict[str, list[bytes]] = {}
     clock: list[int] = []
     with AnyReader([Path(res.bag_path)]) as reader:

@@ -350,6 +350,7 @@ def run_protocol(opts: ProtocolOptions) -> Path:
     from pam_pogo_common.client import BackgroundNode
     from pam_pogo_common.launcher import BringUpError
     from pam_pogo_msgs.srv import StartSession
+    from rclpy.duration import Duration
     from std_srvs.srv import Trigger
 
     session = opts.out
@@ -404,6 +405,11 @@ def run_protocol(opts: ProtocolOptions) -> Path:
                     driver.trigger('/safety/operator_vent')
                 except (ProtocolError, TimeoutError):
                     pass
+                # The session's last events in the recorder's queue before it is asked to stop
+                # (it records what it has received, the executor's backlog included).
+                if not driver.events.wait_for_all_acked(Duration(seconds=5.0)):
+                    print('protocol: the recorder did not acknowledge every session event in '
+                          '5 s; the bag may lack the last ones', file=sys.stderr)
                 try:
                     client.call(Trigger, '/recorder/stop', Trigger.Request(), timeout=30.0)
                 except TimeoutError:

@@ -428,6 +428,20 @@ class RecorderNode(ManagedNode):
             return self._clock_sim_ns[max(0, bisect.bisect_right(recv_ns, received_ns) - 1)]
         return self.get_clock().now().nanoseconds      # no /clock recorded: the node's time
 
+    def _take_followed(self) -> None:
+        """Record what the followed topics received but the executor has not delivered yet: a
+        session's last event, published just before ``/recorder/stop`` was called, is in the
+        bag even when the stop request is served first (in the order received)."""
+        queued = []
+        for topic, sub in self._subs.items():
+            if topic in self._takers:
+                continue                          # a stream: taken by the drain
+            take = taker(sub, with_info=True)
+            while take is not None and (got := take()) is not None:
+                queued.append((int(got[1]['received_timestamp']), topic, got[0]))
+        for received_ns, topic, data in sorted(queued, key=lambda q: q[0]):
+            self._record(topic, data, self._log_ns(received_ns))
+
     def _on_followed(self, topic: str, data: bytes, info: Any) -> None:
         """A latched topic's sample (or an event): the streams received before it go first,
         and the clock is then up to date."""
@@ -655,6 +669,7 @@ class RecorderNode(ManagedNode):
         if writer is None:
             return False, 'no session is running'
         self._drain()                  # everything received up to the stop is in the bag
+        self._take_followed()
         self._drain_timer.cancel()
         self._update_metadata(received_counts=self._received,
                               session_end_unix_s=f'{time.time():.3f}',
