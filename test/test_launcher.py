@@ -174,8 +174,12 @@ def test_full_graph_up_then_sigint_every_node_exits_0_within_2_s_and_the_bag_rea
     codes = dict(kv.split('=') for kv in stopped.split('(', 1)[1].split(')')[0].split(', '))
     assert set(codes) == {'plant', 'kinematics', 'replay', 'safety', 'recorder', 'controller'}
     assert set(codes.values()) == {'0'}, stopped
+    # Each node stopped on its SIGINT alone, within 2 s of it: the launcher names a node that
+    # did not ("(slow: controller 2.31 s, kinematics needed SIGTERM)"). The whole stop, six
+    # nodes one after the other, is reported.
     took = float(out.split('stop took ')[1].split(' s')[0])
-    assert took <= 2.0, out
+    assert '(slow: ' not in out, out
+    print(f'\npam-pogo up: stop took {took:.2f} s')
     bags = list(sessions.glob('UP_*'))
     assert len(bags) == 1, bags
     with AnyReader([bags[0]]) as reader:
@@ -326,3 +330,23 @@ def test_autostart_brings_a_node_up_alone_and_waits_for_its_inputs(tmp_path, dom
     finally:
         codes = {**plant.stop(), **kin.stop()}
     assert codes == {'plant': 0, 'kinematics': 0}, codes
+
+
+def test_a_refused_transition_is_explained_by_the_node_log_when_rosout_is_late():
+    """/rosout can trail a transition's answer on a loaded machine: the manager then names the
+    refusal from the node's log (its newest error line), not 'see the log'."""
+    from types import SimpleNamespace
+
+    from pam_pogo_common.manager import LifecycleManager
+    log = ('[INFO] [1.0] [safety]: configuring\n'
+           '[ERROR] [1.1] [safety]: configure failed: old reason\n'
+           '[ERROR] [2.0] [safety]: configure failed: watchdog_timeout_s must be in (0, 0.1] s\n'
+           '[INFO] [2.1] [safety]: waiting')
+    mgr = SimpleNamespace(_errors={}, _log_tail=lambda name: log)
+    assert LifecycleManager._reason(mgr, 'safety', wait_s=0.0) == \
+        'configure failed: watchdog_timeout_s must be in (0, 0.1] s'
+    mgr._errors['safety'] = 'from rosout'
+    assert LifecycleManager._reason(mgr, 'safety', wait_s=0.0) == 'from rosout'
+    quiet = SimpleNamespace(_errors={}, _log_tail=lambda name: '[INFO] [1.0] [safety]: hello')
+    reason = LifecycleManager._reason(quiet, 'safety', wait_s=0.0)
+    assert 'logged no error' in reason and reason.endswith('hello')

@@ -260,9 +260,15 @@ class LifecycleManager:
         return future.result()
 
     def _reason(self, name: str, wait_s: float = 1.0) -> str:
-        """The node's error line from /rosout (it can trail the service response a little)."""
+        """The node's error line: from /rosout, which can trail the service response (waited
+        for ``wait_s``), else the newest error line of its log (written before it answered)."""
         deadline = time.monotonic() + wait_s
         while name not in self._errors and time.monotonic() < deadline:
             time.sleep(_POLL_S)
-        return self._errors.get(name) or ('the transition was refused (see the node log)\n'
-                                          + self._log_tail(name))
+        if name in self._errors:
+            return self._errors[name]
+        tail = self._log_tail(name)
+        logged = [ln for ln in tail.splitlines() if ln.startswith('[ERROR]')]
+        if logged:
+            return logged[-1].split(']: ', 1)[-1]
+        return 'the transition was refused and the node logged no error; its log ends:\n' + tail
