@@ -1,7 +1,29 @@
 """Helpers for node and graph tests."""
 from __future__ import annotations
 
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
 from pam_pogo_common.client import BackgroundNode
+
+# A reader of a latched state topic (qos.LATCHED: depth 1 at the writer) that must see every
+# transition, not only the newest state: with depth 1 at the reader too, an ARMED followed at
+# once by VENTED can reach the callback as VENTED alone, and a test waiting for ARMED then waits
+# for nothing. Compatible with the writer (reliable, transient-local); a late joiner still gets
+# the one state the writer keeps.
+TRANSITIONS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def set_params(client, node: str, timeout: float = 30.0, **values) -> list:
+    """Set parameters of ``node`` through its ``set_parameters`` service, typed by rclpy from the
+    Python values (float -> double, int -> integer, list of floats -> double array); the
+    SetParametersResult of each, in order."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    req = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()
+                                            for name, value in values.items()])
+    return client.call(SetParameters, f'/{node}/set_parameters', req, timeout=timeout).results
 
 
 class TestClient(BackgroundNode):

@@ -15,15 +15,13 @@ import pytest
 from builtin_interfaces.msg import Time
 from pam_pogo_msgs.msg import (ControllerStatus, CylinderStates, Heartbeat, KinematicState,
                                ReferenceState, SafetyStatus, ValveCommands)
-from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-from rcl_interfaces.srv import SetParameters
 
 from pam_pogo_common import qos, topics
 from pam_pogo_common.launcher import load_graph
 from pam_pogo_core import geometry as g
 from pam_pogo_core.control import TABLE_I_GAINS_P
 from rostest_helpers import (TestClient, bring_up_feeding, refuses_bad_startup_parameter,
-                             wait_matched)
+                             set_params, wait_matched)
 
 pytestmark = pytest.mark.graph   # node processes over DDS (not in make test-quick)
 
@@ -74,21 +72,6 @@ class Collector:
                     raise TimeoutError(f'no message for step {step} within {timeout} s')
                 self.cond.wait(left)
             return self.by_step[step][n - 1]
-
-
-def _set_params(client: TestClient, node: str, **values):
-    req = SetParameters.Request()
-    for name, value in values.items():
-        pv = ParameterValue()
-        if isinstance(value, bool):
-            pv.type, pv.bool_value = ParameterType.PARAMETER_BOOL, value
-        elif isinstance(value, (list, tuple)):
-            pv.type, pv.double_array_value = ParameterType.PARAMETER_DOUBLE_ARRAY, \
-                [float(v) for v in value]
-        else:
-            pv.type, pv.double_value = ParameterType.PARAMETER_DOUBLE, float(value)
-        req.parameters.append(Parameter(name=name, value=pv))
-    return client.call(SetParameters, f'/{node}/set_parameters', req, timeout=WAIT).results
 
 
 def _wait_subscribed(client: TestClient, pub, what: str) -> None:
@@ -178,11 +161,11 @@ def test_kinematics_node_reports_bad_input_without_nan(kinematics):
 
 def test_kinematics_parameters_are_validated(kinematics):
     client, pub, states, graph = kinematics
-    res = _set_params(client, 'kinematics', redundancy_bound_m=-1.0)
+    res = set_params(client, 'kinematics', redundancy_bound_m=-1.0)
     assert not res[0].successful and 'positive' in res[0].reason
-    res = _set_params(client, 'kinematics', velocity_cutoff_hz=300.0)
+    res = set_params(client, 'kinematics', velocity_cutoff_hz=300.0)
     assert not res[0].successful and 'Nyquist' in res[0].reason
-    res = _set_params(client, 'kinematics', redundancy_bound_m=1e-5)
+    res = set_params(client, 'kinematics', redundancy_bound_m=1e-5)
     assert res[0].successful
     # A tighter bound now fails a sample that carries a little potentiometer noise.
     task = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.40, 0.0, 0.40])
@@ -275,15 +258,18 @@ class ControllerDriver:
         self.pub_ref.publish(ref)
 
 
-REFERENCE_TIMEOUT_S = 1.0
+REFERENCE_TIMEOUT_S = 2.5
+REFERENCE_WAIT_S = 1.5
 
 
 @pytest.fixture
 def controller(domain_id, tmp_path):
-    # A late reference is waited for up to 0.5 s (20 ms in config): the rule is under test, and
-    # on a loaded machine delivery alone can take longer than 20 ms.
+    # A late reference is waited for up to 1.5 s (2 s in config): the rule is under test, and on
+    # a loaded machine this process can be held up for a second between the sample and its
+    # reference. The stream counts as stopped after 2.5 s without a reference (longer than the
+    # wait, or a reference waited for would end the stream it belongs to).
     graph = load_graph('graph.yaml', domain_id=domain_id, only=['controller'], log_dir=tmp_path,
-                       params={'controller': {'reference_wait_s': 0.5,
+                       params={'controller': {'reference_wait_s': REFERENCE_WAIT_S,
                                               'reference_timeout_s': REFERENCE_TIMEOUT_S}})
     graph.start()
     try:
@@ -369,7 +355,7 @@ def test_controller_follows_references_and_waits_for_the_late_one(controller):
     assert st.reason == 'position: POGO'
     assert st.task_force_desired[0] == 0.0 and st.task_force_desired[5] > 0
     # The stream stops: after reference_timeout_s, backdrive without waiting.
-    time.sleep(1.5)
+    time.sleep(REFERENCE_TIMEOUT_S + 0.5)
     drv.pub_kin.publish(drv.sample(base + 4))
     st = drv.status.wait(base + 4)
     assert st.mode == 'backdrive' and not st.reference_used
@@ -382,9 +368,9 @@ def test_controller_parameters_validated_at_run_time(controller):
            ({'weight_compensation_n': -3.0}, '[0.0, 300.0]'),
            ({'friction_compensation': 1.2}, '[0.0, 1.0]')]
     for values, reason in bad:
-        res = _set_params(client, 'controller', **values)
+        res = set_params(client, 'controller', **values)
         assert not res[0].successful and reason in res[0].reason, (values, res[0].reason)
-    res = _set_params(client, 'controller', gains_p=[1000.0] * 9, weight_compensation_n=45.0)
+    res = set_params(client, 'controller', gains_p=[1000.0] * 9, weight_compensation_n=45.0)
     assert res[0].successful
     drv.arm()
     client.wait_for(lambda: _probe(drv, True), WAIT, 'controller to see ARMED')
@@ -572,9 +558,9 @@ def test_lockstep_loop_is_deterministic_with_late_references(domain_id, tmp_path
     same forces step by step, whatever the machine's load: state k always uses reference k.
 
     Like the replay node, the stand-in publishes a reference every step, inactive (backdrive)
-    before step 50 and position control from step 50 on. The bounded wait is raised from 20 ms
-    to 1 s: this test's Python stand-in for the replay node may stall longer than 20 ms on a
-    loaded machine, and the rule, not the bound, is under test.
+    before step 50 and position control from step 50 on. The bounded wait is the shipped 2 s
+    (under the plant's 3 s lockstep timeout): this test's Python stand-in for the replay node
+    may stall for a second on a loaded machine, and the rule, not the bound, is under test.
     """
     def reference(step: int):
         ref = ReferenceState()
@@ -587,7 +573,7 @@ def test_lockstep_loop_is_deterministic_with_late_references(domain_id, tmp_path
         return ref
     steps = 500
     runs = [_run_loop(domain_id, tmp_path / f'run{i}', steps=steps, reference=reference,
-                      controller={'reference_wait_s': 1.0, 'reference_timeout_s': 10.0})
+                      controller={'reference_wait_s': 2.0, 'reference_timeout_s': 10.0})
             for i in range(2)]
     (s0, p0, _, line0), (s1, p1, _, line1) = runs
     assert ' 0 missed, ' in line0 and ' 0 missed, ' in line1
@@ -609,10 +595,11 @@ def test_inactive_controller_sends_nothing_and_the_plant_closes_its_valves(domai
     """The controller deactivated while the loop runs armed: no valve command at all from it,
     and the lockstep plant steps on its timeout with the valves closed (as with a dead
     controller); activated again, the loop runs through it again."""
+    k0 = 300
     graph = load_graph('graph.yaml', domain_id=domain_id,
                        only=['plant', 'kinematics', 'controller'], log_dir=tmp_path,
                        params={'plant': {'subject_file': 'subjects/UNI1.yaml', 'seed': 3,
-                                         'lockstep_timeout_s': 0.1}})
+                                         'lockstep_timeout_s': 0.1, 'hold_at_step': k0}})
     graph.start()
     try:
         with TestClient('inactive_controller', domain_id=domain_id) as client:
@@ -624,18 +611,19 @@ def test_inactive_controller_sends_nothing_and_the_plant_closes_its_valves(domai
             graph.activate(['plant', 'kinematics'])
             stand_in.arm()
             graph.activate(['controller'])
-            stand_in.wait_step(200, timeout=WAIT)
+            # Deactivated while the plant is held at step k0 (hold_at_step, set at start: no
+            # timeouts), so no sample after k0 exists before the controller is inactive,
+            # however the processes are scheduled; commands for k0 and before may still be on
+            # their way.
+            stand_in.wait_step(k0, timeout=WAIT)
             graph.manager.change_state('controller', 'deactivate')
             sent = valves.count
-            k0 = stand_in.last_sample
+            res = set_params(client, 'plant', hold_at_step=-1)[0]
+            assert res.successful, res.reason
             client.wait_for(lambda: stand_in.last_sample >= k0 + 10, WAIT,
                             'the plant stepping without the controller')
-            # When the deactivation returned the plant had published at most sample k0 + 1
-            # (it steps past k only on this client's heartbeat k): commands up to that step
-            # may still have been on their way (fc50: one arrived after the count was read);
-            # none may answer a later sample.
             with valves.cond:
-                late = sorted(k for k in valves.by_step if k > k0 + 1)
+                late = sorted(k for k in valves.by_step if k > k0)
             assert not late, f'an inactive controller published valve commands for {late}'
             assert graph.manager.get_state('controller') == 'inactive'
             graph.manager.change_state('controller', 'activate')

@@ -34,13 +34,14 @@ class Watcher:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
         from pam_pogo_common import qos, topics
+        from rostest_helpers import TRANSITIONS
         self.client = client
         self.cond = threading.Condition()
         self.statuses: list = []
         self.deadlines: dict[str, int] = {}
         self.runs: dict[int, tuple[int, int]] = {}   # step -> (stamp ns, missed_cycles)
         n = client.node
-        n.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_status, qos.LATCHED)
+        n.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_status, TRANSITIONS)
         n.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diag, qos.EVENTS)
         n.create_subscription(CylinderStates, topics.CYLINDER_STATES, self._on_cyl, QoSProfile(
             depth=5000, reliability=ReliabilityPolicy.RELIABLE))
@@ -87,12 +88,11 @@ def lockstep_graph(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv('ROS_DOMAIN_ID', str(domain))
         mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-        # A silent controller costs the plant lockstep_timeout_s (wall) per step: 50 ms here
-        # (a loaded machine can keep a live controller from answering for 20 ms).
         # The watchdogs widened to their longest (0.1 s of sim time, 50 steps) so that the
-        # missed-cycle monitor (10 steps) is the one that speaks.
-        params = {'plant': {'lockstep_timeout_s': 0.05},
-                  'safety': {'missed_cycles_max': float(LIMIT_CYCLES),
+        # missed-cycle monitor (10 steps) is the one that speaks. The plant keeps its shipped
+        # lockstep_timeout_s (3 s, so a live controller that a loaded machine holds up is
+        # waited for); the test shortens it only for the window in which it stops the controller.
+        params = {'safety': {'missed_cycles_max': float(LIMIT_CYCLES),
                              'watchdog_timeout_s': [0.1, 0.1, 0.1, 0.1]}}
         graph = load_graph('graph.yaml', domain_id=domain, only=NODES, log_dir=log_dir,
                            params=params)
@@ -127,18 +127,25 @@ def test_a_controller_that_stops_answering_vents_on_missed_cycles(lockstep_graph
     """SIGSTOP the controller: the plant steps on without its commands (valves closed), counts
     every such cycle in the run it sends with each sample, and the safety node vents on the
     sample whose run reaches the limit, naming the fault; the diagnostics add up."""
+    from rostest_helpers import set_params
     graph, w = lockstep_graph
     pid = graph.procs['controller'].pid
     _arm(graph, w)
     time.sleep(0.3)                      # armed and pressurizing
     before = dict(w.deadlines)
     n = len(w.statuses)
+    # A silent controller costs the plant lockstep_timeout_s (wall) per step: 50 ms while it is
+    # stopped, 10 missed steps in about a second.
+    res = set_params(w.client, 'plant', lockstep_timeout_s=0.05)[0]
+    assert res.successful, res.reason
     os.kill(pid, signal.SIGSTOP)
     try:
         w.wait_until(lambda: any(st.state == st.STATE_VENTED for st in w.statuses[n:]),
                      'the vent')
     finally:
         os.kill(pid, signal.SIGCONT)
+        res = set_params(w.client, 'plant', lockstep_timeout_s=3.0)[0]
+    assert res.successful, res.reason
     vent = next(st for st in w.statuses[n:] if st.state == st.STATE_VENTED)
     assert vent.fault_name == 'missed_cycles', vent.message
     assert f'{LIMIT_CYCLES} cycles in a row' in vent.message

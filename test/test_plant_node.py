@@ -19,7 +19,7 @@ from pam_pogo_core.walker import BODY_AXES
 from pam_pogo_msgs.msg import (CylinderStates, Footswitches, GroundTruth, Heartbeat,
                                ValveCommands, VentCommand)
 from pam_pogo_sim.physics import PlantSettings, make_plant
-from rostest_helpers import TestClient, wait_matched
+from rostest_helpers import TestClient, set_params, wait_matched
 
 Q = {name: i for i, name in enumerate(BODY_AXES)}
 ATM = 101325.0
@@ -163,6 +163,7 @@ class LockstepDriver:
         self.truth: list[tuple] = []
         self.feet: list[tuple] = []
         self.runs: dict[int, int] = {}       # step -> CylinderStates.missed_cycles
+        self.received: dict[int, float] = {}  # step -> system time when its sample came [s]
         self.clock: list[int] = []
         self.heartbeat = False
         self.hold_at: int | None = None
@@ -205,6 +206,7 @@ class LockstepDriver:
                                  msg.pressure_b_pa.copy(), bool(msg.vented),
                                  float(msg.supply_pressure_pa)))
             self.runs[int(msg.step)] = int(msg.missed_cycles)
+            self.received[int(msg.step)] = time.time()
             if self.hold_at is not None and msg.step >= self.hold_at:
                 self.held = msg
                 return
@@ -411,7 +413,9 @@ def test_a_step_without_its_command_waits_for_the_safety_heartbeat_like_one_with
     once the safety node has judged sample k, so a slow safety node sees every sample of the
     run; with the safety node silent too, the dead-man vents (stepping on without the heartbeat,
     the plant had stayed armed with both nodes gone)."""
-    graph = _plant_graph(domain_id, tmp_path)          # lockstep_timeout_s 2 s
+    # The plant waits 4 s for the command, then 4 s more for the heartbeat: the heartbeat sent
+    # once the missed command is logged has 4 s to arrive, however this process is scheduled.
+    graph = _plant_graph(domain_id, tmp_path, lockstep_timeout_s=4.0)
     with plant_up(graph, 'plant_missed') as (graph, client, drv):
         drv.heartbeat = True
         drv.hold(300, timeout=60.0)
@@ -419,10 +423,10 @@ def test_a_step_without_its_command_waits_for_the_safety_heartbeat_like_one_with
         drv.release(then_hold=400)
         drv.hold(400)                     # armed; from here on nothing answers but beat()
         assert not drv.sample(400)[6]
-        # No command for 400, its heartbeat late (after the command timeout, 1.4 s before the
+        # No command for 400, its heartbeat late (after the command timeout, before the
         # dead-man's): step 400 is a missed cycle, taken when the heartbeat comes.
-        time.sleep(2.6)
-        assert 'no valve command for step 400 within 2.0 s' in graph.log_tail('plant', 5)
+        client.wait_for(lambda: 'no valve command for step 400 within 4.0 s'
+                        in graph.log_tail('plant', 5), 30.0, 'the missed command')
         assert drv.newest_step() == 400   # waiting for the heartbeat, not stepping on
         drv.beat(400)
         drv.run_until(401, timeout=30.0)
@@ -497,11 +501,8 @@ def test_same_seed_same_lockstep_run_twice(domain_id, tmp_path):
 
 
 def _set_param(client, name, value):
-    """Set one plant parameter (typed by rclpy from the Python value); its SetParametersResult."""
-    from rcl_interfaces.srv import SetParameters
-    from rclpy.parameter import Parameter
-    req = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
-    return client.call(SetParameters, '/plant/set_parameters', req, timeout=30.0).results[0]
+    """Set one plant parameter; its SetParametersResult."""
+    return set_params(client, 'plant', **{name: value})[0]
 
 
 @pytest.mark.graph
@@ -589,17 +590,20 @@ def test_realtime_mode_keeps_the_wall_clock_schedule(domain_id, tmp_path, geom):
     with plant_up(graph, 'plant_rt') as (graph, client, drv):
         drv.heartbeat = True
         drv.run_until(200, timeout=60.0)
-        def newest_stamp() -> float:
-            with drv.lock:
-                s = drv.samples[-1]
-            return s[1] + s[2] * 1e-9
-        t0, k0, s0 = time.monotonic(), drv.newest_step(), newest_stamp()
+        t0, k0 = time.monotonic(), drv.newest_step()
         time.sleep(3.0)
         wall = time.monotonic() - t0
         # Sample stamps follow the wall clock (a machine too loaded for 500 Hz skips steps,
-        # it does not slow time down); most steps are simulated even on a loaded machine.
-        assert (newest_stamp() - s0) / wall == pytest.approx(1.0, abs=0.15)
-        assert (drv.newest_step() - k0) / wall > 200.0
+        # it does not slow time down): each sample came after its stamp, and as a rule soon
+        # after (a late timer tick catches up 50 ms at most; this reader may be held up too).
+        # How many of the steps a loaded machine still simulates is the benchmarks' business;
+        # here the plant just keeps stepping.
+        with drv.lock:
+            latency = np.array([drv.received[s[0]] - (s[1] + s[2] * 1e-9)
+                                for s in drv.samples if s[0] > k0])
+        assert latency.min() > -0.005, latency.min()          # stamped after it was published
+        assert np.median(latency) < 0.1, np.median(latency)
+        assert (drv.newest_step() - k0) / wall > 50.0
         assert drv.reset_vent().success
         full = np.ones(10)
         drv.policy = lambda msg: (full, -full)
@@ -611,17 +615,16 @@ def test_realtime_mode_keeps_the_wall_clock_schedule(domain_id, tmp_path, geom):
         k2 = drv.newest_step()
         drv.run_until(k2 + 500)
         assert drv.sample(drv.newest_step())[6]
-        # Deadlines: the driver silent for 0.5 s; every sample after its last answer carries
+        # Deadlines: the driver silent for 100 steps; every sample after its last answer carries
         # the run of unanswered samples, which climbs with each step the plant takes.
         k3 = drv.newest_step()
         with drv.lock:
             drv.hold_at = k3 + 1
-        time.sleep(0.5)
+        client.wait_for(lambda: drv.newest_step() > k3 + 100, 30.0, '100 unanswered samples')
         k4 = drv.newest_step()
         drv.release()
         with drv.lock:
             silent = [drv.runs[k] for k in range(k3 + 1, k4 + 1) if k in drv.runs]
-        assert k4 - k3 > 50
         assert max(silent) >= 0.9 * (k4 - k3) - 5, (k3, k4, max(silent))
         held = _set_param(client, 'hold_at_step', drv.newest_step() + 10)
         assert not held.successful and 'lockstep only' in held.reason

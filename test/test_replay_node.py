@@ -12,7 +12,7 @@ from pam_pogo_msgs.msg import (Footswitches, GaitPhase, KinematicState, MeanTraj
 from pam_pogo_msgs.srv import FilePath, SetMode
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from rostest_helpers import TestClient, bring_up_feeding, wait_matched
+from rostest_helpers import TRANSITIONS, TestClient, bring_up_feeding, wait_matched
 from test_phase import rising_edges, synthetic_walk
 
 from pam_pogo_common import qos, topics
@@ -45,7 +45,7 @@ class ReplayDriver:
                                   lambda m: self.phases.__setitem__(m.step, m), qos.LOOP),
             n.create_subscription(ReferenceState, topics.REFERENCE,
                                   lambda m: self.refs.__setitem__(m.step, m), qos.LOOP),
-            n.create_subscription(ModeState, topics.MODE, self.modes.append, qos.LATCHED)]
+            n.create_subscription(ModeState, topics.MODE, self.modes.append, TRANSITIONS)]
         n.create_subscription(MeanTrajectory, topics.MEAN_TRAJECTORY, self.means.append,
                               qos.LATCHED)
         self.step = 0

@@ -97,6 +97,7 @@ class Workcell:
         from std_srvs.srv import Trigger
 
         from pam_pogo_common import qos, topics
+        from rostest_helpers import TRANSITIONS
         from pam_pogo_core.geometry import load_geometry
         from pam_pogo_core.pneumatics import CylinderBank
         from pam_pogo_core.safety import SafetyConfig
@@ -131,6 +132,7 @@ class Workcell:
         self.vented = True
         self.samples: list[Sample] = []
         self.heartbeat_step = -1
+        self.hb_vents = -1               # Heartbeat.vents of the newest heartbeat
         self.kin_step = -1
         self.kin_velocity: dict[int, np.ndarray] = {}
         self.phase_step = -1
@@ -154,9 +156,9 @@ class Workcell:
             n.create_subscription(KinematicState, topics.KINEMATIC_STATE, self._on_kin,
                                   qos.LOOP),
             n.create_subscription(GaitPhase, topics.GAIT_PHASE, self._on_phase, qos.LOOP),
-            n.create_subscription(VentCommand, topics.VENT, self._on_vent, qos.LATCHED),
+            n.create_subscription(VentCommand, topics.VENT, self._on_vent, TRANSITIONS),
             n.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_status,
-                                  qos.LATCHED)]
+                                  TRANSITIONS)]
         n.create_service(Trigger, topics.PLANT_RESET_VENT, self._on_reset_vent)
         if real_controller:
             from pam_pogo_msgs.msg import ValveCommands
@@ -171,6 +173,14 @@ class Workcell:
             self.cond.notify_all()
 
     def _on_heartbeat(self, msg) -> None:
+        # As the real plant: a vent count not seen yet vents at once, whichever of the heartbeat
+        # and /pam/vent arrives first (the heartbeat is the lockstep handshake, the vent topic
+        # is not); a smaller count is a restarted safety node. Noted before the step, which
+        # releases the waiting step.
+        vents = int(msg.vents)
+        if vents > self.hb_vents >= 0 or self.hb_vents < 0 < vents:
+            self.vent_cmd = True
+        self.hb_vents = vents
         self.heartbeat_step = max(self.heartbeat_step, int(msg.step))
         self._notify()
 
@@ -398,10 +408,10 @@ class Workcell:
         assert st.fault_name == name, st.message
         lat = self.latency(onset_t, name)
         assert lat['to_vent_command_ms'] <= lat['configured_reaction_ms'] + 1e-6
-        # The plant applies the vent when it advances. The vent topic is not part of the
-        # lockstep handshake, so it lands 1 to 3 steps after the command: the step of the
-        # sample that tripped, or later when the deciding message (kinematics, controller
-        # status) is processed after the plant already published the next sample.
+        # The plant applies the vent when it advances, from the first heartbeat that carries
+        # the new vent count (or /pam/vent, if it comes first): 1 to 3 steps after the command,
+        # the step of the sample that tripped, or later when the deciding message (kinematics,
+        # controller status) is processed after the plant already published the next sample.
         assert lat['to_relief_open_ms'] <= lat['to_vent_command_ms'] + 3 * DT * 1e3 + 1e-6
         assert lat['to_atmosphere_ms'] <= lat['to_relief_open_ms'] + VENT_DUMP_S * 1e3 + 1e-6
         return lat
@@ -648,6 +658,7 @@ class FullGraph:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
         from pam_pogo_common import qos, topics
+        from rostest_helpers import TRANSITIONS
         from pam_pogo_core.geometry import load_geometry
         self.graph, self.client = graph, client
         self.atm = load_geometry().atmosphere_pa
@@ -666,9 +677,9 @@ class FullGraph:
                               QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE))
         n.create_subscription(Heartbeat, topics.SAFETY_HEARTBEAT, self._on_hb, qos.LOOP)
         n.create_subscription(ControllerStatus, topics.CONTROLLER_STATUS, self._on_ctl, qos.LOOP)
-        n.create_subscription(VentCommand, topics.VENT, self._on_vent, qos.LATCHED)
-        n.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_status, qos.LATCHED)
-        n.create_subscription(ModeState, topics.MODE, self._on_mode, qos.LATCHED)
+        n.create_subscription(VentCommand, topics.VENT, self._on_vent, TRANSITIONS)
+        n.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_status, TRANSITIONS)
+        n.create_subscription(ModeState, topics.MODE, self._on_mode, TRANSITIONS)
 
     def _notify(self) -> None:
         with self.cond:
@@ -968,6 +979,7 @@ def run_soak(minutes: float, *, subject: str = 'UNI1',
     from pam_pogo_msgs.msg import SafetyStatus
 
     from pam_pogo_common import qos, topics
+    from rostest_helpers import TRANSITIONS
     sg.REAL_SAFETY = True
     from conftest import _next_domain
     domain = _next_domain()
@@ -986,7 +998,7 @@ def run_soak(minutes: float, *, subject: str = 'UNI1',
         g.client.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diags.append,
                                           qos.EVENTS)
         g.client.node.create_subscription(SafetyStatus, topics.SAFETY_STATUS, on_status,
-                                          qos.LATCHED)
+                                          TRANSITIONS)
         g.arm()
         g.teach(14.0)
         trips.clear()                        # only the replay counts

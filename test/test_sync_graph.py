@@ -166,6 +166,7 @@ class SyncGraph:
         from rostest_helpers import TestClient
 
         from pam_pogo_common import qos, topics
+        from rostest_helpers import TRANSITIONS
         from rostest_helpers import wait_matched
         self.graph.start()
         try:
@@ -182,9 +183,9 @@ class SyncGraph:
                                                    qos.LOOP, event_callbacks=quiet)]
             self._takers = [(_taker(subs[0]), self._on_gt), (_taker(subs[1]), self._on_gp)]
             subs.append(n.create_subscription(ModeState, topics.MODE, self._on_mode,
-                                              qos.LATCHED))
+                                              TRANSITIONS))
             n.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_safety,
-                                  qos.LATCHED)
+                                  TRANSITIONS)
             if not REAL_SAFETY:
                 self._hb = Heartbeat()
                 self._hb.node = '/safety'
