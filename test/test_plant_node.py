@@ -335,7 +335,8 @@ def test_plant_node_lockstep_sensors_reset_vent_and_deadman(domain_id, tmp_path,
         # Vent command: relief valves open within a few steps, force gone.
         drv.hold(1600)
         drv.vent_pub.publish(VentCommand(vent=True, reason='test vent'))
-        time.sleep(0.5)
+        client.wait_for(lambda: 'vent command: test vent' in graph.log_tail('plant', 5), 30.0,
+                        'the vent command')
         drv.release(then_hold=1700)
         drv.run_until(1610)
         assert drv.sample(1602)[6]
@@ -353,13 +354,40 @@ def test_plant_node_lockstep_sensors_reset_vent_and_deadman(domain_id, tmp_path,
         drv.release(then_hold=2000)
         drv.run_until(1770)
         assert drv.sample(1761)[6]
-        # Re-arm, then the safety node "dies": the plant vents on its own. (Its heartbeats keep
-        # the count already seen: no second vent.)
+        # A numbered vent command applied first, a reset, then heartbeats still bringing the old
+        # count (they were on their way, fc80): the count is the command's, already seen, and
+        # the re-armed plant stays armed.
         drv.hold(2000)
         assert drv.reset_vent().success
+        drv.release(then_hold=2050)
+        drv.hold(2050)
+        assert not drv.sample(2050)[6]
+        drv.vent_pub.publish(VentCommand(vent=True, reason='numbered', number=drv._hb.vents + 1))
+        client.wait_for(lambda: 'VENTED at step 2050: vent command: numbered'
+                        in graph.log_tail('plant', 5), 30.0, 'the numbered vent')
+        assert drv.reset_vent().success
+        drv._hb.vents += 1
+        drv.release(then_hold=2080)
+        drv.hold(2080)
+        assert not any(drv.sample(k)[6] for k in range(2051, 2081))
+        # The mirror: the heartbeat's count first (it vents), a reset, then the command it
+        # counted arrives: applied already, the plant stays armed.
+        drv._hb.vents += 1
+        drv.release(then_hold=2090)
+        drv.hold(2090)
+        assert drv.sample(2081)[6]
+        assert drv.reset_vent().success
+        drv.vent_pub.publish(VentCommand(vent=True, reason='counted', number=drv._hb.vents))
+        client.wait_for(lambda: 'applied from the heartbeat already'
+                        in graph.log_tail('plant', 5), 30.0, 'the late command')
+        drv.release(then_hold=2120)
+        drv.hold(2120)
+        assert not any(drv.sample(k)[6] for k in range(2091, 2121))
+        # Then the safety node "dies": the plant vents on its own. (Its heartbeats keep the
+        # count already seen: no second vent.)
         drv.release(then_hold=2400)
-        drv.run_until(2100)
-        assert not drv.sample(2100)[6]
+        drv.run_until(2150)
+        assert not drv.sample(2150)[6]
         drv.heartbeat = False
         drv.run_until(2300)
         assert drv.sample(2300)[6]

@@ -133,6 +133,7 @@ class Workcell:
         self.samples: list[Sample] = []
         self.heartbeat_step = -1
         self.hb_vents = -1               # Heartbeat.vents of the newest heartbeat
+        self.hb_applied = (0, 0)         # vent numbers in (lo, hi] applied from a heartbeat
         self.kin_step = -1
         self.kin_velocity: dict[int, np.ndarray] = {}
         self.phase_step = -1
@@ -180,6 +181,7 @@ class Workcell:
         vents = int(msg.vents)
         if vents > self.hb_vents >= 0 or self.hb_vents < 0 < vents:
             self.vent_cmd = True
+            self.hb_applied = (max(self.hb_vents, 0), vents)
         self.hb_vents = vents
         self.heartbeat_step = max(self.heartbeat_step, int(msg.step))
         self._notify()
@@ -207,8 +209,10 @@ class Workcell:
 
     def _on_vent(self, msg) -> None:
         self.vents.append(msg)
-        if msg.vent:
+        lo, hi = self.hb_applied
+        if msg.vent and not lo < msg.number <= hi:      # as the plant: each number once
             self.vent_cmd = True
+            self.hb_vents = max(self.hb_vents, int(msg.number))
         self._notify()
 
     def _on_status(self, msg) -> None:

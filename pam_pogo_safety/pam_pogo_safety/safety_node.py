@@ -379,6 +379,7 @@ class SafetyNode(ManagedNode):
             # Also said by every heartbeat from now on: the plant steps on the heartbeat, so in
             # lockstep it vents on the very step, whatever order the two topics arrive in.
             self._heartbeat.vents += 1
+        msg.number = self._heartbeat.vents
         self._vent_pub.publish(msg)
 
     def _publish_status(self) -> None:

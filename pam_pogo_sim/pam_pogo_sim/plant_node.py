@@ -38,7 +38,10 @@ commands ignored, supply shut off) until ``/plant/reset_vent`` (std_srvs/Trigger
 while the safety heartbeat is alive; a reset without a live heartbeat is refused with the
 reason. A ``VentCommand`` with ``vent: true`` vents at once (a repeat of one already handled,
 e.g. a transient-local redelivery, is ignored); ``vent: false`` never un-vents. A heartbeat whose
-``vents`` count went up vents too (the command it counts may be delivered later). Dead-man: once
+``vents`` count went up vents too (the command it counts may be delivered later); a command's
+``number`` is that count, so one applied first from ``/pam/vent`` is not applied again from a
+heartbeat that arrives after a reset (fc80: the patient switch, then a reset, re-vented), nor
+one applied first from a heartbeat again from its message arriving after a reset. Dead-man: once
 armed, the plant vents on its own if ``/safety/heartbeat`` stops for ``deadman_timeout_s`` of the
 plant's clock (realtime: the age of the newest heartbeat). In lockstep the heartbeat's ``step``
 is compared with the plant's: an armed plant steps k only once a heartbeat for a step
@@ -181,6 +184,7 @@ class PlantNode(ManagedNode):
         self._hb_rx_step = -1              # plant step when the newest heartbeat arrived
         self._hb_rx_wall = -math.inf       # wall time of the newest heartbeat (lockstep)
         self._hb_vents = -1                # Heartbeat.vents of the newest heartbeat
+        self._hb_applied = (0, 0)          # vent numbers in (lo, hi] applied from a heartbeat
         self._hold_at = int(self._p('hold_at_step')) if self.lockstep else -1
         self._release = self.create_guard_condition(self._on_release)
         self._last_vent_key: tuple | None = None
@@ -423,6 +427,7 @@ class PlantNode(ManagedNode):
             # all); a smaller count is a restarted safety node, nothing to do.
             if vents > self._hb_vents >= 0 or (self._hb_vents < 0 < vents):
                 self._vent(f'safety heartbeat: vent command #{vents} (ahead of its message)')
+                self._hb_applied = (max(self._hb_vents, 0), vents)
             self._hb_vents = vents
         step = int(msg.step)
         if step > self._hb_step:
@@ -439,6 +444,18 @@ class PlantNode(ManagedNode):
         self._last_vent_key = key
         if msg.vent:
             reason = f'vent command: {msg.reason or "(no reason given)"}'
+            number = int(msg.number)
+            lo, hi = self._hb_applied
+            if lo < number <= hi:
+                # Applied already from the heartbeat that counted it; arriving after a reset
+                # that came in between, it is no new vent.
+                self.get_logger().info(f'{reason} (#{number}) at step {self.plant.k}: applied '
+                                       'from the heartbeat already')
+                return
+            if number > 0:
+                # The count of this command, seen here first: a heartbeat that brings it later
+                # (after a reset that came in between) is no new vent.
+                self._hb_vents = max(self._hb_vents, number)
             if self.plant.vented:
                 # Usually the heartbeat's count got here first: the operator still reads why.
                 self.get_logger().info(f'{reason} at step {self.plant.k} (already vented)')
