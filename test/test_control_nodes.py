@@ -366,7 +366,10 @@ def test_controller_parameters_validated_at_run_time(controller):
     client = drv.client
     bad = [({'gains_p': [1.0] * 8}, '9 values'), ({'gains_d': [-1.0] + [1.0] * 8}, 'non-negative'),
            ({'weight_compensation_n': -3.0}, '[0.0, 300.0]'),
-           ({'friction_compensation': 1.2}, '[0.0, 1.0]')]
+           ({'friction_compensation': 1.2}, '[0.0, 1.0]'),
+           # (the fixture waits 1.5 s for a late reference)
+           ({'reference_timeout_s': 1.0}, 'must be longer than the wait for a late reference'),
+           ({'reference_wait_s': 3.0}, 'must be longer than the wait for a late reference')]
     for values, reason in bad:
         res = set_params(client, 'controller', **values)
         assert not res[0].successful and reason in res[0].reason, (values, res[0].reason)

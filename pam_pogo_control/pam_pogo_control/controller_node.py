@@ -138,8 +138,9 @@ class ControllerNode(ManagedNode):
         declare(self, 'reference_wait_s', 2.0,
                 'longest wall-clock wait for the reference of the current step (lockstep; keep '
                 'it below the plant\'s lockstep_timeout_s) [s]')
-        declare(self, 'reference_timeout_s', 0.5,
-                'no reference within this wall time: no reference stream, backdrive [s]')
+        declare(self, 'reference_timeout_s', 10.0,
+                'no reference within this wall time: no reference stream, backdrive (longer '
+                'than reference_wait_s) [s]')
         self.controller: Controller | None = None
 
     def configure_node(self) -> None:
@@ -183,6 +184,9 @@ class ControllerNode(ManagedNode):
             valve_area_scale=p['valve_area_scale'], piston_area_scale=p['piston_area_scale'],
             dead_volume_scale=p['dead_volume_scale'])
         self._realtime = not bool(self.get_parameter('use_sim_time').value)
+        why = self._reference_rule_broken(p['reference_wait_s'], p['reference_timeout_s'])
+        if why:
+            raise ConfigError(f'controller: {why}')
         self.selector = ReferenceSelector(wait_s=self._wait_bound(p['reference_wait_s']),
                                           active_window_s=p['reference_timeout_s'])
         self._validator = make_validator(self._rules)
@@ -235,6 +239,14 @@ class ControllerNode(ManagedNode):
             return result
         ctl = self.controller
         values = {prm.name: prm.value for prm in params}
+        why = self._reference_rule_broken(
+            float(values.get('reference_wait_s', self.get_parameter('reference_wait_s').value)),
+            float(values.get('reference_timeout_s',
+                             self.get_parameter('reference_timeout_s').value)))
+        if why:
+            result.successful = False
+            result.reason = why
+            return result
         # Apply all-or-nothing: build the new settings first, then commit.
         try:
             gains_p = values.get('gains_p', ctl.gains_p)
@@ -267,6 +279,17 @@ class ControllerNode(ManagedNode):
         if 'reference_timeout_s' in values:
             self.selector.active_window_s = float(values['reference_timeout_s'])
         return result
+
+    def _reference_rule_broken(self, wait_s: float, timeout_s: float) -> str:
+        """Why a wait/timeout pair cannot work, or '': a reference waited for as long as the
+        stream's timeout would end the stream it belongs to (backdrive instead of the late
+        reference)."""
+        wait = self._wait_bound(wait_s)
+        if timeout_s <= wait:
+            return (f'reference_timeout_s = {timeout_s} s must be longer than the wait for a late '
+                    f'reference ({wait} s, reference_wait_s): a reference waited for that long '
+                    'would end the stream it belongs to')
+        return ''
 
     def _wait_bound(self, wait_s: float) -> float:
         period = float(self.get_parameter('sample_period_s').value)
