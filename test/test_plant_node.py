@@ -362,7 +362,10 @@ def test_plant_node_lockstep_sensors_reset_vent_and_deadman(domain_id, tmp_path,
         drv.release(then_hold=2050)
         drv.hold(2050)
         assert not drv.sample(2050)[6]
-        drv.vent_pub.publish(VentCommand(vent=True, reason='numbered', number=drv._hb.vents + 1))
+        numbered = VentCommand(vent=True, reason='numbered', number=drv._hb.vents + 1)
+        numbered.header.stamp.sec, numbered.header.stamp.nanosec = divmod(2050 * 2_000_000,
+                                                                         1_000_000_000)
+        drv.vent_pub.publish(numbered)
         client.wait_for(lambda: 'VENTED at step 2050: vent command: numbered'
                         in graph.log_tail('plant', 5), 30.0, 'the numbered vent')
         assert drv.reset_vent().success
@@ -377,7 +380,10 @@ def test_plant_node_lockstep_sensors_reset_vent_and_deadman(domain_id, tmp_path,
         drv.hold(2090)
         assert drv.sample(2081)[6]
         assert drv.reset_vent().success
-        drv.vent_pub.publish(VentCommand(vent=True, reason='counted', number=drv._hb.vents))
+        counted = VentCommand(vent=True, reason='counted', number=drv._hb.vents)
+        counted.header.stamp.sec, counted.header.stamp.nanosec = divmod(2080 * 2_000_000,
+                                                                       1_000_000_000)
+        drv.vent_pub.publish(counted)        # detected before the heartbeat that counted it
         client.wait_for(lambda: 'applied from the heartbeat already'
                         in graph.log_tail('plant', 5), 30.0, 'the late command')
         drv.release(then_hold=2120)

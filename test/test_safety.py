@@ -517,3 +517,44 @@ def test_peak_ratio_is_tracked_only_while_armed(loop):
     loop.velocity[0] = 0.3
     loop.step(3)
     assert loop.sup.pelvis_speed.peak_ratio == pytest.approx(0.3 / 0.6)
+
+
+def test_each_numbered_vent_command_vents_the_plant_once_whichever_topic_brings_it_first():
+    from pam_pogo_core.safety import VentCount
+    ms = 1_000_000
+    # Message first (#4 at 100 ms), then a heartbeat sent before it (count 3), then the one
+    # counting it (count 4): one vent, not a second one after a reset in between (fc80).
+    c = VentCount()
+    assert c.on_heartbeat(3, 98 * ms)                  # the first count seen vents (start-up)
+    assert c.on_command(4, 100 * ms)
+    assert not c.on_heartbeat(3, 99 * ms)
+    assert not c.on_heartbeat(4, 102 * ms)
+    # The mirror: the heartbeat's count first, then its command's message.
+    assert c.on_heartbeat(5, 110 * ms)
+    assert not c.on_command(5, 108 * ms)
+    # A jump of two: both messages were applied by it.
+    assert c.on_heartbeat(7, 120 * ms)
+    assert not c.on_command(6, 117 * ms) and not c.on_command(7, 118 * ms)
+    # Unnumbered commands (another sender) always vent; resends are numbered anew and vent.
+    assert c.on_command(0, 121 * ms)
+    assert c.on_command(8, 130 * ms) and not c.on_heartbeat(8, 132 * ms)
+
+
+def test_a_restarted_safety_node_numbering_anew_still_vents_the_plant():
+    from pam_pogo_core.safety import VentCount
+    s = 1_000_000_000
+    c = VentCount()
+    assert c.on_heartbeat(1, 1 * s) and c.on_heartbeat(4, 5 * s)   # old node: up to #4
+    # New node: its start-up vent #1 (stamped later) vents, its heartbeats set the count anew,
+    # and its next command vents from either topic.
+    assert c.on_command(1, 9 * s)
+    assert not c.on_heartbeat(1, 9 * s + 2)
+    assert c.count == 1
+    assert c.on_heartbeat(2, 10 * s)
+    # A later command of the new node numbered like one the old node's heartbeat applied
+    # (#4) is stamped long after it: it vents.
+    assert c.on_heartbeat(3, 11 * s)
+    assert c.on_command(4, 12 * s)
+    # No heartbeat yet: count 0 is no vent, a count above it is.
+    fresh = VentCount()
+    assert not fresh.on_heartbeat(0, 1) and fresh.on_heartbeat(1, 2)

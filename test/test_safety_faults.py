@@ -61,6 +61,10 @@ def _t(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
+def _ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
 def _stamp(t: float, msg) -> None:
     msg.sec, msg.nanosec = divmod(int(round(t * 1e9)), 1_000_000_000)
 
@@ -100,7 +104,7 @@ class Workcell:
         from rostest_helpers import TRANSITIONS
         from pam_pogo_core.geometry import load_geometry
         from pam_pogo_core.pneumatics import CylinderBank
-        from pam_pogo_core.safety import SafetyConfig
+        from pam_pogo_core.safety import SafetyConfig, VentCount
         from pam_pogo_core.config import load_yaml
 
         self.graph, self.client = graph, client
@@ -132,8 +136,7 @@ class Workcell:
         self.vented = True
         self.samples: list[Sample] = []
         self.heartbeat_step = -1
-        self.hb_vents = -1               # Heartbeat.vents of the newest heartbeat
-        self.hb_applied = (0, 0)         # vent numbers in (lo, hi] applied from a heartbeat
+        self.vent_count = VentCount()    # as the plant: each numbered vent command once
         self.kin_step = -1
         self.kin_velocity: dict[int, np.ndarray] = {}
         self.phase_step = -1
@@ -178,11 +181,8 @@ class Workcell:
         # and /pam/vent arrives first (the heartbeat is the lockstep handshake, the vent topic
         # is not); a smaller count is a restarted safety node. Noted before the step, which
         # releases the waiting step.
-        vents = int(msg.vents)
-        if vents > self.hb_vents >= 0 or self.hb_vents < 0 < vents:
+        if self.vent_count.on_heartbeat(int(msg.vents), _ns(msg.header.stamp)):
             self.vent_cmd = True
-            self.hb_applied = (max(self.hb_vents, 0), vents)
-        self.hb_vents = vents
         self.heartbeat_step = max(self.heartbeat_step, int(msg.step))
         self._notify()
 
@@ -209,10 +209,8 @@ class Workcell:
 
     def _on_vent(self, msg) -> None:
         self.vents.append(msg)
-        lo, hi = self.hb_applied
-        if msg.vent and not lo < msg.number <= hi:      # as the plant: each number once
+        if msg.vent and self.vent_count.on_command(int(msg.number), _ns(msg.header.stamp)):
             self.vent_cmd = True
-            self.hb_vents = max(self.hb_vents, int(msg.number))
         self._notify()
 
     def _on_status(self, msg) -> None:

@@ -83,6 +83,7 @@ from pam_pogo_common.writers import SingleWriterWatch
 from pam_pogo_common.params import declare, make_validator, validate_startup
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import N_CYL, load_geometry
+from pam_pogo_core.safety import VentCount
 from pam_pogo_core.walker import load_subject
 from pam_pogo_msgs.msg import (CylinderStates, Footswitches, GroundTruth, Heartbeat,
                                ValveCommands, VentCommand)
@@ -100,6 +101,10 @@ _DIAGNOSTICS_PERIOD_S = 1.0     # the deadline counts on /diagnostics (wall time
 # wall-clock checks run at least this often (a quarter of lockstep_timeout_s if shorter).
 _REPUBLISH_PERIOD_S = 0.25
 _LOCKSTEP_TICK_S = 0.05
+
+
+def _ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 def _range(lo: float, hi: float, *, open_lo: bool = False, integer: bool = False):
@@ -183,8 +188,7 @@ class PlantNode(ManagedNode):
         self._hb_step = -1                 # newest Heartbeat.step (lockstep)
         self._hb_rx_step = -1              # plant step when the newest heartbeat arrived
         self._hb_rx_wall = -math.inf       # wall time of the newest heartbeat (lockstep)
-        self._hb_vents = -1                # Heartbeat.vents of the newest heartbeat
-        self._hb_applied = (0, 0)          # vent numbers in (lo, hi] applied from a heartbeat
+        self._vent_count = VentCount()     # each numbered vent command applied once
         self._hold_at = int(self._p('hold_at_step')) if self.lockstep else -1
         self._release = self.create_guard_condition(self._on_release)
         self._last_vent_key: tuple | None = None
@@ -421,14 +425,9 @@ class PlantNode(ManagedNode):
 
     # -- callbacks --
     def _on_heartbeat(self, msg: Heartbeat) -> None:
-        vents = int(msg.vents)
-        if vents != self._hb_vents:
-            # A vent command the safety node sent (its /pam/vent may come later or not at
-            # all); a smaller count is a restarted safety node, nothing to do.
-            if vents > self._hb_vents >= 0 or (self._hb_vents < 0 < vents):
-                self._vent(f'safety heartbeat: vent command #{vents} (ahead of its message)')
-                self._hb_applied = (max(self._hb_vents, 0), vents)
-            self._hb_vents = vents
+        if self._vent_count.on_heartbeat(int(msg.vents), _ns(msg.header.stamp)):
+            # A vent command the safety node sent (its /pam/vent may come later or not at all).
+            self._vent(f'safety heartbeat: vent command #{msg.vents} (ahead of its message)')
         step = int(msg.step)
         if step > self._hb_step:
             self._hb_step = step
@@ -444,18 +443,12 @@ class PlantNode(ManagedNode):
         self._last_vent_key = key
         if msg.vent:
             reason = f'vent command: {msg.reason or "(no reason given)"}'
-            number = int(msg.number)
-            lo, hi = self._hb_applied
-            if lo < number <= hi:
+            if not self._vent_count.on_command(int(msg.number), _ns(msg.header.stamp)):
                 # Applied already from the heartbeat that counted it; arriving after a reset
                 # that came in between, it is no new vent.
-                self.get_logger().info(f'{reason} (#{number}) at step {self.plant.k}: applied '
-                                       'from the heartbeat already')
+                self.get_logger().info(f'{reason} (#{msg.number}) at step {self.plant.k}: '
+                                       'applied from the heartbeat already')
                 return
-            if number > 0:
-                # The count of this command, seen here first: a heartbeat that brings it later
-                # (after a reset that came in between) is no new vent.
-                self._hb_vents = max(self._hb_vents, number)
             if self.plant.vented:
                 # Usually the heartbeat's count got here first: the operator still reads why.
                 self.get_logger().info(f'{reason} at step {self.plant.k} (already vented)')

@@ -453,6 +453,58 @@ class WriterMonitor(Monitor):
 
 
 # ---------------------------------------------------------------------------------------------
+# The plant's side of the vent commands
+# ---------------------------------------------------------------------------------------------
+
+class VentCount:
+    """The plant's side of the safety node's numbered vent commands (docs/SAFETY.md "Time").
+
+    The safety node counts the vent commands it sends (``Heartbeat.vents``) and numbers each
+    (``VentCommand.number``); a plant may learn of a command first from either topic (DDS orders
+    samples per topic only). Each command vents the plant once: a heartbeat still bringing the
+    count of a command applied from its message, or the message of a command a heartbeat
+    applied, arriving after a reset that came in between, is no new vent. A restarted safety
+    node numbers anew: its heartbeats are stamped after the count held here. When in doubt,
+    vent. Stamps [ns] are the senders' (a heartbeat's is its sample's).
+    """
+
+    # A command counted by a heartbeat is stamped at or before that heartbeat's sample, up to a
+    # few ms later (a switch pressed at the same sim time is stamped 1 ns on; a realtime
+    # watchdog at the wall time, after the newest sample's slot).
+    SAME_COMMAND_NS = 10_000_000
+
+    def __init__(self) -> None:
+        self.count = -1              # the count seen (from a heartbeat or a command); -1: none
+        self._count_ns = 0           # stamp of what set it
+        self._applied = (0, 0, 0)    # numbers in (lo, hi] applied from a heartbeat stamped ns
+
+    def on_heartbeat(self, vents: int, stamp_ns: int) -> bool:
+        """A heartbeat's count; true if it vents (a command not seen yet)."""
+        if vents > self.count >= 0 or (self.count < 0 < vents):
+            self._applied = (max(self.count, 0), vents, stamp_ns)
+            self.count, self._count_ns = vents, stamp_ns
+            return True
+        if vents < self.count and stamp_ns > self._count_ns:
+            # Sent after the count held here: a restarted safety node (one sent before is a
+            # heartbeat still on its way when a command's message raised the count).
+            self._applied = (0, 0, 0)
+            self.count, self._count_ns = vents, stamp_ns
+        elif self.count < 0:
+            self.count, self._count_ns = vents, stamp_ns
+        return False
+
+    def on_command(self, number: int, stamp_ns: int) -> bool:
+        """A vent command (``vent: true``) numbered ``number`` (0: unnumbered); false if a
+        heartbeat applied it already."""
+        lo, hi, applied_ns = self._applied
+        if lo < number <= hi and stamp_ns <= applied_ns + self.SAME_COMMAND_NS:
+            return False
+        if number > self.count:
+            self.count, self._count_ns = number, stamp_ns
+        return True
+
+
+# ---------------------------------------------------------------------------------------------
 # Configuration
 # ---------------------------------------------------------------------------------------------
 
