@@ -25,6 +25,11 @@ Q = {name: i for i, name in enumerate(BODY_AXES)}
 ATM = 101325.0
 
 
+def _stamp_at_step(stamp, step: int) -> None:
+    """Set ``stamp`` to the sim time of plant step ``step`` (2 ms a step)."""
+    stamp.sec, stamp.nanosec = divmod(step * 2_000_000, 1_000_000_000)
+
+
 @pytest.fixture(scope='module')
 def geom():
     return load_geometry()
@@ -226,8 +231,7 @@ class LockstepDriver:
 
     def beat(self, step: int) -> None:
         self._hb.step = step
-        self._hb.header.stamp.sec, self._hb.header.stamp.nanosec = divmod(step * 2_000_000,
-                                                                          1_000_000_000)
+        _stamp_at_step(self._hb.header.stamp, step)
         self._hb_pub.publish(self._hb)
 
     def release(self, then_hold: int | None = None) -> None:
@@ -363,8 +367,7 @@ def test_plant_node_lockstep_sensors_reset_vent_and_deadman(domain_id, tmp_path,
         drv.hold(2050)
         assert not drv.sample(2050)[6]
         numbered = VentCommand(vent=True, reason='numbered', number=drv._hb.vents + 1)
-        numbered.header.stamp.sec, numbered.header.stamp.nanosec = divmod(2050 * 2_000_000,
-                                                                         1_000_000_000)
+        _stamp_at_step(numbered.header.stamp, 2050)
         drv.vent_pub.publish(numbered)
         client.wait_for(lambda: 'VENTED at step 2050: vent command: numbered'
                         in graph.log_tail('plant', 5), 30.0, 'the numbered vent')
@@ -381,8 +384,7 @@ def test_plant_node_lockstep_sensors_reset_vent_and_deadman(domain_id, tmp_path,
         assert drv.sample(2081)[6]
         assert drv.reset_vent().success
         counted = VentCommand(vent=True, reason='counted', number=drv._hb.vents)
-        counted.header.stamp.sec, counted.header.stamp.nanosec = divmod(2080 * 2_000_000,
-                                                                       1_000_000_000)
+        _stamp_at_step(counted.header.stamp, 2080)
         drv.vent_pub.publish(counted)        # detected before the heartbeat that counted it
         client.wait_for(lambda: 'applied from the heartbeat already'
                         in graph.log_tail('plant', 5), 30.0, 'the late command')

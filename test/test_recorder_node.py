@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
 
@@ -110,7 +111,6 @@ class Publisher:
         """Stop publishing and (``acked``) wait until the recorder has every sample in its
         queues (each writer's samples acknowledged by its reliable reader; repair after a stall
         can take a few of the writer's 3 s heartbeats): what a stop called next must find."""
-        from rclpy.duration import Duration
         self._stop.set()
         self._thread.join(timeout=5.0)
         for topic, pub in self.pubs.items() if acked else ():
@@ -349,7 +349,6 @@ def test_an_event_sent_before_the_recorder_found_its_writer_is_recorded(domain_i
         events.publish(event('condition_end', 'A'))
         # Acknowledged, then stop at once (as the protocol does): the recorder records what it
         # has received even if its executor has not delivered it yet.
-        from rclpy.duration import Duration
         assert events.wait_for_all_acked(Duration(seconds=30.0))
         res = call(client, Trigger, topics.RECORDER_STOP, Trigger.Request())
         assert res.success, res.message

@@ -177,10 +177,9 @@ class Workcell:
             self.cond.notify_all()
 
     def _on_heartbeat(self, msg) -> None:
-        # As the real plant: a vent count not seen yet vents at once, whichever of the heartbeat
-        # and /pam/vent arrives first (the heartbeat is the lockstep handshake, the vent topic
-        # is not); a smaller count is a restarted safety node. Noted before the step, which
-        # releases the waiting step.
+        # As the real plant (VentCount): a vent command not seen yet vents at once, whichever of
+        # the heartbeat and /pam/vent brings it first (the heartbeat is the lockstep handshake,
+        # the vent topic is not). Noted before the step, which this heartbeat releases.
         if self.vent_count.on_heartbeat(int(msg.vents), _ns(msg.header.stamp)):
             self.vent_cmd = True
         self.heartbeat_step = max(self.heartbeat_step, int(msg.step))
