@@ -14,6 +14,8 @@
   <exec_depend>pam_pogo_msgs</exec_depend>
   <exec_depend>pam_pogo_core</exec_depend>
   <exec_depend>pam_pogo_common</exec_depend>
+  <exec_depend>pam_pogo_sim</exec_depend>
+  <exec_depend>pam_pogo_safety</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

@@ -44,6 +44,28 @@ class NodeSpec:
     params: dict[str, Any] = field(default_factory=dict)
     realtime_priority: int = 0       # SCHED_FIFO priority in realtime mode (0: normal)
 
+    def parameter_values(self) -> dict[str, Any]:
+        """The parameters the node starts with, as ``--params-file`` and ``-p`` give them
+        (files in order, the node's section or ``/**``, nested keys joined with dots; then the
+        graph's overrides); what the node declares but neither sets keeps its default."""
+        values: dict[str, Any] = {}
+
+        def flatten(prefix: str, data: dict) -> None:
+            for key, value in data.items():
+                name = f'{prefix}{key}'
+                if isinstance(value, dict):
+                    flatten(f'{name}.', value)
+                else:
+                    values[name] = value
+        for f in self.params_files:
+            data = load_yaml(f)
+            for section in ('/**', self.name, f'/{self.name}'):
+                block = data.get(section)
+                if isinstance(block, dict) and isinstance(block.get('ros__parameters'), dict):
+                    flatten('', block['ros__parameters'])
+        values.update(self.params)
+        return values
+
 
 def find_executable(package: str, executable: str) -> Path:
     """Locate ``lib/<package>/<executable>`` on AMENT_PREFIX_PATH, as ``ros2 run`` does.

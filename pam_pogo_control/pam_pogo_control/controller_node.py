@@ -55,7 +55,7 @@ from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
 from pam_pogo_common.params import declare, make_validator, validate_startup
 from pam_pogo_core.control import (TABLE_I_GAINS_D, TABLE_I_GAINS_P, Controller, Reference,
-                                   ReferenceSelector)
+                                   ReferenceSelector, controller_from_params)
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import N_CYL, N_TASK, load_geometry
 from pam_pogo_msgs.msg import (ControllerStatus, KinematicState, ModeState,
@@ -92,6 +92,26 @@ def _number(lo: float, hi: float, *, open_lo: bool = False):
 def _positive_factor(value: object) -> str | None:
     v = float(value)
     return None if 0.0 < v <= 100.0 else 'must be a factor in (0, 100]'
+
+
+def fill_answer(out, stamp, step: int, v: ValveCommands, s: ControllerStatus) -> None:
+    """A :class:`~pam_pogo_core.control.ControlOutput` into the valve command and the
+    controller status of ``step`` (also used by the in-process runner)."""
+    v.header.stamp = stamp
+    v.step = step
+    v.valve_a = out.valve_a
+    v.valve_b = out.valve_b
+    s.header.stamp = stamp
+    s.step = step
+    s.mode = out.mode
+    s.reason = out.reason
+    s.task_force_desired = out.task_force_desired
+    s.force_desired_n = out.force_desired_n
+    s.force_measured_n = out.force_measured_n
+    s.force_error_n = out.force_error_n
+    s.force_saturated = out.force_saturated.tolist()
+    s.reference_used = out.reference_used
+    s.reference_step = out.reference_step
 
 
 class ControllerNode(ManagedNode):
@@ -170,19 +190,7 @@ class ControllerNode(ManagedNode):
         validate_startup(self, self._rules)
         p = {name: self.get_parameter(name).value
              for name in (*self._rules, 'force_rate_feedforward', 'valve_lag_compensation')}
-        self.controller = Controller(
-            geom, gains_p=p['gains_p'], gains_d=p['gains_d'],
-            weight_compensation_n=p['weight_compensation_n'],
-            force_rate_feedforward=p['force_rate_feedforward'],
-            force_rate_cutoff_hz=p['force_rate_cutoff_hz'], period_s=p['sample_period_s'],
-            force_limit_fraction=p['force_limit_fraction'],
-            friction_compensation=p['friction_compensation'],
-            friction_smoothing_mps=p['friction_smoothing_mps'], force_gain=p['force_gain'],
-            pressure_sum_gain=p['pressure_sum_gain'], mean_pressure_pa=p['mean_pressure_pa'],
-            pressure_margin_pa=p['pressure_margin_pa'],
-            valve_lag_compensation=p['valve_lag_compensation'],
-            valve_area_scale=p['valve_area_scale'], piston_area_scale=p['piston_area_scale'],
-            dead_volume_scale=p['dead_volume_scale'])
+        self.controller = controller_from_params(geom, p)
         self._realtime = not bool(self.get_parameter('use_sim_time').value)
         why = self._reference_rule_broken(p['reference_wait_s'], p['reference_timeout_s'])
         if why:
@@ -390,25 +398,9 @@ class ControllerNode(ManagedNode):
             force_measured=msg.cylinder_force_n, pressure_a=msg.pressure_a_pa,
             pressure_b=msg.pressure_b_pa, supply_pa=float(msg.supply_pressure_pa),
             reference=reference)
-        v = self._valves
-        v.header.stamp = msg.header.stamp
-        v.step = msg.step
-        v.valve_a = out.valve_a
-        v.valve_b = out.valve_b
-        self._valves_pub.publish(v)
-        s = self._status
-        s.header.stamp = msg.header.stamp
-        s.step = msg.step
-        s.mode = out.mode
-        s.reason = out.reason
-        s.task_force_desired = out.task_force_desired
-        s.force_desired_n = out.force_desired_n
-        s.force_measured_n = out.force_measured_n
-        s.force_error_n = out.force_error_n
-        s.force_saturated = out.force_saturated.tolist()
-        s.reference_used = out.reference_used
-        s.reference_step = out.reference_step
-        self._status_pub.publish(s)
+        fill_answer(out, msg.header.stamp, msg.step, self._valves, self._status)
+        self._valves_pub.publish(self._valves)
+        self._status_pub.publish(self._status)
         self._last_step = step
         if out.mode == 'safe' and self._armed:
             self.get_logger().warn(f'step {step}: safe mode ({out.reason}), valves closed',

@@ -33,7 +33,7 @@ from pam_pogo_common.node_main import run_node
 from pam_pogo_common.params import (declare, in_range, make_validator, non_negative, positive,
                                     validate_startup)
 from pam_pogo_core.geometry import load_geometry
-from pam_pogo_core.kinematics import KinematicsEstimator
+from pam_pogo_core.kinematics import estimator_from_params
 from pam_pogo_msgs.msg import CylinderStates, KinematicState
 
 _WARN_PERIOD_S = 2.0
@@ -47,6 +47,28 @@ def _int_at_least(lo: int):
     def check(value: object) -> str | None:
         return None if int(value) >= lo else f'must be an integer >= {lo}'
     return check
+
+
+def fill_kinematic_state(est, stamp, out: KinematicState) -> KinematicState:
+    """A :class:`~pam_pogo_core.kinematics.KinematicEstimate` into its message (also used by
+    the in-process runner)."""
+    out.header.stamp = stamp
+    out.step = est.step
+    out.position = est.position
+    out.velocity = est.velocity
+    out.task_force = est.task_force
+    out.cylinder_length_m = est.cylinder_length_m
+    out.cylinder_velocity_mps = est.cylinder_velocity_mps
+    out.cylinder_force_n = est.cylinder_force_n
+    out.length_jacobian = est.length_jacobian.reshape(-1)
+    out.pressure_a_pa = est.pressure_a_pa
+    out.pressure_b_pa = est.pressure_b_pa
+    out.supply_pressure_pa = est.supply_pressure_pa
+    out.vented = est.vented
+    out.redundancy_residual_m = float(est.redundancy_residual_m)
+    out.redundancy_ok = bool(est.redundancy_ok)
+    out.valid = bool(est.valid)
+    return out
 
 
 class KinematicsNode(ManagedNode):
@@ -87,12 +109,7 @@ class KinematicsNode(ManagedNode):
         self.geometry_file = self.get_parameter('geometry_file').value
         geom = load_geometry(self.geometry_file)
         p = {name: self.get_parameter(name).value for name in self._rules}
-        self.estimator = KinematicsEstimator(
-            geom, period_s=p['sample_period_s'], velocity_cutoff_hz=p['velocity_cutoff_hz'],
-            filter_order=int(p['velocity_filter_order']),
-            redundancy_bound_m=p['redundancy_bound_m'], length_margin_m=p['length_margin_m'],
-            max_gap_steps=int(p['max_gap_steps']), max_iterations=int(p['max_iterations']),
-            tolerance=p['tolerance'])
+        self.estimator = estimator_from_params(geom, p)
         self.on_set_parameters(make_validator(self._rules, self._apply))
         self._msg = KinematicState()
         self._msg.header.frame_id = 'pam_base'
@@ -138,23 +155,7 @@ class KinematicsNode(ManagedNode):
     def _on_cylinder_states(self, msg: CylinderStates) -> None:
         est = self.estimator.update(int(msg.step), msg.length_m, msg.pressure_a_pa,
                                     msg.pressure_b_pa, msg.supply_pressure_pa, msg.vented)
-        out = self._msg
-        out.header.stamp = msg.header.stamp
-        out.step = msg.step
-        out.position = est.position
-        out.velocity = est.velocity
-        out.task_force = est.task_force
-        out.cylinder_length_m = est.cylinder_length_m
-        out.cylinder_velocity_mps = est.cylinder_velocity_mps
-        out.cylinder_force_n = est.cylinder_force_n
-        out.length_jacobian = est.length_jacobian.reshape(-1)
-        out.pressure_a_pa = est.pressure_a_pa
-        out.pressure_b_pa = est.pressure_b_pa
-        out.supply_pressure_pa = est.supply_pressure_pa
-        out.vented = est.vented
-        out.redundancy_residual_m = float(est.redundancy_residual_m)
-        out.redundancy_ok = bool(est.redundancy_ok)
-        out.valid = bool(est.valid)
+        out = fill_kinematic_state(est, msg.header.stamp, self._msg)
         self._pub.publish(out)
         if not est.valid:
             self.get_logger().warn(

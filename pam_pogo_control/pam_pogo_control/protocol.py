@@ -79,160 +79,32 @@ class ProtocolError(RuntimeError):
     """A step of the protocol was refused or timed out (the message says which and why)."""
 
 
-class SessionDriver:
-    """Drives a running graph through the protocol by service calls and parameter sets."""
+class ProtocolScript:
+    """The protocol of Table IV as a script of the primitives a driver provides: the graph's
+    (:class:`SessionDriver`, service calls over DDS) or the in-process runner's
+    (:class:`pam_pogo_control.inprocess.InProcessDriver`). One script, so both engines run
+    the same session."""
 
-    #: The step the plant is launched held at in lockstep (``run_protocol``): its first step
-    #: (the ready barrier waits for /clock past step 0) is taken, then nothing until the driver.
-    FIRST_HOLD = 1
+    opts: ProtocolOptions
+    armed: bool
 
-    def __init__(self, client: Any, graph: Any, opts: ProtocolOptions) -> None:
-        from pam_pogo_common import qos, topics
-        from pam_pogo_msgs.msg import GaitPhase, SafetyStatus, SessionEvent
-        from rosgraph_msgs.msg import Clock
-        from pam_pogo_sim.physics import STEP_S
-
-        self.client = client
-        self.graph = graph
-        self.opts = opts
-        self.node = client.node
-        self.safety: SafetyStatus | None = None
-        self.armed = False   # faults only abort the protocol once the robot was armed
-        # Lockstep: the step the plant is held at (None: realtime, nothing is held).
-        self.held_step: int | None = self.FIRST_HOLD if opts.time_mode == 'lockstep' else None
-        self.step_s = STEP_S
-        self._step_ns = int(round(STEP_S * 1e9))
-        # How far the graph has got: polled, not a callback per 500 Hz sample (client.Latest).
-        self._clock = client.latest(Clock, topics.CLOCK, qos.LOOP)
-        self._phase = client.latest(GaitPhase, topics.GAIT_PHASE, qos.LOOP)
-        self._wall0 = time.monotonic()
-        self.node.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_safety,
-                                      qos.LATCHED)
-        self.events = self.node.create_publisher(SessionEvent, topics.SESSION_EVENTS,
-                                                 qos.SESSION_EVENTS)
-        self._event_type = SessionEvent
+    # -- primitives (the driver's) --
+    def check_graph(self) -> None: ...
+    def event(self, kind: str, label: str, detail: dict | str = '') -> None: ...
+    def trigger(self, name: str) -> str: ...
+    def set_mode(self, mode: str, **kw: Any) -> str: ...
+    def set_plant(self, **params: Any) -> None: ...
+    def wait_sim(self, seconds: float, label: str) -> None: ...
+    def wait_armed(self, timeout: float) -> None: ...
 
     @property
-    def now(self) -> float:
-        """Session time [s]: the plant's /clock in lockstep, wall time since start in realtime."""
-        if self.held_step is None:
-            return time.monotonic() - self._wall0
-        msg = self._clock.poll()
-        return 0.0 if msg is None else msg.clock.sec + 1e-9 * msg.clock.nanosec
+    def now(self) -> float: ...
 
     @property
-    def clock_step(self) -> int:
-        msg = self._clock.poll()
-        if msg is None:
-            return -1
-        return (msg.clock.sec * 1_000_000_000 + msg.clock.nanosec + 500) // self._step_ns
+    def safety_armed(self) -> bool: ...
 
     @property
-    def phase_step(self) -> int:
-        msg = self._phase.poll()
-        return -1 if msg is None else int(msg.step)
-
-    def _on_safety(self, msg: Any) -> None:
-        self.safety = msg
-
-    # -- primitives --
-    def check_graph(self) -> None:
-        dead = self.graph.poll()
-        if dead:
-            name, rc = dead[0]
-            raise ProtocolError(f'node {name} died (exit {rc}):\n{self.graph.log_tail(name)}')
-
-    def event(self, kind: str, label: str, detail: dict | str = '') -> None:
-        msg = self._event_type()
-        clock = self._clock.poll() if self.held_step is not None else None
-        # The session's time: sim time in lockstep (the driver's node keeps system time).
-        msg.header.stamp = clock.clock if clock is not None else \
-            self.node.get_clock().now().to_msg()
-        msg.kind = kind
-        msg.label = label
-        msg.detail = detail if isinstance(detail, str) else json.dumps(detail)
-        self.events.publish(msg)
-
-    def trigger(self, name: str) -> str:
-        from std_srvs.srv import Trigger
-        res = self.client.call(Trigger, name, Trigger.Request(), timeout=30.0)
-        if not res.success:
-            raise ProtocolError(f'{name} refused: {res.message}')
-        return res.message
-
-    def set_mode(self, mode: str, **kw: Any) -> str:
-        from pam_pogo_msgs.srv import SetMode
-        req = SetMode.Request()
-        req.mode = mode
-        for k, v in kw.items():
-            setattr(req, k, v)
-        res = self.client.call(SetMode, '/replay/set_mode', req, timeout=30.0)
-        if not res.success:
-            raise ProtocolError(f'set_mode {mode} refused: {res.message}')
-        return res.message
-
-    def set_plant(self, **params: Any) -> None:
-        from rcl_interfaces.srv import SetParameters
-        from rclpy.parameter import Parameter
-        # rclpy's Parameter types each value (bool, int, float, str) as a ROS parameter.
-        req = SetParameters.Request(parameters=[
-            Parameter(name.replace('__', '.'), value=value).to_parameter_msg()
-            for name, value in params.items()])
-        res = self.client.call(SetParameters, '/plant/set_parameters', req, timeout=30.0)
-        for p, r in zip(req.parameters, res.results):
-            if not r.successful:
-                raise ProtocolError(f'plant parameter {p.name} refused: {r.reason}')
-
-    def _at_hold(self) -> bool:
-        # Held at the step, and the replay node has answered it (its reference for the next
-        # step is out), so a change made now counts from the same step in every run.
-        return self.clock_step >= self.held_step and self.phase_step >= self.held_step
-
-    def wait_sim(self, seconds: float, label: str) -> None:
-        """Let ``seconds`` of sim time pass, showing progress; fail on a fault or a dead node.
-
-        Lockstep: the plant is released to the step ``seconds`` after the one it is held at, and
-        this returns once it is held there (module docstring)."""
-        start = self.now
-        last_print = 0.0
-        if self.held_step is not None:
-            self.held_step += max(1, int(round(seconds / self.step_s)))
-            self.set_plant(hold_at_step=self.held_step)
-            done = self._at_hold
-        else:
-            def done() -> bool:
-                return self.now - start >= seconds
-        while not done():
-            self.check_graph()
-            if self.armed and self.safety is not None and self.safety.state == 0:
-                raise ProtocolError(f'safety vented during {label}: {self.safety.fault_name} '
-                                    f'({self.safety.message})')
-            wall = time.monotonic()
-            if wall - last_print > 0.5:
-                part = min(1.0, (self.now - start) / seconds)
-                bar = '#' * int(30 * part) + '.' * (30 - int(30 * part))
-                print(f'\r  [{bar}] {self.now - start:5.1f}/{seconds:.1f} s  {label}', end='',
-                      flush=True)
-                last_print = wall
-            time.sleep(0.05)
-        print(f'\r  [{"#" * 30}] {seconds:5.1f}/{seconds:.1f} s  {label}', flush=True)
-
-    def wait_ready(self, timeout: float = 90.0) -> None:
-        from pam_pogo_msgs.srv import SetMode
-        from std_srvs.srv import Trigger
-        if self.held_step is not None:
-            # Held at FIRST_HOLD since the bring-up (its /clock may have gone out before this
-            # node's subscriptions were matched): one step on, seen by them.
-            for sub, name in ((self._clock, '/clock'), (self._phase, 'gait phase')):
-                self.client.wait_for(lambda s=sub: s.get_publisher_count() > 0 or
-                                     self.check_graph(), timeout, f'the {name} publisher')
-            self.wait_sim(self.step_s, 'starting')
-        self.client.wait_for(lambda: self.now > 0.0 or self.check_graph(), timeout,
-                             'the plant\'s /clock')
-        self.client.wait_for(lambda: self.safety is not None, timeout, 'the safety status')
-        for srv, name in ((SetMode, '/replay/set_mode'), (Trigger, '/safety/reset')):
-            self.client.wait_for(self.client.client(srv, name).service_is_ready, timeout,
-                                 f'service {name}')
+    def safety_message(self) -> str: ...
 
     def arm(self, timeout: float = 30.0) -> None:
         """Reset/arm the safety node; retried while the streams come up after start."""
@@ -242,14 +114,13 @@ class SessionDriver:
             self.check_graph()
             try:
                 self.trigger('/safety/reset')
-                self.client.wait_for(lambda: self.safety is not None and self.safety.state == 1,
-                                     10.0, 'safety ARMED')
+                self.wait_armed(10.0)
                 # Still armed a moment later (a stream that lagged at the reset vents at once).
                 self.wait_sim(0.1, 'armed')
-                if self.safety.state == 1:
+                if self.safety_armed:
                     self.armed = True
                     return
-                last = f'vented again after arming: {self.safety.message}'
+                last = f'vented again after arming: {self.safety_message}'
             except (ProtocolError, TimeoutError) as exc:
                 last = str(exc)
             self.wait_sim(0.5, 'before arming again')
@@ -326,6 +197,184 @@ class SessionDriver:
         self.set_mode('backdrive')
 
 
+class SessionDriver(ProtocolScript):
+    """Drives a running graph through the protocol by service calls and parameter sets."""
+
+    #: The step the plant is launched held at in lockstep (``run_protocol``): its first step
+    #: (the ready barrier waits for /clock past step 0) is taken, then nothing until the driver.
+    FIRST_HOLD = 1
+
+    def __init__(self, client: Any, graph: Any, opts: ProtocolOptions) -> None:
+        from pam_pogo_common import qos, topics
+        from pam_pogo_msgs.msg import ControllerStatus, GaitPhase, SafetyStatus, SessionEvent
+        from rosgraph_msgs.msg import Clock
+        from pam_pogo_sim.physics import STEP_S
+
+        self.client = client
+        self.graph = graph
+        self.opts = opts
+        self.node = client.node
+        self.safety: SafetyStatus | None = None
+        self.armed = False   # faults only abort the protocol once the robot was armed
+        # Lockstep: the step the plant is held at (None: realtime, nothing is held).
+        self.held_step: int | None = self.FIRST_HOLD if opts.time_mode == 'lockstep' else None
+        self.step_s = STEP_S
+        self._step_ns = int(round(STEP_S * 1e9))
+        # How far the graph has got: polled, not a callback per 500 Hz sample (client.Latest).
+        self._clock = client.latest(Clock, topics.CLOCK, qos.LOOP)
+        self._phase = client.latest(GaitPhase, topics.GAIT_PHASE, qos.LOOP)
+        self._status = client.latest(ControllerStatus, topics.CONTROLLER_STATUS, qos.LOOP)
+        self._wall0 = time.monotonic()
+        self.node.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_safety,
+                                      qos.LATCHED)
+        self.events = self.node.create_publisher(SessionEvent, topics.SESSION_EVENTS,
+                                                 qos.SESSION_EVENTS)
+        self._event_type = SessionEvent
+
+    @property
+    def now(self) -> float:
+        """Session time [s]: the plant's /clock in lockstep, wall time since start in realtime."""
+        if self.held_step is None:
+            return time.monotonic() - self._wall0
+        msg = self._clock.poll()
+        return 0.0 if msg is None else msg.clock.sec + 1e-9 * msg.clock.nanosec
+
+    @property
+    def clock_step(self) -> int:
+        msg = self._clock.poll()
+        if msg is None:
+            return -1
+        return (msg.clock.sec * 1_000_000_000 + msg.clock.nanosec + 500) // self._step_ns
+
+    @property
+    def phase_step(self) -> int:
+        msg = self._phase.poll()
+        return -1 if msg is None else int(msg.step)
+
+    @property
+    def status_step(self) -> int:
+        msg = self._status.poll()
+        return -1 if msg is None else int(msg.step)
+
+    def _on_safety(self, msg: Any) -> None:
+        self.safety = msg
+
+    # -- primitives --
+    def check_graph(self) -> None:
+        dead = self.graph.poll()
+        if dead:
+            name, rc = dead[0]
+            raise ProtocolError(f'node {name} died (exit {rc}):\n{self.graph.log_tail(name)}')
+
+    def event(self, kind: str, label: str, detail: dict | str = '') -> None:
+        msg = self._event_type()
+        clock = self._clock.poll() if self.held_step is not None else None
+        # The session's time: sim time in lockstep (the driver's node keeps system time).
+        msg.header.stamp = clock.clock if clock is not None else \
+            self.node.get_clock().now().to_msg()
+        msg.kind = kind
+        msg.label = label
+        msg.detail = detail if isinstance(detail, str) else json.dumps(detail)
+        self.events.publish(msg)
+
+    def trigger(self, name: str) -> str:
+        from std_srvs.srv import Trigger
+        res = self.client.call(Trigger, name, Trigger.Request(), timeout=30.0)
+        if not res.success:
+            raise ProtocolError(f'{name} refused: {res.message}')
+        return res.message
+
+    def set_mode(self, mode: str, **kw: Any) -> str:
+        from pam_pogo_msgs.srv import SetMode
+        req = SetMode.Request()
+        req.mode = mode
+        for k, v in kw.items():
+            setattr(req, k, v)
+        res = self.client.call(SetMode, '/replay/set_mode', req, timeout=30.0)
+        if not res.success:
+            raise ProtocolError(f'set_mode {mode} refused: {res.message}')
+        return res.message
+
+    def set_plant(self, **params: Any) -> None:
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+        # rclpy's Parameter types each value (bool, int, float, str) as a ROS parameter.
+        req = SetParameters.Request(parameters=[
+            Parameter(name.replace('__', '.'), value=value).to_parameter_msg()
+            for name, value in params.items()])
+        res = self.client.call(SetParameters, '/plant/set_parameters', req, timeout=30.0)
+        for p, r in zip(req.parameters, res.results):
+            if not r.successful:
+                raise ProtocolError(f'plant parameter {p.name} refused: {r.reason}')
+
+    def _at_hold(self) -> bool:
+        # Held at the step, and the replay node and the controller have answered it (the
+        # reference for the next step and the command for this one are out), so a change made
+        # now counts from the same step in every run: a controller stalled past the moment the
+        # driver arms would otherwise answer the held step armed instead of safe.
+        held = self.held_step
+        return self.clock_step >= held and self.phase_step >= held and \
+            self.status_step >= held
+
+    def wait_sim(self, seconds: float, label: str) -> None:
+        """Let ``seconds`` of sim time pass, showing progress; fail on a fault or a dead node.
+
+        Lockstep: the plant is released to the step ``seconds`` after the one it is held at, and
+        this returns once it is held there (module docstring)."""
+        start = self.now
+        last_print = 0.0
+        if self.held_step is not None:
+            self.held_step += max(1, int(round(seconds / self.step_s)))
+            self.set_plant(hold_at_step=self.held_step)
+            done = self._at_hold
+        else:
+            def done() -> bool:
+                return self.now - start >= seconds
+        while not done():
+            self.check_graph()
+            if self.armed and self.safety is not None and self.safety.state == 0:
+                raise ProtocolError(f'safety vented during {label}: {self.safety.fault_name} '
+                                    f'({self.safety.message})')
+            wall = time.monotonic()
+            if wall - last_print > 0.5:
+                part = min(1.0, (self.now - start) / seconds)
+                bar = '#' * int(30 * part) + '.' * (30 - int(30 * part))
+                print(f'\r  [{bar}] {self.now - start:5.1f}/{seconds:.1f} s  {label}', end='',
+                      flush=True)
+                last_print = wall
+            time.sleep(0.05)
+        print(f'\r  [{"#" * 30}] {seconds:5.1f}/{seconds:.1f} s  {label}', flush=True)
+
+    def wait_ready(self, timeout: float = 90.0) -> None:
+        from pam_pogo_msgs.srv import SetMode
+        from std_srvs.srv import Trigger
+        if self.held_step is not None:
+            # Held at FIRST_HOLD since the bring-up (its /clock may have gone out before this
+            # node's subscriptions were matched): one step on, seen by them.
+            for sub, name in ((self._clock, '/clock'), (self._phase, 'gait phase'),
+                              (self._status, 'controller status')):
+                self.client.wait_for(lambda s=sub: s.get_publisher_count() > 0 or
+                                     self.check_graph(), timeout, f'the {name} publisher')
+            self.wait_sim(self.step_s, 'starting')
+        self.client.wait_for(lambda: self.now > 0.0 or self.check_graph(), timeout,
+                             'the plant\'s /clock')
+        self.client.wait_for(lambda: self.safety is not None, timeout, 'the safety status')
+        for srv, name in ((SetMode, '/replay/set_mode'), (Trigger, '/safety/reset')):
+            self.client.wait_for(self.client.client(srv, name).service_is_ready, timeout,
+                                 f'service {name}')
+
+    def wait_armed(self, timeout: float) -> None:
+        self.client.wait_for(lambda: self.safety is not None and self.safety.state == 1,
+                             timeout, 'safety ARMED')
+
+    @property
+    def safety_armed(self) -> bool:
+        return self.safety is not None and self.safety.state == 1
+
+    @property
+    def safety_message(self) -> str:
+        return self.safety.message if self.safety is not None else ''
+
 def subject_path(opts: ProtocolOptions) -> Path:
     """The file of the session's subject (absolute: the plant runs in its own process)."""
     if opts.subject_file is not None:
@@ -345,14 +394,9 @@ def session_graph(opts: ProtocolOptions, log_dir: Path) -> Any:
                                         'seed': opts.seed, **hold}})
 
 
-def run_protocol(opts: ProtocolOptions) -> Path:
-    """Run one subject's session; return the session folder (bag + report)."""
-    from pam_pogo_common.client import BackgroundNode
-    from pam_pogo_common.launcher import BringUpError
-    from pam_pogo_msgs.srv import StartSession
-    from rclpy.duration import Duration
-    from std_srvs.srv import Trigger
-
+def prepare_session(opts: ProtocolOptions) -> tuple[Path, Path, list[str], int]:
+    """The session folder (refused if it holds anything), the subject's copy beside the bag,
+    and the condition order: (folder, subject file, order, order seed)."""
     session = opts.out
     if session.exists() and any(session.iterdir()):
         raise ProtocolError(f'session folder {session} exists and is not empty; choose another '
@@ -367,6 +411,30 @@ def run_protocol(opts: ProtocolOptions) -> Path:
     order = ['A', 'B'] + cd + ['E', 'F']
     print(f'protocol: subject {opts.subject}, order {" ".join(order)} (order seed {order_seed}), '
           f'{opts.time_mode}', flush=True)
+    return session, subject_file, order, order_seed
+
+
+def write_protocol_json(session: Path, opts: ProtocolOptions, subject_file: Path,
+                        order: list[str], order_seed: int, log: list[dict[str, Any]],
+                        interrupted: bool, engine: str = 'graph') -> None:
+    (session / 'protocol.json').write_text(json.dumps(
+        {'subject': opts.subject, 'subject_file': str(subject_file), 'order': order,
+         'order_seed': order_seed, 'seed': opts.seed, 'durations': opts.durations,
+         'engine': engine,
+         'trainer_assist': {'teach': opts.trainer_assist_teach,
+                            'replay': opts.trainer_assist_replay},
+         'conditions': log, 'interrupted': interrupted}, indent=2))
+
+
+def run_protocol(opts: ProtocolOptions) -> Path:
+    """Run one subject's session; return the session folder (bag + report)."""
+    from pam_pogo_common.client import BackgroundNode
+    from pam_pogo_common.launcher import BringUpError
+    from pam_pogo_msgs.srv import StartSession
+    from rclpy.duration import Duration
+    from std_srvs.srv import Trigger
+
+    session, subject_file, order, order_seed = prepare_session(opts)
     graph = session_graph(opts, session / 'logs')
     bag_dir = session / 'bag'
     interrupted = {'flag': False}
@@ -421,13 +489,8 @@ def run_protocol(opts: ProtocolOptions) -> Path:
         graph.stop()
         for sig, handler in old.items():
             signal.signal(sig, handler)
-        (session / 'protocol.json').write_text(json.dumps(
-            {'subject': opts.subject, 'subject_file': str(subject_file), 'order': order,
-             'order_seed': order_seed, 'seed': opts.seed, 'durations': opts.durations,
-             'trainer_assist': {'teach': opts.trainer_assist_teach,
-                                'replay': opts.trainer_assist_replay},
-             'conditions': log,
-             'interrupted': interrupted['flag']}, indent=2))
+        write_protocol_json(session, opts, subject_file, order, order_seed, log,
+                            interrupted['flag'])
     if interrupted['flag']:
         raise KeyboardInterrupt
     return session

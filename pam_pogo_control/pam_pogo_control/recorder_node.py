@@ -67,6 +67,7 @@ from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
 from pam_pogo_common.params import declare, in_range, make_validator, validate_startup
 from pam_pogo_core import bag
+from pam_pogo_core.session_log import SessionLog, metadata_values
 from pam_pogo_core.errors import BagError
 from pam_pogo_msgs.msg import ModeState, SessionEvent
 from pam_pogo_msgs.srv import StartSession
@@ -223,7 +224,7 @@ class RecorderNode(ManagedNode):
         self._received: dict[str, int] = {}
         self._lost = 0
         self._writer: bag.BagWriter | None = None
-        self._session: dict[str, Any] = {}
+        self._session = SessionLog()
         self._param_values: dict[str, dict[str, Any]] = {}
         self._param_pending: dict[str, int] = {}
         self._param_tries: dict[str, int] = {}
@@ -231,7 +232,6 @@ class RecorderNode(ManagedNode):
         self._param_clients: dict[str, tuple[Any, Any]] = {}
         self._retired_clients: list[Any] = []
         self._retired_timers: list[Any] = []
-        self._last_mode: tuple | None = None
         self._polled = NeverRun()
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
         # The /clock samples of the last drain: when each was received, its sim time [ns].
@@ -488,10 +488,11 @@ class RecorderNode(ManagedNode):
 
     # -- session metadata --
     def _update_metadata(self, **entries: Any) -> None:
+        self._update_custom(metadata_values(**entries))
+
+    def _update_custom(self, values: dict[str, str]) -> None:
         if self._writer is None:
             return
-        values = {k: v if isinstance(v, str) else json.dumps(v, sort_keys=True)
-                  for k, v in entries.items()}
         try:
             self._writer.update_custom_data(values)
         except (BagError, OSError) as exc:
@@ -500,35 +501,16 @@ class RecorderNode(ManagedNode):
 
     def _on_session_event(self, ev: SessionEvent, now: int) -> None:
         stamp = ev.header.stamp.sec * 1_000_000_000 + ev.header.stamp.nanosec
-        entry = {'t_ns': stamp or now, 'kind': ev.kind, 'label': ev.label, 'detail': ev.detail}
-        s = self._session
-        s['events'].append(entry)
-        if ev.kind == 'condition_start':
-            s['conditions'].append({'label': ev.label, 'start_ns': entry['t_ns'],
-                                    'end_ns': None})
-        elif ev.kind == 'condition_end':
-            for c in reversed(s['conditions']):
-                if c['label'] == ev.label and c['end_ns'] is None:
-                    c['end_ns'] = entry['t_ns']
-                    break
-        self._update_metadata(events=s['events'], conditions=s['conditions'],
-                              condition=ev.label if ev.kind == 'condition_start'
-                              else s.get('condition', ''))
-        if ev.kind == 'condition_start':
-            s['condition'] = ev.label
+        self._update_custom(self._session.event(stamp, now, ev.kind, ev.label, ev.detail))
 
     def _on_mode(self, data: bytes, now: int) -> None:
         m = deserialize_message(data, ModeState)
-        key = (m.mode, m.sync, m.estimator, m.pogo, tuple(m.amplitude_scale), tuple(m.offset))
-        if key == self._last_mode:
-            return
-        self._last_mode = key
         stamp = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
-        self._session['mode_changes'].append({
-            't_ns': stamp or now, 'mode': m.mode, 'sync': m.sync, 'estimator': m.estimator,
-            'pogo': m.pogo, 'amplitude_scale': list(m.amplitude_scale),
-            'offset': list(m.offset), 'message': m.message})
-        self._update_metadata(mode_changes=self._session['mode_changes'])
+        values = self._session.mode(stamp, now, mode=m.mode, sync=m.sync, estimator=m.estimator,
+                                    pogo=m.pogo, amplitude_scale=m.amplitude_scale,
+                                    offset=m.offset, message=m.message)
+        if values:
+            self._update_custom(values)
 
     def _own_parameters(self) -> dict[str, Any]:
         out = {}
@@ -618,8 +600,7 @@ class RecorderNode(ManagedNode):
             return False, f'{path} exists already; a session bag is never overwritten', ''
         started = time.time()
         self._session_start_ns = self.get_clock().now().nanoseconds
-        self._session = {'events': [], 'conditions': [], 'mode_changes': []}
-        self._last_mode = None
+        self._session = SessionLog()
         custom = {
             'subject': subject, 'notes': notes, 'git_revision': self._git,
             'session_start_unix_s': f'{started:.3f}',

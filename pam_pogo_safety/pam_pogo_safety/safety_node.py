@@ -40,8 +40,9 @@ from pam_pogo_common.node_main import run_node
 from pam_pogo_common.writers import SingleWriterWatch
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import load_geometry
-from pam_pogo_core.safety import (STREAM_SOURCE, STREAMS, Fault, Monitor, SafetyConfig,
-                                  SafetyState, SafetySupervisor, WatchdogMonitor)
+from pam_pogo_core.safety import (NODE_ONLY_PARAMETERS, STREAM_SOURCE, STREAMS, Fault, Monitor,
+                                  SafetyConfig, SafetyState, SafetySupervisor, WatchdogMonitor,
+                                  supervisor_config)
 
 _HARDWARE_ID = 'pam_pogo'
 _WRITER_CHECK_PERIOD_S = 0.1
@@ -103,7 +104,7 @@ _PARAMETERS: dict[str, tuple[Any, str, bool]] = {
                              'clock [s]', True),
 }
 # Parameters that are the node's, not the supervisor's.
-_NODE_ONLY = ('geometry_file', 'watchdog_check_period_s', 'diagnostics_period_s')
+_NODE_ONLY = NODE_ONLY_PARAMETERS
 
 
 def _stamp_s(stamp: Any) -> float:
@@ -114,6 +115,23 @@ def _to_time(t: float, msg: Any) -> Any:
     """Write float seconds into a builtin_interfaces/Time (clamped at zero)."""
     ns = int(round(t * 1e9)) if t > 0.0 else 0
     msg.sec, msg.nanosec = divmod(ns, 1_000_000_000)
+    return msg
+
+
+def status_message(sup: SafetySupervisor) -> SafetyStatus:
+    """The supervisor's state as the latched /safety/status message (stamped with the newest
+    sample's time); also used by the in-process runner."""
+    msg = SafetyStatus()
+    _to_time(sup.now_s if math.isfinite(sup.now_s) else 0.0, msg.header.stamp)
+    msg.state = int(sup.state)
+    msg.fault_active = bool(sup.blocking_reasons())
+    fault: Fault | None = sup.latched
+    if fault is not None:
+        msg.fault_name = fault.name
+        msg.fault_value = float(fault.value) if math.isfinite(fault.value) else float('nan')
+        msg.fault_threshold = float(fault.threshold)
+        _to_time(fault.onset_s, msg.fault_stamp)
+    msg.message = sup.status_message()
     return msg
 
 
@@ -133,7 +151,7 @@ class SafetyNode(ManagedNode):
             if not values[key] > 0.0:
                 raise ValueError(f'{self.get_name()}: parameter {key}={values[key]!r} must be '
                                  'positive')
-        self._sup = SafetySupervisor(SafetyConfig.from_mapping(self._params, self._geom))
+        self._sup = SafetySupervisor(supervisor_config(values, self._geom))
         self.on_set_parameters(self._on_set_parameters)
 
         self._vent_pub = self.create_publisher(VentCommand, topics.VENT, qos.LATCHED)
@@ -384,18 +402,8 @@ class SafetyNode(ManagedNode):
 
     def _publish_status(self) -> None:
         sup = self._sup
-        msg = SafetyStatus()
-        _to_time(sup.now_s if math.isfinite(sup.now_s) else 0.0, msg.header.stamp)
-        msg.state = int(sup.state)
-        self._fault_active = bool(sup.blocking_reasons())
-        msg.fault_active = self._fault_active
-        fault: Fault | None = sup.latched
-        if fault is not None:
-            msg.fault_name = fault.name
-            msg.fault_value = float(fault.value) if math.isfinite(fault.value) else float('nan')
-            msg.fault_threshold = float(fault.threshold)
-            _to_time(fault.onset_s, msg.fault_stamp)
-        msg.message = sup.status_message()
+        msg = status_message(sup)
+        self._fault_active = msg.fault_active
         self._status_pub.publish(msg)
         self._published_version = sup.version
 

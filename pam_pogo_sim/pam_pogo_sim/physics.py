@@ -579,6 +579,66 @@ def make_plant(subject: Subject | str, *, seed: int = 0, geometry_file: str = 'g
                  device_mass_kg=device_moving_mass_kg(geometry_file, belt_piece_kg))
 
 
+def plant_from_params(p: dict) -> Plant:
+    """The plant node's plant as its parameters (``p``, names as in config/plant.yaml) make it:
+    one definition for the node and the in-process runner.
+
+    Raises:
+        ConfigError: invalid geometry or subject file, naming the key.
+    """
+    from pam_pogo_core.geometry import load_geometry
+    from pam_pogo_core.walker import load_subject
+    settings = PlantSettings(
+        robot_attached=bool(p['robot_attached']), pogo_attached=bool(p['pogo_attached']),
+        cadence_scale=float(p['walker.cadence_scale']),
+        trainer_assist=float(p['walker.trainer_assist']),
+        footswitch_glitch_rate_hz=float(p['footswitch_glitch_rate_hz']),
+        sensors=SensorSettings(
+            length_noise_sd_m=p['length_noise_sd_m'],
+            pressure_noise_sd_pa=p['pressure_noise_sd_pa'],
+            length_adc_bits=p['length_adc_bits'], pressure_adc_bits=p['pressure_adc_bits'],
+            pressure_full_scale_pa=p['pressure_sensor_full_scale_pa']))
+    return Plant(load_geometry(p['geometry_file']), load_subject(p['subject_file']),
+                 seed=p['seed'], settings=settings,
+                 device_mass_kg=device_moving_mass_kg(p['geometry_file'], p['belt_piece_kg']))
+
+
+#: The plant parameters settable at run time that change the simulated world (the others are
+#: the node's transport: timeouts, the hold).
+WORLD_PARAMETERS = ('subject_file', 'seed', 'walker.cadence_scale', 'walker.trainer_assist',
+                    'robot_attached', 'pogo_attached', 'footswitch_glitch_rate_hz',
+                    'length_noise_sd_m', 'pressure_noise_sd_pa', 'length_adc_bits',
+                    'pressure_adc_bits', 'pressure_sensor_full_scale_pa')
+
+
+def apply_world_parameters(plant: Plant, new: dict) -> None:
+    """Apply accepted run-time values of :data:`WORLD_PARAMETERS` (others in ``new`` are
+    ignored) in the order given; attachment last, as one change of both flags."""
+    from pam_pogo_core.walker import load_subject
+    sensors = plant.sensors.settings
+    for name, value in new.items():
+        if name == 'subject_file':
+            plant.replace_subject(load_subject(value))
+        elif name == 'seed':
+            plant.reseed(int(value))
+        elif name == 'walker.cadence_scale':
+            plant.set_cadence_scale(float(value))
+        elif name == 'walker.trainer_assist':
+            plant.set_trainer_assist(float(value))
+        elif name == 'footswitch_glitch_rate_hz':
+            plant.set_glitch_rate(float(value))
+        elif name in ('length_noise_sd_m', 'pressure_noise_sd_pa', 'length_adc_bits',
+                      'pressure_adc_bits'):
+            setattr(sensors, name, value)
+            plant.sensors.configure()
+        elif name == 'pressure_sensor_full_scale_pa':
+            sensors.pressure_full_scale_pa = float(value)
+            plant.sensors.configure()
+    if 'robot_attached' in new or 'pogo_attached' in new:
+        plant.set_attached(bool(new.get('robot_attached', plant.settings.robot_attached)),
+                           bool(new.get('pogo_attached', plant.settings.pogo_attached)))
+
+
 def pam_force_capability(geom: Geometry, direction: np.ndarray, *,
                          pose: np.ndarray | None = None,
                          supply_gauge_pa: float | None = None) -> float:

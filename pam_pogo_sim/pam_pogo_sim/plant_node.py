@@ -87,9 +87,8 @@ from pam_pogo_core.safety import VentCount
 from pam_pogo_core.walker import load_subject
 from pam_pogo_msgs.msg import (CylinderStates, Footswitches, GroundTruth, Heartbeat,
                                ValveCommands, VentCommand)
-from pam_pogo_sim.physics import (STEP_S, Plant, PlantSettings, check_pattern_in_range,
-                                  device_moving_mass_kg)
-from pam_pogo_sim.sensors import SensorSettings
+from pam_pogo_sim.physics import (STEP_S, Plant, apply_world_parameters, check_pattern_in_range,
+                                  plant_from_params)
 
 _NS_PER_STEP = int(round(STEP_S * 1e9))
 _WARN_PERIOD_S = 2.0
@@ -134,6 +133,39 @@ def _check_subject(geometry_file: str, subject) -> None:
     check_pattern_in_range(load_geometry(geometry_file), subject, walker)
 
 
+def fill_samples(out, stamp, missed_cycles: int, cyl: CylinderStates, fs: Footswitches,
+                 gt: GroundTruth) -> None:
+    """The plant's outputs of one step (``Plant.out``) into its three sample messages (also
+    used by the in-process runner)."""
+    k = out.step
+    cyl.header.stamp = stamp
+    cyl.step = k
+    np.copyto(cyl.length_m, out.length_m)
+    np.copyto(cyl.pressure_a_pa, out.pressure_a_pa)
+    np.copyto(cyl.pressure_b_pa, out.pressure_b_pa)
+    cyl.supply_pressure_pa = out.supply_pressure_pa
+    cyl.vented = bool(out.vented)
+    cyl.missed_cycles = missed_cycles
+    fs.header.stamp = stamp
+    fs.step = k
+    fs.left = bool(out.footswitch_left)
+    fs.right = bool(out.footswitch_right)
+    gt.header.stamp = stamp
+    gt.step = k
+    np.copyto(gt.position, out.position)
+    np.copyto(gt.velocity, out.velocity)
+    gt.pelvis_tilt_rad = float(out.tilt_rad)
+    gt.gait_phase = float(out.gait_phase)
+    gt.cadence_hz = float(out.cadence_hz)
+    gt.natural_cadence_hz = float(out.natural_cadence_hz)
+    np.copyto(gt.robot_task_force, out.robot_task_force)
+    gt.robot_power_w = float(out.robot_power_w)
+    gt.perturbation = float(out.perturbation)
+    gt.trainer_assist = float(out.trainer_assist)
+    gt.robot_attached = bool(out.robot_attached)
+    gt.pogo_attached = bool(out.pogo_attached)
+
+
 class PlantNode(ManagedNode):
     """ROS adapter of the simulated plant (see the module docstring)."""
 
@@ -152,23 +184,7 @@ class PlantNode(ManagedNode):
         if not self.lockstep and self._p('hold_at_step') != -1:
             raise ValueError('plant: hold_at_step is lockstep only (a realtime plant follows '
                              'the wall clock); leave it at -1')
-        geometry_file = self._p('geometry_file')
-        geom = load_geometry(geometry_file)
-        subject = load_subject(self._p('subject_file'))
-        settings = PlantSettings(
-            robot_attached=self._p('robot_attached'), pogo_attached=self._p('pogo_attached'),
-            cadence_scale=self._p('walker.cadence_scale'),
-            trainer_assist=self._p('walker.trainer_assist'),
-            footswitch_glitch_rate_hz=self._p('footswitch_glitch_rate_hz'),
-            sensors=SensorSettings(
-                length_noise_sd_m=self._p('length_noise_sd_m'),
-                pressure_noise_sd_pa=self._p('pressure_noise_sd_pa'),
-                length_adc_bits=self._p('length_adc_bits'),
-                pressure_adc_bits=self._p('pressure_adc_bits'),
-                pressure_full_scale_pa=self._p('pressure_sensor_full_scale_pa')))
-        self.plant = Plant(geom, subject, seed=self._p('seed'), settings=settings,
-                           device_mass_kg=device_moving_mass_kg(geometry_file,
-                                                                self._p('belt_piece_kg')))
+        self.plant = plant_from_params({name: self._p(name) for name in self._names})
         self._lockstep_timeout = float(self._p('lockstep_timeout_s'))
         self._deadman_s = float(self._p('deadman_timeout_s'))
         self._hb_lag_steps = int(self._p('lockstep_heartbeat_lag_steps'))
@@ -249,10 +265,10 @@ class PlantNode(ManagedNode):
             self._timer = self.create_timer(STEP_S, self._on_realtime_timer, clock=steady)
         self._timer.cancel()                      # runs while active
         self.get_logger().info(
-            f'plant configured: subject {subject.id}, '
+            f'plant configured: subject {self.plant.subject.id}, '
             f'{"lockstep" if self.lockstep else "realtime"}, '
-            f'robot {"attached" if settings.robot_attached else "detached"}, POGO '
-            f'{"attached" if settings.pogo_attached else "detached"}, vented until '
+            f'robot {"attached" if self.plant.settings.robot_attached else "detached"}, POGO '
+            f'{"attached" if self.plant.settings.pogo_attached else "detached"}, vented until '
             f'{topics.PLANT_RESET_VENT}')
 
     def activate_node(self) -> None:
@@ -285,7 +301,11 @@ class PlantNode(ManagedNode):
         return self.get_parameter(name).value
 
     def _declare_parameters(self) -> None:
-        d = declare
+        self._names: list[str] = []
+
+        def d(node, name, *args, **kw):
+            self._names.append(name)
+            return declare(node, name, *args, **kw)
         d(self, 'lockstep', True, 'true: step when the command for the step arrived, publish '
           '/clock (sim time); false: 500 Hz wall timer, newest command', read_only=True)
         d(self, 'geometry_file', 'geometry.yaml', 'device geometry and pneumatics (one source)',
@@ -365,28 +385,11 @@ class PlantNode(ManagedNode):
 
     def _apply(self, new: dict, robot: bool, pogo: bool) -> None:
         """Apply accepted parameter values."""
-        plant = self.plant
-        sensors = plant.sensors.settings
+        apply_world_parameters(self.plant, new)
+        if 'subject_file' in new:
+            self.get_logger().info(f'new subject on the treadmill: {self.plant.subject.id}')
         for name, value in new.items():
-            if name == 'subject_file':
-                plant.replace_subject(load_subject(value))
-                self.get_logger().info(f'new subject on the treadmill: {plant.subject.id}')
-            elif name == 'seed':
-                plant.reseed(int(value))
-            elif name == 'walker.cadence_scale':
-                plant.set_cadence_scale(float(value))
-            elif name == 'walker.trainer_assist':
-                plant.set_trainer_assist(float(value))
-            elif name == 'footswitch_glitch_rate_hz':
-                plant.set_glitch_rate(float(value))
-            elif name in ('length_noise_sd_m', 'pressure_noise_sd_pa', 'length_adc_bits',
-                          'pressure_adc_bits'):
-                setattr(sensors, name, value)
-                plant.sensors.configure()
-            elif name == 'pressure_sensor_full_scale_pa':
-                sensors.pressure_full_scale_pa = float(value)
-                plant.sensors.configure()
-            elif name == 'lockstep_timeout_s':
+            if name == 'lockstep_timeout_s':
                 self._lockstep_timeout = float(value)
             elif name == 'deadman_timeout_s':
                 self._deadman_s = float(value)
@@ -396,8 +399,6 @@ class PlantNode(ManagedNode):
                 self._command_timeout_s = float(value)
             elif name == 'hold_at_step':
                 self._set_hold(int(value))
-        if 'robot_attached' in new or 'pogo_attached' in new:
-            plant.set_attached(robot, pogo)
 
     # -- dead-man --
     def _deadman_steps(self) -> int:
@@ -661,35 +662,8 @@ class PlantNode(ManagedNode):
             ns = self._rt_stamp0_ns + (k + self._rt_k0) * _NS_PER_STEP
             stamp = self._rt_stamp
             stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
-        cyl = self._cyl_msg
-        cyl.header.stamp = stamp
-        cyl.step = k
-        np.copyto(cyl.length_m, out.length_m)
-        np.copyto(cyl.pressure_a_pa, out.pressure_a_pa)
-        np.copyto(cyl.pressure_b_pa, out.pressure_b_pa)
-        cyl.supply_pressure_pa = out.supply_pressure_pa
-        cyl.vented = bool(out.vented)
-        cyl.missed_cycles = self.deadlines['run']
-        fs = self._fs_msg
-        fs.header.stamp = stamp
-        fs.step = k
-        fs.left = bool(out.footswitch_left)
-        fs.right = bool(out.footswitch_right)
-        gt = self._gt_msg
-        gt.header.stamp = stamp
-        gt.step = k
-        np.copyto(gt.position, out.position)
-        np.copyto(gt.velocity, out.velocity)
-        gt.pelvis_tilt_rad = float(out.tilt_rad)
-        gt.gait_phase = float(out.gait_phase)
-        gt.cadence_hz = float(out.cadence_hz)
-        gt.natural_cadence_hz = float(out.natural_cadence_hz)
-        np.copyto(gt.robot_task_force, out.robot_task_force)
-        gt.robot_power_w = float(out.robot_power_w)
-        gt.perturbation = float(out.perturbation)
-        gt.trainer_assist = float(out.trainer_assist)
-        gt.robot_attached = bool(out.robot_attached)
-        gt.pogo_attached = bool(out.pogo_attached)
+        cyl, fs, gt = self._cyl_msg, self._fs_msg, self._gt_msg
+        fill_samples(out, stamp, self.deadlines['run'], cyl, fs, gt)
         try:
             if self._clock_pub is not None:
                 self._clock_pub.publish(self._clock_msg)

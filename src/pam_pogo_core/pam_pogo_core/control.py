@@ -683,3 +683,21 @@ class ReferenceSelector:
         if not waited and self.wait_s > 0:
             return self.WAIT, None
         return self.USE, self._refs[self._newest_step]
+
+
+def controller_from_params(geom: Geometry, p: dict) -> Controller:
+    """The controller node's controller as its parameters (``p``, names as in
+    config/controller.yaml) make it: one definition for the node and the in-process runner."""
+    return Controller(
+        geom, gains_p=p['gains_p'], gains_d=p['gains_d'],
+        weight_compensation_n=p['weight_compensation_n'],
+        force_rate_feedforward=p['force_rate_feedforward'],
+        force_rate_cutoff_hz=p['force_rate_cutoff_hz'], period_s=p['sample_period_s'],
+        force_limit_fraction=p['force_limit_fraction'],
+        friction_compensation=p['friction_compensation'],
+        friction_smoothing_mps=p['friction_smoothing_mps'], force_gain=p['force_gain'],
+        pressure_sum_gain=p['pressure_sum_gain'], mean_pressure_pa=p['mean_pressure_pa'],
+        pressure_margin_pa=p['pressure_margin_pa'],
+        valve_lag_compensation=p['valve_lag_compensation'],
+        valve_area_scale=p['valve_area_scale'], piston_area_scale=p['piston_area_scale'],
+        dead_volume_scale=p['dead_volume_scale'])

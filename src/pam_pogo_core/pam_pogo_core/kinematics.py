@@ -550,3 +550,14 @@ class KinematicsEstimator:
         # Virtual work: f . dl = f . J dq, so the generalized force on the task axes is J^T f.
         np.matmul(est.cylinder_force_n, est.length_jacobian, out=est.task_force)
         return est
+
+
+def estimator_from_params(geom: Geometry, p: dict) -> KinematicsEstimator:
+    """The kinematics node's estimator as its parameters (``p``, names as in
+    config/kinematics.yaml) make it: one definition for the node and the in-process runner."""
+    return KinematicsEstimator(
+        geom, period_s=p['sample_period_s'], velocity_cutoff_hz=p['velocity_cutoff_hz'],
+        filter_order=int(p['velocity_filter_order']),
+        redundancy_bound_m=p['redundancy_bound_m'], length_margin_m=p['length_margin_m'],
+        max_gap_steps=int(p['max_gap_steps']), max_iterations=int(p['max_iterations']),
+        tolerance=p['tolerance'])

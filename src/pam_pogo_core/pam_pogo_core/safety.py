@@ -1220,3 +1220,15 @@ class SafetySupervisor:
         if self.vent_reason == 'start-up':
             return 'vented at start-up; call /safety/reset to arm once every stream is healthy'
         return f'vented ({self.vent_reason})'
+
+
+#: Safety node parameters that are the node's (transport, timers), not the supervisor's.
+NODE_ONLY_PARAMETERS = ('geometry_file', 'watchdog_check_period_s', 'diagnostics_period_s')
+
+
+def supervisor_config(p: Mapping[str, Any], geom: Geometry) -> SafetyConfig:
+    """The supervisor's configuration from the safety node's parameter values (names as in
+    config/safety.yaml; the node's own ones are left out): one definition for the node and the
+    in-process runner. Raises ConfigError naming a bad value."""
+    return SafetyConfig.from_mapping(
+        {k: v for k, v in p.items() if k not in NODE_ONLY_PARAMETERS}, geom)

@@ -1,0 +1,546 @@
+"""The workcell in one process, without DDS: plant, kinematics, safety monitors, replay and
+controller stepped in one loop, in the lockstep graph's order (docs/ARCHITECTURE.md, "Time").
+
+Every node's logic is the node's own, from the core (and the plant from ``pam_pogo_sim``):
+:func:`~pam_pogo_sim.physics.plant_from_params`,
+:func:`~pam_pogo_core.kinematics.estimator_from_params`,
+:func:`~pam_pogo_core.safety.supervisor_config`,
+:func:`~pam_pogo_core.replay.manager_from_params` and
+:func:`~pam_pogo_core.control.controller_from_params`, built from the same parameter files the
+graph's nodes start with, and the messages are filled by the nodes' own functions. Only the
+transport is replaced: a sample is handed to the next node by a function call instead of a
+topic, and a driver's change (a mode, a plant parameter, arming, venting) is made between the
+controller's answer to the held step and the plant's next step, which is where the lockstep
+graph's ``pam-pogo protocol`` makes it (the plant held at that step, every node's answer out).
+So the same subject, seed and conditions give the same samples as the graph, bit for bit
+(``test/test_inprocess.py``).
+
+Per plant step k, as in the graph: the plant's sample k; the kinematic state k; the safety
+monitors on the sample (and the stream ages); the replay manager's gait phase of k and
+reference of k + 1; the safety monitors on the kinematic state and the gait phase; the
+controller's answer to k with the reference of k (computed one step earlier), used only while
+armed; the monitors on the controller status; then the plant steps with that command.
+
+A session (:func:`run_protocol_inprocess`) records the graph recorder's format: one rosbag2 MCAP
+bag with the loop's topics (CDR, the nodes' message types and offered QoS), the latched state in
+force at the start, and the session metadata (:class:`pam_pogo_core.session_log.SessionLog`).
+Not in it: what only the transport has (``/rosout``, ``/diagnostics``, parameter and lifecycle
+events).
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pam_pogo_control.protocol import (ProtocolError, ProtocolOptions, ProtocolScript,
+                                       SessionDriver, session_graph)
+from pam_pogo_core.geometry import N_CYL, N_TASK, load_geometry
+from pam_pogo_sim.physics import STEP_S
+
+_NS_PER_STEP = int(round(STEP_S * 1e9))
+
+
+def _stamp(step: int, msg_stamp: Any) -> Any:
+    """Write the lockstep stamp of plant step ``step`` (k * 2 ms, as the plant's /clock)."""
+    ns = step * _NS_PER_STEP
+    msg_stamp.sec, msg_stamp.nanosec = divmod(ns, 1_000_000_000)
+    return msg_stamp
+
+
+def _seconds(stamp: Any) -> float:
+    # As every node reads a stamp (sec + 1e-9 nanosec): the same float as in the graph.
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
+class InProcessRecorder:
+    """Writes what the loop produces into a session bag, as the recorder node would."""
+
+    # topic -> (message type, the publisher's QoS profile name in pam_pogo_common.qos)
+    TOPICS = {
+        '/clock': ('rosgraph_msgs/msg/Clock', 'LOOP_WRITER'),
+        '/pam/cylinder_states': ('pam_pogo_msgs/msg/CylinderStates', 'LOOP_WRITER'),
+        '/pam/footswitches': ('pam_pogo_msgs/msg/Footswitches', 'LOOP_WRITER'),
+        '/sim/ground_truth': ('pam_pogo_msgs/msg/GroundTruth', 'LOOP_WRITER'),
+        '/pam/kinematic_state': ('pam_pogo_msgs/msg/KinematicState', 'LOOP_WRITER'),
+        '/safety/heartbeat': ('pam_pogo_msgs/msg/Heartbeat', 'LOOP_WRITER'),
+        '/pam/reference': ('pam_pogo_msgs/msg/ReferenceState', 'LOOP_WRITER'),
+        '/pam/gait_phase': ('pam_pogo_msgs/msg/GaitPhase', 'LOOP_WRITER'),
+        '/pam/valve_commands': ('pam_pogo_msgs/msg/ValveCommands', 'LOOP_WRITER'),
+        '/pam/controller_status': ('pam_pogo_msgs/msg/ControllerStatus', 'LOOP_WRITER'),
+        '/pam/mode': ('pam_pogo_msgs/msg/ModeState', 'LATCHED'),
+        '/pam/mean_trajectory': ('pam_pogo_msgs/msg/MeanTrajectory', 'LATCHED'),
+        '/safety/status': ('pam_pogo_msgs/msg/SafetyStatus', 'LATCHED'),
+        '/pam/vent': ('pam_pogo_msgs/msg/VentCommand', 'LATCHED'),
+        '/session/events': ('pam_pogo_msgs/msg/SessionEvent', 'SESSION_EVENTS'),
+    }
+
+    def __init__(self) -> None:
+        from rclpy.serialization import serialize_message
+        self._serialize = serialize_message
+        self.writer = None
+        self.log = None
+        self.counts: dict[str, int] = {}
+        self._latched: dict[str, tuple[Any, int]] = {}
+
+    def start(self, path: Path, now_ns: int, *, subject: str, notes: str,
+              parameters: dict[str, Any], recorder_params: dict[str, Any]) -> None:
+        import datetime
+        from pam_pogo_common import qos
+        from pam_pogo_control.recorder_node import git_revision, qos_from_rclpy
+        from pam_pogo_core import bag
+        from pam_pogo_core.session_log import SessionLog
+        if path.exists():
+            raise ProtocolError(f'{path} exists already; a session bag is never overwritten')
+        started = time.time()
+        custom = {
+            'subject': subject, 'notes': notes,
+            'git_revision': git_revision(recorder_params.get('source_dir') or None),
+            'session_start_unix_s': f'{started:.3f}',
+            'session_start': datetime.datetime.fromtimestamp(started).astimezone().isoformat(),
+            'time_source': 'sim', 'ros_domain_id': '', 'recorder': 'inprocess',
+            'engine': 'inprocess',
+            'parameters': json.dumps(parameters, sort_keys=True),
+            'events': '[]', 'conditions': '[]', 'mode_changes': '[]',
+        }
+        split = float(recorder_params.get('split_duration_s', 60.0))
+        self.writer = bag.BagWriter(
+            path, custom_data=custom, split_duration_s=split or None,
+            flush_period_s=float(recorder_params.get('flush_period_s', 1.0)),
+            compression=recorder_params.get('compression', 'none')).open()
+        library = bag.InterfaceLibrary.from_environment()
+        for topic, (type_name, profile) in self.TOPICS.items():
+            self.writer.add_topic(library.topic(topic, type_name,
+                                                [qos_from_rclpy(getattr(qos, profile))]))
+        self.log = SessionLog()
+        self.counts = {topic: 0 for topic in self.TOPICS}
+        # The state in force when the session starts, logged at the start (as the recorder).
+        for topic, (msg, _) in sorted(self._latched.items(), key=lambda kv: kv[1][1]):
+            self._write(topic, msg, now_ns)
+
+    def record(self, topic: str, msg: Any, log_ns: int) -> None:
+        if self.TOPICS[topic][1] == 'LATCHED':
+            self._latched[topic] = (msg, log_ns)
+        if self.writer is not None:
+            self._write(topic, msg, log_ns)
+
+    def _write(self, topic: str, msg: Any, log_ns: int) -> None:
+        self.writer.write(topic, self._serialize(msg), log_ns)
+        self.counts[topic] += 1
+        if topic == '/session/events':
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            self.writer.update_custom_data(
+                self.log.event(stamp, log_ns, msg.kind, msg.label, msg.detail))
+        elif topic == '/pam/mode':
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            values = self.log.mode(stamp, log_ns, mode=msg.mode, sync=msg.sync,
+                                   estimator=msg.estimator, pogo=msg.pogo,
+                                   amplitude_scale=msg.amplitude_scale, offset=msg.offset,
+                                   message=msg.message)
+            if values:
+                self.writer.update_custom_data(values)
+
+    def stop(self, parameters: dict[str, Any]) -> str:
+        from pam_pogo_core.session_log import metadata_values
+        writer, self.writer = self.writer, None
+        if writer is None:
+            return 'no session is running'
+        writer.update_custom_data(metadata_values(
+            received_counts=self.counts, session_end_unix_s=f'{time.time():.3f}',
+            parameters=parameters))
+        writer.close()
+        return f'stopped; {writer.path}: {sum(writer.counts.values())} messages'
+
+
+class InProcessWorkcell:
+    """The six nodes' logic in one loop (module docstring). ``params``: node name -> the
+    parameter values the graph's node would start with (``NodeSpec.parameter_values``)."""
+
+    def __init__(self, params: dict[str, dict[str, Any]],
+                 recorder: InProcessRecorder | None = None) -> None:
+        from pam_pogo_msgs.msg import (ControllerStatus, CylinderStates, Footswitches, GaitPhase,
+                                       GroundTruth, Heartbeat, KinematicState, ReferenceState,
+                                       ValveCommands)
+        from rosgraph_msgs.msg import Clock
+        from pam_pogo_core.control import controller_from_params
+        from pam_pogo_core.kinematics import estimator_from_params
+        from pam_pogo_core.replay import manager_from_params
+        from pam_pogo_core.safety import SafetySupervisor, supervisor_config
+        from pam_pogo_sim.physics import plant_from_params
+        self.params = params
+        self.recorder = recorder
+        self.plant = plant_from_params(params['plant'])
+        self.kinematics = estimator_from_params(
+            load_geometry(params['kinematics']['geometry_file']), params['kinematics'])
+        self.safety = SafetySupervisor(supervisor_config(
+            params['safety'], load_geometry(params['safety']['geometry_file'])))
+        self.replay = manager_from_params(load_geometry(), params['replay'],
+                                          on_mean=self._on_mean)
+        self.controller = controller_from_params(
+            load_geometry(params['controller']['geometry_file']), params['controller'])
+        self.controller_armed = False      # the controller's view of /safety/status
+        self._reference = None             # the reference for the current step (replay, k-1)
+        self._answered = -1                # the newest step every node has answered
+        self._va = np.zeros(N_CYL)         # the command the plant steps with (valves closed)
+        self._vb = np.zeros(N_CYL)
+        self._vents = 0
+        self._last_vent_ns = -1
+        self._safety_version = -1
+        self.tripped = None                # the fault that vented an armed workcell
+        self._m = {'clock': Clock(), 'cyl': CylinderStates(), 'fs': Footswitches(),
+                   'gt': GroundTruth(), 'kin': KinematicState(), 'hb': Heartbeat(),
+                   'ref': ReferenceState(), 'phase': GaitPhase(), 'valves': ValveCommands(),
+                   'status': ControllerStatus()}
+        self._m['kin'].header.frame_id = 'pam_base'
+        self._m['ref'].header.frame_id = 'pam_base'
+        self._m['hb'].node = '/safety'
+        # As at the graph's activation: the safety node vents (start-up) and says so; the
+        # replay node and the controller follow that status.
+        self._vent(True, self.safety.vent_reason or 'start-up')
+        self._publish_safety()
+
+    # -- time --
+    @property
+    def step(self) -> int:
+        return self.plant.k
+
+    @property
+    def now_s(self) -> float:
+        return self.plant.k * STEP_S
+
+    def _log_ns(self) -> int:
+        return self.plant.k * _NS_PER_STEP
+
+    def _record(self, topic: str, msg: Any) -> None:
+        if self.recorder is not None:
+            self.recorder.record(topic, msg, self._log_ns())
+
+    # -- the loop --
+    def advance_to(self, held: int) -> None:
+        """Step until the plant is held at ``held``: sample ``held`` answered by every node,
+        the plant not yet stepped past it."""
+        while True:
+            if self._answered < self.plant.k:
+                self._cycle()
+            if self.plant.k >= held:
+                return
+            self.plant.step(self._va, self._vb)
+
+    def _cycle(self) -> None:
+        from pam_pogo_control.controller_node import fill_answer
+        from pam_pogo_control.kinematics_node import fill_kinematic_state
+        from pam_pogo_control.replay_node import _ESTIMATOR_CODE
+        from pam_pogo_core.control import Reference
+        from pam_pogo_sim.plant_node import fill_samples
+        m = self._m
+        out = self.plant.out
+        k = out.step
+        stamp = _stamp(k, m['clock'].clock)
+        t = _seconds(stamp)
+        # The plant's sample k.
+        fill_samples(out, stamp, 0, m['cyl'], m['fs'], m['gt'])
+        self._record('/clock', m['clock'])
+        self._record('/pam/cylinder_states', m['cyl'])
+        self._record('/pam/footswitches', m['fs'])
+        self._record('/sim/ground_truth', m['gt'])
+        cyl = m['cyl']
+        # Kinematics.
+        est = self.kinematics.update(k, cyl.length_m, cyl.pressure_a_pa, cyl.pressure_b_pa,
+                                     cyl.supply_pressure_pa, cyl.vented)
+        kin = fill_kinematic_state(est, stamp, m['kin'])
+        self._record('/pam/kinematic_state', kin)
+        # Safety on the sample, then its heartbeat; the stream ages on the clock tick.
+        sup = self.safety
+        if sup.on_cylinder_states(t, cyl.length_m, cyl.pressure_a_pa, cyl.pressure_b_pa,
+                                  cyl.supply_pressure_pa, cyl.vented, t, cyl.missed_cycles):
+            self._trip()
+        hb = m['hb']
+        hb.header.stamp = stamp
+        hb.step = k
+        hb.vents = self._vents
+        self._record('/safety/heartbeat', hb)
+        if sup.check_watchdogs(t):
+            self._trip()
+        # Replay: footswitches up to k, the gait phase of k, the reference of k + 1. The
+        # messages' arrays are the node's own copies, as a subscriber's are.
+        rp = self.replay
+        rp.add_footswitch(k, t, bool(m['fs'].right))
+        overflowed = rp.teach_overflowed
+        rp.step(k, t, kin.position.copy(), kin.velocity.copy(), bool(kin.valid))
+        if rp.teach_overflowed and not overflowed:
+            print('inprocess: teach buffer full: later samples are not recorded',
+                  file=sys.stderr)
+        o = rp.out
+        ph = m['phase']
+        ph.header.stamp = stamp
+        ph.step = k
+        ph.estimator = _ESTIMATOR_CODE[o.estimator]
+        ph.sync = o.sync
+        ph.replaying = o.replaying
+        ph.t_est, ph.t_rep, ph.error, ph.speed = o.t_est, o.t_rep, o.error, o.speed
+        ph.nominal_speed, ph.match_distance = o.nominal_speed, o.match_distance
+        ref = m['ref']
+        ref_ns = stamp.sec * 1_000_000_000 + stamp.nanosec + _NS_PER_STEP
+        ref.header.stamp.sec, ref.header.stamp.nanosec = divmod(ref_ns, 1_000_000_000)
+        ref.step = k + 1
+        ref.position = o.position
+        ref.velocity = o.velocity
+        ref.replay_time = o.replay_time
+        ref.pam_active = o.pam_active
+        ref.pogo_active = o.pogo_active
+        self._record('/pam/reference', ref)
+        self._record('/pam/gait_phase', ph)
+        if sup.on_kinematic_state(t, kin.position, kin.velocity, kin.redundancy_residual_m,
+                                  kin.valid, t):
+            self._trip()
+        values = (ph.t_est, ph.t_rep, ph.error, ph.speed) if ph.replaying else ()
+        if sup.on_gait_phase(t, values, t):
+            self._trip()
+        # Controller: step k's reference (the replay's answer to k - 1), only while armed.
+        reference = None
+        prev = self._reference
+        if kin.valid and self.controller_armed and prev is not None and prev[0] == k:
+            reference = Reference(k, prev[1], prev[2], prev[3], prev[4])
+        c = self.controller.step(
+            step=k, armed=self.controller_armed, kinematics_valid=bool(kin.valid),
+            vented=bool(kin.vented), position=kin.position.copy(),
+            velocity=kin.velocity.copy(),
+            length_jacobian=kin.length_jacobian.reshape(N_CYL, N_TASK).copy(),
+            cylinder_length=kin.cylinder_length_m.copy(),
+            cylinder_velocity=kin.cylinder_velocity_mps.copy(),
+            force_measured=kin.cylinder_force_n.copy(), pressure_a=kin.pressure_a_pa.copy(),
+            pressure_b=kin.pressure_b_pa.copy(), supply_pa=float(kin.supply_pressure_pa),
+            reference=reference)
+        fill_answer(c, stamp, k, m['valves'], m['status'])
+        self._record('/pam/valve_commands', m['valves'])
+        self._record('/pam/controller_status', m['status'])
+        # As the plant takes a command: a non-finite valve stays closed.
+        np.copyto(self._va, m['valves'].valve_a)
+        np.copyto(self._vb, m['valves'].valve_b)
+        np.nan_to_num(self._va, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+        np.nan_to_num(self._vb, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+        if sup.on_controller_status(t, m['status'].mode != 'safe', m['status'].force_error_n, t):
+            self._trip()
+        self._reference = (k + 1, bool(o.pam_active), bool(o.pogo_active),
+                           np.array(o.position, dtype=float), np.array(o.velocity, dtype=float))
+        self._answered = k
+        if sup.version != self._safety_version:
+            self._publish_safety()
+
+    # -- safety --
+    def _trip(self) -> None:
+        """A monitor vented an armed workcell: the plant vents before its next step."""
+        fault = self.safety.latched
+        self.tripped = fault
+        self._vent(True, fault.name if fault else self.safety.vent_reason)
+        self._publish_safety()
+
+    def _vent(self, vent: bool, reason: str) -> None:
+        from pam_pogo_msgs.msg import VentCommand
+        msg = VentCommand()
+        t = self.safety.now_s if math.isfinite(self.safety.now_s) else 0.0
+        ns = max(int(round(t * 1e9)) if t > 0.0 else 0, self._last_vent_ns + 1)
+        self._last_vent_ns = ns
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        msg.vent = vent
+        msg.reason = reason
+        if vent:
+            self._vents += 1
+            self.plant.vented = True
+        msg.number = self._vents
+        self._record('/pam/vent', msg)
+
+    def _publish_safety(self) -> None:
+        from pam_pogo_safety.safety_node import status_message
+        from pam_pogo_msgs.msg import SafetyStatus
+        msg = status_message(self.safety)
+        self._safety_version = self.safety.version
+        self._record('/safety/status', msg)
+        armed = msg.state == SafetyStatus.STATE_ARMED
+        # The controller: a fresh valve model and force-rate filter when it arms.
+        if armed and not self.controller_armed:
+            self.controller.reset()
+        self.controller_armed = armed
+        if self.replay.on_safety(armed, msg.fault_name or msg.message):
+            self._publish_mode()
+
+    def _publish_mode(self) -> None:
+        from pam_pogo_control.replay_node import mode_message
+        m = mode_message(self.replay)
+        _stamp(self.plant.k, m.header.stamp)
+        self._record('/pam/mode', m)
+
+    def _on_mean(self, mean: Any) -> None:
+        from pam_pogo_control.replay_node import mean_message
+        m = mean_message(mean)
+        _stamp(self.plant.k, m.header.stamp)
+        self._record('/pam/mean_trajectory', m)
+
+    # -- the services --
+    def reset(self) -> tuple[bool, str]:
+        """/safety/reset: arm (refused with the reasons while a fault holds)."""
+        from pam_pogo_core.safety import SafetyState
+        sup = self.safety
+        was_armed = sup.state is SafetyState.ARMED
+        now = max(self.now_s, sup.now_s)
+        ok, message = sup.try_reset(now, now)
+        if ok and not was_armed:
+            self._vent(False, 'reset')
+            self.plant.vented = False           # /plant/reset_vent (the heartbeat is alive)
+            sup.plant_reset_done(True, '', sup.now_s)
+            self._publish_safety()
+        return ok, message
+
+    def manual_vent(self, switch: str) -> None:
+        now = max(self.now_s, self.safety.now_s)
+        self.safety.manual_vent(switch, now)
+        self._vent(True, switch)
+        self._publish_safety()
+
+    def set_mode(self, req: Any) -> tuple[bool, str]:
+        ok, message = self.replay.set_mode(req)
+        if ok:
+            self._publish_mode()
+        return ok, message
+
+    def set_plant(self, values: dict[str, Any]) -> None:
+        from pam_pogo_sim.physics import apply_world_parameters
+        if values.get('pogo_attached', self.plant.settings.pogo_attached) and \
+                not values.get('robot_attached', self.plant.settings.robot_attached):
+            raise ProtocolError('plant parameter pogo_attached refused: pogo_attached needs '
+                                'robot_attached')
+        apply_world_parameters(self.plant, values)
+
+
+class InProcessDriver(ProtocolScript):
+    """The protocol's primitives on an :class:`InProcessWorkcell` (the same script as the
+    graph's :class:`~pam_pogo_control.protocol.SessionDriver`)."""
+
+    def __init__(self, workcell: InProcessWorkcell, opts: ProtocolOptions,
+                 progress: bool = True) -> None:
+        self.cell = workcell
+        self.opts = opts
+        self.armed = False
+        self.held_step = SessionDriver.FIRST_HOLD
+        self.step_s = STEP_S
+        self.progress = progress
+        self.cell.advance_to(self.held_step)
+
+    @property
+    def now(self) -> float:
+        return self.cell.now_s
+
+    def check_graph(self) -> None:
+        pass
+
+    def event(self, kind: str, label: str, detail: dict | str = '') -> None:
+        from pam_pogo_msgs.msg import SessionEvent
+        msg = SessionEvent()
+        _stamp(self.cell.step, msg.header.stamp)
+        msg.kind = kind
+        msg.label = label
+        msg.detail = detail if isinstance(detail, str) else json.dumps(detail)
+        self.cell._record('/session/events', msg)
+
+    def trigger(self, name: str) -> str:
+        if name == '/safety/reset':
+            ok, message = self.cell.reset()
+            if not ok:
+                raise ProtocolError(f'{name} refused: {message}')
+            return message
+        if name in ('/safety/operator_vent', '/safety/patient_vent'):
+            self.cell.manual_vent(name.rsplit('/', 1)[1])
+            return f'vented by {name}'
+        raise ProtocolError(f'{name}: no such service in process')
+
+    def set_mode(self, mode: str, **kw: Any) -> str:
+        from pam_pogo_core.replay import ModeRequest
+        ok, message = self.cell.set_mode(ModeRequest(mode=mode, **kw))
+        if not ok:
+            raise ProtocolError(f'set_mode {mode} refused: {message}')
+        return message
+
+    def set_plant(self, **params: Any) -> None:
+        self.cell.set_plant({name.replace('__', '.'): value for name, value in params.items()})
+
+    def wait_armed(self, timeout: float) -> None:
+        if not self.safety_armed:
+            raise ProtocolError(f'safety not armed: {self.safety_message}')
+
+    @property
+    def safety_armed(self) -> bool:
+        from pam_pogo_core.safety import SafetyState
+        return self.cell.safety.state is SafetyState.ARMED
+
+    @property
+    def safety_message(self) -> str:
+        return self.cell.safety.status_message()
+
+    def wait_sim(self, seconds: float, label: str) -> None:
+        start = self.now
+        target = self.held_step + max(1, int(round(seconds / self.step_s)))
+        chunk = 250           # steps between checks (0.5 s of sim time)
+        last_print = time.monotonic()
+        while self.held_step < target:
+            self.held_step = min(target, self.held_step + chunk)
+            self.cell.advance_to(self.held_step)
+            if self.armed and self.cell.tripped is not None:
+                f = self.cell.tripped
+                raise ProtocolError(f'safety vented during {label}: {f.name} ({f.message})')
+            if self.progress and time.monotonic() - last_print > 0.5:
+                part = min(1.0, (self.now - start) / seconds)
+                bar = '#' * int(30 * part) + '.' * (30 - int(30 * part))
+                print(f'\r  [{bar}] {self.now - start:5.1f}/{seconds:.1f} s  {label}', end='',
+                      flush=True)
+                last_print = time.monotonic()
+        if self.progress:
+            print(f'\r  [{"#" * 30}] {seconds:5.1f}/{seconds:.1f} s  {label}', flush=True)
+
+
+def graph_parameters(opts: ProtocolOptions) -> dict[str, dict[str, Any]]:
+    """Every node's start-up parameters, as the session's graph (``session_graph``) gives them."""
+    graph = session_graph(opts, opts.out / 'logs')
+    return {name: spec.parameter_values() for name, spec in graph.nodes.items()}
+
+
+def run_protocol_inprocess(opts: ProtocolOptions, progress: bool = True) -> Path:
+    """One subject's session in process (:func:`pam_pogo_control.protocol.run_protocol`'s
+    twin): the same order, conditions, bag layout and ``protocol.json``."""
+    from pam_pogo_control.protocol import prepare_session, write_protocol_json
+    session, subject_file, order, order_seed = prepare_session(opts)
+    params = graph_parameters(opts)
+    params['plant'].pop('hold_at_step', None)
+    recorder = InProcessRecorder()
+    cell = InProcessWorkcell(params, recorder)
+    log: list[dict[str, Any]] = []
+    interrupted = False
+    node_params = {f'/{name}': values for name, values in params.items()}
+    try:
+        driver = InProcessDriver(cell, opts, progress=progress)
+        driver.wait_sim(driver.step_s, 'starting')
+        recorder.start((session / 'bag').resolve(), cell.step * _NS_PER_STEP,
+                       subject=opts.subject,
+                       notes=json.dumps({'order': order, 'order_seed': order_seed,
+                                         'seed': opts.seed}),
+                       parameters=node_params, recorder_params=params.get('recorder', {}))
+        driver.event('protocol', opts.subject, {'order': order, 'order_seed': order_seed,
+                                                'durations': opts.durations})
+        try:
+            driver.run(order, log)
+        finally:
+            driver.trigger('/safety/operator_vent')
+            recorder.stop(node_params)
+    except KeyboardInterrupt:
+        interrupted = True
+        print('\nprotocol: interrupted: robot vented, bag kept', file=sys.stderr)
+    finally:
+        write_protocol_json(session, opts, subject_file, order, order_seed, log, interrupted,
+                            engine='inprocess')
+    if interrupted:
+        raise KeyboardInterrupt
+    return session

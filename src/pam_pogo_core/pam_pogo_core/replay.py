@@ -1,0 +1,434 @@
+"""The replay node's logic: mode manager, teach buffer and the per-step reference policy.
+
+One definition used by the ``replay`` node (which converts messages, logs and publishes) and by
+the in-process runner (``pam_pogo_control.inprocess``), so the two never differ in what the
+replay node does. The algorithms (eqs. (2)-(6), the teach) are in :mod:`pam_pogo_core.phase`.
+
+Modes: ``vented`` (the safety status says VENTED; the graph starts there) -> ``backdrive`` when
+safety arms; ``teach`` records the 18-D state; ``replay`` drives toward the reference. A
+request that is unknown, malformed, unsafe, or made while vented is refused with a reason and
+changes nothing. Any request while a recording runs first turns the recording into the new mean
+trajectory (refused, keeping the old reference and the recording, if the teach is unusable);
+``cancel`` discards a running recording instead.
+
+Per step (:meth:`ReplayManager.step`): from the kinematic state of plant step k (and the
+footswitch samples up to k) the reference of step k + 1 and the gait phase of step k.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+
+from pam_pogo_core import phase
+from pam_pogo_core.errors import TeachError
+from pam_pogo_core.geometry import N_TASK, POGO_AXES, TASK_AXIS_UNITS, Geometry
+
+MODES = ('vented', 'backdrive', 'teach', 'replay')
+REQUESTS = ('backdrive', 'teach', 'replay', 'cancel')
+
+
+@dataclass
+class ModeRequest:
+    """A ``SetMode`` request (pam_pogo_msgs/srv/SetMode), transport-free, with its defaults."""
+
+    mode: str
+    sync: bool = True
+    estimator: str = 'state'
+    pogo: bool = False
+    teach_pogo: bool = False
+    amplitude_scale: Sequence[float] = (1.0,) * N_TASK
+    offset: Sequence[float] = (0.0,) * N_TASK
+
+
+@dataclass
+class ShapingLimits:
+    """What an amplitude scale / offset may be (the replay node's parameters)."""
+
+    max_amplitude_scale: float = 2.0
+    max_offset_m: float = 0.05
+    max_offset_rad: float = 0.2
+    check_workspace: bool = True
+
+    def max_offset(self) -> np.ndarray:
+        return np.array([self.max_offset_m if u == 'm' else self.max_offset_rad
+                         for u in TASK_AXIS_UNITS])
+
+
+@dataclass
+class ReplayStep:
+    """The outputs of one step (arrays reused from step to step)."""
+
+    step: int = -1                      # the kinematic state's step k
+    # /pam/reference, for step k + 1
+    position: np.ndarray = field(default_factory=lambda: np.zeros(N_TASK))
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(N_TASK))
+    replay_time: float = 0.0
+    pam_active: bool = False
+    pogo_active: bool = False
+    # /pam/gait_phase, of step k
+    estimator: str = 'state'
+    sync: bool = True
+    replaying: bool = False
+    t_est: float = 0.0
+    t_rep: float = 0.0
+    error: float = 0.0
+    speed: float = 0.0
+    nominal_speed: float = 0.0
+    match_distance: float = 0.0
+
+
+class ReplayManager:
+    """Mode manager, teach buffer, phase estimation and replay timer of one workcell."""
+
+    def __init__(self, geometry: Geometry, settings: phase.ReplaySettings,
+                 teach: phase.TeachConfig, *, teach_max_samples: int,
+                 limits: ShapingLimits | None = None,
+                 on_mean: Callable[[phase.MeanTrajectory], None] | None = None) -> None:
+        self.geometry = geometry
+        self.settings = settings
+        self.teach_config = teach
+        self.limits = limits or ShapingLimits()
+        #: Called with the new mean trajectory whenever one is installed (publish it).
+        self.on_mean = on_mean
+        self.mode = 'vented'
+        self.sync = True
+        self.estimator = 'state'
+        self.pogo = False
+        self.scale = np.ones(N_TASK)
+        self.offset = np.zeros(N_TASK)
+        self.message = 'waiting for the safety status (the graph starts vented)'
+        self.mean: phase.MeanTrajectory | None = None
+        self.engine: phase.ReplayEngine | None = None
+        # A running recording: None, 'teach' (backdrive teach) or 'legs' (replay + teach_pogo).
+        self.recording: str | None = None
+        self.record_pogo = False
+        self.teach_buffer = phase.TeachBuffer(max_samples=int(teach_max_samples))
+        self.safety_armed: bool | None = None     # None: no safety status yet
+        self.out = ReplayStep()
+        self.teach_overflowed = False             # set when the buffer first refuses a sample
+        self._fs_queue: deque = deque(maxlen=4096)
+        self._fs_last_step = -1
+        self._fs_right = False
+        self._last_step = -1
+
+    # -- settings -----------------------------------------------------------------------------
+    def replace_settings(self, settings: phase.ReplaySettings) -> None:
+        """New replay settings; a running engine continues from its state. Raises ValueError
+        (nothing changed) if the settings do not work with the reference."""
+        if self.engine is not None and self.mean is not None:
+            engine = phase.ReplayEngine(self.mean, settings)
+            engine.continue_from(self.engine)
+            engine.output.set_shaping(self.scale, self.offset)
+            self.engine = engine
+        self.settings = settings
+
+    def install(self, mean: phase.MeanTrajectory,
+                engine: phase.ReplayEngine | None = None) -> None:
+        """Make ``mean`` the reference; the next replay step starts in phase with the estimate."""
+        engine = engine or phase.ReplayEngine(mean, self.settings)
+        engine.output.set_shaping(self.scale, self.offset)
+        self.mean = mean
+        self.engine = engine
+        if self.on_mean is not None:
+            self.on_mean(mean)
+
+    # -- the hot path -------------------------------------------------------------------------
+    def add_footswitch(self, step: int, t: float, right: bool) -> None:
+        """Queue a footswitch sample; it is used with the kinematic state of the same step, so
+        the order in which the two streams arrive does not change the result."""
+        self._fs_queue.append((step, t, right))
+
+    def _consume_footswitches(self, step: int) -> None:
+        q = self._fs_queue
+        while q and q[0][0] <= step:
+            k, t, right = q.popleft()
+            if k <= self._fs_last_step:
+                continue   # re-published sample (lockstep start-up)
+            self._fs_last_step = k
+            rising = right and not self._fs_right
+            self._fs_right = right
+            if rising and self.recording is not None:
+                self.teach_buffer.add_heel_strike(t)
+            if self.engine is not None:
+                self.engine.footswitch_sample(t, right)
+
+    def step(self, k: int, t: float, position: np.ndarray, velocity: np.ndarray,
+             valid: bool) -> bool:
+        """The kinematic state of step ``k`` (time ``t`` [s]): fill :attr:`out` with the gait
+        phase of k and the reference of k + 1. Returns False for a repeated step (the plant
+        re-publishing a sample): :attr:`out` is unchanged, answer it again."""
+        if k == self._last_step:
+            return False
+        gap = k - self._last_step - 1 if self._last_step >= 0 and k > self._last_step else 0
+        if k < self._last_step:
+            self._fs_last_step = -1   # the plant restarted
+            if self.engine is not None:
+                self.engine.realign()
+        self._last_step = k
+        self._consume_footswitches(k)
+        if self.recording is not None and valid:
+            if not self.teach_buffer.append(t, position, velocity) and \
+                    self.teach_buffer.overflowed:
+                self.teach_overflowed = True
+        replaying = self.mode == 'replay'
+        out = self.out
+        eng = self.engine
+        out.step = k
+        out.estimator = self.estimator
+        out.sync = self.sync
+        out.replaying = replaying
+        if eng is not None:
+            if gap and replaying:
+                eng.catch_up(gap)
+            eng.step(t, position, velocity, valid=valid, replaying=replaying, sync=self.sync,
+                     estimator=self.estimator)
+            out.t_est = eng.t_est if self.estimator == 'state' or eng.footswitch is None \
+                else self._fs_phase(t)
+            out.t_rep = eng.t_rep
+            out.error = eng.error
+            out.speed = eng.speed
+            out.nominal_speed = eng.timer.nominal_speed
+            out.match_distance = eng.distance
+        else:
+            out.t_est = out.t_rep = out.error = out.speed = out.nominal_speed = 0.0
+            out.match_distance = 0.0
+        if replaying and eng is not None:
+            out.replay_time = eng.reference(out.position, out.velocity)
+            out.pam_active = True
+            out.pogo_active = self.pogo
+            if not self.pogo:
+                out.position[POGO_AXES] = position[POGO_AXES]
+                out.velocity[POGO_AXES] = 0.0
+        else:
+            # Not under position control: hold the measured pose (no PD force if ever used).
+            out.position[:] = position
+            out.velocity[:] = 0.0
+            out.replay_time = 0.0
+            out.pam_active = False
+            out.pogo_active = False
+        return True
+
+    def _fs_phase(self, t: float) -> float:
+        p = self.engine.footswitch.phase(t)
+        return p if math.isfinite(p) else 0.0
+
+    # -- safety -------------------------------------------------------------------------------
+    def on_safety(self, armed: bool, why: str = '') -> bool:
+        """The safety status (ARMED or VENTED, with the fault's name or message). Returns True
+        when the mode changed (:attr:`message` says how)."""
+        previous = self.safety_armed
+        self.safety_armed = armed
+        if not armed:
+            if self.mode != 'vented' or previous is None:
+                dropped = ' (teach recording discarded)' if self.recording else ''
+                self._stop_recording()
+                self.mode = 'vented'
+                self.message = f'safety vented: {why or "vented"}{dropped}'
+                return True
+        elif self.mode == 'vented':
+            self.mode = 'backdrive'
+            self.message = 'safety armed: backdrive'
+            return True
+        return False
+
+    def deactivate(self) -> None:
+        """No references while inactive: the controller backdrives (or is safe, vented)."""
+        self._stop_recording()
+        self.mode = 'backdrive' if self.safety_armed else 'vented'
+        self.message = 'the replay node is inactive: no references'
+
+    # -- requests -----------------------------------------------------------------------------
+    def set_mode(self, req: ModeRequest) -> tuple[bool, str]:
+        """Validate everything first; change state only when the whole request is acceptable.
+        On success :attr:`message` is the answer."""
+        ok, message = self._set_mode(req)
+        if ok:
+            self.message = message
+        return ok, message
+
+    def _set_mode(self, req: ModeRequest) -> tuple[bool, str]:
+        mode = req.mode.strip().lower()
+        if mode not in REQUESTS:
+            return False, f'unknown mode {req.mode!r}; one of {", ".join(REQUESTS)}'
+        if self.mode == 'vented':
+            return False, f'workcell is vented ({self.message}); reset safety first'
+        estimator = req.estimator.strip().lower() or 'state'
+        if estimator not in phase.ESTIMATORS:
+            return False, f'unknown estimator {req.estimator!r}; one of {", ".join(phase.ESTIMATORS)}'
+        scale = np.asarray(req.amplitude_scale, dtype=float)
+        offset = np.asarray(req.offset, dtype=float)
+        if mode == 'cancel':
+            if self.recording is None:
+                return False, 'no teach recording to cancel'
+            was = self.recording
+            self._stop_recording()
+            if was == 'teach':
+                self.mode = 'backdrive'
+                return True, 'teach cancelled, recording discarded: backdrive'
+            return True, 'leg teach cancelled, recording discarded: replay continues'
+        if req.teach_pogo and (mode != 'replay' or req.pogo):
+            return False, ('teach_pogo records the legs while PAM replays: needs mode replay '
+                           'with pogo false')
+        # A running recording becomes the candidate reference (nothing installed yet).
+        mean = self.mean
+        note = ''
+        if self.recording is not None:
+            try:
+                mean, report = self._compute_teach()
+            except TeachError as exc:
+                return False, f'{exc}; recording continues (mode cancel discards it)'
+            note = f'new mean trajectory: {report.summary()}; '
+        lim = self.limits
+        # Scale and offset are replay settings; outside replay they only have to be sane.
+        if mode in ('teach', 'backdrive'):
+            reason = phase.shaping_problem(None, scale, offset,
+                                           max_scale=lim.max_amplitude_scale,
+                                           max_offset=lim.max_offset(), pogo=False)
+            if reason:
+                return False, reason
+        if mode == 'teach':
+            self._commit(mean, mode='teach', sync=req.sync, estimator=estimator,
+                         pogo=bool(req.pogo), scale=scale, offset=offset)
+            self._start_recording('teach', bool(req.pogo))
+            what = 'PAM + POGO' if req.pogo else 'PAM'
+            return True, f'{note}teach: recording {what} in backdrive'
+        if mode == 'backdrive':
+            self._commit(mean, mode='backdrive', sync=req.sync, estimator=estimator,
+                         pogo=bool(req.pogo), scale=scale, offset=offset)
+            return True, f'{note}backdrive'
+        # replay
+        if mean is None:
+            return False, 'no reference: teach one (mode teach) or load one first'
+        if req.pogo and not mean.has_pogo:
+            return False, ('the reference has no taught POGO axes: teach the legs first '
+                           '(replay with teach_pogo) or replay PAM only')
+        if estimator == 'footswitch' and not math.isfinite(mean.heel_strike_phase):
+            return False, ('the footswitch estimator needs the reference\'s heel-strike phase, '
+                           'unknown for this reference (taught without footswitches, or planned)')
+        reason = phase.shaping_problem(
+            mean, scale, offset, max_scale=lim.max_amplitude_scale, max_offset=lim.max_offset(),
+            pogo=bool(req.pogo), geometry=self.geometry if lim.check_workspace else None)
+        if reason:
+            return False, reason
+        self._commit(mean, mode='replay', sync=req.sync, estimator=estimator,
+                     pogo=bool(req.pogo), scale=scale, offset=offset)
+        if req.teach_pogo:
+            self._start_recording('legs', True)
+        parts = [f'sync {"on" if self.sync else "off"}', f'estimator {self.estimator}',
+                 'PAM + POGO' if self.pogo else 'PAM only']
+        if req.teach_pogo:
+            parts.append('recording the legs (next set_mode computes the PAM + POGO reference)')
+        return True, f'{note}replay: ' + ', '.join(parts)
+
+    def _compute_teach(self) -> tuple[phase.MeanTrajectory, object]:
+        buf = self.teach_buffer
+        if len(buf) < 2:
+            raise TeachError('teach too short: nothing recorded yet')
+        mean, report = phase.compute_mean_trajectory(
+            buf.t, buf.position, buf.velocity, heel_strikes=buf.heel_strikes,
+            has_pogo=self.record_pogo, config=self.teach_config, source='teach')
+        if not self.record_pogo and self.mean is not None and self.mean.has_pogo:
+            mean = mean.with_pogo_from(self.mean)
+        return mean, report
+
+    def _commit(self, mean, *, mode: str, sync: bool, estimator: str, pogo: bool,
+                scale: np.ndarray, offset: np.ndarray) -> None:
+        was_replaying = self.mode == 'replay'
+        self._stop_recording()
+        self.sync = bool(sync)
+        self.estimator = estimator
+        self.pogo = pogo
+        self.scale = scale.copy()
+        self.offset = offset.copy()
+        if mean is not self.mean:
+            self.install(mean)
+            if self.engine is not None:
+                self.engine.realign()
+        elif self.engine is not None:
+            self.engine.output.set_shaping(self.scale, self.offset)
+            if not was_replaying:
+                self.engine.realign()
+        self.mode = mode
+
+    def _start_recording(self, kind: str, pogo: bool) -> None:
+        self.teach_buffer.clear()
+        self.recording = kind
+        self.record_pogo = pogo
+        self.teach_overflowed = False
+
+    def _stop_recording(self) -> None:
+        self.recording = None
+        self.teach_buffer.clear()
+
+    # -- references on disk -------------------------------------------------------------------
+    def save(self, path: str) -> tuple[bool, str]:
+        if self.mean is None:
+            return False, 'no reference to save'
+        try:
+            saved = self.mean.save(path)
+        except phase.MeanTrajectoryError as exc:
+            return False, str(exc)
+        return True, f'saved to {saved}'
+
+    def load(self, path: str) -> tuple[bool, str]:
+        """Load a reference (refused while replaying or recording); :attr:`message` says what."""
+        if self.mode == 'replay' or self.recording is not None:
+            return False, (f'cannot change the reference in mode {self.mode}; switch to '
+                           'backdrive first')
+        try:
+            mean = phase.MeanTrajectory.load(path)
+            engine = phase.ReplayEngine(mean, self.settings)
+        except (phase.MeanTrajectoryError, ValueError) as exc:
+            return False, str(exc)
+        self.install(mean, engine)
+        self.message = (f'reference loaded from {mean.source}: T0 = {mean.period_s:.3f} s, '
+                        f'{mean.samples} samples, {"PAM + POGO" if mean.has_pogo else "PAM"}')
+        return True, self.message
+
+
+# -- construction from the replay node's parameters (config/replay.yaml) ------------------------
+def replay_settings(p: dict) -> phase.ReplaySettings:
+    """The replay timer's settings from the node's parameter values (names as in replay.yaml)."""
+    return phase.ReplaySettings(
+        step_period_s=float(p['step_period_s']), gain=float(p['feedback_gain']),
+        min_speed_ratio=float(p['min_speed_ratio']), max_speed_ratio=float(p['max_speed_ratio']),
+        weights=tuple(float(w) for w in p['weights']),
+        footswitch_gain=float(p['footswitch_gain']),
+        footswitch_lead_lag=float(p['footswitch_lead_lag']),
+        footswitch_period_window=tuple(float(w) for w in p['footswitch_period_window']))
+
+
+def teach_config(p: dict) -> phase.TeachConfig:
+    """The teach's acceptance rules from the node's parameter values (ValueError if they
+    contradict each other)."""
+    return phase.TeachConfig(
+        samples=int(p['reference_samples']), min_cycles=int(p['teach_min_cycles']),
+        min_period_s=float(p['teach_min_period_s']), max_period_s=float(p['teach_max_period_s']),
+        max_period_cv=float(p['teach_max_period_cv']),
+        period_outlier=float(p['teach_period_outlier']),
+        max_shape_error=float(p['teach_max_shape_error']),
+        max_outlier_fraction=float(p['teach_max_outlier_fraction']),
+        min_lateral_amplitude_m=float(p['teach_min_lateral_amplitude_m']))
+
+
+def shaping_limits(p: dict) -> ShapingLimits:
+    return ShapingLimits(max_amplitude_scale=float(p['max_amplitude_scale']),
+                         max_offset_m=float(p['max_offset_m']),
+                         max_offset_rad=float(p['max_offset_rad']),
+                         check_workspace=bool(p['check_workspace']))
+
+
+def manager_from_params(geometry: Geometry, p: dict, **kw) -> ReplayManager:
+    """The replay node's manager as its parameters (``p``, names as in replay.yaml) make it;
+    a ``reference_file`` is loaded (MeanTrajectoryError if it is unusable)."""
+    manager = ReplayManager(
+        geometry, replay_settings(p), teach_config(p),
+        teach_max_samples=int(float(p['teach_max_duration_s']) / float(p['step_period_s'])),
+        limits=shaping_limits(p), **kw)
+    if p.get('reference_file'):
+        manager.install(phase.MeanTrajectory.load(str(p['reference_file'])))
+    return manager
