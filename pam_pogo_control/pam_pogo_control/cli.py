@@ -10,6 +10,7 @@ Subcommands:
   recover   rebuild a readable bag from what a killed recorder left on disk
   bag-info  summary of a bag, like `ros2 bag info`
   plan      the offline dynamic motion planner (pelvic motion for a paralyzed leg)
+  sweep     the protocol on a population x a grid of settings, in process (pool or Ray)
 """
 from __future__ import annotations
 
@@ -30,6 +31,7 @@ _DELEGATED = {
     'recover': ('pam_pogo_control.bag_cli', 'recover_main', 'recover a bag of a killed recorder'),
     'bag-info': ('pam_pogo_control.bag_cli', 'info_main', 'summarize a bag'),
     'plan': ('pam_pogo_core.planner.cli', 'main', 'offline dynamic motion planner'),
+    'sweep': ('pam_pogo_control.sweep', 'main', 'population x settings sweep, in process'),
 }
 
 

@@ -80,8 +80,18 @@ class InProcessRecorder:
         '/session/events': ('pam_pogo_msgs/msg/SessionEvent', 'SESSION_EVENTS'),
     }
 
-    def __init__(self) -> None:
+    #: What the analysis reads (``pam-pogo analyze``), the latched state and the session events:
+    #: a sweep's cells record only these (the full set costs about twice the loop's CPU).
+    ANALYSIS_TOPICS = ('/pam/cylinder_states', '/pam/footswitches', '/sim/ground_truth',
+                       '/pam/kinematic_state', '/pam/reference', '/pam/gait_phase', '/pam/mode',
+                       '/pam/mean_trajectory', '/safety/status', '/pam/vent', '/session/events')
+
+    def __init__(self, topics: tuple[str, ...] | None = None) -> None:
         from rclpy.serialization import serialize_message
+        unknown = set(topics or ()) - set(self.TOPICS)
+        if unknown:
+            raise ValueError(f'inprocess recorder: unknown topics {sorted(unknown)}')
+        self.topics = tuple(topics) if topics else tuple(self.TOPICS)
         self._serialize = serialize_message
         self.writer = None
         self.log = None
@@ -115,15 +125,19 @@ class InProcessRecorder:
             compression=recorder_params.get('compression', 'none')).open()
         library = bag.InterfaceLibrary.from_environment()
         for topic, (type_name, profile) in self.TOPICS.items():
+            if topic not in self.topics:
+                continue
             self.writer.add_topic(library.topic(topic, type_name,
                                                 [qos_from_rclpy(getattr(qos, profile))]))
         self.log = SessionLog()
-        self.counts = {topic: 0 for topic in self.TOPICS}
+        self.counts = {topic: 0 for topic in self.topics}
         # The state in force when the session starts, logged at the start (as the recorder).
         for topic, (msg, _) in sorted(self._latched.items(), key=lambda kv: kv[1][1]):
             self._write(topic, msg, now_ns)
 
     def record(self, topic: str, msg: Any, log_ns: int) -> None:
+        if topic not in self.topics:
+            return
         if self.TOPICS[topic][1] == 'LATCHED':
             self._latched[topic] = (msg, log_ns)
         if self.writer is not None:
@@ -211,7 +225,9 @@ class InProcessWorkcell:
 
     @property
     def now_s(self) -> float:
-        return self.plant.k * STEP_S
+        """Sim time [s] as the graph's clients read the plant's /clock (sec + 1e-9 nanosec)."""
+        sec, nanosec = divmod(self.plant.k * _NS_PER_STEP, 1_000_000_000)
+        return sec + 1e-9 * nanosec
 
     def _log_ns(self) -> int:
         return self.plant.k * _NS_PER_STEP
@@ -485,7 +501,7 @@ class InProcessDriver(ProtocolScript):
         start = self.now
         target = self.held_step + max(1, int(round(seconds / self.step_s)))
         chunk = 250           # steps between checks (0.5 s of sim time)
-        last_print = time.monotonic()
+        last_print = time.monotonic() - 0.4
         while self.held_step < target:
             self.held_step = min(target, self.held_step + chunk)
             self.cell.advance_to(self.held_step)
@@ -508,14 +524,15 @@ def graph_parameters(opts: ProtocolOptions) -> dict[str, dict[str, Any]]:
     return {name: spec.parameter_values() for name, spec in graph.nodes.items()}
 
 
-def run_protocol_inprocess(opts: ProtocolOptions, progress: bool = True) -> Path:
+def run_protocol_inprocess(opts: ProtocolOptions, progress: bool = True,
+                           topics: tuple[str, ...] | None = None) -> Path:
     """One subject's session in process (:func:`pam_pogo_control.protocol.run_protocol`'s
     twin): the same order, conditions, bag layout and ``protocol.json``."""
     from pam_pogo_control.protocol import prepare_session, write_protocol_json
     session, subject_file, order, order_seed = prepare_session(opts)
     params = graph_parameters(opts)
     params['plant'].pop('hold_at_step', None)
-    recorder = InProcessRecorder()
+    recorder = InProcessRecorder(topics)
     cell = InProcessWorkcell(params, recorder)
     log: list[dict[str, Any]] = []
     interrupted = False

@@ -67,6 +67,10 @@ class ProtocolOptions:
     trainer_assist_teach: float = 0.6
     trainer_assist_replay: float = 0.0
     out: Path = Path('sessions')
+    # Node parameters over the graph's files: node name -> {parameter: value} (a sweep's
+    # settings, e.g. {'replay': {'feedback_gain': 5.0}}).
+    node_params: dict[str, dict[str, Any]] = field(default_factory=dict)
+    engine: str = 'graph'            # graph (DDS, one process per node) or inprocess
 
 
 # D is the longest: in the paper the beats of the No-Synch condition come at 0.05-0.1 Hz (section
@@ -388,10 +392,11 @@ def session_graph(opts: ProtocolOptions, log_dir: Path) -> Any:
     plant held at ``SessionDriver.FIRST_HOLD`` until the driver releases it."""
     from pam_pogo_common.launcher import load_graph
     hold = {'hold_at_step': SessionDriver.FIRST_HOLD} if opts.time_mode == 'lockstep' else {}
+    params = {name: dict(values) for name, values in opts.node_params.items()}
+    params.setdefault('plant', {}).update(subject_file=str(subject_path(opts)), seed=opts.seed,
+                                          **hold)
     return load_graph('graph.yaml', domain_id=opts.domain_id, time_mode=opts.time_mode,
-                      log_dir=log_dir,
-                      params={'plant': {'subject_file': str(subject_path(opts)),
-                                        'seed': opts.seed, **hold}})
+                      log_dir=log_dir, params=params)
 
 
 def prepare_session(opts: ProtocolOptions) -> tuple[Path, Path, list[str], int]:
@@ -410,7 +415,7 @@ def prepare_session(opts: ProtocolOptions) -> tuple[Path, Path, list[str], int]:
     random.Random(order_seed).shuffle(cd)
     order = ['A', 'B'] + cd + ['E', 'F']
     print(f'protocol: subject {opts.subject}, order {" ".join(order)} (order seed {order_seed}), '
-          f'{opts.time_mode}', flush=True)
+          f'{opts.time_mode}, engine {opts.engine}', flush=True)
     return session, subject_file, order, order_seed
 
 
@@ -521,6 +526,10 @@ def main(argv: list[str]) -> int:
     ap.add_argument('--seed', type=int, default=1, help='simulation seed')
     ap.add_argument('--order-seed', type=int, default=None, help='seed of the C/D order')
     ap.add_argument('--realtime', action='store_true', help='realtime instead of lockstep')
+    ap.add_argument('--engine', choices=('graph', 'inprocess'), default='graph',
+                    help='graph: one process per node over DDS (default); inprocess: the same '
+                         'nodes\' logic in one loop without DDS, the same samples and bag '
+                         '(lockstep only)')
     ap.add_argument('--domain-id', type=int, default=None, help='ROS_DOMAIN_ID')
     ap.add_argument('--no-analysis', action='store_true', help='skip the analysis at the end')
     ap.add_argument('--trainer-assist-replay', type=float,
@@ -530,6 +539,8 @@ def main(argv: list[str]) -> int:
     args = ap.parse_args(argv)
     if not 0.0 <= args.trainer_assist_replay <= 1.0:
         ap.error(f'--trainer-assist-replay must be in [0, 1], got {args.trainer_assist_replay}')
+    if args.engine == 'inprocess' and args.realtime:
+        ap.error('--engine inprocess is lockstep only (it has no wall clock to keep)')
 
     from pam_pogo_core.config import config_dir
     from pam_pogo_core.errors import ConfigError
@@ -572,8 +583,13 @@ def main(argv: list[str]) -> int:
                                    domain_id=args.domain_id,
                                    settle_s=1.0 if args.quick else 3.0,
                                    trainer_assist_replay=args.trainer_assist_replay,
-                                   out=base / subj if args.all_subjects else base)
-            session = run_protocol(opts)
+                                   out=base / subj if args.all_subjects else base,
+                                   engine=args.engine)
+            if args.engine == 'inprocess':
+                from pam_pogo_control.inprocess import run_protocol_inprocess
+                session = run_protocol_inprocess(opts)
+            else:
+                session = run_protocol(opts)
             sessions.append(session)
             print(f'protocol: session {subj} in {session}', flush=True)
             if not args.no_analysis:

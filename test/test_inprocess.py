@@ -1,0 +1,96 @@
+"""The in-process runner does what the lockstep graph does (pam_pogo_control/inprocess.py): the
+same subject, seed and conditions give the same samples, bit for bit, and the same bag format."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from test_protocol_determinism import DURATIONS, ORDER, _session
+
+
+class _Samples:
+    """A recorder stand-in keeping every CylinderStates by step, as the graph test's reader."""
+
+    def __init__(self) -> None:
+        self.by_step: dict[int, tuple] = {}
+
+    def record(self, topic, msg, log_ns) -> None:
+        if topic == '/pam/cylinder_states':
+            self.by_step[int(msg.step)] = (msg.length_m.copy(), msg.pressure_a_pa.copy(),
+                                           msg.pressure_b_pa.copy(), bool(msg.vented))
+
+
+def _inprocess_session(tmp_path) -> tuple[dict, list]:
+    from pam_pogo_control.inprocess import InProcessDriver, InProcessWorkcell, graph_parameters
+    from pam_pogo_control.protocol import ProtocolOptions
+    opts = ProtocolOptions(subject='SCI2', durations=DURATIONS, settle_s=0.5, seed=5,
+                           out=tmp_path)
+    samples = _Samples()
+    cell = InProcessWorkcell(graph_parameters(opts), samples)
+    driver = InProcessDriver(cell, opts, progress=False)
+    driver.wait_sim(driver.step_s, 'starting')          # as SessionDriver.wait_ready
+    log: list = []
+    driver.run(ORDER, log)
+    driver.armed = False
+    driver.trigger('/safety/operator_vent')
+    driver.wait_sim(0.1, 'vented')
+    return samples.by_step, log
+
+
+@pytest.mark.graph
+def test_the_graph_and_the_inprocess_runner_give_the_same_samples(tmp_path):
+    from conftest import _next_domain
+    from test_safety_node import quiet_domain
+    graph, graph_log = _session(tmp_path / 'graph', quiet_domain(_next_domain()), hogs=0)
+    inproc, inproc_log = _inprocess_session(tmp_path / 'inprocess')
+    assert [c['condition'] for c in inproc_log] == ORDER
+    assert inproc_log == graph_log
+    assert sorted(inproc) == list(range(max(inproc) + 1))     # every step, none twice
+    assert max(inproc) == max(graph)
+    common = sorted(set(graph) & set(inproc))
+    assert len(common) > 0.5 * max(inproc), (len(common), max(inproc))
+    armed = [k for k in common if not inproc[k][3]]
+    assert len(armed) > 0.5 * max(inproc)        # the robot was armed and working
+    for k in common:
+        a, b = graph[k], inproc[k]
+        assert a[3] == b[3], k
+        for x, y in zip(a[:3], b[:3]):
+            assert np.array_equal(x, y), (k, x, y)
+
+
+def test_an_inprocess_session_writes_the_recorders_bag(tmp_path):
+    """The bag of ``--engine inprocess`` reads like the recorder's: rosbags opens it, the
+    analysis finds the conditions, the metadata names the engine."""
+    from rosbags.highlevel import AnyReader
+
+    from pam_pogo_control.inprocess import InProcessRecorder, run_protocol_inprocess
+    from pam_pogo_control.protocol import ProtocolOptions
+    from pam_pogo_core import analysis
+    durations = {'A': 0.5, 'B': 8.0, 'C': 1.0, 'D': 1.0, 'E': 7.0, 'F': 1.0}
+    opts = ProtocolOptions(subject='SCI2', durations=durations, settle_s=0.5, seed=2,
+                           order_seed=3, out=tmp_path / 's', engine='inprocess')
+    session = run_protocol_inprocess(opts, progress=False,
+                                     topics=InProcessRecorder.ANALYSIS_TOPICS)
+    meta = json.loads((session / 'protocol.json').read_text())
+    assert meta['engine'] == 'inprocess' and not meta['interrupted']
+    assert [c['condition'] for c in meta['conditions']] == meta['order']
+    with AnyReader([session / 'bag']) as reader:
+        topics = {c.topic for c in reader.connections}
+        assert set(InProcessRecorder.ANALYSIS_TOPICS) == topics
+        n = sum(1 for c in reader.connections if c.topic == '/pam/kinematic_state'
+                for _ in reader.messages(connections=[c]))
+    steps = int(round(sum(c['end_s'] - c['start_s'] for c in meta['conditions']) / 0.002))
+    assert n > steps
+    report = analysis.analyze([session / 'bag'], tmp_path / 'report', plots=False,
+                              progress=False)
+    conds = report['subjects']['SCI2']['conditions']
+    assert sorted(conds) == sorted('ABCDEF')
+    assert conds['B']['cycles'] >= 5
+
+
+def test_a_recorder_with_an_unknown_topic_is_refused():
+    from pam_pogo_control.inprocess import InProcessRecorder
+    with pytest.raises(ValueError, match='/no/such'):
+        InProcessRecorder(('/pam/kinematic_state', '/no/such'))

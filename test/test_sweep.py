@@ -1,0 +1,93 @@
+"""`pam-pogo sweep` (pam_pogo_control/sweep.py): cells on a process pool or Ray, one table,
+failed cells reported, finished cells not rerun. In process: no DDS."""
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+SPEC = """
+seed: 3
+population:
+  table_ii: [SCI2]
+  draw: 1
+  templates: [UNI1]
+  distributions:
+    impairment: {{uniform: [{lo}, {hi}]}}
+protocol:
+  quick: true
+  durations: {{A: 0.5, B: 8.0, C: 2.0, D: 2.0, E: 7.0, F: 1.0}}
+  settle_s: 0.5
+  order_seed: 3
+"""
+
+
+def _spec(tmp_path, name: str, lo: float = 0.0, hi: float = 0.3):
+    from pam_pogo_control.sweep import load_spec
+    path = tmp_path / f'{name}.yaml'
+    path.write_text(SPEC.format(lo=lo, hi=hi))
+    return load_spec(path, tmp_path / name)
+
+
+def _table(path) -> list[dict]:
+    with open(path, newline='') as f:
+        return sorted(csv.DictReader(f), key=lambda r: (r['cell'], r['condition']))
+
+
+def test_the_pool_and_local_ray_write_the_same_table(tmp_path):
+    from pam_pogo_control.sweep import run_sweep
+    pool = run_sweep(_spec(tmp_path, 'pool'), workers=2)
+    ray = run_sweep(_spec(tmp_path, 'ray'), use_ray=True)
+    assert pool['failed'] == [] and ray['failed'] == []
+    a, b = _table(tmp_path / 'pool' / 'results.csv'), _table(tmp_path / 'ray' / 'results.csv')
+    assert len(a) == 12                          # 2 people x 6 conditions
+    assert {r['subject'] for r in a} == {'SCI2', 'P0001'}
+    assert a == b
+    assert (tmp_path / 'pool' / 'population_measures.png').stat().st_size > 10_000
+    setting = pool['settings']['default']
+    assert setting['complete'] == 2
+    assert setting['findings']['B_dissipates']['fraction'] is not None
+
+
+def test_a_failed_cell_is_reported_and_a_rerun_skips_finished_cells(tmp_path, capsys):
+    from pam_pogo_control.sweep import run_sweep
+    # The drawn person's impairment is outside the subject schema: that cell raises.
+    spec = _spec(tmp_path, 'bad', lo=1.5, hi=2.0)
+    first = run_sweep(spec, workers=1)
+    assert first['failed'] == ['P0001__s000']
+    out = capsys.readouterr().out
+    assert 'cell P0001__s000 failed' in out and 'impairment' in out
+    failed = (tmp_path / 'bad' / 'failed.csv').read_text()
+    assert 'P0001__s000' in failed and 'impairment' in failed
+    rows = _table(tmp_path / 'bad' / 'results.csv')
+    assert {r['subject'] for r in rows} == {'SCI2'} and len(rows) == 6
+    again = run_sweep(_spec(tmp_path, 'bad', lo=1.5, hi=2.0), workers=1)
+    out = capsys.readouterr().out
+    assert '1 finished before, 1 to run' in out
+    assert again['failed'] == ['P0001__s000']
+    assert _table(tmp_path / 'bad' / 'results.csv') == rows
+
+
+@pytest.mark.parametrize('text, where', [
+    ('seed: 1\npopulation: {table_ii: [NOBODY]}\n', 'NOBODY'),
+    ('seed: 1\npopulation: {draw: 2, distributions: {strength: {uniform: [0, 1]}}}\n',
+     'strength'),
+    ('seed: 1\npopulation: {table_ii: [SCI2]}\ngrid: {replay: [1, 2]}\n', 'grid.replay'),
+    ('seed: 1\npopulation: {table_ii: [SCI2]}\nprotocol: {durations: {Q: 1.0}}\n',
+     'durations.Q'),
+    ('seed: 1\npopulaton: {table_ii: [SCI2]}\n', 'populaton'),
+])
+def test_a_bad_spec_names_the_key_and_runs_nothing(tmp_path, text, where):
+    from pam_pogo_control.sweep import main
+    path = tmp_path / 'spec.yaml'
+    path.write_text(text)
+    assert main([str(path), '--out', str(tmp_path / 'out')]) == 2
+    assert not (tmp_path / 'out').exists()
+
+
+def test_bad_spec_message(tmp_path, capsys):
+    from pam_pogo_control.sweep import main
+    path = tmp_path / 'spec.yaml'
+    path.write_text('seed: 1\npopulation: {table_ii: [NOBODY]}\n')
+    main([str(path)])
+    assert 'unknown subject' in capsys.readouterr().err
