@@ -20,9 +20,10 @@ demo: $(BUILD_STAMP)
 test: $(BUILD_STAMP)
 	tools/run-tests $(PYTEST_ARGS)
 
-# The edit-test loop: the unit tests that start no node process (no DDS), under 90 s.
+# The edit-test loop: the unit tests that start no node process (no DDS) and run no whole
+# session, under 90 s.
 test-quick: $(BUILD_STAMP)
-	tools/run-tests -m "not graph" $(PYTEST_ARGS)
+	tools/run-tests -m "not graph and not slow" $(PYTEST_ARGS)
 
 bench: $(BUILD_STAMP)
 	tools/run-bench $(BENCH)

@@ -37,6 +37,9 @@ def pytest_configure(config) -> None:
     config.addinivalue_line(
         'markers', 'graph: starts node processes and talks DDS (left out by make test-quick)')
     config.addinivalue_line(
+        'markers', 'slow: runs whole in-process sessions or sweeps, tens of seconds (left out '
+        'by make test-quick)')
+    config.addinivalue_line(
         'markers', 'solo: needs the machine to itself (a wall-clock rate) or loads it on '
         'purpose; make test runs these after the rest, one at a time')
 

@@ -60,6 +60,7 @@ def test_the_graph_and_the_inprocess_runner_give_the_same_samples(tmp_path):
             assert np.array_equal(x, y), (k, x, y)
 
 
+@pytest.mark.slow
 def test_an_inprocess_session_writes_the_recorders_bag(tmp_path):
     """The bag of ``--engine inprocess`` reads like the recorder's: rosbags opens it, the
     analysis finds the conditions, the metadata names the engine."""

@@ -34,6 +34,7 @@ def _table(path) -> list[dict]:
         return sorted(csv.DictReader(f), key=lambda r: (r['cell'], r['condition']))
 
 
+@pytest.mark.slow
 def test_the_pool_and_local_ray_write_the_same_table(tmp_path):
     from pam_pogo_control.sweep import run_sweep
     pool = run_sweep(_spec(tmp_path, 'pool'), workers=2)
@@ -49,6 +50,7 @@ def test_the_pool_and_local_ray_write_the_same_table(tmp_path):
     assert setting['findings']['B_dissipates']['fraction'] is not None
 
 
+@pytest.mark.slow
 def test_a_failed_cell_is_reported_and_a_rerun_skips_finished_cells(tmp_path, capsys):
     from pam_pogo_control.sweep import run_sweep
     # The drawn person's impairment is outside the subject schema: that cell raises.
