@@ -78,12 +78,15 @@ def test_a_failed_cell_is_reported_and_a_rerun_skips_finished_cells(tmp_path, ca
     ('seed: 1\npopulation: {table_ii: [SCI2]}\nprotocol: {durations: {Q: 1.0}}\n',
      'durations.Q'),
     ('seed: 1\npopulaton: {table_ii: [SCI2]}\n', 'populaton'),
+    ('seed: 1\npopulation: {table_ii: [SCI2]}\ngrid: {replay.feedback_gian: [1, 2]}\n',
+     'feedback_gian'),
 ])
-def test_a_bad_spec_names_the_key_and_runs_nothing(tmp_path, text, where):
+def test_a_bad_spec_names_the_key_and_runs_nothing(tmp_path, capsys, text, where):
     from pam_pogo_control.sweep import main
     path = tmp_path / 'spec.yaml'
     path.write_text(text)
     assert main([str(path), '--out', str(tmp_path / 'out')]) == 2
+    assert where in capsys.readouterr().err
     assert not (tmp_path / 'out').exists()
 
 

@@ -198,7 +198,12 @@ class InProcessWorkcell:
         self.controller = controller_from_params(
             load_geometry(params['controller']['geometry_file']), params['controller'])
         self.controller_armed = False      # the controller's view of /safety/status
-        self._reference = None             # the reference for the current step (replay, k-1)
+        # The controller node's rule for which reference answers state k (times: sim time;
+        # in process a reference is never late).
+        from pam_pogo_core.control import ReferenceSelector
+        cp = params['controller']
+        self.selector = ReferenceSelector(wait_s=float(cp['reference_wait_s']),
+                                          active_window_s=float(cp['reference_timeout_s']))
         self._answered = -1                # the newest step every node has answered
         self._va = np.zeros(N_CYL)         # the command the plant steps with (valves closed)
         self._vb = np.zeros(N_CYL)
@@ -251,7 +256,7 @@ class InProcessWorkcell:
         from pam_pogo_control.controller_node import fill_answer
         from pam_pogo_control.kinematics_node import fill_kinematic_state
         from pam_pogo_control.replay_node import _ESTIMATOR_CODE
-        from pam_pogo_core.control import Reference
+        from pam_pogo_core.control import Reference, ReferenceSelector
         from pam_pogo_sim.plant_node import fill_samples
         m = self._m
         out = self.plant.out
@@ -319,9 +324,11 @@ class InProcessWorkcell:
             self._trip()
         # Controller: step k's reference (the replay's answer to k - 1), only while armed.
         reference = None
-        prev = self._reference
-        if kin.valid and self.controller_armed and prev is not None and prev[0] == k:
-            reference = Reference(k, prev[1], prev[2], prev[3], prev[4])
+        if kin.valid:
+            decision, prev = self.selector.select(k, t, True)
+            if decision == ReferenceSelector.USE and self.controller_armed:
+                reference = Reference(int(prev.step), bool(prev.pam_active),
+                                      bool(prev.pogo_active), prev.position, prev.velocity)
         c = self.controller.step(
             step=k, armed=self.controller_armed, kinematics_valid=bool(kin.valid),
             vented=bool(kin.vented), position=kin.position.copy(),
@@ -342,8 +349,10 @@ class InProcessWorkcell:
         np.nan_to_num(self._vb, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
         if sup.on_controller_status(t, m['status'].mode != 'safe', m['status'].force_error_n, t):
             self._trip()
-        self._reference = (k + 1, bool(o.pam_active), bool(o.pogo_active),
-                           np.array(o.position, dtype=float), np.array(o.velocity, dtype=float))
+        # The reference for k + 1 as the controller receives it (a copy, as a message is).
+        self.selector.add(k + 1, Reference(k + 1, bool(o.pam_active), bool(o.pogo_active),
+                                           np.array(o.position, dtype=float),
+                                           np.array(o.velocity, dtype=float)), t)
         self._answered = k
         if sup.version != self._safety_version:
             self._publish_safety()

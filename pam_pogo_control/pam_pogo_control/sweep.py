@@ -155,6 +155,9 @@ def load_spec(path: Path | str, out: Path | None = None) -> Spec:
         elif node not in NODES or not name:
             raise SpecError(f'{where}.grid.{key}: expected <node>.<parameter> with node one of '
                             f'{", ".join(NODES)}, or protocol.<setting>')
+        elif name not in _node_parameters(node):
+            raise SpecError(f'{where}.grid.{key}: {node} has no parameter {name!r} '
+                            f'(config/{node}.yaml: {", ".join(sorted(_node_parameters(node)))})')
         if not isinstance(values, list) or not values:
             raise SpecError(f'{where}.grid.{key}: expected a non-empty list of values')
     proto = data.get('protocol') or {}
@@ -175,6 +178,12 @@ def load_spec(path: Path | str, out: Path | None = None) -> Spec:
                 durations=durations, settle_s=float(settle),
                 order_seed=proto.get('order_seed'), keep_bags=bool(data.get('keep_bags', False)),
                 settings=settings or [{}])
+
+
+def _node_parameters(node: str) -> set[str]:
+    """The parameters a node of graph.yaml starts with (its files' names)."""
+    from pam_pogo_common.launcher import load_graph
+    return set(load_graph('graph.yaml', only=[node]).nodes[node].parameter_values())
 
 
 def _check_distribution(d: Any, where: str) -> None:
@@ -281,9 +290,13 @@ def run_cell(cell: Cell) -> list[dict[str, Any]]:
         rows = list(csv.DictReader(f))
     if not cell.keep_bags:
         shutil.rmtree(session / 'bag', ignore_errors=True)
+    from pam_pogo_core.config import load_yaml
+    person = load_yaml(Path(cell.subject_file))
+    traits = {f'subject.{k}': person.get(k, '') for k in DRAWABLE}
     for r in rows:
         r.update(cell=cell.cell_id, setting=cell.setting_id, seed=cell.seed,
-                 order_seed=cell.order_seed, **{k: v for k, v in cell.setting.items()})
+                 order_seed=cell.order_seed, **{k: v for k, v in cell.setting.items()},
+                 **traits)
     return rows
 
 
@@ -501,7 +514,29 @@ def summarize(rows: list[dict[str, Any]], grid_keys: list[str]) -> dict[str, Any
                 if v.size:
                     means[f'{cond}.{key}'] = float(np.mean(v))
         entry['means'] = means
+        entry['by_impairment'] = _fractions_by(complete, 'subject.impairment',
+                                               IMPAIRMENT_BINS)
+        entry['by_entrainment'] = _fractions_by(complete, 'subject.phase_coupling_hz',
+                                                ENTRAINMENT_BINS)
         out['settings'][sid] = entry
+    return out
+
+
+# How the findings depend on the person: bins of impairment (0 unimpaired .. 1) and of the
+# entrainment (phase_coupling_hz, the pull of the body's phase on the walker's own).
+IMPAIRMENT_BINS = ((0.0, 0.15), (0.15, 0.45), (0.45, 1.0))
+ENTRAINMENT_BINS = ((0.0, 0.15), (0.15, 0.3), (0.3, 10.0))
+
+
+def _fractions_by(people: dict[str, dict[str, dict[str, Any]]], trait: str,
+                  bins: tuple[tuple[float, float], ...]) -> dict[str, Any]:
+    out = {}
+    for lo, hi in bins:
+        group = [c for c in people.values() if lo <= _f(c['A'], trait) < hi]
+        out[f'[{lo}, {hi})'] = {
+            'people': len(group),
+            **{name: (float(np.mean([bool(test(c)) for c in group])) if group else None)
+               for name, (_, test) in FINDINGS.items()}}
     return out
 
 
@@ -514,6 +549,14 @@ def format_summary(summary: dict[str, Any]) -> str:
             lines.append(f'  {frac}  {f["description"]}')
         for name, t in e['t_tests'].items():
             lines.append(f'  t test {name}: n={t["n"]}, t={t["t"]:.2f}, p={t["p"]:.3g}')
+        for title, key in (('impairment', 'by_impairment'), ('entrainment [Hz]',
+                                                              'by_entrainment')):
+            names = list(FINDINGS)
+            lines.append(f'  by {title}: ' + ' | '.join(names))
+            for group, g in e.get(key, {}).items():
+                cells_ = ' | '.join('  n/a' if g[n] is None else f'{100 * g[n]:4.0f}%'
+                                    for n in names)
+                lines.append(f'    {group:14s} n={g["people"]:3d}: {cells_}')
     if summary.get('failed'):
         lines.append(f'failed cells ({len(summary["failed"])}): {", ".join(summary["failed"])} '
                      '(failed.csv; a rerun retries them)')
