@@ -96,3 +96,47 @@ def test_bad_spec_message(tmp_path, capsys):
     path.write_text('seed: 1\npopulation: {table_ii: [NOBODY]}\n')
     main([str(path)])
     assert 'unknown subject' in capsys.readouterr().err
+
+
+def _rows(people: dict[str, dict]) -> list[dict]:
+    """Results rows of made-up people: {subject: {'impairment': x, 'coupling': y, cond: {...}}}."""
+    rows = []
+    for subject, p in people.items():
+        for cond in 'ABCDEF':
+            r = {'cell': f'{subject}__s000', 'subject': subject, 'setting': 'k=2.5',
+                 'condition': cond, 'replay.feedback_gain': '2.5',
+                 'subject.impairment': str(p['impairment']),
+                 'subject.phase_coupling_hz': str(p['coupling'])}
+            r.update({k: str(v) for k, v in p.get(cond, {}).items()})
+            rows.append(r)
+    return rows
+
+
+def test_the_summary_counts_each_finding_per_person_and_by_impairment(tmp_path):
+    from pam_pogo_control.sweep import plot_against, summarize
+    holds = {'B': {'work_pam_j': -5, 'amplitude_sd_m': 0.001},
+             'C': {'work_pam_j': 3, 'amplitude_sd_m': 0.001},
+             'D': {'amplitude_sd_m': 0.004}, 'E': {'work_pogo_j': -1},
+             'F': {'work_pogo_j': 2}}
+    fails = {'B': {'work_pam_j': 1, 'amplitude_sd_m': 0.003},
+             'C': {'work_pam_j': -3, 'amplitude_sd_m': 0.003},
+             'D': {'amplitude_sd_m': 0.002}, 'E': {'work_pogo_j': 1},
+             'F': {'work_pogo_j': -2}}
+    people = {'P1': {'impairment': 0.0, 'coupling': 0.1, **holds},
+              'P2': {'impairment': 0.6, 'coupling': 0.4, **fails},
+              'P3': {'impairment': 0.7, 'coupling': 0.2, **holds}}
+    rows = _rows(people)
+    rows = [r for r in rows if not (r['subject'] == 'P3' and r['condition'] == 'F')] + \
+        _rows({'P4': {'impairment': 0.3, 'coupling': 0.2, **holds}})[:3]   # incomplete: A-C
+    s = summarize(rows, ['replay.feedback_gain'])['settings']['k=2.5']
+    assert s['people'] == 4 and s['complete'] == 2
+    for name in ('amplitude_sd_D_gt_B', 'amplitude_sd_D_gt_C', 'B_dissipates', 'E_dissipates',
+                 'C_delivers', 'F_delivers'):
+        assert s['findings'][name]['fraction'] == 0.5, name
+    assert s['by_impairment']['[0.0, 0.15)'] == {'people': 1, **{
+        n: 1.0 for n in s['findings']}}
+    assert s['by_impairment']['[0.45, 1.0)']['people'] == 1
+    assert s['by_impairment']['[0.45, 1.0)']['C_delivers'] == 0.0
+    assert s['by_impairment']['[0.15, 0.45)'] == {'people': 0, **{n: None for n in s['findings']}}
+    plot_against(rows, 'replay.feedback_gain', tmp_path / 'k.png')
+    assert (tmp_path / 'k.png').stat().st_size > 5_000

@@ -452,6 +452,10 @@ def run_sweep(spec: Spec, *, workers: int | None = None, ray_address: str | None
     (spec.out / 'summary.json').write_text(json.dumps(summary, indent=2, sort_keys=True))
     if results.rows:
         plot_population(results.rows, spec.out / 'population_measures.png')
+        for key in grid_keys:
+            if len(spec.grid[key]) > 1 and all(isinstance(v, (int, float))
+                                               for v in spec.grid[key]):
+                plot_against(results.rows, key, spec.out / f'against_{key}.png')
     print(format_summary(summary), file=stream, flush=True)
     return summary
 
@@ -591,6 +595,42 @@ def plot_population(rows: list[dict[str, Any]], path: Path) -> None:
         ax.grid(alpha=0.3)
     people = len({r['subject'] for r in rows})
     fig.suptitle(f'pam-pogo sweep: {people} people, {len(settings)} setting(s)')
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def plot_against(rows: list[dict[str, Any]], key: str, path: Path) -> None:
+    """A numeric grid setting against the replay measures (mean and SD over the people, per
+    condition): e.g. the phase-lag SD and the delivered power against K."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    panels = [('phase_lag_sd_pct', 'phase-lag SD [% cycle]'),
+              ('phase_error_rms', 'phase error RMS [cycle]'),
+              ('amplitude_sd_m', 'amplitude SD [m]'),
+              ('work_pam_j', 'PAM work [J]'), ('work_pogo_j', 'POGO work [J]')]
+    values = sorted({_f(r, key) for r in rows if math.isfinite(_f(r, key))})
+    fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.6))
+    for ax, (measure, label) in zip(axes, panels):
+        for cond, style in (('C', 'o-'), ('D', 's--'), ('E', '^-'), ('F', 'd-')):
+            m, sd = [], []
+            for v in values:
+                x = np.array([_f(r, measure) for r in rows
+                              if r['condition'] == cond and _f(r, key) == v])
+                x = x[np.isfinite(x)]
+                m.append(np.mean(x) if x.size else np.nan)
+                sd.append(np.std(x) if x.size else np.nan)
+            ax.errorbar(values, m, yerr=sd, fmt=style, capsize=3, label=cond, ms=4)
+        if values and min(values) > 0 and max(values) / min(values) >= 10:
+            ax.set_xscale('log')
+        ax.set_xlabel(key, fontsize=8)
+        ax.set_title(label, fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    people = len({r['subject'] for r in rows})
+    fig.suptitle(f'pam-pogo sweep: {key} against the replay measures ({people} people, '
+                 'mean and SD)', fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
