@@ -23,11 +23,13 @@ The spec (YAML; every key is checked, an unknown or bad one is named and nothing
     keep_bags: false                 # a cell's bag is deleted once analysed (160 MB each)
 
 Results in ``out``: ``results.csv`` (one row per cell x condition, the paper's measures of
-``conditions.csv`` plus the cell's person and settings), ``failed.csv`` (cells that raised, with
-the error; retried on the next run), ``population/`` (each drawn person's subject file),
-``summary.json`` (per setting: the fraction of people for whom each of the paper's findings
-holds, and the paired t tests of the amplitude SD at population size) and
-``population_measures.png`` (the measures' distributions per condition and setting).
+``conditions.csv`` plus the cell's person, the person's traits ``subject.<key>`` and the
+settings), ``failed.csv`` (cells that raised, with the error; retried on the next run),
+``population/`` (each drawn person's subject file), ``summary.json`` (per setting: the fraction
+of people for whom each of the paper's findings holds, overall and by bins of impairment and of
+entrainment, and the paired t tests of the amplitude SD at population size),
+``population_measures.png`` (the measures' distributions per condition and setting) and, for
+each numeric grid setting, ``against_<key>.png`` (the replay measures against it).
 
 Execution: a local process pool (``--workers``, default one per core), or ``--ray [ADDRESS]``:
 each cell a Ray task on the cluster at ADDRESS (local Ray when none); the same table either way.
