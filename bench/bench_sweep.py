@@ -9,13 +9,16 @@ Prints one line per figure, ``name: value unit``:
   on a process pool of 1 and 2 workers, and ``sweep.scaling_ratio`` (2-worker rate over
   1-worker rate).
 * ``sweep.ray_overhead_pct``: the same 2-worker sweep on local Ray against the process pool
-  (Ray's start-up included: what a user waits for).
+  (Ray's start-up included: what a user waits for; with the bench's few cells that start-up
+  is most of it).
 
 ``--quick`` runs fewer cells.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import tempfile
 import time
 from pathlib import Path
@@ -49,7 +52,9 @@ def bench_speed() -> None:
         opts = ProtocolOptions(subject='SCI2', durations=dict(QUICK_DURATIONS), settle_s=1.0,
                                order_seed=3, out=Path(tmp) / 's', engine='inprocess')
         t0 = time.perf_counter()
-        run_protocol_inprocess(opts, progress=False, topics=InProcessRecorder.ANALYSIS_TOPICS)
+        with contextlib.redirect_stdout(io.StringIO()):      # the protocol's own lines
+            run_protocol_inprocess(opts, progress=False,
+                                   topics=InProcessRecorder.ANALYSIS_TOPICS)
         wall = time.perf_counter() - t0
         meta = (Path(tmp) / 's' / 'protocol.json').read_text()
         import json
@@ -64,7 +69,6 @@ def bench_speed() -> None:
 
 
 def _sweep(tmp: Path, name: str, draw: int, **kw) -> float:
-    import io
     from pam_pogo_control.sweep import load_spec, run_sweep
     path = tmp / f'{name}.yaml'
     path.write_text(SPEC.format(draw=draw))
