@@ -52,6 +52,7 @@ import numpy as np
 from pam_pogo_core import geometry as g
 from pam_pogo_core.control import Controller, ForceTracker, Reference
 from pam_pogo_core.kinematics import KinematicsEstimator, PamPogoKinematics
+from pam_pogo_core.loop import ControlLoop
 from pam_pogo_core.pneumatics import CylinderBank
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -193,20 +194,13 @@ def _loop_run(subject: str, attached: bool, seconds: float) -> tuple[float, floa
     plant = make_plant(path, seed=1,
                        settings=PlantSettings(robot_attached=attached, trainer_assist=assist))
     plant.vented = not attached
-    kin = KinematicsEstimator(geom)
-    ctl = Controller(geom, friction_compensation=0.8)
+    loop = ControlLoop(KinematicsEstimator(geom), Controller(geom, friction_compensation=0.8))
     n, skip = int(seconds / DT), int(3.0 / DT)
     y, rot = np.empty(n), np.empty(n)
     work_true = work_est = 0.0
     for k in range(n):
         o = plant.out
-        est = kin.update(o.step, o.length_m, o.pressure_a_pa, o.pressure_b_pa)
-        c = ctl.step(step=o.step, armed=not o.vented, kinematics_valid=est.valid,
-                     vented=o.vented, position=est.position, velocity=est.velocity,
-                     length_jacobian=est.length_jacobian, cylinder_length=est.cylinder_length_m,
-                     cylinder_velocity=est.cylinder_velocity_mps,
-                     force_measured=est.cylinder_force_n, pressure_a=o.pressure_a_pa,
-                     pressure_b=o.pressure_b_pa, supply_pa=o.supply_pressure_pa)
+        est, c = loop.step(o, armed=not o.vented)
         plant.step(c.valve_a, c.valve_b)
         y[k], rot[k] = plant.out.position[1], plant.out.position[3]
         if k >= skip:
@@ -269,7 +263,8 @@ def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0, hops: bool = Fa
                                    ValveCommands)
     from rostest_helpers import TestClient, bring_up_feeding, wait_matched
 
-    from pam_pogo_common import qos, topics
+    from pam_pogo_common import qos
+    from pam_pogo_core import topics
     from pam_pogo_common.launcher import load_graph
     geom = g.load_geometry()
     # This process publishes on the main thread and receives on the client's spin thread: with

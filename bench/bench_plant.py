@@ -52,7 +52,8 @@ def lockstep_speed(seconds: float = 15.0) -> tuple[float, float]:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    from pam_pogo_common import qos, topics
+    from pam_pogo_common import qos
+    from pam_pogo_core import topics
     from pam_pogo_common.launcher import Graph, NodeSpec
     from pam_pogo_msgs.msg import CylinderStates, ValveCommands
 

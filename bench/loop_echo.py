@@ -14,8 +14,9 @@ import sys
 import numpy as np
 from rclpy.node import Node
 
-from pam_pogo_common import qos, topics
+from pam_pogo_common import qos
 from pam_pogo_common.node_main import run_node
+from pam_pogo_core import topics
 from pam_pogo_msgs.msg import CylinderStates, KinematicState, ValveCommands
 
 

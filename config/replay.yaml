@@ -3,7 +3,7 @@
 # those marked read-only.
 replay:
   ros__parameters:
-    step_period_s: 0.002            # plant step [s] (read-only); the reference is one step ahead
+    sample_period_s: 0.002          # plant step [s] (read-only); the reference is one step ahead
     # Replay timer, eqs. (3)-(6): u = f0 + K e, saturated to [min, max] x f0.
     feedback_gain: 2.5              # K, the paper's value after trial and error with unimpaired subjects
     min_speed_ratio: 0.0            # never backwards; 0 lets the replay "pause" for a slow step

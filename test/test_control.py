@@ -19,6 +19,7 @@ from pam_pogo_core.control import (TABLE_I_GAINS_D, TABLE_I_GAINS_P, Controller,
                                    cylinder_force_limits, task_pd)
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.kinematics import KinematicsEstimator, PamPogoKinematics
+from pam_pogo_core.loop import ControlLoop
 from pam_pogo_core.pneumatics import CylinderBank, valve_flow_in
 
 DT = 0.002
@@ -348,21 +349,12 @@ class _Loop:
         self.plant = make_plant(f'subjects/{subject}.yaml', seed=seed,
                                 settings=PlantSettings(robot_attached=attached))
         self.plant.vented = not attached        # armed when attached
-        self.kin = KinematicsEstimator(self.geom)
-        self.ctl = Controller(self.geom, **controller)
+        self.loop = ControlLoop(KinematicsEstimator(self.geom), Controller(self.geom, **controller))
         self.zero = np.zeros(10)
 
     def step(self, reference=None, *, ideal=False):
         o = self.plant.out
-        est = self.kin.update(o.step, o.length_m, o.pressure_a_pa, o.pressure_b_pa)
-        c = self.ctl.step(step=o.step, armed=not o.vented, kinematics_valid=est.valid,
-                          vented=o.vented, position=est.position, velocity=est.velocity,
-                          length_jacobian=est.length_jacobian,
-                          cylinder_length=est.cylinder_length_m,
-                          cylinder_velocity=est.cylinder_velocity_mps,
-                          force_measured=est.cylinder_force_n, pressure_a=o.pressure_a_pa,
-                          pressure_b=o.pressure_b_pa, supply_pa=o.supply_pressure_pa,
-                          reference=reference)
+        est, c = self.loop.step(o, armed=not o.vented, reference=reference)
         if ideal:
             # An ideal force source in place of the pneumatics (same mechanism, same PD).
             self.plant.step(self.zero, self.zero, ideal_force=c.force_desired_n.copy())
@@ -413,7 +405,7 @@ def _step_response(axis, force, *, ideal=False, gains_d=TABLE_I_GAINS_D):
     loop.plant.walker.step = lambda q, qd, power, dt: disturbance
     for _ in range(250):
         loop.step()
-    x0 = loop.kin.estimate.position.copy()
+    x0 = loop.loop.kinematics.estimate.position.copy()
     ref = Reference(0, True, False, x0.copy(), np.zeros(9))
     dev = []
     for k in range(int(3.5 / DT)):

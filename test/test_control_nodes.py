@@ -16,9 +16,9 @@ from builtin_interfaces.msg import Time
 from pam_pogo_msgs.msg import (ControllerStatus, CylinderStates, Heartbeat, KinematicState,
                                ReferenceState, SafetyStatus, ValveCommands)
 
-from pam_pogo_common import qos, topics
+from pam_pogo_common import qos
 from pam_pogo_common.launcher import load_graph
-from pam_pogo_core import geometry as g
+from pam_pogo_core import geometry as g, topics
 from pam_pogo_core.control import TABLE_I_GAINS_P
 from rostest_helpers import (TestClient, bring_up_feeding, refuses_bad_startup_parameter,
                              set_params, wait_matched)

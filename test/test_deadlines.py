@@ -33,7 +33,8 @@ class Watcher:
         from pam_pogo_msgs.msg import CylinderStates, SafetyStatus
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-        from pam_pogo_common import qos, topics
+        from pam_pogo_common import qos
+        from pam_pogo_core import topics
         from rostest_helpers import TRANSITIONS
         self.client = client
         self.cond = threading.Condition()

@@ -12,8 +12,9 @@ import pytest
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
-from pam_pogo_common import qos, topics
+from pam_pogo_common import qos
 from pam_pogo_common.launcher import BringUpError, Graph, NodeSpec
+from pam_pogo_core import topics
 from pam_pogo_core.geometry import apex_points, load_geometry, pam_lengths
 from pam_pogo_core.walker import BODY_AXES
 from pam_pogo_msgs.msg import (CylinderStates, Footswitches, GroundTruth, Heartbeat,

@@ -72,7 +72,7 @@ def test_the_session_bag_is_complete_and_analysed(session):
     and the last, and the paper's measures from the bag alone."""
     from rosbags.highlevel import AnyReader
 
-    from pam_pogo_common import topics
+    from pam_pogo_core import topics
     from pam_pogo_core import bag
     out, _, conditions = session
     reader = bag.BagReader(out / 'bag')

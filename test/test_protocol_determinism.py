@@ -23,7 +23,7 @@ class Samples:
         from pam_pogo_msgs.msg import CylinderStates
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-        from pam_pogo_common import topics
+        from pam_pogo_core import topics
         self.lock = threading.Lock()
         self.by_step: dict[int, tuple] = {}
         node.create_subscription(CylinderStates, topics.CYLINDER_STATES, self._on, QoSProfile(

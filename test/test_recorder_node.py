@@ -17,9 +17,9 @@ from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
 
-from pam_pogo_common import qos, topics
+from pam_pogo_common import qos
 from pam_pogo_common.launcher import Graph, NodeSpec
-from pam_pogo_core import bag
+from pam_pogo_core import bag, topics
 from pam_pogo_core.config import resolve
 from rostest_helpers import TestClient
 

@@ -15,9 +15,9 @@ from rcl_interfaces.srv import SetParameters
 from rostest_helpers import TRANSITIONS, TestClient, bring_up_feeding, wait_matched
 from test_phase import rising_edges, synthetic_walk
 
-from pam_pogo_common import qos, topics
+from pam_pogo_common import qos
 from pam_pogo_common.launcher import load_graph
-from pam_pogo_core import phase
+from pam_pogo_core import phase, topics
 
 pytestmark = pytest.mark.graph   # node processes over DDS (not in make test-quick)
 

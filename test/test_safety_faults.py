@@ -100,7 +100,8 @@ class Workcell:
         from rosgraph_msgs.msg import Clock
         from std_srvs.srv import Trigger
 
-        from pam_pogo_common import qos, topics
+        from pam_pogo_common import qos
+        from pam_pogo_core import topics
         from rostest_helpers import TRANSITIONS
         from pam_pogo_core.geometry import load_geometry
         from pam_pogo_core.pneumatics import CylinderBank
@@ -658,7 +659,8 @@ class FullGraph:
                                        SafetyStatus, VentCommand)
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-        from pam_pogo_common import qos, topics
+        from pam_pogo_common import qos
+        from pam_pogo_core import topics
         from rostest_helpers import TRANSITIONS
         from pam_pogo_core.geometry import load_geometry
         self.graph, self.client = graph, client
@@ -942,7 +944,8 @@ def test_full_graph_second_writer_on_valve_commands_vents_naming_both(fg):
     once it is gone the workcell re-arms."""
     from pam_pogo_msgs.msg import ValveCommands
 
-    from pam_pogo_common import qos, topics
+    from pam_pogo_common import qos
+    from pam_pogo_core import topics
     node = fg.client.node
     stray = node.create_publisher(ValveCommands, topics.VALVE_COMMANDS, qos.LOOP)
     try:
@@ -979,7 +982,8 @@ def run_soak(minutes: float, *, subject: str = 'UNI1',
     from diagnostic_msgs.msg import DiagnosticArray
     from pam_pogo_msgs.msg import SafetyStatus
 
-    from pam_pogo_common import qos, topics
+    from pam_pogo_common import qos
+    from pam_pogo_core import topics
     from rostest_helpers import TRANSITIONS
     sg.REAL_SAFETY = True
     from conftest import _next_domain

@@ -17,8 +17,9 @@ from pam_pogo_msgs.msg import (ControllerStatus, CylinderStates, GaitPhase, Hear
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
-from pam_pogo_common import qos, topics
+from pam_pogo_common import qos
 from pam_pogo_common.launcher import load_graph
+from pam_pogo_core import topics
 from rostest_helpers import (TRANSITIONS, TestClient, bring_up_feeding,
                              refuses_bad_startup_parameter, set_params, wait_matched)
 

@@ -27,6 +27,7 @@ import numpy as np
 import pytest
 
 from pam_pogo_core import phase
+from pam_pogo_core.timing import SAMPLE_PERIOD_S
 
 MODULES = {
     'plant': 'pam_pogo_sim.plant_node',
@@ -34,7 +35,7 @@ MODULES = {
     'controller': 'pam_pogo_control.controller_node',
     'replay': 'pam_pogo_control.replay_node',
 }
-STEP_S = 0.002
+STEP_S = SAMPLE_PERIOD_S
 WALL_TIMEOUT_S = 120.0
 # Replay uses the real safety node when asked to (and it is built); else the stand-in.
 REAL_SAFETY = os.environ.get('PAM_POGO_TEST_REAL_SAFETY', '') == '1'
@@ -165,7 +166,8 @@ class SyncGraph:
         from rclpy.node import Node
         from rostest_helpers import TestClient
 
-        from pam_pogo_common import qos, topics
+        from pam_pogo_common import qos
+        from pam_pogo_core import topics
         from rostest_helpers import TRANSITIONS
         from rostest_helpers import wait_matched
         self.graph.start()

@@ -20,7 +20,7 @@ from typing import Any
 
 from pam_pogo_common.manager import BringUpError, LifecycleManager
 from pam_pogo_common.shm import clean_dead_segments
-from pam_pogo_common.topics import LINKS
+from pam_pogo_core.topics import LINKS
 from pam_pogo_core.config import config_dir, load_yaml, resolve
 from pam_pogo_core.errors import ConfigError
 

@@ -193,7 +193,8 @@ class LifecycleManager:
             return
         from rosgraph_msgs.msg import Clock
 
-        from pam_pogo_common import qos, topics
+        from pam_pogo_common import qos
+        from pam_pogo_core import topics
         # Polled, not a callback per 500 Hz sample, and dropped once the clock has moved.
         self._clock_sub = self._client.latest(Clock, topics.CLOCK, qos.LOOP)
 

@@ -161,12 +161,12 @@ class _SignalStop:
                 pass                # destroyed): nothing is left to wake
 
 
-def run_node(factory: Callable[[], Node], *, events_executor: bool = False) -> int:
+def run_node(factory: Callable[[], Node]) -> int:
     """Create the node with ``factory``, spin it until SIGINT/SIGTERM, and end the process.
 
     Spins the node with :class:`pam_pogo_common.executor.LeanExecutor` (subscriptions on a fast
     path); ``PAM_POGO_EXECUTOR=rclpy`` takes rclpy's SingleThreadedExecutor instead and
-    ``events`` (or ``events_executor=True``) ``rclpy.experimental.EventsExecutor``, for
+    ``events`` ``rclpy.experimental.EventsExecutor``, for
     measuring them side by side (measured here, rclpy 7.1.6, the events executor busy-spins at
     idle, 25-57 % of a core, does not fire timers and ignores SIGINT).
     Every node gets the ``realtime_priority`` parameter (:mod:`pam_pogo_common.realtime`).
@@ -195,7 +195,7 @@ def run_node(factory: Callable[[], Node], *, events_executor: bool = False) -> i
     code = 0
     node = executor = None
     try:
-        code, node, executor = _spin(factory, stop, watchdog, events_executor)
+        code, node, executor = _spin(factory, stop, watchdog)
     except BaseException:  # noqa: BLE001 - a crash still gets the orderly teardown below
         traceback.print_exc()
         code = 1
@@ -220,8 +220,8 @@ def run_node(factory: Callable[[], Node], *, events_executor: bool = False) -> i
         os._exit(code)
 
 
-def _spin(factory: Callable[[], Node], stop: _SignalStop, watchdog: _ShutdownWatchdog,
-          events_executor: bool) -> tuple[int, Node | None, object | None]:
+def _spin(factory: Callable[[], Node], stop: _SignalStop,
+          watchdog: _ShutdownWatchdog) -> tuple[int, Node | None, object | None]:
     """Create the node and spin it until a stop; returns (exit code, node, executor)."""
     try:
         node = factory()
@@ -242,7 +242,7 @@ def _spin(factory: Callable[[], Node], stop: _SignalStop, watchdog: _ShutdownWat
             return 2, node, None
     executor = None
     kind = os.environ.get(EXECUTOR_ENV, 'lean')
-    if events_executor or kind == 'events':
+    if kind == 'events':
         try:
             from rclpy.experimental import EventsExecutor
             executor = EventsExecutor()

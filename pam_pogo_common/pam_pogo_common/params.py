@@ -1,10 +1,14 @@
 """Declaring parameters with descriptors, and validating them (reject with a reason, never clamp)."""
 from __future__ import annotations
 
-from typing import Any, Callable
+import math
+from typing import Any, Callable, Sequence
 
+import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
+
+from pam_pogo_core.timing import SAMPLE_PERIOD_S
 
 Validator = Callable[[Any], 'str | None']
 
@@ -19,17 +23,100 @@ def declare(node: Node, name: str, default: Any, description: str, *,
     return node.declare_parameter(name, default, desc).value
 
 
+# -- the validator vocabulary: every node's rules are built from these --------------------
+# A rule takes the proposed value and returns None (accepted) or the reason it is refused,
+# phrased to follow the parameter's name ("gains_p: must have 9 values ..."). Values are never
+# clamped or coerced into range: a refusal changes nothing.
+def _real(value: Any) -> float | None:
+    """The value as a finite float, or None (bools are not numbers here)."""
+    if isinstance(value, bool):
+        return None
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+def _interval(lo: float | None, hi: float | None, open_lo: bool, open_hi: bool) -> str:
+    if hi is None:
+        return f'> {lo}' if open_lo else f'>= {lo}'
+    if lo is None:
+        return f'< {hi}' if open_hi else f'<= {hi}'
+    return f'in {"(" if open_lo else "["}{lo}, {hi}{")" if open_hi else "]"}'
+
+
+def _inside(v: float, lo: float | None, hi: float | None, open_lo: bool, open_hi: bool) -> bool:
+    return ((lo is None or (lo < v if open_lo else lo <= v))
+            and (hi is None or (v < hi if open_hi else v <= hi)))
+
+
+def in_range(lo: float | None = None, hi: float | None = None, *, open_lo: bool = False,
+             open_hi: bool = False, note: str = '') -> Validator:
+    """A finite number in the interval (closed unless ``open_lo``/``open_hi``; None: unbounded);
+    ``note`` (e.g. the unit and why the bound) follows the reason."""
+    tail = f' {note}' if note else ''
+
+    def check(value: Any) -> str | None:
+        v = _real(value)
+        if v is None:
+            return 'must be a finite number'
+        if not _inside(v, lo, hi, open_lo, open_hi):
+            return f'must be {_interval(lo, hi, open_lo, open_hi)}{tail}'
+        return None
+    return check
+
+
 def positive(value: Any) -> str | None:
-    return None if float(value) > 0 else 'must be positive'
+    v = _real(value)
+    return None if v is not None and v > 0 else 'must be positive'
 
 
 def non_negative(value: Any) -> str | None:
-    return None if float(value) >= 0 else 'must be non-negative'
+    v = _real(value)
+    return None if v is not None and v >= 0 else 'must be non-negative'
 
 
-def in_range(lo: float, hi: float) -> Validator:
+def integer(lo: int | None = None, hi: int | None = None) -> Validator:
+    """A whole number (an int, or a float with no fraction) in [lo, hi] (None: unbounded)."""
+    bound = '' if lo is None and hi is None else ' ' + _interval(lo, hi, False, False)
+
     def check(value: Any) -> str | None:
-        return None if lo <= float(value) <= hi else f'must be in [{lo}, {hi}]'
+        if isinstance(value, int) and not isinstance(value, bool):
+            v = value                                   # exact: seeds reach 2**63 - 1
+        else:
+            f = _real(value)
+            v = int(f) if f is not None and f.is_integer() else None
+        if v is None or not _inside(v, lo, hi, False, False):
+            return f'must be an integer{bound}'
+        return None
+    return check
+
+
+def one_of(*choices: Any, note: str = '') -> Validator:
+    tail = f' {note}' if note else ''
+
+    def check(value: Any) -> str | None:
+        return None if value in choices else \
+            f'must be one of {", ".join(map(str, choices))}{tail}'
+    return check
+
+
+def floats(n: int, *, lo: float | None = None, names: Sequence[str] | None = None) -> Validator:
+    """A list of ``n`` finite numbers, each >= ``lo``; ``names`` say what each element is."""
+    def check(value: Any) -> str | None:
+        try:
+            arr = np.asarray(list(value), dtype=float)
+        except (TypeError, ValueError):
+            return f'must be a list of {n} numbers'
+        if arr.shape != (n,):
+            what = f' ({", ".join(names)})' if names else ''
+            return f'must have {n} values{what}, got {arr.size}'
+        if not np.all(np.isfinite(arr)):
+            return 'values must be finite'
+        if lo is not None and np.any(arr < lo):
+            return 'values must be non-negative' if lo == 0 else f'values must be >= {lo}'
+        return None
     return check
 
 
@@ -37,6 +124,15 @@ def length(n: int) -> Validator:
     def check(value: Any) -> str | None:
         return None if len(value) == n else f'must have {n} elements'
     return check
+
+
+def sample_period(value: Any) -> str | None:
+    """A node's period parameter: the plant's step, the one constant every node counts in."""
+    v = _real(value)
+    if v is not None and abs(v - SAMPLE_PERIOD_S) <= 1e-12:
+        return None
+    return (f'must be the plant\'s sample period {SAMPLE_PERIOD_S} s '
+            '(pam_pogo_core.timing.SAMPLE_PERIOD_S)')
 
 
 def make_validator(rules: dict[str, Validator],

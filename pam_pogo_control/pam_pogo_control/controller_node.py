@@ -29,69 +29,36 @@ chamber pressures come with the kinematic state (forwarded from the same Cylinde
 so one message carries everything a step needs. A repeated kinematic state of the same step is
 answered with the same command again.
 
-Parameters (``config/controller.yaml``), settable at run time where not read-only, validated
-(rejected with a reason, never clamped): ``gains_p``, ``gains_d`` (9 non-negative values each,
-Table I by default), ``weight_compensation_n``; ``friction_compensation``
-(fraction of the modelled seal friction added to the desired forces, see
-:mod:`pam_pogo_core.control`) and ``friction_smoothing_mps``; the force tracker's
-``force_gain``, ``pressure_sum_gain``, ``mean_pressure_pa``, ``pressure_margin_pa``,
-``force_rate_feedforward``; ``reference_wait_s``, ``reference_timeout_s``. Read-only:
-``geometry_file`` (the plant's), ``sample_period_s``, ``valve_lag_compensation``,
-``force_rate_cutoff_hz``, ``force_limit_fraction``, and the model-error factors
-``valve_area_scale``, ``piston_area_scale``, ``dead_volume_scale``.
+Parameters: values in ``config/controller.yaml``, what each means in its ``declare`` below
+(``ros2 param describe``); validated at start-up and on set, rejected with a reason.
 """
 from __future__ import annotations
 
-import math
 import time
 
-import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 
-from pam_pogo_common import qos, topics
+from pam_pogo_common import qos
 from pam_pogo_common.executor import taker
 from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
-from pam_pogo_common.params import declare, make_validator, validate_startup
-from pam_pogo_core.control import (TABLE_I_GAINS_D, TABLE_I_GAINS_P, Controller, Reference,
-                                   ReferenceSelector, controller_from_params)
+from pam_pogo_common.params import (declare, floats, in_range, make_validator, sample_period,
+                                     validate_startup)
+from pam_pogo_core import topics
+from pam_pogo_core.control import (MODE_SAFE, REASON_REFERENCE_NOT_FINITE, TABLE_I_GAINS_D,
+                                   TABLE_I_GAINS_P, Controller, Reference, ReferenceSelector,
+                                   controller_from_params)
 from pam_pogo_core.errors import ConfigError
-from pam_pogo_core.geometry import N_CYL, N_TASK, load_geometry
+from pam_pogo_core.geometry import N_TASK, TASK_AXIS_NAMES, load_geometry
+from pam_pogo_core.timing import SAMPLE_PERIOD_S
 from pam_pogo_msgs.msg import (ControllerStatus, KinematicState, ModeState,
                                ReferenceState, SafetyStatus, ValveCommands)
 
 _LOG_PERIOD_S = 2.0
 
 
-def _nine(non_negative: bool = False):
-    def check(value: object) -> str | None:
-        try:
-            arr = np.asarray(list(value), dtype=float)
-        except (TypeError, ValueError):
-            return f'must be a list of {N_TASK} numbers'
-        if arr.shape != (N_TASK,):
-            return f'must have {N_TASK} values (task axes x, y, z, rotation, obliquity, ' \
-                   f'left hip, left knee, right hip, right knee), got {arr.size}'
-        if not np.all(np.isfinite(arr)):
-            return 'values must be finite'
-        if non_negative and np.any(arr < 0):
-            return 'values must be non-negative'
-        return None
-    return check
-
-
-def _number(lo: float, hi: float, *, open_lo: bool = False):
-    def check(value: object) -> str | None:
-        v = float(value)
-        ok = (lo < v if open_lo else lo <= v) and v <= hi and math.isfinite(v)
-        return None if ok else f'must be in {"(" if open_lo else "["}{lo}, {hi}]'
-    return check
-
-
-def _positive_factor(value: object) -> str | None:
-    v = float(value)
-    return None if 0.0 < v <= 100.0 else 'must be a factor in (0, 100]'
+_FACTOR = in_range(0.0, 100.0, open_lo=True)     # a model-error factor
 
 
 def fill_answer(out, stamp, step: int, v: ValveCommands, s: ControllerStatus) -> None:
@@ -121,7 +88,7 @@ class ControllerNode(ManagedNode):
         super().__init__('controller')
         declare(self, 'geometry_file', 'geometry.yaml',
                 'device geometry and pneumatics (the plant\'s file)', read_only=True)
-        declare(self, 'sample_period_s', 0.002, 'plant sample period [s]', read_only=True)
+        declare(self, 'sample_period_s', SAMPLE_PERIOD_S, 'plant sample period [s]', read_only=True)
         declare(self, 'gains_p', list(TABLE_I_GAINS_P),
                 'G_P of eq. (1) per task axis (Table I) [N/m or N m/rad]')
         declare(self, 'gains_d', list(TABLE_I_GAINS_D),
@@ -169,23 +136,23 @@ class ControllerNode(ManagedNode):
         supply = geom.supply_pressure_pa
         atm = geom.atmosphere_pa
         self._rules = {
-            'sample_period_s': _number(0.0, 1.0, open_lo=True),
-            'gains_p': _nine(non_negative=True),
-            'gains_d': _nine(non_negative=True),
-            'weight_compensation_n': _number(0.0, 300.0),
-            'friction_compensation': _number(0.0, 1.0),
-            'friction_smoothing_mps': _number(0.0, 1.0, open_lo=True),
-            'force_gain': _number(0.0, 450.0, open_lo=True),
-            'pressure_sum_gain': _number(0.0, 450.0),
-            'mean_pressure_pa': _number(atm, supply, open_lo=True),
-            'pressure_margin_pa': _number(0.0, 0.25 * (supply - atm)),
-            'force_rate_cutoff_hz': _number(0.0, 200.0, open_lo=True),
-            'force_limit_fraction': _number(0.0, 1.0, open_lo=True),
-            'valve_area_scale': _positive_factor,
-            'piston_area_scale': _positive_factor,
-            'dead_volume_scale': _positive_factor,
-            'reference_wait_s': _number(0.0, 10.0),
-            'reference_timeout_s': _number(0.0, 60.0, open_lo=True),
+            'sample_period_s': sample_period,
+            'gains_p': floats(N_TASK, lo=0.0, names=TASK_AXIS_NAMES),
+            'gains_d': floats(N_TASK, lo=0.0, names=TASK_AXIS_NAMES),
+            'weight_compensation_n': in_range(0.0, 300.0),
+            'friction_compensation': in_range(0.0, 1.0),
+            'friction_smoothing_mps': in_range(0.0, 1.0, open_lo=True),
+            'force_gain': in_range(0.0, 450.0, open_lo=True),
+            'pressure_sum_gain': in_range(0.0, 450.0),
+            'mean_pressure_pa': in_range(atm, supply, open_lo=True),
+            'pressure_margin_pa': in_range(0.0, 0.25 * (supply - atm)),
+            'force_rate_cutoff_hz': in_range(0.0, 200.0, open_lo=True),
+            'force_limit_fraction': in_range(0.0, 1.0, open_lo=True),
+            'valve_area_scale': _FACTOR,
+            'piston_area_scale': _FACTOR,
+            'dead_volume_scale': _FACTOR,
+            'reference_wait_s': in_range(0.0, 10.0),
+            'reference_timeout_s': in_range(0.0, 60.0, open_lo=True),
         }
         validate_startup(self, self._rules)
         p = {name: self.get_parameter(name).value
@@ -371,18 +338,15 @@ class ControllerNode(ManagedNode):
         step = int(msg.step)
         reference = None
         if msg.valid:
-            # Wait for step k's reference even while safe: in lockstep that keeps the replay
-            # node in step with the loop, so it is not ten samples behind (a gait_phase
-            # watchdog trip) the moment the workcell arms.
-            decision, ref = self.selector.select(step, time.monotonic(), waited)
+            # Waited for even while safe (ReferenceSelector.choose): in lockstep a replay node
+            # ten samples behind would trip the gait_phase watchdog the moment the workcell arms.
+            decision, reference = self.selector.choose(step, time.monotonic(), waited,
+                                                       self._armed)
             if decision == ReferenceSelector.WAIT and not waited:
                 if self._pending is not msg:
                     self._pending = msg
                     self._wait_timer.reset()
                 return
-            if decision == ReferenceSelector.USE and self._armed:
-                reference = Reference(int(ref.step), bool(ref.pam_active),
-                                      bool(ref.pogo_active), ref.position, ref.velocity)
         if self._pending is not None:
             self._pending = None
             self._wait_timer.cancel()
@@ -390,22 +354,15 @@ class ControllerNode(ManagedNode):
 
     def _answer(self, msg: KinematicState, reference: Reference | None) -> None:
         step = int(msg.step)
-        out = self.controller.step(
-            step=step, armed=self._armed, kinematics_valid=bool(msg.valid),
-            vented=bool(msg.vented), position=msg.position, velocity=msg.velocity,
-            length_jacobian=msg.length_jacobian.reshape(N_CYL, N_TASK),
-            cylinder_length=msg.cylinder_length_m, cylinder_velocity=msg.cylinder_velocity_mps,
-            force_measured=msg.cylinder_force_n, pressure_a=msg.pressure_a_pa,
-            pressure_b=msg.pressure_b_pa, supply_pa=float(msg.supply_pressure_pa),
-            reference=reference)
+        out = self.controller.step_state(msg, armed=self._armed, reference=reference)
         fill_answer(out, msg.header.stamp, msg.step, self._valves, self._status)
         self._valves_pub.publish(self._valves)
         self._status_pub.publish(self._status)
         self._last_step = step
-        if out.mode == 'safe' and self._armed:
+        if out.mode == MODE_SAFE and self._armed:
             self.get_logger().warn(f'step {step}: safe mode ({out.reason}), valves closed',
                                    throttle_duration_sec=_LOG_PERIOD_S)
-        elif out.reason == 'backdrive: reference not finite':
+        elif out.reason == REASON_REFERENCE_NOT_FINITE:
             self.get_logger().warn(f'step {step}: reference {reference.step} has non-finite '
                                    'values; ignored (backdrive)',
                                    throttle_duration_sec=_LOG_PERIOD_S)

@@ -18,7 +18,8 @@ import numpy as np
 
 def walker_demo(*, seconds: float, subject: str, out: Path, domain_id: int | None) -> int:
     """Run the plant alone in realtime for ``seconds`` of sim time; plot the pelvis."""
-    from pam_pogo_common import qos, topics
+    from pam_pogo_common import qos
+    from pam_pogo_core import topics
     from pam_pogo_common.client import BackgroundNode
     from pam_pogo_common.launcher import load_graph
     from pam_pogo_core.geometry import TASK_AXIS_NAMES

@@ -29,6 +29,7 @@ events).
 """
 from __future__ import annotations
 
+import datetime
 import json
 import math
 import sys
@@ -38,24 +39,33 @@ from typing import Any
 
 import numpy as np
 
+from pam_pogo_msgs.msg import (ControllerStatus, CylinderStates, Footswitches, GaitPhase,
+                               GroundTruth, Heartbeat, KinematicState, ReferenceState,
+                               SafetyStatus, SessionEvent, ValveCommands, VentCommand)
+from rclpy.serialization import serialize_message
+from rosgraph_msgs.msg import Clock
+
+from pam_pogo_common import qos
+from pam_pogo_control.controller_node import fill_answer
+from pam_pogo_control.kinematics_node import fill_kinematic_state
 from pam_pogo_control.protocol import (ProtocolError, ProtocolOptions, ProtocolScript,
-                                       SessionDriver, session_graph)
-from pam_pogo_core.geometry import N_CYL, N_TASK, load_geometry
-from pam_pogo_sim.physics import STEP_S
-
-_NS_PER_STEP = int(round(STEP_S * 1e9))
-
-
-def _stamp(step: int, msg_stamp: Any) -> Any:
-    """Write the lockstep stamp of plant step ``step`` (k * 2 ms, as the plant's /clock)."""
-    ns = step * _NS_PER_STEP
-    msg_stamp.sec, msg_stamp.nanosec = divmod(ns, 1_000_000_000)
-    return msg_stamp
-
-
-def _seconds(stamp: Any) -> float:
-    # As every node reads a stamp (sec + 1e-9 nanosec): the same float as in the graph.
-    return stamp.sec + 1e-9 * stamp.nanosec
+                                       SessionDriver, prepare_session, session_graph,
+                                       write_protocol_json)
+from pam_pogo_control.recorder_node import git_revision, qos_from_rclpy
+from pam_pogo_control.replay_node import fill_phase_and_reference, mean_message, mode_message
+from pam_pogo_core import bag
+from pam_pogo_core import topics as names
+from pam_pogo_core.control import MODE_SAFE, Reference, ReferenceSelector, controller_from_params
+from pam_pogo_core.geometry import N_CYL, load_geometry
+from pam_pogo_core.kinematics import estimator_from_params
+from pam_pogo_core.replay import ModeRequest, manager_from_params
+from pam_pogo_core.safety import SafetyState, SafetySupervisor, supervisor_config
+from pam_pogo_core.session_log import SessionLog, metadata_values
+from pam_pogo_core.timing import (SAMPLE_PERIOD_S, ns_as_stamp_s, set_stamp_ns, stamp_ns, stamp_s,
+                                  step_ns)
+from pam_pogo_safety.safety_node import fill_vent, status_message
+from pam_pogo_sim.physics import apply_world_parameters, plant_from_params
+from pam_pogo_sim.plant_node import fill_samples
 
 
 class InProcessRecorder:
@@ -63,31 +73,30 @@ class InProcessRecorder:
 
     # topic -> (message type, the publisher's QoS profile name in pam_pogo_common.qos)
     TOPICS = {
-        '/clock': ('rosgraph_msgs/msg/Clock', 'LOOP_WRITER'),
-        '/pam/cylinder_states': ('pam_pogo_msgs/msg/CylinderStates', 'LOOP_WRITER'),
-        '/pam/footswitches': ('pam_pogo_msgs/msg/Footswitches', 'LOOP_WRITER'),
-        '/sim/ground_truth': ('pam_pogo_msgs/msg/GroundTruth', 'LOOP_WRITER'),
-        '/pam/kinematic_state': ('pam_pogo_msgs/msg/KinematicState', 'LOOP_WRITER'),
-        '/safety/heartbeat': ('pam_pogo_msgs/msg/Heartbeat', 'LOOP_WRITER'),
-        '/pam/reference': ('pam_pogo_msgs/msg/ReferenceState', 'LOOP_WRITER'),
-        '/pam/gait_phase': ('pam_pogo_msgs/msg/GaitPhase', 'LOOP_WRITER'),
-        '/pam/valve_commands': ('pam_pogo_msgs/msg/ValveCommands', 'LOOP_WRITER'),
-        '/pam/controller_status': ('pam_pogo_msgs/msg/ControllerStatus', 'LOOP_WRITER'),
-        '/pam/mode': ('pam_pogo_msgs/msg/ModeState', 'LATCHED'),
-        '/pam/mean_trajectory': ('pam_pogo_msgs/msg/MeanTrajectory', 'LATCHED'),
-        '/safety/status': ('pam_pogo_msgs/msg/SafetyStatus', 'LATCHED'),
-        '/pam/vent': ('pam_pogo_msgs/msg/VentCommand', 'LATCHED'),
-        '/session/events': ('pam_pogo_msgs/msg/SessionEvent', 'SESSION_EVENTS'),
+        names.CLOCK: ('rosgraph_msgs/msg/Clock', 'LOOP_WRITER'),
+        names.CYLINDER_STATES: ('pam_pogo_msgs/msg/CylinderStates', 'LOOP_WRITER'),
+        names.FOOTSWITCHES: ('pam_pogo_msgs/msg/Footswitches', 'LOOP_WRITER'),
+        names.GROUND_TRUTH: ('pam_pogo_msgs/msg/GroundTruth', 'LOOP_WRITER'),
+        names.KINEMATIC_STATE: ('pam_pogo_msgs/msg/KinematicState', 'LOOP_WRITER'),
+        names.SAFETY_HEARTBEAT: ('pam_pogo_msgs/msg/Heartbeat', 'LOOP_WRITER'),
+        names.REFERENCE: ('pam_pogo_msgs/msg/ReferenceState', 'LOOP_WRITER'),
+        names.GAIT_PHASE: ('pam_pogo_msgs/msg/GaitPhase', 'LOOP_WRITER'),
+        names.VALVE_COMMANDS: ('pam_pogo_msgs/msg/ValveCommands', 'LOOP_WRITER'),
+        names.CONTROLLER_STATUS: ('pam_pogo_msgs/msg/ControllerStatus', 'LOOP_WRITER'),
+        names.MODE: ('pam_pogo_msgs/msg/ModeState', 'LATCHED'),
+        names.MEAN_TRAJECTORY: ('pam_pogo_msgs/msg/MeanTrajectory', 'LATCHED'),
+        names.SAFETY_STATUS: ('pam_pogo_msgs/msg/SafetyStatus', 'LATCHED'),
+        names.VENT: ('pam_pogo_msgs/msg/VentCommand', 'LATCHED'),
+        names.SESSION_EVENTS: ('pam_pogo_msgs/msg/SessionEvent', 'SESSION_EVENTS'),
     }
 
     #: What the analysis reads (``pam-pogo analyze``), the latched state and the session events:
     #: a sweep's cells record only these (the full set costs about twice the loop's CPU).
-    ANALYSIS_TOPICS = ('/pam/cylinder_states', '/pam/footswitches', '/sim/ground_truth',
-                       '/pam/kinematic_state', '/pam/reference', '/pam/gait_phase', '/pam/mode',
-                       '/pam/mean_trajectory', '/safety/status', '/pam/vent', '/session/events')
+    ANALYSIS_TOPICS = (names.CYLINDER_STATES, names.FOOTSWITCHES, names.GROUND_TRUTH,
+                       names.KINEMATIC_STATE, names.REFERENCE, names.GAIT_PHASE, names.MODE,
+                       names.MEAN_TRAJECTORY, names.SAFETY_STATUS, names.VENT, names.SESSION_EVENTS)
 
     def __init__(self, topics: tuple[str, ...] | None = None) -> None:
-        from rclpy.serialization import serialize_message
         unknown = set(topics or ()) - set(self.TOPICS)
         if unknown:
             raise ValueError(f'inprocess recorder: unknown topics {sorted(unknown)}')
@@ -100,11 +109,6 @@ class InProcessRecorder:
 
     def start(self, path: Path, now_ns: int, *, subject: str, notes: str,
               parameters: dict[str, Any], recorder_params: dict[str, Any]) -> None:
-        import datetime
-        from pam_pogo_common import qos
-        from pam_pogo_control.recorder_node import git_revision, qos_from_rclpy
-        from pam_pogo_core import bag
-        from pam_pogo_core.session_log import SessionLog
         if path.exists():
             raise ProtocolError(f'{path} exists already; a session bag is never overwritten')
         started = time.time()
@@ -146,12 +150,12 @@ class InProcessRecorder:
     def _write(self, topic: str, msg: Any, log_ns: int) -> None:
         self.writer.write(topic, self._serialize(msg), log_ns)
         self.counts[topic] += 1
-        if topic == '/session/events':
-            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if topic == names.SESSION_EVENTS:
+            stamp = stamp_ns(msg.header.stamp)
             self.writer.update_custom_data(
                 self.log.event(stamp, log_ns, msg.kind, msg.label, msg.detail))
-        elif topic == '/pam/mode':
-            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        elif topic == names.MODE:
+            stamp = stamp_ns(msg.header.stamp)
             values = self.log.mode(stamp, log_ns, mode=msg.mode, sync=msg.sync,
                                    estimator=msg.estimator, pogo=msg.pogo,
                                    amplitude_scale=msg.amplitude_scale, offset=msg.offset,
@@ -160,7 +164,6 @@ class InProcessRecorder:
                 self.writer.update_custom_data(values)
 
     def stop(self, parameters: dict[str, Any]) -> str:
-        from pam_pogo_core.session_log import metadata_values
         writer, self.writer = self.writer, None
         if writer is None:
             return 'no session is running'
@@ -177,15 +180,6 @@ class InProcessWorkcell:
 
     def __init__(self, params: dict[str, dict[str, Any]],
                  recorder: InProcessRecorder | None = None) -> None:
-        from pam_pogo_msgs.msg import (ControllerStatus, CylinderStates, Footswitches, GaitPhase,
-                                       GroundTruth, Heartbeat, KinematicState, ReferenceState,
-                                       ValveCommands)
-        from rosgraph_msgs.msg import Clock
-        from pam_pogo_core.control import controller_from_params
-        from pam_pogo_core.kinematics import estimator_from_params
-        from pam_pogo_core.replay import manager_from_params
-        from pam_pogo_core.safety import SafetySupervisor, supervisor_config
-        from pam_pogo_sim.physics import plant_from_params
         self.params = params
         self.recorder = recorder
         self.plant = plant_from_params(params['plant'])
@@ -200,7 +194,6 @@ class InProcessWorkcell:
         self.controller_armed = False      # the controller's view of /safety/status
         # The controller node's rule for which reference answers state k (times: sim time;
         # in process a reference is never late).
-        from pam_pogo_core.control import ReferenceSelector
         cp = params['controller']
         self.selector = ReferenceSelector(wait_s=float(cp['reference_wait_s']),
                                           active_window_s=float(cp['reference_timeout_s']))
@@ -231,11 +224,10 @@ class InProcessWorkcell:
     @property
     def now_s(self) -> float:
         """Sim time [s] as the graph's clients read the plant's /clock (sec + 1e-9 nanosec)."""
-        sec, nanosec = divmod(self.plant.k * _NS_PER_STEP, 1_000_000_000)
-        return sec + 1e-9 * nanosec
+        return ns_as_stamp_s(step_ns(self.plant.k))
 
     def _log_ns(self) -> int:
-        return self.plant.k * _NS_PER_STEP
+        return step_ns(self.plant.k)
 
     def _record(self, topic: str, msg: Any) -> None:
         if self.recorder is not None:
@@ -253,28 +245,23 @@ class InProcessWorkcell:
             self.plant.step(self._va, self._vb)
 
     def _cycle(self) -> None:
-        from pam_pogo_control.controller_node import fill_answer
-        from pam_pogo_control.kinematics_node import fill_kinematic_state
-        from pam_pogo_control.replay_node import _ESTIMATOR_CODE
-        from pam_pogo_core.control import Reference, ReferenceSelector
-        from pam_pogo_sim.plant_node import fill_samples
         m = self._m
         out = self.plant.out
         k = out.step
-        stamp = _stamp(k, m['clock'].clock)
-        t = _seconds(stamp)
+        stamp = set_stamp_ns(m['clock'].clock, step_ns(k))
+        t = stamp_s(stamp)
         # The plant's sample k.
         fill_samples(out, stamp, 0, m['cyl'], m['fs'], m['gt'])
-        self._record('/clock', m['clock'])
-        self._record('/pam/cylinder_states', m['cyl'])
-        self._record('/pam/footswitches', m['fs'])
-        self._record('/sim/ground_truth', m['gt'])
+        self._record(names.CLOCK, m['clock'])
+        self._record(names.CYLINDER_STATES, m['cyl'])
+        self._record(names.FOOTSWITCHES, m['fs'])
+        self._record(names.GROUND_TRUTH, m['gt'])
         cyl = m['cyl']
         # Kinematics.
         est = self.kinematics.update(k, cyl.length_m, cyl.pressure_a_pa, cyl.pressure_b_pa,
                                      cyl.supply_pressure_pa, cyl.vented)
         kin = fill_kinematic_state(est, stamp, m['kin'])
-        self._record('/pam/kinematic_state', kin)
+        self._record(names.KINEMATIC_STATE, kin)
         # Safety on the sample, then its heartbeat; the stream ages on the clock tick.
         sup = self.safety
         if sup.on_cylinder_states(t, cyl.length_m, cyl.pressure_a_pa, cyl.pressure_b_pa,
@@ -284,7 +271,7 @@ class InProcessWorkcell:
         hb.header.stamp = stamp
         hb.step = k
         hb.vents = self._vents
-        self._record('/safety/heartbeat', hb)
+        self._record(names.SAFETY_HEARTBEAT, hb)
         if sup.check_watchdogs(t):
             self._trip()
         # Replay: footswitches up to k, the gait phase of k, the reference of k + 1. The
@@ -297,25 +284,10 @@ class InProcessWorkcell:
             print('inprocess: teach buffer full: later samples are not recorded',
                   file=sys.stderr)
         o = rp.out
-        ph = m['phase']
-        ph.header.stamp = stamp
-        ph.step = k
-        ph.estimator = _ESTIMATOR_CODE[o.estimator]
-        ph.sync = o.sync
-        ph.replaying = o.replaying
-        ph.t_est, ph.t_rep, ph.error, ph.speed = o.t_est, o.t_rep, o.error, o.speed
-        ph.nominal_speed, ph.match_distance = o.nominal_speed, o.match_distance
-        ref = m['ref']
-        ref_ns = stamp.sec * 1_000_000_000 + stamp.nanosec + _NS_PER_STEP
-        ref.header.stamp.sec, ref.header.stamp.nanosec = divmod(ref_ns, 1_000_000_000)
-        ref.step = k + 1
-        ref.position = o.position
-        ref.velocity = o.velocity
-        ref.replay_time = o.replay_time
-        ref.pam_active = o.pam_active
-        ref.pogo_active = o.pogo_active
-        self._record('/pam/reference', ref)
-        self._record('/pam/gait_phase', ph)
+        ph, ref = m['phase'], m['ref']
+        fill_phase_and_reference(o, stamp, k, ph, ref)
+        self._record(names.REFERENCE, ref)
+        self._record(names.GAIT_PHASE, ph)
         if sup.on_kinematic_state(t, kin.position, kin.velocity, kin.redundancy_residual_m,
                                   kin.valid, t):
             self._trip()
@@ -325,29 +297,17 @@ class InProcessWorkcell:
         # Controller: step k's reference (the replay's answer to k - 1), only while armed.
         reference = None
         if kin.valid:
-            decision, prev = self.selector.select(k, t, True)
-            if decision == ReferenceSelector.USE and self.controller_armed:
-                reference = Reference(int(prev.step), bool(prev.pam_active),
-                                      bool(prev.pogo_active), prev.position, prev.velocity)
-        c = self.controller.step(
-            step=k, armed=self.controller_armed, kinematics_valid=bool(kin.valid),
-            vented=bool(kin.vented), position=kin.position.copy(),
-            velocity=kin.velocity.copy(),
-            length_jacobian=kin.length_jacobian.reshape(N_CYL, N_TASK).copy(),
-            cylinder_length=kin.cylinder_length_m.copy(),
-            cylinder_velocity=kin.cylinder_velocity_mps.copy(),
-            force_measured=kin.cylinder_force_n.copy(), pressure_a=kin.pressure_a_pa.copy(),
-            pressure_b=kin.pressure_b_pa.copy(), supply_pa=float(kin.supply_pressure_pa),
-            reference=reference)
+            reference = self.selector.choose(k, t, True, self.controller_armed)[1]
+        c = self.controller.step_state(kin, armed=self.controller_armed, reference=reference)
         fill_answer(c, stamp, k, m['valves'], m['status'])
-        self._record('/pam/valve_commands', m['valves'])
-        self._record('/pam/controller_status', m['status'])
+        self._record(names.VALVE_COMMANDS, m['valves'])
+        self._record(names.CONTROLLER_STATUS, m['status'])
         # As the plant takes a command: a non-finite valve stays closed.
         np.copyto(self._va, m['valves'].valve_a)
         np.copyto(self._vb, m['valves'].valve_b)
         np.nan_to_num(self._va, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
         np.nan_to_num(self._vb, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
-        if sup.on_controller_status(t, m['status'].mode != 'safe', m['status'].force_error_n, t):
+        if sup.on_controller_status(t, m['status'].mode != MODE_SAFE, m['status'].force_error_n, t):
             self._trip()
         # The reference for k + 1 as the controller receives it (a copy, as a message is).
         self.selector.add(k + 1, Reference(k + 1, bool(o.pam_active), bool(o.pogo_active),
@@ -366,26 +326,18 @@ class InProcessWorkcell:
         self._publish_safety()
 
     def _vent(self, vent: bool, reason: str) -> None:
-        from pam_pogo_msgs.msg import VentCommand
-        msg = VentCommand()
         t = self.safety.now_s if math.isfinite(self.safety.now_s) else 0.0
-        ns = max(int(round(t * 1e9)) if t > 0.0 else 0, self._last_vent_ns + 1)
-        self._last_vent_ns = ns
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
-        msg.vent = vent
-        msg.reason = reason
         if vent:
             self._vents += 1
             self.plant.vented = True
-        msg.number = self._vents
-        self._record('/pam/vent', msg)
+        msg = VentCommand()
+        self._last_vent_ns = fill_vent(msg, vent, reason, t, self._last_vent_ns, self._vents)
+        self._record(names.VENT, msg)
 
     def _publish_safety(self) -> None:
-        from pam_pogo_safety.safety_node import status_message
-        from pam_pogo_msgs.msg import SafetyStatus
         msg = status_message(self.safety)
         self._safety_version = self.safety.version
-        self._record('/safety/status', msg)
+        self._record(names.SAFETY_STATUS, msg)
         armed = msg.state == SafetyStatus.STATE_ARMED
         # The controller: a fresh valve model and force-rate filter when it arms.
         if armed and not self.controller_armed:
@@ -395,21 +347,18 @@ class InProcessWorkcell:
             self._publish_mode()
 
     def _publish_mode(self) -> None:
-        from pam_pogo_control.replay_node import mode_message
         m = mode_message(self.replay)
-        _stamp(self.plant.k, m.header.stamp)
-        self._record('/pam/mode', m)
+        set_stamp_ns(m.header.stamp, step_ns(self.plant.k))
+        self._record(names.MODE, m)
 
     def _on_mean(self, mean: Any) -> None:
-        from pam_pogo_control.replay_node import mean_message
         m = mean_message(mean)
-        _stamp(self.plant.k, m.header.stamp)
-        self._record('/pam/mean_trajectory', m)
+        set_stamp_ns(m.header.stamp, step_ns(self.plant.k))
+        self._record(names.MEAN_TRAJECTORY, m)
 
     # -- the services --
     def reset(self) -> tuple[bool, str]:
         """/safety/reset: arm (refused with the reasons while a fault holds)."""
-        from pam_pogo_core.safety import SafetyState
         sup = self.safety
         was_armed = sup.state is SafetyState.ARMED
         now = max(self.now_s, sup.now_s)
@@ -434,7 +383,6 @@ class InProcessWorkcell:
         return ok, message
 
     def set_plant(self, values: dict[str, Any]) -> None:
-        from pam_pogo_sim.physics import apply_world_parameters
         if values.get('pogo_attached', self.plant.settings.pogo_attached) and \
                 not values.get('robot_attached', self.plant.settings.robot_attached):
             raise ProtocolError('plant parameter pogo_attached refused: pogo_attached needs '
@@ -452,7 +400,7 @@ class InProcessDriver(ProtocolScript):
         self.opts = opts
         self.armed = False
         self.held_step = SessionDriver.FIRST_HOLD
-        self.step_s = STEP_S
+        self.step_s = SAMPLE_PERIOD_S
         self.progress = progress
         self.cell.advance_to(self.held_step)
 
@@ -464,27 +412,25 @@ class InProcessDriver(ProtocolScript):
         pass
 
     def event(self, kind: str, label: str, detail: dict | str = '') -> None:
-        from pam_pogo_msgs.msg import SessionEvent
         msg = SessionEvent()
-        _stamp(self.cell.step, msg.header.stamp)
+        set_stamp_ns(msg.header.stamp, step_ns(self.cell.step))
         msg.kind = kind
         msg.label = label
         msg.detail = detail if isinstance(detail, str) else json.dumps(detail)
-        self.cell._record('/session/events', msg)
+        self.cell._record(names.SESSION_EVENTS, msg)
 
     def trigger(self, name: str) -> str:
-        if name == '/safety/reset':
+        if name == names.SAFETY_RESET:
             ok, message = self.cell.reset()
             if not ok:
                 raise ProtocolError(f'{name} refused: {message}')
             return message
-        if name in ('/safety/operator_vent', '/safety/patient_vent'):
+        if name in (names.OPERATOR_VENT, names.PATIENT_VENT):
             self.cell.manual_vent(name.rsplit('/', 1)[1])
             return f'vented by {name}'
         raise ProtocolError(f'{name}: no such service in process')
 
     def set_mode(self, mode: str, **kw: Any) -> str:
-        from pam_pogo_core.replay import ModeRequest
         ok, message = self.cell.set_mode(ModeRequest(mode=mode, **kw))
         if not ok:
             raise ProtocolError(f'set_mode {mode} refused: {message}')
@@ -499,7 +445,6 @@ class InProcessDriver(ProtocolScript):
 
     @property
     def safety_armed(self) -> bool:
-        from pam_pogo_core.safety import SafetyState
         return self.cell.safety.state is SafetyState.ARMED
 
     @property
@@ -537,7 +482,6 @@ def run_protocol_inprocess(opts: ProtocolOptions, progress: bool = True,
                            topics: tuple[str, ...] | None = None) -> Path:
     """One subject's session in process (:func:`pam_pogo_control.protocol.run_protocol`'s
     twin): the same order, conditions, bag layout and ``protocol.json``."""
-    from pam_pogo_control.protocol import prepare_session, write_protocol_json
     session, subject_file, order, order_seed = prepare_session(opts)
     params = graph_parameters(opts)
     params['plant'].pop('hold_at_step', None)
@@ -549,7 +493,7 @@ def run_protocol_inprocess(opts: ProtocolOptions, progress: bool = True,
     try:
         driver = InProcessDriver(cell, opts, progress=progress)
         driver.wait_sim(driver.step_s, 'starting')
-        recorder.start((session / 'bag').resolve(), cell.step * _NS_PER_STEP,
+        recorder.start((session / 'bag').resolve(), step_ns(cell.step),
                        subject=opts.subject,
                        notes=json.dumps({'order': order, 'order_seed': order_seed,
                                          'seed': opts.seed}),
@@ -559,7 +503,7 @@ def run_protocol_inprocess(opts: ProtocolOptions, progress: bool = True,
         try:
             driver.run(order, log)
         finally:
-            driver.trigger('/safety/operator_vent')
+            driver.trigger(names.OPERATOR_VENT)
             recorder.stop(node_params)
     except KeyboardInterrupt:
         interrupted = True

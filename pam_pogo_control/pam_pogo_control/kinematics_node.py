@@ -18,35 +18,25 @@ A managed node (:mod:`pam_pogo_common.lifecycle`): ``configure`` validates the p
 builds the solver; ``activate`` waits for ``/pam/cylinder_states``; inactive, it publishes
 nothing.
 
-Parameters (``config/kinematics.yaml``): ``geometry_file``, ``sample_period_s``,
-``velocity_cutoff_hz``, ``velocity_filter_order``, ``redundancy_bound_m``, ``length_margin_m``,
-``max_gap_steps``, ``max_iterations``, ``tolerance``. Those marked settable below can be changed
-at run time and are validated (rejected with a reason, never clamped).
+Parameters: values in ``config/kinematics.yaml``, what each means in its ``declare`` below
+(``ros2 param describe``); validated at start-up and on set, rejected with a reason.
 """
 from __future__ import annotations
 
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 
-from pam_pogo_common import qos, topics
+from pam_pogo_common import qos
 from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
-from pam_pogo_common.params import (declare, in_range, make_validator, non_negative, positive,
-                                    validate_startup)
+from pam_pogo_common.params import (declare, in_range, integer, make_validator, non_negative,
+                                    one_of, positive, sample_period, validate_startup)
+from pam_pogo_core import topics
 from pam_pogo_core.geometry import load_geometry
 from pam_pogo_core.kinematics import estimator_from_params
+from pam_pogo_core.timing import SAMPLE_PERIOD_S
 from pam_pogo_msgs.msg import CylinderStates, KinematicState
 
 _WARN_PERIOD_S = 2.0
-
-
-def _order(value: object) -> str | None:
-    return None if int(value) in (1, 2) else 'must be 1 or 2 (Butterworth order)'
-
-
-def _int_at_least(lo: int):
-    def check(value: object) -> str | None:
-        return None if int(value) >= lo else f'must be an integer >= {lo}'
-    return check
 
 
 def fill_kinematic_state(est, stamp, out: KinematicState) -> KinematicState:
@@ -78,7 +68,7 @@ class KinematicsNode(ManagedNode):
         super().__init__('kinematics')
         declare(self, 'geometry_file', 'geometry.yaml', 'device geometry (the one the plant '
                 'uses), a path or a name under the config directory', read_only=True)
-        declare(self, 'sample_period_s', 0.002, 'plant sample period [s]', read_only=True)
+        declare(self, 'sample_period_s', SAMPLE_PERIOD_S, 'plant sample period [s]', read_only=True)
         declare(self, 'velocity_cutoff_hz', 20.0,
                 'cutoff of the Butterworth low-pass after the numerical derivative [Hz]')
         declare(self, 'velocity_filter_order', 2, 'Butterworth order of the velocity filter (1, 2)')
@@ -93,16 +83,15 @@ class KinematicsNode(ManagedNode):
                 'Gauss-Newton stops when the pose step is below this [m or rad]', read_only=True)
 
     def configure_node(self) -> None:
-        period = self.get_parameter('sample_period_s').value
         self._rules = {
-            'sample_period_s': positive,
-            'velocity_cutoff_hz': lambda v: (None if 0 < float(v) < 0.5 / period
-                                             else f'must be in (0, {0.5 / period}) Hz (Nyquist)'),
-            'velocity_filter_order': _order,
+            'sample_period_s': sample_period,
+            'velocity_cutoff_hz': in_range(0.0, 0.5 / SAMPLE_PERIOD_S, open_lo=True,
+                                           open_hi=True, note='Hz (Nyquist)'),
+            'velocity_filter_order': one_of(1, 2, note='(Butterworth order)'),
             'redundancy_bound_m': positive,
             'length_margin_m': non_negative,
-            'max_gap_steps': _int_at_least(1),
-            'max_iterations': _int_at_least(1),
+            'max_gap_steps': integer(1),
+            'max_iterations': integer(1),
             'tolerance': in_range(1e-12, 1e-3),
         }
         validate_startup(self, self._rules)

@@ -129,7 +129,8 @@ def main(argv: list[str]) -> int:
         return 2
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
-    from pam_pogo_common import qos, topics
+    from pam_pogo_common import qos
+    from pam_pogo_core import topics
     from pam_pogo_common.client import BackgroundNode
     from pam_pogo_msgs.msg import ModeState
     from pam_pogo_msgs.srv import FilePath, SetMode

@@ -38,6 +38,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pam_pogo_core import topics
+from pam_pogo_core.timing import SAMPLE_PERIOD_S, stamp_ns, stamp_s, step_at_ns
+
 CONDITIONS = ('A', 'B', 'C', 'D', 'E', 'F')
 LABELS = {
     'A': 'No-Robot', 'B': 'PAM Backdrive (teach)', 'C': 'PAM Replay with Synch',
@@ -117,7 +120,7 @@ class ProtocolScript:
         while time.monotonic() < deadline:
             self.check_graph()
             try:
-                self.trigger('/safety/reset')
+                self.trigger(topics.SAFETY_RESET)
                 self.wait_armed(10.0)
                 # Still armed a moment later (a stream that lagged at the reset vents at once).
                 self.wait_sim(0.1, 'armed')
@@ -175,7 +178,7 @@ class ProtocolScript:
             # Strap POGO on with the robot vented (its cylinders jump from their parked
             # lengths to the legs' pose), then re-arm; the PAM reference is kept.
             self.armed = False
-            self.trigger('/safety/operator_vent')
+            self.trigger(topics.OPERATOR_VENT)
             self.set_plant(pogo_attached=True, walker__trainer_assist=o.trainer_assist_teach)
             self.wait_sim(0.5, 'attaching POGO')
             self.arm()
@@ -209,10 +212,9 @@ class SessionDriver(ProtocolScript):
     FIRST_HOLD = 1
 
     def __init__(self, client: Any, graph: Any, opts: ProtocolOptions) -> None:
-        from pam_pogo_common import qos, topics
+        from pam_pogo_common import qos
         from pam_pogo_msgs.msg import ControllerStatus, GaitPhase, SafetyStatus, SessionEvent
         from rosgraph_msgs.msg import Clock
-        from pam_pogo_sim.physics import STEP_S
 
         self.client = client
         self.graph = graph
@@ -222,8 +224,7 @@ class SessionDriver(ProtocolScript):
         self.armed = False   # faults only abort the protocol once the robot was armed
         # Lockstep: the step the plant is held at (None: realtime, nothing is held).
         self.held_step: int | None = self.FIRST_HOLD if opts.time_mode == 'lockstep' else None
-        self.step_s = STEP_S
-        self._step_ns = int(round(STEP_S * 1e9))
+        self.step_s = SAMPLE_PERIOD_S
         # How far the graph has got: polled, not a callback per 500 Hz sample (client.Latest).
         self._clock = client.latest(Clock, topics.CLOCK, qos.LOOP)
         self._phase = client.latest(GaitPhase, topics.GAIT_PHASE, qos.LOOP)
@@ -241,14 +242,14 @@ class SessionDriver(ProtocolScript):
         if self.held_step is None:
             return time.monotonic() - self._wall0
         msg = self._clock.poll()
-        return 0.0 if msg is None else msg.clock.sec + 1e-9 * msg.clock.nanosec
+        return 0.0 if msg is None else stamp_s(msg.clock)
 
     @property
     def clock_step(self) -> int:
         msg = self._clock.poll()
         if msg is None:
             return -1
-        return (msg.clock.sec * 1_000_000_000 + msg.clock.nanosec + 500) // self._step_ns
+        return step_at_ns(stamp_ns(msg.clock))
 
     @property
     def phase_step(self) -> int:
@@ -294,7 +295,7 @@ class SessionDriver(ProtocolScript):
         req.mode = mode
         for k, v in kw.items():
             setattr(req, k, v)
-        res = self.client.call(SetMode, '/replay/set_mode', req, timeout=30.0)
+        res = self.client.call(SetMode, topics.SET_MODE, req, timeout=30.0)
         if not res.success:
             raise ProtocolError(f'set_mode {mode} refused: {res.message}')
         return res.message
@@ -355,7 +356,7 @@ class SessionDriver(ProtocolScript):
         if self.held_step is not None:
             # Held at FIRST_HOLD since the bring-up (its /clock may have gone out before this
             # node's subscriptions were matched): one step on, seen by them.
-            for sub, name in ((self._clock, '/clock'), (self._phase, 'gait phase'),
+            for sub, name in ((self._clock, topics.CLOCK), (self._phase, 'gait phase'),
                               (self._status, 'controller status')):
                 self.client.wait_for(lambda s=sub: s.get_publisher_count() > 0 or
                                      self.check_graph(), timeout, f'the {name} publisher')
@@ -363,7 +364,7 @@ class SessionDriver(ProtocolScript):
         self.client.wait_for(lambda: self.now > 0.0 or self.check_graph(), timeout,
                              'the plant\'s /clock')
         self.client.wait_for(lambda: self.safety is not None, timeout, 'the safety status')
-        for srv, name in ((SetMode, '/replay/set_mode'), (Trigger, '/safety/reset')):
+        for srv, name in ((SetMode, topics.SET_MODE), (Trigger, topics.SAFETY_RESET)):
             self.client.wait_for(self.client.client(srv, name).service_is_ready, timeout,
                                  f'service {name}')
 
@@ -466,7 +467,7 @@ def run_protocol(opts: ProtocolOptions) -> Path:
             req = StartSession.Request(output_dir=str(bag_dir.resolve()), subject=opts.subject,
                                        notes=json.dumps({'order': order, 'order_seed': order_seed,
                                                          'seed': opts.seed}))
-            res = client.call(StartSession, '/recorder/start', req, timeout=30.0)
+            res = client.call(StartSession, topics.RECORDER_START, req, timeout=30.0)
             if not res.success:
                 raise ProtocolError(f'recorder refused to start: {res.message}')
             driver.event('protocol', opts.subject, {'order': order, 'order_seed': order_seed,
@@ -475,7 +476,7 @@ def run_protocol(opts: ProtocolOptions) -> Path:
                 driver.run(order, log)
             finally:
                 try:
-                    driver.trigger('/safety/operator_vent')
+                    driver.trigger(topics.OPERATOR_VENT)
                 except (ProtocolError, TimeoutError):
                     pass
                 # The session's last events in the recorder's queue before it is asked to stop
@@ -484,7 +485,7 @@ def run_protocol(opts: ProtocolOptions) -> Path:
                     print('protocol: the recorder did not acknowledge every session event in '
                           '5 s; the bag may lack the last ones', file=sys.stderr)
                 try:
-                    client.call(Trigger, '/recorder/stop', Trigger.Request(), timeout=30.0)
+                    client.call(Trigger, topics.RECORDER_STOP, Trigger.Request(), timeout=30.0)
                 except TimeoutError:
                     print('protocol: recorder did not answer stop; run `pam-pogo recover`',
                           file=sys.stderr)

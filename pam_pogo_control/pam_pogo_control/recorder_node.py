@@ -30,10 +30,8 @@ uses sim time.
 The bag layout, flushing, splitting and recovery are in :mod:`pam_pogo_core.bag`; this node only
 discovers, subscribes and hands bytes over.
 
-Parameters (``config/recorder.yaml``): ``output_root``, ``topics``, ``exclude_topics``,
-``discovery_period_s``, ``drain_period_s``, ``split_duration_s``, ``flush_period_s``,
-``queue_depth``, ``compression``, ``query_parameters``, ``record_on_activate``, ``subject``,
-``source_dir``.
+Parameters: values in ``config/recorder.yaml``, what each means in its ``declare`` below
+(``ros2 param describe``).
 
 A managed node (:mod:`pam_pogo_common.lifecycle`) with no required input: it discovers and
 records while active; deactivation (or SIGINT/SIGTERM) closes a running session's bag.
@@ -61,12 +59,12 @@ from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from std_srvs.srv import Trigger
 
-from pam_pogo_common import topics as names
 from pam_pogo_common.executor import NeverRun, taker
 from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
 from pam_pogo_common.params import declare, in_range, make_validator, validate_startup
 from pam_pogo_core import bag
+from pam_pogo_core import topics as names
 from pam_pogo_core.session_log import SessionLog, metadata_values
 from pam_pogo_core.errors import BagError
 from pam_pogo_msgs.msg import ModeState, SessionEvent
@@ -718,9 +716,7 @@ class RecorderNode(ManagedNode):
         return res
 
 def main() -> int:
-    # rclpy's experimental EventsExecutor.spin() (Jazzy wheels here) never dispatches timers,
-    # services or subscriptions, and ignores SIGINT; the single-threaded executor does.
-    return run_node(RecorderNode, events_executor=False)
+    return run_node(RecorderNode)
 
 
 if __name__ == '__main__':

@@ -17,26 +17,14 @@ from pam_pogo_msgs.msg import (Footswitches, GaitPhase, KinematicState, MeanTraj
 from pam_pogo_msgs.srv import FilePath, SetMode
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 
-from pam_pogo_common import params, qos, topics
+from pam_pogo_common import params, qos
 from pam_pogo_common.executor import taker
 from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
-from pam_pogo_core import phase, replay
+from pam_pogo_core import phase, replay, topics
 from pam_pogo_core.geometry import N_TASK, load_geometry
+from pam_pogo_core.timing import SAMPLE_PERIOD_NS, SAMPLE_PERIOD_S, set_stamp_ns, stamp_ns, stamp_s
 _ESTIMATOR_CODE = {'state': GaitPhase.ESTIMATOR_STATE, 'footswitch': GaitPhase.ESTIMATOR_FOOTSWITCH}
-
-
-def _floats(n: int, lo: float | None = None):
-    def check(value):
-        v = np.asarray(value, dtype=float)
-        if v.shape != (n,):
-            return f'must have {n} elements'
-        if not np.all(np.isfinite(v)):
-            return 'must be finite'
-        if lo is not None and np.any(v < lo):
-            return f'must be >= {lo}'
-        return None
-    return check
 
 
 def _window(value):
@@ -46,8 +34,28 @@ def _window(value):
     return None
 
 
-def _int_at_least(lo: int):
-    return lambda v: None if int(v) >= lo and float(v) == int(v) else f'must be an integer >= {lo}'
+def fill_phase_and_reference(out: replay.ReplayStep, stamp, k: int, ph: GaitPhase,
+                             ref: ReferenceState) -> None:
+    """The manager's answer to sample k into the gait phase of k and the reference of k + 1
+    (stamped one plant step later); also used by the in-process runner."""
+    ph.header.stamp = stamp
+    ph.step = k
+    ph.estimator = _ESTIMATOR_CODE[out.estimator]
+    ph.sync = out.sync
+    ph.replaying = out.replaying
+    ph.t_est = out.t_est
+    ph.t_rep = out.t_rep
+    ph.error = out.error
+    ph.speed = out.speed
+    ph.nominal_speed = out.nominal_speed
+    ph.match_distance = out.match_distance
+    set_stamp_ns(ref.header.stamp, stamp_ns(stamp) + SAMPLE_PERIOD_NS)
+    ref.step = k + 1
+    ref.position = out.position
+    ref.velocity = out.velocity
+    ref.replay_time = out.replay_time
+    ref.pam_active = out.pam_active
+    ref.pogo_active = out.pogo_active
 
 
 class ReplayNode(ManagedNode):
@@ -62,7 +70,6 @@ class ReplayNode(ManagedNode):
         self._ref_msg = ReferenceState()
         self._ref_msg.header.frame_id = 'pam_base'
         self._phase_msg = GaitPhase()
-        self._step_ns = int(round(self._p('step_period_s') * 1e9))
 
         # The 500 Hz streams go without QoS event handlers: each is a waitable the executor
         # scans on every wake-up, a large share of this node's CPU at 500 Hz.
@@ -101,8 +108,8 @@ class ReplayNode(ManagedNode):
         def d(node, name, *args, **kw):
             self._names.append(name)
             return params.declare(node, name, *args, **kw)
-        d(self, 'step_period_s', 0.002, 'Plant step period [s]; the reference is computed one '
-          'step ahead', read_only=True)
+        d(self, 'sample_period_s', SAMPLE_PERIOD_S, 'Plant step period [s]; the reference is '
+          'computed one step ahead', read_only=True)
         d(self, 'feedback_gain', 2.5, 'K of eqs. (4)-(6): u = f0 + K e [1/s per unit phase]')
         d(self, 'min_speed_ratio', 0.0, 'Lower saturation of the replay speed u as a fraction of '
           'f0 (>= 0: the timer never runs backwards)')
@@ -140,13 +147,13 @@ class ReplayNode(ManagedNode):
 
     def _validate_parameters(self) -> None:
         self._rules = {
-            'step_period_s': params.positive,
+            'sample_period_s': params.sample_period,
             'feedback_gain': params.non_negative,
-            'min_speed_ratio': lambda v: None if 0.0 <= float(v) < 1.0 else 'must be in [0, 1)',
-            'max_speed_ratio': lambda v: None if float(v) > 1.0 else 'must be > 1',
+            'min_speed_ratio': params.in_range(0.0, 1.0, open_hi=True),
+            'max_speed_ratio': params.in_range(1.0, open_lo=True),
             'weights': self._check_weights,
-            'reference_samples': _int_at_least(phase.MIN_SAMPLES),
-            'teach_min_cycles': _int_at_least(2),
+            'reference_samples': params.integer(phase.MIN_SAMPLES),
+            'teach_min_cycles': params.integer(2),
             'teach_min_period_s': params.positive,
             'teach_max_period_s': params.positive,
             'teach_max_period_cv': params.positive,
@@ -155,8 +162,8 @@ class ReplayNode(ManagedNode):
             'teach_max_outlier_fraction': params.in_range(0.0, 1.0),
             'teach_min_lateral_amplitude_m': params.positive,
             'teach_max_duration_s': params.positive,
-            'footswitch_gain': lambda v: None if 0.0 < float(v) <= 1.0 else 'must be in (0, 1]',
-            'footswitch_lead_lag': lambda v: None if 0.0 <= float(v) < 1.0 else 'must be in [0, 1)',
+            'footswitch_gain': params.in_range(0.0, 1.0, open_lo=True),
+            'footswitch_lead_lag': params.in_range(0.0, 1.0, open_hi=True),
             'footswitch_period_window': _window,
             'max_amplitude_scale': params.positive,
             'max_offset_m': params.non_negative,
@@ -185,7 +192,7 @@ class ReplayNode(ManagedNode):
         self.manager = None
 
     def _check_weights(self, value) -> str | None:
-        reason = _floats(phase.N_STATE, 0.0)(value)
+        reason = params.floats(phase.N_STATE, lo=0.0)(value)
         if reason is None and not any(float(v) > 0 for v in value):
             reason = 'needs at least one positive weight'
         return reason
@@ -223,9 +230,7 @@ class ReplayNode(ManagedNode):
     # ------------------------------------------------------------------ hot path
     def _on_footswitches(self, msg: Footswitches) -> None:
         # Queued and consumed with the KinematicState of the same step (the manager's rule).
-        stamp = msg.header.stamp
-        self.manager.add_footswitch(int(msg.step), stamp.sec + 1e-9 * stamp.nanosec,
-                                    bool(msg.right))
+        self.manager.add_footswitch(int(msg.step), stamp_s(msg.header.stamp), bool(msg.right))
 
     def _on_state(self, msg: KinematicState) -> None:
         # Footswitch samples already delivered but not yet dispatched are taken here: one
@@ -236,7 +241,7 @@ class ReplayNode(ManagedNode):
                 self._on_footswitches(m)
         k = int(msg.step)
         stamp = msg.header.stamp
-        t = stamp.sec + 1e-9 * stamp.nanosec
+        t = stamp_s(stamp)
         mgr = self.manager
         overflowed = mgr.teach_overflowed
         if not mgr.step(k, t, msg.position, msg.velocity, bool(msg.valid)):
@@ -245,32 +250,9 @@ class ReplayNode(ManagedNode):
             return
         if mgr.teach_overflowed and not overflowed:
             self.get_logger().warning('teach buffer full: later samples are not recorded')
-        out = mgr.out
-        ph = self._phase_msg
-        ph.header.stamp = stamp
-        ph.step = k
-        ph.estimator = _ESTIMATOR_CODE[out.estimator]
-        ph.sync = out.sync
-        ph.replaying = out.replaying
-        ph.t_est = out.t_est
-        ph.t_rep = out.t_rep
-        ph.error = out.error
-        ph.speed = out.speed
-        ph.nominal_speed = out.nominal_speed
-        ph.match_distance = out.match_distance
-        ref = self._ref_msg
-        # Reference for step k + 1.
-        ns = stamp.sec * 1_000_000_000 + stamp.nanosec + self._step_ns
-        ref.header.stamp.sec = ns // 1_000_000_000
-        ref.header.stamp.nanosec = ns % 1_000_000_000
-        ref.step = k + 1
-        ref.position = out.position
-        ref.velocity = out.velocity
-        ref.replay_time = out.replay_time
-        ref.pam_active = out.pam_active
-        ref.pogo_active = out.pogo_active
-        self.pub_reference.publish(ref)
-        self.pub_phase.publish(ph)
+        fill_phase_and_reference(mgr.out, stamp, k, self._phase_msg, self._ref_msg)
+        self.pub_reference.publish(self._ref_msg)
+        self.pub_phase.publish(self._phase_msg)
 
     # ------------------------------------------------------------------ safety
     def _on_safety(self, msg: SafetyStatus) -> None:
@@ -368,9 +350,7 @@ def mean_from_message(msg: MeanTrajectory) -> phase.MeanTrajectory:
 
 
 def main() -> int:
-    # The EventsExecutor of this rclpy (7.1.5) spins at ~30% CPU while idle and ignores SIGINT;
-    # the single-threaded executor is cheap enough at 500 Hz for this node.
-    return run_node(ReplayNode, events_executor=False)
+    return run_node(ReplayNode)
 
 
 if __name__ == '__main__':

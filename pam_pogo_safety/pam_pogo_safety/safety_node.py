@@ -34,15 +34,19 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.exceptions import InvalidParameterTypeException
 from std_srvs.srv import Trigger
 
-from pam_pogo_common import qos, topics
+from pam_pogo_common import qos
+from pam_pogo_common.executor import taker
 from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
 from pam_pogo_common.writers import SingleWriterWatch
+from pam_pogo_core import topics
+from pam_pogo_core.control import MODE_SAFE
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import load_geometry
 from pam_pogo_core.safety import (NODE_ONLY_PARAMETERS, STREAM_SOURCE, STREAMS, Fault, Monitor,
                                   SafetyConfig, SafetyState, SafetySupervisor, WatchdogMonitor,
                                   supervisor_config)
+from pam_pogo_core.timing import seconds_to_ns, set_stamp_ns, stamp_s
 
 _HARDWARE_ID = 'pam_pogo'
 _WRITER_CHECK_PERIOD_S = 0.1
@@ -107,22 +111,25 @@ _PARAMETERS: dict[str, tuple[Any, str, bool]] = {
 _NODE_ONLY = NODE_ONLY_PARAMETERS
 
 
-def _stamp_s(stamp: Any) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
-def _to_time(t: float, msg: Any) -> Any:
-    """Write float seconds into a builtin_interfaces/Time (clamped at zero)."""
-    ns = int(round(t * 1e9)) if t > 0.0 else 0
-    msg.sec, msg.nanosec = divmod(ns, 1_000_000_000)
-    return msg
+def fill_vent(msg: VentCommand, vent: bool, reason: str, t: float, last_ns: int,
+              number: int) -> int:
+    """A vent command (``number``: vents so far, the heartbeat's count) stamped at ``t`` [s], or
+    1 ns after the previous command when sim time stands still: every command is distinct (a
+    receiver that drops repeated commands must not drop a new switch press). Returns the stamp
+    [ns]; also used by the in-process runner."""
+    ns = max(seconds_to_ns(t), last_ns + 1)
+    set_stamp_ns(msg.header.stamp, ns)
+    msg.vent = vent
+    msg.reason = reason
+    msg.number = number
+    return ns
 
 
 def status_message(sup: SafetySupervisor) -> SafetyStatus:
     """The supervisor's state as the latched /safety/status message (stamped with the newest
     sample's time); also used by the in-process runner."""
     msg = SafetyStatus()
-    _to_time(sup.now_s if math.isfinite(sup.now_s) else 0.0, msg.header.stamp)
+    set_stamp_ns(msg.header.stamp, seconds_to_ns(sup.now_s if math.isfinite(sup.now_s) else 0.0))
     msg.state = int(sup.state)
     msg.fault_active = bool(sup.blocking_reasons())
     fault: Fault | None = sup.latched
@@ -130,7 +137,7 @@ def status_message(sup: SafetySupervisor) -> SafetyStatus:
         msg.fault_name = fault.name
         msg.fault_value = float(fault.value) if math.isfinite(fault.value) else float('nan')
         msg.fault_threshold = float(fault.threshold)
-        _to_time(fault.onset_s, msg.fault_stamp)
+        set_stamp_ns(msg.fault_stamp, seconds_to_ns(fault.onset_s))
     msg.message = sup.status_message()
     return msg
 
@@ -283,7 +290,7 @@ class SafetyNode(ManagedNode):
 
     # -- the loop streams (hot path: no formatting, no logging unless something trips) --
     def _on_cylinder_states(self, msg: CylinderStates) -> None:
-        t = _stamp_s(msg.header.stamp)
+        t = stamp_s(msg.header.stamp)
         sup = self._sup
         if sup.on_cylinder_states(t, msg.length_m, msg.pressure_a_pa, msg.pressure_b_pa,
                                   msg.supply_pressure_pa, msg.vented, time.monotonic(),
@@ -304,7 +311,7 @@ class SafetyNode(ManagedNode):
             self._publish_status()
 
     def _on_kinematic_state(self, msg: KinematicState) -> None:
-        t = _stamp_s(msg.header.stamp)
+        t = stamp_s(msg.header.stamp)
         if self._sup.on_kinematic_state(t, msg.position, msg.velocity,
                                         msg.redundancy_residual_m, msg.valid, time.monotonic()):
             self._vent_now(t)
@@ -312,15 +319,15 @@ class SafetyNode(ManagedNode):
             self._publish_status()
 
     def _on_controller_status(self, msg: ControllerStatus) -> None:
-        t = _stamp_s(msg.header.stamp)
-        if self._sup.on_controller_status(t, msg.mode != 'safe', msg.force_error_n,
+        t = stamp_s(msg.header.stamp)
+        if self._sup.on_controller_status(t, msg.mode != MODE_SAFE, msg.force_error_n,
                                           time.monotonic()):
             self._vent_now(t)
         if self._sup.version != self._published_version:
             self._publish_status()
 
     def _on_gait_phase(self, msg: GaitPhase) -> None:
-        t = _stamp_s(msg.header.stamp)
+        t = stamp_s(msg.header.stamp)
         # Without a reference the phase numbers are undefined; only a replay must be finite.
         values = (msg.t_est, msg.t_rep, msg.error, msg.speed) if msg.replaying else ()
         if self._sup.on_gait_phase(t, values, time.monotonic()):
@@ -349,17 +356,16 @@ class SafetyNode(ManagedNode):
         """
         takers = []
         for name, sub in self._subs.items():
-            take = getattr(sub.handle, 'take_message', None)
+            take = taker(sub)
             if take is None:        # another rclpy: the executor will deliver them
                 return
-            takers.append((sub, take, self._handlers[name]))
+            takers.append((take, self._handlers[name]))
         for _ in range(limit):
             taken_any = False
-            for sub, take, handler in takers:
-                with sub.handle:
-                    taken = take(sub.msg_type, False)
-                if taken is not None:
-                    handler(taken[0])
+            for take, handler in takers:
+                msg = take()
+                if msg is not None:
+                    handler(msg)
                     taken_any = True
             if not taken_any:
                 return
@@ -385,20 +391,13 @@ class SafetyNode(ManagedNode):
             self.get_logger().error(f'VENT: {fault.message}')
 
     def _publish_vent(self, vent: bool, reason: str, t: float) -> None:
-        msg = self._vent_msg
-        # Strictly increasing stamps: every command is distinct even when sim time stands
-        # still (a receiver that drops repeated commands must not drop a new switch press).
-        ns = max(int(round(t * 1e9)) if t > 0.0 else 0, self._last_vent_ns + 1)
-        self._last_vent_ns = ns
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
-        msg.vent = vent
-        msg.reason = reason
         if vent:
             # Also said by every heartbeat from now on: the plant steps on the heartbeat, so in
             # lockstep it vents on the very step, whatever order the two topics arrive in.
             self._heartbeat.vents += 1
-        msg.number = self._heartbeat.vents
-        self._vent_pub.publish(msg)
+        self._last_vent_ns = fill_vent(self._vent_msg, vent, reason, t, self._last_vent_ns,
+                                       self._heartbeat.vents)
+        self._vent_pub.publish(self._vent_msg)
 
     def _publish_status(self) -> None:
         sup = self._sup
@@ -522,10 +521,7 @@ class SafetyNode(ManagedNode):
 
 
 def main() -> int:
-    # The EventsExecutor of this rclpy (7.1.5) never answers services (reset and the vent
-    # switches would hang), ignores SIGINT/SIGTERM and idles at ~20% CPU: use the
-    # single-threaded executor.
-    return run_node(SafetyNode, events_executor=False)
+    return run_node(SafetyNode)
 
 
 if __name__ == '__main__':

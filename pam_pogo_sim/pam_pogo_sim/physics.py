@@ -36,11 +36,11 @@ from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import (HIP_CYLINDERS, KNEE_CYLINDERS, N_CYL, N_PAM_CYL, N_TASK,
                                     Geometry, pam_lengths)
 from pam_pogo_core.pneumatics import CylinderBank, seal_friction
+from pam_pogo_core.timing import SAMPLE_PERIOD_S
 from pam_pogo_core.walker import BODY_AXES, N_BODY, Subject, Walker
 
 from pam_pogo_sim.sensors import CylinderSensors, FootswitchSensor, SensorSettings
 
-STEP_S = 0.002
 # Winter (2009), Biomechanics and Motor Control of Human Movement, table 4.1.
 _HAT_FRACTION = 0.678
 _THIGH_FRACTION = 0.100
@@ -154,7 +154,7 @@ def build_mjcf(geom: Geometry, subject: Subject, *, device_mass_kg: float) -> st
                           for i in range(N_CYL))
     return f'''<mujoco model="pam_pogo_{subject.id}">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{_f(STEP_S)}" integrator="implicitfast" gravity="0 0 -9.81">
+  <option timestep="{_f(SAMPLE_PERIOD_S)}" integrator="implicitfast" gravity="0 0 -9.81">
     <flag contact="disable"/>
   </option>
   <worldbody>
@@ -379,7 +379,7 @@ class Plant:
         self.rng = np.random.default_rng(seed)
         self.device_mass_kg = device_mass_kg
         self.bank = CylinderBank(geom)
-        self.dt = STEP_S
+        self.dt = SAMPLE_PERIOD_S
         self.k = 0
         self.vented = True
         self.out = PlantOutputs()

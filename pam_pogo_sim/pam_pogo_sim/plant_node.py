@@ -53,13 +53,8 @@ for it too while heartbeats are arriving (one within ``lockstep_timeout_s`` of w
 slow safety node is never samples behind the loop when it arms; with no live safety node a
 vented plant steps on without it.
 
-Parameters (``config/plant.yaml``), validated at start-up and on set (rejected with a reason):
-read-only ``lockstep``, ``geometry_file``, ``belt_piece_kg``; at run time ``subject_file`` (a new
-person steps on), ``seed`` (restarts the random stream), ``walker.cadence_scale``,
-``walker.trainer_assist``, ``robot_attached``, ``pogo_attached``, ``footswitch_glitch_rate_hz``,
-``length_noise_sd_m``, ``pressure_noise_sd_pa``, ``length_adc_bits``, ``pressure_adc_bits``,
-``pressure_sensor_full_scale_pa``, ``lockstep_timeout_s``, ``deadman_timeout_s``,
-``lockstep_heartbeat_lag_steps``, ``hold_at_step``.
+Parameters: values in ``config/plant.yaml``, what each means in its ``declare`` below
+(``ros2 param describe``); validated at start-up and on set, rejected with a reason.
 """
 from __future__ import annotations
 
@@ -76,21 +71,22 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
-from pam_pogo_common import qos, topics
+from pam_pogo_common import qos
 from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
 from pam_pogo_common.writers import SingleWriterWatch
-from pam_pogo_common.params import declare, make_validator, validate_startup
+from pam_pogo_common.params import declare, in_range, integer, make_validator, validate_startup
+from pam_pogo_core import topics
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import N_CYL, load_geometry
 from pam_pogo_core.safety import VentCount
 from pam_pogo_core.walker import load_subject
 from pam_pogo_msgs.msg import (CylinderStates, Footswitches, GroundTruth, Heartbeat,
                                ValveCommands, VentCommand)
-from pam_pogo_sim.physics import (STEP_S, Plant, apply_world_parameters, check_pattern_in_range,
+from pam_pogo_core.timing import SAMPLE_PERIOD_S, set_stamp_ns, stamp_ns, step_ns
+from pam_pogo_sim.physics import (Plant, apply_world_parameters, check_pattern_in_range,
                                   plant_from_params)
 
-_NS_PER_STEP = int(round(STEP_S * 1e9))
 _WARN_PERIOD_S = 2.0
 _REALTIME_MAX_CATCH_UP = 25     # steps (50 ms) one late timer tick may catch up
 _WRITER_CHECK_PERIOD_S = 0.1    # graph introspection of the command streams' writers
@@ -100,20 +96,6 @@ _DIAGNOSTICS_PERIOD_S = 1.0     # the deadline counts on /diagnostics (wall time
 # wall-clock checks run at least this often (a quarter of lockstep_timeout_s if shorter).
 _REPUBLISH_PERIOD_S = 0.25
 _LOCKSTEP_TICK_S = 0.05
-
-
-def _ns(stamp) -> int:
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
-
-
-def _range(lo: float, hi: float, *, open_lo: bool = False, integer: bool = False):
-    def check(value: object) -> str | None:
-        if integer and (isinstance(value, bool) or not isinstance(value, int)):
-            return 'must be an integer'
-        v = float(value)
-        ok = math.isfinite(v) and (lo < v if open_lo else lo <= v) and v <= hi
-        return None if ok else f'must be in {"(" if open_lo else "["}{lo}, {hi}]'
-    return check
 
 
 def _subject_rule(geometry_file: str):
@@ -262,7 +244,7 @@ class PlantNode(ManagedNode):
             self._timer = self.create_timer(min(self._lockstep_timeout / 4.0, _LOCKSTEP_TICK_S),
                                             self._on_lockstep_timer, clock=steady)
         else:
-            self._timer = self.create_timer(STEP_S, self._on_realtime_timer, clock=steady)
+            self._timer = self.create_timer(SAMPLE_PERIOD_S, self._on_realtime_timer, clock=steady)
         self._timer.cancel()                      # runs while active
         self.get_logger().info(
             f'plant configured: subject {self.plant.subject.id}, '
@@ -347,22 +329,22 @@ class PlantNode(ManagedNode):
         geometry_file = self.get_parameter('geometry_file').value
         supply = load_geometry(geometry_file).supply_pressure_pa
         return {
-            'belt_piece_kg': _range(0.0, 50.0),
+            'belt_piece_kg': in_range(0.0, 50.0),
             'subject_file': _subject_rule(geometry_file),
-            'seed': _range(0, 2 ** 63 - 1, integer=True),
-            'walker.cadence_scale': _range(0.5, 1.5),
-            'walker.trainer_assist': _range(0.0, 1.0),
-            'footswitch_glitch_rate_hz': _range(0.0, 10.0),
-            'length_noise_sd_m': _range(0.0, 1.0e-3),
-            'pressure_noise_sd_pa': _range(0.0, 2.0e4),
-            'length_adc_bits': _range(8, 24, integer=True),
-            'pressure_adc_bits': _range(8, 24, integer=True),
-            'pressure_sensor_full_scale_pa': _range(supply, 5.0e6),
-            'lockstep_timeout_s': _range(0.001, 60.0),
-            'deadman_timeout_s': _range(STEP_S, 10.0),
-            'lockstep_heartbeat_lag_steps': _range(0, 5000, integer=True),
-            'command_timeout_s': _range(STEP_S, 10.0),
-            'hold_at_step': _range(-1, 2 ** 62, integer=True),
+            'seed': integer(0, 2 ** 63 - 1),
+            'walker.cadence_scale': in_range(0.5, 1.5),
+            'walker.trainer_assist': in_range(0.0, 1.0),
+            'footswitch_glitch_rate_hz': in_range(0.0, 10.0),
+            'length_noise_sd_m': in_range(0.0, 1.0e-3),
+            'pressure_noise_sd_pa': in_range(0.0, 2.0e4),
+            'length_adc_bits': integer(8, 24),
+            'pressure_adc_bits': integer(8, 24),
+            'pressure_sensor_full_scale_pa': in_range(supply, 5.0e6),
+            'lockstep_timeout_s': in_range(0.001, 60.0),
+            'deadman_timeout_s': in_range(SAMPLE_PERIOD_S, 10.0),
+            'lockstep_heartbeat_lag_steps': integer(0, 5000),
+            'command_timeout_s': in_range(SAMPLE_PERIOD_S, 10.0),
+            'hold_at_step': integer(-1, 2 ** 62),
         }
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -402,7 +384,7 @@ class PlantNode(ManagedNode):
 
     # -- dead-man --
     def _deadman_steps(self) -> int:
-        return max(1, int(round(self._deadman_s / STEP_S)))
+        return max(1, int(round(self._deadman_s / SAMPLE_PERIOD_S)))
 
     def _heartbeat_alive(self) -> tuple[bool, str]:
         k = self.plant.k
@@ -414,7 +396,7 @@ class PlantNode(ManagedNode):
                 return False, (f'safety heartbeat stale: newest is for step {self._hb_step}, '
                                f'plant is at step {k}')
         else:
-            age = (k - self._hb_rx_step) * STEP_S
+            age = (k - self._hb_rx_step) * SAMPLE_PERIOD_S
             if age > self._deadman_s:
                 return False, f'safety heartbeat stale: {age:.3f} s old'
         return True, ''
@@ -426,7 +408,7 @@ class PlantNode(ManagedNode):
 
     # -- callbacks --
     def _on_heartbeat(self, msg: Heartbeat) -> None:
-        if self._vent_count.on_heartbeat(int(msg.vents), _ns(msg.header.stamp)):
+        if self._vent_count.on_heartbeat(int(msg.vents), stamp_ns(msg.header.stamp)):
             # A vent command the safety node sent (its /pam/vent may come later or not at all).
             self._vent(f'safety heartbeat: vent command #{msg.vents} (ahead of its message)')
         step = int(msg.step)
@@ -444,7 +426,7 @@ class PlantNode(ManagedNode):
         self._last_vent_key = key
         if msg.vent:
             reason = f'vent command: {msg.reason or "(no reason given)"}'
-            if not self._vent_count.on_command(int(msg.number), _ns(msg.header.stamp)):
+            if not self._vent_count.on_command(int(msg.number), stamp_ns(msg.header.stamp)):
                 # Applied already from the heartbeat that counted it; arriving after a reset
                 # that came in between, it is no new vent.
                 self.get_logger().info(f'{reason} (#{msg.number}) at step {self.plant.k}: '
@@ -617,7 +599,7 @@ class PlantNode(ManagedNode):
     def _on_realtime_timer(self) -> None:
         # Sample k belongs to wall time t0 + k dt: a late tick catches up (every sample is
         # still published); far behind (a stalled machine), the schedule restarts from now.
-        due = int((time.monotonic() - self._rt_t0) / STEP_S) - self._rt_k0
+        due = int((time.monotonic() - self._rt_t0) / SAMPLE_PERIOD_S) - self._rt_k0
         behind = due - self.plant.k
         if behind > _REALTIME_MAX_CATCH_UP:
             self.stats['overruns'] += 1
@@ -641,7 +623,7 @@ class PlantNode(ManagedNode):
                 if run > d['longest_run']:
                     d['longest_run'] = run
             if not self.plant.vented and self._hb_step >= 0 and \
-                    (self.plant.k - self._hb_rx_step) * STEP_S > self._deadman_s:
+                    (self.plant.k - self._hb_rx_step) * SAMPLE_PERIOD_S > self._deadman_s:
                 self.stats['deadman_vents'] += 1
                 self._vent(f'dead-man: safety heartbeat older than {self._deadman_s} s')
             if fresh:
@@ -654,14 +636,10 @@ class PlantNode(ManagedNode):
         out = self.plant.out
         k = out.step
         if self.lockstep:
-            stamp = self._clock_msg.clock
-            stamp.sec = k // 500
-            stamp.nanosec = (k % 500) * _NS_PER_STEP
+            stamp = set_stamp_ns(self._clock_msg.clock, step_ns(k))
         else:
             # Realtime: the sample's nominal wall time on the 500 Hz schedule (ROS time).
-            ns = self._rt_stamp0_ns + (k + self._rt_k0) * _NS_PER_STEP
-            stamp = self._rt_stamp
-            stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
+            stamp = set_stamp_ns(self._rt_stamp, self._rt_stamp0_ns + step_ns(k + self._rt_k0))
         cyl, fs, gt = self._cyl_msg, self._fs_msg, self._gt_msg
         fill_samples(out, stamp, self.deadlines['run'], cyl, fs, gt)
         try:
@@ -735,10 +713,7 @@ class PlantNode(ManagedNode):
 
 
 def main() -> int:
-    # The single-threaded executor: rclpy's experimental EventsExecutor (Jazzy 7.1.5) here
-    # neither fires timers (the lockstep watchdog, the realtime step) nor returns on SIGINT or
-    # SIGTERM, so a plant under it could not be stopped cleanly.
-    return run_node(PlantNode, events_executor=False)
+    return run_node(PlantNode)
 
 
 if __name__ == '__main__':

@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.linalg.lapack import dgels
@@ -56,6 +57,7 @@ from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import (HIP_CYLINDERS, KNEE_CYLINDERS, N_CYL, N_PAM, N_PAM_CYL,
                                     N_TASK, Geometry)
 from pam_pogo_core.pneumatics import PneumaticParams, mass_flow, seal_friction
+from pam_pogo_core.timing import SAMPLE_PERIOD_S
 
 #: Table I proportional gains in task-axis order (x forward, y lateral, z up, rotation,
 #: obliquity, left hip, left knee, right hip, right knee) [N/m or N m/rad].
@@ -63,7 +65,13 @@ TABLE_I_GAINS_P = (3000.0, 2800.0, 3000.0, 200.0, 200.0, 80.0, 350.0, 80.0, 350.
 #: Table I derivative gains, same order [N s/m or N m s/rad].
 TABLE_I_GAINS_D = (150.0, 150.0, 150.0, 20.0, 20.0, 5.0, 30.0, 5.0, 30.0)
 
-MODES = ('safe', 'backdrive', 'position')
+#: ControllerStatus.mode, written by :class:`Controller` and compared by its readers.
+MODE_SAFE = 'safe'
+MODE_BACKDRIVE = 'backdrive'
+MODE_POSITION = 'position'
+MODES = (MODE_SAFE, MODE_BACKDRIVE, MODE_POSITION)
+#: ControllerStatus.reason of a step whose reference had non-finite values (backdrive).
+REASON_REFERENCE_NOT_FINITE = 'backdrive: reference not finite'
 _REASON_POSITION = {(True, True): 'position: PAM+POGO', (True, False): 'position: PAM',
                     (False, True): 'position: POGO'}
 _Z = 2
@@ -183,7 +191,7 @@ class ForceTracker:
             controller's model of the hardware = plant's value times this factor) [1].
     """
 
-    def __init__(self, geom: Geometry, *, period_s: float = 0.002, force_gain: float = 150.0,
+    def __init__(self, geom: Geometry, *, period_s: float = SAMPLE_PERIOD_S, force_gain: float = 150.0,
                  pressure_sum_gain: float = 20.0, mean_pressure_pa: float = 1.6e5,
                  pressure_margin_pa: float = 1.0e4, valve_lag_compensation: bool = True,
                  valve_area_scale: float = 1.0, piston_area_scale: float = 1.0,
@@ -387,7 +395,7 @@ class ControlOutput:
     """What the controller decided for one step (arrays reused between steps)."""
 
     step: int = 0
-    mode: str = 'safe'
+    mode: str = MODE_SAFE
     reason: str = 'safety not armed'
     reference_used: bool = False
     reference_step: int = 0
@@ -441,7 +449,7 @@ class Controller:
 
     def __init__(self, geom: Geometry, *, gains_p=TABLE_I_GAINS_P, gains_d=TABLE_I_GAINS_D,
                  weight_compensation_n: float = 60.0, force_rate_feedforward: bool = True,
-                 force_rate_cutoff_hz: float = 20.0, period_s: float = 0.002,
+                 force_rate_cutoff_hz: float = 20.0, period_s: float = SAMPLE_PERIOD_S,
                  force_limit_fraction: float = 0.9, friction_compensation: float = 0.0,
                  friction_smoothing_mps: float = 0.01, **tracker: object) -> None:
         self.geom = geom
@@ -498,7 +506,7 @@ class Controller:
 
     # -- the step --
     def _safe(self, out: ControlOutput, reason: str, force_measured: np.ndarray) -> ControlOutput:
-        out.mode = 'safe'
+        out.mode = MODE_SAFE
         out.reason = reason
         out.reference_used = False
         out.reference_step = 0
@@ -511,8 +519,23 @@ class Controller:
         out.force_measured_n[:] = force_measured
         np.negative(force_measured, out=out.force_error_n)
         self.rate.reset()
-        self._last_mode = 'safe'
+        self._last_mode = MODE_SAFE
         return out
+
+    def step_state(self, state: Any, *, armed: bool,
+                   reference: Reference | None = None) -> ControlOutput:
+        """:meth:`step` on one kinematic state: a :class:`~pam_pogo_core.kinematics.
+        KinematicEstimate` or a ``pam_pogo_msgs/KinematicState`` (the same field names; the
+        message's Jacobian is flat). The one call of the controller node, the in-process runner
+        and :class:`~pam_pogo_core.loop.ControlLoop`."""
+        return self.step(
+            step=int(state.step), armed=armed, kinematics_valid=bool(state.valid),
+            vented=bool(state.vented), position=state.position, velocity=state.velocity,
+            length_jacobian=state.length_jacobian.reshape(N_CYL, N_TASK),
+            cylinder_length=state.cylinder_length_m, cylinder_velocity=state.cylinder_velocity_mps,
+            force_measured=state.cylinder_force_n, pressure_a=state.pressure_a_pa,
+            pressure_b=state.pressure_b_pa, supply_pa=float(state.supply_pressure_pa),
+            reference=reference)
 
     def step(self, *, step: int, armed: bool, kinematics_valid: bool, vented: bool,
              position: np.ndarray, velocity: np.ndarray, length_jacobian: np.ndarray,
@@ -578,12 +601,12 @@ class Controller:
             out.reference_used = False
             out.reference_step = 0
         tau[_Z] += self.weight_compensation_n
-        mode = 'position' if (pam_pos or pogo_pos) else 'backdrive'
+        mode = MODE_POSITION if (pam_pos or pogo_pos) else MODE_BACKDRIVE
         out.mode = mode
-        if mode == 'position':
+        if mode == MODE_POSITION:
             out.reason = _REASON_POSITION[(pam_pos, pogo_pos)]
         elif invalid_reference:
-            out.reason = 'backdrive: reference not finite'
+            out.reason = REASON_REFERENCE_NOT_FINITE
         else:
             out.reason = 'backdrive: no reference' if reference is None else 'backdrive'
         out.task_force_desired[:] = tau
@@ -664,6 +687,18 @@ class ReferenceSelector:
 
     def active(self, now: float) -> bool:
         return self._last_rx is not None and now - self._last_rx <= self.active_window_s
+
+    def choose(self, step: int, now: float, waited: bool,
+               armed: bool) -> tuple[str, Reference | None]:
+        """:meth:`select`, and the controller's rule on its answer: a reference is acted on
+        only while armed (safe, it is still waited for: the replay stays in step with the loop
+        and is not behind the moment the workcell arms). Returns the decision and the
+        :class:`Reference` to use (None unless USE and armed)."""
+        decision, ref = self.select(step, now, waited)
+        if decision != self.USE or not armed:
+            return decision, None
+        return decision, Reference(int(ref.step), bool(ref.pam_active), bool(ref.pogo_active),
+                                   ref.position, ref.velocity)
 
     def select(self, step: int, now: float, waited: bool) -> tuple[str, object | None]:
         """Decide for kinematic state ``step``.

@@ -45,6 +45,7 @@ from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import (HIP_CYLINDERS, KNEE_CYLINDERS, N_CYL, N_PAM, N_PAM_CYL,
                                     N_TASK, Geometry)
 from pam_pogo_core.pneumatics import net_force
+from pam_pogo_core.timing import SAMPLE_PERIOD_S
 
 #: Reasons a sample is rejected (``KinematicsEstimator.reason_counts`` keys).
 REASONS = ('non_finite_length', 'non_finite_pressure', 'out_of_stroke', 'hip_out_of_reach',
@@ -434,7 +435,7 @@ class KinematicsEstimator:
         solver: solver options forwarded to :class:`PamPogoKinematics`.
     """
 
-    def __init__(self, geom: Geometry, *, period_s: float = 0.002,
+    def __init__(self, geom: Geometry, *, period_s: float = SAMPLE_PERIOD_S,
                  velocity_cutoff_hz: float = 20.0, filter_order: int = 2,
                  redundancy_bound_m: float = 1e-3, length_margin_m: float = 5e-3,
                  max_gap_steps: int = 10, **solver: float) -> None:

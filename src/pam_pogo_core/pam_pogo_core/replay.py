@@ -394,7 +394,7 @@ class ReplayManager:
 def replay_settings(p: dict) -> phase.ReplaySettings:
     """The replay timer's settings from the node's parameter values (names as in replay.yaml)."""
     return phase.ReplaySettings(
-        step_period_s=float(p['step_period_s']), gain=float(p['feedback_gain']),
+        step_period_s=float(p['sample_period_s']), gain=float(p['feedback_gain']),
         min_speed_ratio=float(p['min_speed_ratio']), max_speed_ratio=float(p['max_speed_ratio']),
         weights=tuple(float(w) for w in p['weights']),
         footswitch_gain=float(p['footswitch_gain']),
@@ -427,7 +427,7 @@ def manager_from_params(geometry: Geometry, p: dict, **kw) -> ReplayManager:
     a ``reference_file`` is loaded (MeanTrajectoryError if it is unusable)."""
     manager = ReplayManager(
         geometry, replay_settings(p), teach_config(p),
-        teach_max_samples=int(float(p['teach_max_duration_s']) / float(p['step_period_s'])),
+        teach_max_samples=int(float(p['teach_max_duration_s']) / float(p['sample_period_s'])),
         limits=shaping_limits(p), **kw)
     if p.get('reference_file'):
         manager.install(phase.MeanTrajectory.load(str(p['reference_file'])))

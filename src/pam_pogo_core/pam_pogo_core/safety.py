@@ -39,6 +39,7 @@ import numpy as np
 
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import CYLINDER_NAMES, N_CYL, Geometry, TASK_AXIS_NAMES, TASK_AXIS_UNITS
+from pam_pogo_core.timing import SAMPLE_PERIOD_S
 
 #: Streams the safety node can watch, in the order of the loop (also every node's heartbeat).
 STREAMS = ('cylinder_states', 'kinematic_state', 'controller_status', 'gait_phase')
@@ -57,7 +58,7 @@ MISSED_CYCLES = 'missed_cycles'
 _PAM_AXES = range(0, 5)
 _POGO_AXES = range(5, 9)
 _MAX_WATCHDOG_TIMEOUT_S = 0.1
-_MAX_MISSED_CYCLES = 50           # 0.1 s at 500 Hz, the longest watchdog timeout
+_MAX_MISSED_CYCLES = round(_MAX_WATCHDOG_TIMEOUT_S / SAMPLE_PERIOD_S)
 
 
 class SafetyState(IntEnum):
@@ -673,7 +674,7 @@ class SafetyConfig:
     def timeout(self, stream: str) -> float:
         return self.watchdog_timeout_s[self.watched_streams.index(stream)]
 
-    def reaction_time_s(self, monitor: str, cycle_s: float = 0.002) -> float:
+    def reaction_time_s(self, monitor: str, cycle_s: float = SAMPLE_PERIOD_S) -> float:
         """Worst-case time from fault onset to the vent command for a monitor [s].
 
         The debounce window plus one sample period to see it, or the watchdog timeout (a stream

@@ -1,4 +1,8 @@
-"""Topic and service names of the workcell graph (absolute, so remapping stays explicit)."""
+"""Topic and service names of the workcell graph (absolute, so remapping stays explicit).
+
+Plain strings, so they live in the ROS-free core: the nodes publish on these constants, and
+analysis, the in-process runner and the bag tools name the topics they read with the same ones.
+"""
 
 # Hardware contract (plant or hardware driver)
 CYLINDER_STATES = '/pam/cylinder_states'    # pam_pogo_msgs/CylinderStates, 500 Hz
@@ -52,4 +56,12 @@ LINKS = (
     (SAFETY_STATUS, 'safety', 'replay'),
     (SAFETY_HEARTBEAT, 'safety', 'plant'),
     (VENT, 'safety', 'plant'),
+)
+
+__all__ = (
+    'CYLINDER_STATES', 'FOOTSWITCHES', 'VALVE_COMMANDS', 'VENT', 'PLANT_RESET_VENT', 'CLOCK',
+    'GROUND_TRUTH', 'KINEMATIC_STATE', 'REFERENCE', 'CONTROLLER_STATUS', 'GAIT_PHASE', 'MODE',
+    'MEAN_TRAJECTORY', 'SET_MODE', 'SAVE_REFERENCE', 'LOAD_REFERENCE', 'SAFETY_STATUS',
+    'SAFETY_HEARTBEAT', 'SAFETY_RESET', 'OPERATOR_VENT', 'PATIENT_VENT', 'DIAGNOSTICS',
+    'SESSION_EVENTS', 'RECORDER_START', 'RECORDER_STOP', 'LINKS',
 )
