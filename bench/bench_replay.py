@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from graph_tests import graph_test_module
 from pam_pogo_core import phase
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -79,17 +80,9 @@ def bench_teach() -> None:
 
 
 def bench_graph(subjects: list[str] | None, quick: bool) -> None:
-    sys.path.insert(0, str(ROOT / 'test'))
-    try:
-        import test_sync_graph as sg
-    except ImportError as exc:
-        print(f'# graph benchmarks skipped: {exc}', flush=True)
-        return
-    missing = sg.missing_nodes()
-    if missing:
-        print(f'# graph benchmarks skipped: not built yet: {", ".join(missing)}', flush=True)
-        return
-    sg.run_benchmarks(subjects=subjects, quick=quick)
+    sg = graph_test_module('test_sync_graph', 'graph benchmarks')
+    if sg is not None:
+        sg.run_benchmarks(subjects=subjects, quick=quick)
 
 
 def main(argv: list[str]) -> int:

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from graph_tests import graph_test_module
 from pam_pogo_core.geometry import load_geometry
 from pam_pogo_core.safety import SafetyConfig, SafetySupervisor
 
@@ -112,17 +113,9 @@ def bench_node(trials: int = 30) -> None:
 
 
 def bench_soak(minutes: float, plant_lockstep_timeout_s: float | None) -> None:
-    sys.path.insert(0, str(ROOT / 'test'))
-    try:
-        import test_safety_faults as tf
-    except ImportError as exc:
-        print(f'# soak skipped: {exc}', flush=True)
-        return
-    missing = tf.missing_nodes()
-    if missing:
-        print(f'# soak skipped: not built yet: {", ".join(missing)}', flush=True)
-        return
-    tf.run_soak(minutes, plant_lockstep_timeout_s=plant_lockstep_timeout_s)
+    tf = graph_test_module('test_safety_faults', 'soak')
+    if tf is not None:
+        tf.run_soak(minutes, plant_lockstep_timeout_s=plant_lockstep_timeout_s)
 
 
 def main(argv: list[str]) -> int:

@@ -20,42 +20,48 @@ from pam_pogo_core import topics
 from pam_pogo_msgs.msg import CylinderStates, KinematicState, ValveCommands
 
 
-class KinematicsEcho(Node):
-    def __init__(self) -> None:
-        super().__init__('kinematics')
-        self._out = KinematicState()
-        self._pub = self.create_publisher(KinematicState, topics.KINEMATIC_STATE, qos.LOOP)
-        self.create_subscription(CylinderStates, topics.CYLINDER_STATES, self._on, qos.LOOP)
+class _Echo(Node):
+    """Answers each message of ``in_topic`` with its preallocated ``out`` message, stamped and
+    numbered as the input (``fill`` copies the rest)."""
 
-    def _on(self, msg: CylinderStates) -> None:
+    def __init__(self, name: str, in_type, in_topic: str, out, out_topic: str, fill=None) -> None:
+        super().__init__(name)
+        self._out = out
+        self._fill = fill
+        self._pub = self.create_publisher(type(out), out_topic, qos.LOOP)
+        self.create_subscription(in_type, in_topic, self._on, qos.LOOP)
+
+    def _on(self, msg) -> None:
         out = self._out
         out.header.stamp = msg.header.stamp
         out.step = msg.step
-        out.cylinder_length_m = msg.length_m
-        out.pressure_a_pa = msg.pressure_a_pa
-        out.pressure_b_pa = msg.pressure_b_pa
-        out.valid = True
+        if self._fill is not None:
+            self._fill(msg, out)
         self._pub.publish(out)
 
 
-class ControllerEcho(Node):
-    def __init__(self) -> None:
-        super().__init__('controller')
-        self._out = ValveCommands()
-        self._out.valve_a = np.full(10, 0.1)
-        self._out.valve_b = np.full(10, -0.1)
-        self._pub = self.create_publisher(ValveCommands, topics.VALVE_COMMANDS, qos.LOOP)
-        self.create_subscription(KinematicState, topics.KINEMATIC_STATE, self._on, qos.LOOP)
+def _kinematic_state(msg: CylinderStates, out: KinematicState) -> None:
+    out.cylinder_length_m = msg.length_m
+    out.pressure_a_pa = msg.pressure_a_pa
+    out.pressure_b_pa = msg.pressure_b_pa
+    out.valid = True
 
-    def _on(self, msg: KinematicState) -> None:
-        out = self._out
-        out.header.stamp = msg.header.stamp
-        out.step = msg.step
-        self._pub.publish(out)
+
+def kinematics_echo() -> _Echo:
+    return _Echo('kinematics', CylinderStates, topics.CYLINDER_STATES, KinematicState(),
+                 topics.KINEMATIC_STATE, _kinematic_state)
+
+
+def controller_echo() -> _Echo:
+    out = ValveCommands()
+    out.valve_a = np.full(10, 0.1)
+    out.valve_b = np.full(10, -0.1)
+    return _Echo('controller', KinematicState, topics.KINEMATIC_STATE, out,
+                 topics.VALVE_COMMANDS)
 
 
 def main() -> int:
-    roles = {'kinematics': KinematicsEcho, 'controller': ControllerEcho}
+    roles = {'kinematics': kinematics_echo, 'controller': controller_echo}
     if len(sys.argv) < 2 or sys.argv[1] not in roles:
         print(f'usage: {sys.argv[0]} {{{",".join(roles)}}} [--ros-args ...]', file=sys.stderr)
         return 2

@@ -1,6 +1,10 @@
 """Helpers for node and graph tests."""
 from __future__ import annotations
 
+import contextlib
+from typing import Iterator
+
+import pytest
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from pam_pogo_common.client import BackgroundNode
@@ -115,3 +119,27 @@ def refuses_bad_startup_parameter(domain_id, tmp_path, node: str, params: dict, 
     codes = graph.stop()
     assert codes[node] == 2
     assert name in graph.log_tail(node)
+
+
+@contextlib.contextmanager
+def own_graph(tmp_path_factory, name: str, only, *, stop_timeout: float = 5.0,
+              **load_kw) -> Iterator[tuple[object, int]]:
+    """The nodes ``only`` of graph.yaml on a quiet domain of their own (discovery on this host),
+    started; yields (graph, domain) and stops the graph after. For module-scoped fixtures:
+    node start-up is the expensive part of a graph test."""
+    from conftest import _next_domain
+    from test_safety_node import quiet_domain
+
+    from pam_pogo_common.launcher import load_graph
+    domain = quiet_domain(_next_domain())
+    log_dir = tmp_path_factory.mktemp(name)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv('ROS_DOMAIN_ID', str(domain))
+        mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        graph = load_graph('graph.yaml', domain_id=domain, only=only, log_dir=log_dir,
+                           **load_kw)
+        graph.start()
+        try:
+            yield graph, domain
+        finally:
+            graph.stop(timeout=stop_timeout)

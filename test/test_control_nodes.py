@@ -18,6 +18,7 @@ from pam_pogo_msgs.msg import (ControllerStatus, CylinderStates, Heartbeat, Kine
 
 from pam_pogo_common import qos
 from pam_pogo_common.launcher import load_graph
+from pam_pogo_control.kinematics_node import fill_kinematic_state
 from pam_pogo_core import geometry as g, topics
 from pam_pogo_core.control import TABLE_I_GAINS_P
 from rostest_helpers import (TestClient, bring_up_feeding, refuses_bad_startup_parameter,
@@ -227,23 +228,7 @@ class ControllerDriver:
         cyl = _cylinder_states(step, task)
         est = self.kin.update(step, cyl.length_m, cyl.pressure_a_pa, cyl.pressure_b_pa,
                               cyl.supply_pressure_pa, vented)
-        kin = KinematicState()
-        kin.header.stamp = cyl.header.stamp
-        kin.step = step
-        kin.position = est.position
-        kin.velocity = est.velocity
-        kin.task_force = est.task_force
-        kin.cylinder_length_m = est.cylinder_length_m
-        kin.cylinder_velocity_mps = est.cylinder_velocity_mps
-        kin.cylinder_force_n = est.cylinder_force_n
-        kin.length_jacobian = est.length_jacobian.reshape(-1)
-        kin.pressure_a_pa = est.pressure_a_pa
-        kin.pressure_b_pa = est.pressure_b_pa
-        kin.supply_pressure_pa = est.supply_pressure_pa
-        kin.vented = est.vented
-        kin.redundancy_ok = est.redundancy_ok
-        kin.valid = est.valid
-        return kin
+        return fill_kinematic_state(est, cyl.header.stamp, KinematicState())
 
     def reference(self, step: int, *, pam=True, pogo=False, offset=None) -> None:
         ref = ReferenceState()

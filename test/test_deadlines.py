@@ -79,34 +79,20 @@ class Watcher:
 
 @pytest.fixture(scope='module')
 def lockstep_graph(tmp_path_factory):
-    from conftest import _next_domain
-    from rostest_helpers import TestClient
-    from test_safety_node import quiet_domain
-
-    from pam_pogo_common.launcher import load_graph
-    domain = quiet_domain(_next_domain())
-    log_dir = tmp_path_factory.mktemp('deadlines')
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv('ROS_DOMAIN_ID', str(domain))
-        mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-        # The watchdogs widened to their longest (0.1 s of sim time, 50 steps) so that the
-        # missed-cycle monitor (10 steps) is the one that speaks. The plant keeps its shipped
-        # lockstep_timeout_s (3 s, so a live controller that a loaded machine holds up is
-        # waited for); the test shortens it only for the window in which it stops the controller.
-        params = {'safety': {'missed_cycles_max': float(LIMIT_CYCLES),
-                             'watchdog_timeout_s': [0.1, 0.1, 0.1, 0.1]}}
-        graph = load_graph('graph.yaml', domain_id=domain, only=NODES, log_dir=log_dir,
-                           params=params)
-        graph.start()
-        try:
-            with TestClient('deadlines', domain_id=domain) as client:
-                w = Watcher(client)
-                graph.bring_up()
-                w.wait_until(lambda: w.status is not None and w.deadlines.get('cycles', 0) > 0,
-                             'the safety status and the plant diagnostics')
-                yield graph, w
-        finally:
-            graph.stop(timeout=5.0)
+    from rostest_helpers import TestClient, own_graph
+    # The watchdogs widened to their longest (0.1 s of sim time, 50 steps) so that the
+    # missed-cycle monitor (10 steps) is the one that speaks. The plant keeps its shipped
+    # lockstep_timeout_s (3 s, so a live controller that a loaded machine holds up is
+    # waited for); the test shortens it only for the window in which it stops the controller.
+    params = {'safety': {'missed_cycles_max': float(LIMIT_CYCLES),
+                         'watchdog_timeout_s': [0.1, 0.1, 0.1, 0.1]}}
+    with own_graph(tmp_path_factory, 'deadlines', NODES, params=params) as (graph, domain):
+        with TestClient('deadlines', domain_id=domain) as client:
+            w = Watcher(client)
+            graph.bring_up()
+            w.wait_until(lambda: w.status is not None and w.deadlines.get('cycles', 0) > 0,
+                         'the safety status and the plant diagnostics')
+            yield graph, w
 
 
 def _arm(graph, w) -> None:

@@ -41,6 +41,26 @@ def _spin_in_thread(executor, stop: threading.Event) -> threading.Thread:
     return thread
 
 
+def _lean_and_feeder(node, feeder, ctx):
+    """The node under test on a LeanExecutor (spun by the test), its feeder spinning on a
+    SingleThreadedExecutor in a thread: (lean, feeder executor, stop event, thread)."""
+    ex = LeanExecutor(node)
+    feeder_ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    feeder_ex.add_node(feeder)
+    stop = threading.Event()
+    return ex, feeder_ex, stop, _spin_in_thread(feeder_ex, stop)
+
+
+def _stop(stop: threading.Event, thread: threading.Thread, executors, nodes) -> None:
+    """End _spin_in_thread's spin, then the executors and the nodes."""
+    stop.set()
+    thread.join(2.0)
+    for ex in executors:
+        ex.shutdown()
+    for node in nodes:
+        node.destroy_node()
+
+
 @pytest.fixture
 def ctx(domain_id):
     context = rclpy.context.Context()
@@ -87,11 +107,7 @@ def test_every_kind_of_entity_is_served(ctx):
     pub = feeder.create_publisher(Int64, '/lean/x', DEEP)
     caller = feeder.create_client(Trigger, '/lean/plain')
     waiter = feeder.create_client(Trigger, '/lean/waiting')
-    ex = LeanExecutor(node)
-    feeder_ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
-    feeder_ex.add_node(feeder)
-    stop = threading.Event()
-    thread = _spin_in_thread(feeder_ex, stop)
+    ex, feeder_ex, stop, thread = _lean_and_feeder(node, feeder, ctx)
     try:
         spin_until(ex, lambda: pub.get_subscription_count() > 0 and caller.service_is_ready()
                    and waiter.service_is_ready())
@@ -121,12 +137,7 @@ def test_every_kind_of_entity_is_served(ctx):
         ex.spin_once(timeout_sec=0.1)
         assert 999 not in got
     finally:
-        stop.set()
-        thread.join(2.0)
-        ex.shutdown()
-        feeder_ex.shutdown()
-        node.destroy_node()
-        feeder.destroy_node()
+        _stop(stop, thread, (ex, feeder_ex), (node, feeder))
 
 
 def test_a_managed_node_activates_through_a_waiting_change_state(ctx):
@@ -139,11 +150,7 @@ def test_a_managed_node_activates_through_a_waiting_change_state(ctx):
     feeder = Node('lean_manager', context=ctx)
     change = feeder.create_client(ChangeState, '/lean_managed/change_state')
     pub = feeder.create_publisher(Int64, '/lean/in', qos.LOOP)
-    ex = LeanExecutor(node)
-    feeder_ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
-    feeder_ex.add_node(feeder)
-    stop = threading.Event()
-    thread = _spin_in_thread(feeder_ex, stop)
+    ex, feeder_ex, stop, thread = _lean_and_feeder(node, feeder, ctx)
     try:
         spin_until(ex, change.service_is_ready)
         results: list[bool] = []
@@ -161,12 +168,7 @@ def test_a_managed_node_activates_through_a_waiting_change_state(ctx):
             spin_until(ex, lambda: len(results) == (1 if label == 'configure' else 2))
         assert results == [True, True] and node.lifecycle_state == 'active'
     finally:
-        stop.set()
-        thread.join(2.0)
-        ex.shutdown()
-        feeder_ex.shutdown()
-        node.destroy_node()
-        feeder.destroy_node()
+        _stop(stop, thread, (ex, feeder_ex), (node, feeder))
 
 
 def test_the_sim_clock_is_taken_first_and_polled_subscriptions_are_left_alone(ctx):

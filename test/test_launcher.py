@@ -129,18 +129,24 @@ def test_the_ready_barrier_sees_a_loop_that_closed_before_it_was_asked(tmp_path,
     assert 'stopped at step 1:' in graph.log_tail('plant', 5)
 
 
+def _until_ready(proc) -> list[str]:
+    """The launcher's output up to its verdict on the bring-up, which must be "ready"."""
+    lines = []
+    for line in proc.stdout:
+        lines.append(line)
+        if 'graph ready' in line or 'bring-up failed' in line:
+            break
+    assert lines and 'graph ready in' in lines[-1], ''.join(lines)
+    return lines
+
+
 @pytest.mark.graph
 def test_pam_pogo_up_starts_and_stops_cleanly(tmp_path, domain_id):
     """`./pam-pogo up` with the plant alone: ready, runs, then Ctrl-C stops every node with
     status 0."""
     proc = _up(tmp_path, domain_id, '--graph', 'graph_plant.yaml')
     try:
-        lines = []
-        for line in proc.stdout:
-            lines.append(line)
-            if 'graph ready' in line or 'bring-up failed' in line:
-                break
-        assert 'graph ready in' in lines[-1], ''.join(lines)
+        lines = _until_ready(proc)
         time.sleep(1.0)
         assert proc.poll() is None, ''.join(lines)
     finally:
@@ -159,12 +165,7 @@ def test_full_graph_up_then_sigint_every_node_exits_0_within_2_s_and_the_bag_rea
     proc = _up(tmp_path / 'logs', domain_id, '--param', 'recorder.record_on_activate=true',
                '--param', f'recorder.output_root={sessions}', '--param', 'recorder.subject=UP')
     try:
-        lines = []
-        for line in proc.stdout:
-            lines.append(line)
-            if 'graph ready' in line or 'bring-up failed' in line:
-                break
-        assert 'graph ready in' in lines[-1], ''.join(lines)
+        _until_ready(proc)
         time.sleep(2.0)
     finally:
         os.killpg(proc.pid, signal.SIGINT)

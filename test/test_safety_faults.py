@@ -438,33 +438,24 @@ class Workcell:
 @pytest.fixture(scope='module')
 def workcell(tmp_path_factory):
     """One lockstep graph for the module (node start-up is the expensive part); its own domain."""
-    from conftest import _next_domain
-    from rostest_helpers import TestClient
-    from test_safety_node import quiet_domain
-
-    from pam_pogo_common.launcher import load_graph
-    domain = quiet_domain(_next_domain())
-    log_dir = tmp_path_factory.mktemp('safety_faults')
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv('ROS_DOMAIN_ID', str(domain))
-        mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-        graph = load_graph('graph.yaml', domain_id=domain, only=GRAPH_NODES, log_dir=log_dir)
-        graph.start()
-        try:
-            with TestClient('safety_faults_plant', domain_id=domain, use_sim_time=False) as client:
+    from rostest_helpers import TestClient, own_graph
+    try:
+        with own_graph(tmp_path_factory, 'safety_faults', GRAPH_NODES,
+                       stop_timeout=3.0) as (graph, domain):
+            with TestClient('safety_faults_plant', domain_id=domain,
+                            use_sim_time=False) as client:
                 wc = Workcell(graph, client)
                 wc.bring_up()
                 wc.wait_until(lambda: wc.status is not None, 'the latched safety status')
                 wc.wait_streams()
                 yield wc
-        finally:
-            graph.stop(timeout=3.0)
-            if RESULTS:
-                print('\nsafety fault latencies (sim time, ms):')
-                for name, r in RESULTS.items():
-                    print(f'  {name:30s} command {r["to_vent_command_ms"]:6.1f}  relief '
-                          f'{r["to_relief_open_ms"]:6.1f}  atmosphere {r["to_atmosphere_ms"]:6.1f}'
-                          f'  (configured {r["configured_reaction_ms"]:.1f})')
+    finally:
+        if RESULTS:
+            print('\nsafety fault latencies (sim time, ms):')
+            for name, r in RESULTS.items():
+                print(f'  {name:30s} command {r["to_vent_command_ms"]:6.1f}  relief '
+                      f'{r["to_relief_open_ms"]:6.1f}  atmosphere {r["to_atmosphere_ms"]:6.1f}'
+                      f'  (configured {r["configured_reaction_ms"]:.1f})')
 
 
 @pytest.fixture
@@ -545,22 +536,14 @@ def test_nan_sensor_value(wc):
     wc.assert_accepted_after()
 
 
-def test_sensor_stream_stops(wc):
+@pytest.mark.parametrize('stream', ['cylinder_states', 'controller_status'])
+def test_a_stream_that_stops_trips_its_watchdog(wc, stream):
+    """The plant's samples or the controller's status stop: that stream's watchdog vents."""
     onset = (wc.k - 1) * DT               # the last sample seen
-    wc.silent = {'cylinder_states'}
+    wc.silent = {stream}
     wc.run_until_vented(max_steps=100)
-    wc.check_fault('watchdog_cylinder_states', onset)
-    wc.assert_refused('cylinder_states')
-    wc.silent = set()
-    wc.assert_accepted_after()
-
-
-def test_controller_stops(wc):
-    onset = (wc.k - 1) * DT
-    wc.silent = {'controller_status'}
-    wc.run_until_vented(max_steps=100)
-    wc.check_fault('watchdog_controller_status', onset)
-    wc.assert_refused('controller_status')
+    wc.check_fault(f'watchdog_{stream}', onset)
+    wc.assert_refused(stream)
     wc.silent = set()
     wc.assert_accepted_after()
 
@@ -803,32 +786,20 @@ class FullGraph:
 
 @pytest.fixture(scope='module')
 def full_graph(tmp_path_factory):
-    from conftest import _next_domain
-    from rostest_helpers import TestClient
-    from test_safety_node import quiet_domain
-
-    from pam_pogo_common.launcher import load_graph
-    domain = quiet_domain(_next_domain())
-    log_dir = tmp_path_factory.mktemp('safety_full_graph')
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv('ROS_DOMAIN_ID', str(domain))
-        mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-        # lockstep_timeout_s: on this shared 2-core machine the controller's answer takes more
-        # than the plant's default 50 ms now and then; the plant then steps without it, and
-        # ten such steps are a (true) 20 ms controller watchdog trip in sim time.
-        graph = load_graph('graph.yaml', domain_id=domain, only=FULL_NODES, log_dir=log_dir,
-                           params={'plant': {'subject_file': 'subjects/UNI1.yaml', 'seed': 5,
-                                             'lockstep_timeout_s': PLANT_LOCKSTEP_TIMEOUT_S}})
-        graph.start()
-        try:
-            with TestClient('safety_full_graph', domain_id=domain, use_sim_time=True) as client:
-                fg = FullGraph(graph, client)
-                graph.bring_up()
-                fg.wait_until(lambda: fg.status is not None and fg.step > 10,
-                              'the plant stepping and the safety status')
-                yield fg
-        finally:
-            graph.stop(timeout=5.0)
+    from rostest_helpers import TestClient, own_graph
+    # lockstep_timeout_s: on this shared 2-core machine the controller's answer takes more
+    # than the plant's default 50 ms now and then; the plant then steps without it, and
+    # ten such steps are a (true) 20 ms controller watchdog trip in sim time.
+    params = {'plant': {'subject_file': 'subjects/UNI1.yaml', 'seed': 5,
+                        'lockstep_timeout_s': PLANT_LOCKSTEP_TIMEOUT_S}}
+    with own_graph(tmp_path_factory, 'safety_full_graph', FULL_NODES,
+                   params=params) as (graph, domain):
+        with TestClient('safety_full_graph', domain_id=domain, use_sim_time=True) as client:
+            fg = FullGraph(graph, client)
+            graph.bring_up()
+            fg.wait_until(lambda: fg.status is not None and fg.step > 10,
+                          'the plant stepping and the safety status')
+            yield fg
 
 
 @pytest.fixture

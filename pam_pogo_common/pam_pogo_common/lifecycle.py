@@ -220,14 +220,19 @@ class ManagedNode(LifecycleNodeMixin, Node):
         return SUCCESS
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._deactivate()
+        self.get_logger().info('inactive')
+        return SUCCESS
+
+    def _deactivate(self) -> None:
+        """Inputs stopped, the node's own deactivation (a failure logged: deactivating cannot
+        be refused), inactive."""
         self._stop_inputs()
         try:
             self.deactivate_node()
         except Exception as exc:  # noqa: BLE001
             self._log_failure('deactivate', exc)
         self.lifecycle_state = 'inactive'
-        self.get_logger().info('inactive')
-        return SUCCESS
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._run_cleanup()
@@ -339,12 +344,7 @@ class ManagedNode(LifecycleNodeMixin, Node):
 
     def _stop_all(self, release: bool = True) -> None:
         if self.lifecycle_state == 'active':
-            self._stop_inputs()
-            try:
-                self.deactivate_node()
-            except Exception as exc:  # noqa: BLE001
-                self._log_failure('deactivate', exc)
-            self.lifecycle_state = 'inactive'
+            self._deactivate()
         if self.lifecycle_state == 'inactive':
             self._run_cleanup(release)
             self.lifecycle_state = 'unconfigured'
