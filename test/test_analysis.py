@@ -12,7 +12,9 @@ import pytest
 from scipy.integrate import trapezoid
 from rclpy.serialization import serialize_message
 
+from pam_pogo_control.progress import Progress
 from pam_pogo_core import analysis, bag
+from pam_pogo_core import topics as names
 from pam_pogo_core.errors import AnalysisError
 from pam_pogo_core.geometry import load_geometry
 
@@ -132,11 +134,11 @@ def write_session(path: Path, subject: str, conds: list[Cond], *, rate_hz: float
     rng = np.random.default_rng(seed)
     geom = load_geometry()
     lib = bag.InterfaceLibrary.from_environment()
-    types = {analysis.KINEMATIC_STATE: KinematicState, analysis.CYLINDER_STATES: CylinderStates,
-             analysis.FOOTSWITCHES: Footswitches, analysis.REFERENCE: ReferenceState,
-             analysis.GAIT_PHASE: GaitPhase, analysis.GROUND_TRUTH: GroundTruth,
-             analysis.SESSION_EVENTS: SessionEvent}
-    use = set(types) if topics is None else topics | {analysis.SESSION_EVENTS}
+    types = {names.KINEMATIC_STATE: KinematicState, names.CYLINDER_STATES: CylinderStates,
+             names.FOOTSWITCHES: Footswitches, names.REFERENCE: ReferenceState,
+             names.GAIT_PHASE: GaitPhase, names.GROUND_TRUTH: GroundTruth,
+             names.SESSION_EVENTS: SessionEvent}
+    use = set(types) if topics is None else topics | {names.SESSION_EVENTS}
     answers: dict = {}
     dt = 1.0 / rate_hz
     t0 = 100.0
@@ -156,7 +158,7 @@ def write_session(path: Path, subject: str, conds: list[Cond], *, rate_hz: float
         def event(kind: str, label: str, t: float) -> None:
             ev = SessionEvent(kind=kind, label=label, detail=json.dumps({'label': label}))
             stamp(ev, t)
-            put(analysis.SESSION_EVENTS, ev, t)
+            put(names.SESSION_EVENTS, ev, t)
 
         step = 0
         t = t0
@@ -192,31 +194,31 @@ def write_session(path: Path, subject: str, conds: list[Cond], *, rate_hz: float
                 pos[0], pos[1], pos[5] = x[i], y[i], 0.3 * np.sin(2 * np.pi * phase[i])
                 ks.position = pos.tolist()
                 stamp(ks, ti)
-                put(analysis.KINEMATIC_STATE, ks, ti)
+                put(names.KINEMATIC_STATE, ks, ti)
                 cs = CylinderStates(step=step)
                 cs.length_m = lengths[i].tolist()
                 cs.pressure_a_pa = p_a[i].tolist()
                 cs.pressure_b_pa = [geom.atmosphere_pa] * 10
                 stamp(cs, ti)
-                put(analysis.CYLINDER_STATES, cs, ti)
+                put(names.CYLINDER_STATES, cs, ti)
                 since = ti - heel_all[heel_all <= ti + 1e-12]
                 fsw = Footswitches(step=step, right=bool(since.size and
                                                          since[-1] < 0.6 * c.period_s))
                 stamp(fsw, ti)
-                put(analysis.FOOTSWITCHES, fsw, ti)
+                put(names.FOOTSWITCHES, fsw, ti)
                 ref = ReferenceState(step=step, pam_active=c.replaying)
                 rp = np.zeros(9)
                 rp[1] = 1.1 * y[i]
                 ref.position = rp.tolist()
                 stamp(ref, ti)
-                put(analysis.REFERENCE, ref, ti)
+                put(names.REFERENCE, ref, ti)
                 gt = GroundTruth(step=step, gait_phase=float(frac[i]), robot_attached=True)
                 stamp(gt, ti)
-                put(analysis.GROUND_TRUTH, gt, ti)
+                put(names.GROUND_TRUTH, gt, ti)
                 gp = GaitPhase(step=step, replaying=c.replaying,
                                t_est=float((frac[i] + c.phase_error) % 1.0))
                 stamp(gp, ti)
-                put(analysis.GAIT_PHASE, gp, ti)
+                put(names.GAIT_PHASE, gp, ti)
                 step += 1
             t = tt[n]
             event('condition_end', c.label, t)
@@ -365,7 +367,7 @@ def test_missing_topic_is_skipped_or_a_clear_error(tmp_path: Path) -> None:
     rng = np.random.default_rng(5)
     p = tmp_path / 'nofs'
     write_session(p, 'S', three_conditions(rng, 0.02, 0.3)[:1], rate_hz=100.0,
-                  topics={analysis.KINEMATIC_STATE, analysis.CYLINDER_STATES})
+                  topics={names.KINEMATIC_STATE, names.CYLINDER_STATES})
     rep = analysis.analyze([p], tmp_path / 'out', progress=False)
     reasons = {s['measure']: s['reason'] for s in rep['skipped']}
     assert '/pam/footswitches' in reasons['phase_lag']
@@ -394,18 +396,18 @@ def test_progress_bar_and_no_events_fallback(tmp_path: Path, capsys: pytest.Capt
     p = tmp_path / 'plain'
     conds = three_conditions(rng, 0.02, 0.3)[:1]
     write_session(p, 'S', conds, rate_hz=100.0,
-                  topics={analysis.KINEMATIC_STATE, analysis.FOOTSWITCHES})
+                  topics={names.KINEMATIC_STATE, names.FOOTSWITCHES})
     # Drop the condition events: the whole bag becomes one segment named 'all'.
     stripped = tmp_path / 'stripped'
     with bag.BagWriter(stripped, custom_data={'subject': 'S'}) as w:
         reader = bag.BagReader(p)
         for t in reader.topics.values():
-            if t.info.name != analysis.SESSION_EVENTS:
+            if t.info.name != names.SESSION_EVENTS:
                 w.add_topic(t.info)
         for m in reader.messages():
-            if m.topic != analysis.SESSION_EVENTS:
+            if m.topic != names.SESSION_EVENTS:
                 w.write(m.topic, m.data, m.log_time_ns)
-    rep = analysis.analyze([stripped], tmp_path / 'out', progress=True)
+    rep = analysis.analyze([stripped], tmp_path / 'out', progress=Progress(label='analyze'))
     assert list(rep['subjects']['S']['conditions']) == ['all']
     assert 'analyze [' in capsys.readouterr().err
     shutil.rmtree(tmp_path / 'out')
@@ -417,7 +419,7 @@ def test_two_bags_of_one_subject_keep_both_repeats(tmp_path: Path) -> None:
     for i in range(2):
         p = tmp_path / f'part{i}'
         write_session(p, 'SCI3', three_conditions(rng, 0.02, 0.3)[:1], rate_hz=50.0,
-                      topics={analysis.KINEMATIC_STATE})
+                      topics={names.KINEMATIC_STATE})
         bags.append(p)
     rep = analysis.analyze(bags, tmp_path / 'out', progress=False, plots=False)
     conds = rep['subjects']['SCI3']['conditions']

@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from pam_pogo_control.progress import analyze_bar
 from pam_pogo_core import analysis, bag
 from pam_pogo_core.errors import AnalysisError, BagError
 
@@ -202,7 +203,7 @@ def analyze_main(argv: list[str]) -> int:
         opts = analysis.AnalysisOptions(base_condition=args.base_condition,
                                         work_force=args.work_force)
         report = analysis.analyze(args.bags, out, measures=args.measures, geometry=geom,
-                                  options=opts, progress=False if args.quiet else None,
+                                  options=opts, progress=None if args.quiet else analyze_bar(),
                                   overwrite=args.overwrite, plots=not args.no_plots)
     except (AnalysisError, BagError) as exc:
         return _err('pam-pogo analyze', str(exc))
@@ -215,13 +216,18 @@ def analyze_main(argv: list[str]) -> int:
     return 0
 
 
+def _one_bag(prog: str, doc: str | None, what: str, argv: list[str]) -> str:
+    """The BAG argument of a one-bag command."""
+    ap = argparse.ArgumentParser(prog=prog, description=doc)
+    ap.add_argument('bag', help=what)
+    return ap.parse_args(argv).bag
+
+
 def recover_main(argv: list[str]) -> int:
     """``pam-pogo recover BAG``: rebuild a readable bag from what is on disk."""
-    ap = argparse.ArgumentParser(prog='pam-pogo recover', description=recover_main.__doc__)
-    ap.add_argument('bag', help='bag directory')
-    args = ap.parse_args(argv)
+    path = _one_bag('pam-pogo recover', recover_main.__doc__, 'bag directory', argv)
     try:
-        report = bag.recover(args.bag)
+        report = bag.recover(path)
     except BagError as exc:
         return _err('pam-pogo recover', str(exc))
     print(report.summary())
@@ -231,11 +237,9 @@ def recover_main(argv: list[str]) -> int:
 
 def info_main(argv: list[str]) -> int:
     """``pam-pogo bag-info BAG``: summary of a bag, like ``ros2 bag info``."""
-    ap = argparse.ArgumentParser(prog='pam-pogo bag-info', description=info_main.__doc__)
-    ap.add_argument('bag', help='bag directory (or .mcap file)')
-    args = ap.parse_args(argv)
+    path = _one_bag('pam-pogo bag-info', info_main.__doc__, 'bag directory (or .mcap file)', argv)
     try:
-        print(bag.format_info(bag.BagReader(args.bag)), flush=True)
+        print(bag.format_info(bag.BagReader(path)), flush=True)
     except BagError as exc:
         return _err('pam-pogo bag-info', str(exc))
     return 0

@@ -31,6 +31,10 @@ POGO_AXES = slice(5, 9)
 TASK_AXIS_NAMES = ('x', 'y', 'z', 'rotation', 'obliquity',
                    'left_hip', 'left_knee', 'right_hip', 'right_knee')
 TASK_AXIS_UNITS = ('m', 'm', 'm', 'rad', 'rad', 'rad', 'm', 'rad', 'm')
+# The task axes the paper's measures name (REP 103: y left, the gait cycle's lateral axis).
+LATERAL_AXIS = TASK_AXIS_NAMES.index('y')
+ROTATION_AXIS = TASK_AXIS_NAMES.index('rotation')
+OBLIQUITY_AXIS = TASK_AXIS_NAMES.index('obliquity')
 CYLINDER_NAMES = ('pam_l1', 'pam_l2', 'pam_l3', 'pam_r1', 'pam_r2', 'pam_r3',
                   'pogo_left_hip', 'pogo_left_knee', 'pogo_right_hip', 'pogo_right_knee')
 HIP_CYLINDERS = (6, 8)

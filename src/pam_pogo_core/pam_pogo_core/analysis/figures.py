@@ -1,0 +1,190 @@
+"""The figures of a report (Aoyagi et al. 2007, Figs. 3-8, and the phase-estimation error).
+
+Matplotlib's object API with the Agg canvas: no pyplot state, no backend switch in the caller.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pam_pogo_core.analysis.measures import AnalysisOptions, ConditionResult
+from pam_pogo_core.geometry import TASK_AXIS_NAMES, TASK_AXIS_UNITS
+
+
+def write_plots(out: Path, results: Mapping[str, list[ConditionResult]],
+                 opts: AnalysisOptions) -> list[str]:
+    # The object API with the Agg canvas: no pyplot state, no backend switch in the caller.
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    files: list[str] = []
+    subjects = list(results)
+    labels = sorted({c.segment.label for cs in results.values() for c in cs})
+
+    def save(fig: Any, name: str) -> None:
+        FigureCanvasAgg(fig)
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=90)
+        files.append(name)
+
+    # Fig. 3: two cycles of the mean trajectory of each axis (zero mean), one column per subject.
+    with_mean = {s: next((c for c in cs if c.mean_trajectory is not None and
+                          c.segment.label.split('#')[0] == opts.base_condition),
+                         next((c for c in cs if c.mean_trajectory is not None), None))
+                 for s, cs in results.items()}
+    with_mean = {s: c for s, c in with_mean.items() if c is not None}
+    if with_mean:
+        fig = Figure(figsize=(2.6 * len(with_mean) + 1, 12))
+        axes = fig.subplots(len(TASK_AXIS_NAMES), len(with_mean), squeeze=False, sharex=True)
+        for j, (s, c) in enumerate(with_mean.items()):
+            mean, sd = c.mean_trajectory
+            phase = np.arange(2 * mean.shape[0]) / mean.shape[0]
+            for i, (name, unit) in enumerate(zip(TASK_AXIS_NAMES, TASK_AXIS_UNITS)):
+                m = np.tile(mean[:, i] - mean[:, i].mean(), 2)
+                d = np.tile(sd[:, i], 2)
+                ax = axes[i, j]
+                ax.plot(phase, m, 'k-', lw=1)
+                ax.fill_between(phase, m - d, m + d, color='0.8')
+                if j == 0:
+                    ax.set_ylabel(f'{name} [{unit}]', fontsize=8)
+                if i == 0:
+                    ax.set_title(f'{s} ({c.segment.label})', fontsize=9)
+            axes[-1, j].set_xlabel('gait cycle')
+        fig.suptitle('Fig. 3: mean trajectories (zero mean, ±SD)')
+        save(fig, 'fig3_mean_trajectories.png')
+
+    # Fig. 4: lateral trajectory, desired and actual, one row per condition, one column per subject.
+    # Only conditions with a lateral trajectory get a row (A, no robot, has none).
+    rows = [lab for lab in labels if any(c.segment.label == lab and c.lateral is not None
+                                         for cs in results.values() for c in cs)]
+    if rows:
+        fig = Figure(figsize=(5 * len(subjects), 1.8 * len(rows) + 1))
+        axes = fig.subplots(len(rows), len(subjects), squeeze=False)
+        for j, s in enumerate(subjects):
+            by = {c.segment.label: c for c in results[s]}
+            legend_done = False
+            for i, lab in enumerate(rows):
+                ax = axes[i, j]
+                c = by.get(lab)
+                if c is None or c.lateral is None:
+                    ax.set_axis_off()
+                    continue
+                t = c.lateral['t'] - c.lateral['t'][0]
+                y = c.lateral['y']
+                off = float(np.mean(y))
+                ax.plot(t, 1e3 * (y - off), 'k-', lw=0.8, label='actual')
+                if np.isfinite(c.lateral['y_desired']).any():
+                    ax.plot(t, 1e3 * (c.lateral['y_desired'] - off), 'b--', lw=0.8,
+                            label='desired')
+                    if not legend_done:
+                        ax.legend(fontsize=7, loc='upper right')
+                        legend_done = True
+                ax.set_ylabel(f'{lab}: y [mm]', fontsize=8)
+                if i == 0:
+                    ax.set_title(s, fontsize=9)
+            axes[-1, j].set_xlabel('time in condition [s]')
+        fig.suptitle('Fig. 4: lateral pelvic trajectory (zero mean)')
+        save(fig, 'fig4_lateral.png')
+
+    # Fig. 5: mean amplitude with SD per subject and condition, plus the across-subject mean.
+    amp = {(s, c.segment.label): c.numbers['lateral_amplitude_m'] for s, cs in results.items()
+           for c in cs if c.numbers.get('lateral_amplitude_m', {}).get('mean') is not None}
+    if amp:
+        fig = Figure(figsize=(1.6 * (len(subjects) + 2) + 2, 4))
+        ax = fig.subplots()
+        groups = subjects + ['mean', 'mean SD']
+        width = 0.8 / max(len(labels), 1)
+        for k, lab in enumerate(labels):
+            means = [amp.get((s, lab), {}).get('mean', np.nan) for s in subjects]
+            sds = [amp.get((s, lab), {}).get('sd', np.nan) for s in subjects]
+            means += [np.nanmean(means) if np.isfinite(means).any() else np.nan,
+                      np.nanmean(sds) if np.isfinite(sds).any() else np.nan]
+            errs = sds + [np.nanstd(sds) if np.isfinite(sds).any() else np.nan, 0.0]
+            x = np.arange(len(groups)) + (k - (len(labels) - 1) / 2) * width
+            ax.bar(x, 1e3 * np.asarray(means, float), width, yerr=1e3 * np.asarray(errs, float),
+                   label=lab, capsize=2)
+        ax.set_xticks(np.arange(len(groups)), groups)
+        ax.set_ylabel('lateral amplitude [mm]')
+        ax.legend(fontsize=8, ncol=len(labels))
+        ax.set_title('Fig. 5: lateral amplitude, mean ± SD over cycles')
+        save(fig, 'fig5_amplitude.png')
+
+    # Fig. 6: phase lag per cycle.
+    if any(c.cycles is not None and 'phase_lag_pct' in c.cycles for cs in results.values()
+           for c in cs):
+        fig = Figure(figsize=(4 * len(subjects), 3.5))
+        axes = fig.subplots(1, len(subjects), squeeze=False)[0]
+        for ax, s in zip(axes, subjects):
+            for c in results[s]:
+                if c.cycles is not None and 'phase_lag_pct' in c.cycles:
+                    lag = c.numbers['phase_lag_pct']['per_cycle']
+                    ax.plot(np.arange(len(lag)), lag, '.-', label=c.segment.label)
+            ax.axhline(0.0, color='0.6', lw=0.5)
+            ax.set_title(s, fontsize=9)
+            ax.set_xlabel('cycle')
+            ax.legend(fontsize=7)
+        axes[0].set_ylabel('phase lag [% step period]')
+        fig.suptitle('Fig. 6: phase lag of the rightmost pelvis position behind right heel strike')
+        save(fig, 'fig6_phase_lag.png')
+
+    # Fig. 7: amplitude gain versus phase lag, one column per condition.
+    gain_labels = [lab for lab in labels if any(
+        c.segment.label == lab and c.cycles is not None and 'gain' in c.cycles
+        for cs in results.values() for c in cs)]
+    if gain_labels:
+        fig = Figure(figsize=(3.5 * len(gain_labels), 3.5))
+        axes = fig.subplots(1, len(gain_labels), squeeze=False, sharey=True)[0]
+        for ax, lab in zip(axes, gain_labels):
+            for s in subjects:
+                for c in results[s]:
+                    if c.segment.label == lab and c.cycles is not None and 'gain' in c.cycles:
+                        ax.plot(c.cycles['phase_lag_pct'], c.cycles['gain'], 'o', ms=3, label=s)
+            ax.axhline(1.0, color='0.6', lw=0.5)
+            ax.set_title(lab, fontsize=9)
+            ax.set_xlabel('phase lag [%]')
+            ax.legend(fontsize=7)
+        axes[0].set_ylabel(f'amplitude gain (vs {opts.base_condition})')
+        fig.suptitle('Fig. 7: lateral amplitude gain versus phase lag')
+        save(fig, 'fig7_gain_vs_lag.png')
+
+    # Fig. 8: cumulative work of PAM and POGO, one column per condition.
+    work_labels = [lab for lab in labels if any(c.segment.label == lab and c.work is not None
+                                                for cs in results.values() for c in cs)]
+    if work_labels:
+        fig = Figure(figsize=(3.5 * len(work_labels), 3.5))
+        axes = fig.subplots(1, len(work_labels), squeeze=False)[0]
+        for ax, lab in zip(axes, work_labels):
+            for s in subjects:
+                for c in results[s]:
+                    if c.segment.label == lab and c.work is not None:
+                        t = c.work['t'] - c.work['t'][0]
+                        line, = ax.plot(t, c.work['pam'], '-', lw=1, label=f'{s} PAM')
+                        ax.plot(t, c.work['pogo'], '--', lw=1, color=line.get_color(),
+                                label=f'{s} POGO')
+            ax.axhline(0.0, color='0.6', lw=0.5)
+            ax.set_title(lab, fontsize=9)
+            ax.set_xlabel('time [s]')
+            ax.legend(fontsize=6)
+        axes[0].set_ylabel('cumulative work [J]')
+        basis = ('pressure force minus seal friction' if opts.work_force == 'belt'
+                 else 'pressure force')
+        fig.suptitle(f'Fig. 8: cumulative work of PAM (solid) and POGO (dashed), {basis}')
+        save(fig, 'fig8_work.png')
+
+    errs = [(s, c) for s, cs in results.items() for c in cs if c.phase_error is not None]
+    if errs:
+        fig = Figure(figsize=(6, 3.5))
+        ax = fig.subplots()
+        for s, c in errs:
+            ax.hist(100 * c.phase_error, bins=60, histtype='step',
+                    label=f'{s} {c.segment.label}')
+        ax.set_xlabel('T_est - true phase [% cycle]')
+        ax.set_ylabel('samples')
+        ax.legend(fontsize=7)
+        ax.set_title('Phase-estimation error')
+        save(fig, 'phase_error.png')
+    return files
+

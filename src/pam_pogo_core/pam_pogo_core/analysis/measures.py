@@ -1,0 +1,237 @@
+"""The measures of one condition of one subject (Aoyagi et al. 2007, section IV, Figs. 3-8).
+
+A measure that cannot be computed is skipped with a reason (recorded in the report), never
+guessed. The work of Fig. 8 (section IV.B) integrates sum_i F_i v_i with v_i the filtered
+numerical derivative of the measured lengths; F_i is the force from the measured chamber
+pressures minus the modelled seal friction (``work_force='belt'``, the default) or alone
+(``'pressure'``, the paper's), the other always reported beside it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from pam_pogo_core.analysis.session import (CYLINDER_STATES, FOOTSWITCHES, GAIT_PHASE,
+                                            GROUND_TRUTH, KINEMATIC_STATE, REFERENCE, Segment,
+                                            Session)
+from pam_pogo_core.analysis.signals import (LateralCycles, belt_friction, cumulative_work,
+                                            cycle_amplitudes, filtered_derivative,
+                                            lateral_cycles, mean_cycle, measured_forces,
+                                            phase_error_stats, phase_lag_percent, rising_edges,
+                                            summary_stats, wrap_phase)
+from pam_pogo_core.errors import AnalysisError
+from pam_pogo_core.geometry import LATERAL_AXIS, N_PAM_CYL, TASK_AXIS_NAMES, Geometry
+
+MEASURES: dict[str, tuple[str, ...]] = {
+    'mean_trajectory': (KINEMATIC_STATE,),
+    'lateral': (KINEMATIC_STATE,),
+    'amplitude': (KINEMATIC_STATE,),
+    'phase_lag': (KINEMATIC_STATE, FOOTSWITCHES),
+    'gain_vs_lag': (KINEMATIC_STATE, FOOTSWITCHES),
+    'work': (CYLINDER_STATES,),
+    'phase_error': (GROUND_TRUTH, GAIT_PHASE),
+}
+WORK_FORCES = ('belt', 'pressure')
+
+
+@dataclass(frozen=True)
+class AnalysisOptions:
+    """Tunables of the analysis, with the values used when none are given.
+
+    Attributes:
+        base_condition: condition whose mean amplitude is the unit gain (Fig. 7).
+        min_period_s, max_period_s: band in which the gait period is searched [s].
+        lateral_cutoff_ratio: low-pass cutoff of y for cycle detection, in multiples of the gait
+            frequency (zero-phase, so extremum timing is not shifted).
+        velocity_cutoff_hz: low-pass cutoff before differentiating cylinder lengths (Fig. 8).
+        min_cycles: fewest complete cycles for per-cycle statistics.
+        ttest_pairs: (larger, smaller) condition pairs of the across-subject SD t test.
+        work_force: ``'belt'`` (pressure force minus modelled seal friction) or ``'pressure'``
+            (the paper's pressure-only force) for ``work_j`` / ``mean_power_w`` and Fig. 8.
+    """
+
+    base_condition: str = 'B'
+    min_period_s: float = 0.5
+    max_period_s: float = 4.0
+    lateral_cutoff_ratio: float = 4.0
+    velocity_cutoff_hz: float = 10.0
+    min_cycles: int = 2
+    ttest_pairs: tuple[tuple[str, str], ...] = (('D', 'B'), ('D', 'C'))
+    work_force: str = 'belt'
+
+    def __post_init__(self) -> None:
+        if self.work_force not in WORK_FORCES:
+            raise ValueError(f'work_force must be one of {", ".join(WORK_FORCES)}, '
+                             f'got {self.work_force!r}')
+
+
+@dataclass
+class ConditionResult:
+    """Numbers and time series of one condition of one subject."""
+
+    segment: Segment
+    session_path: str = ''
+    numbers: dict[str, Any] = field(default_factory=dict)
+    skipped: dict[str, str] = field(default_factory=dict)
+    lateral: dict[str, np.ndarray] | None = None
+    cycles: dict[str, np.ndarray] | None = None
+    mean_trajectory: tuple[np.ndarray, np.ndarray] | None = None
+    work: dict[str, np.ndarray] | None = None
+    phase_error: np.ndarray | None = None
+
+
+def _attached_fraction(session: Session, seg: Segment, name: str) -> float | None:
+    if not session.has(GROUND_TRUTH):
+        return None
+    gt = session.series[GROUND_TRUTH].window(seg.start_s, seg.end_s)
+    if gt.t.size == 0:
+        return None
+    return float(np.mean(gt[name].astype(bool)))
+
+
+def analyze_condition(session: Session, seg: Segment, geom: Geometry, opts: AnalysisOptions,
+                      measures: set[str], power: dict[str, np.ndarray] | None) -> ConditionResult:
+    """All requested measures of one condition; a measure that cannot be computed is skipped
+    with a reason (recorded in the report), never guessed."""
+    res = ConditionResult(seg, str(session.path))
+    num = res.numbers
+    num.update(label=seg.label, description=seg.description, start_s=seg.start_s,
+               end_s=seg.end_s, duration_s=seg.duration_s)
+    attached = _attached_fraction(session, seg, 'robot_attached')
+    kin_measures = measures & {'mean_trajectory', 'lateral', 'amplitude', 'phase_lag',
+                               'gain_vs_lag'}
+    cyc: LateralCycles | None = None
+    if kin_measures and attached is not None and attached < 0.5:
+        for m in kin_measures:
+            res.skipped[m] = 'PAM not attached to the walker (ground truth robot_attached)'
+    elif kin_measures:
+        ks = session.series[KINEMATIC_STATE].window(seg.start_s, seg.end_s)
+        valid = ks['valid'].astype(bool)
+        t, pos = ks.t[valid], ks['position'][valid]
+        if t.size < 10:
+            for m in kin_measures:
+                res.skipped[m] = 'fewer than 10 valid kinematic states in the condition'
+        else:
+            y = pos[:, LATERAL_AXIS]
+            lat: dict[str, np.ndarray] = {'t': t, 'y': y}
+            if session.has(REFERENCE):
+                ref = session.series[REFERENCE].window(seg.start_s, seg.end_s)
+                yd = np.where(ref['pam_active'].astype(bool), ref['position'][:, LATERAL_AXIS],
+                              np.nan)
+                lat['y_desired'] = np.interp(t, ref.t, yd) if ref.t.size > 1 else np.full_like(
+                    t, np.nan)
+            else:
+                lat['y_desired'] = np.full_like(t, np.nan)
+            res.lateral = lat
+            num['lateral_range_m'] = float(np.ptp(y))
+            dy = lat['y_desired'] - y
+            num['lateral_tracking_rms_m'] = (float(np.sqrt(np.nanmean(dy * dy)))
+                                             if np.isfinite(dy).any() else None)
+            try:
+                cyc = lateral_cycles(t, y, min_period_s=opts.min_period_s,
+                                     max_period_s=opts.max_period_s,
+                                     cutoff_ratio=opts.lateral_cutoff_ratio)
+            except AnalysisError as exc:
+                cyc = None
+                reason = str(exc)
+            else:
+                reason = (f'only {cyc.count} complete lateral cycles' if cyc.count <
+                          opts.min_cycles else '')
+            if cyc is None or reason:
+                for m in kin_measures - {'lateral'}:
+                    res.skipped[m] = reason
+                cyc = None
+    if cyc is not None:
+        starts = cyc.start_times
+        amps = cycle_amplitudes(cyc)
+        periods = np.diff(starts)
+        num['cycles'] = int(amps.size)
+        num['cycle_start_s'] = [round(float(v), 4) for v in starts]
+        num['cycle_period_s'] = summary_stats(periods)
+        cycles = {'start_s': starts[:-1], 'period_s': periods, 'amplitude_m': amps}
+        if 'amplitude' in measures or 'gain_vs_lag' in measures:
+            num['lateral_amplitude_m'] = summary_stats(amps)
+        if 'mean_trajectory' in measures:
+            ks = session.series[KINEMATIC_STATE]
+            res.mean_trajectory = mean_cycle(ks.t, ks['position'], starts)
+            mean, sd = res.mean_trajectory
+            num['mean_trajectory_range'] = {a: float(np.ptp(mean[:, i]))
+                                            for i, a in enumerate(TASK_AXIS_NAMES)}
+        if measures & {'phase_lag', 'gain_vs_lag'}:
+            if not session.has(FOOTSWITCHES):
+                for m in measures & {'phase_lag', 'gain_vs_lag'}:
+                    res.skipped[m] = f'needs {FOOTSWITCHES}'
+            else:
+                fs = session.series[FOOTSWITCHES].window(seg.start_s - cyc.period_s, seg.end_s)
+                edges = rising_edges(fs.t, fs['right'], min_interval_s=0.3 * cyc.period_s)
+                inside = edges[edges >= seg.start_s]
+                if inside.size < 2:
+                    for m in measures & {'phase_lag', 'gain_vs_lag'}:
+                        res.skipped[m] = 'fewer than two right heel strikes in the condition'
+                else:
+                    step_period = float(np.mean(np.diff(inside)))
+                    lags = phase_lag_percent(starts, edges, step_period)
+                    num['step_period_s'] = step_period
+                    num['heel_strikes'] = int(inside.size)
+                    num['phase_lag_pct'] = summary_stats(lags)
+                    cycles['phase_lag_pct'] = lags[:-1]
+                    num['phase_lag_pct']['per_cycle'] = [round(float(v), 3) for v in lags]
+        res.cycles = cycles
+        num['lateral_amplitude_per_cycle_m'] = [round(float(a), 6) for a in amps]
+    if 'work' in measures and power is not None:
+        sel = (power['t'] >= seg.start_s) & (power['t'] < seg.end_s)
+        if sel.sum() < 2:
+            res.skipped['work'] = f'fewer than two {CYLINDER_STATES} samples in the condition'
+        else:
+            tw = power['t'][sel]
+            works = {k: cumulative_work(tw, power[k][sel]) for k in
+                     ('pam', 'pogo', 'pam_pressure', 'pogo_pressure')}
+            res.work = {'t': tw, 'pam': works['pam'], 'pogo': works['pogo']}
+            dur = max(tw[-1] - tw[0], 1e-9)
+
+            def slope(w: np.ndarray) -> float:
+                # The slope of W(t) is the steady power delivery Fig. 8 is read for.
+                return float(np.polyfit(tw - tw[0], w, 1)[0]) if tw.size > 2 else float(w[-1] / dur)
+
+            num['work_force'] = opts.work_force
+            num['work_j'] = {'pam': float(works['pam'][-1]), 'pogo': float(works['pogo'][-1])}
+            num['mean_power_w'] = {'pam': slope(works['pam']), 'pogo': slope(works['pogo'])}
+            num['work_pressure_only_j'] = {'pam': float(works['pam_pressure'][-1]),
+                                           'pogo': float(works['pogo_pressure'][-1])}
+            num['mean_power_pressure_only_w'] = {'pam': slope(works['pam_pressure']),
+                                                 'pogo': slope(works['pogo_pressure'])}
+    if 'phase_error' in measures:
+        if not (session.has(GROUND_TRUTH) and session.has(GAIT_PHASE)):
+            res.skipped['phase_error'] = f'needs {GROUND_TRUTH} and {GAIT_PHASE}'
+        else:
+            gp = session.series[GAIT_PHASE].window(seg.start_s, seg.end_s)
+            gt = session.series[GROUND_TRUTH]
+            rep = gp['replaying'].astype(bool)
+            steps, i_gp, i_gt = np.intersect1d(gp['step'][rep].astype(np.int64),
+                                               gt['step'].astype(np.int64), return_indices=True)
+            if steps.size == 0:
+                res.skipped['phase_error'] = 'no replaying gait-phase sample with ground truth'
+            else:
+                err = wrap_phase(gp['t_est'][rep][i_gp] - gt['gait_phase'][i_gt])
+                res.phase_error = err
+                num['phase_error'] = phase_error_stats(err)
+    return res
+
+
+def session_power(session: Session, geom: Geometry, opts: AnalysisOptions) -> dict[str, np.ndarray]:
+    cs = session.series[CYLINDER_STATES]
+    if cs.t.size < 16:
+        raise AnalysisError(f'{session.path}: too few {CYLINDER_STATES} samples for work')
+    force = measured_forces(geom, cs['pressure_a_pa'], cs['pressure_b_pa'])
+    v = filtered_derivative(cs.t, cs['length_m'], opts.velocity_cutoff_hz)
+    p_pressure = force * v
+    p_belt = (force - belt_friction(geom, v)) * v
+    out = {'t': cs.t,
+           'pam_pressure': p_pressure[:, :N_PAM_CYL].sum(axis=1),
+           'pogo_pressure': p_pressure[:, N_PAM_CYL:].sum(axis=1),
+           'pam_belt': p_belt[:, :N_PAM_CYL].sum(axis=1),
+           'pogo_belt': p_belt[:, N_PAM_CYL:].sum(axis=1)}
+    out['pam'], out['pogo'] = out[f'pam_{opts.work_force}'], out[f'pogo_{opts.work_force}']
+    return out

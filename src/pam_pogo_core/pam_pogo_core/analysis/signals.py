@@ -1,0 +1,205 @@
+"""Signal processing of the analysis: pure functions on arrays (Aoyagi et al. 2007, section IV).
+
+Gait cycles come from the one detector of :mod:`pam_pogo_core.gait_cycles` (also the teach's),
+with the analysis's parameters (:func:`lateral_cycles`); here too the phase lag of Fig. 6, the
+mean cycle of Fig. 3, the power and work of Fig. 8 (section IV.B) and the statistics (the paired
+t test of Fig. 5).
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from scipy import stats
+from scipy.integrate import cumulative_trapezoid
+
+from pam_pogo_core.errors import AnalysisError
+from pam_pogo_core.gait_cycles import (GaitCycleError, GaitCycles, dominant_period,
+                                       find_gait_cycles, lowpass, uniform, wrap_phase)
+from pam_pogo_core.geometry import N_CYL, Geometry
+from pam_pogo_core.pneumatics import net_force, seal_friction
+
+MEAN_CYCLE_SAMPLES = 100
+
+# The gait cycles of one record, cut at the minima of the lateral position y.
+LateralCycles = GaitCycles
+
+
+def lateral_cycles(t: np.ndarray, y: np.ndarray, *, min_period_s: float = 0.5,
+                   max_period_s: float = 4.0, cutoff_ratio: float = 4.0) -> LateralCycles:
+    """Find the gait cycles of a lateral trajectory (paper, section II.E: a cycle starts at the
+    lateral minimum).
+
+    The analysis's use of the one detector, :func:`pam_pogo_core.gait_cycles.find_gait_cycles`
+    (the algorithm and why it is that one are in its module): the period searched in
+    [min_period_s, max_period_s], y smoothed with half gain at ``cutoff_ratio`` times the gait
+    frequency (zero-phase), minima at least 0.6 periods apart with a prominence of a quarter of
+    its robust range, refined below one sample.
+
+    Raises:
+        AnalysisError: too short or not periodic.
+    """
+    try:
+        return find_gait_cycles(t, y, min_period_s=min_period_s, max_period_s=max_period_s,
+                                smoothing_ratio=cutoff_ratio, name='record')
+    except GaitCycleError as exc:
+        raise AnalysisError(str(exc)) from exc
+
+
+def cycle_amplitudes(cycles: LateralCycles) -> np.ndarray:
+    """Half the peak-to-peak excursion of y in each cycle [m] (a sinusoid's amplitude)."""
+    return cycles.amplitudes()
+
+
+def rising_edges(t: np.ndarray, state: np.ndarray, *, min_interval_s: float = 0.0) -> np.ndarray:
+    """Times [s] where a switch closes (False -> True), debounced by ``min_interval_s``.
+
+    The closing happened between the last open and the first closed sample; the midpoint is
+    the unbiased estimate (the first closed sample would be late by half a sample on average).
+    """
+    state = np.asarray(state, dtype=bool)
+    t = np.asarray(t, dtype=float)
+    idx = np.flatnonzero(~state[:-1] & state[1:]) + 1
+    edges = 0.5 * (t[idx - 1] + t[idx])
+    if min_interval_s <= 0 or edges.size < 2:
+        return edges
+    keep = [edges[0]]
+    for e in edges[1:]:                 # a handful per second: a loop is clearest here
+        if e - keep[-1] >= min_interval_s:
+            keep.append(e)
+    return np.asarray(keep)
+
+
+def phase_lag_percent(t_rightmost: np.ndarray, t_edges: np.ndarray,
+                      step_period_s: float) -> np.ndarray:
+    """Phase lag of each rightmost pelvic position behind the right heel strike [% of period].
+
+    Fig. 6: the time from the right-footswitch rising edge to the pelvis's rightmost position,
+    normalized by the mean step period; positive when the pelvis follows the foot. The first lag
+    is taken to the nearest edge (within +-50 %), later ones continue without jumps, so a lag
+    that keeps growing (feet stepping faster than the pelvis) passes 100 % as in the paper.
+    """
+    t_r = np.asarray(t_rightmost, dtype=float)
+    edges = np.sort(np.asarray(t_edges, dtype=float))
+    if t_r.size == 0 or edges.size == 0 or not step_period_s > 0:
+        return np.zeros(0)
+    j = np.clip(np.searchsorted(edges, t_r), 1, max(edges.size - 1, 1))
+    if edges.size == 1:
+        nearest = np.full(t_r.shape, edges[0])
+    else:
+        before, after = edges[j - 1], edges[j]
+        nearest = np.where(np.abs(t_r - before) <= np.abs(after - t_r), before, after)
+    raw = (t_r - nearest) / step_period_s
+    raw = (raw + 0.5) % 1.0 - 0.5
+    return 100.0 * np.unwrap(raw, period=1.0)
+
+
+def mean_cycle(t: np.ndarray, x: np.ndarray, boundaries_s: np.ndarray,
+               samples: int = MEAN_CYCLE_SAMPLES) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and SD of x over cycles time-normalized to T in [0, 1) (Fig. 3).
+
+    Args:
+        t: sample times [s]; x: samples (n, k); boundaries_s: cycle start times [s].
+
+    Returns:
+        (mean, sd), each (samples, k).
+    """
+    x = np.asarray(x, dtype=float)
+    if x.ndim == 1:
+        x = x[:, None]
+    b = np.asarray(boundaries_s, dtype=float)
+    if b.size < 2:
+        raise AnalysisError('need at least one complete cycle for a mean trajectory')
+    phase = np.arange(samples) / samples
+    grid = b[:-1, None] + phase[None, :] * np.diff(b)[:, None]          # (cycles, samples)
+    stack = np.stack([np.interp(grid, t, x[:, j]) for j in range(x.shape[1])], axis=-1)
+    sd = stack.std(axis=0, ddof=1) if stack.shape[0] > 1 else np.zeros_like(stack[0])
+    return stack.mean(axis=0), sd
+
+
+def filtered_derivative(t: np.ndarray, x: np.ndarray, cutoff_hz: float) -> np.ndarray:
+    """d/dt of x after a zero-phase low-pass at ``cutoff_hz`` (x: (n,) or (n, k))."""
+    t = np.asarray(t, dtype=float)
+    fs = 1.0 / float(np.median(np.diff(t)))
+    return np.gradient(lowpass(x, fs, cutoff_hz), t, axis=0)
+
+
+def cylinder_power(t: np.ndarray, length_m: np.ndarray, force_n: np.ndarray,
+                   cutoff_hz: float) -> np.ndarray:
+    """Mechanical power F v of each cylinder [W], v the filtered derivative of the length."""
+    return np.asarray(force_n, dtype=float) * filtered_derivative(t, length_m, cutoff_hz)
+
+
+def measured_forces(geom: Geometry, p_a: np.ndarray, p_b: np.ndarray) -> np.ndarray:
+    """Net piston forces [N] from measured absolute chamber pressures (pneumatics.net_force)."""
+    return net_force(np.asarray(p_a, dtype=float), np.asarray(p_b, dtype=float),
+                     geom.area_a_m2, geom.area_b_m2, geom.atmosphere_pa)
+
+
+def belt_friction(geom: Geometry, velocity: np.ndarray) -> np.ndarray:
+    """Modelled seal friction [N] of every cylinder at rod velocities (..., 10) [m/s]."""
+    specs = [geom.cylinder_spec(i) for i in range(N_CYL)]
+    return seal_friction(velocity, np.array([c.friction_n for c in specs]),
+                         np.array([c.viscous_n_s_per_m for c in specs]))
+
+
+def cumulative_work(t: np.ndarray, power_w: np.ndarray) -> np.ndarray:
+    """W(t) = integral of P dt from t[0] (trapezoidal) [J]."""
+    return cumulative_trapezoid(np.asarray(power_w, dtype=float), np.asarray(t, dtype=float),
+                                initial=0.0, axis=0)
+
+
+
+def summary_stats(x: np.ndarray) -> dict[str, float | int | None]:
+    """n, mean and SD (ddof 1) of the finite values (None when there are none)."""
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return {'n': 0, 'mean': None, 'sd': None}
+    return {'n': int(x.size), 'mean': float(x.mean()),
+            'sd': float(x.std(ddof=1)) if x.size > 1 else 0.0}
+
+
+def phase_error_stats(error: np.ndarray) -> dict[str, float | int | None]:
+    """Statistics of a phase-estimation error already wrapped to [-0.5, 0.5) [fraction of cycle]."""
+    e = np.asarray(error, dtype=float)
+    out = summary_stats(e)
+    if e.size:
+        out.update(rms=float(np.sqrt(np.mean(e * e))), max_abs=float(np.max(np.abs(e))),
+                   p95_abs=float(np.percentile(np.abs(e), 95)))
+    return out
+
+
+def paired_t_test(larger: Sequence[float], smaller: Sequence[float]) -> dict[str, Any]:
+    """Paired t test across subjects (Fig. 5: SD of amplitude, D against B or C).
+
+    Returns t, two-sided p and one-sided p (``larger`` > ``smaller``), or a reason when fewer
+    than two subjects have both conditions.
+    """
+    a = np.asarray(larger, dtype=float)
+    b = np.asarray(smaller, dtype=float)
+    ok = np.isfinite(a) & np.isfinite(b)
+    a, b = a[ok], b[ok]
+    if a.size < 2:
+        return {'n': int(a.size), 't': None, 'p': None, 'p_one_sided': None,
+                'reason': 'needs at least two subjects with both conditions'}
+    if np.allclose(a - b, (a - b)[0]):
+        diff = float((a - b)[0])
+        return {'n': int(a.size), 't': math.copysign(math.inf, diff) if diff else None,
+                'p': 0.0 if diff else 1.0, 'p_one_sided': 0.0 if diff > 0 else 1.0,
+                'mean_larger': float(a.mean()), 'mean_smaller': float(b.mean())}
+    two = stats.ttest_rel(a, b)
+    one = stats.ttest_rel(a, b, alternative='greater')
+    return {'n': int(a.size), 't': float(two.statistic), 'p': float(two.pvalue),
+            'p_one_sided': float(one.pvalue), 'mean_larger': float(a.mean()),
+            'mean_smaller': float(b.mean())}
+
+
+__all__ = [
+    'LateralCycles', 'MEAN_CYCLE_SAMPLES', 'belt_friction', 'cumulative_work', 'cycle_amplitudes',
+    'cylinder_power', 'dominant_period', 'filtered_derivative', 'lateral_cycles', 'lowpass',
+    'mean_cycle', 'measured_forces', 'paired_t_test', 'phase_error_stats', 'phase_lag_percent',
+    'rising_edges', 'uniform', 'wrap_phase',
+]
