@@ -95,3 +95,19 @@ def test_a_recorder_with_an_unknown_topic_is_refused():
     from pam_pogo_control.inprocess import InProcessRecorder
     with pytest.raises(ValueError, match='/no/such'):
         InProcessRecorder(('/pam/kinematic_state', '/no/such'))
+
+
+@pytest.mark.parametrize('node, name, value, reason', [
+    ('controller', 'gains_p', [1.0] * 8, 'must have 9 values'),
+    ('kinematics', 'velocity_cutoff_hz', 300.0, 'Nyquist'),
+    ('replay', 'sample_period_s', 0.001, "the plant's sample period"),
+    ('plant', 'seed', -1, 'must be an integer'),
+])
+def test_the_runner_refuses_what_the_node_refuses_at_start_up(tmp_path, node, name, value,
+                                                               reason):
+    from pam_pogo_control.inprocess import InProcessWorkcell, graph_parameters
+    from pam_pogo_control.protocol import ProtocolError, ProtocolOptions
+    params = graph_parameters(ProtocolOptions(subject='UNI1', out=tmp_path))
+    params[node][name] = value
+    with pytest.raises(ProtocolError, match=f'{node}: parameter {name}=.*{reason}'):
+        InProcessWorkcell(params)

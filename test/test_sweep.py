@@ -80,6 +80,11 @@ def test_a_failed_cell_is_reported_and_a_rerun_skips_finished_cells(tmp_path, ca
     ('seed: 1\npopulaton: {table_ii: [SCI2]}\n', 'populaton'),
     ('seed: 1\npopulation: {table_ii: [SCI2]}\ngrid: {replay.feedback_gian: [1, 2]}\n',
      'feedback_gian'),
+    ('seed: 1\npopulation: {table_ii: [SCI2]}\ngrid: {replay.feedback_gain: [1.0, -2.0]}\n',
+     "grid.replay.feedback_gain: -2.0 refused: replay: parameter feedback_gain=-2.0 must be "
+     "non-negative"),
+    ('seed: 1\npopulation: {table_ii: [SCI2]}\ngrid: {safety.rotation_limit_rad: [big]}\n',
+     'must be a number'),
 ])
 def test_a_bad_spec_names_the_key_and_runs_nothing(tmp_path, capsys, text, where):
     from pam_pogo_control.sweep import main

@@ -158,10 +158,23 @@ def make_validator(rules: dict[str, Validator],
     return callback
 
 
+def check_values(who: str, values: dict[str, Any], rules: dict[str, Validator]) -> None:
+    """Check parameter values (name -> value; absent names are not checked) against ``rules``;
+    raise ValueError naming the offender, as a node refuses them at start-up. For running a
+    node's logic without the node (the in-process runner)."""
+    for name, rule in rules.items():
+        if name not in values:
+            continue
+        value = values[name]
+        try:
+            reason = rule(value)
+        except (TypeError, ValueError) as exc:
+            reason = f'invalid value ({exc})'
+        if reason:
+            raise ValueError(f'{who}: parameter {name}={value!r} {reason}')
+
+
 def validate_startup(node: Node, rules: dict[str, Validator]) -> None:
     """Check declared parameter values at start-up; raise ValueError naming the offender."""
-    for name, rule in rules.items():
-        value = node.get_parameter(name).value
-        reason = rule(value)
-        if reason:
-            raise ValueError(f'{node.get_name()}: parameter {name}={value!r} {reason}')
+    check_values(node.get_name(), {name: node.get_parameter(name).value for name in rules},
+                 rules)

@@ -43,14 +43,14 @@ from pam_pogo_common import qos
 from pam_pogo_common.executor import taker
 from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
-from pam_pogo_common.params import (declare, floats, in_range, make_validator, sample_period,
-                                     validate_startup)
+from pam_pogo_common.params import (Validator, declare, floats, in_range, make_validator,
+                                     sample_period, validate_startup)
 from pam_pogo_core import topics
 from pam_pogo_core.control import (MODE_SAFE, REASON_REFERENCE_NOT_FINITE, TABLE_I_GAINS_D,
                                    TABLE_I_GAINS_P, Controller, Reference, ReferenceSelector,
                                    controller_from_params)
 from pam_pogo_core.errors import ConfigError
-from pam_pogo_core.geometry import N_TASK, TASK_AXIS_NAMES, load_geometry
+from pam_pogo_core.geometry import N_TASK, TASK_AXIS_NAMES, Geometry, load_geometry
 from pam_pogo_core.timing import SAMPLE_PERIOD_S
 from pam_pogo_msgs.msg import (ControllerStatus, KinematicState, ModeState,
                                ReferenceState, SafetyStatus, ValveCommands)
@@ -59,6 +59,31 @@ _LOG_PERIOD_S = 2.0
 
 
 _FACTOR = in_range(0.0, 100.0, open_lo=True)     # a model-error factor
+
+
+def parameter_rules(geom: Geometry) -> dict[str, Validator]:
+    """The validated parameters and their rules (the node's, and the in-process runner's)."""
+    supply = geom.supply_pressure_pa
+    atm = geom.atmosphere_pa
+    return {
+        'sample_period_s': sample_period,
+        'gains_p': floats(N_TASK, lo=0.0, names=TASK_AXIS_NAMES),
+        'gains_d': floats(N_TASK, lo=0.0, names=TASK_AXIS_NAMES),
+        'weight_compensation_n': in_range(0.0, 300.0),
+        'friction_compensation': in_range(0.0, 1.0),
+        'friction_smoothing_mps': in_range(0.0, 1.0, open_lo=True),
+        'force_gain': in_range(0.0, 450.0, open_lo=True),
+        'pressure_sum_gain': in_range(0.0, 450.0),
+        'mean_pressure_pa': in_range(atm, supply, open_lo=True),
+        'pressure_margin_pa': in_range(0.0, 0.25 * (supply - atm)),
+        'force_rate_cutoff_hz': in_range(0.0, 200.0, open_lo=True),
+        'force_limit_fraction': in_range(0.0, 1.0, open_lo=True),
+        'valve_area_scale': _FACTOR,
+        'piston_area_scale': _FACTOR,
+        'dead_volume_scale': _FACTOR,
+        'reference_wait_s': in_range(0.0, 10.0),
+        'reference_timeout_s': in_range(0.0, 60.0, open_lo=True),
+    }
 
 
 def fill_answer(out, stamp, step: int, v: ValveCommands, s: ControllerStatus) -> None:
@@ -133,27 +158,7 @@ class ControllerNode(ManagedNode):
     def configure_node(self) -> None:
         self.geometry_file = self.get_parameter('geometry_file').value
         geom = load_geometry(self.geometry_file)
-        supply = geom.supply_pressure_pa
-        atm = geom.atmosphere_pa
-        self._rules = {
-            'sample_period_s': sample_period,
-            'gains_p': floats(N_TASK, lo=0.0, names=TASK_AXIS_NAMES),
-            'gains_d': floats(N_TASK, lo=0.0, names=TASK_AXIS_NAMES),
-            'weight_compensation_n': in_range(0.0, 300.0),
-            'friction_compensation': in_range(0.0, 1.0),
-            'friction_smoothing_mps': in_range(0.0, 1.0, open_lo=True),
-            'force_gain': in_range(0.0, 450.0, open_lo=True),
-            'pressure_sum_gain': in_range(0.0, 450.0),
-            'mean_pressure_pa': in_range(atm, supply, open_lo=True),
-            'pressure_margin_pa': in_range(0.0, 0.25 * (supply - atm)),
-            'force_rate_cutoff_hz': in_range(0.0, 200.0, open_lo=True),
-            'force_limit_fraction': in_range(0.0, 1.0, open_lo=True),
-            'valve_area_scale': _FACTOR,
-            'piston_area_scale': _FACTOR,
-            'dead_volume_scale': _FACTOR,
-            'reference_wait_s': in_range(0.0, 10.0),
-            'reference_timeout_s': in_range(0.0, 60.0, open_lo=True),
-        }
+        self._rules = parameter_rules(geom)
         validate_startup(self, self._rules)
         p = {name: self.get_parameter(name).value
              for name in (*self._rules, 'force_rate_feedforward', 'valve_lag_compensation')}

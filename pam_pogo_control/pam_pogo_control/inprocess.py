@@ -46,26 +46,32 @@ from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
 from pam_pogo_common import qos
+from pam_pogo_common.params import check_values
 from pam_pogo_control.controller_node import fill_answer
+from pam_pogo_control.controller_node import parameter_rules as controller_rules
+from pam_pogo_control.kinematics_node import PARAMETER_RULES as KINEMATICS_RULES
 from pam_pogo_control.kinematics_node import fill_kinematic_state
 from pam_pogo_control.protocol import (ProtocolError, ProtocolOptions, ProtocolScript,
                                        SessionDriver, prepare_session, session_graph,
                                        write_protocol_json)
 from pam_pogo_control.recorder_node import git_revision, qos_from_rclpy
+from pam_pogo_control.replay_node import PARAMETER_RULES as REPLAY_RULES
 from pam_pogo_control.replay_node import fill_phase_and_reference, mean_message, mode_message
 from pam_pogo_core import bag
 from pam_pogo_core import topics as names
 from pam_pogo_core.control import MODE_SAFE, Reference, ReferenceSelector, controller_from_params
+from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import N_CYL, load_geometry
 from pam_pogo_core.kinematics import estimator_from_params
 from pam_pogo_core.replay import ModeRequest, manager_from_params
 from pam_pogo_core.safety import SafetyState, SafetySupervisor, supervisor_config
 from pam_pogo_core.session_log import SessionLog, metadata_values
 from pam_pogo_core.timing import (SAMPLE_PERIOD_S, ns_as_stamp_s, set_stamp_ns, stamp_ns, stamp_s,
-                                  step_ns)
+                                  step_ns, steps_in)
 from pam_pogo_safety.safety_node import fill_vent, status_message
 from pam_pogo_sim.physics import apply_world_parameters, plant_from_params
 from pam_pogo_sim.plant_node import fill_samples
+from pam_pogo_sim.plant_node import parameter_rules as plant_rules
 
 
 class InProcessRecorder:
@@ -174,12 +180,30 @@ class InProcessRecorder:
         return f'stopped; {writer.path}: {sum(writer.counts.values())} messages'
 
 
+def check_parameters(params: dict[str, dict[str, Any]]) -> None:
+    """Refuse, as each node refuses at start-up, parameter values outside the nodes' rules
+    (ProtocolError naming the node and the parameter; the safety node's are the supervisor's
+    own check, :func:`~pam_pogo_core.safety.supervisor_config`)."""
+    plant, controller = params['plant'], params['controller']
+    try:
+        check_values('plant', plant, plant_rules(plant.get('geometry_file', 'geometry.yaml')))
+        check_values('kinematics', params['kinematics'], KINEMATICS_RULES)
+        check_values('replay', params['replay'], REPLAY_RULES)
+        check_values('controller', controller, controller_rules(
+            load_geometry(controller.get('geometry_file', 'geometry.yaml'))))
+        safety = params['safety']
+        supervisor_config(safety, load_geometry(safety.get('geometry_file', 'geometry.yaml')))
+    except (ValueError, ConfigError) as exc:
+        raise ProtocolError(str(exc)) from exc
+
+
 class InProcessWorkcell:
     """The six nodes' logic in one loop (module docstring). ``params``: node name -> the
     parameter values the graph's node would start with (``NodeSpec.parameter_values``)."""
 
     def __init__(self, params: dict[str, dict[str, Any]],
                  recorder: InProcessRecorder | None = None) -> None:
+        check_parameters(params)
         self.params = params
         self.recorder = recorder
         self.plant = plant_from_params(params['plant'])
@@ -453,7 +477,7 @@ class InProcessDriver(ProtocolScript):
 
     def wait_sim(self, seconds: float, label: str) -> None:
         start = self.now
-        target = self.held_step + max(1, int(round(seconds / self.step_s)))
+        target = self.held_step + steps_in(seconds)
         chunk = 250           # steps between checks (0.5 s of sim time)
         last_print = time.monotonic() - 0.4
         while self.held_step < target:
@@ -462,14 +486,10 @@ class InProcessDriver(ProtocolScript):
             if self.armed and self.cell.tripped is not None:
                 f = self.cell.tripped
                 raise ProtocolError(f'safety vented during {label}: {f.name} ({f.message})')
-            if self.progress and time.monotonic() - last_print > 0.5:
-                part = min(1.0, (self.now - start) / seconds)
-                bar = '#' * int(30 * part) + '.' * (30 - int(30 * part))
-                print(f'\r  [{bar}] {self.now - start:5.1f}/{seconds:.1f} s  {label}', end='',
-                      flush=True)
-                last_print = time.monotonic()
+            if self.progress:
+                last_print = self.show_wait(start, seconds, label, last_print)
         if self.progress:
-            print(f'\r  [{"#" * 30}] {seconds:5.1f}/{seconds:.1f} s  {label}', flush=True)
+            self.show_wait(start, seconds, label, None)
 
 
 def graph_parameters(opts: ProtocolOptions) -> dict[str, dict[str, Any]]:

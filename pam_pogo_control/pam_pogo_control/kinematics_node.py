@@ -28,8 +28,9 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from pam_pogo_common import qos
 from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
-from pam_pogo_common.params import (declare, in_range, integer, make_validator, non_negative,
-                                    one_of, positive, sample_period, validate_startup)
+from pam_pogo_common.params import (Validator, declare, in_range, integer, make_validator,
+                                    non_negative, one_of, positive, sample_period,
+                                    validate_startup)
 from pam_pogo_core import topics
 from pam_pogo_core.geometry import load_geometry
 from pam_pogo_core.kinematics import estimator_from_params
@@ -37,6 +38,20 @@ from pam_pogo_core.timing import SAMPLE_PERIOD_S
 from pam_pogo_msgs.msg import CylinderStates, KinematicState
 
 _WARN_PERIOD_S = 2.0
+
+
+# The validated parameters and their rules (the node's, and the in-process runner's).
+PARAMETER_RULES: dict[str, Validator] = {
+    'sample_period_s': sample_period,
+    'velocity_cutoff_hz': in_range(0.0, 0.5 / SAMPLE_PERIOD_S, open_lo=True,
+                                   open_hi=True, note='Hz (Nyquist)'),
+    'velocity_filter_order': one_of(1, 2, note='(Butterworth order)'),
+    'redundancy_bound_m': positive,
+    'length_margin_m': non_negative,
+    'max_gap_steps': integer(1),
+    'max_iterations': integer(1),
+    'tolerance': in_range(1e-12, 1e-3),
+}
 
 
 def fill_kinematic_state(est, stamp, out: KinematicState) -> KinematicState:
@@ -83,17 +98,7 @@ class KinematicsNode(ManagedNode):
                 'Gauss-Newton stops when the pose step is below this [m or rad]', read_only=True)
 
     def configure_node(self) -> None:
-        self._rules = {
-            'sample_period_s': sample_period,
-            'velocity_cutoff_hz': in_range(0.0, 0.5 / SAMPLE_PERIOD_S, open_lo=True,
-                                           open_hi=True, note='Hz (Nyquist)'),
-            'velocity_filter_order': one_of(1, 2, note='(Butterworth order)'),
-            'redundancy_bound_m': positive,
-            'length_margin_m': non_negative,
-            'max_gap_steps': integer(1),
-            'max_iterations': integer(1),
-            'tolerance': in_range(1e-12, 1e-3),
-        }
+        self._rules = PARAMETER_RULES
         validate_startup(self, self._rules)
         self.geometry_file = self.get_parameter('geometry_file').value
         geom = load_geometry(self.geometry_file)

@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from pam_pogo_core import topics
-from pam_pogo_core.timing import SAMPLE_PERIOD_S, stamp_ns, stamp_s, step_at_ns
+from pam_pogo_core.timing import SAMPLE_PERIOD_S, stamp_ns, stamp_s, step_at_ns, steps_in
 
 CONDITIONS = ('A', 'B', 'C', 'D', 'E', 'F')
 LABELS = {
@@ -112,6 +112,23 @@ class ProtocolScript:
 
     @property
     def safety_message(self) -> str: ...
+
+    def show_wait(self, start: float, seconds: float, label: str,
+                  last_print: float | None) -> float:
+        """The wait's progress line, at most every 0.5 s (``last_print``: when it was last
+        drawn, wall clock; None: the wait is over, draw it full and end the line). Returns when
+        it was drawn."""
+        wall = time.monotonic()
+        if last_print is None:
+            print(f'\r  [{"#" * 30}] {seconds:5.1f}/{seconds:.1f} s  {label}', flush=True)
+        elif wall - last_print > 0.5:
+            part = min(1.0, (self.now - start) / seconds)
+            bar = '#' * int(30 * part) + '.' * (30 - int(30 * part))
+            print(f'\r  [{bar}] {self.now - start:5.1f}/{seconds:.1f} s  {label}', end='',
+                  flush=True)
+        else:
+            return last_print
+        return wall
 
     def arm(self, timeout: float = 30.0) -> None:
         """Reset/arm the safety node; retried while the streams come up after start."""
@@ -329,7 +346,7 @@ class SessionDriver(ProtocolScript):
         start = self.now
         last_print = 0.0
         if self.held_step is not None:
-            self.held_step += max(1, int(round(seconds / self.step_s)))
+            self.held_step += steps_in(seconds)
             self.set_plant(hold_at_step=self.held_step)
             done = self._at_hold
         else:
@@ -340,15 +357,9 @@ class SessionDriver(ProtocolScript):
             if self.armed and self.safety is not None and self.safety.state == 0:
                 raise ProtocolError(f'safety vented during {label}: {self.safety.fault_name} '
                                     f'({self.safety.message})')
-            wall = time.monotonic()
-            if wall - last_print > 0.5:
-                part = min(1.0, (self.now - start) / seconds)
-                bar = '#' * int(30 * part) + '.' * (30 - int(30 * part))
-                print(f'\r  [{bar}] {self.now - start:5.1f}/{seconds:.1f} s  {label}', end='',
-                      flush=True)
-                last_print = wall
+            last_print = self.show_wait(start, seconds, label, last_print)
             time.sleep(0.05)
-        print(f'\r  [{"#" * 30}] {seconds:5.1f}/{seconds:.1f} s  {label}', flush=True)
+        self.show_wait(start, seconds, label, None)
 
     def wait_ready(self, timeout: float = 90.0) -> None:
         from pam_pogo_msgs.srv import SetMode
@@ -504,8 +515,9 @@ def run_protocol(opts: ProtocolOptions) -> Path:
 
 def analyze_session(session: Path) -> dict[str, Any]:
     """Analyse a session bag into session/report and print the per-condition summary."""
+    from pam_pogo_control.progress import analyze_bar
     from pam_pogo_core import analysis
-    report = analysis.analyze([session / 'bag'], session / 'report')
+    report = analysis.analyze([session / 'bag'], session / 'report', progress=analyze_bar())
     print(analysis.format_summary(report))
     return report
 
@@ -601,7 +613,9 @@ def main(argv: list[str]) -> int:
     except KeyboardInterrupt:
         return 130
     if args.all_subjects and not args.no_analysis:
+        from pam_pogo_control.progress import analyze_bar
         from pam_pogo_core import analysis
-        report = analysis.analyze([s / 'bag' for s in sessions], base / 'across_subjects')
+        report = analysis.analyze([s / 'bag' for s in sessions], base / 'across_subjects',
+                                  progress=analyze_bar())
         print(analysis.format_summary(report))
     return 0

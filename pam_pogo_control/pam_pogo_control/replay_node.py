@@ -34,6 +34,39 @@ def _window(value):
     return None
 
 
+def _weights(value) -> str | None:
+    reason = params.floats(phase.N_STATE, lo=0.0)(value)
+    if reason is None and not any(float(v) > 0 for v in value):
+        reason = 'needs at least one positive weight'
+    return reason
+
+
+# The validated parameters and their rules (the node's, and the in-process runner's).
+PARAMETER_RULES: dict[str, params.Validator] = {
+    'sample_period_s': params.sample_period,
+    'feedback_gain': params.non_negative,
+    'min_speed_ratio': params.in_range(0.0, 1.0, open_hi=True),
+    'max_speed_ratio': params.in_range(1.0, open_lo=True),
+    'weights': _weights,
+    'reference_samples': params.integer(phase.MIN_SAMPLES),
+    'teach_min_cycles': params.integer(2),
+    'teach_min_period_s': params.positive,
+    'teach_max_period_s': params.positive,
+    'teach_max_period_cv': params.positive,
+    'teach_period_outlier': params.positive,
+    'teach_max_shape_error': params.positive,
+    'teach_max_outlier_fraction': params.in_range(0.0, 1.0),
+    'teach_min_lateral_amplitude_m': params.positive,
+    'teach_max_duration_s': params.positive,
+    'footswitch_gain': params.in_range(0.0, 1.0, open_lo=True),
+    'footswitch_lead_lag': params.in_range(0.0, 1.0, open_hi=True),
+    'footswitch_period_window': _window,
+    'max_amplitude_scale': params.positive,
+    'max_offset_m': params.non_negative,
+    'max_offset_rad': params.non_negative,
+}
+
+
 def fill_phase_and_reference(out: replay.ReplayStep, stamp, k: int, ph: GaitPhase,
                              ref: ReferenceState) -> None:
     """The manager's answer to sample k into the gait phase of k and the reference of k + 1
@@ -146,29 +179,7 @@ class ReplayNode(ManagedNode):
           read_only=True)
 
     def _validate_parameters(self) -> None:
-        self._rules = {
-            'sample_period_s': params.sample_period,
-            'feedback_gain': params.non_negative,
-            'min_speed_ratio': params.in_range(0.0, 1.0, open_hi=True),
-            'max_speed_ratio': params.in_range(1.0, open_lo=True),
-            'weights': self._check_weights,
-            'reference_samples': params.integer(phase.MIN_SAMPLES),
-            'teach_min_cycles': params.integer(2),
-            'teach_min_period_s': params.positive,
-            'teach_max_period_s': params.positive,
-            'teach_max_period_cv': params.positive,
-            'teach_period_outlier': params.positive,
-            'teach_max_shape_error': params.positive,
-            'teach_max_outlier_fraction': params.in_range(0.0, 1.0),
-            'teach_min_lateral_amplitude_m': params.positive,
-            'teach_max_duration_s': params.positive,
-            'footswitch_gain': params.in_range(0.0, 1.0, open_lo=True),
-            'footswitch_lead_lag': params.in_range(0.0, 1.0, open_hi=True),
-            'footswitch_period_window': _window,
-            'max_amplitude_scale': params.positive,
-            'max_offset_m': params.non_negative,
-            'max_offset_rad': params.non_negative,
-        }
+        self._rules = PARAMETER_RULES
         params.validate_startup(self, self._rules)
         try:
             replay.teach_config(self._values())   # cross-checks (min < max period) at start-up
@@ -190,12 +201,6 @@ class ReplayNode(ManagedNode):
 
     def cleanup_node(self) -> None:
         self.manager = None
-
-    def _check_weights(self, value) -> str | None:
-        reason = params.floats(phase.N_STATE, lo=0.0)(value)
-        if reason is None and not any(float(v) > 0 for v in value):
-            reason = 'needs at least one positive weight'
-        return reason
 
     def _values(self, override: dict | None = None) -> dict:
         """Every parameter's value, ``override`` (values about to be set) taking precedence."""

@@ -44,13 +44,14 @@ import math
 import os
 import shutil
 import sys
-import time
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from pam_pogo_control.progress import Progress
 
 SPEC_KEYS = {'out', 'seed', 'population', 'grid', 'protocol', 'keep_bags'}
 POPULATION_KEYS = {'table_ii', 'draw', 'templates', 'distributions'}
@@ -162,6 +163,11 @@ def load_spec(path: Path | str, out: Path | None = None) -> Spec:
                             f'(config/{node}.yaml: {", ".join(sorted(_node_parameters(node)))})')
         if not isinstance(values, list) or not values:
             raise SpecError(f'{where}.grid.{key}: expected a non-empty list of values')
+        if node != 'protocol':
+            for value in values:
+                reason = _refused(node, name, value)
+                if reason:
+                    raise SpecError(f'{where}.grid.{key}: {value!r} refused: {reason}')
     proto = data.get('protocol') or {}
     if set(proto) - PROTOCOL_KEYS:
         raise SpecError(f'{where}.protocol: unknown keys {sorted(set(proto) - PROTOCOL_KEYS)}')
@@ -186,6 +192,22 @@ def _node_parameters(node: str) -> set[str]:
     """The parameters a node of graph.yaml starts with (its files' names)."""
     from pam_pogo_common.launcher import load_graph
     return set(load_graph('graph.yaml', only=[node]).nodes[node].parameter_values())
+
+
+def _refused(node: str, name: str, value: Any) -> str:
+    """Why the node would refuse ``value`` for its parameter at start-up ('' if it would not):
+    the node's own rules, as the in-process runner applies them."""
+    from pam_pogo_common.launcher import load_graph
+    from pam_pogo_control.inprocess import check_parameters
+    from pam_pogo_control.protocol import ProtocolError
+    graph = load_graph('graph.yaml', only=list(NODES))
+    params = {n: graph.nodes[n].parameter_values() for n in NODES}
+    params[node][name] = value
+    try:
+        check_parameters(params)
+    except ProtocolError as exc:
+        return str(exc)
+    return ''
 
 
 def _check_distribution(d: Any, where: str) -> None:
@@ -357,29 +379,6 @@ class Results:
                 w.writerow([cell_id, error])
 
 
-class Progress:
-    """One line: done/total, failed, rate and ETA."""
-
-    def __init__(self, total: int, stream) -> None:
-        self.total = total
-        self.done = 0
-        self.failed = 0
-        self.t0 = time.monotonic()
-        self.stream = stream
-
-    def update(self, ok: bool) -> None:
-        self.done += 1
-        self.failed += 0 if ok else 1
-        elapsed = time.monotonic() - self.t0
-        rate = self.done / elapsed if elapsed > 0 else 0.0
-        eta = (self.total - self.done) / rate if rate > 0 else math.inf
-        part = self.done / self.total if self.total else 1.0
-        bar = '#' * int(30 * part) + '.' * (30 - int(30 * part))
-        eta_s = f'{eta / 60:5.1f} min' if math.isfinite(eta) else '   ?'
-        print(f'\r  [{bar}] {self.done}/{self.total} cells, {self.failed} failed, '
-              f'{rate * 3600:6.1f} cells/h, ETA {eta_s}', end='', file=self.stream, flush=True)
-
-
 def _pool_run(todo: list[Cell], workers: int, on_done) -> None:
     if workers <= 1:
         for cell in todo:
@@ -430,7 +429,7 @@ def run_sweep(spec: Spec, *, workers: int | None = None, ray_address: str | None
     print(f'sweep: {len(all_cells)} cells ({len(spec.settings)} settings x '
           f'{len(all_cells) // max(1, len(spec.settings))} people), {skipped} finished before, '
           f'{len(todo)} to run on {engine}; results in {spec.out}', file=stream, flush=True)
-    progress = Progress(len(todo), stream)
+    progress = Progress(len(todo), 'sweep', unit='cells', stream=stream, failures=True, eta=True)
 
     def on_done(cell_id: str, rows: list[dict[str, Any]] | None, error: str) -> None:
         if rows is None:
@@ -446,7 +445,7 @@ def run_sweep(spec: Spec, *, workers: int | None = None, ray_address: str | None
             _ray_run(todo, ray_address, on_done)
         else:
             _pool_run(todo, workers or os.cpu_count() or 1, on_done)
-        print(file=stream)
+        progress.close()
     results.write_failed()
     summary = summarize(results.rows, grid_keys)
     summary['failed'] = sorted(results.failed)

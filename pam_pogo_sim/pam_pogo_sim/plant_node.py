@@ -75,7 +75,8 @@ from pam_pogo_common import qos
 from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
 from pam_pogo_common.writers import SingleWriterWatch
-from pam_pogo_common.params import declare, in_range, integer, make_validator, validate_startup
+from pam_pogo_common.params import (Validator, declare, in_range, integer, make_validator,
+                                    validate_startup)
 from pam_pogo_core import topics
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import N_CYL, load_geometry
@@ -96,6 +97,29 @@ _DIAGNOSTICS_PERIOD_S = 1.0     # the deadline counts on /diagnostics (wall time
 # wall-clock checks run at least this often (a quarter of lockstep_timeout_s if shorter).
 _REPUBLISH_PERIOD_S = 0.25
 _LOCKSTEP_TICK_S = 0.05
+
+
+def parameter_rules(geometry_file: str) -> dict[str, Validator]:
+    """The validated parameters and their rules (the node's, and the in-process runner's)."""
+    supply = load_geometry(geometry_file).supply_pressure_pa
+    return {
+        'belt_piece_kg': in_range(0.0, 50.0),
+        'subject_file': _subject_rule(geometry_file),
+        'seed': integer(0, 2 ** 63 - 1),
+        'walker.cadence_scale': in_range(0.5, 1.5),
+        'walker.trainer_assist': in_range(0.0, 1.0),
+        'footswitch_glitch_rate_hz': in_range(0.0, 10.0),
+        'length_noise_sd_m': in_range(0.0, 1.0e-3),
+        'pressure_noise_sd_pa': in_range(0.0, 2.0e4),
+        'length_adc_bits': integer(8, 24),
+        'pressure_adc_bits': integer(8, 24),
+        'pressure_sensor_full_scale_pa': in_range(supply, 5.0e6),
+        'lockstep_timeout_s': in_range(0.001, 60.0),
+        'deadman_timeout_s': in_range(SAMPLE_PERIOD_S, 10.0),
+        'lockstep_heartbeat_lag_steps': integer(0, 5000),
+        'command_timeout_s': in_range(SAMPLE_PERIOD_S, 10.0),
+        'hold_at_step': integer(-1, 2 ** 62),
+    }
 
 
 def _subject_rule(geometry_file: str):
@@ -157,7 +181,7 @@ class PlantNode(ManagedNode):
         self.plant: Plant | None = None
 
     def configure_node(self) -> None:
-        self._rules = self._validation_rules()
+        self._rules = parameter_rules(self.get_parameter('geometry_file').value)
         validate_startup(self, self._rules)
         if self._p('pogo_attached') and not self._p('robot_attached'):
             raise ValueError('plant: pogo_attached needs robot_attached (POGO is an attachment '
@@ -325,27 +349,6 @@ class PlantNode(ManagedNode):
         d(self, 'command_timeout_s', 0.01, 'realtime: a valve command older than this (wall '
           'time) is not applied any more, the valves close (a dead or inactive controller) [s]')
 
-    def _validation_rules(self) -> dict:
-        geometry_file = self.get_parameter('geometry_file').value
-        supply = load_geometry(geometry_file).supply_pressure_pa
-        return {
-            'belt_piece_kg': in_range(0.0, 50.0),
-            'subject_file': _subject_rule(geometry_file),
-            'seed': integer(0, 2 ** 63 - 1),
-            'walker.cadence_scale': in_range(0.5, 1.5),
-            'walker.trainer_assist': in_range(0.0, 1.0),
-            'footswitch_glitch_rate_hz': in_range(0.0, 10.0),
-            'length_noise_sd_m': in_range(0.0, 1.0e-3),
-            'pressure_noise_sd_pa': in_range(0.0, 2.0e4),
-            'length_adc_bits': integer(8, 24),
-            'pressure_adc_bits': integer(8, 24),
-            'pressure_sensor_full_scale_pa': in_range(supply, 5.0e6),
-            'lockstep_timeout_s': in_range(0.001, 60.0),
-            'deadman_timeout_s': in_range(SAMPLE_PERIOD_S, 10.0),
-            'lockstep_heartbeat_lag_steps': integer(0, 5000),
-            'command_timeout_s': in_range(SAMPLE_PERIOD_S, 10.0),
-            'hold_at_step': integer(-1, 2 ** 62),
-        }
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Validate every value, then the combination; apply only if all pass."""
