@@ -111,3 +111,18 @@ def test_the_runner_refuses_what_the_node_refuses_at_start_up(tmp_path, node, na
     params[node][name] = value
     with pytest.raises(ProtocolError, match=f'{node}: parameter {name}=.*{reason}'):
         InProcessWorkcell(params)
+
+
+@pytest.mark.parametrize('node, values, reason', [
+    ('controller', {'reference_wait_s': 0.02, 'reference_timeout_s': 0.01},
+     'must be longer than the wait for a late reference'),
+    ('plant', {'robot_attached': False, 'pogo_attached': True}, 'pogo_attached needs'),
+    ('replay', {'teach_min_period_s': 3.0, 'teach_max_period_s': 2.0}, 'teach parameters'),
+])
+def test_the_runner_refuses_combinations_the_node_refuses(tmp_path, node, values, reason):
+    from pam_pogo_control.inprocess import InProcessWorkcell, graph_parameters
+    from pam_pogo_control.protocol import ProtocolError, ProtocolOptions
+    params = graph_parameters(ProtocolOptions(subject='UNI1', out=tmp_path))
+    params[node].update(values)
+    with pytest.raises(ProtocolError, match=f'{node}: .*{reason}'):
+        InProcessWorkcell(params)

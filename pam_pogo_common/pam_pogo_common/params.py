@@ -28,14 +28,15 @@ def declare(node: Node, name: str, default: Any, description: str, *,
 # phrased to follow the parameter's name ("gains_p: must have 9 values ..."). Values are never
 # clamped or coerced into range: a refusal changes nothing.
 def _real(value: Any) -> float | None:
-    """The value as a finite float, or None (bools are not numbers here)."""
+    """The value as a float, or None: not a number (NaN, bools, text). An infinity is a number:
+    a bound decides whether it is in range (``in_range(1.0, open_lo=True)`` takes +inf)."""
     if isinstance(value, bool):
         return None
     try:
         v = float(value)
     except (TypeError, ValueError):
         return None
-    return v if math.isfinite(v) else None
+    return None if math.isnan(v) else v
 
 
 def _interval(lo: float | None, hi: float | None, open_lo: bool, open_hi: bool) -> str:
@@ -60,7 +61,7 @@ def in_range(lo: float | None = None, hi: float | None = None, *, open_lo: bool 
     def check(value: Any) -> str | None:
         v = _real(value)
         if v is None:
-            return 'must be a finite number'
+            return 'must be a number'
         if not _inside(v, lo, hi, open_lo, open_hi):
             return f'must be {_interval(lo, hi, open_lo, open_hi)}{tail}'
         return None
@@ -86,7 +87,7 @@ def integer(lo: int | None = None, hi: int | None = None) -> Validator:
             v = value                                   # exact: seeds reach 2**63 - 1
         else:
             f = _real(value)
-            v = int(f) if f is not None and f.is_integer() else None
+            v = int(f) if f is not None and math.isfinite(f) and f.is_integer() else None
         if v is None or not _inside(v, lo, hi, False, False):
             return f'must be an integer{bound}'
         return None

@@ -22,9 +22,9 @@ from typing import Any
 
 from pam_pogo_control.progress import analyze_bar
 from pam_pogo_core import analysis, bag
+from pam_pogo_core import topics as names
 from pam_pogo_core.errors import AnalysisError, BagError
-
-CLOCK_TOPIC = '/clock'
+from pam_pogo_core.timing import set_stamp_ns
 
 
 def _err(prog: str, msg: str) -> int:
@@ -89,9 +89,9 @@ def play(path: Path | str, *, rate: float = 1.0, topics: list[str] | None = None
     unknown = [t for t in selected if t not in reader.topics]
     if unknown:
         raise BagError(f'{path}: no topic {unknown[0]} in the bag (has {sorted(reader.topics)})')
-    generate_clock = clock_hz is not None or CLOCK_TOPIC not in reader.topics
+    generate_clock = clock_hz is not None or names.CLOCK not in reader.topics
     if generate_clock:
-        selected = [t for t in selected if t != CLOCK_TOPIC]
+        selected = [t for t in selected if t != names.CLOCK]
     classes = {}
     for t in selected:
         try:
@@ -108,7 +108,7 @@ def play(path: Path | str, *, rate: float = 1.0, topics: list[str] | None = None
                                          _publisher_qos(reader.topics[t].info.offered_qos,
                                                         queue_depth))
                 for t in selected}
-        clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, QoSProfile(depth=10)) \
+        clock_pub = node.create_publisher(Clock, names.CLOCK, QoSProfile(depth=10)) \
             if generate_clock else None
         period = 1.0 / (clock_hz or 100.0)
         clock_msg = Clock()
@@ -125,8 +125,7 @@ def play(path: Path | str, *, rate: float = 1.0, topics: list[str] | None = None
                     while next_clock <= target:
                         _sleep_until(next_clock)
                         bag_ns = t0_bag + int((next_clock - t0_wall) * rate * 1e9)
-                        clock_msg.clock.sec, clock_msg.clock.nanosec = divmod(bag_ns,
-                                                                              1_000_000_000)
+                        set_stamp_ns(clock_msg.clock, bag_ns)
                         clock_pub.publish(clock_msg)
                         next_clock += period
                 _sleep_until(target)

@@ -46,11 +46,11 @@ from pam_pogo_common.node_main import run_node
 from pam_pogo_common.params import (Validator, declare, floats, in_range, make_validator,
                                      sample_period, validate_startup)
 from pam_pogo_core import topics
-from pam_pogo_core.control import (MODE_SAFE, REASON_REFERENCE_NOT_FINITE, TABLE_I_GAINS_D,
-                                   TABLE_I_GAINS_P, Controller, Reference, ReferenceSelector,
-                                   controller_from_params)
+from pam_pogo_core.control import (TABLE_I_GAINS_D, TABLE_I_GAINS_P, Controller, Reference,
+                                   ReferenceSelector, controller_from_params)
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import N_TASK, TASK_AXIS_NAMES, Geometry, load_geometry
+from pam_pogo_core.modes import MODE_SAFE, REASON_REFERENCE_NOT_FINITE
 from pam_pogo_core.timing import SAMPLE_PERIOD_S
 from pam_pogo_msgs.msg import (ControllerStatus, KinematicState, ModeState,
                                ReferenceState, SafetyStatus, ValveCommands)
@@ -84,6 +84,24 @@ def parameter_rules(geom: Geometry) -> dict[str, Validator]:
         'reference_wait_s': in_range(0.0, 10.0),
         'reference_timeout_s': in_range(0.0, 60.0, open_lo=True),
     }
+
+
+def wait_bound(wait_s: float, realtime: bool) -> float:
+    """How long an answer waits for a late reference: ``reference_wait_s``, in realtime at most
+    half a sample period (the plant does not wait there)."""
+    return min(wait_s, 0.5 * SAMPLE_PERIOD_S) if realtime else wait_s
+
+
+def reference_rule_problem(wait_s: float, timeout_s: float, realtime: bool) -> str:
+    """Why a wait/timeout pair cannot work, or '': a reference waited for as long as the
+    stream's timeout would end the stream it belongs to (backdrive instead of the late
+    reference)."""
+    wait = wait_bound(wait_s, realtime)
+    if timeout_s <= wait:
+        return (f'reference_timeout_s = {timeout_s} s must be longer than the wait for a late '
+                f'reference ({wait} s, reference_wait_s): a reference waited for that long '
+                'would end the stream it belongs to')
+    return ''
 
 
 def fill_answer(out, stamp, step: int, v: ValveCommands, s: ControllerStatus) -> None:
@@ -261,19 +279,10 @@ class ControllerNode(ManagedNode):
         return result
 
     def _reference_rule_broken(self, wait_s: float, timeout_s: float) -> str:
-        """Why a wait/timeout pair cannot work, or '': a reference waited for as long as the
-        stream's timeout would end the stream it belongs to (backdrive instead of the late
-        reference)."""
-        wait = self._wait_bound(wait_s)
-        if timeout_s <= wait:
-            return (f'reference_timeout_s = {timeout_s} s must be longer than the wait for a late '
-                    f'reference ({wait} s, reference_wait_s): a reference waited for that long '
-                    'would end the stream it belongs to')
-        return ''
+        return reference_rule_problem(wait_s, timeout_s, self._realtime)
 
     def _wait_bound(self, wait_s: float) -> float:
-        period = float(self.get_parameter('sample_period_s').value)
-        return min(wait_s, 0.5 * period) if self._realtime else wait_s
+        return wait_bound(wait_s, self._realtime)
 
     def _rebuild_wait_timer(self, wait_s: float) -> None:
         self._wait_timer.timer_period_ns = int(max(wait_s, 1e-4) * 1e9)

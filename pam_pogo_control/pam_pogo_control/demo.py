@@ -19,10 +19,11 @@ import numpy as np
 def walker_demo(*, seconds: float, subject: str, out: Path, domain_id: int | None) -> int:
     """Run the plant alone in realtime for ``seconds`` of sim time; plot the pelvis."""
     from pam_pogo_common import qos
-    from pam_pogo_core import topics
     from pam_pogo_common.client import BackgroundNode
     from pam_pogo_common.launcher import load_graph
+    from pam_pogo_core import topics
     from pam_pogo_core.geometry import TASK_AXIS_NAMES
+    from pam_pogo_core.timing import stamp_s
     from pam_pogo_msgs.msg import GroundTruth
 
     out.mkdir(parents=True, exist_ok=True)
@@ -31,7 +32,7 @@ def walker_demo(*, seconds: float, subject: str, out: Path, domain_id: int | Non
     samples: list[tuple[float, np.ndarray, float, float]] = []
 
     def on_truth(msg: GroundTruth) -> None:
-        t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        t = stamp_s(msg.header.stamp)
         samples.append((t, np.array(msg.position), msg.gait_phase, msg.cadence_hz))
 
     print(f'demo: plant only, realtime, subject {subject}, robot vented: the walker walks on its '

@@ -49,6 +49,7 @@ from pam_pogo_common import qos
 from pam_pogo_common.params import check_values
 from pam_pogo_control.controller_node import fill_answer
 from pam_pogo_control.controller_node import parameter_rules as controller_rules
+from pam_pogo_control.controller_node import reference_rule_problem
 from pam_pogo_control.kinematics_node import PARAMETER_RULES as KINEMATICS_RULES
 from pam_pogo_control.kinematics_node import fill_kinematic_state
 from pam_pogo_control.protocol import (ProtocolError, ProtocolOptions, ProtocolScript,
@@ -59,11 +60,12 @@ from pam_pogo_control.replay_node import PARAMETER_RULES as REPLAY_RULES
 from pam_pogo_control.replay_node import fill_phase_and_reference, mean_message, mode_message
 from pam_pogo_core import bag
 from pam_pogo_core import topics as names
-from pam_pogo_core.control import MODE_SAFE, Reference, ReferenceSelector, controller_from_params
+from pam_pogo_core.control import Reference, ReferenceSelector, controller_from_params
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import N_CYL, load_geometry
 from pam_pogo_core.kinematics import estimator_from_params
-from pam_pogo_core.replay import ModeRequest, manager_from_params
+from pam_pogo_core.modes import MODE_SAFE
+from pam_pogo_core.replay import ModeRequest, manager_from_params, teach_config
 from pam_pogo_core.safety import SafetyState, SafetySupervisor, supervisor_config
 from pam_pogo_core.session_log import SessionLog, metadata_values
 from pam_pogo_core.timing import (SAMPLE_PERIOD_S, ns_as_stamp_s, set_stamp_ns, stamp_ns, stamp_s,
@@ -71,6 +73,7 @@ from pam_pogo_core.timing import (SAMPLE_PERIOD_S, ns_as_stamp_s, set_stamp_ns, 
 from pam_pogo_safety.safety_node import fill_vent, status_message
 from pam_pogo_sim.physics import apply_world_parameters, plant_from_params
 from pam_pogo_sim.plant_node import fill_samples
+from pam_pogo_sim.plant_node import combination_problem as plant_combination_problem
 from pam_pogo_sim.plant_node import parameter_rules as plant_rules
 
 
@@ -191,6 +194,21 @@ def check_parameters(params: dict[str, dict[str, Any]]) -> None:
         check_values('replay', params['replay'], REPLAY_RULES)
         check_values('controller', controller, controller_rules(
             load_geometry(controller.get('geometry_file', 'geometry.yaml'))))
+        # The start-up cross-checks of the nodes (in process is lockstep: no realtime wait cap).
+        if 'reference_wait_s' in controller and 'reference_timeout_s' in controller:
+            why = reference_rule_problem(float(controller['reference_wait_s']),
+                                         float(controller['reference_timeout_s']), False)
+            if why:
+                raise ValueError(f'controller: {why}')
+        why = plant_combination_problem(plant)
+        if why:
+            raise ValueError(f'plant: {why}')
+        try:
+            teach_config(params['replay'])
+        except KeyError:
+            pass                            # not all given: the manager's defaults apply
+        except ValueError as exc:
+            raise ValueError(f'replay: teach parameters: {exc}') from exc
         safety = params['safety']
         supervisor_config(safety, load_geometry(safety.get('geometry_file', 'geometry.yaml')))
     except (ValueError, ConfigError) as exc:

@@ -65,8 +65,9 @@ from pam_pogo_common.node_main import run_node
 from pam_pogo_common.params import declare, in_range, make_validator, validate_startup
 from pam_pogo_core import bag
 from pam_pogo_core import topics as names
-from pam_pogo_core.session_log import SessionLog, metadata_values
 from pam_pogo_core.errors import BagError
+from pam_pogo_core.session_log import SessionLog, metadata_values
+from pam_pogo_core.timing import NS_PER_S, stamp_ns
 from pam_pogo_msgs.msg import ModeState, SessionEvent
 from pam_pogo_msgs.srv import StartSession
 
@@ -83,13 +84,13 @@ def _clock_message_ns(data: bytes) -> int:
     whose second byte says little endian, then int32 sec and uint32 nanosec)."""
     order = 'little' if data[1] & 1 else 'big'
     sec = int.from_bytes(data[4:8], order, signed=True)
-    return sec * 1_000_000_000 + int.from_bytes(data[8:12], order)
+    return sec * NS_PER_S + int.from_bytes(data[8:12], order)
 
 
 def qos_from_rclpy(q: QoSProfile) -> bag.QosProfile:
     """An offered rclpy QoS profile (from graph discovery) as the bag stores it."""
     def dur(d: Any) -> tuple[int, int]:
-        return divmod(int(d.nanoseconds), 1_000_000_000)
+        return divmod(int(d.nanoseconds), NS_PER_S)
     return bag.QosProfile(history=q.history.name.lower(), depth=int(q.depth),
                           reliability=q.reliability.name.lower(),
                           durability=q.durability.name.lower(), deadline=dur(q.deadline),
@@ -456,7 +457,7 @@ class RecorderNode(ManagedNode):
         event = None
         if topic == names.SESSION_EVENTS:
             event = deserialize_message(data, SessionEvent)
-            stamp = event.header.stamp.sec * 1_000_000_000 + event.header.stamp.nanosec
+            stamp = stamp_ns(event.header.stamp)
             if stamp and stamp < self._session_start_ns:
                 return            # history of before this session (a late subscription)
         self._received[topic] = self._received.get(topic, 0) + 1
@@ -498,12 +499,12 @@ class RecorderNode(ManagedNode):
                                     throttle_duration_sec=_WARN_PERIOD_S)
 
     def _on_session_event(self, ev: SessionEvent, now: int) -> None:
-        stamp = ev.header.stamp.sec * 1_000_000_000 + ev.header.stamp.nanosec
+        stamp = stamp_ns(ev.header.stamp)
         self._update_custom(self._session.event(stamp, now, ev.kind, ev.label, ev.detail))
 
     def _on_mode(self, data: bytes, now: int) -> None:
         m = deserialize_message(data, ModeState)
-        stamp = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+        stamp = stamp_ns(m.header.stamp)
         values = self._session.mode(stamp, now, mode=m.mode, sync=m.sync, estimator=m.estimator,
                                     pogo=m.pogo, amplitude_scale=m.amplitude_scale,
                                     offset=m.offset, message=m.message)

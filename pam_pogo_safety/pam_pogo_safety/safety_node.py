@@ -40,9 +40,9 @@ from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
 from pam_pogo_common.writers import SingleWriterWatch
 from pam_pogo_core import topics
-from pam_pogo_core.control import MODE_SAFE
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import load_geometry
+from pam_pogo_core.modes import MODE_SAFE
 from pam_pogo_core.safety import (NODE_ONLY_PARAMETERS, STREAM_SOURCE, STREAMS, Fault, Monitor,
                                   SafetyConfig, SafetyState, SafetySupervisor, WatchdogMonitor,
                                   supervisor_config)

@@ -61,6 +61,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -120,6 +121,16 @@ def parameter_rules(geometry_file: str) -> dict[str, Validator]:
         'command_timeout_s': in_range(SAMPLE_PERIOD_S, 10.0),
         'hold_at_step': integer(-1, 2 ** 62),
     }
+
+
+def combination_problem(p: dict[str, Any]) -> str:
+    """Why the start-up values cannot go together, or '' (absent names: their defaults)."""
+    if p.get('pogo_attached', False) and not p.get('robot_attached', True):
+        return 'pogo_attached needs robot_attached (POGO is an attachment to PAM, section II.A.2)'
+    if not p.get('lockstep', True) and p.get('hold_at_step', -1) != -1:
+        return ('hold_at_step is lockstep only (a realtime plant follows the wall clock); leave '
+                'it at -1')
+    return ''
 
 
 def _subject_rule(geometry_file: str):
@@ -183,13 +194,11 @@ class PlantNode(ManagedNode):
     def configure_node(self) -> None:
         self._rules = parameter_rules(self.get_parameter('geometry_file').value)
         validate_startup(self, self._rules)
-        if self._p('pogo_attached') and not self._p('robot_attached'):
-            raise ValueError('plant: pogo_attached needs robot_attached (POGO is an attachment '
-                             'to PAM, section II.A.2)')
+        why = combination_problem({name: self._p(name) for name in
+                                   ('pogo_attached', 'robot_attached', 'lockstep', 'hold_at_step')})
+        if why:
+            raise ValueError(f'plant: {why}')
         self.lockstep = bool(self._p('lockstep'))
-        if not self.lockstep and self._p('hold_at_step') != -1:
-            raise ValueError('plant: hold_at_step is lockstep only (a realtime plant follows '
-                             'the wall clock); leave it at -1')
         self.plant = plant_from_params({name: self._p(name) for name in self._names})
         self._lockstep_timeout = float(self._p('lockstep_timeout_s'))
         self._deadman_s = float(self._p('deadman_timeout_s'))

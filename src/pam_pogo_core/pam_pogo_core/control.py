@@ -56,6 +56,8 @@ from scipy.linalg.lapack import dgels
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import (HIP_CYLINDERS, KNEE_CYLINDERS, N_CYL, N_PAM, N_PAM_CYL,
                                     N_TASK, Geometry)
+from pam_pogo_core.modes import (CONTROLLER_MODES, MODE_BACKDRIVE, MODE_POSITION, MODE_SAFE,
+                                 REASON_REFERENCE_NOT_FINITE)
 from pam_pogo_core.pneumatics import PneumaticParams, mass_flow, seal_friction
 from pam_pogo_core.timing import SAMPLE_PERIOD_S
 
@@ -65,13 +67,7 @@ TABLE_I_GAINS_P = (3000.0, 2800.0, 3000.0, 200.0, 200.0, 80.0, 350.0, 80.0, 350.
 #: Table I derivative gains, same order [N s/m or N m s/rad].
 TABLE_I_GAINS_D = (150.0, 150.0, 150.0, 20.0, 20.0, 5.0, 30.0, 5.0, 30.0)
 
-#: ControllerStatus.mode, written by :class:`Controller` and compared by its readers.
-MODE_SAFE = 'safe'
-MODE_BACKDRIVE = 'backdrive'
-MODE_POSITION = 'position'
-MODES = (MODE_SAFE, MODE_BACKDRIVE, MODE_POSITION)
-#: ControllerStatus.reason of a step whose reference had non-finite values (backdrive).
-REASON_REFERENCE_NOT_FINITE = 'backdrive: reference not finite'
+MODES = CONTROLLER_MODES
 _REASON_POSITION = {(True, True): 'position: PAM+POGO', (True, False): 'position: PAM',
                     (False, True): 'position: POGO'}
 _Z = 2

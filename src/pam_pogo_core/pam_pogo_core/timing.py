@@ -55,8 +55,9 @@ def step_ns(step: int) -> int:
 
 
 def step_at_ns(ns: int) -> int:
-    """The plant step whose lockstep stamp is nearest to ``ns``."""
-    return (int(ns) + SAMPLE_PERIOD_NS // 2) // SAMPLE_PERIOD_NS
+    """The plant step at or just before ``ns`` (a stamp within 0.5 us before a step's lockstep
+    stamp counts as that step)."""
+    return (int(ns) + 500) // SAMPLE_PERIOD_NS
 
 
 def steps_in(seconds: float) -> int:

@@ -85,6 +85,9 @@ class _Callback:
 def _progress_sink(progress: Any) -> ProgressSink | None:
     if progress is None or progress is False:
         return None
+    if progress is True:
+        raise TypeError('analyze(progress=True): the core draws no bar; pass one, e.g. '
+                        'pam_pogo_control.progress.analyze_bar()')
     if not hasattr(progress, 'advance') and callable(progress):
         return _Callback(progress)
     return progress

@@ -17,6 +17,7 @@ import numpy as np
 
 from pam_pogo_core.bag import BagReader
 from pam_pogo_core.errors import AnalysisError, BagError
+from pam_pogo_core.timing import stamp_s
 from pam_pogo_core.topics import (CYLINDER_STATES, FOOTSWITCHES, GAIT_PHASE, GROUND_TRUTH,
                                   KINEMATIC_STATE, REFERENCE, SESSION_EVENTS)
 
@@ -86,8 +87,7 @@ class Session:
 
 
 def _stamp(msg: Any) -> float:
-    st = msg.header.stamp
-    return st.sec + 1e-9 * st.nanosec
+    return stamp_s(msg.header.stamp)
 
 
 def load_session(path: Path | str, *, topics: Iterable[str] | None = None,
