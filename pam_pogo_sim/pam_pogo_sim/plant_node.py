@@ -5,53 +5,18 @@ walker, pneumatics, sensors). Every 2 ms step it publishes ``/clock`` (lockstep 
 ``/pam/cylinder_states``, ``/pam/footswitches`` and ``/sim/ground_truth``; it applies
 ``/pam/valve_commands`` and obeys ``/pam/vent``.
 
-Time (ARCHITECTURE.md "Time"), parameter ``lockstep`` (read-only, default true):
+Time (parameter ``lockstep``, read-only, default true), docs/ARCHITECTURE.md "Time": in
+lockstep sample k is published and the plant steps only on the ``ValveCommands`` of step k
+(and, armed, the safety heartbeat of step k), with a wall-clock ``lockstep_timeout_s`` that tells
+a dead node from a slow one and ``hold_at_step`` for clients that change things at a chosen
+step; in realtime a 500 Hz wall timer steps with the newest command and the deadlines are
+counted (missed, late, never answered: ``CylinderStates.missed_cycles`` and ``/diagnostics``).
 
-* Lockstep: sample k (stamp k * 2 ms, ``step = k``) and ``/clock`` are published, then the plant
-  waits for the ``ValveCommands`` with ``step == k``, applies it, steps and publishes k + 1; the
-  step runs inside the command callback. Commands with another step (stale, duplicates) are
-  ignored and counted. Before the first command ever, sample k is re-published every 0.25 s
-  of wall time (the graph is still discovering); after commands have flowed, a command missing
-  for ``lockstep_timeout_s`` (default 3 s: a slow node is waited for, only a dead one is not)
-  advances the plant with the valves closed (counted, throttled warning; armed, only once the
-  safety heartbeat of that step is in, as with a command), so sim time runs on
-  and the safety watchdog can trip (a controller whose writer left the graph, its process gone
-  or its DDS lease expired, is not waited for at all);
-  such a step is a missed cycle, counted as in realtime (below), so the safety node's
-  ``missed_cycles_max`` holds in lockstep too. Hold (``hold_at_step``, lockstep only, -1 =
-  never): the plant does not step past that step until the parameter is set again (to a later
-  step, or -1), and no wall-clock timeout runs while it is held. A client that makes its
-  changes (modes, parameters, arming) while the plant is held, and releases it by setting the
-  next hold, makes them at the same step in every run: ``pam-pogo protocol`` does, so a session
-  is the same on a loaded machine as on an idle one. Refused (at start-up too) in realtime.
-* Realtime (``lockstep:=false``): a 500 Hz wall timer steps with the newest command; no
-  ``/clock``; stamps are wall time. Deadlines: the command answering sample k is due before the
-  plant steps k + 1. A step taken without it is a missed cycle; a command that comes after its
-  deadline is also counted late (the rest of the missed cycles were never answered). With each
-  sample goes the run: how many of the newest samples had no answer when it was taken
-  (``CylinderStates.missed_cycles``); the safety node vents once it reaches
-  ``missed_cycles_max`` (docs/SAFETY.md). The counts (cycles, missed, late, never answered, the
-  longest run) are in the plant's ``/diagnostics`` status once a second and in its stop line.
-
-Venting (fail-safe): the plant starts vented and stays vented (relief valves open, servo
-commands ignored, supply shut off) until ``/plant/reset_vent`` (std_srvs/Trigger) is called
-while the safety heartbeat is alive; a reset without a live heartbeat is refused with the
-reason. A ``VentCommand`` with ``vent: true`` vents at once (a repeat of one already handled,
-e.g. a transient-local redelivery, is ignored); ``vent: false`` never un-vents. A heartbeat whose
-``vents`` count went up vents too (the command it counts may be delivered later); a command's
-``number`` is that count, so one applied first from ``/pam/vent`` is not applied again from a
-heartbeat that arrives after a reset (fc80: the patient switch, then a reset, re-vented), nor
-one applied first from a heartbeat again from its message arriving after a reset. Dead-man: once
-armed, the plant vents on its own if ``/safety/heartbeat`` stops for ``deadman_timeout_s`` of the
-plant's clock (realtime: the age of the newest heartbeat). In lockstep the heartbeat's ``step``
-is compared with the plant's: an armed plant steps k only once a heartbeat for a step
->= k - ``lockstep_heartbeat_lag_steps`` (default 0) has arrived, waiting for it like for a
-command (at most ``lockstep_timeout_s`` of wall time, then it vents). The safety node publishes
-that heartbeat after its vent decision on the sample, so a slow but live safety node gives the
-same run, vents on the same step, on a loaded machine as on an idle one. A vented plant waits
-for it too while heartbeats are arriving (one within ``lockstep_timeout_s`` of wall time), so a
-slow safety node is never samples behind the loop when it arms; with no live safety node a
-vented plant steps on without it.
+Venting (fail-safe), docs/SAFETY.md: the plant starts vented and stays vented until
+``/plant/reset_vent`` while the safety heartbeat is alive; a ``VentCommand`` (or a heartbeat
+whose vent count rose) vents at once, each numbered command applied once
+(:class:`pam_pogo_core.safety.VentCount`); once armed, the dead-man vents when the heartbeat
+stops for ``deadman_timeout_s``.
 
 Parameters: values in ``config/plant.yaml``, what each means in its ``declare`` below
 (``ros2 param describe``); validated at start-up and on set, rejected with a reason.
