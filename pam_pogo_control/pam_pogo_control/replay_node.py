@@ -250,8 +250,12 @@ class ReplayNode(ManagedNode):
         mgr = self.manager
         overflowed = mgr.teach_overflowed
         if not mgr.step(k, t, msg.position, msg.velocity, bool(msg.valid)):
-            # The plant re-publishes sample k until the graph is up: answer it again, unchanged.
+            # The plant re-publishes sample k until the graph is up: answer it again, unchanged,
+            # the gait phase too. A reader that matched after the first answer (the safety node
+            # activates after this node and waits for a gait phase) gets it from a re-publish;
+            # the plant does not step again before the whole loop is up.
             self.pub_reference.publish(self._ref_msg)
+            self.pub_phase.publish(self._phase_msg)
             return
         if mgr.teach_overflowed and not overflowed:
             self.get_logger().warning('teach buffer full: later samples are not recorded')
