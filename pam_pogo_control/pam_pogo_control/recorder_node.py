@@ -62,7 +62,8 @@ from std_srvs.srv import Trigger
 from pam_pogo_common.executor import NeverRun, taker
 from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
-from pam_pogo_common.params import declare, in_range, make_validator, validate_startup
+from pam_pogo_common.params import (declare, in_range, integer, make_validator, one_of,
+                                    validate_startup)
 from pam_pogo_core import bag
 from pam_pogo_core import topics as names
 from pam_pogo_core.errors import BagError
@@ -75,6 +76,7 @@ _WARN_PERIOD_S = 5.0
 _PARAM_RETRIES = 20
 _PARAM_ANSWER_S = 3.0     # a parameter query unanswered this long is sent again [s, wall]
 _MAX_DRAIN = 2000         # samples taken per topic per drain (bounded: services get their turn)
+_RECEPTION_MARGIN_NS = 100_000_000   # a reception stamp may precede its queueing by this [ns]
 _MATCH_TIMEOUT_S = 3.0    # /recorder/start answers at the latest after this [s, wall time]
 _COMPRESSIONS = ('none', 'zstd', 'lz4')
 
@@ -201,9 +203,8 @@ class RecorderNode(ManagedNode):
             'drain_period_s': in_range(0.001, 0.5),
             'split_duration_s': in_range(0.0, 86400.0),
             'flush_period_s': in_range(0.01, 60.0),
-            'queue_depth': lambda v: None if int(v) >= 1 else 'must be an integer >= 1',
-            'compression': lambda v: None if v in _COMPRESSIONS else
-            f'must be one of {_COMPRESSIONS}',
+            'queue_depth': integer(1),
+            'compression': one_of(*_COMPRESSIONS),
             'output_root': lambda v: None if str(v).strip() else 'must not be empty',
         }
         validate_startup(self, self._rules)
@@ -393,22 +394,30 @@ class RecorderNode(ManagedNode):
     def _drain(self) -> None:
         """Take what every stream has queued and record it, each sample at its log time.
 
-        With sim time, ``/clock`` goes first: the samples are then stamped with the sim time
-        of the newest ``/clock`` received before them, as a recorder taking each sample the
-        moment it arrived would have stamped it.
+        With sim time a sample is stamped with the sim time of the newest ``/clock`` received
+        before it, as a recorder taking each sample the moment it arrived would have stamped
+        it. So the streams are taken first and ``/clock`` after them: every sample taken then
+        has its ``/clock`` in hand, even when this node lost the CPU between the takes and
+        the plant ran on (taking ``/clock`` first logged such samples at an older step's
+        time). A sample received after its stream was taken waits for the next drain, so the
+        ``/clock`` samples received since this drain began are kept for it.
         """
         recv_ns, sim_ns = self._clock_recv_ns, self._clock_sim_ns
-        del recv_ns[:-1], sim_ns[:-1]          # keep the newest pair of the last drain
         clock_take = self._takers.get(names.CLOCK) if self._sim_time else None
-        if clock_take is not None:
-            for _ in range(_MAX_DRAIN):
-                got = clock_take()
-                if got is None:
-                    break
-                data, info = got
-                recv_ns.append(int(info['received_timestamp']))
-                sim_ns.append(_clock_message_ns(data))
-                self._record(names.CLOCK, data, sim_ns[-1])
+        if clock_take is None:
+            for topic, take in self._takers.items():
+                for _ in range(_MAX_DRAIN):
+                    got = take()
+                    if got is None:
+                        break
+                    self._record(topic, got[0], self._log_ns(int(got[1]['received_timestamp'])))
+            return
+        # The clock samples a sample not taken now can need: the newest received before this
+        # drain began and all after it (a margin for a reception stamped before it is queued).
+        began_ns = time.time_ns() - _RECEPTION_MARGIN_NS
+        del recv_ns[:max(0, bisect.bisect_left(recv_ns, began_ns) - 1)]
+        del sim_ns[:len(sim_ns) - len(recv_ns)]
+        taken = []
         for topic, take in self._takers.items():
             if take is clock_take:
                 continue
@@ -416,7 +425,17 @@ class RecorderNode(ManagedNode):
                 got = take()
                 if got is None:
                     break
-                self._record(topic, got[0], self._log_ns(int(got[1]['received_timestamp'])))
+                taken.append((topic, got[0], int(got[1]['received_timestamp'])))
+        for _ in range(_MAX_DRAIN):
+            got = clock_take()
+            if got is None:
+                break
+            data, info = got
+            recv_ns.append(int(info['received_timestamp']))
+            sim_ns.append(_clock_message_ns(data))
+            self._record(names.CLOCK, data, sim_ns[-1])
+        for topic, data, received_ns in taken:
+            self._record(topic, data, self._log_ns(received_ns))
 
     def _log_ns(self, received_ns: int) -> int:
         """Log time of a sample received at ``received_ns`` (system time) [ns]."""

@@ -1,0 +1,113 @@
+"""The recorder's drain on scripted queues (no DDS): with sim time every sample is logged at
+the sim time of the newest /clock received before it, also when the plant ran on while the
+recorder was between two takes (it lost the CPU: these VMs lose it for up to 100 ms)."""
+from __future__ import annotations
+
+import time
+from types import SimpleNamespace
+from typing import Any
+
+from rclpy.serialization import serialize_message
+from rosgraph_msgs.msg import Clock
+
+from pam_pogo_control.recorder_node import RecorderNode
+from pam_pogo_core import topics
+from pam_pogo_core.timing import SAMPLE_PERIOD_NS, set_stamp_ns
+
+STREAM = topics.KINEMATIC_STATE
+
+
+class Plant:
+    """Queues as DDS would fill them: each step a /clock, then a stream sample that carries its
+    step; reception times 2 ms apart from now (the middleware's system-clock stamps).
+    ``run_on`` steps are published when a second queue is first taken in a drain (the
+    recorder was descheduled between taking one queue and the next)."""
+
+    def __init__(self, run_on: int) -> None:
+        self.queues: dict[str, list[tuple[bytes, dict]]] = {topics.CLOCK: [], STREAM: []}
+        self.step = 0
+        self.t0 = time.time_ns()
+        self.touched: set[str] = set()
+        self.pending_run_on = run_on
+        self.step_of: dict[bytes, int] = {}
+
+    def publish(self, steps: int) -> None:
+        for _ in range(steps):
+            k = self.step
+            msg = Clock()
+            set_stamp_ns(msg.clock, k * SAMPLE_PERIOD_NS)
+            recv = self.t0 + k * SAMPLE_PERIOD_NS
+            self.queues[topics.CLOCK].append((serialize_message(msg),
+                                              {'received_timestamp': recv}))
+            data = f'sample {k}'.encode()
+            self.step_of[data] = k
+            self.queues[STREAM].append((data, {'received_timestamp': recv + 100_000}))
+            self.step += 1
+
+    def taker(self, topic: str) -> Any:
+        def take() -> tuple[bytes, dict] | None:
+            if self.pending_run_on and self.touched and topic not in self.touched:
+                self.publish(self.pending_run_on)
+                self.pending_run_on = 0
+            self.touched.add(topic)
+            queue = self.queues[topic]
+            return queue.pop(0) if queue else None
+        return take
+
+
+def drain_log(plant: Plant, drains: list[int]) -> list[tuple[int, int]]:
+    """Run drains (publishing ``drains[i]`` steps before each, run_on inside the first) and
+    return (step, logged sim time / period) of every stream sample recorded."""
+    logged: list[tuple[int, int]] = []
+
+    def record(topic: str, data: bytes, now: int) -> None:
+        if topic == STREAM:
+            logged.append((plant.step_of[data], now // SAMPLE_PERIOD_NS))
+
+    node = SimpleNamespace(_sim_time=True, _clock_recv_ns=[], _clock_sim_ns=[], _record=record,
+                           _takers={t: plant.taker(t) for t in (topics.CLOCK, STREAM)})
+    node._log_ns = lambda received_ns: RecorderNode._log_ns(node, received_ns)
+    for steps in drains:
+        plant.publish(steps)
+        RecorderNode._drain(node)
+    return logged
+
+
+def test_samples_published_while_the_recorder_was_between_takes_get_their_own_clock() -> None:
+    plant = Plant(run_on=40)     # 80 ms without the CPU inside a drain
+    logged = drain_log(plant, [5, 50, 50, 3])
+    assert len(logged) == plant.step
+    assert all(step == at for step, at in logged), [x for x in logged if x[0] != x[1]][:5]
+
+
+def test_a_sample_taken_a_drain_after_its_clock_gets_that_clock() -> None:
+    """A sample queued after its stream was taken but whose /clock was taken in the same drain:
+    the next drain still has that /clock."""
+    plant = Plant(run_on=0)
+    logged: list[tuple[int, int]] = []
+
+    def record(topic: str, data: bytes, now: int) -> None:
+        if topic == STREAM:
+            logged.append((plant.step_of[data], now // SAMPLE_PERIOD_NS))
+
+    clock_take, stream_take = plant.taker(topics.CLOCK), plant.taker(STREAM)
+    late: list[tuple[bytes, dict]] = []
+
+    def stream_then_late() -> tuple[bytes, dict] | None:
+        got = stream_take()
+        if got is None and plant.step == 10:      # the plant runs on: steps 10-12 published,
+            plant.publish(3)                       # their samples reach the queue only later
+            late.extend(plant.queues[STREAM])
+            plant.queues[STREAM].clear()
+        return got
+
+    node = SimpleNamespace(_sim_time=True, _clock_recv_ns=[], _clock_sim_ns=[], _record=record,
+                           _takers={STREAM: stream_then_late, topics.CLOCK: clock_take})
+    node._log_ns = lambda received_ns: RecorderNode._log_ns(node, received_ns)
+    plant.publish(10)
+    RecorderNode._drain(node)                       # takes samples 0-9, then clocks 0-12
+    plant.queues[STREAM].extend(late)
+    plant.publish(5)
+    RecorderNode._drain(node)
+    assert [s for s, _ in logged] == list(range(plant.step))
+    assert all(step == at for step, at in logged), [x for x in logged if x[0] != x[1]][:5]
