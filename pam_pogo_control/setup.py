@@ -22,6 +22,7 @@ setup(
             'controller = pam_pogo_control.controller_node:main',
             'replay = pam_pogo_control.replay_node:main',
             'recorder = pam_pogo_control.recorder_node:main',
+            'container = pam_pogo_control.container:main',
             'pam-pogo = pam_pogo_control.cli:main',
         ],
     },

@@ -58,13 +58,17 @@ class _FastPath(NeverRun):
 
 
 class LeanExecutor:
-    """Spins one node (see the module docstring); ``create_task`` and ``shutdown`` as rclpy's."""
+    """Spins one node, or several sharing a process (composition: their entities in one wait
+    set); see the module docstring. ``create_task`` and ``shutdown`` as rclpy's."""
 
-    def __init__(self, node: Any) -> None:
-        self.node = node
-        self.context = node.context
+    def __init__(self, *nodes: Any) -> None:
+        if not nodes:
+            raise ValueError('LeanExecutor needs at least one node')
+        self.nodes = nodes
+        self.context = nodes[0].context
         self.slow = SingleThreadedExecutor(context=self.context)
-        self.slow.add_node(node)
+        for node in nodes:
+            self.slow.add_node(node)
         self._fast_group = _FastPath()
         self._signature: tuple | None = None
         self._stack: ExitStack | None = None
@@ -163,8 +167,7 @@ class LeanExecutor:
 
     # -- the kept wait set ------------------------------------------------------------------------
     def _refresh(self) -> None:
-        node = self.node
-        lists = {k: list(getattr(node, k)) for k in _KINDS}
+        lists = {k: [e for node in self.nodes for e in getattr(node, k)] for k in _KINDS}
         node_guards = list(lists['guards'])
         # rclpy's executor's own guards (its wake-up on a new task, on shutdown): private
         # attributes, looked up without relying on them.
@@ -176,13 +179,14 @@ class LeanExecutor:
         self._release()
         stack = ExitStack()
         fast, polled = [], []
-        clock_sub = getattr(getattr(node, '_time_source', None), '_clock_sub', None)
+        clock_subs = {id(c) for c in (getattr(getattr(node, '_time_source', None), '_clock_sub',
+                                              None) for node in self.nodes) if c is not None}
         for sub in lists['subscriptions']:
             if isinstance(sub.callback_group, NeverRun) and \
                     sub.callback_group is not self._fast_group:
                 continue                  # its owner takes what it wants (client.Latest)
             stack.enter_context(sub.handle)
-            if sub is clock_sub:
+            if id(sub) in clock_subs:
                 # The sim-time source's /clock: taken at the start of every round instead of
                 # waking the node. It arrives beside the plant's samples of the same step, so
                 # waiting on it cost each node one more wake-up per step (~0.5 ms of CPU).

@@ -1,4 +1,5 @@
-"""Bring up the workcell graph: every node executable as its own process, then managed.
+"""Bring up the workcell graph: every node executable as its own process (or several nodes
+composed in one, the graph file's ``process:``), then managed.
 
 ``ros2 launch`` is not available on every machine this runs on, so ``pam-pogo up`` (and the
 tests) start the same executables ``ros2 run`` would, from a YAML description in ``config/``
@@ -6,17 +7,28 @@ tests) start the same executables ``ros2 run`` would, from a YAML description in
 launcher is the graph's lifecycle manager (:mod:`pam_pogo_common.manager`): it configures and
 activates the nodes in order and holds a ready barrier (:meth:`Graph.bring_up`); it watches
 the processes, reports a node that dies, and stops them all with SIGINT.
+
+Nodes given the same ``process`` name in the graph file run in one process, the container
+of :mod:`pam_pogo_control.container` (``ros2 run pam_pogo_control container kinematics
+controller``): names, parameters, topics, services and lifecycles unchanged, one executor.
+The graph's parameter overrides of a composed node go into a parameters file keyed by its
+name (a ``-p`` on the command line would reach every node of the process). A composed
+node's process is every node's of it: it starts, dies, is killed and restarts with them.
 """
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import yaml
 
 from pam_pogo_common.manager import BringUpError, LifecycleManager
 from pam_pogo_common.shm import clean_dead_segments
@@ -31,6 +43,15 @@ LAUNCHER_PID_ENV = 'PAM_POGO_LAUNCHER_PID'   # read by node_main._stop_with_laun
 DISCOVERY_RANGES = ('LOCALHOST', 'SUBNET', 'OFF', 'SYSTEM_DEFAULT')
 FASTDDS_PROFILES_ENV = 'FASTRTPS_DEFAULT_PROFILES_FILE'
 _LEASE_S = 3.0          # participant lease of config/fastdds.xml
+# The nodes a container can hold (pam_pogo_control.container): executable -> module:class.
+COMPONENTS = {
+    'plant': 'pam_pogo_sim.plant_node:PlantNode',
+    'kinematics': 'pam_pogo_control.kinematics_node:KinematicsNode',
+    'controller': 'pam_pogo_control.controller_node:ControllerNode',
+    'replay': 'pam_pogo_control.replay_node:ReplayNode',
+    'safety': 'pam_pogo_safety.safety_node:SafetyNode',
+    'recorder': 'pam_pogo_control.recorder_node:RecorderNode',
+}
 
 
 @dataclass
@@ -43,6 +64,7 @@ class NodeSpec:
     params_files: list[Path] = field(default_factory=list)
     params: dict[str, Any] = field(default_factory=dict)
     realtime_priority: int = 0       # SCHED_FIFO priority in realtime mode (0: normal)
+    process: str = ''                # nodes with the same name share a process ('': its own)
 
     def parameter_values(self) -> dict[str, Any]:
         """The parameters the node starts with, as ``--params-file`` and ``-p`` give them
@@ -110,6 +132,14 @@ class Graph:
         if len(set(names)) != len(names):
             raise ConfigError(f'duplicate node names in graph: {names}')
         self.nodes = {n.name: n for n in nodes}
+        # Process name -> its nodes in graph order (a node of its own: its name).
+        self.processes: dict[str, list[str]] = {}
+        for n in nodes:
+            key = n.process or n.name
+            if n.process and n.process in self.nodes and n.process != n.name:
+                raise ConfigError(f'node {n.name!r}: process {n.process!r} is the name of '
+                                  'another node')
+            self.processes.setdefault(key, []).append(n.name)
         self.domain_id = int(domain_id)
         self.discovery_range = discovery_range
         self.time_mode = time_mode
@@ -124,6 +154,16 @@ class Graph:
         self.stop_s = 0.0       # seconds the last stop() took, SIGINT to the last exit
         self.stop_times: dict[str, float] = {}
         self.escalated: dict[str, str] = {}
+        self._params_dir: str | None = None
+
+    def process_of(self, name: str) -> str:
+        """The name of the process node ``name`` runs in (its own name if not composed)."""
+        spec = self.nodes[name]
+        return spec.process or spec.name
+
+    def composed(self, name: str) -> bool:
+        """Whether node ``name`` shares its process (or runs in a container of its own)."""
+        return bool(self.nodes[name].process)
 
     # -- environment and command lines --
     def env(self) -> dict[str, str]:
@@ -143,11 +183,8 @@ class Graph:
         env.setdefault(FASTDDS_PROFILES_ENV, str(config_dir() / 'fastdds.xml'))
         return env
 
-    def command(self, spec: NodeSpec) -> list[str]:
-        cmd = [str(find_executable(spec.package, spec.executable)), '--ros-args',
-               '-r', f'__node:={spec.name}']
-        for f in spec.params_files:
-            cmd += ['--params-file', str(f)]
+    def _overrides(self, spec: NodeSpec) -> dict[str, Any]:
+        """The graph's parameters of a node beyond its files (and the time mode's)."""
         params = dict(spec.params)
         if spec.package == 'pam_pogo_sim':
             params.setdefault('lockstep', self.time_mode == 'lockstep')
@@ -155,39 +192,75 @@ class Graph:
             params.setdefault('use_sim_time', self.time_mode == 'lockstep')
         if self.time_mode == 'realtime' and spec.realtime_priority > 0:
             params.setdefault('realtime_priority', spec.realtime_priority)
-        for k, v in params.items():
+        return params
+
+    def command(self, spec: NodeSpec) -> list[str]:
+        """The command line of the process node ``spec`` runs in."""
+        if spec.process:
+            return self._container_command(spec.process)
+        cmd = [str(find_executable(spec.package, spec.executable)), '--ros-args',
+               '-r', f'__node:={spec.name}']
+        for f in spec.params_files:
+            cmd += ['--params-file', str(f)]
+        for k, v in self._overrides(spec).items():
             cmd += ['-p', f'{k}:={_param_literal(v)}']
         return cmd
+
+    def _container_command(self, process: str) -> list[str]:
+        """The container holding ``process``'s nodes: each node's files (keyed by node name,
+        so each reaches its own node), then one generated file of every node's overrides."""
+        specs = [self.nodes[n] for n in self.processes[process]]
+        cmd = [str(find_executable('pam_pogo_control', 'container'))]
+        cmd += [s.executable for s in specs] + ['--ros-args']
+        for s in specs:
+            if s.name != s.executable:
+                cmd += ['-r', f'{s.executable}:__node:={s.name}']
+        for s in specs:
+            for f in s.params_files:
+                cmd += ['--params-file', str(f)]
+        if self._params_dir is None:
+            self._params_dir = tempfile.mkdtemp(prefix='pam_pogo_graph_')
+        path = Path(self._params_dir) / f'{process}.yaml'
+        path.write_text(yaml.safe_dump(
+            {s.name: {'ros__parameters': self._overrides(s)} for s in specs}))
+        return cmd + ['--params-file', str(path)]
 
     # -- lifecycle --
     def start(self, names: list[str] | None = None) -> None:
         """Start the node processes (unconfigured until :meth:`bring_up`)."""
         self._started_at = time.monotonic()
         for name in names or list(self.nodes):
-            self.start_node(name)
+            if not self.alive(name):      # a composed node's process may be up already
+                self.start_node(name)
 
     def start_node(self, name: str) -> None:
-        """Start one node's process. A node started again after its process died first waits
-        for the dead one to leave the graph (its DDS lease): until then its endpoints would
-        answer for the new one (service requests lost, a second writer on its topics)."""
+        """Start one node's process (a composed node's: with the other nodes of it). A node
+        started again after its process died first waits for the dead one to leave the graph
+        (its DDS lease): until then its endpoints would answer for the new one (service
+        requests lost, a second writer on its topics)."""
         spec = self.nodes[name]
+        process = self.process_of(name)
+        members = self.processes[process]
         old = self.procs.get(name)
         if old is not None:
             if old.poll() is None:
                 raise ConfigError(f'node {name} is running already')
-            if not self.manager.wait_gone(name, _LEASE_S + 5.0):
-                raise ConfigError(f'node {name}: the dead process is still in the graph after '
-                                  f'{_LEASE_S + 5.0:.0f} s')
+            for member in members:
+                if not self.manager.wait_gone(member, _LEASE_S + 5.0):
+                    raise ConfigError(f'node {member}: the dead process is still in the graph '
+                                      f'after {_LEASE_S + 5.0:.0f} s')
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
-            out = open(self.log_dir / f'{name}.log', 'ab')
-            self._logs[name] = out
+            out = open(self.log_dir / f'{process}.log', 'ab')
+            self._logs[process] = out
         else:
             out = None if self.echo else subprocess.DEVNULL
-        self.procs[name] = subprocess.Popen(
+        proc = subprocess.Popen(
             self.command(spec), env=self.env(), stdout=out, stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL, start_new_session=True)
-        self.reported_dead.discard(name)
+        for member in members:
+            self.procs[member] = proc
+            self.reported_dead.discard(member)
 
     # -- lifecycle management --
     @property
@@ -264,7 +337,8 @@ class Graph:
         return proc is not None and proc.poll() is None
 
     def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
-        """Send ``sig`` to one node's process group (fault injection in tests)."""
+        """Send ``sig`` to one node's process group (fault injection in tests; a composed
+        node's process holds the other nodes of it too)."""
         proc = self.procs[name]
         if proc.poll() is None:
             os.killpg(proc.pid, sig)
@@ -272,7 +346,7 @@ class Graph:
     def log_tail(self, name: str, lines: int = 20) -> str:
         if self.log_dir is None:
             return ''
-        path = self.log_dir / f'{name}.log'
+        path = self.log_dir / f'{self.process_of(name) if name in self.nodes else name}.log'
         if not path.exists():
             return ''
         return '\n'.join(path.read_text(errors='replace').splitlines()[-lines:])
@@ -317,6 +391,9 @@ class Graph:
         if self._manager is not None:
             self._manager.close()
             self._manager = None
+        if self._params_dir is not None:
+            shutil.rmtree(self._params_dir, ignore_errors=True)
+            self._params_dir = None
         self.stop_s = time.monotonic() - t0
         codes = {name: p.returncode for name, p in self.procs.items()}
         if any(c is not None and c < 0 for c in codes.values()):
@@ -351,10 +428,14 @@ def load_graph(path: Path | str = 'graph.yaml', *, domain_id: int | None = None,
                log_dir: Path | str | None = None, echo: bool = False) -> Graph:
     """Build a :class:`Graph` from a YAML description; keyword arguments override the file.
 
+    A file may ``extends:`` another graph file: its keys replace the other's, and each of its
+    ``nodes`` entries is merged into the other's entry of that node (the order stays the
+    other's; a node the other lacks comes last).
+
     Raises:
         ConfigError: unknown keys, missing nodes, bad values.
     """
-    data = load_yaml(path)
+    data = _graph_data(path, ())
     nodes_data = data.get('nodes')
     if not isinstance(nodes_data, dict) or not nodes_data:
         raise ConfigError(f'{path}: needs a non-empty "nodes" mapping')
@@ -374,7 +455,14 @@ def load_graph(path: Path | str = 'graph.yaml', *, domain_id: int | None = None,
         if isinstance(prio, bool) or not isinstance(prio, int) or not 0 <= prio <= 98:
             raise ConfigError(f'{path}: node {name!r}: realtime_priority must be an integer in '
                               f'0..98, got {prio!r}')
-        specs.append(NodeSpec(name, nd['package'], nd['executable'], files, node_params, prio))
+        process = nd.get('process', '')
+        if not isinstance(process, str):
+            raise ConfigError(f'{path}: node {name!r}: process must be a name, got {process!r}')
+        if process and nd['executable'] not in COMPONENTS:
+            raise ConfigError(f'{path}: node {name!r}: {nd["executable"]!r} cannot be '
+                              f'composed (one of {", ".join(COMPONENTS)})')
+        specs.append(NodeSpec(name, nd['package'], nd['executable'], files, node_params, prio,
+                              process))
     if only is not None:
         missing = set(only) - {s.name for s in specs}
         if missing:
@@ -384,6 +472,32 @@ def load_graph(path: Path | str = 'graph.yaml', *, domain_id: int | None = None,
                  discovery_range=discovery_range or data.get('discovery_range', 'LOCALHOST'),
                  time_mode=time_mode or data.get('time_mode', 'lockstep'),
                  log_dir=log_dir, echo=echo)
+
+
+def _graph_data(path: Path | str, seen: tuple[Path, ...]) -> dict[str, Any]:
+    """A graph file's mapping with its ``extends:`` chain merged in."""
+    where = resolve(path)
+    if where.resolve() in seen:
+        raise ConfigError(f'{path}: "extends" loops back to {where}')
+    data = load_yaml(where)
+    base_name = data.pop('extends', None)
+    if base_name is None:
+        return data
+    if not isinstance(base_name, str):
+        raise ConfigError(f'{path}: extends must name a graph file, got {base_name!r}')
+    sibling = where.parent / base_name
+    base = _graph_data(sibling if sibling.is_file() else base_name, seen + (where.resolve(),))
+    nodes = {name: dict(nd) if isinstance(nd, dict) else nd
+             for name, nd in (base.get('nodes') or {}).items()}
+    own = data.pop('nodes', None) or {}
+    if not isinstance(own, dict):
+        raise ConfigError(f'{path}: "nodes" must be a mapping')
+    for name, nd in own.items():
+        if not isinstance(nd, dict):
+            raise ConfigError(f'{path}: node {name!r} must be a mapping')
+        merged = nodes.get(name) if isinstance(nodes.get(name), dict) else {}
+        nodes[name] = {**merged, **nd}
+    return {**base, **data, 'nodes': nodes}
 
 
 def default_graph_file() -> Path:

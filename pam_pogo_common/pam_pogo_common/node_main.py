@@ -10,7 +10,7 @@ import sys
 import threading
 import time
 import traceback
-from typing import Callable
+from typing import Callable, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -163,6 +163,17 @@ class _SignalStop:
 
 def run_node(factory: Callable[[], Node]) -> int:
     """Create the node with ``factory``, spin it until SIGINT/SIGTERM, and end the process.
+    (:func:`run_nodes` with one factory.)"""
+    return run_nodes([factory])
+
+
+def run_nodes(factories: Sequence[Callable[[], Node]]) -> int:
+    """Create a node with each factory, spin them until SIGINT/SIGTERM, and end the process.
+
+    Several factories compose their nodes in this one process (as a ROS 2 component container
+    does): one executor waits on all their entities, each node keeps its name, parameters,
+    topics, services and lifecycle (its own transitions, asked by the manager one by one);
+    topics between them still go through the middleware. If one cannot be created, none runs.
 
     Spins the node with :class:`pam_pogo_common.executor.LeanExecutor` (subscriptions on a fast
     path); ``PAM_POGO_EXECUTOR=rclpy`` takes rclpy's SingleThreadedExecutor instead and
@@ -193,9 +204,10 @@ def run_node(factory: Callable[[], Node]) -> int:
     context = rclpy.get_default_context()
     watchdog = _ShutdownWatchdog()
     code = 0
-    node = executor = None
+    nodes: list[Node] = []
+    executor = None
     try:
-        code, node, executor = _spin(factory, stop, watchdog)
+        code, executor = _spin(factories, nodes, stop, watchdog)
     except BaseException:  # noqa: BLE001 - a crash still gets the orderly teardown below
         traceback.print_exc()
         code = 1
@@ -204,12 +216,17 @@ def run_node(factory: Callable[[], Node]) -> int:
         try:
             if executor is not None:
                 executor.shutdown(timeout_sec=0.5)
-            if node is not None:
-                node.destroy_node()
         except BaseException:  # noqa: BLE001
             traceback.print_exc()
             code = code or 1
+        for node in reversed(nodes):
+            try:
+                node.destroy_node()
+            except BaseException:  # noqa: BLE001 - the others still get their cleanup
+                traceback.print_exc()
+                code = code or 1
         watchdog.arm('teardown')
+        nodes.clear()
         node = executor = None
         gc.collect()                 # the last references to rcl handles, so that...
         rclpy.try_shutdown()
@@ -220,47 +237,54 @@ def run_node(factory: Callable[[], Node]) -> int:
         os._exit(code)
 
 
-def _spin(factory: Callable[[], Node], stop: _SignalStop,
-          watchdog: _ShutdownWatchdog) -> tuple[int, Node | None, object | None]:
-    """Create the node and spin it until a stop; returns (exit code, node, executor)."""
+def _spin(factories: Sequence[Callable[[], Node]], nodes: list[Node], stop: _SignalStop,
+          watchdog: _ShutdownWatchdog) -> tuple[int, object | None]:
+    """Create the nodes (into ``nodes``, for the caller's teardown) and spin them until a stop;
+    returns (exit code, executor)."""
     try:
-        node = factory()
-        apply_realtime_priority(node)
+        for factory in factories:
+            node = factory()
+            nodes.append(node)
+            apply_realtime_priority(node)
     except InvalidParameterValueException as exc:
         print(f'[FATAL] {exc}', file=sys.stderr)
-        return 2, None, None
+        return 2, None
     except (ValueError, KeyError) as exc:
         print(f'[FATAL] {exc}', file=sys.stderr)
-        return 2, None, None
+        return 2, None
     except Exception as exc:  # ConfigError and friends carry the reason
         if exc.__class__.__module__.startswith('pam_pogo_core'):
             print(f'[FATAL] {exc}', file=sys.stderr)
-            return 2, None, None
+            return 2, None
         raise
-    if isinstance(node, ManagedNode) and node.autostart:
-        if node.trigger('configure') != SUCCESS:
-            return 2, node, None
+    for node in nodes:
+        if isinstance(node, ManagedNode) and node.autostart:
+            if node.trigger('configure') != SUCCESS:
+                return 2, None
     executor = None
     kind = os.environ.get(EXECUTOR_ENV, 'lean')
     if kind == 'events':
         try:
             from rclpy.experimental import EventsExecutor
             executor = EventsExecutor()
-            executor.add_node(node)
         except ImportError:
             executor = None
     if executor is None and kind == 'rclpy':
         executor = SingleThreadedExecutor()
-        executor.add_node(node)
     if executor is None:
-        executor = LeanExecutor(node)
-    wake = node.create_guard_condition(lambda: None)
+        executor = LeanExecutor(*nodes)
+    else:
+        for node in nodes:
+            executor.add_node(node)
+    first = nodes[0]
+    wake = first.create_guard_condition(lambda: None)
     stop.attach(wake.trigger, lambda: watchdog.arm('spin'))
-    if isinstance(node, ManagedNode) and node.autostart:
-        executor.create_task(node.autostart_activate)
+    for node in nodes:
+        if isinstance(node, ManagedNode) and node.autostart:
+            executor.create_task(node.autostart_activate)
     try:
-        while not stop.requested.is_set() and node.context.ok():
+        while not stop.requested.is_set() and first.context.ok():
             executor.spin_once()
     except ExternalShutdownException:
         pass                    # the context was shut down by someone else
-    return 0, node, executor
+    return 0, executor

@@ -74,6 +74,8 @@ class ProtocolOptions:
     # settings, e.g. {'replay': {'feedback_gain': 5.0}}).
     node_params: dict[str, dict[str, Any]] = field(default_factory=dict)
     engine: str = 'graph'            # graph (DDS, one process per node) or inprocess
+    # The graph file of the graph engine (config/ name or path), e.g. graph_composed.yaml.
+    graph_file: str = 'graph.yaml'
 
 
 # D is the longest: in the paper the beats of the No-Synch condition come at 0.05-0.1 Hz (section
@@ -407,7 +409,7 @@ def session_graph(opts: ProtocolOptions, log_dir: Path) -> Any:
     params = {name: dict(values) for name, values in opts.node_params.items()}
     params.setdefault('plant', {}).update(subject_file=str(subject_path(opts)), seed=opts.seed,
                                           **hold)
-    return load_graph('graph.yaml', domain_id=opts.domain_id, time_mode=opts.time_mode,
+    return load_graph(opts.graph_file, domain_id=opts.domain_id, time_mode=opts.time_mode,
                       log_dir=log_dir, params=params)
 
 
@@ -543,6 +545,10 @@ def main(argv: list[str]) -> int:
                     help='graph: one process per node over DDS (default); inprocess: the same '
                          'nodes\' logic in one loop without DDS, the same samples and bag '
                          '(lockstep only)')
+    ap.add_argument('--graph', default='graph.yaml', metavar='FILE',
+                    help='the graph engine\'s graph file (config/ name or path; default '
+                         '%(default)s; graph_composed.yaml composes kinematics and controller '
+                         'in one process)')
     ap.add_argument('--domain-id', type=int, default=None, help='ROS_DOMAIN_ID')
     ap.add_argument('--no-analysis', action='store_true', help='skip the analysis at the end')
     ap.add_argument('--trainer-assist-replay', type=float,
@@ -554,9 +560,18 @@ def main(argv: list[str]) -> int:
         ap.error(f'--trainer-assist-replay must be in [0, 1], got {args.trainer_assist_replay}')
     if args.engine == 'inprocess' and args.realtime:
         ap.error('--engine inprocess is lockstep only (it has no wall clock to keep)')
+    if args.engine == 'inprocess' and args.graph != 'graph.yaml':
+        ap.error('--graph is the graph engine\'s (the in-process runner has no processes)')
 
     from pam_pogo_core.config import config_dir
     from pam_pogo_core.errors import ConfigError
+    if args.engine == 'graph':
+        from pam_pogo_common.launcher import load_graph
+        try:
+            load_graph(args.graph, domain_id=0)         # checked before anything starts
+        except ConfigError as exc:
+            print(f'pam-pogo protocol: --graph: {exc}', file=sys.stderr)
+            return 2
     subject_file = None
     if args.subject_file is not None:
         # Validated here, before a folder or a process exists: a bad file changes nothing.
@@ -597,7 +612,7 @@ def main(argv: list[str]) -> int:
                                    settle_s=1.0 if args.quick else 3.0,
                                    trainer_assist_replay=args.trainer_assist_replay,
                                    out=base / subj if args.all_subjects else base,
-                                   engine=args.engine)
+                                   engine=args.engine, graph_file=args.graph)
             if args.engine == 'inprocess':
                 from pam_pogo_control.inprocess import run_protocol_inprocess
                 session = run_protocol_inprocess(opts)
