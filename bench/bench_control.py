@@ -46,6 +46,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -229,20 +230,20 @@ class _EchoGraph:
         self.env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED='1')
         self.logs = Path(logs)
         self.priorities = priorities
-        self.procs: list[subprocess.Popen] = []
+        self.procs: dict[str, subprocess.Popen] = {}
 
     def start(self) -> None:
         for role in ('kinematics', 'controller'):
             with open(self.logs / f'{role}_echo.log', 'w') as log:
-                self.procs.append(subprocess.Popen(
+                self.procs[role] = (subprocess.Popen(
                     [sys.executable, str(ROOT / 'bench' / 'loop_echo.py'), role, '--ros-args',
                      '-p', f'realtime_priority:={self.priorities.get(role, 0)}'],
                     env=self.env, stdout=log, stderr=subprocess.STDOUT))
 
     def stop(self) -> None:
-        for p in self.procs:
+        for p in self.procs.values():
             p.send_signal(signal.SIGINT)
-        for p in self.procs:
+        for p in self.procs.values():
             try:
                 p.wait(5.0)
             except subprocess.TimeoutExpired:
@@ -251,12 +252,17 @@ class _EchoGraph:
 
 
 def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0, hops: bool = False,
-                  echo: bool = False, realtime_priority: bool = True) -> None:
+                  echo: bool = False, realtime_priority: bool = True,
+                  composed: bool = False) -> dict[str, float]:
     """The loop through the real nodes, or with ``echo`` through bench/loop_echo.py (figures
-    named ``loop.echo_*``: the same chain with no computation, what this machine allows).
+    named ``loop.echo_*``: the same chain with no computation, what this machine allows), or
+    with ``composed`` through kinematics and controller in one process (graph_composed.yaml,
+    figures ``loop.composed_*``). Returns the figures printed, by name.
 
     With ``realtime_priority`` every process runs at the SCHED_FIFO priority graph.yaml gives
-    it in realtime mode, this one (standing in for the plant) at the plant's."""
+    it in realtime mode, this one (standing in for the plant) at the plant's. The nodes'
+    CPU time over the run (``loop.<node>_cpu_per_sample_us``; composed: the container's,
+    ``loop.composed_cpu_per_sample_us``) is read from /proc."""
     from pam_pogo_common.realtime import set_process_fifo
     sys.path.insert(0, str(ROOT / 'test'))
     from pam_pogo_msgs.msg import (CylinderStates, KinematicState, ReferenceState, SafetyStatus,
@@ -276,11 +282,17 @@ def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0, hops: bool = Fa
     prio = {n: (s.realtime_priority if realtime_priority else 0) for n, s in specs.items()}
     with tempfile.TemporaryDirectory() as logs:
         graph = (_EchoGraph(domain, logs, prio) if echo else
-                 load_graph('graph.yaml', domain_id=domain, only=['kinematics', 'controller'],
+                 load_graph('graph_composed.yaml' if composed else 'graph.yaml',
+                            domain_id=domain, only=['kinematics', 'controller'],
                             time_mode='realtime', log_dir=logs,
                             params={n: {'realtime_priority': prio[n]}
                                     for n in ('kinematics', 'controller')}))
-        prefix = 'loop.echo_' if echo else 'loop.'
+        prefix = 'loop.echo_' if echo else 'loop.composed_' if composed else 'loop.'
+        figures: dict[str, float] = {}
+
+        def line(name: str, value: float, unit: str) -> None:
+            figures[name] = float(value)
+            _line(name, value, unit)
         graph.start()
         try:
             with TestClient('bench_control', domain_id=domain) as client:
@@ -345,6 +357,7 @@ def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0, hops: bool = Fa
                 n = warmup + int(seconds / period)
                 task = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.1, 0.4, 0.1, 0.4])
                 start = time.perf_counter()
+                cpu0: dict[str, float] = {}
                 for k in range(n):
                     # The walker's lateral sway, so the solver does real work every sample.
                     task[1] = 0.03 * np.sin(2 * np.pi * 0.8 * k * DT)
@@ -357,6 +370,7 @@ def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0, hops: bool = Fa
                     while (now := time.perf_counter()) < due:
                         time.sleep(min(due - now, 0.0005))
                     if k == warmup:
+                        cpu0 = _process_cpu(graph)
                         latency.clear()
                         first_hop.clear()
                         modes.clear()
@@ -364,22 +378,49 @@ def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0, hops: bool = Fa
                     ref_pub.publish(ref)
                     sent[k] = time.perf_counter()
                     pub.publish(msg)
+                cpu1 = _process_cpu(graph)
                 time.sleep(0.5)
                 lat = np.array(latency) * 1e3
-                _line(f'{prefix}latency_p50_ms', np.percentile(lat, 50), 'ms')
-                _line(f'{prefix}latency_p99_ms', np.percentile(lat, 99), 'ms')
+                line(f'{prefix}latency_p50_ms', np.percentile(lat, 50), 'ms')
+                line(f'{prefix}latency_p99_ms', np.percentile(lat, 99), 'ms')
                 # Where the time goes: sensor sample -> kinematic state seen here (first hop,
                 # through the kinematics process), and how many states never came back.
                 if hops and first_hop:
                     hop = np.array(first_hop) * 1e3
-                    _line(f'{prefix}kinematics_hop_p50_ms', np.percentile(hop, 50), 'ms')
-                    _line(f'{prefix}kinematics_hop_p99_ms', np.percentile(hop, 99), 'ms')
-                    _line(f'{prefix}kinematics_answered_fraction', hop.size / (n - warmup), '1')
-                _line(f'{prefix}answered_fraction', lat.size / (n - warmup), '1')
-                _line(f'{prefix}active_commands_fraction', np.mean(modes) if modes else 0.0, '1')
+                    line(f'{prefix}kinematics_hop_p50_ms', np.percentile(hop, 50), 'ms')
+                    line(f'{prefix}kinematics_hop_p99_ms', np.percentile(hop, 99), 'ms')
+                    line(f'{prefix}kinematics_answered_fraction', hop.size / (n - warmup), '1')
+                line(f'{prefix}answered_fraction', lat.size / (n - warmup), '1')
+                line(f'{prefix}active_commands_fraction', np.mean(modes) if modes else 0.0, '1')
+                for proc, t in cpu1.items():
+                    if proc in cpu0:
+                        name = 'composed' if composed else proc
+                        per_sample = (t - cpu0[proc]) / (n - warmup) * 1e6
+                        line(f'{prefix if echo else "loop."}{name}_cpu_per_sample_us',
+                             per_sample, 'us')
         finally:
             set_process_fifo(0)
             graph.stop()
+    return figures
+
+
+def _process_cpu(graph: Any) -> dict[str, float]:
+    """CPU seconds (user + system, all threads) of each of the graph's processes so far."""
+    tick = os.sysconf('SC_CLK_TCK')
+    out: dict[str, float] = {}
+    procs = getattr(graph, 'procs', {})
+    seen: set[int] = set()
+    for name, proc in procs.items():
+        if proc.pid in seen or proc.poll() is not None:
+            continue
+        seen.add(proc.pid)
+        key = graph.process_of(name) if hasattr(graph, 'process_of') else name
+        try:
+            fields = Path(f'/proc/{proc.pid}/stat').read_text().rsplit(')', 1)[1].split()
+        except OSError:
+            continue
+        out[key] = (int(fields[11]) + int(fields[12])) / tick
+    return out
 
 
 _STALL_PROBE = '''
@@ -423,10 +464,18 @@ def main() -> None:
     args = parser.parse_args()
 
     def latency() -> None:
-        # The loop, the same chain through do-nothing stand-ins, and the machine's own stalls.
+        # The loop (one process per node, then composed), the same chain through do-nothing
+        # stand-ins, and the machine's own stalls, all in this one run.
         rt = not args.normal_scheduling
-        for echo in (False, True):
-            bench_latency(rate_hz=args.rate, hops=args.hops, echo=echo, realtime_priority=rt)
+        loop = bench_latency(rate_hz=args.rate, hops=args.hops, realtime_priority=rt)
+        composed = bench_latency(rate_hz=args.rate, hops=args.hops, realtime_priority=rt,
+                                 composed=True)
+        echo = bench_latency(rate_hz=args.rate, hops=args.hops, echo=True,
+                             realtime_priority=rt)
+        floor = echo['loop.echo_latency_p99_ms']
+        _line('loop.overhead_ratio_p99', loop['loop.latency_p99_ms'] / floor, '1')
+        _line('loop.composed_overhead_ratio_p99', composed['loop.composed_latency_p99_ms'] / floor,
+              '1')
         bench_platform()
 
     if args.latency_only:

@@ -22,7 +22,8 @@ from pam_pogo_common.client import InvalidHandle
 from pam_pogo_common.executor import LeanExecutor
 from pam_pogo_common.launcher import LAUNCHER_PID_ENV
 from pam_pogo_common.lifecycle import SUCCESS, ManagedNode
-from pam_pogo_common.realtime import apply_realtime_priority
+from pam_pogo_common.realtime import PARAM as REALTIME_PARAM
+from pam_pogo_common.realtime import apply_realtime_priority, set_process_fifo
 
 EXECUTOR_ENV = 'PAM_POGO_EXECUTOR'   # lean (default), rclpy or events: for measuring them
 SHUTDOWN_GRACE_S = 1.5     # a stop must take under 2 s: a spin stuck this long is ended
@@ -242,10 +243,14 @@ def _spin(factories: Sequence[Callable[[], Node]], nodes: list[Node], stop: _Sig
     """Create the nodes (into ``nodes``, for the caller's teardown) and spin them until a stop;
     returns (exit code, executor)."""
     try:
+        fifo = []
         for factory in factories:
             node = factory()
             nodes.append(node)
-            apply_realtime_priority(node)
+            if apply_realtime_priority(node):
+                fifo.append(int(node.get_parameter(REALTIME_PARAM).value))
+        if len(fifo) > 1:
+            set_process_fifo(max(fifo))     # composed: the highest of its nodes' priorities
     except InvalidParameterValueException as exc:
         print(f'[FATAL] {exc}', file=sys.stderr)
         return 2, None
