@@ -161,10 +161,6 @@ class Graph:
         spec = self.nodes[name]
         return spec.process or spec.name
 
-    def composed(self, name: str) -> bool:
-        """Whether node ``name`` shares its process (or runs in a container of its own)."""
-        return bool(self.nodes[name].process)
-
     # -- environment and command lines --
     def env(self) -> dict[str, str]:
         env = dict(os.environ)
