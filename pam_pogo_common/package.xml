@@ -8,6 +8,8 @@
   <license>Apache-2.0</license>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>pam_pogo_msgs</exec_depend>
   <exec_depend>pam_pogo_core</exec_depend>
   <export>

@@ -37,11 +37,12 @@ class Plant:
             msg = Clock()
             set_stamp_ns(msg.clock, k * SAMPLE_PERIOD_NS)
             recv = self.t0 + k * SAMPLE_PERIOD_NS
-            self.queues[topics.CLOCK].append((serialize_message(msg),
-                                              {'received_timestamp': recv}))
+            self.queues[topics.CLOCK].append((serialize_message(msg), {
+                'received_timestamp': recv, 'publication_sequence_number': k + 1}))
             data = f'sample {k}'.encode()
             self.step_of[data] = k
-            self.queues[STREAM].append((data, {'received_timestamp': recv + 100_000}))
+            self.queues[STREAM].append((data, {'received_timestamp': recv + 100_000,
+                                               'publication_sequence_number': k + 1}))
             self.step += 1
 
     def taker(self, topic: str) -> Any:
@@ -55,6 +56,16 @@ class Plant:
         return take
 
 
+def recorder(plant: Plant, record: Any, takers: dict | None = None) -> SimpleNamespace:
+    """The drain's view of a recorder node, over the plant's queues."""
+    node = SimpleNamespace(_sim_time=True, _clock_recv_ns=[], _clock_sim_ns=[], _record=record,
+                           _gaps={}, _takers=takers or {t: plant.taker(t)
+                                                        for t in (topics.CLOCK, STREAM)})
+    node._log_ns = lambda received_ns: RecorderNode._log_ns(node, received_ns)
+    node._count = lambda topic, info: RecorderNode._count(node, topic, info)
+    return node
+
+
 def drain_log(plant: Plant, drains: list[int]) -> list[tuple[int, int]]:
     """Run drains (publishing ``drains[i]`` steps before each, run_on inside the first) and
     return (step, logged sim time / period) of every stream sample recorded."""
@@ -64,9 +75,7 @@ def drain_log(plant: Plant, drains: list[int]) -> list[tuple[int, int]]:
         if topic == STREAM:
             logged.append((plant.step_of[data], now // SAMPLE_PERIOD_NS))
 
-    node = SimpleNamespace(_sim_time=True, _clock_recv_ns=[], _clock_sim_ns=[], _record=record,
-                           _takers={t: plant.taker(t) for t in (topics.CLOCK, STREAM)})
-    node._log_ns = lambda received_ns: RecorderNode._log_ns(node, received_ns)
+    node = recorder(plant, record)
     for steps in drains:
         plant.publish(steps)
         RecorderNode._drain(node)
@@ -101,9 +110,7 @@ def test_a_sample_taken_a_drain_after_its_clock_gets_that_clock() -> None:
             plant.queues[STREAM].clear()
         return got
 
-    node = SimpleNamespace(_sim_time=True, _clock_recv_ns=[], _clock_sim_ns=[], _record=record,
-                           _takers={STREAM: stream_then_late, topics.CLOCK: clock_take})
-    node._log_ns = lambda received_ns: RecorderNode._log_ns(node, received_ns)
+    node = recorder(plant, record, {STREAM: stream_then_late, topics.CLOCK: clock_take})
     plant.publish(10)
     RecorderNode._drain(node)                       # takes samples 0-9, then clocks 0-12
     plant.queues[STREAM].extend(late)
@@ -111,3 +118,36 @@ def test_a_sample_taken_a_drain_after_its_clock_gets_that_clock() -> None:
     RecorderNode._drain(node)
     assert [s for s, _ in logged] == list(range(plant.step))
     assert all(step == at for step, at in logged), [x for x in logged if x[0] != x[1]][:5]
+
+
+def test_samples_a_full_queue_dropped_are_counted_per_stream_from_the_sequence_numbers():
+    """A recorder starved past its queue's depth: the oldest samples were replaced, silently in
+    DDS; the writer's sequence numbers say how many, per stream."""
+    plant = Plant(run_on=0)
+    recorded: list[str] = []
+    node = recorder(plant, lambda topic, data, now: recorded.append(topic))
+    plant.publish(10)
+    RecorderNode._drain(node)
+    plant.publish(30)
+    del plant.queues[STREAM][:12]          # keep-last overflow: the 12 oldest replaced
+    del plant.queues[topics.CLOCK][:3]
+    RecorderNode._drain(node)
+    plant.publish(5)
+    RecorderNode._drain(node)
+    gaps = node._gaps
+    assert (gaps[STREAM].skipped, gaps[STREAM].longest) == (12, 12)
+    assert gaps[topics.CLOCK].skipped == 3
+    assert gaps[STREAM].samples == 45 - 12 and recorded.count(STREAM) == 45 - 12
+
+
+def test_gap_counter_counts_runs_and_ignores_republished_and_restarted_numbers():
+    from pam_pogo_common.losses import GapCounter, loss_status
+    c = GapCounter()
+    got = [c.add(n) for n in (5, 6, 6, 9, 10, 14, 2, 3, 5)]
+    assert got == [0, 0, 0, 2, 0, 3, 0, 0, 1]
+    assert (c.samples, c.skipped, c.longest, c.restarts) == (9, 6, 3, 1)
+    status = loss_status('kinematics: loop input', '/kinematics', {'/pam/x': c}, 'skipped')
+    assert status.level == status.WARN and status.message == '6 skipped'
+    values = {kv.key: kv.value for kv in status.values}
+    assert values == {'/pam/x samples': '9', '/pam/x skipped': '6', '/pam/x longest_skip': '3'}
+    assert loss_status('n', 'h', {'/pam/x': GapCounter()}, 'skipped').level == status.OK

@@ -218,6 +218,7 @@ def test_records_every_message_at_full_rate_with_session_metadata(domain_id: int
     received = json.loads(info['custom_data']['received_counts'])
     for topic, n in sent.items():
         assert counts[topic] >= n and received[topic] == counts[topic]
+    assert json.loads(info['custom_data']['missed_counts']) == {}   # and it says so
     by_name = {t['topic_metadata']['name']: t['topic_metadata']
                for t in info['topics_with_message_count']}
     assert by_name[topics.SAFETY_STATUS]['offered_qos_profiles'][0]['durability'] == \
@@ -281,6 +282,38 @@ def test_in_sim_time_each_sample_is_logged_at_the_clock_received_before_it(
     # steps') samples 0-50 steps late, the median half a batch.
     assert all(abs(d) < 25 for d in lag), sorted(set(lag))
     assert lag.count(0) > 0.5 * len(lag), sorted(set(lag))
+
+
+def test_samples_a_too_shallow_queue_dropped_are_counted_in_the_bag(
+        domain_id: int, tmp_path: Path) -> None:
+    """A queue of 10 drained every 0.5 s at 500 Hz: DDS replaces the oldest samples (silently,
+    the writer's history cannot repair a sample the reader accepted and then dropped); the
+    recorder counts each stream's missing samples from the writer's sequence numbers, in its
+    stop message and the bag's ``missed_counts``, exactly the ones not in the bag."""
+    from std_srvs.srv import Trigger
+    streams = {topics.KINEMATIC_STATE: 'KinematicState', topics.FOOTSWITCHES: 'Footswitches'}
+    with recorder_graph(domain_id, tmp_path, topics=list(streams), queue_depth=10,
+                        drain_period_s=0.5) as graph, \
+            TestClient('shallow_station', domain_id=domain_id) as client:
+        pub = Publisher(client, streams, limit=1000)
+        res = start_recording(client, pub, 'SHALLOW')
+        pub.start()
+        assert pub.done.wait(30.0)
+        pub.stop()                               # every sample in the recorder's queues
+        res2 = call(client, Trigger, topics.RECORDER_STOP, Trigger.Request())
+        assert res2.success, res2.message
+        assert not graph.poll(), graph.log_tail('recorder')
+    got = steps_per_topic(Path(res.bag_path))
+    missed = json.loads(bag.read_metadata(Path(res.bag_path))['custom_data']['missed_counts'])
+    for topic in streams:
+        steps = got[topic]
+        assert steps == sorted(steps) and len(set(steps)) == len(steps), topic
+        # From the first sample the recorder got to the last, every one is in the bag or
+        # counted as missed.
+        assert steps[-1] == pub.sent[topic] - 1, topic
+        assert missed.get(topic, 0) == steps[-1] - steps[0] + 1 - len(steps), (topic, missed)
+        assert missed[topic] > 100, missed     # the queue did overflow
+    assert 'never received' in res2.message, res2.message
 
 
 def test_a_recorder_stopped_for_two_seconds_is_repaired_from_the_writers_history(

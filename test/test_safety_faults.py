@@ -817,6 +817,33 @@ def fg(full_graph):
     assert not dead, f'nodes died: {dead}\n{full_graph.logs()}'
 
 
+# The readers of the 500 Hz streams in the graph (docs/ARCHITECTURE.md, "Streams a late
+# joiner must not miss"); their keep-last depths, which discovery does not carry (`ros2 topic
+# info -v` shows UNKNOWN), are read from the nodes themselves in test_composition.py.
+STREAM_READERS = [('/pam/cylinder_states', 'kinematics'), ('/pam/kinematic_state', 'controller'),
+                  ('/pam/kinematic_state', 'replay'), ('/pam/reference', 'controller'),
+                  ('/pam/valve_commands', 'plant'), ('/safety/heartbeat', 'plant')]
+
+
+@needs_full_graph
+def test_full_graph_stream_endpoints_are_reliable_and_volatile(full_graph):
+    """What a remote client (`ros2 topic info -v`) sees of the live graph's 500 Hz streams:
+    each documented reader and every writer reliable and volatile."""
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+    node = full_graph.client.node
+    for topic, reader in STREAM_READERS:
+        infos = [i for i in node.get_subscriptions_info_by_topic(topic)
+                 if i.node_name == reader]
+        assert len(infos) == 1, (topic, reader, [i.node_name for i in
+                                                 node.get_subscriptions_info_by_topic(topic)])
+        writers = node.get_publishers_info_by_topic(topic)
+        assert writers, topic
+        for info in infos + writers:
+            q = info.qos_profile
+            assert (q.reliability, q.durability) == (
+                ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE), (topic, info.node_name)
+
+
 @needs_full_graph
 def test_full_graph_killed_controller_vents(fg):
     fg.killed.add('controller')

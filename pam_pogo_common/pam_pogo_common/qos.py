@@ -3,6 +3,12 @@ miss", says why each).
 
 * ``LOOP``: the readers of the 500 Hz control-loop streams. Reliable (a lost sample would stall
   lockstep), keep-last 10 so a slow reader sees fresh data, volatile.
+* ``LOOP_LATEST``: the loop's own readers of the sample each cycle answers (the kinematics
+  node's cylinder states, the controller's kinematic state): the same with keep-last 1, so
+  a reader that fell behind in realtime answers the newest sample, not a backlog of stale
+  ones each a cycle later. In lockstep nothing is lost: sample k + 1 is not published before
+  k is answered. The samples superseded are counted from the step numbers
+  (:mod:`pam_pogo_common.losses`).
 * ``LOOP_WRITER``: the writers of those streams: the same with keep-last 2000 (4 s at 500 Hz),
   so a reliable reader that lost samples (the recorder, which asks for 2000, starved of CPU
   on a loaded machine) is repaired from the writer's history. The repair waits for the
@@ -19,6 +25,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 LOOP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                   reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+LOOP_LATEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
 LOOP_WRITER = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)

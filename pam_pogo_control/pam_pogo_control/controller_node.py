@@ -42,6 +42,7 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from pam_pogo_common import qos
 from pam_pogo_common.executor import taker
 from pam_pogo_common.lifecycle import ManagedNode
+from pam_pogo_common.losses import GapCounter, report_losses
 from pam_pogo_common.node_main import run_node
 from pam_pogo_common.params import (Validator, declare, floats, in_range, make_validator,
                                      sample_period, validate_startup)
@@ -223,8 +224,13 @@ class ControllerNode(ManagedNode):
         self.add_input(ModeState, topics.MODE, self._on_mode, qos.LATCHED, required=False)
         self.add_input(ReferenceState, topics.REFERENCE, self._on_reference, qos.LOOP,
                        event_callbacks=quiet_sub)
+        # The newest state (LOOP_LATEST): behind in realtime, answer the newest, not a
+        # backlog; what it skips is counted from the steps and reported on /diagnostics.
         self.add_input(KinematicState, topics.KINEMATIC_STATE, self._on_kinematic_state,
-                       qos.LOOP, event_callbacks=quiet_sub)
+                       qos.LOOP_LATEST, event_callbacks=quiet_sub)
+        self._gaps = GapCounter()
+        report_losses(self, 'controller: loop input', {topics.KINEMATIC_STATE: self._gaps},
+                      'kinematic states skipped (superseded or lost)')
         self.get_logger().info(
             f'controller configured: geometry {self.geometry_file}, weight compensation '
             f'{p["weight_compensation_n"]} N, k_f {p["force_gain"]} 1/s, mean pressure '
@@ -294,6 +300,7 @@ class ControllerNode(ManagedNode):
         self._wait_timer.cancel()
         self._pending = None
         self._last_step = None
+        self.get_logger().info(f'{topics.KINEMATIC_STATE}: {self._gaps.summary()}')
 
     def cleanup_node(self) -> None:
         self.controller = None
@@ -336,6 +343,7 @@ class ControllerNode(ManagedNode):
             old = self._pending
             self._try_answer(old, waited=True)
         step = int(msg.step)
+        self._gaps.add(step)
         if self._last_step is not None and step == self._last_step:
             # The plant re-published the sample (discovery): the same answer again.
             self._valves_pub.publish(self._valves)

@@ -27,6 +27,7 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 
 from pam_pogo_common import qos
 from pam_pogo_common.lifecycle import ManagedNode
+from pam_pogo_common.losses import GapCounter, report_losses
 from pam_pogo_common.node_main import run_node
 from pam_pogo_common.params import (Validator, declare, in_range, integer, make_validator,
                                     non_negative, one_of, positive, sample_period,
@@ -113,13 +114,21 @@ class KinematicsNode(ManagedNode):
         self._pub = self.create_publisher(
             KinematicState, topics.KINEMATIC_STATE, qos.LOOP_WRITER,
             event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+        # The newest sample (LOOP_LATEST): behind in realtime, answer the newest, not a
+        # backlog; what it skips is counted from the steps and reported on /diagnostics.
         self.add_input(
-            CylinderStates, topics.CYLINDER_STATES, self._on_cylinder_states, qos.LOOP,
+            CylinderStates, topics.CYLINDER_STATES, self._on_cylinder_states, qos.LOOP_LATEST,
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+        self._gaps = GapCounter()
+        report_losses(self, 'kinematics: loop input', {topics.CYLINDER_STATES: self._gaps},
+                      'cylinder samples skipped (superseded or lost)')
         self.get_logger().info(
             f'kinematics configured: geometry {self.geometry_file}, velocity cutoff '
             f'{p["velocity_cutoff_hz"]} Hz (order {int(p["velocity_filter_order"])}), '
             f'redundancy bound {p["redundancy_bound_m"] * 1e3:.2f} mm')
+
+    def deactivate_node(self) -> None:
+        self.get_logger().info(f'{topics.CYLINDER_STATES}: {self._gaps.summary()}')
 
     def cleanup_node(self) -> None:
         self.estimator = None
@@ -147,6 +156,7 @@ class KinematicsNode(ManagedNode):
             est.set_velocity_filter(cutoff, order)
 
     def _on_cylinder_states(self, msg: CylinderStates) -> None:
+        self._gaps.add(msg.step)
         est = self.estimator.update(int(msg.step), msg.length_m, msg.pressure_a_pa,
                                     msg.pressure_b_pa, msg.supply_pressure_pa, msg.vented)
         out = fill_kinematic_state(est, msg.header.stamp, self._msg)

@@ -15,7 +15,9 @@ status and mean trajectory in force. The session metadata goes to the bag's ``cu
 subject, notes, conditions and every session event (from ``/session/events``), mode changes
 with their times (from ``/pam/mode``), the parameters of every node (queried asynchronously
 through their parameter services; no blocking wait in any callback), the software's git
-revision (``git describe --always --dirty``), and at stop the messages received per topic.
+revision (``git describe --always --dirty``), and at stop the messages received per topic
+and the samples of each stream it never got (``missed_counts``: gaps in the writers'
+publication sequence numbers, :mod:`pam_pogo_common.losses`).
 
 Streams are not delivered sample by sample: their subscriptions sit in a callback group the
 executor never runs (:class:`pam_pogo_common.executor.NeverRun`) and, while a session runs, a
@@ -60,6 +62,7 @@ from rclpy.task import Future
 from std_srvs.srv import Trigger
 
 from pam_pogo_common.executor import NeverRun, taker
+from pam_pogo_common.losses import GapCounter
 from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
 from pam_pogo_common.params import (declare, in_range, integer, make_validator, one_of,
@@ -223,6 +226,7 @@ class RecorderNode(ManagedNode):
         self._skipped: dict[str, str] = {}
         self._received: dict[str, int] = {}
         self._lost = 0
+        self._gaps: dict[str, GapCounter] = {}   # per stream, this session
         self._writer: bag.BagWriter | None = None
         self._session = SessionLog()
         self._param_values: dict[str, dict[str, Any]] = {}
@@ -410,6 +414,7 @@ class RecorderNode(ManagedNode):
                     got = take()
                     if got is None:
                         break
+                    self._count(topic, got[1])
                     self._record(topic, got[0], self._log_ns(int(got[1]['received_timestamp'])))
             return
         # The clock samples a sample not taken now can need: the newest received before this
@@ -425,17 +430,32 @@ class RecorderNode(ManagedNode):
                 got = take()
                 if got is None:
                     break
+                self._count(topic, got[1])
                 taken.append((topic, got[0], int(got[1]['received_timestamp'])))
         for _ in range(_MAX_DRAIN):
             got = clock_take()
             if got is None:
                 break
             data, info = got
+            self._count(names.CLOCK, info)
             recv_ns.append(int(info['received_timestamp']))
             sim_ns.append(_clock_message_ns(data))
             self._record(names.CLOCK, data, sim_ns[-1])
         for topic, data, received_ns in taken:
             self._record(topic, data, self._log_ns(received_ns))
+
+    def _count(self, topic: str, info: dict) -> None:
+        """The samples of ``topic`` this recorder never got, from the writer's sequence
+        numbers (a queue that overflowed while it was starved, or one the transport lost).
+        Only the workcell's streams, which have one writer each: the message info does not
+        say which writer sent a sample, and interleaved writers' numbers (``/rosout``,
+        ``/diagnostics``) would read as gaps."""
+        seq = info.get('publication_sequence_number')
+        if seq and topic in names.STREAMS:
+            counter = self._gaps.get(topic)
+            if counter is None:
+                counter = self._gaps[topic] = GapCounter()
+            counter.add(int(seq))
 
     def _log_ns(self, received_ns: int) -> int:
         """Log time of a sample received at ``received_ns`` (system time) [ns]."""
@@ -639,6 +659,7 @@ class RecorderNode(ManagedNode):
         self._writer = writer
         self._received = {}
         self._lost = 0
+        self._gaps = {}
         self._clock_recv_ns.clear()         # sim time may have restarted since the last one
         self._clock_sim_ns.clear()
         self._drain_timer.reset()
@@ -670,7 +691,8 @@ class RecorderNode(ManagedNode):
         self._drain()                  # everything received up to the stop is in the bag
         self._take_followed()
         self._drain_timer.cancel()
-        self._update_metadata(received_counts=self._received,
+        missed = {t: c.skipped for t, c in sorted(self._gaps.items()) if c.skipped}
+        self._update_metadata(received_counts=self._received, missed_counts=missed,
                               session_end_unix_s=f'{time.time():.3f}',
                               parameters=self._all_parameters())
         self._writer = None
@@ -682,9 +704,15 @@ class RecorderNode(ManagedNode):
         counts = writer.counts
         total = sum(counts.values())
         lost = f', {self._lost} LOST on write errors' if self._lost else ''
+        if missed:
+            lost += (f', {sum(missed.values())} samples never received (the writers\' sequence '
+                     f'numbers skipped them): {json.dumps(missed)}')
         msg = (f'stopped; {writer.path}: {total} messages on {len(counts)} topics{lost}; '
                + json.dumps(counts, sort_keys=True))
-        self.get_logger().info(msg)
+        if missed or self._lost:
+            self.get_logger().warn(msg)
+        else:
+            self.get_logger().info(msg)
         return True, msg
 
     async def _on_start(self, req: StartSession.Request, res: StartSession.Response) -> Any:

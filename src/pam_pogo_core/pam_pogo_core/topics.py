@@ -37,6 +37,11 @@ SESSION_EVENTS = '/session/events'          # pam_pogo_msgs/SessionEvent
 RECORDER_START = '/recorder/start'          # pam_pogo_msgs/StartSession
 RECORDER_STOP = '/recorder/stop'            # std_srvs/Trigger
 
+# The 500 Hz streams (and /clock), one writer each (docs/ARCHITECTURE.md, "One writer per
+# command stream"): their publication sequence numbers number the samples.
+STREAMS = (CYLINDER_STATES, FOOTSWITCHES, GROUND_TRUTH, CLOCK, KINEMATIC_STATE, REFERENCE,
+           GAIT_PHASE, VALVE_COMMANDS, CONTROLLER_STATUS, SAFETY_HEARTBEAT)
+
 # The topic links between the nodes of the full graph (node names as in config/graph.yaml):
 # (topic, publishing node, subscribing node). The launcher's ready barrier waits for every link
 # whose two nodes are in the graph it brought up.
@@ -63,5 +68,5 @@ __all__ = (
     'GROUND_TRUTH', 'KINEMATIC_STATE', 'REFERENCE', 'CONTROLLER_STATUS', 'GAIT_PHASE', 'MODE',
     'MEAN_TRAJECTORY', 'SET_MODE', 'SAVE_REFERENCE', 'LOAD_REFERENCE', 'SAFETY_STATUS',
     'SAFETY_HEARTBEAT', 'SAFETY_RESET', 'OPERATOR_VENT', 'PATIENT_VENT', 'DIAGNOSTICS',
-    'SESSION_EVENTS', 'RECORDER_START', 'RECORDER_STOP', 'LINKS',
+    'SESSION_EVENTS', 'RECORDER_START', 'RECORDER_STOP', 'STREAMS', 'LINKS',
 )
