@@ -31,6 +31,14 @@ Prints one line per figure, ``name: value unit``:
 * ``loop.echo_latency_p50_ms`` / ``_p99_ms`` / ``loop.echo_answered_fraction``: the same loop
   through bench/loop_echo.py, stand-ins that answer without computing: the floor that rclpy,
   DDS and this machine set under ``loop.latency_*``.
+* ``loop.composed_*``: the same loop with kinematics and controller in one process
+  (config/graph_composed.yaml), in the same run.
+* ``loop.overhead_ratio_p99`` / ``loop.composed_overhead_ratio_p99``: loop p99 over the echo
+  chain's p99 of the same run.
+* ``loop.<process>_cpu_per_sample_us`` (``kinematics``, ``controller``, ``composed``, and
+  ``echo_kinematics``/``echo_controller``): the process's CPU time (all threads, /proc) per
+  sample over the measured run; ``..._main_thread_cpu_per_sample_us`` its main thread alone
+  (executor and callbacks; the rest is the middleware's threads).
 * ``platform.stalls_over_2ms_per_s`` / ``platform.stall_max_ms`` / ``platform.time_lost_fraction``:
   one process spinning on the clock, nothing else of ours running: how often the machine takes
   the CPU away from a running thread for more than one 500 Hz period (on a virtual machine: the
@@ -394,9 +402,10 @@ def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0, hops: bool = Fa
                 line(f'{prefix}active_commands_fraction', np.mean(modes) if modes else 0.0, '1')
                 for proc, t in cpu1.items():
                     if proc in cpu0:
-                        name = 'composed' if composed else proc
+                        name = proc.replace('loop', 'composed') if composed else proc
+                        what = name.replace('_main', '_main_thread')
                         per_sample = (t - cpu0[proc]) / (n - warmup) * 1e6
-                        line(f'{prefix if echo else "loop."}{name}_cpu_per_sample_us',
+                        line(f'{prefix if echo else "loop."}{what}_cpu_per_sample_us',
                              per_sample, 'us')
         finally:
             set_process_fifo(0)
@@ -404,9 +413,15 @@ def bench_latency(seconds: float = 10.0, rate_hz: float = 500.0, hops: bool = Fa
     return figures
 
 
+def _cpu_s(stat: Path) -> float:
+    """User + system CPU seconds of a /proc stat file (a process's or one thread's)."""
+    fields = stat.read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
 def _process_cpu(graph: Any) -> dict[str, float]:
-    """CPU seconds (user + system, all threads) of each of the graph's processes so far."""
-    tick = os.sysconf('SC_CLK_TCK')
+    """CPU seconds so far of each of the graph's processes (all threads; ``<name>_main``: its
+    main thread alone, the executor and the callbacks: the rest is the middleware's)."""
     out: dict[str, float] = {}
     procs = getattr(graph, 'procs', {})
     seen: set[int] = set()
@@ -416,10 +431,10 @@ def _process_cpu(graph: Any) -> dict[str, float]:
         seen.add(proc.pid)
         key = graph.process_of(name) if hasattr(graph, 'process_of') else name
         try:
-            fields = Path(f'/proc/{proc.pid}/stat').read_text().rsplit(')', 1)[1].split()
+            out[key] = _cpu_s(Path(f'/proc/{proc.pid}/stat'))
+            out[f'{key}_main'] = _cpu_s(Path(f'/proc/{proc.pid}/task/{proc.pid}/stat'))
         except OSError:
             continue
-        out[key] = (int(fields[11]) + int(fields[12])) / tick
     return out
 
 

@@ -412,10 +412,16 @@ def test_sigkill_mid_session_loses_at_most_the_last_seconds(domain_id: int,
     finally:
         graph.stop()
     path = Path(res.bag_path)
-    with pytest.raises(bag.BagError):
-        bag.BagReader(path)                              # unreadable until recovered
+    # Unreadable until recovered: the open file has no summary. Unless the kill fell between
+    # a split's closing of one file and the metadata naming the next: the bag on disk is then
+    # complete up to the split (metadata.yaml is replaced atomically), as a reader may see it.
+    try:
+        bag.BagReader(path)
+        readable = True
+    except bag.BagError:
+        readable = False
     report = bag.recover(path)
-    assert report.changed
+    assert report.changed or readable
     got = steps_per_topic(path)
     for topic, n in sent_at_kill.items():
         steps = got[topic]
