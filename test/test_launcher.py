@@ -1,4 +1,5 @@
 """The project's launcher (`pam-pogo up`): graph descriptions, command lines, clean shutdown."""
+import json
 import os
 import signal
 import subprocess
@@ -10,6 +11,7 @@ import pytest
 import yaml
 
 from pam_pogo_common.launcher import BringUpError, Graph, NodeSpec, find_executable, load_graph
+from pam_pogo_core import bag
 from pam_pogo_core.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -185,7 +187,14 @@ def test_full_graph_up_then_sigint_every_node_exits_0_within_2_s_and_the_bag_rea
     assert len(bags) == 1, bags
     with AnyReader([bags[0]]) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
-    assert counts.get('/pam/cylinder_states', 0) > 100, counts
+    # The loop ran (lockstep: how many steps 2 s hold depends on the machine's load, not a
+    # rate to assert) and the recorder kept every step's sample: each step publishes its
+    # /clock and its cylinder states, the stop may cut between the two.
+    steps = counts.get('/pam/cylinder_states', 0)
+    assert steps >= 10, counts
+    assert abs(steps - counts.get('/clock', 0)) <= 2, counts
+    missed = json.loads(bag.read_metadata(bags[0])['custom_data']['missed_counts'])
+    assert missed == {}, missed
 
 
 def test_realtime_priorities_only_in_realtime_mode(tmp_path):

@@ -66,15 +66,20 @@ def recorder(plant: Plant, record: Any, takers: dict | None = None) -> SimpleNam
     return node
 
 
-def drain_log(plant: Plant, drains: list[int]) -> list[tuple[int, int]]:
-    """Run drains (publishing ``drains[i]`` steps before each, run_on inside the first) and
-    return (step, logged sim time / period) of every stream sample recorded."""
+def stream_log(plant: Plant) -> tuple[list[tuple[int, int]], Any]:
+    """A ``_record`` that keeps (step, logged sim time / period) of every stream sample."""
     logged: list[tuple[int, int]] = []
 
     def record(topic: str, data: bytes, now: int) -> None:
         if topic == STREAM:
             logged.append((plant.step_of[data], now // SAMPLE_PERIOD_NS))
+    return logged, record
 
+
+def drain_log(plant: Plant, drains: list[int]) -> list[tuple[int, int]]:
+    """Run drains (publishing ``drains[i]`` steps before each, run_on inside the first) and
+    return (step, logged sim time / period) of every stream sample recorded."""
+    logged, record = stream_log(plant)
     node = recorder(plant, record)
     for steps in drains:
         plant.publish(steps)
@@ -93,12 +98,7 @@ def test_a_sample_taken_a_drain_after_its_clock_gets_that_clock() -> None:
     """A sample queued after its stream was taken but whose /clock was taken in the same drain:
     the next drain still has that /clock."""
     plant = Plant(run_on=0)
-    logged: list[tuple[int, int]] = []
-
-    def record(topic: str, data: bytes, now: int) -> None:
-        if topic == STREAM:
-            logged.append((plant.step_of[data], now // SAMPLE_PERIOD_NS))
-
+    logged, record = stream_log(plant)
     clock_take, stream_take = plant.taker(topics.CLOCK), plant.taker(STREAM)
     late: list[tuple[bytes, dict]] = []
 

@@ -10,7 +10,12 @@ the recorder. :class:`GapCounter` sums the jumps; the nodes report them on ``/di
 """
 from __future__ import annotations
 
-from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks
+
+from pam_pogo_common import qos
+from pam_pogo_core import topics
 
 
 class GapCounter:
@@ -70,12 +75,6 @@ def report_losses(node, name: str, counters: dict[str, GapCounter], what: str,
     """Publish ``counters`` on ``/diagnostics`` every ``period_s`` of wall time (steady clock:
     in lockstep sim time stands still while the loop waits). Call in ``configure_node``: the
     publisher and timer go with the node's configuration."""
-    from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.clock import Clock, ClockType
-    from rclpy.event_handler import PublisherEventCallbacks
-
-    from pam_pogo_common import qos
-    from pam_pogo_core import topics
     pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.EVENTS,
                                 event_callbacks=PublisherEventCallbacks(
                                     use_default_callbacks=False))

@@ -80,6 +80,8 @@ _PARAM_RETRIES = 20
 _PARAM_ANSWER_S = 3.0     # a parameter query unanswered this long is sent again [s, wall]
 _MAX_DRAIN = 2000         # samples taken per topic per drain (bounded: services get their turn)
 _RECEPTION_MARGIN_NS = 100_000_000   # a reception stamp may precede its queueing by this [ns]
+# The streams whose gaps are counted: one writer each (see _count).
+_COUNTED = frozenset(names.STREAMS)
 _MATCH_TIMEOUT_S = 3.0    # /recorder/start answers at the latest after this [s, wall time]
 _COMPRESSIONS = ('none', 'zstd', 'lz4')
 
@@ -406,22 +408,15 @@ class RecorderNode(ManagedNode):
         time). A sample received after its stream was taken waits for the next drain, so the
         ``/clock`` samples received since this drain began are kept for it.
         """
-        recv_ns, sim_ns = self._clock_recv_ns, self._clock_sim_ns
         clock_take = self._takers.get(names.CLOCK) if self._sim_time else None
-        if clock_take is None:
-            for topic, take in self._takers.items():
-                for _ in range(_MAX_DRAIN):
-                    got = take()
-                    if got is None:
-                        break
-                    self._count(topic, got[1])
-                    self._record(topic, got[0], self._log_ns(int(got[1]['received_timestamp'])))
-            return
-        # The clock samples a sample not taken now can need: the newest received before this
-        # drain began and all after it (a margin for a reception stamped before it is queued).
-        began_ns = time.time_ns() - _RECEPTION_MARGIN_NS
-        del recv_ns[:max(0, bisect.bisect_left(recv_ns, began_ns) - 1)]
-        del sim_ns[:len(sim_ns) - len(recv_ns)]
+        if clock_take is not None:
+            # The clock samples a sample not taken now can need: the newest received before
+            # this drain began and all after it (a margin for a reception stamped before it
+            # is queued).
+            recv_ns, sim_ns = self._clock_recv_ns, self._clock_sim_ns
+            began_ns = time.time_ns() - _RECEPTION_MARGIN_NS
+            del recv_ns[:max(0, bisect.bisect_left(recv_ns, began_ns) - 1)]
+            del sim_ns[:len(sim_ns) - len(recv_ns)]
         taken = []
         for topic, take in self._takers.items():
             if take is clock_take:
@@ -432,15 +427,16 @@ class RecorderNode(ManagedNode):
                     break
                 self._count(topic, got[1])
                 taken.append((topic, got[0], int(got[1]['received_timestamp'])))
-        for _ in range(_MAX_DRAIN):
-            got = clock_take()
-            if got is None:
-                break
-            data, info = got
-            self._count(names.CLOCK, info)
-            recv_ns.append(int(info['received_timestamp']))
-            sim_ns.append(_clock_message_ns(data))
-            self._record(names.CLOCK, data, sim_ns[-1])
+        if clock_take is not None:
+            for _ in range(_MAX_DRAIN):
+                got = clock_take()
+                if got is None:
+                    break
+                data, info = got
+                self._count(names.CLOCK, info)
+                recv_ns.append(int(info['received_timestamp']))
+                sim_ns.append(_clock_message_ns(data))
+                self._record(names.CLOCK, data, sim_ns[-1])
         for topic, data, received_ns in taken:
             self._record(topic, data, self._log_ns(received_ns))
 
@@ -451,7 +447,7 @@ class RecorderNode(ManagedNode):
         say which writer sent a sample, and interleaved writers' numbers (``/rosout``,
         ``/diagnostics``) would read as gaps."""
         seq = info.get('publication_sequence_number')
-        if seq and topic in names.STREAMS:
+        if seq and topic in _COUNTED:
             counter = self._gaps.get(topic)
             if counter is None:
                 counter = self._gaps[topic] = GapCounter()
