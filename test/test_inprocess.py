@@ -4,60 +4,24 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
 import pytest
 
-from test_protocol_determinism import DURATIONS, ORDER, _session
-
-
-class _Samples:
-    """A recorder stand-in keeping every CylinderStates by step, as the graph test's reader."""
-
-    def __init__(self) -> None:
-        self.by_step: dict[int, tuple] = {}
-
-    def record(self, topic, msg, log_ns) -> None:
-        if topic == '/pam/cylinder_states':
-            self.by_step[int(msg.step)] = (msg.length_m.copy(), msg.pressure_a_pa.copy(),
-                                           msg.pressure_b_pa.copy(), bool(msg.vented))
-
-
-def _inprocess_session(tmp_path) -> tuple[dict, list]:
-    from pam_pogo_control.inprocess import InProcessDriver, InProcessWorkcell, graph_parameters
-    from pam_pogo_control.protocol import ProtocolOptions
-    opts = ProtocolOptions(subject='SCI2', durations=DURATIONS, settle_s=0.5, seed=5,
-                           out=tmp_path)
-    samples = _Samples()
-    cell = InProcessWorkcell(graph_parameters(opts), samples)
-    driver = InProcessDriver(cell, opts, progress=False)
-    driver.wait_sim(driver.step_s, 'starting')          # as SessionDriver.wait_ready
-    log: list = []
-    driver.run(ORDER, log)
-    driver.armed = False
-    driver.trigger('/safety/operator_vent')
-    driver.wait_sim(0.1, 'vented')
-    return samples.by_step, log
+from test_protocol_determinism import _session, inprocess_session, same_session
 
 
 @pytest.mark.graph
-def test_the_graph_and_the_inprocess_runner_give_the_same_samples(tmp_path):
+def test_kinematics_and_controller_composed_give_the_inprocess_runners_session(tmp_path):
+    """graph_composed.yaml (kinematics and controller in one process, one executor) runs the
+    lockstep loop, the backdrive (B) and the synchronized replay (C) bit for bit as the
+    in-process runner, and so as the graph of one process per node
+    (test_protocol_determinism.py)."""
     from conftest import _next_domain
     from test_safety_node import quiet_domain
-    graph, graph_log = _session(tmp_path / 'graph', quiet_domain(_next_domain()), hogs=0)
-    inproc, inproc_log = _inprocess_session(tmp_path / 'inprocess')
-    assert [c['condition'] for c in inproc_log] == ORDER
-    assert inproc_log == graph_log
-    assert sorted(inproc) == list(range(max(inproc) + 1))     # every step, none twice
-    assert max(inproc) == max(graph)
-    common = sorted(set(graph) & set(inproc))
-    assert len(common) > 0.5 * max(inproc), (len(common), max(inproc))
-    armed = [k for k in common if not inproc[k][3]]
-    assert len(armed) > 0.5 * max(inproc)        # the robot was armed and working
-    for k in common:
-        a, b = graph[k], inproc[k]
-        assert a[3] == b[3], k
-        for x, y in zip(a[:3], b[:3]):
-            assert np.array_equal(x, y), (k, x, y)
+    composed = _session(tmp_path / 'composed', quiet_domain(_next_domain()), hogs=0,
+                        graph_file='graph_composed.yaml')
+    assert (tmp_path / 'composed' / 'logs' / 'loop.log').is_file()   # it was one process
+    assert not (tmp_path / 'composed' / 'logs' / 'kinematics.log').exists()
+    same_session(inprocess_session(tmp_path / 'inprocess'), composed)
 
 
 @pytest.mark.slow

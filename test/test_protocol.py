@@ -1,4 +1,6 @@
-"""Issue 7: the whole Table IV protocol through the real multi-process graph (short conditions)."""
+"""Issue 7: the whole Table IV protocol: through the real multi-process graph (short conditions:
+the session, its bag, Ctrl-C) and at the quick protocol's length in process (the paper's
+findings; the in-process runner is the graph's nodes' logic, test_inprocess.py)."""
 import json
 import os
 import signal
@@ -12,22 +14,35 @@ import pytest
 from conftest import _next_domain
 from pam_pogo_core import analysis
 
-pytestmark = pytest.mark.graph   # node processes over DDS (not in make test-quick)
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(scope='module')
-def session(tmp_path_factory):
-    out = tmp_path_factory.mktemp('protocol') / 'SCI2'
-    domain = _next_domain()
+def _protocol(out: Path, *args: str) -> tuple[Path, str, dict]:
+    """``pam-pogo protocol`` for SCI2 into ``out``: (out, its stdout, the report's conditions)."""
     proc = subprocess.run(
         [str(ROOT / 'pam-pogo'), 'protocol', '--quick', '--subject', 'SCI2', '--out', str(out),
-         '--order-seed', '3', '--domain-id', str(domain)],
-        capture_output=True, text=True, timeout=1800)
+         '--order-seed', '3', *args], capture_output=True, text=True, timeout=1800)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     report = json.loads((out / 'report' / 'report.json').read_text())
     return out, proc.stdout, report['subjects']['SCI2']['conditions']
+
+
+@pytest.fixture(scope='module')
+def session(tmp_path_factory):
+    """The protocol through the multi-process graph over DDS, short conditions (the two
+    teaches, B and E, as long as a mean trajectory needs): the session it records and the
+    analysis of its bag."""
+    return _protocol(tmp_path_factory.mktemp('protocol') / 'SCI2',
+                     '--duration', 'A=2,B=8,C=5,D=5,E=8,F=5',
+                     '--domain-id', str(_next_domain()))
+
+
+@pytest.fixture(scope='module')
+def findings(tmp_path_factory):
+    """The quick protocol's conditions at the length the paper's findings need, in process
+    (the nodes' logic without DDS: the graph's samples bit for bit, test_inprocess.py)."""
+    return _protocol(tmp_path_factory.mktemp('findings') / 'SCI2', '--engine', 'inprocess')
 
 
 def check_session(out: Path, stdout: str, conditions: dict) -> None:
@@ -62,10 +77,17 @@ def work_slope(out: Path, condition: str, device: str) -> float:
     return float(np.polyfit(data[:, 0], data[:, col], 1)[0])
 
 
+@pytest.mark.graph
 def test_bag_holds_all_six_labelled_conditions(session):
     check_session(*session)
 
 
+@pytest.mark.slow
+def test_the_inprocess_session_holds_all_six_labelled_conditions(findings):
+    check_session(*findings)
+
+
+@pytest.mark.graph
 def test_the_session_bag_is_complete_and_analysed(session):
     """The graph's recorder in a lockstep session: the session's metadata (subject, sim time,
     mode changes, every node's parameters), every stream, every plant step between the first
@@ -104,15 +126,17 @@ def test_the_session_bag_is_complete_and_analysed(session):
     assert (out / 'report' / 'fig8_work.png').is_file()
 
 
-def test_no_synch_drifts_and_beats_where_backdrive_and_synch_do_not(session):
-    check_beats(session[2])
+@pytest.mark.slow
+def test_no_synch_drifts_and_beats_where_backdrive_and_synch_do_not(findings):
+    check_beats(findings[2])
 
 
-def test_backdrive_dissipates(session):
+@pytest.mark.slow
+def test_backdrive_dissipates(findings):
     # Fig. 8: the device dissipates in backdrive, PAM in (B), POGO in (E). Work at the belt
     # (measured pressures minus the modelled seal friction): the controller's friction
     # compensation makes the pressure-only estimate read positive there.
-    conditions = session[2]
+    conditions = findings[2]
     assert conditions['B']['work_force'] == 'belt'
     assert conditions['B']['mean_power_w']['pam'] < 0, conditions['B']
     assert conditions['E']['mean_power_w']['pogo'] < 0, conditions['E']
@@ -120,13 +144,14 @@ def test_backdrive_dissipates(session):
         conditions['B']['mean_power_w']['pam']
 
 
-def test_synchronized_replay_delivers_power(session):
+@pytest.mark.slow
+def test_synchronized_replay_delivers_power(findings):
     # Fig. 8: the device adds energy in synchronized replay, PAM in (C), POGO in (F): the
     # cumulative work rises (positive slope), and falls in backdrive. (The simulated SCI2
     # produces 65 % of the force of their own pattern, and steps quicker in backdrive, where
     # the device drags, than when it assists: the replay of the cadence taught in (B) leads
     # them a little and makes up part of the missing force.)
-    out, _, conditions = session
+    out, _, conditions = findings
     for c, device in (('C', 'pam'), ('F', 'pogo')):
         assert conditions[c]['mean_power_w'][device] > 0, (c, conditions[c]['mean_power_w'])
         assert work_slope(out, c, device) > 0, (c, device)
@@ -151,6 +176,7 @@ def _launched_by(pid: int) -> list[int]:
     return found
 
 
+@pytest.mark.graph
 def test_ctrl_c_vents_stops_the_graph_and_keeps_the_bag(tmp_path):
     """Ctrl-C in the middle of a condition: exit 130, the robot vented, every node stopped, the
     bag closed and readable with what was recorded, the session file marked interrupted.

@@ -52,3 +52,19 @@ def test_an_unknown_subject_id_points_at_subject_file(capsys):
     assert protocol.main(['--subject', 'NOBODY']) == 2
     err = capsys.readouterr().err
     assert 'unknown subject NOBODY' in err and '--subject-file' in err, err
+
+
+def test_duration_sets_every_condition_or_the_named_ones():
+    assert protocol._durations_arg('2.5') == dict.fromkeys(protocol.CONDITIONS, 2.5)
+    assert protocol._durations_arg('b=8, D=20') == {'B': 8.0, 'D': 20.0}
+
+
+@pytest.mark.parametrize('value, named', [('X=3', "no condition 'X'"), ('B=0', "'0'"),
+                                          ('B=inf', "'inf'"), ('B=', "''"), ('fast', "'fast'")])
+def test_a_bad_duration_is_refused_naming_it_and_creates_nothing(tmp_path, capsys, value, named):
+    out = tmp_path / 'session'
+    with pytest.raises(SystemExit) as exc:
+        protocol.main(['--quick', '--duration', value, '--out', str(out)])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and named in err, err
+    assert not out.exists()

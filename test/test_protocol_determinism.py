@@ -1,5 +1,6 @@
-"""A lockstep session is the same on a loaded machine as on an idle one (protocol.py docstring):
-the driver makes every change while the plant is held at a step it chose beforehand."""
+"""A lockstep session is the same on a loaded machine as the in-process runner's (protocol.py and
+inprocess.py docstrings): the driver makes every change while the plant is held at a step it
+chose beforehand, and the runner makes it between the same two steps."""
 from __future__ import annotations
 
 import subprocess
@@ -9,7 +10,7 @@ import threading
 import numpy as np
 import pytest
 
-# Node processes over DDS; solo: it loads both cores on purpose for one of its two runs.
+# Node processes over DDS; solo: it loads both cores on purpose.
 pytestmark = [pytest.mark.graph, pytest.mark.solo]
 
 ORDER = ['A', 'B', 'C']
@@ -67,51 +68,66 @@ def _session(tmp_path, domain: int, hogs: int, graph_file: str = 'graph.yaml',
     return got
 
 
-@pytest.fixture(scope='module')
-def idle_session(tmp_path_factory) -> tuple[dict, list]:
-    """The reference: one process per node, an idle machine."""
-    from conftest import _next_domain
-    from test_safety_node import quiet_domain
-    return _session(tmp_path_factory.mktemp('idle'), quiet_domain(_next_domain()), hogs=0)
+class _Recorded:
+    """A recorder stand-in for the in-process runner: every CylinderStates by step, as
+    :class:`Samples` keeps them from the graph."""
+
+    def __init__(self) -> None:
+        self.by_step: dict[int, tuple] = {}
+
+    def record(self, topic, msg, log_ns) -> None:
+        if topic == '/pam/cylinder_states':
+            self.by_step[int(msg.step)] = (msg.length_m.copy(), msg.pressure_a_pa.copy(),
+                                           msg.pressure_b_pa.copy(), bool(msg.vented))
 
 
-def _same_samples(idle: dict, other: dict) -> None:
-    common = sorted(set(idle) & set(other))
-    last = max(idle)
+def inprocess_session(tmp_path) -> tuple[dict, list]:
+    """The same session as :func:`_session`, by the in-process runner (no DDS, no wall clock:
+    the reference the graph's sessions are compared with)."""
+    from pam_pogo_control.inprocess import InProcessDriver, InProcessWorkcell, graph_parameters
+    from pam_pogo_control.protocol import ProtocolOptions
+    opts = ProtocolOptions(subject='SCI2', durations=DURATIONS, settle_s=0.5, seed=5,
+                           out=tmp_path)
+    samples = _Recorded()
+    cell = InProcessWorkcell(graph_parameters(opts), samples)
+    driver = InProcessDriver(cell, opts, progress=False)
+    driver.wait_sim(driver.step_s, 'starting')          # as SessionDriver.wait_ready
+    log: list = []
+    driver.run(ORDER, log)
+    driver.armed = False
+    driver.trigger('/safety/operator_vent')
+    driver.wait_sim(0.1, 'vented')
+    return samples.by_step, log
+
+
+def same_session(reference: tuple[dict, list], graph: tuple[dict, list]) -> None:
+    """A graph's session is the in-process one: the same condition boundaries, and every
+    sample the test's reader got from the graph bit for bit the runner's."""
+    ref, ref_log = reference
+    got, got_log = graph
+    assert [c['condition'] for c in ref_log] == ORDER
+    assert got_log == ref_log
+    assert sorted(ref) == list(range(max(ref) + 1))     # every step, none twice
+    assert max(got) == max(ref)
+    common = sorted(set(ref) & set(got))
     # The test's own reader loses samples on a loaded run (a fresh-clone run beside a
-    # spinning process: 16 %), the loop never does: the claim is about those both have.
-    assert len(common) > 0.5 * last, (len(common), last)
-    armed = [k for k in common if not idle[k][3]]
-    assert len(armed) > 0.5 * last            # the robot was armed and working
+    # spinning process: 16 %), the loop never does: the claim is about those it got.
+    assert len(common) > 0.5 * max(ref), (len(common), max(ref))
+    armed = [k for k in common if not ref[k][3]]
+    assert len(armed) > 0.5 * max(ref)        # the robot was armed and working
     for k in common:
-        a, b = idle[k], other[k]
+        a, b = ref[k], got[k]
         assert a[3] == b[3], k
         for x, y in zip(a[:3], b[:3]):
             assert np.array_equal(x, y), (k, x, y)
 
 
-def test_a_loaded_machine_gives_the_same_session(tmp_path, idle_session):
-    """The same subject, seed and conditions, once on an idle machine and once with both cores
-    kept busy: the same condition boundaries and the same samples, bit for bit."""
+def test_a_loaded_machine_gives_the_inprocess_runners_session(tmp_path):
+    """The graph, one process per node, with both cores kept busy, and the in-process runner:
+    the same subject, seed and conditions give the same condition boundaries and the same
+    samples, bit for bit. So the lockstep graph does not depend on the machine's load, and the
+    runner (issue 16) is the graph's nodes' logic."""
     from conftest import _next_domain
     from test_safety_node import quiet_domain
-    idle, idle_log = idle_session
-    busy, busy_log = _session(tmp_path / 'busy', quiet_domain(_next_domain()), hogs=2)
-    assert [c['condition'] for c in idle_log] == ORDER
-    assert idle_log == busy_log
-    _same_samples(idle, busy)
-
-
-def test_kinematics_and_controller_composed_give_the_same_session(tmp_path, idle_session):
-    """graph_composed.yaml (kinematics and controller in one process, one executor) runs the
-    lockstep loop, the backdrive (B) and the synchronized replay (C) bit for bit as the graph
-    of one process per node."""
-    from conftest import _next_domain
-    from test_safety_node import quiet_domain
-    idle, idle_log = idle_session
-    composed, composed_log = _session(tmp_path / 'composed', quiet_domain(_next_domain()),
-                                      hogs=0, graph_file='graph_composed.yaml')
-    assert (tmp_path / 'composed' / 'logs' / 'loop.log').is_file()   # it was one process
-    assert not (tmp_path / 'composed' / 'logs' / 'kinematics.log').exists()
-    assert composed_log == idle_log
-    _same_samples(idle, composed)
+    busy = _session(tmp_path / 'busy', quiet_domain(_next_domain()), hogs=2)
+    same_session(inprocess_session(tmp_path / 'inprocess'), busy)

@@ -353,6 +353,83 @@ class SyncGraph:
         return self.set_mode('backdrive')
 
 
+class InProcessSync:
+    """:class:`SyncGraph`'s interface on the in-process runner (pam_pogo_control/inprocess.py):
+    the same nodes' logic, parameters and driver changes in one loop without DDS, so the same
+    subject and seed give the graph's samples bit for bit (test/test_inprocess.py) at many
+    times its speed. The safety monitors are the real ones (the graph driver's stand-in only
+    arms and heartbeats), so a fault raises instead of passing unnoticed."""
+
+    def __init__(self, subject: str, *, seed: int = 1,
+                 plant_params: dict[str, Any] | None = None) -> None:
+        from pam_pogo_common.launcher import load_graph
+        from pam_pogo_control.inprocess import InProcessWorkcell
+        params = {'plant': {'subject_file': f'subjects/{subject}.yaml', 'seed': seed,
+                            **(plant_params or {})}}
+        graph = load_graph('graph.yaml', domain_id=0, params=params, time_mode='lockstep')
+        values = {name: spec.parameter_values() for name, spec in graph.nodes.items()}
+        values['plant'].pop('hold_at_step', None)
+        self.subject = subject
+        self._gt = np.full((400_000, 4), np.nan)     # as SyncGraph's
+        self._gp = np.full((400_000, 5), np.nan)
+        self.cell = InProcessWorkcell(values, self)
+        self.cell.advance_to(1)                      # the graph's first held step
+
+    def __enter__(self) -> 'InProcessSync':
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        pass
+
+    def record(self, topic: str, msg: Any, log_ns: int) -> None:
+        """The workcell's recorder: the two evaluation streams by step."""
+        from pam_pogo_core import topics
+        if topic == topics.GROUND_TRUTH:
+            k = msg.step
+            if k < self._gt.shape[0]:
+                self._gt[k] = (msg.gait_phase, msg.position[1], msg.cadence_hz, 1.0)
+        elif topic == topics.GAIT_PHASE:
+            k = msg.step
+            if k < self._gp.shape[0]:
+                self._gp[k] = (msg.t_est, msg.t_rep, msg.speed, float(msg.replaying), 1.0)
+
+    @property
+    def now_s(self) -> float:
+        return self.cell.step * STEP_S
+
+    def arm(self) -> None:
+        ok, message = self.cell.reset()
+        if not ok:
+            raise RuntimeError(f'/safety/reset refused: {message}')
+        assert self.cell.replay.mode == 'backdrive', self.cell.replay.mode
+
+    def set_plant(self, **params: Any) -> None:
+        self.cell.set_plant({name.replace('__', '.'): value for name, value in params.items()})
+
+    def set_mode(self, mode: str, **kw: Any) -> str:
+        from pam_pogo_core.replay import ModeRequest
+        ok, message = self.cell.set_mode(ModeRequest(mode=mode, **kw))
+        if not ok:
+            raise RuntimeError(f'set_mode {mode} {kw} refused: {message}')
+        return message
+
+    def run(self, seconds: float) -> Window:
+        start = self.cell.step + 1
+        end = start + int(round(seconds / STEP_S))
+        self.cell.advance_to(end - 1)                # samples start..end-1 answered
+        if self.cell.tripped is not None:
+            f = self.cell.tripped
+            raise RuntimeError(f'safety vented at {self.now_s:.2f} s: {f.name} ({f.message})')
+        gt, gp = self._gt[start:end], self._gp[start:end]
+        assert np.all(gt[:, 3] == 1.0) and np.all(gp[:, 4] == 1.0)   # every step, in process
+        steps = np.arange(start, end)
+        return Window(t=steps * STEP_S, gt_phase=gt[:, 0], gt_y=gt[:, 1], gt_cadence=gt[:, 2],
+                      t_est=gp[:, 0], t_rep=gp[:, 1], speed=gp[:, 2],
+                      replaying=gp[:, 3] == 1.0)
+
+    teach = SyncGraph.teach
+
+
 def ideal_timer(w: Window, start: int, nominal_speed: float, gain: float) -> np.ndarray:
     """The P-law timer u = f0 + K e driven by the walker's *true* phase, from sample ``start``.
 
@@ -451,18 +528,16 @@ def g_period(summary: str) -> float:
     return float(summary.split('T0 = ')[1].split(' s')[0])
 
 
-needs_graph = pytest.mark.skipif(bool(missing_nodes()),
-                                 reason=f'graph not built yet: {", ".join(missing_nodes())}')
-
-
 @pytest.fixture(scope='module')
-def session(tmp_path_factory):
-    with SyncGraph(CI_SUBJECT, free_domain(), tmp_path_factory.mktemp('sync_graph')) as g:
+def session():
+    """The CI scenario in process (:class:`InProcessSync`): the nodes' own logic, 73 s of sim
+    time in seconds instead of ten minutes over DDS; bench/bench_replay.py runs it through the
+    graph."""
+    with InProcessSync(CI_SUBJECT) as g:
         yield run_scenario(g)
 
 
-@pytest.mark.graph
-@needs_graph
+@pytest.mark.slow
 def test_sync_off_drifts_and_beats(session):
     off, t0 = session['off'], session['T0']
     lag = np.unwrap(off.lags(), period=1.0)
@@ -480,8 +555,7 @@ def test_sync_off_drifts_and_beats(session):
     assert depth > 0.25                               # the lateral amplitude waxes and wanes
 
 
-@pytest.mark.graph
-@needs_graph
+@pytest.mark.slow
 def test_sync_on_holds_the_phase_lag(session):
     on, t0 = session['on'], session['T0']
     lag_sd = circular_sd(on.lags())
@@ -494,8 +568,7 @@ def test_sync_on_holds_the_phase_lag(session):
         np.ptp(session['off'].amplitudes()) / session['off'].amplitudes().mean())
 
 
-@pytest.mark.graph
-@needs_graph
+@pytest.mark.slow
 def test_state_estimator_accuracy_on_one_subject(session):
     err = session['on'].estimator_error()
     print(f'{CI_SUBJECT}: estimator bias {100 * err.mean():+.2f}% SD {100 * err.std():.2f}% '
@@ -505,8 +578,7 @@ def test_state_estimator_accuracy_on_one_subject(session):
     assert abs(err.mean()) < 0.03
 
 
-@pytest.mark.graph
-@needs_graph
+@pytest.mark.slow
 def test_cadence_step_relocks_within_two_cycles(session):
     for key, label in (('step_up', '+15%'), ('step_down', '-15%')):
         w = session[key]
@@ -517,8 +589,7 @@ def test_cadence_step_relocks_within_two_cycles(session):
         assert t_lock < 2 * period, label
 
 
-@pytest.mark.graph
-@needs_graph
+@pytest.mark.slow
 def test_footswitch_glitches_hurt_the_baseline_not_the_state_estimator(session):
     sd = {k: session[k].estimator_error().std() for k in
           ('on', 'fs_clean', 'fs_glitch', 'state_glitch')}

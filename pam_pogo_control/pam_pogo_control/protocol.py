@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import random
 import shutil
 import signal
@@ -524,6 +525,29 @@ def analyze_session(session: Path) -> dict[str, Any]:
     return report
 
 
+def _durations_arg(text: str) -> dict[str, float]:
+    """``--duration``: ``S`` (every condition) or ``C=S,...`` (those conditions) [s]."""
+    def seconds(value: str) -> float:
+        try:
+            x = float(value)
+        except ValueError:
+            x = float('nan')
+        if not (math.isfinite(x) and x > 0):
+            raise argparse.ArgumentTypeError(f'{value!r} is not a positive number of seconds')
+        return x
+    if '=' not in text:
+        return dict.fromkeys(CONDITIONS, seconds(text))
+    out = {}
+    for item in text.split(','):
+        cond, _, value = item.partition('=')
+        cond = cond.strip().upper()
+        if cond not in CONDITIONS:
+            raise argparse.ArgumentTypeError(
+                f'{item!r}: no condition {cond!r} (have {", ".join(CONDITIONS)})')
+        out[cond] = seconds(value)
+    return out
+
+
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog='pam-pogo protocol', description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -535,8 +559,10 @@ def main(argv: list[str]) -> int:
     who.add_argument('--all-subjects', action='store_true',
                      help='run every subject in config/subjects/ and the across-subject figures')
     ap.add_argument('--quick', action='store_true', help='short conditions (tests, smoke runs)')
-    ap.add_argument('--duration', type=float, default=None,
-                    help='seconds of sim time per condition (default 30; quick: shorter)')
+    ap.add_argument('--duration', type=_durations_arg, default=None, metavar='S|C=S,...',
+                    help='seconds of sim time per condition: one number for all, or some '
+                         'conditions\' own (e.g. B=8,D=20; the others keep the default: 30, '
+                         'quick: shorter)')
     ap.add_argument('--out', default=None, help='session folder (default sessions/<subject>_<time>)')
     ap.add_argument('--seed', type=int, default=1, help='simulation seed')
     ap.add_argument('--order-seed', type=int, default=None, help='seed of the C/D order')
@@ -603,7 +629,7 @@ def main(argv: list[str]) -> int:
         for subj in chosen:
             durations = dict(QUICK_DURATIONS if args.quick else ProtocolOptions().durations)
             if args.duration is not None:
-                durations = {c: args.duration for c in CONDITIONS}
+                durations.update(args.duration)
             opts = ProtocolOptions(subject=subj, subject_file=subject_file,
                                    durations=durations, seed=args.seed,
                                    order_seed=args.order_seed,
