@@ -11,7 +11,7 @@ _counter = itertools.count()
 
 # The longest files first: under pytest-xdist (--dist loadfile) each starts at once on a worker
 # of its own while the others share the rest, instead of one of them ending the run alone.
-_FIRST = ('test_protocol.py', 'test_sync_graph.py')
+_FIRST = ('test_protocol.py', 'test_inprocess.py', 'test_sweep.py', 'test_sync_graph.py')
 
 
 def pytest_collection_modifyitems(session, config, items) -> None:
