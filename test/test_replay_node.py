@@ -13,7 +13,7 @@ from pam_pogo_msgs.srv import FilePath, SetMode
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rostest_helpers import TRANSITIONS, TestClient, bring_up_feeding, wait_matched
-from test_phase import rising_edges, synthetic_walk
+from test_phase import synthetic_walk
 
 from pam_pogo_common import qos
 from pam_pogo_common.launcher import load_graph

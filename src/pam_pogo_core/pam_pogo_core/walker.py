@@ -440,7 +440,6 @@ class Walker:
         if not (math.isfinite(value) and 0.0 <= value <= 1.0):
             raise ValueError(f'trainer_assist must be in [0, 1], got {value}')
         self.trainer_assist = float(value)
-        s = self.subject.strength
         self._kt = self.trainer_assist * self._kt_unit
         self._dt = 2.0 * self.subject.model.damping_ratio * np.sqrt(self._kt * self.inertia)
         self._k_sum = self.muscle_stiffness + self._kt + self._harness
