@@ -27,6 +27,7 @@ import numpy as np
 import pytest
 
 from pam_pogo_core import phase
+from pam_pogo_core.topics import GAIT_PHASE, GROUND_TRUTH
 from pam_pogo_core.timing import SAMPLE_PERIOD_S
 
 MODULES = {
@@ -355,10 +356,10 @@ class SyncGraph:
 
 class InProcessSync:
     """:class:`SyncGraph`'s interface on the in-process runner (pam_pogo_control/inprocess.py):
-    the same nodes' logic, parameters and driver changes in one loop without DDS, so the same
-    subject and seed give the graph's samples bit for bit (test/test_inprocess.py) at many
-    times its speed. The safety monitors are the real ones (the graph driver's stand-in only
-    arms and heartbeats), so a fault raises instead of passing unnoticed."""
+    the nodes' logic with graph.yaml's parameters, in one loop without DDS, as the lockstep
+    graph runs it (bit for bit: test_protocol_determinism.py), at ~10x the graph's speed here.
+    The safety node is the real one's logic (SyncGraph plays a stand-in that only arms and
+    heartbeats), so a fault raises instead of passing unnoticed."""
 
     def __init__(self, subject: str, *, seed: int = 1,
                  plant_params: dict[str, Any] | None = None) -> None:
@@ -383,12 +384,11 @@ class InProcessSync:
 
     def record(self, topic: str, msg: Any, log_ns: int) -> None:
         """The workcell's recorder: the two evaluation streams by step."""
-        from pam_pogo_core import topics
-        if topic == topics.GROUND_TRUTH:
+        if topic == GROUND_TRUTH:
             k = msg.step
             if k < self._gt.shape[0]:
                 self._gt[k] = (msg.gait_phase, msg.position[1], msg.cadence_hz, 1.0)
-        elif topic == topics.GAIT_PHASE:
+        elif topic == GAIT_PHASE:
             k = msg.step
             if k < self._gp.shape[0]:
                 self._gp[k] = (msg.t_est, msg.t_rep, msg.speed, float(msg.replaying), 1.0)
