@@ -1,6 +1,6 @@
 """Composition without starting a node: graph files that extend another and put nodes into one
 process, the container's command line and its refusals. (A composed graph running the loop
-bit for bit: test_protocol_determinism.py; a composed process's lifecycle: test_launcher.py.)"""
+bit for bit: test_inprocess.py; a composed process's lifecycle: test_launcher.py.)"""
 from __future__ import annotations
 
 from pathlib import Path

@@ -1,6 +1,6 @@
 """Issue 7: the whole Table IV protocol: through the real multi-process graph (short conditions:
 the session, its bag, Ctrl-C) and at the quick protocol's length in process (the paper's
-findings; the in-process runner is the graph's nodes' logic, test_inprocess.py)."""
+findings; the in-process runner is the graph's nodes' logic, test_protocol_determinism.py)."""
 import json
 import os
 import signal
@@ -41,7 +41,8 @@ def session(tmp_path_factory):
 @pytest.fixture(scope='module')
 def findings(tmp_path_factory):
     """The quick protocol's conditions at the length the paper's findings need, in process
-    (the nodes' logic without DDS: the graph's samples bit for bit, test_inprocess.py)."""
+    (the nodes' logic without DDS: the graph's samples bit for bit,
+    test_protocol_determinism.py)."""
     return _protocol(tmp_path_factory.mktemp('findings') / 'SCI2', '--engine', 'inprocess')
 
 

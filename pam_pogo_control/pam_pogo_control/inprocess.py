@@ -13,7 +13,8 @@ topic, and a driver's change (a mode, a plant parameter, arming, venting) is mad
 controller's answer to the held step and the plant's next step, which is where the lockstep
 graph's ``pam-pogo protocol`` makes it (the plant held at that step, every node's answer out).
 So the same subject, seed and conditions give the same samples as the graph, bit for bit
-(``test/test_inprocess.py``).
+(``test/test_protocol_determinism.py``: the graph on a loaded machine;
+``test/test_inprocess.py``: the composed graph).
 
 Per plant step k, as in the graph: the plant's sample k; the kinematic state k; the safety
 monitors on the sample (and the stream ages); the replay manager's gait phase of k and
