@@ -6,6 +6,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -35,6 +36,17 @@ class Samples:
             self.by_step[int(m.step)] = (m.length_m.copy(), m.pressure_a_pa.copy(),
                                          m.pressure_b_pa.copy(), bool(m.vented))
 
+    def wait_for(self, step: int, timeout_s: float = 60.0) -> None:
+        """Until the sample of ``step`` is here: on a loaded machine this reader runs seconds
+        behind the loop, and the plant held at ``step`` publishes nothing after it."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self.lock:
+                if step in self.by_step:
+                    return
+            time.sleep(0.05)
+        raise AssertionError(f'the sample of the held step {step} never reached the test')
+
 
 def _session(tmp_path, domain: int, hogs: int, graph_file: str = 'graph.yaml',
              ) -> tuple[dict, list]:
@@ -56,6 +68,7 @@ def _session(tmp_path, domain: int, hogs: int, graph_file: str = 'graph.yaml',
             driver.armed = False
             driver.trigger('/safety/operator_vent')
             driver.wait_sim(0.1, 'vented')
+            samples.wait_for(driver.held_step)
         with samples.lock:
             got = dict(samples.by_step), log
     finally:
