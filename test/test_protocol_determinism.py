@@ -18,8 +18,13 @@ ORDER = ['A', 'B', 'C']
 DURATIONS = {'A': 1.0, 'B': 9.0, 'C': 3.0, 'D': 3.0, 'E': 3.0, 'F': 3.0}
 
 
+def sample_values(m) -> tuple:
+    """What is compared of a CylinderStates: (lengths, pressures a, pressures b, vented)."""
+    return (m.length_m.copy(), m.pressure_a_pa.copy(), m.pressure_b_pa.copy(), bool(m.vented))
+
+
 class Samples:
-    """Every CylinderStates the test sees: step -> (lengths, pressures a, pressures b, vented)."""
+    """Every CylinderStates the test sees: step -> :func:`sample_values`."""
 
     def __init__(self, node) -> None:
         from pam_pogo_msgs.msg import CylinderStates
@@ -33,8 +38,7 @@ class Samples:
 
     def _on(self, m) -> None:
         with self.lock:
-            self.by_step[int(m.step)] = (m.length_m.copy(), m.pressure_a_pa.copy(),
-                                         m.pressure_b_pa.copy(), bool(m.vented))
+            self.by_step[int(m.step)] = sample_values(m)
 
     def wait_for(self, step: int, timeout_s: float = 60.0) -> None:
         """Until the sample of ``step`` is here: on a loaded machine this reader runs seconds
@@ -90,8 +94,7 @@ class _Recorded:
 
     def record(self, topic, msg, log_ns) -> None:
         if topic == '/pam/cylinder_states':
-            self.by_step[int(msg.step)] = (msg.length_m.copy(), msg.pressure_a_pa.copy(),
-                                           msg.pressure_b_pa.copy(), bool(msg.vented))
+            self.by_step[int(msg.step)] = sample_values(msg)
 
 
 def inprocess_session(tmp_path) -> tuple[dict, list]:

@@ -1,17 +1,22 @@
-"""Whole-graph evidence of phase synchronization (issue 4), in lockstep on simulated subjects.
+"""Evidence of phase synchronization (issue 4), in lockstep on simulated subjects.
 
-Plant, kinematics, controller and replay run as their own processes (pam_pogo_common.launcher);
-the test client plays the safety node until the real one is in the graph (SafetyStatus ARMED,
-latched; a Heartbeat for every CylinderStates; /plant/reset_vent). Ground truth
-(/sim/ground_truth) is only read here, to evaluate:
+The CI scenario (:func:`run_scenario`: teach, sync off and on, cadence steps, footswitch
+glitches) runs on :class:`InProcessSync`: the in-process runner (pam_pogo_control/inprocess.py),
+the nodes' logic with graph.yaml's parameters and the real safety monitors, in one loop without
+DDS (the lockstep graph's samples bit for bit: test_protocol_determinism.py). :class:`SyncGraph`
+drives the graph itself, with the same interface: plant, kinematics, controller and replay as
+their own processes (pam_pogo_common.launcher), the test client playing the safety node
+(SafetyStatus ARMED, latched; a Heartbeat for every CylinderStates; /plant/reset_vent) unless
+PAM_POGO_TEST_REAL_SAFETY=1 brings up the real one. It runs the longer per-subject benchmark and
+the scenario at length (:func:`run_benchmarks`, bench/bench_replay.py) and, with the real safety
+node, the safety soak (test_safety_faults.py, ``run_soak``). Ground truth (/sim/ground_truth)
+is only read here, to evaluate:
 
 * robot-walker phase lag: ``wrap(true walker phase - T_rep)``, sampled once per walker cycle
   (at the walker's own lateral minimum, where its phase wraps);
 * estimator error: ``wrap(T_est - true walker phase)`` on every replaying sample: bias (mean) and
   SD separately;
 * lateral amplitude: half the peak-to-peak true lateral position in each walker cycle.
-
-The same driver runs the longer per-subject benchmark (bench/bench_replay.py).
 """
 from __future__ import annotations
 
@@ -364,16 +369,15 @@ class InProcessSync:
     def __init__(self, subject: str, *, seed: int = 1,
                  plant_params: dict[str, Any] | None = None) -> None:
         from pam_pogo_common.launcher import load_graph
-        from pam_pogo_control.inprocess import InProcessWorkcell
+        from pam_pogo_control.inprocess import InProcessWorkcell, node_parameters
         params = {'plant': {'subject_file': f'subjects/{subject}.yaml', 'seed': seed,
                             **(plant_params or {})}}
         graph = load_graph('graph.yaml', domain_id=0, params=params, time_mode='lockstep')
-        values = {name: spec.parameter_values() for name, spec in graph.nodes.items()}
-        values['plant'].pop('hold_at_step', None)
         self.subject = subject
-        self._gt = np.full((400_000, 4), np.nan)     # as SyncGraph's
+        self._gt = np.full((400_000, 4), np.nan)     # as SyncGraph's (its _on_gt, _on_gp)
         self._gp = np.full((400_000, 5), np.nan)
-        self.cell = InProcessWorkcell(values, self)
+        self.last_step = -1
+        self.cell = InProcessWorkcell(node_parameters(graph, keep_hold=False), self)
         self.cell.advance_to(1)                      # the graph's first held step
 
     def __enter__(self) -> 'InProcessSync':
@@ -382,16 +386,16 @@ class InProcessSync:
     def __exit__(self, *exc: object) -> None:
         pass
 
+    _on_gt = SyncGraph._on_gt
+    _on_gp = SyncGraph._on_gp
+
     def record(self, topic: str, msg: Any, log_ns: int) -> None:
-        """The workcell's recorder: the two evaluation streams by step."""
+        """The workcell's recorder: the two evaluation streams by step, as SyncGraph's
+        subscriptions record them."""
         if topic == GROUND_TRUTH:
-            k = msg.step
-            if k < self._gt.shape[0]:
-                self._gt[k] = (msg.gait_phase, msg.position[1], msg.cadence_hz, 1.0)
+            self._on_gt(msg)
         elif topic == GAIT_PHASE:
-            k = msg.step
-            if k < self._gp.shape[0]:
-                self._gp[k] = (msg.t_est, msg.t_rep, msg.speed, float(msg.replaying), 1.0)
+            self._on_gp(msg)
 
     @property
     def now_s(self) -> float:

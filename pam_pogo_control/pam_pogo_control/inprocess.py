@@ -512,10 +512,19 @@ class InProcessDriver(ProtocolScript):
             self.show_wait(start, seconds, label, None)
 
 
+def node_parameters(graph: Any, *, keep_hold: bool = True) -> dict[str, dict[str, Any]]:
+    """Every node's start-up parameters in a loaded graph (``load_graph``): node name ->
+    ``NodeSpec.parameter_values``. ``keep_hold=False`` leaves out the plant's ``hold_at_step``,
+    which in process holds nothing (the runner's driver advances the loop to its held step)."""
+    params = {name: spec.parameter_values() for name, spec in graph.nodes.items()}
+    if not keep_hold:
+        params['plant'].pop('hold_at_step', None)
+    return params
+
+
 def graph_parameters(opts: ProtocolOptions) -> dict[str, dict[str, Any]]:
     """Every node's start-up parameters, as the session's graph (``session_graph``) gives them."""
-    graph = session_graph(opts, opts.out / 'logs')
-    return {name: spec.parameter_values() for name, spec in graph.nodes.items()}
+    return node_parameters(session_graph(opts, opts.out / 'logs'))
 
 
 def run_protocol_inprocess(opts: ProtocolOptions, progress: bool = True,
@@ -523,8 +532,7 @@ def run_protocol_inprocess(opts: ProtocolOptions, progress: bool = True,
     """One subject's session in process (:func:`pam_pogo_control.protocol.run_protocol`'s
     twin): the same order, conditions, bag layout and ``protocol.json``."""
     session, subject_file, order, order_seed = prepare_session(opts)
-    params = graph_parameters(opts)
-    params['plant'].pop('hold_at_step', None)
+    params = node_parameters(session_graph(opts, opts.out / 'logs'), keep_hold=False)
     recorder = InProcessRecorder(topics)
     cell = InProcessWorkcell(params, recorder)
     log: list[dict[str, Any]] = []
