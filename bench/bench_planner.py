@@ -1,4 +1,4 @@
-"""Benchmark of the offline motion planner (Wang et al. 2005): the four cases end to end.
+"""Benchmark of the offline motion planner (Wang et al. 2005): the five cases end to end.
 
 Prints one line per figure, ``name: value unit``: wall and CPU time per case, rollouts (cost +
 exact Jacobian evaluations), the mean final and mean absolute error of q6..q10 against the
@@ -24,7 +24,7 @@ def main() -> None:
     for _ in range(reps):
         problem.residuals_and_jacobian(theta)
     print(f'planner.rollout_with_jacobian_ms: {1000 * (time.perf_counter() - t0) / reps:.1f} ms')
-    for case in (1, 2, 3, 4):
+    for case in sorted(planner.problems):
         wall0, cpu0 = time.perf_counter(), time.process_time()
         result, summary = run_case(planner, case, progress=None)
         wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0

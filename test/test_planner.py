@@ -3,7 +3,8 @@
 Pure core tests (no ROS): passive torques and their derivatives, the B-spline basis and its end
 conditions, the model and the normative data, the exact gradient of the cost against finite
 differences on a short rollout, case 1's early ground contact, case 4's bound and final error,
-the export to a replay reference and the CLI.
+the lumbar-joint HAT, the device-feasible case 5 against PAM, the export to a replay reference
+and the CLI.
 """
 from __future__ import annotations
 
@@ -15,9 +16,11 @@ import pytest
 from scipy.interpolate import BSpline
 
 from pam_pogo_core.errors import ConfigError, PlannerError
+from pam_pogo_core.geometry import load_geometry
 from pam_pogo_core.phase import MeanTrajectory
 from pam_pogo_core.planner import cli
 from pam_pogo_core.planner.bspline import UniformBSpline
+from pam_pogo_core.planner.device import device_report, stance_hip_capability
 from pam_pogo_core.planner.export import mirror, planned_cycle
 from pam_pogo_core.planner.model import HumanModel, build_pinocchio_model, load_model_params
 from pam_pogo_core.planner.normative import NormativeGait
@@ -33,6 +36,16 @@ DEG = np.pi / 180.0
 @pytest.fixture(scope='module')
 def model() -> HumanModel:
     return HumanModel()
+
+
+@pytest.fixture(scope='module')
+def lumbar_model(model) -> HumanModel:
+    return HumanModel(model.params, 'lumbar')
+
+
+@pytest.fixture(scope='module')
+def models(model, lumbar_model) -> dict[str, HumanModel]:
+    return {'rigid': model, 'lumbar': lumbar_model}
 
 
 @pytest.fixture(scope='module')
@@ -212,13 +225,15 @@ def short_numerics(setup):
     return replace(numerics, collision_checks=10, steps_per_check=5)    # 50 steps of 10 ms
 
 
-@pytest.mark.parametrize('case', [2, 3])
-def test_gradient_matches_finite_differences_on_a_short_rollout(model, passive, setup,
+@pytest.mark.parametrize('case', [2, 3, 5])
+def test_gradient_matches_finite_differences_on_a_short_rollout(models, passive, setup,
                                                                  short_numerics, case):
     _, cases, ref = setup
-    problem = SwingProblem(model, passive, ref, cases[case], short_numerics)
+    problem = SwingProblem(models[cases[case].hat], passive, ref, cases[case], short_numerics)
     rng = np.random.default_rng(case)
     theta = problem.initial_guess() + 0.02 * rng.normal(size=problem.n_params)
+    if case == 5:      # the lumbar HAT, and the device's torque penalty active
+        assert problem.model.hat == 'lumbar' and problem.rollout(theta).terms.device > 0
     cost, grad = problem.cost_and_gradient(theta)
     assert cost == pytest.approx(problem.cost(theta), rel=1e-12)
     h = 1e-6
@@ -308,12 +323,139 @@ def test_cases_config_is_validated(tmp_path, model):
                    '    z1_offset: 0\n    z2_offset: 0\n')
     with pytest.raises(ConfigError, match='q4 and q5'):
         load_cases(model.params.l_hip_m, bad)
+    for device, match in (("{geometry: geometry.yaml, force_margin: 1.5}", 'force_margin'),
+                          ("{geometry: geometry.yaml}", 'force_margin'),
+                          ("{geometry: geometry.yaml, stop_margin_deg: 20, force_margin: 0.8}",
+                           'no room')):
+        bad.write_text('cases:\n  9:\n    actuated: [q4, q5]\n    weights: {wp4: 1}\n'
+                       f'    device: {device}\n    z1_offset: 0\n    z2_offset: 0\n')
+        with pytest.raises(ConfigError, match=match):
+            load_cases(model.params.l_hip_m, bad)
+    bad.write_text('cases:\n  9:\n    actuated: [q4, q5]\n    weights: {}\n    hat: soft\n'
+                   '    z1_offset: 0\n    z2_offset: 0\n')
+    with pytest.raises(ConfigError, match='hat'):
+        load_cases(model.params.l_hip_m, bad)
+    bad.write_text('cases:\n  9:\n    actuated: [q4, q5]\n    weights: {}\n    z1_offset: 0\n'
+                   '    z2_offset: 0\n    device: {geometry: geometry.yaml, force_margin: 0.8}\n')
+    with pytest.raises(ConfigError, match='wp4'):
+        load_cases(model.params.l_hip_m, bad)
     numerics, cases = load_cases(model.params.l_hip_m)
-    assert isinstance(numerics, Numerics) and sorted(cases) == [1, 2, 3, 4]
+    assert isinstance(numerics, Numerics) and sorted(cases) == [1, 2, 3, 4, 5]
+    assert [c.hat for c in cases.values()] == ['rigid'] * 4 + ['lumbar']
+    assert cases[5].device and cases[5].q5_bound_rad == pytest.approx(np.deg2rad(12.0), abs=1e-5)
     assert cases[3].effort_weights[3] == pytest.approx(1e-4)          # Table 4
     assert cases[2].wp1 == pytest.approx(5e5)
     assert cases[3].z1_offset_m == pytest.approx(2 / 3 * 0.146)       # eq. (24)
     assert cases[2].z2_offset_m == pytest.approx(0.146 - 0.033)       # eq. (23)
+
+
+# -- the lumbar-joint HAT and the device-feasible case ---------------------------------------------
+
+def _random_states(seed: int, n: int = 5):
+    rng = np.random.default_rng(seed)
+    return [(0.3 * rng.normal(size=10), rng.normal(size=10), 5.0 * rng.normal(size=10))
+            for _ in range(n)]
+
+
+def test_lumbar_hat_is_table2s_hat_split_in_two_and_locked_it_is_the_rigid_model(model,
+                                                                                 lumbar_model):
+    rigid, lumbar = model.model, lumbar_model.model
+    assert lumbar.nq == 12 and lumbar.names[12] == 'q12_lumbar_flexion'
+    pelvis, trunk = lumbar.inertias[5], lumbar.inertias[12]
+    hat = rigid.inertias[5]
+    assert pelvis.mass + trunk.mass == pytest.approx(hat.mass)
+    assert pelvis.mass < 0.2 * hat.mass           # "80 %-90 % less than the combined HAT"
+    locked = HumanModel(model.params, 'lumbar')
+    locked.coupling[:] = 0.0
+    locked.coupling[:10] = np.eye(10)              # lumbar joints held at zero
+    d_r, d_l = rigid.createData(), lumbar.createData()
+    for q, v, a in _random_states(1):
+        np.testing.assert_allclose(locked.rnea(d_l, q, v, a), model.rnea(d_r, q, v, a),
+                                   atol=1e-9)
+        np.testing.assert_allclose(locked.crba(d_l, q), model.crba(d_r, q), atol=1e-9)
+
+
+def test_lumbar_trunk_keeps_its_lateral_place_and_the_derivatives_follow_the_coupling(
+        lumbar_model):
+    import pinocchio as pin
+    m = lumbar_model
+    data = m.model.createData()
+
+    def trunk_com(q5):
+        q = np.zeros(10)
+        q[4] = q5
+        pin.forwardKinematics(m.model, data, m.full(q))
+        return data.oMi[12].act(m.model.inertias[12].lever)
+
+    # The trunk's centre of mass moves sideways (paper z) only to second order in q5, where
+    # the rigid HAT's moves with its 0.36 m lever.
+    lateral = abs(trunk_com(0.02)[2] - trunk_com(-0.02)[2]) / 0.04
+    assert lateral < 0.01
+    for q, v, a in _random_states(2, 3):
+        tau, dq, dv, da = m.rnea_derivatives(data, q, v, a)
+        tau = tau.copy()
+        h = 1e-6
+        eye = np.eye(10)
+        fd_q = np.array([(m.rnea(data, q + h * e, v, a) - m.rnea(data, q - h * e, v, a))
+                         / (2 * h) for e in eye]).T
+        fd_a = np.array([(m.rnea(data, q, v, a + h * e) - m.rnea(data, q, v, a - h * e))
+                         / (2 * h) for e in eye]).T
+        np.testing.assert_allclose(dq, fd_q, atol=1e-5 * np.abs(dq).max())
+        np.testing.assert_allclose(da, fd_a, atol=1e-6)
+        np.testing.assert_allclose(m.crba(data, q), da, atol=1e-9)
+        np.testing.assert_allclose(m.rnea(data, q, v, a), tau, atol=1e-9)
+
+
+@pytest.fixture(scope='module')
+def case3(model, passive, setup):
+    numerics, cases, ref = setup
+    return solve(SwingProblem(model, passive, ref, cases[3], numerics), progress=None)
+
+
+def test_lumbar_hat_cuts_case3s_peak_abduction_torque_five_fold(case3, model, lumbar_model):
+    # The paper's estimate (section 4): the torques its case-3 motions need with a lumbar
+    # joint, against its rigid HAT's "almost 3000 Nm". The leg's motion is the same for the
+    # same pelvis motion (the trunk is not in the leg's subtree), so the comparison is the
+    # inverse dynamics of one motion on both models.
+    roll = case3.rollout
+    data = lumbar_model.model.createData()
+    tau_lumbar = np.array([lumbar_model.rnea(data, q, v, a) for q, v, a in
+                           zip(roll.q, roll.v, roll.a)])
+    rigid_peak = np.abs(roll.tau[:-1, 4]).max()
+    lumbar_peak = np.abs(tau_lumbar[:-1, 4]).max()
+    assert rigid_peak > 1000.0
+    assert lumbar_peak < rigid_peak / 5.0, (rigid_peak, lumbar_peak)
+
+
+def test_device_case_replays_inside_pam_and_case3_is_still_refused(case3, lumbar_model,
+                                                                   passive, setup, model):
+    numerics, cases, ref = setup
+    geom = load_geometry()
+    problem = SwingProblem(lumbar_model, passive, ref, cases[5], numerics)
+    roll = solve(problem, progress=None).rollout
+    limits = cases[5].torque_limit_nm[3:5]
+    # a stiff penalty, not a hard bound: the margin below the capability takes the rest
+    assert np.all(np.abs(roll.tau[:-1, 3:5]) <= 1.1 * limits)
+    assert np.abs(roll.q[:, 3]).max() <= np.deg2rad(37.0) + 1e-9      # 40 deg stop less 3
+    assert np.abs(roll.q[:, 4]).max() <= np.deg2rad(12.0) + 1e-9      # 15 deg stop less 3
+    report = device_report(roll, ref, lumbar_model, geom)
+    assert report['workspace_refusal'] is None
+    assert report['capability_ratio_max'] <= 1.0
+    assert report['lumbar_bending_max_deg'] < 30.0
+    old = device_report(case3.rollout, ref, model, geom)
+    assert 'rotation' in old['workspace_refusal'] and 'hard stop' in old['workspace_refusal']
+    assert old['capability_ratio_max'] > 10.0
+
+
+def test_stance_hip_capability_scales_with_the_supply_and_refuses_no_torque():
+    geom = load_geometry()
+    full = stance_hip_capability(geom, np.array([0.0, 1.0]), np.zeros(5), 0.146)
+    half = stance_hip_capability(geom, np.array([0.0, 1.0]), np.zeros(5), 0.146,
+                                 supply_gauge_pa=0.5 * (geom.supply_pressure_pa
+                                                        - geom.atmosphere_pa))
+    assert full > 0 and half == pytest.approx(0.5 * full, rel=1e-6)
+    with pytest.raises(ValueError):
+        stance_hip_capability(geom, np.zeros(2), np.zeros(5), 0.146)
 
 
 # -- export and CLI ------------------------------------------------------------------------------------
@@ -354,7 +496,7 @@ def test_cli_runs_case1_writes_everything_and_refuses_to_overwrite(tmp_path, cap
     assert cli.main(['--case', '1', '--out', str(out), '--quiet']) == 1
     assert 'refusing to overwrite' in capsys.readouterr().err
     with pytest.raises(SystemExit):
-        cli.main(['--case', '5'])
+        cli.main(['--case', '6'])
 
 
 def test_rebuilt_model_is_independent(model):

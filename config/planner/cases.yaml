@@ -1,5 +1,8 @@
 # The four cases of Wang et al. 2005, section 3, with the weights of Table 4 and the
-# discretisation of section 2.3. Joint names are the paper's q4..q10.
+# discretisation of section 2.3, and a fifth that PAM can replay. Joint names are the paper's
+# q4..q10. Per case, `hat: rigid` (default: Table 2's one-body HAT, the paper's cases) or
+# `hat: lumbar` (the discussion's lumbar joint, model.yaml `lumbar`); `pam-pogo plan --hat`
+# overrides it for one run.
 numerics:
   swing_duration_s: 0.5      # t_f: "one representative step with a duration of 0.5 sec"
   control_points_m: 11       # m: p^0..p^11, eight free per actuated joint (section 2.3)
@@ -48,3 +51,23 @@ cases:
     z1_offset: two_thirds_hip
     z2_offset: two_thirds_hip
     q4_bound_deg: 30.0           # eq. (25): |q4| <= pi/6
+  5:
+    # The device-feasible case: case 3's problem with the stance-hip rotations inside PAM's hard
+    # stops (geometry.yaml) less a margin, on the lumbar-joint HAT (the discussion: the rigid
+    # HAT's torques are "an artifact of the simplified model of the torso"). The exported cycle
+    # is checked against SetMode's workspace test and PAM's force capability at the supply
+    # pressure (pam-pogo plan reports both).
+    name: paralyzed swing leg, effort minimization within PAM's hard stops, lumbar-joint HAT
+    actuated: [q4, q5]
+    optimize: true
+    hat: lumbar
+    # force_margin: |tau4|, |tau5| held within this fraction of PAM's capability about the
+    # stance hip at the neutral pose (planner/device.py), penalised with wp4 [1/(N m)^2 s].
+    device:
+      geometry: geometry.yaml
+      stop_margin_deg: 3.0
+      force_margin: 0.8
+    weights: {we4: 1.0e-4, we5: 1.0e-4, wp1: 1.0e5, wp2: 1.0e4, wp31: 1.0e3, wp32: 1.0e2,
+              wp4: 1.0e3}
+    z1_offset: two_thirds_hip
+    z2_offset: two_thirds_hip

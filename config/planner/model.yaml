@@ -35,6 +35,23 @@ segments:
     mass_kg: 1.4373
     inertia_kg_m2: [0.0028, 0.0088, 0.0070]
     com_m: [0.0440, -0.0394, 0.0090]
+# The HAT option of the paper's discussion (section 4: a "sacral-pelvic" joint and a pelvic
+# segment 80-90 % lighter than the HAT), used by a case with `hat: lumbar`: the pelvis alone is
+# de Leva's (1996, J. Biomech. 29:1223) lower trunk, omphalion to the hip joint centres, 11.17 %
+# of body mass (75 kg: 8.38 kg, 82 % lighter than the HAT), its length 145.7 mm scaled to this
+# subject's 1.95 m stature (x 1.95/1.741: 0.163 m), centre of mass 38.85 % of the length above
+# the hips, radii of gyration 61.5 / 58.7 / 55.1 % of the length (x / y / z). The lumbar joint
+# sits at the segment's top on the midline, a little above L5/S1 so that the mass partition
+# stays de Leva's. The upper trunk is the rest of Table 2's HAT (model.py, split_hat).
+# trunk: how the person's lumbar muscles move the trunk as the pelvis tilts (model.py):
+# still (its centre of mass keeps its lateral place; the paper's argument) or upright.
+lumbar:
+  trunk: still
+  joint_m: [0.0, 0.163, 0.073]
+  pelvis:
+    mass_kg: 8.38
+    inertia_kg_m2: [0.0842, 0.0767, 0.0676]
+    com_m: [-0.0009, 0.063, 0.073]
 # Passive soft-tissue torques of the swing leg, eqs. (1)-(6): tau_m = sum_k c_k q^k [N m], q in
 # rad, coefficients in ascending powers; joint bounds (the parentheses of eqs. (1)-(5)) [deg].
 passive:

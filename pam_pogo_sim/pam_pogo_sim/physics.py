@@ -34,7 +34,7 @@ import numpy as np
 from pam_pogo_core.config import load_yaml
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import (HIP_CYLINDERS, KNEE_CYLINDERS, N_CYL, N_PAM_CYL, N_TASK,
-                                    Geometry, pam_lengths)
+                                    Geometry, pam_lengths, pam_wrench_capability)
 from pam_pogo_core.pneumatics import CylinderBank, seal_friction
 from pam_pogo_core.timing import SAMPLE_PERIOD_S
 from pam_pogo_core.walker import BODY_AXES, N_BODY, Subject, Walker
@@ -644,10 +644,8 @@ def pam_force_capability(geom: Geometry, direction: np.ndarray, *,
                          supply_gauge_pa: float | None = None) -> float:
     """Largest pure force [N] PAM can apply on the belt along ``direction`` (section II.A.1).
 
-    Solves the linear program: maximise t subject to ``J^T f = t d`` on the five PAM axes (the
-    moments about rotation and obliquity held at zero, so the force is a pure force) and
-    ``-p_s A_b <= f_i <= p_s A_a`` for every cylinder (gauge supply on one side, atmosphere on
-    the other), with J the length Jacobian of the six PAM cylinders at ``pose``.
+    The moments about rotation and obliquity held at zero, so the force is a pure force
+    (:func:`pam_pogo_core.geometry.pam_wrench_capability` with a unit force wrench).
 
     Args:
         geom: device geometry.
@@ -655,25 +653,6 @@ def pam_force_capability(geom: Geometry, direction: np.ndarray, *,
         pose: (5,) pelvis pose; default neutral.
         supply_gauge_pa: default the geometry's supply pressure.
     """
-    from scipy.optimize import linprog
-
-    pose = np.zeros(5) if pose is None else np.asarray(pose, dtype=float)
-    ps = (geom.supply_pressure_pa - geom.atmosphere_pa) if supply_gauge_pa is None \
-        else float(supply_gauge_pa)
-    eps = 1e-6
-    jac = np.empty((N_PAM_CYL, 5))
-    for j in range(5):
-        dp = np.zeros(5)
-        dp[j] = eps
-        jac[:, j] = (pam_lengths(geom, pose + dp) - pam_lengths(geom, pose - dp)) / (2 * eps)
     d = np.zeros(5)
     d[:3] = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
-    a_eq = np.hstack([jac.T, -d[:, None]])
-    cost = np.zeros(N_PAM_CYL + 1)
-    cost[-1] = -1.0
-    spec = geom.pam_cylinder
-    bounds = [(-ps * spec.area_b_m2, ps * spec.area_a_m2)] * N_PAM_CYL + [(0.0, None)]
-    res = linprog(cost, A_eq=a_eq, b_eq=np.zeros(5), bounds=bounds, method='highs')
-    if not res.success:
-        raise RuntimeError(f'force capability LP failed: {res.message}')
-    return float(res.x[-1])
+    return pam_wrench_capability(geom, d, pose=pose, supply_gauge_pa=supply_gauge_pa)

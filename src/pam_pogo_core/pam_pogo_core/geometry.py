@@ -291,6 +291,52 @@ def pam_lengths(geom: Geometry, pose: np.ndarray, tilt: float = 0.0) -> np.ndarr
     return np.linalg.norm(apex_points(geom, pose, tilt) - geom.base_points_m, axis=1)
 
 
+def pam_length_jacobian(geom: Geometry, pose: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+    """d lengths / d pose (6, 5) of the PAM cylinders at a 5-DOF pose (central differences)."""
+    pose = np.asarray(pose, dtype=float)
+    jac = np.empty((N_PAM_CYL, 5))
+    for j in range(5):
+        dp = np.zeros(5)
+        dp[j] = eps
+        jac[:, j] = (pam_lengths(geom, pose + dp) - pam_lengths(geom, pose - dp)) / (2 * eps)
+    return jac
+
+
+def pam_wrench_capability(geom: Geometry, wrench: np.ndarray, *,
+                          pose: np.ndarray | None = None,
+                          supply_gauge_pa: float | None = None) -> float:
+    """Largest multiple t of a pelvis wrench PAM can apply at ``pose`` (section II.A.1).
+
+    ``wrench`` is a generalized force on the five PAM axes (N along x, y, z; N m about
+    rotation and obliquity). Solves the linear program: maximise t subject to ``J^T f = t w``
+    and ``-p_s A_b <= f_i <= p_s A_a`` for every cylinder (gauge supply on one side, atmosphere
+    on the other), with J the length Jacobian of the six PAM cylinders. ``t >= 1``: PAM can
+    apply ``wrench`` there; a pure force along d is ``wrench = (d, 0, 0)``.
+
+    Raises:
+        ValueError: a zero or non-finite wrench.
+        RuntimeError: the LP solver failed.
+    """
+    from scipy.optimize import linprog
+
+    w = np.asarray(wrench, dtype=float)
+    if w.shape != (5,) or not np.all(np.isfinite(w)) or not np.any(w):
+        raise ValueError(f'wrench must be a finite, non-zero 5-vector, got {wrench!r}')
+    pose = np.zeros(5) if pose is None else np.asarray(pose, dtype=float)
+    ps = (geom.supply_pressure_pa - geom.atmosphere_pa) if supply_gauge_pa is None \
+        else float(supply_gauge_pa)
+    jac = pam_length_jacobian(geom, pose)
+    a_eq = np.hstack([jac.T, -w[:, None]])
+    cost = np.zeros(N_PAM_CYL + 1)
+    cost[-1] = -1.0
+    spec = geom.pam_cylinder
+    bounds = [(-ps * spec.area_b_m2, ps * spec.area_a_m2)] * N_PAM_CYL + [(0.0, None)]
+    res = linprog(cost, A_eq=a_eq, b_eq=np.zeros(5), bounds=bounds, method='highs')
+    if not res.success:
+        raise RuntimeError(f'force capability LP failed: {res.message}')
+    return float(res.x[-1])
+
+
 def cylinder_lengths(geom: Geometry, task: np.ndarray) -> np.ndarray:
     """Lengths (10,) of every cylinder for a 9-D task position (inverse kinematics)."""
     task = np.asarray(task, dtype=float)

@@ -1,23 +1,27 @@
 """``pam-pogo plan``: plan pelvic motion that swings a paralyzed leg (Wang et al. 2005).
 
-Runs one of the paper's four cases, prints the Table 5 quantities, writes the gait plots
-(side, front and top views with stick figures, as Figs. 4-7) and the joint trajectories as PNG,
-the numbers as JSON, and the planned pelvic motion as a replay reference (.npz) that
-``/replay/load_reference`` accepts.
+Runs one of the paper's four cases or the device-feasible case 5 (``config/planner/cases.yaml``),
+prints the Table 5 quantities and how the plan fits PAM (SetMode's workspace check, the
+stance-hip torques against PAM's force capability), writes the gait plots (side, front and top
+views with stick figures, as Figs. 4-7) and the joint trajectories as PNG, the numbers as JSON,
+and the planned pelvic motion as a replay reference (.npz) that ``/replay/load_reference``
+accepts. ``--hat lumbar`` plans with the discussion's lumbar-joint HAT instead of the case's.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from pam_pogo_core.errors import PamPogoError
+from pam_pogo_core.geometry import load_geometry
+from pam_pogo_core.planner.device import device_report
 from pam_pogo_core.planner.export import export_reference
-from pam_pogo_core.planner.model import HumanModel
+from pam_pogo_core.planner.model import HATS, HumanModel
 from pam_pogo_core.planner.normative import NormativeGait, SwingReference
 from pam_pogo_core.planner.passive import load_passive_params
 from pam_pogo_core.planner.problem import SwingProblem, load_cases
@@ -40,15 +44,27 @@ class Planner:
     problems: dict[int, SwingProblem]
 
     @classmethod
-    def load(cls) -> Planner:
+    def load(cls, hat: str | None = None) -> Planner:
+        """Load the model, the normative reference and every case.
+
+        Args:
+            hat: plan every case with this HAT (``'rigid'`` or ``'lumbar'``) instead of its
+                configured one.
+        """
         model = HumanModel()
         passive = load_passive_params()
         numerics, cases = load_cases(model.params.l_hip_m)
+        if hat is not None:
+            cases = {n: replace(c, hat=hat) for n, c in cases.items()}
         reference = NormativeGait().swing_reference(
             numerics.swing_duration_s, model=model, swing_start=numerics.swing_start,
             contact_closure=numerics.contact_closure,
             initial_swing_velocity=numerics.initial_swing_velocity)
-        problems = {n: SwingProblem(model, passive, reference, c, numerics)
+        models = {'rigid': model}
+        for c in cases.values():
+            if c.hat not in models:
+                models[c.hat] = HumanModel(model.params, c.hat)
+        problems = {n: SwingProblem(models[c.hat], passive, reference, c, numerics)
                     for n, c in cases.items()}
         return cls(model, reference, problems)
 
@@ -86,6 +102,20 @@ def format_table5(case: int, summary: dict) -> str:
     lines.append('  swing foot below the ground: ' + (
         'never' if contact is None else
         f'from t = {contact:.2f} s, deepest {1000 * summary["max_ground_penetration_m"]:.0f} mm'))
+    return '\n'.join(lines)
+
+
+def format_device(report: dict) -> str:
+    """How the plan fits PAM (:func:`pam_pogo_core.planner.device.device_report`)."""
+    refusal = report['workspace_refusal']
+    ratio = report['capability_ratio_max']
+    lines = ['PAM (geometry.yaml)',
+             '  SetMode replay check: ' + ('passes' if refusal is None else f'refused: {refusal}'),
+             f'  stance-hip torques: at most {ratio:.2f} x PAM\'s capability '
+             f'(t = {report["capability_ratio_max_t_s"]:.3f} s)'
+             + (': within it' if ratio <= 1.0 else ': beyond it')]
+    if report['lumbar_bending_max_deg'] is not None:
+        lines.append(f'  lumbar lateral bending up to {report["lumbar_bending_max_deg"]:.1f} deg')
     return '\n'.join(lines)
 
 
@@ -198,10 +228,14 @@ def main(argv: list[str] | None = None) -> int:
     """``pam-pogo plan --case N [--out DIR] [--max-iter N]``; returns the exit code."""
     parser = argparse.ArgumentParser(prog='pam-pogo plan', description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('--case', type=int, choices=(1, 2, 3, 4), required=True,
+    parser.add_argument('--case', type=int, choices=(1, 2, 3, 4, 5), required=True,
                         help='1: paralyzed leg, normative pelvis; 2: unimpaired leg, all joints '
                              'optimised; 3: paralyzed leg, pelvis optimised; 4: as 3 with '
-                             '|q4| <= 30 deg')
+                             '|q4| <= 30 deg; 5: as 3 within PAM\'s hard stops and force '
+                             '(config/planner/cases.yaml)')
+    parser.add_argument('--hat', choices=HATS, default=None,
+                        help='HAT model: rigid (Table 2, one body) or lumbar (the discussion\'s '
+                             'lumbar joint); default the case\'s'),
     parser.add_argument('--out', type=Path, default=None,
                         help='output directory (default ./plan_case<N>; created if missing)')
     parser.add_argument('--max-iter', type=int, default=100,
@@ -227,15 +261,19 @@ def main(argv: list[str] | None = None) -> int:
             print(f'pam-pogo plan: refusing to overwrite {", ".join(existing)} (use --force or '
                   'another --out)', file=sys.stderr)
             return 1
-        planner = Planner.load()
+        planner = Planner.load(args.hat)
         progress = (lambda _line: None) if args.quiet else (lambda line: print(line, flush=True))
         result, summary = run_case(planner, args.case, max_iter=args.max_iter,
                                    method=args.method, progress=progress)
         print(format_table5(args.case, summary))
+        problem = planner.problems[args.case]
+        device = device_report(result.rollout, planner.reference, problem.model,
+                               load_geometry(), samples=args.samples)
+        print(format_device(device))
         pngs = write_plots(planner, result, out)
         ref_path, report = export_reference(result.rollout, planner.reference, planner.model,
                                             files[3], samples=args.samples, overwrite=args.force)
-        doc = {'case': args.case, 'name': planner.problems[args.case].case.name,
+        doc = {'case': args.case, 'name': problem.case.name, 'hat': problem.case.hat,
                'method': args.method, 'iterations': result.iterations,
                'rollouts': result.evaluations, 'wall_s': result.wall_s,
                'converged': result.converged, 'message': result.message,
@@ -244,6 +282,7 @@ def main(argv: list[str] | None = None) -> int:
                'reference_period_s': report.period_s,
                'reference_heel_strike_phase': report.heel_strike_phase,
                'pogo_samples_limited_to_orthosis_range': report.limited_samples,
+               'device': device,
                'normative_source': planner.reference.gait.source}
         files[2].write_text(json.dumps(_jsonable(doc), indent=2) + '\n', encoding='utf-8')
     except PamPogoError as exc:

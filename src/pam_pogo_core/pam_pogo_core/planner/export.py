@@ -50,6 +50,9 @@ class ExportReport:
     heel_strike_phase: float
     limited_samples: dict[str, int] = field(default_factory=dict)
     closure_jump: np.ndarray = field(default_factory=lambda: np.zeros(N_TASK))
+    #: The cycle-mean pelvis position taken off the exported translations (paper's frame
+    #: mapped to REP 103) [m]: the plan's pose x at sample time is ``task[:3] - mean``.
+    translation_mean_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
 
 def task_vectors(q: np.ndarray, stance_leg: np.ndarray, model: HumanModel, geom: Geometry,
@@ -127,11 +130,12 @@ def planned_cycle(rollout: Rollout, reference: SwingReference, model: HumanModel
     cycle = np.vstack([task, mirror(task)])
     start = int(np.argmin(cycle[:, _AXIS['y']]))
     cycle = np.roll(cycle, -start, axis=0)
-    cycle[:, 0:3] -= cycle[:, 0:3].mean(axis=0)
+    mean = cycle[:, 0:3].mean(axis=0)
+    cycle[:, 0:3] -= mean
     heel_strike = ((reference.t_f / (2.0 * half)) - start / samples) % 1.0
     traj = MeanTrajectory.from_positions(cycle, 2.0 * half, source='planner', has_pogo=False,
                                          cycles=0, heel_strike_phase=heel_strike)
-    return traj, ExportReport(2.0 * half, samples, heel_strike, limited, jump)
+    return traj, ExportReport(2.0 * half, samples, heel_strike, limited, jump, mean)
 
 
 def export_reference(rollout: Rollout, reference: SwingReference, model: HumanModel,

@@ -8,6 +8,10 @@ q1..q3 follow the normative stance-hip trajectory. Cost (eq. (18)):
     J_p1 = sum_checks w_p1 ([y_g - y_heel]_+^2 + [y_g - y_toe]_+^2)   ground, eq. (13)
     J_p2 = sum_checks w_p2 ([z1 - z_knee]_+^2 + [z2 - z_heel]_+^2)   legs, eq. (14), (22)-(24)
     J_p3 = 1/2 sum_passive w_p31 (q - q_f)^2 + w_p32 (qdot - qdot_f)^2 at t_f, eq. (16)
+    J_p4 = integral sum_robot w_p4 [|tau_i| - tau_lim,i]_+^2 dt        device force, case 5
+
+J_p4 is not the paper's: a device-feasible case keeps the robot's torques inside what PAM can
+produce (``device.py``), as a stiff penalty like the paper's others.
 
 Dynamics (eq. (19)) of the underactuated chain: the prescribed joints (q1..q3 and the actuated
 ones) sit at the root of the tree, so the passive joints' accelerations solve the passive rows of
@@ -34,12 +38,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 
 from pam_pogo_core.config import load_yaml, require
 from pam_pogo_core.errors import ConfigError, PlannerError
 from pam_pogo_core.planner.bspline import UniformBSpline
-from pam_pogo_core.planner.model import N_Q, STANCE_ROTATION, SWING, HumanModel
+from pam_pogo_core.planner.model import HATS, N_Q, STANCE_ROTATION, SWING, HumanModel
 from pam_pogo_core.planner.normative import SwingReference
 from pam_pogo_core.planner.passive import PassiveParams, PassiveTorque
 
@@ -85,6 +88,11 @@ class CaseSpec:
     z1_offset_m: float                 # z1 = z_stance_hip + z1_offset (eqs. (22)-(24))
     z2_offset_m: float
     q4_bound_rad: float | None = None  # eq. (25)
+    q5_bound_rad: float | None = None  # the device's obliquity (device-feasible case)
+    hat: str = 'rigid'                 # 'rigid' (Table 2) or 'lumbar' (the discussion's option)
+    device: bool = False               # constrained to PAM (workspace and force capability)
+    torque_limit_nm: np.ndarray | None = None   # (10,) |tau| limits, inf where unlimited
+    wp4: float = 0.0
 
     @property
     def passive(self) -> tuple[int, ...]:
@@ -156,7 +164,16 @@ def load_cases(l_hip_m: float, path: Path | str = 'planner/cases.yaml'
         if np.any(effort[passive] != 0):
             raise ConfigError(f'{where}: effort weights on passive joints must be 0 '
                               '(their torque is zero, section 2.2)')
-        bound = c.get('q4_bound_deg')
+        bounds = {j: c.get(f'{j}_bound_deg') for j in ('q4', 'q5')}
+        bounds = {j: None if b is None else np.deg2rad(
+            _number(b, f'{where}.{j}_bound_deg', positive=True)) for j, b in bounds.items()}
+        device = c.get('device')
+        limits = None
+        if device is not None:
+            bounds, limits = _device_bounds(device, bounds, l_hip_m, f'{where}.device')
+        hat = str(c.get('hat', 'rigid'))
+        if hat not in HATS:
+            raise ConfigError(f'{where}.hat must be one of {HATS}, got {hat!r}')
         cases[int(key)] = CaseSpec(
             number=int(key), name=str(c.get('name', f'case {key}')), actuated=actuated,
             optimize=bool(c.get('optimize', True)), effort_weights=effort,
@@ -166,9 +183,44 @@ def load_cases(l_hip_m: float, path: Path | str = 'planner/cases.yaml'
             wp32=_number(w.get('wp32', 0.0), f'{where}.weights.wp32'),
             z1_offset_m=_z_offset(require(c, 'z1_offset', where), l_hip_m, f'{where}.z1_offset'),
             z2_offset_m=_z_offset(require(c, 'z2_offset', where), l_hip_m, f'{where}.z2_offset'),
-            q4_bound_rad=None if bound is None else np.deg2rad(
-                _number(bound, f'{where}.q4_bound_deg', positive=True)))
+            q4_bound_rad=bounds['q4'], q5_bound_rad=bounds['q5'], hat=hat,
+            device=device is not None, torque_limit_nm=limits,
+            wp4=_number(w.get('wp4', 0.0), f'{where}.weights.wp4'))
+        if limits is not None and cases[int(key)].wp4 == 0:
+            raise ConfigError(f'{where}.weights.wp4 must be > 0 for a device case (it holds '
+                              'the torques inside PAM\'s capability)')
     return numerics, cases
+
+
+def _device_bounds(device: object, bounds: dict, l_hip_m: float, where: str
+                   ) -> tuple[dict, np.ndarray]:
+    """q4/q5 bounds and torque limits of a device-feasible case.
+
+    ``device: {geometry: geometry.yaml, stop_margin_deg: M, force_margin: F}``: rotation (q4)
+    within the rotation stop, obliquity (q5) within the obliquity stop, each less M degrees
+    (and within any tighter ``q4_bound_deg``/``q5_bound_deg`` given too); |tau4|, |tau5|
+    within F times PAM's capability at the neutral pose (:func:`device.torque_limits`).
+    """
+    from pam_pogo_core.geometry import load_geometry
+    from pam_pogo_core.planner.device import torque_limits
+    if not isinstance(device, dict):
+        raise ConfigError(f'{where}: expected {{geometry: FILE, stop_margin_deg: M, '
+                          'force_margin: F}')
+    geom = load_geometry(str(device.get('geometry', 'geometry.yaml')))
+    margin = np.deg2rad(_number(device.get('stop_margin_deg', 0.0), f'{where}.stop_margin_deg'))
+    force_margin = _number(require(device, 'force_margin', where), f'{where}.force_margin',
+                           positive=True)
+    if force_margin > 1:
+        raise ConfigError(f'{where}.force_margin must be in (0, 1], got {force_margin}')
+    out = dict(bounds)
+    for j, stop in (('q4', geom.rotation_limit_rad), ('q5', geom.obliquity_limit_rad)):
+        b = stop - margin
+        if b <= 0:
+            raise ConfigError(f'{where}.stop_margin_deg leaves no room inside the {j} hard stop')
+        out[j] = b if out[j] is None else min(out[j], b)
+    limits = np.full(N_Q, np.inf)
+    limits[list(STANCE_ROTATION)] = torque_limits(geom, l_hip_m, force_margin)
+    return out, limits
 
 
 @dataclass
@@ -179,10 +231,11 @@ class CostTerms:
     ground: float = 0.0        # J_p1, eq. (13)
     legs: float = 0.0          # J_p2, eq. (14)
     final: float = 0.0         # J_p3, eq. (16)
+    device: float = 0.0        # J_p4, torques beyond PAM's capability (device case)
 
     @property
     def total(self) -> float:
-        return self.effort + self.ground + self.legs + self.final
+        return self.effort + self.ground + self.legs + self.final + self.device
 
 
 @dataclass
@@ -220,8 +273,10 @@ class SwingProblem:
                  case: CaseSpec, numerics: Numerics) -> None:
         if abs(reference.t_f - numerics.swing_duration_s) > 1e-12:
             raise PlannerError('reference and numerics disagree on the swing duration')
+        if model.hat != case.hat:
+            raise PlannerError(f'case {case.number} plans with the {case.hat} HAT, the model '
+                               f'given has the {model.hat} one')
         self.model = model
-        self.pin_model = model.model
         self.pin_data = model.model.createData()
         self.passive_params = passive
         self.reference = reference
@@ -252,6 +307,10 @@ class SwingProblem:
         # theta is joint-major: theta[j * n_free + i] is free control point i of actuated j.
         self._basis_stack = np.stack(self.bf, axis=1)          # (N+1, 3, n_free)
         self._passive = PassiveTorque(passive)
+        lim = (np.full(N_Q, np.inf) if case.torque_limit_nm is None
+               else np.asarray(case.torque_limit_nm, dtype=float))[self.act]
+        self._lim_pos = np.flatnonzero(np.isfinite(lim))     # positions among the actuated
+        self._lim = lim[self._lim_pos]
         self.y_ground = float(model.points(reference.q0, ('toe',))[0, 1])
         self.evaluations = 0
 
@@ -269,15 +328,18 @@ class SwingProblem:
         return np.ascontiguousarray(ctrl[self.spline.free].T).ravel()
 
     def bounds(self) -> list[tuple[float | None, float | None]]:
-        """Per-parameter bounds: eq. (25) on q4's control points (convex hull => on q4(t))."""
+        """Per-parameter bounds on q4's and q5's control points: eq. (25) and the device's
+        stops (a clamped B-spline stays in its control points' convex hull => on q(t))."""
         out: list[tuple[float | None, float | None]] = [(None, None)] * self.n_params
-        b = self.case.q4_bound_rad
-        if b is not None:
-            j = int(np.flatnonzero(self.act == STANCE_ROTATION[0])[0])
+        for joint, b in zip(STANCE_ROTATION, (self.case.q4_bound_rad, self.case.q5_bound_rad)):
+            if b is None:
+                continue
+            j = int(np.flatnonzero(self.act == joint)[0])
             for i in range(j * self.n_free, (j + 1) * self.n_free):
                 out[i] = (-b, b)
             if np.any(np.abs(self.ends[:, j]) > b):
-                raise PlannerError('the normative q4 end conditions violate the eq. (25) bound')
+                raise PlannerError(f'the normative q{joint + 1} end conditions violate the '
+                                   f'bound {np.rad2deg(b):.1f} deg')
         return out
 
     # -- evaluation ------------------------------------------------------------------------
@@ -298,8 +360,8 @@ class SwingProblem:
     def n_residuals(self) -> int:
         """Length of :meth:`residuals_and_jacobian`'s residual vector."""
         n_w = int(np.count_nonzero(self.case.effort_weights[self.act]))
-        return (self.numerics.n_steps * n_w + 4 * (self.numerics.collision_checks + 1)
-                + 2 * self.pas.size)
+        return (self.numerics.n_steps * (n_w + self._lim_pos.size)
+                + 4 * (self.numerics.collision_checks + 1) + 2 * self.pas.size)
 
     def residuals_and_jacobian(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Residuals r with ``J_cp = 1/2 |r|^2`` exactly, and their Jacobian dr/dtheta.
@@ -321,7 +383,7 @@ class SwingProblem:
         """
         self.evaluations += 1
         ctrl = self.control_points(theta)
-        md, dd = self.pin_model, self.pin_data
+        hm, dd = self.model, self.pin_data
         act, pas = self.act, self.pas
         n_a, n_p, n_th = self.n_act, pas.size, self.n_params
         sa, sp = slice(3, 3 + n_a), slice(3 + n_a, N_Q)
@@ -354,6 +416,10 @@ class SwingProblem:
             sqrt_w_eff = np.sqrt(dt * w_act[w_pos])
             row_pen = n * n_w
             row_fin = row_pen + 4 * (self.numerics.collision_checks + 1)
+            row_dev = row_fin + 2 * n_p
+            sqrt_w_dev = np.sqrt(2.0 * dt * case.wp4)
+        lim_pos, lim = self._lim_pos, self._lim
+        n_lim = lim_pos.size
         tau_rec = np.zeros((n + 1, N_Q)) if record else None
         pts_rec = np.zeros((n + 1, 7, 3)) if record else None
         first_contact = None
@@ -374,8 +440,8 @@ class SwingProblem:
             if n_p:
                 a0 = a_traj[k].copy()
                 a0[pas] = 0.0
-                tau0 = pin.rnea(md, dd, q, v, a0)
-                mass = pin.crba(md, dd, q)
+                tau0 = hm.rnea(dd, q, v, a0)
+                mass = hm.crba(dd, q)
                 if not identity:
                     tau0 = tau0[perm]
                     mass = mass[perm][:, perm]
@@ -388,8 +454,7 @@ class SwingProblem:
                 a_traj[k, pas] = u
             a = a_traj[k]
             if gradient:
-                dtau_dq, dtau_dv, mass = pin.computeRNEADerivatives(md, dd, q, v, a)
-                tau = dd.tau
+                tau, dtau_dq, dtau_dv, mass = hm.rnea_derivatives(dd, q, v, a)
                 if not identity:
                     tau = tau[perm]
                     dtau_dq = dtau_dq[perm][:, perm]
@@ -398,7 +463,7 @@ class SwingProblem:
             elif n_p:
                 tau = tau0 + mass[:, sp] @ u
             else:
-                tau = pin.rnea(md, dd, q, v, a)
+                tau = hm.rnea(dd, q, v, a)
                 if not identity:
                     tau = tau[perm]
             tau_act = tau[sa].copy()
@@ -406,6 +471,9 @@ class SwingProblem:
                 tau_act[sw_act] -= pe[0, sw_act_pos]
             if record:
                 tau_rec[k, act] = tau_act
+            if n_lim and k < n:
+                over = np.maximum(np.abs(tau_act[lim_pos]) - lim, 0.0)
+                terms.device += dt * case.wp4 * float(over @ over)
             bk = basis[k]
             if gradient:
                 if n_p:
@@ -428,6 +496,13 @@ class SwingProblem:
                     if n_p:
                         dtau += dtau_dq[sa, sp] @ sq + dtau_dv[sa, sp] @ sv + mass[sa, sp] @ du
                     grad += dt * (w_act * tau_act) @ dtau
+                    if n_lim and over.any():
+                        d_over = np.sign(tau_act[lim_pos]) * (over > 0)
+                        grad += (2.0 * dt * case.wp4 * over * d_over) @ dtau[lim_pos]
+                        if residuals:
+                            rows = slice(row_dev + k * n_lim, row_dev + (k + 1) * n_lim)
+                            res[rows] = sqrt_w_dev * over
+                            jres[rows] = (sqrt_w_dev * d_over)[:, None] * dtau[lim_pos]
                     if residuals:
                         rows = slice(k * n_w, (k + 1) * n_w)
                         res[rows] = sqrt_w_eff * tau_act[w_pos]
