@@ -19,6 +19,7 @@ from pam_pogo_core.errors import ConfigError, PlannerError
 from pam_pogo_core.geometry import load_geometry
 from pam_pogo_core.phase import MeanTrajectory
 from pam_pogo_core.planner import cli
+from pam_pogo_core.planner.achieved import achieved_rollout, pelvis_deviation, swing_times
 from pam_pogo_core.planner.bspline import UniformBSpline
 from pam_pogo_core.planner.device import device_report, stance_hip_capability
 from pam_pogo_core.planner.export import mirror, planned_cycle
@@ -323,9 +324,11 @@ def test_cases_config_is_validated(tmp_path, model):
                    '    z1_offset: 0\n    z2_offset: 0\n')
     with pytest.raises(ConfigError, match='q4 and q5'):
         load_cases(model.params.l_hip_m, bad)
-    for device, match in (("{geometry: geometry.yaml, force_margin: 1.5}", 'force_margin'),
-                          ("{geometry: geometry.yaml}", 'force_margin'),
-                          ("{geometry: geometry.yaml, stop_margin_deg: 20, force_margin: 0.8}",
+    for device, match in (("{force_margin: 1.5, speed_margin: 0.8}", 'force_margin'),
+                          ("{force_margin: 0.8}", 'speed_margin'),
+                          ("{force_margin: 0.8, speed_margin: 0.8, safety: geometry.yaml}",
+                           'pelvis_velocity_limit'),
+                          ("{stop_margin_deg: 20, force_margin: 0.8, speed_margin: 0.8}",
                            'no room')):
         bad.write_text('cases:\n  9:\n    actuated: [q4, q5]\n    weights: {wp4: 1}\n'
                        f'    device: {device}\n    z1_offset: 0\n    z2_offset: 0\n')
@@ -336,7 +339,7 @@ def test_cases_config_is_validated(tmp_path, model):
     with pytest.raises(ConfigError, match='hat'):
         load_cases(model.params.l_hip_m, bad)
     bad.write_text('cases:\n  9:\n    actuated: [q4, q5]\n    weights: {}\n    z1_offset: 0\n'
-                   '    z2_offset: 0\n    device: {geometry: geometry.yaml, force_margin: 0.8}\n')
+                   '    z2_offset: 0\n    device: {force_margin: 0.8, speed_margin: 0.8}\n')
     with pytest.raises(ConfigError, match='wp4'):
         load_cases(model.params.l_hip_m, bad)
     numerics, cases = load_cases(model.params.l_hip_m)
@@ -456,6 +459,56 @@ def test_stance_hip_capability_scales_with_the_supply_and_refuses_no_torque():
     assert full > 0 and half == pytest.approx(0.5 * full, rel=1e-6)
     with pytest.raises(ValueError):
         stance_hip_capability(geom, np.zeros(2), np.zeros(5), 0.146)
+
+
+def _replay_samples(traj: MeanTrajectory, cycles: int = 3, offset_s: float = 0.0013):
+    """Replay phases at 500 Hz over some cycles (not on the reference's sample grid) and the
+    reference pose PAM tracks at each, as the replay engine interpolates it."""
+    t = offset_s + np.arange(int(cycles * traj.period_s / 0.002)) * 0.002
+    phase = (t / traj.period_s) % 1.0
+    grid = np.arange(traj.samples + 1) / traj.samples
+    cyc = np.vstack([traj.position, traj.position[:1]])
+    pose = np.stack([np.interp(phase, grid, cyc[:, j]) for j in range(5)], axis=1)
+    return phase, pose
+
+
+def test_achieved_pelvis_equal_to_the_plan_reproduces_the_planned_swing(case3, model, passive,
+                                                                        setup):
+    numerics, cases, ref = setup
+    problem = SwingProblem(model, passive, ref, cases[3], numerics)
+    traj, _ = planned_cycle(case3.rollout, ref, model)
+    phase, reference = _replay_samples(traj)
+    t = swing_times(phase, traj.period_s, traj.heel_strike_phase, ref.t_f)
+    inside = np.isfinite(t)
+    assert 0.3 * inside.size < np.count_nonzero(inside) < 0.5 * inside.size   # swing ~ 40 %
+    achieved = reference.copy()                     # PAM tracked its reference exactly
+    roll = achieved_rollout(problem, case3.theta, case3.rollout, t[inside],
+                            achieved[inside] - reference[inside])
+    np.testing.assert_allclose(roll.q, case3.rollout.q, atol=1e-12)
+    np.testing.assert_allclose(roll.tau, case3.rollout.tau, atol=1e-8)
+
+
+def test_achieved_pelvis_deviation_moves_the_leg_and_bad_samples_are_refused(case3, model,
+                                                                             passive, setup):
+    numerics, cases, ref = setup
+    problem = SwingProblem(model, passive, ref, cases[3], numerics)
+    t = np.linspace(0.0, ref.t_f, 200)
+    err = np.zeros((t.size, 5))
+    err[:, 4] = np.deg2rad(2.0)                     # PAM held the pelvis 2 deg more oblique
+    dq, dv, da = pelvis_deviation(problem, case3.rollout, t, err)
+    np.testing.assert_allclose(dq[:, 4], np.deg2rad(2.0), atol=1e-9)
+    np.testing.assert_allclose(dv[:, 4], 0.0, atol=1e-7)
+    np.testing.assert_allclose(da[:, 4], 0.0, atol=1e-5)
+    # The midpoint of the hips held where planned: the stance hip moves by the tilt's lever.
+    assert np.abs(dq[:, 1]).max() > 1e-3
+    roll = problem.rollout(case3.theta, deviation=(dq, dv, da))
+    assert np.abs(roll.q[-1, 5:] - case3.rollout.q[-1, 5:]).max() > np.deg2rad(0.5)
+    with pytest.raises(PlannerError, match='swing'):
+        pelvis_deviation(problem, case3.rollout, t + 1.0, err)
+    with pytest.raises(PlannerError, match='distinct'):
+        pelvis_deviation(problem, case3.rollout, t[:5], err[:5])
+    with pytest.raises(PlannerError, match='finite'):
+        pelvis_deviation(problem, case3.rollout, t, np.full_like(err, np.nan))
 
 
 # -- export and CLI ------------------------------------------------------------------------------------

@@ -62,12 +62,16 @@ cases:
     optimize: true
     hat: lumbar
     # force_margin: |tau4|, |tau5| held within this fraction of PAM's capability about the
-    # stance hip at the neutral pose (planner/device.py), penalised with wp4 [1/(N m)^2 s].
+    # stance hip at the neutral pose (planner/device.py), penalised with wp4 [1/(N m)^2 s];
+    # speed_margin: |qdot4|, |qdot5| within this fraction of the safety node's over-speed
+    # limits (safety.yaml pelvis_velocity_limit), penalised with wp5 [s/rad^2].
     device:
       geometry: geometry.yaml
+      safety: safety.yaml
       stop_margin_deg: 3.0
       force_margin: 0.8
+      speed_margin: 0.8
     weights: {we4: 1.0e-4, we5: 1.0e-4, wp1: 1.0e5, wp2: 1.0e4, wp31: 1.0e3, wp32: 1.0e2,
-              wp4: 1.0e3}
+              wp4: 1.0e3, wp5: 1.0e5}
     z1_offset: two_thirds_hip
     z2_offset: two_thirds_hip

@@ -30,7 +30,7 @@ _DELEGATED = {
     'play': ('pam_pogo_control.bag_cli', 'play_main', 'play a bag back with /clock'),
     'recover': ('pam_pogo_control.bag_cli', 'recover_main', 'recover a bag of a killed recorder'),
     'bag-info': ('pam_pogo_control.bag_cli', 'info_main', 'summarize a bag'),
-    'plan': ('pam_pogo_core.planner.cli', 'main', 'offline dynamic motion planner'),
+    'plan': ('pam_pogo_control.plan_replay', 'main', 'offline dynamic motion planner (--replay: on the workcell)'),
     'sweep': ('pam_pogo_control.sweep', 'main', 'population x settings sweep, in process'),
 }
 

@@ -27,7 +27,7 @@ _FIELDS: dict[str, tuple[str, ...]] = {
     CYLINDER_STATES: ('length_m', 'pressure_a_pa', 'pressure_b_pa'),
     FOOTSWITCHES: ('left', 'right'),
     REFERENCE: ('position', 'pam_active', 'pogo_active'),
-    GAIT_PHASE: ('step', 't_est', 'replaying'),
+    GAIT_PHASE: ('step', 't_est', 't_rep', 'replaying'),
     GROUND_TRUTH: ('step', 'gait_phase', 'robot_attached', 'pogo_attached'),
 }
 

@@ -224,8 +224,8 @@ def _jsonable(x):
     return x
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``pam-pogo plan --case N [--out DIR] [--max-iter N]``; returns the exit code."""
+def build_parser() -> argparse.ArgumentParser:
+    """The ``pam-pogo plan`` options (``pam_pogo_control.plan_replay`` adds ``--replay``)."""
     parser = argparse.ArgumentParser(prog='pam-pogo plan', description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--case', type=int, choices=(1, 2, 3, 4, 5), required=True,
@@ -235,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
                              '(config/planner/cases.yaml)')
     parser.add_argument('--hat', choices=HATS, default=None,
                         help='HAT model: rigid (Table 2, one body) or lumbar (the discussion\'s '
-                             'lumbar joint); default the case\'s'),
+                             'lumbar joint); default the case\'s')
     parser.add_argument('--out', type=Path, default=None,
                         help='output directory (default ./plan_case<N>; created if missing)')
     parser.add_argument('--max-iter', type=int, default=100,
@@ -248,53 +248,85 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--force', action='store_true',
                         help='overwrite existing output files')
     parser.add_argument('--quiet', action='store_true', help='no per-iteration progress')
-    args = parser.parse_args(argv)
-    if args.max_iter < 1:
-        parser.error('--max-iter must be >= 1')
+    return parser
+
+
+@dataclass
+class PlanOutput:
+    """What :func:`plan` made: the loaded planner, the solved case and the files written."""
+
+    planner: Planner
+    result: PlanResult
+    summary: dict
+    device: dict
+    out: Path
+    reference_path: Path
+    files: list[Path]
+
+
+def output_files(args: argparse.Namespace) -> tuple[Path, list[Path]]:
+    """The output folder and the four files a case writes there."""
     out = args.out if args.out is not None else Path(f'plan_case{args.case}')
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        files = [out / f'case{args.case}_{s}' for s in ('gait.png', 'joints.png', 'results.json',
-                                                         'reference.npz')]
-        existing = [str(f) for f in files if f.exists()]
-        if existing and not args.force:
-            print(f'pam-pogo plan: refusing to overwrite {", ".join(existing)} (use --force or '
-                  'another --out)', file=sys.stderr)
-            return 1
-        planner = Planner.load(args.hat)
-        progress = (lambda _line: None) if args.quiet else (lambda line: print(line, flush=True))
-        result, summary = run_case(planner, args.case, max_iter=args.max_iter,
-                                   method=args.method, progress=progress)
-        print(format_table5(args.case, summary))
-        problem = planner.problems[args.case]
-        device = device_report(result.rollout, planner.reference, problem.model,
-                               load_geometry(), samples=args.samples)
-        print(format_device(device))
-        pngs = write_plots(planner, result, out)
-        ref_path, report = export_reference(result.rollout, planner.reference, planner.model,
-                                            files[3], samples=args.samples, overwrite=args.force)
-        doc = {'case': args.case, 'name': problem.case.name, 'hat': problem.case.hat,
-               'method': args.method, 'iterations': result.iterations,
-               'rollouts': result.evaluations, 'wall_s': result.wall_s,
-               'converged': result.converged, 'message': result.message,
-               'cost': vars(result.rollout.terms), 'initial_cost': vars(result.initial_terms),
-               'table5': summary, 'reference_file': str(ref_path),
-               'reference_period_s': report.period_s,
-               'reference_heel_strike_phase': report.heel_strike_phase,
-               'pogo_samples_limited_to_orthosis_range': report.limited_samples,
-               'device': device,
-               'normative_source': planner.reference.gait.source}
-        files[2].write_text(json.dumps(_jsonable(doc), indent=2) + '\n', encoding='utf-8')
-    except PamPogoError as exc:
-        print(f'pam-pogo plan: {exc}', file=sys.stderr)
-        return 1
-    except OSError as exc:
-        print(f'pam-pogo plan: {exc}', file=sys.stderr)
-        return 1
+    return out, [out / f'case{args.case}_{s}' for s in ('gait.png', 'joints.png',
+                                                      'results.json', 'reference.npz')]
+
+
+def plan(args: argparse.Namespace) -> PlanOutput:
+    """Solve the case, print Table 5 and the device report, write the plots, JSON and reference.
+
+    Raises:
+        PamPogoError: a planner or configuration error; FileExistsError: an output file exists
+        (without ``--force``); OSError: the folder cannot be written.
+    """
+    out, files = output_files(args)
+    out.mkdir(parents=True, exist_ok=True)
+    existing = [str(f) for f in files if f.exists()]
+    if existing and not args.force:
+        raise FileExistsError(f'refusing to overwrite {", ".join(existing)} (use --force or '
+                              'another --out)')
+    planner = Planner.load(args.hat)
+    progress = (lambda _line: None) if args.quiet else (lambda line: print(line, flush=True))
+    result, summary = run_case(planner, args.case, max_iter=args.max_iter,
+                               method=args.method, progress=progress)
+    print(format_table5(args.case, summary))
+    problem = planner.problems[args.case]
+    device = device_report(result.rollout, planner.reference, problem.model, load_geometry(),
+                           samples=args.samples)
+    print(format_device(device))
+    pngs = write_plots(planner, result, out)
+    ref_path, report = export_reference(result.rollout, planner.reference, planner.model,
+                                        files[3], samples=args.samples, overwrite=args.force)
+    doc = {'case': args.case, 'name': problem.case.name, 'hat': problem.case.hat,
+           'method': args.method, 'iterations': result.iterations,
+           'rollouts': result.evaluations, 'wall_s': result.wall_s,
+           'converged': result.converged, 'message': result.message,
+           'cost': vars(result.rollout.terms), 'initial_cost': vars(result.initial_terms),
+           'table5': summary, 'reference_file': str(ref_path),
+           'reference_period_s': report.period_s,
+           'reference_heel_strike_phase': report.heel_strike_phase,
+           'pogo_samples_limited_to_orthosis_range': report.limited_samples,
+           'device': device,
+           'normative_source': planner.reference.gait.source}
+    files[2].write_text(json.dumps(_jsonable(doc), indent=2) + '\n', encoding='utf-8')
     for f in (*pngs, files[2], ref_path):
         print(f'wrote {f}')
     print(f'replay it: /replay/load_reference with path {ref_path.resolve()} '
           f'(period {report.period_s:.3f} s)')
+    return PlanOutput(planner, result, summary, device, out, ref_path, [*pngs, files[2],
+                                                                         ref_path])
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``pam-pogo plan --case N [--out DIR] [--max-iter N]``; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.max_iter < 1:
+        parser.error('--max-iter must be >= 1')
+    try:
+        plan(args)
+    except (PamPogoError, OSError) as exc:
+        print(f'pam-pogo plan: {exc}', file=sys.stderr)
+        return 1
     return 0
 
 

@@ -9,9 +9,11 @@ q1..q3 follow the normative stance-hip trajectory. Cost (eq. (18)):
     J_p2 = sum_checks w_p2 ([z1 - z_knee]_+^2 + [z2 - z_heel]_+^2)   legs, eq. (14), (22)-(24)
     J_p3 = 1/2 sum_passive w_p31 (q - q_f)^2 + w_p32 (qdot - qdot_f)^2 at t_f, eq. (16)
     J_p4 = integral sum_robot w_p4 [|tau_i| - tau_lim,i]_+^2 dt        device force, case 5
+         + integral sum_robot w_p5 [|qdot_i| - qdot_lim,i]_+^2 dt      device speed
 
 J_p4 is not the paper's: a device-feasible case keeps the robot's torques inside what PAM can
-produce (``device.py``), as a stiff penalty like the paper's others.
+produce (``device.py``) and its speeds under the safety node's over-speed limits (a plan the
+safety monitors vent on is no plan), as stiff penalties like the paper's others.
 
 Dynamics (eq. (19)) of the underactuated chain: the prescribed joints (q1..q3 and the actuated
 ones) sit at the root of the tree, so the passive joints' accelerations solve the passive rows of
@@ -93,6 +95,8 @@ class CaseSpec:
     device: bool = False               # constrained to PAM (workspace and force capability)
     torque_limit_nm: np.ndarray | None = None   # (10,) |tau| limits, inf where unlimited
     wp4: float = 0.0
+    velocity_limit_rad_s: np.ndarray | None = None   # (10,) |qdot| limits, inf: unlimited
+    wp5: float = 0.0
 
     @property
     def passive(self) -> tuple[int, ...]:
@@ -168,9 +172,9 @@ def load_cases(l_hip_m: float, path: Path | str = 'planner/cases.yaml'
         bounds = {j: None if b is None else np.deg2rad(
             _number(b, f'{where}.{j}_bound_deg', positive=True)) for j, b in bounds.items()}
         device = c.get('device')
-        limits = None
+        limits = speeds = None
         if device is not None:
-            bounds, limits = _device_bounds(device, bounds, l_hip_m, f'{where}.device')
+            bounds, limits, speeds = _device_bounds(device, bounds, l_hip_m, f'{where}.device')
         hat = str(c.get('hat', 'rigid'))
         if hat not in HATS:
             raise ConfigError(f'{where}.hat must be one of {HATS}, got {hat!r}')
@@ -185,21 +189,25 @@ def load_cases(l_hip_m: float, path: Path | str = 'planner/cases.yaml'
             z2_offset_m=_z_offset(require(c, 'z2_offset', where), l_hip_m, f'{where}.z2_offset'),
             q4_bound_rad=bounds['q4'], q5_bound_rad=bounds['q5'], hat=hat,
             device=device is not None, torque_limit_nm=limits,
-            wp4=_number(w.get('wp4', 0.0), f'{where}.weights.wp4'))
-        if limits is not None and cases[int(key)].wp4 == 0:
-            raise ConfigError(f'{where}.weights.wp4 must be > 0 for a device case (it holds '
-                              'the torques inside PAM\'s capability)')
+            wp4=_number(w.get('wp4', 0.0), f'{where}.weights.wp4'),
+            velocity_limit_rad_s=speeds, wp5=_number(w.get('wp5', 0.0), f'{where}.weights.wp5'))
+        if limits is not None and (cases[int(key)].wp4 == 0 or cases[int(key)].wp5 == 0):
+            raise ConfigError(f'{where}.weights.wp4 and wp5 must be > 0 for a device case (they '
+                              'hold the torques and speeds inside what PAM and its safety '
+                              'monitors allow)')
     return numerics, cases
 
 
 def _device_bounds(device: object, bounds: dict, l_hip_m: float, where: str
-                   ) -> tuple[dict, np.ndarray]:
-    """q4/q5 bounds and torque limits of a device-feasible case.
+                   ) -> tuple[dict, np.ndarray, np.ndarray]:
+    """q4/q5 bounds, torque and speed limits of a device-feasible case.
 
-    ``device: {geometry: geometry.yaml, stop_margin_deg: M, force_margin: F}``: rotation (q4)
-    within the rotation stop, obliquity (q5) within the obliquity stop, each less M degrees
-    (and within any tighter ``q4_bound_deg``/``q5_bound_deg`` given too); |tau4|, |tau5|
-    within F times PAM's capability at the neutral pose (:func:`device.torque_limits`).
+    ``device: {geometry: geometry.yaml, stop_margin_deg: M, force_margin: F, safety:
+    safety.yaml, speed_margin: S}``: rotation (q4) within the rotation stop, obliquity (q5)
+    within the obliquity stop, each less M degrees (and within any tighter
+    ``q4_bound_deg``/``q5_bound_deg`` given too); |tau4|, |tau5| within F times PAM's
+    capability at the neutral pose (:func:`device.torque_limits`); |qdot4|, |qdot5| within S
+    times the safety node's ``pelvis_velocity_limit`` for rotation and obliquity.
     """
     from pam_pogo_core.geometry import load_geometry
     from pam_pogo_core.planner.device import torque_limits
@@ -208,10 +216,18 @@ def _device_bounds(device: object, bounds: dict, l_hip_m: float, where: str
                           'force_margin: F}')
     geom = load_geometry(str(device.get('geometry', 'geometry.yaml')))
     margin = np.deg2rad(_number(device.get('stop_margin_deg', 0.0), f'{where}.stop_margin_deg'))
-    force_margin = _number(require(device, 'force_margin', where), f'{where}.force_margin',
-                           positive=True)
-    if force_margin > 1:
-        raise ConfigError(f'{where}.force_margin must be in (0, 1], got {force_margin}')
+    margins = {k: _number(require(device, k, where), f'{where}.{k}', positive=True)
+               for k in ('force_margin', 'speed_margin')}
+    for k, v in margins.items():
+        if v > 1:
+            raise ConfigError(f'{where}.{k} must be in (0, 1], got {v}')
+    safety = load_yaml(str(device.get('safety', 'safety.yaml')))
+    try:
+        speed = np.asarray(safety['safety']['ros__parameters']['pelvis_velocity_limit'],
+                           dtype=float)[3:5]
+    except (KeyError, TypeError, IndexError, ValueError) as exc:
+        raise ConfigError(f'{where}.safety: no safety.ros__parameters.pelvis_velocity_limit '
+                          '(x, y, z, rotation, obliquity)') from exc
     out = dict(bounds)
     for j, stop in (('q4', geom.rotation_limit_rad), ('q5', geom.obliquity_limit_rad)):
         b = stop - margin
@@ -219,8 +235,10 @@ def _device_bounds(device: object, bounds: dict, l_hip_m: float, where: str
             raise ConfigError(f'{where}.stop_margin_deg leaves no room inside the {j} hard stop')
         out[j] = b if out[j] is None else min(out[j], b)
     limits = np.full(N_Q, np.inf)
-    limits[list(STANCE_ROTATION)] = torque_limits(geom, l_hip_m, force_margin)
-    return out, limits
+    limits[list(STANCE_ROTATION)] = torque_limits(geom, l_hip_m, margins['force_margin'])
+    speeds = np.full(N_Q, np.inf)
+    speeds[list(STANCE_ROTATION)] = margins['speed_margin'] * speed
+    return out, limits, speeds
 
 
 @dataclass
@@ -311,6 +329,10 @@ class SwingProblem:
                else np.asarray(case.torque_limit_nm, dtype=float))[self.act]
         self._lim_pos = np.flatnonzero(np.isfinite(lim))     # positions among the actuated
         self._lim = lim[self._lim_pos]
+        vlim = (np.full(N_Q, np.inf) if case.velocity_limit_rad_s is None
+                else np.asarray(case.velocity_limit_rad_s, dtype=float))[self.act]
+        self._vlim_pos = np.flatnonzero(np.isfinite(vlim))
+        self._vlim = vlim[self._vlim_pos]
         self.y_ground = float(model.points(reference.q0, ('toe',))[0, 1])
         self.evaluations = 0
 
@@ -352,15 +374,22 @@ class SwingProblem:
         terms, grad, _, _ = self._run(theta, gradient=True, record=False)
         return terms.total, grad
 
-    def rollout(self, theta: np.ndarray) -> Rollout:
-        """Simulate and record the swing for theta (no gradient)."""
-        return self._run(theta, gradient=False, record=True)[2]  # type: ignore[return-value]
+    def rollout(self, theta: np.ndarray, deviation: tuple[np.ndarray, np.ndarray, np.ndarray]
+                | None = None) -> Rollout:
+        """Simulate and record the swing for theta (no gradient).
+
+        ``deviation``: (q, qdot, qddot) arrays (N+1, 5) added to the prescribed q1..q5 on the
+        step grid (the pelvis as a robot achieved it, :mod:`~pam_pogo_core.planner.achieved`);
+        the passive joints then answer that motion.
+        """
+        return self._run(theta, gradient=False, record=True,  # type: ignore[return-value]
+                         deviation=deviation)[2]
 
     @property
     def n_residuals(self) -> int:
         """Length of :meth:`residuals_and_jacobian`'s residual vector."""
         n_w = int(np.count_nonzero(self.case.effort_weights[self.act]))
-        return (self.numerics.n_steps * (n_w + self._lim_pos.size)
+        return (self.numerics.n_steps * (n_w + self._lim_pos.size + self._vlim_pos.size)
                 + 4 * (self.numerics.collision_checks + 1) + 2 * self.pas.size)
 
     def residuals_and_jacobian(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -374,8 +403,8 @@ class SwingProblem:
         _, _, _, res = self._run(theta, gradient=True, record=False, residuals=True)
         return res  # type: ignore[return-value]
 
-    def _run(self, theta: np.ndarray, *, gradient: bool, record: bool, residuals: bool = False
-             ) -> tuple:
+    def _run(self, theta: np.ndarray, *, gradient: bool, record: bool, residuals: bool = False,
+             deviation: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> tuple:
         """One rollout; with ``gradient`` the direct sensitivities ride along.
 
         Inside the loop, matrices from Pinocchio are reordered to [q1..q3, actuated, passive]
@@ -398,6 +427,14 @@ class SwingProblem:
         q_traj[:, act] = self.b[0] @ ctrl
         v_traj[:, act] = self.b[1] @ ctrl
         a_traj[:, act] = self.b[2] @ ctrl
+        if deviation is not None:
+            if gradient:
+                raise PlannerError('a deviation is for recorded rollouts, not the gradient')
+            for traj, dev in zip((q_traj, v_traj, a_traj), deviation):
+                dev = np.asarray(dev, dtype=float)
+                if dev.shape != (n + 1, 5):
+                    raise PlannerError(f'deviation needs shape {(n + 1, 5)}, got {dev.shape}')
+                traj[:, :5] += dev
         w_act = case.effort_weights[act]
         sw_act, sw_act_pos, pas_pos = self._sw_act, self._sw_act_pos, self._pas_pos
         basis = self._basis_stack            # (N+1, 3, n_free): rows b, b', b''
@@ -420,6 +457,13 @@ class SwingProblem:
             sqrt_w_dev = np.sqrt(2.0 * dt * case.wp4)
         lim_pos, lim = self._lim_pos, self._lim
         n_lim = lim_pos.size
+        vlim_pos, vlim = self._vlim_pos, self._vlim
+        n_vlim = vlim_pos.size
+        if residuals:
+            row_speed = row_dev + n * n_lim
+            sqrt_w_speed = np.sqrt(2.0 * dt * case.wp5)
+            # d qdot_j / d theta: joint j's block of the basis derivative row
+            blocks = [slice(int(j) * self.n_free, (int(j) + 1) * self.n_free) for j in vlim_pos]
         tau_rec = np.zeros((n + 1, N_Q)) if record else None
         pts_rec = np.zeros((n + 1, 7, 3)) if record else None
         first_contact = None
@@ -474,6 +518,23 @@ class SwingProblem:
             if n_lim and k < n:
                 over = np.maximum(np.abs(tau_act[lim_pos]) - lim, 0.0)
                 terms.device += dt * case.wp4 * float(over @ over)
+            if n_vlim and k < n:
+                v_act = v[act[vlim_pos]]
+                fast = np.maximum(np.abs(v_act) - vlim, 0.0)
+                if fast.any():
+                    terms.device += dt * case.wp5 * float(fast @ fast)
+                    if gradient:
+                        coef = 2.0 * dt * case.wp5 * fast * np.sign(v_act)
+                        for c_j, j in zip(coef, vlim_pos):
+                            grad[int(j) * self.n_free:(int(j) + 1) * self.n_free] += (
+                                c_j * basis[k, 1])
+                    if residuals:
+                        for i, j in enumerate(vlim_pos):
+                            r = row_speed + k * n_vlim + i
+                            res[r] = sqrt_w_speed * fast[i]
+                            if fast[i] > 0:
+                                jres[r, blocks[i]] = sqrt_w_speed * np.sign(v_act[i]) * \
+                                    basis[k, 1]
             bk = basis[k]
             if gradient:
                 if n_p:
