@@ -44,6 +44,8 @@ def main() -> None:
         print(f'planner.case{case}_q4_abs_max: {max(abs(lo), abs(hi)):.1f} deg')
         print(f'planner.case{case}_ground_penetration_max: '
               f'{1000 * summary["max_ground_penetration_m"]:.1f} mm')
+        if summary['floor_contact_s'] is not None:
+            print(f'planner.case{case}_floor_contact: {1000 * summary["floor_contact_s"]:.0f} ms')
 
 
 if __name__ == '__main__':

@@ -230,7 +230,8 @@ def short_numerics(setup):
 def test_gradient_matches_finite_differences_on_a_short_rollout(models, passive, setup,
                                                                  short_numerics, case):
     _, cases, ref = setup
-    problem = SwingProblem(models[cases[case].hat], passive, ref, cases[case], short_numerics)
+    spec = replace(cases[case], ground='penalty')     # a 10 ms step is too long for the floor
+    problem = SwingProblem(models[spec.hat], passive, ref, spec, short_numerics)
     rng = np.random.default_rng(case)
     theta = problem.initial_guess() + 0.02 * rng.normal(size=problem.n_params)
     if case == 5:      # the lumbar HAT, and the device's torque penalty active
@@ -338,6 +339,10 @@ def test_cases_config_is_validated(tmp_path, model):
                    '    z1_offset: 0\n    z2_offset: 0\n')
     with pytest.raises(ConfigError, match='hat'):
         load_cases(model.params.l_hip_m, bad)
+    bad.write_text('cases:\n  9:\n    actuated: [q4, q5]\n    weights: {}\n    ground: mud\n'
+                   '    z1_offset: 0\n    z2_offset: 0\n')
+    with pytest.raises(ConfigError, match='ground'):
+        load_cases(model.params.l_hip_m, bad)
     bad.write_text('cases:\n  9:\n    actuated: [q4, q5]\n    weights: {}\n    z1_offset: 0\n'
                    '    z2_offset: 0\n    device: {force_margin: 0.8, speed_margin: 0.8}\n')
     with pytest.raises(ConfigError, match='wp4'):
@@ -345,11 +350,47 @@ def test_cases_config_is_validated(tmp_path, model):
     numerics, cases = load_cases(model.params.l_hip_m)
     assert isinstance(numerics, Numerics) and sorted(cases) == [1, 2, 3, 4, 5]
     assert [c.hat for c in cases.values()] == ['rigid'] * 4 + ['lumbar']
+    assert [c.ground for c in cases.values()] == ['penalty'] * 4 + ['contact']
     assert cases[5].device and cases[5].q5_bound_rad == pytest.approx(np.deg2rad(12.0), abs=1e-5)
     assert cases[3].effort_weights[3] == pytest.approx(1e-4)          # Table 4
     assert cases[2].wp1 == pytest.approx(5e5)
     assert cases[3].z1_offset_m == pytest.approx(2 / 3 * 0.146)       # eq. (24)
     assert cases[2].z2_offset_m == pytest.approx(0.146 - 0.033)       # eq. (23)
+
+
+# -- the floor under the swing foot -------------------------------------------------------------------
+
+def test_gradient_with_the_floor_matches_finite_differences(model, passive, setup):
+    numerics, cases, ref = setup
+    problem = SwingProblem(model, passive, ref, replace(cases[3], ground='contact'), numerics)
+    theta = problem.initial_guess() + 0.01 * np.random.default_rng(4).normal(
+        size=problem.n_params)
+    roll = problem.rollout(theta)
+    assert np.count_nonzero(roll.ground_force_n) > 50     # the floor carries the foot a while
+    cost, grad = problem.cost_and_gradient(theta)
+    h = 1e-6
+    fd = np.array([(problem.cost(theta + h * e) - problem.cost(theta - h * e)) / (2 * h)
+                   for e in np.eye(problem.n_params)])
+    np.testing.assert_allclose(grad, fd, rtol=1e-4, atol=1e-5 * np.abs(fd).max())
+    r, jac = problem.residuals_and_jacobian(theta)
+    np.testing.assert_allclose(jac.T @ r, grad, rtol=1e-9, atol=1e-9 * np.abs(grad).max())
+
+
+def test_the_floor_carries_the_foot_case1_sank_into(model, passive, setup):
+    numerics, cases, ref = setup
+    sunk = SwingProblem(model, passive, ref, cases[1], numerics)
+    floor = SwingProblem(model, passive, ref, replace(cases[1], ground='contact'), numerics)
+    theta = sunk.initial_guess()
+    assert sunk.rollout(theta).max_penetration_m > 0.02
+    roll = floor.rollout(theta)
+    assert roll.max_penetration_m < 0.006                  # the belt's and sole's give only
+    assert roll.ground_force_n[1:20].min() > 0.0           # carried from toe-off on
+    weight = 9.81 * sum(s.mass_kg for s in (model.params.upper_leg, model.params.lower_leg,
+                                            model.params.foot))
+    assert roll.ground_force_n.max() < 10 * weight
+    too_coarse = replace(numerics, collision_checks=10, steps_per_check=5)   # 10 ms steps
+    with pytest.raises(PlannerError, match='smaller integration step'):
+        SwingProblem(model, passive, ref, replace(cases[1], ground='contact'), too_coarse)
 
 
 # -- the lumbar-joint HAT and the device-feasible case ---------------------------------------------

@@ -1,8 +1,9 @@
 # The four cases of Wang et al. 2005, section 3, with the weights of Table 4 and the
 # discretisation of section 2.3, and a fifth that PAM can replay. Joint names are the paper's
 # q4..q10. Per case, `hat: rigid` (default: Table 2's one-body HAT, the paper's cases) or
-# `hat: lumbar` (the discussion's lumbar joint, model.yaml `lumbar`); `pam-pogo plan --hat`
-# overrides it for one run.
+# `hat: lumbar` (the discussion's lumbar joint, model.yaml `lumbar`), and `ground: penalty`
+# (default: the paper's eq. (13) only) or `ground: contact` (a floor that carries the foot);
+# `pam-pogo plan --hat / --ground` override them for one run.
 numerics:
   swing_duration_s: 0.5      # t_f: "one representative step with a duration of 0.5 sec"
   control_points_m: 11       # m: p^0..p^11, eight free per actuated joint (section 2.3)
@@ -19,6 +20,13 @@ numerics:
   # Swing joints at toe-off: foot_at_rest (the toe held still: "the foot's horizontal and
   # vertical velocity equal to zero", section 2.2), zero (joints at rest) or normative.
   initial_swing_velocity: foot_at_rest
+  # The floor of a case with `ground: contact` (planner/contact.py): treadmill belt and shoe
+  # sole 1.4 mm deep under the leg's weight (100 N/mm), damped near critically for a foot point
+  # of a few hundred grams; frictionless. The paper's cases keep `ground: penalty` (eq. (13)).
+  ground_contact:
+    stiffness_n_m: 1.0e5
+    damping_n_s_m: 300.0
+    transition_m: 0.001
 cases:
   1:
     name: paralyzed swing leg, normative stance-hip orientation (no optimization)
@@ -61,6 +69,7 @@ cases:
     actuated: [q4, q5]
     optimize: true
     hat: lumbar
+    ground: contact
     # force_margin: |tau4|, |tau5| held within this fraction of PAM's capability about the
     # stance hip at the neutral pose (planner/device.py), penalised with wp4 [1/(N m)^2 s];
     # speed_margin: |qdot4|, |qdot5| within this fraction of the safety node's over-speed

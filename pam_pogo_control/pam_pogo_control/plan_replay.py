@@ -195,6 +195,9 @@ def format_comparison(c: SwingComparison) -> str:
     lines.append(f'  deepest toe/heel below the ground [mm] '
                  f'{1000 * p["max_ground_penetration_m"]:8.1f} '
                  f'{1000 * a["max_ground_penetration_m"]:9.1f}')
+    if p.get('floor_contact_s') is not None:
+        lines.append(f'  foot on the floor [ms of the swing]     {1000 * p["floor_contact_s"]:8.0f} '
+                     f'{1000 * a["floor_contact_s"]:9.0f}')
     return '\n'.join(lines)
 
 

@@ -24,7 +24,7 @@ from pam_pogo_core.planner.export import export_reference
 from pam_pogo_core.planner.model import HATS, HumanModel
 from pam_pogo_core.planner.normative import NormativeGait, SwingReference
 from pam_pogo_core.planner.passive import load_passive_params
-from pam_pogo_core.planner.problem import SwingProblem, load_cases
+from pam_pogo_core.planner.problem import GROUNDS, SwingProblem, load_cases
 from pam_pogo_core.planner.solve import METHODS, SWING_JOINT_LABELS, PlanResult, solve, table5
 
 _PAPER_TABLE5 = {   # Wang et al. 2005, Table 5: (tau4 max, min, tau5 max, min), |q_f|, |q(t)|avg
@@ -44,18 +44,21 @@ class Planner:
     problems: dict[int, SwingProblem]
 
     @classmethod
-    def load(cls, hat: str | None = None) -> Planner:
+    def load(cls, hat: str | None = None, ground: str | None = None) -> Planner:
         """Load the model, the normative reference and every case.
 
         Args:
             hat: plan every case with this HAT (``'rigid'`` or ``'lumbar'``) instead of its
                 configured one.
+            ground: likewise the ground (``'penalty'`` or ``'contact'``).
         """
         model = HumanModel()
         passive = load_passive_params()
         numerics, cases = load_cases(model.params.l_hip_m)
         if hat is not None:
             cases = {n: replace(c, hat=hat) for n, c in cases.items()}
+        if ground is not None:
+            cases = {n: replace(c, ground=ground) for n, c in cases.items()}
         reference = NormativeGait().swing_reference(
             numerics.swing_duration_s, model=model, swing_start=numerics.swing_start,
             contact_closure=numerics.contact_closure,
@@ -102,6 +105,9 @@ def format_table5(case: int, summary: dict) -> str:
     lines.append('  swing foot below the ground: ' + (
         'never' if contact is None else
         f'from t = {contact:.2f} s, deepest {1000 * summary["max_ground_penetration_m"]:.0f} mm'))
+    if summary.get('floor_contact_s') is not None:
+        lines.append(f'  the floor carries the foot {1000 * summary["floor_contact_s"]:.0f} ms of '
+                     f'the swing, up to {summary["floor_force_max_n"]:.0f} N')
     return '\n'.join(lines)
 
 
@@ -236,6 +242,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--hat', choices=HATS, default=None,
                         help='HAT model: rigid (Table 2, one body) or lumbar (the discussion\'s '
                              'lumbar joint); default the case\'s')
+    parser.add_argument('--ground', choices=GROUNDS, default=None,
+                        help='swing-foot ground: penalty (the paper\'s eq. (13)) or contact (a '
+                             'floor that carries the foot); default the case\'s')
     parser.add_argument('--out', type=Path, default=None,
                         help='output directory (default ./plan_case<N>; created if missing)')
     parser.add_argument('--max-iter', type=int, default=100,
@@ -284,7 +293,7 @@ def plan(args: argparse.Namespace) -> PlanOutput:
     if existing and not args.force:
         raise FileExistsError(f'refusing to overwrite {", ".join(existing)} (use --force or '
                               'another --out)')
-    planner = Planner.load(args.hat)
+    planner = Planner.load(args.hat, args.ground)
     progress = (lambda _line: None) if args.quiet else (lambda line: print(line, flush=True))
     result, summary = run_case(planner, args.case, max_iter=args.max_iter,
                                method=args.method, progress=progress)
@@ -297,6 +306,7 @@ def plan(args: argparse.Namespace) -> PlanOutput:
     ref_path, report = export_reference(result.rollout, planner.reference, planner.model,
                                         files[3], samples=args.samples, overwrite=args.force)
     doc = {'case': args.case, 'name': problem.case.name, 'hat': problem.case.hat,
+           'ground': problem.case.ground,
            'method': args.method, 'iterations': result.iterations,
            'rollouts': result.evaluations, 'wall_s': result.wall_s,
            'converged': result.converged, 'message': result.message,

@@ -44,12 +44,17 @@ import numpy as np
 from pam_pogo_core.config import load_yaml, require
 from pam_pogo_core.errors import ConfigError, PlannerError
 from pam_pogo_core.planner.bspline import UniformBSpline
+from pam_pogo_core.planner.contact import GroundContact, GroundContactForce
 from pam_pogo_core.planner.model import HATS, N_Q, STANCE_ROTATION, SWING, HumanModel
 from pam_pogo_core.planner.normative import SwingReference
 from pam_pogo_core.planner.passive import PassiveParams, PassiveTorque
 
 #: The paper's names of the joints a case may actuate -> Pinocchio index.
 JOINT_INDEX = {f'q{i + 1}': i for i in range(3, N_Q)}
+GROUNDS = ('penalty', 'contact')
+#: Effective mass [kg] of the swing foot's heel or toe point along the vertical (the foot's
+#: inertia about the ankle over the lever, a few hundred grams), for the floor's step limit.
+_FOOT_POINT_MASS_KG = 0.3
 _CHECK_POINTS = ('heel', 'toe', 'knee')
 
 
@@ -64,6 +69,7 @@ class Numerics:
     swing_start: str = 'ground_consistent'
     contact_closure: bool = True
     initial_swing_velocity: str = 'foot_at_rest'
+    ground_contact: GroundContact = GroundContact()
 
     @property
     def n_steps(self) -> int:
@@ -93,6 +99,7 @@ class CaseSpec:
     q5_bound_rad: float | None = None  # the device's obliquity (device-feasible case)
     hat: str = 'rigid'                 # 'rigid' (Table 2) or 'lumbar' (the discussion's option)
     device: bool = False               # constrained to PAM (workspace and force capability)
+    ground: str = 'penalty'            # 'penalty' (eq. (13) only) or 'contact' (contact.py)
     torque_limit_nm: np.ndarray | None = None   # (10,) |tau| limits, inf where unlimited
     wp4: float = 0.0
     velocity_limit_rad_s: np.ndarray | None = None   # (10,) |qdot| limits, inf: unlimited
@@ -140,7 +147,8 @@ def load_cases(l_hip_m: float, path: Path | str = 'planner/cases.yaml'
         steps_per_check=int(num.get('steps_per_check', 10)),
         swing_start=str(num.get('swing_start', 'ground_consistent')),
         contact_closure=bool(num.get('contact_closure', True)),
-        initial_swing_velocity=str(num.get('initial_swing_velocity', 'foot_at_rest')))
+        initial_swing_velocity=str(num.get('initial_swing_velocity', 'foot_at_rest')),
+        ground_contact=_ground_contact(num.get('ground_contact', {})))
     if numerics.control_points_m < 6:
         raise ConfigError('numerics.control_points_m must be >= 6 (quintic, eq. (17))')
     if numerics.collision_checks < 1 or numerics.steps_per_check < 1:
@@ -178,6 +186,9 @@ def load_cases(l_hip_m: float, path: Path | str = 'planner/cases.yaml'
         hat = str(c.get('hat', 'rigid'))
         if hat not in HATS:
             raise ConfigError(f'{where}.hat must be one of {HATS}, got {hat!r}')
+        ground = str(c.get('ground', 'penalty'))
+        if ground not in GROUNDS:
+            raise ConfigError(f'{where}.ground must be one of {GROUNDS}, got {ground!r}')
         cases[int(key)] = CaseSpec(
             number=int(key), name=str(c.get('name', f'case {key}')), actuated=actuated,
             optimize=bool(c.get('optimize', True)), effort_weights=effort,
@@ -187,7 +198,7 @@ def load_cases(l_hip_m: float, path: Path | str = 'planner/cases.yaml'
             wp32=_number(w.get('wp32', 0.0), f'{where}.weights.wp32'),
             z1_offset_m=_z_offset(require(c, 'z1_offset', where), l_hip_m, f'{where}.z1_offset'),
             z2_offset_m=_z_offset(require(c, 'z2_offset', where), l_hip_m, f'{where}.z2_offset'),
-            q4_bound_rad=bounds['q4'], q5_bound_rad=bounds['q5'], hat=hat,
+            q4_bound_rad=bounds['q4'], q5_bound_rad=bounds['q5'], hat=hat, ground=ground,
             device=device is not None, torque_limit_nm=limits,
             wp4=_number(w.get('wp4', 0.0), f'{where}.weights.wp4'),
             velocity_limit_rad_s=speeds, wp5=_number(w.get('wp5', 0.0), f'{where}.weights.wp5'))
@@ -196,6 +207,20 @@ def load_cases(l_hip_m: float, path: Path | str = 'planner/cases.yaml'
                               'hold the torques and speeds inside what PAM and its safety '
                               'monitors allow)')
     return numerics, cases
+
+
+def _ground_contact(data: object) -> GroundContact:
+    if not isinstance(data, dict):
+        raise ConfigError('numerics.ground_contact: expected {stiffness_n_m, damping_n_s_m, '
+                          'transition_m}')
+    d = GroundContact()
+    return GroundContact(
+        stiffness_n_m=_number(data.get('stiffness_n_m', d.stiffness_n_m),
+                              'numerics.ground_contact.stiffness_n_m', positive=True),
+        damping_n_s_m=_number(data.get('damping_n_s_m', d.damping_n_s_m),
+                              'numerics.ground_contact.damping_n_s_m'),
+        transition_m=_number(data.get('transition_m', d.transition_m),
+                             'numerics.ground_contact.transition_m', positive=True))
 
 
 def _device_bounds(device: object, bounds: dict, l_hip_m: float, where: str
@@ -271,6 +296,7 @@ class Rollout:
     control_points: np.ndarray  # (m+1, n_actuated)
     first_ground_contact_s: float | None = None   # first check instant under the ground
     max_penetration_m: float = 0.0
+    ground_force_n: np.ndarray | None = None      # (N+1,) the floor's push (ground: contact)
 
 
 class SwingProblem:
@@ -334,6 +360,18 @@ class SwingProblem:
         self._vlim_pos = np.flatnonzero(np.isfinite(vlim))
         self._vlim = vlim[self._vlim_pos]
         self.y_ground = float(model.points(reference.q0, ('toe',))[0, 1])
+        self._contact = None
+        if case.ground == 'contact':
+            # The floor is explicit in the semi-implicit step: stable while omega dt and the
+            # damping's c dt / m stay well under 2.
+            gc = numerics.ground_contact
+            omega_dt = numerics.dt * np.sqrt(gc.stiffness_n_m / _FOOT_POINT_MASS_KG)
+            damp_dt = numerics.dt * gc.damping_n_s_m / _FOOT_POINT_MASS_KG
+            if omega_dt > 1.0 or damp_dt > 1.5:
+                raise PlannerError(f'ground: contact with this floor needs a smaller integration '
+                                   f'step than {1000 * numerics.dt:.1f} ms (omega dt '
+                                   f'{omega_dt:.2f} > 1 or c dt / m {damp_dt:.2f} > 1.5)')
+            self._contact = GroundContactForce(model, numerics.ground_contact, self.y_ground)
         self.evaluations = 0
 
     # -- parameters ------------------------------------------------------------------------
@@ -465,6 +503,8 @@ class SwingProblem:
             # d qdot_j / d theta: joint j's block of the basis derivative row
             blocks = [slice(int(j) * self.n_free, (int(j) + 1) * self.n_free) for j in vlim_pos]
         tau_rec = np.zeros((n + 1, N_Q)) if record else None
+        floor_rec = np.zeros(n + 1) if record else None
+        contact_eval = self._contact
         pts_rec = np.zeros((n + 1, 7, 3)) if record else None
         first_contact = None
         max_pen = 0.0
@@ -481,10 +521,16 @@ class SwingProblem:
                 q[pas] = qp
                 v[pas] = vp
             pe = passive_eval(q[swing], v[swing])
+            # The floor's push on the foot (contact.py), subtracted from the inverse dynamics.
+            floor = contact_eval(q, v, gradient) if contact_eval is not None else None
+            if record and floor is not None:
+                floor_rec[k] = contact_eval.last_force_n
             if n_p:
                 a0 = a_traj[k].copy()
                 a0[pas] = 0.0
                 tau0 = hm.rnea(dd, q, v, a0)
+                if floor is not None:
+                    tau0 = tau0 - floor[0]
                 mass = hm.crba(dd, q)
                 if not identity:
                     tau0 = tau0[perm]
@@ -499,6 +545,10 @@ class SwingProblem:
             a = a_traj[k]
             if gradient:
                 tau, dtau_dq, dtau_dv, mass = hm.rnea_derivatives(dd, q, v, a)
+                if floor is not None:
+                    tau = tau - floor[0]
+                    dtau_dq = dtau_dq - floor[1]
+                    dtau_dv = dtau_dv - floor[2]
                 if not identity:
                     tau = tau[perm]
                     dtau_dq = dtau_dq[perm][:, perm]
@@ -508,6 +558,8 @@ class SwingProblem:
                 tau = tau0 + mass[:, sp] @ u
             else:
                 tau = hm.rnea(dd, q, v, a)
+                if floor is not None:
+                    tau = tau - floor[0]
                 if not identity:
                     tau = tau[perm]
             tau_act = tau[sa].copy()
@@ -628,6 +680,7 @@ class SwingProblem:
         if record:
             roll = Rollout(t=self.t.copy(), q=q_traj, v=v_traj, a=a_traj, tau=tau_rec,
                            points=pts_rec, terms=terms, y_ground=y_g, control_points=ctrl,
-                           first_ground_contact_s=first_contact, max_penetration_m=max_pen)
+                           first_ground_contact_s=first_contact, max_penetration_m=max_pen,
+                           ground_force_n=floor_rec)
             return terms, grad, roll, None
         return terms, grad, None, ((res, jres) if residuals else None)

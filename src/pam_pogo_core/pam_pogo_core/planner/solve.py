@@ -217,4 +217,10 @@ def table5(rollout: Rollout, reference_q: np.ndarray, reference_qf: np.ndarray) 
                          float(np.rad2deg(rollout.q[:, 3].max()))),
         'first_ground_contact_s': rollout.first_ground_contact_s,
         'max_ground_penetration_m': float(rollout.max_penetration_m),
+        # With the floor (ground: contact): how long it carried the foot, and how hard.
+        'floor_contact_s': (None if rollout.ground_force_n is None else
+                            float(np.count_nonzero(rollout.ground_force_n[:-1])
+                                  * (rollout.t[1] - rollout.t[0]))),
+        'floor_force_max_n': (None if rollout.ground_force_n is None else
+                              float(rollout.ground_force_n.max())),
     }
