@@ -503,8 +503,8 @@ class SwingProblem:
             # d qdot_j / d theta: joint j's block of the basis derivative row
             blocks = [slice(int(j) * self.n_free, (int(j) + 1) * self.n_free) for j in vlim_pos]
         tau_rec = np.zeros((n + 1, N_Q)) if record else None
-        floor_rec = np.zeros(n + 1) if record else None
         contact_eval = self._contact
+        floor_rec = np.zeros(n + 1) if record and contact_eval is not None else None
         pts_rec = np.zeros((n + 1, 7, 3)) if record else None
         first_contact = None
         max_pen = 0.0
