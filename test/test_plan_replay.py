@@ -21,13 +21,16 @@ def test_case5_replays_on_the_workcell_and_the_leg_swings_with_the_achieved_pelv
                                                                                  capsys):
     from rosbags.highlevel import AnyReader
 
+    from pam_pogo_core.config import config_dir
     out = tmp_path / 'plan'
+    person = tmp_path / 'person.yaml'                # a subject outside config/: its id counts
+    person.write_text((config_dir() / 'subjects' / 'SCI2.yaml').read_text())
     assert plan_replay.main(['--case', '5', '--out', str(out), '--quiet', '--replay',
-                             '--cycles', '3']) == 0
+                             '--cycles', '3', '--subject-file', str(person)]) == 0
     text = capsys.readouterr().out
     assert 'SetMode replay check: passes' in text and 'pelvis PAM achieved' in text
     doc = json.loads((out / 'case5_replay.json').read_text())
-    assert doc['subject'] == 'SCI1' and doc['replayed_cycles'] >= 2
+    assert doc['subject'] == 'SCI2' and doc['replayed_cycles'] >= 2
     # About 40 % of each 1.27 s cycle is the swing: ~250 samples a cycle at 500 Hz.
     assert doc['swing_samples'] > 2 * 200
     rms = doc['pelvis_rms_error']
@@ -54,7 +57,9 @@ def test_case3_is_refused_by_setmode_with_the_reason_and_the_bag_kept(tmp_path, 
     assert plan_replay.main(['--case', '3', '--out', str(out), '--quiet', '--replay']) == 1
     err = capsys.readouterr().err
     assert 'set_mode replay refused' in err and 'hard stop' in err
-    assert (out / 'case3_replay' / 'bag' / 'metadata.yaml').exists()
+    assert 'bag is kept' in err
+    assert (out / 'case3_replay.partial' / 'bag' / 'metadata.yaml').exists()
+    assert not (out / 'case3_replay').exists()
     assert (out / 'case3_reference.npz').exists()
 
 
@@ -62,4 +67,9 @@ def test_a_bad_subject_is_refused_before_planning(tmp_path, capsys):
     assert plan_replay.main(['--case', '5', '--out', str(tmp_path / 'p'), '--quiet',
                              '--replay', '--subject', 'NOBODY']) == 1
     assert 'NOBODY' in capsys.readouterr().err
-    assert not (tmp_path / 'p' / 'case5_results.json').exists()
+    broken = tmp_path / 'broken.yaml'
+    broken.write_text('id: X\nbody_weight_n: -3\n')
+    assert plan_replay.main(['--case', '5', '--out', str(tmp_path / 'p'), '--quiet',
+                             '--replay', '--subject-file', str(broken)]) == 1
+    assert 'pam-pogo plan:' in capsys.readouterr().err
+    assert not (tmp_path / 'p').exists() or not any((tmp_path / 'p').iterdir())

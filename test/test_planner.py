@@ -233,9 +233,13 @@ def test_gradient_matches_finite_differences_on_a_short_rollout(models, passive,
     spec = replace(cases[case], ground='penalty')     # a 10 ms step is too long for the floor
     problem = SwingProblem(models[spec.hat], passive, ref, spec, short_numerics)
     rng = np.random.default_rng(case)
-    theta = problem.initial_guess() + 0.02 * rng.normal(size=problem.n_params)
-    if case == 5:      # the lumbar HAT, and the device's torque penalty active
-        assert problem.model.hat == 'lumbar' and problem.rollout(theta).terms.device > 0
+    theta = problem.initial_guess() + (0.3 if case == 5 else 0.02) * rng.normal(
+        size=problem.n_params)
+    if case == 5:      # the lumbar HAT, and the device's torque and speed penalties active
+        roll = problem.rollout(theta)
+        assert problem.model.hat == 'lumbar' and roll.terms.device > 0
+        assert np.all((np.abs(roll.v[:-1, 3:5]) > spec.velocity_limit_rad_s[3:5]).any(axis=0))
+        assert np.all((np.abs(roll.tau[:-1, 3:5]) > spec.torque_limit_nm[3:5]).any(axis=0))
     cost, grad = problem.cost_and_gradient(theta)
     assert cost == pytest.approx(problem.cost(theta), rel=1e-12)
     h = 1e-6

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -115,7 +116,9 @@ def achieved_pelvis(bag: Path) -> AchievedPelvis:
     """Read the replayed window of a plan-replay bag (between the ``plan_replay`` events).
 
     Each reference sample (stamped for the step it is for) is paired with the measured pose
-    of that step and with the replay phase the timer had one step earlier, which produced it.
+    and the gait phase stamped with the same step: the replay node computes the reference of
+    step k + 1 after advancing its timer, so the phase message of k + 1 carries the T_rep it
+    was taken at (``fill_phase_and_reference``).
 
     Raises:
         pam_pogo_core.errors.AnalysisError: unreadable bag, or no replayed window in it.
@@ -131,7 +134,7 @@ def achieved_pelvis(bag: Path) -> AchievedPelvis:
     ref = s.series[names.REFERENCE].window(starts[0], ends[-1])
     ph = s.series[names.GAIT_PHASE]
     key = lambda t: np.round(np.asarray(t) / SAMPLE_PERIOD_S).astype(np.int64)  # noqa: E731
-    k_kin, k_ref, k_ph = key(kin.t), key(ref.t), key(ph.t) + 1
+    k_kin, k_ref, k_ph = key(kin.t), key(ref.t), key(ph.t)
     common, i_kin, i_ref = np.intersect1d(k_kin, k_ref, return_indices=True)
     common, j, i_ph = np.intersect1d(common, k_ph, return_indices=True)
     i_kin, i_ref = i_kin[j], i_ref[j]
@@ -154,35 +157,62 @@ class SwingComparison:
     achieved: Rollout
     planned_table5: dict
     achieved_table5: dict
-    pelvis_rms: np.ndarray         # (5,) RMS achieved-minus-reference over the swing samples
+    pelvis_rms: np.ndarray         # (5,) RMS achieved minus the reference PAM tracked
+    plan_rms: np.ndarray           # (5,) RMS achieved minus the planned pelvis (what the leg got)
     samples: int
 
 
+def planned_pose(out: plan_cli.PlanOutput, t: np.ndarray) -> np.ndarray:
+    """The planned pelvis pose (n, 5) at swing times t, in the exported reference's terms
+    (the midline and the cycle-mean translation taken off as ``export.planned_cycle`` does;
+    the reference itself differs from it by the closure ramp, mm)."""
+    from pam_pogo_core.geometry import load_geometry
+    from pam_pogo_core.planner.export import planned_cycle, task_vectors
+
+    planner, roll = out.planner, out.result.rollout
+    traj = MeanTrajectory.load(out.reference_path)
+    geom = load_geometry()
+    _, report = planned_cycle(roll, planner.reference, planner.model, samples=traj.samples,
+                              geometry=geom)
+    q = np.stack([np.interp(t, roll.t, roll.q[:, j]) for j in range(roll.q.shape[1])], axis=1)
+    pose = (task_vectors(q, planner.reference.stance_leg(t), planner.model, geom)
+            - report.midline)[:, _POSE]
+    pose[:, :3] -= report.translation_mean_m
+    return pose
+
+
 def compare_swings(out: plan_cli.PlanOutput, pelvis: AchievedPelvis) -> SwingComparison:
-    """The passive leg's swing under the planned and under the achieved pelvis."""
+    """The passive leg's swing under the planned and under the achieved pelvis (the achieved
+    pose minus the planned one, so the closure ramp PAM was given counts too)."""
     planner, result = out.planner, out.result
     problem = planner.problems[result.case]
     traj = MeanTrajectory.load(out.reference_path)
     t = swing_times(pelvis.phase, traj.period_s, traj.heel_strike_phase,
                     planner.reference.t_f)
     inside = np.isfinite(t)
-    achieved = achieved_rollout(problem, result.theta, result.rollout, t[inside],
-                                pelvis.error[inside])
+    achieved_pose = pelvis.reference[inside] + pelvis.error[inside]
+    off_plan = achieved_pose - planned_pose(out, t[inside])
+    achieved = achieved_rollout(problem, result.theta, result.rollout, t[inside], off_plan)
     ref_q = planner.reference.q(result.rollout.t)
     err = pelvis.error[inside]
     return SwingComparison(result.rollout, achieved,
                            table5(result.rollout, ref_q, planner.reference.qf),
                            table5(achieved, ref_q, planner.reference.qf),
-                           np.sqrt(np.mean(err * err, axis=0)), int(np.count_nonzero(inside)))
+                           np.sqrt(np.mean(err * err, axis=0)),
+                           np.sqrt(np.mean(off_plan * off_plan, axis=0)),
+                           int(np.count_nonzero(inside)))
 
 
 def format_comparison(c: SwingComparison) -> str:
     """Table 5's error columns for the planned and the achieved pelvis."""
     from pam_pogo_core.planner.solve import SWING_JOINT_LABELS
-    rms = c.pelvis_rms
-    lines = [f'pelvis PAM achieved over the swing ({c.samples} samples): RMS error '
-             f'x {1000 * rms[0]:.1f} mm, y {1000 * rms[1]:.1f} mm, z {1000 * rms[2]:.1f} mm, '
-             f'rotation {np.rad2deg(rms[3]):.2f} deg, obliquity {np.rad2deg(rms[4]):.2f} deg',
+    def rms_text(rms: np.ndarray) -> str:
+        return (f'x {1000 * rms[0]:.1f} mm, y {1000 * rms[1]:.1f} mm, z {1000 * rms[2]:.1f} mm, '
+                f'rotation {np.rad2deg(rms[3]):.2f} deg, obliquity {np.rad2deg(rms[4]):.2f} deg')
+
+    lines = [f'pelvis PAM achieved over the swing ({c.samples} samples), RMS against the '
+             f'reference it tracked: {rms_text(c.pelvis_rms)}',
+             f'  against the plan: {rms_text(c.plan_rms)}',
              'swing joint                            |q_f| planned  achieved   '
              '|q(t)|avg planned  achieved [deg]']
     p, a = c.planned_table5, c.achieved_table5
@@ -259,60 +289,91 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument('--subject', default='SCI1',
                    help='simulated subject in the belt (config/subjects; default SCI1)')
     g.add_argument('--subject-file', type=Path, default=None,
-                   help='a subject file anywhere (its id is the subject)')
+                   help='a subject file anywhere (the subject is then its id)')
     g.add_argument('--seed', type=int, default=1, help='plant seed (default 1)')
     g.add_argument('--cycles', type=int, default=8,
                    help='replayed cycles recorded after settling (default 8)')
     return parser
 
 
+def _replay_subject(args: argparse.Namespace) -> Path | None:
+    """Check the subject before anything is planned or written; returns the --subject-file
+    (absolute) or None, and sets ``args.subject`` to the file's id."""
+    from pam_pogo_core.walker import load_subject
+    if args.subject_file is None:
+        person = subject_path(ProtocolOptions(subject=args.subject))
+        if not person.is_file():
+            raise FileNotFoundError(f'subject {args.subject}: no file {person} (a subject of '
+                                    'config/subjects, or --subject-file PATH)')
+        return None
+    path = Path(args.subject_file).expanduser().resolve()
+    if not path.is_file():
+        raise FileNotFoundError(f'--subject-file {args.subject_file}: no such file')
+    args.subject = load_subject(path).id
+    return path
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``pam-pogo plan --case N [...] [--replay [--subject S] [--cycles N]]``."""
+    """``pam-pogo plan --case N [...] [--replay [--subject S] [--cycles N]]``.
+
+    With ``--replay --force`` the new replay is recorded beside the old one
+    (``caseN_replay.partial``) and only replaces it when it succeeded; a failed one is kept
+    there for a look, the old one untouched.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.max_iter < 1:
         parser.error('--max-iter must be >= 1')
+    if args.samples < 40 or args.samples % 2:
+        parser.error('--samples must be even and >= 40')
     if args.cycles < 1:
         parser.error('--cycles must be >= 1')
-    subject_file = args.subject_file.resolve() if args.subject_file else None
     try:
         if args.replay:
+            subject_file = _replay_subject(args)
             out_dir, _ = plan_cli.output_files(args)
             session = out_dir / f'case{args.case}_replay'
-            if session.exists() and any(session.iterdir()) and not args.force:
-                raise FileExistsError(f'refusing to overwrite {session} (use --force or another '
-                                      '--out)')
-            person = subject_path(ProtocolOptions(subject=args.subject,
-                                                  subject_file=subject_file))
-            if not person.is_file():
-                raise FileNotFoundError(f'subject {args.subject}: no file {person} (a subject '
-                                        'of config/subjects, or --subject-file PATH)')
+            outputs = [session, out_dir / f'case{args.case}_replay.png',
+                       out_dir / f'case{args.case}_replay.json']
+            existing = [str(f) for f in outputs if f.exists()]
+            if existing and not args.force:
+                raise FileExistsError(f'refusing to overwrite {", ".join(existing)} (use '
+                                      '--force or another --out)')
         out = plan_cli.plan(args)
         if not args.replay:
             return 0
-        if session.exists() and args.force:
-            import shutil
-            shutil.rmtree(session)
+        partial = session.with_name(session.name + '.partial')
+        if partial.exists():
+            shutil.rmtree(partial)          # a failed attempt of an earlier run
         print(f'replaying the plan on the in-process workcell, subject {args.subject} ...',
               flush=True)
-        bag = replay_reference(out.reference_path, session, subject=args.subject,
-                               subject_file=subject_file, seed=args.seed, cycles=args.cycles,
-                               progress=not args.quiet)
+        try:
+            bag = replay_reference(out.reference_path, partial, subject=args.subject,
+                                   subject_file=subject_file, seed=args.seed,
+                                   cycles=args.cycles, progress=not args.quiet)
+        except (ProtocolError, PamPogoError):
+            print(f'pam-pogo plan: the failed replay\'s bag is kept in {partial}',
+                  file=sys.stderr)
+            raise
+        if session.exists():
+            shutil.rmtree(session)
+        partial.rename(session)
+        bag = session / 'bag'
         pelvis = achieved_pelvis(bag)
         comparison = compare_swings(out, pelvis)
         print(format_comparison(comparison))
-        png = write_comparison_plot(out, comparison, pelvis,
-                                    out.out / f'case{args.case}_replay.png')
+        png = write_comparison_plot(out, comparison, pelvis, outputs[1])
+        axes = ('x_m', 'y_m', 'z_m', 'rotation_rad', 'obliquity_rad')
         doc: dict[str, Any] = {
             'case': args.case, 'subject': args.subject, 'seed': args.seed, 'bag': str(bag),
-            'replayed_cycles': pelvis.cycles, 'swing_samples': comparison.samples,
-            'pelvis_rms_error': dict(zip(('x_m', 'y_m', 'z_m', 'rotation_rad',
-                                          'obliquity_rad'), comparison.pelvis_rms.tolist())),
+            'plan': str(out.files[2]), 'replayed_cycles': pelvis.cycles,
+            'swing_samples': comparison.samples,
+            'pelvis_rms_error': dict(zip(axes, comparison.pelvis_rms.tolist())),
+            'pelvis_rms_off_plan': dict(zip(axes, comparison.plan_rms.tolist())),
             'planned': plan_cli._jsonable(comparison.planned_table5),
             'achieved': plan_cli._jsonable(comparison.achieved_table5)}
-        js = out.out / f'case{args.case}_replay.json'
-        js.write_text(json.dumps(doc, indent=2) + '\n', encoding='utf-8')
-        for f in (bag, png, js):
+        outputs[2].write_text(json.dumps(doc, indent=2) + '\n', encoding='utf-8')
+        for f in (bag, png, outputs[2]):
             print(f'wrote {f}')
     except (PamPogoError, ProtocolError, OSError) as exc:
         print(f'pam-pogo plan: {exc}', file=sys.stderr)

@@ -332,6 +332,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.max_iter < 1:
         parser.error('--max-iter must be >= 1')
+    if args.samples < 40 or args.samples % 2:
+        parser.error('--samples must be even and >= 40')
     try:
         plan(args)
     except (PamPogoError, OSError) as exc:

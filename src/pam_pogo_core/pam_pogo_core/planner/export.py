@@ -7,9 +7,13 @@ cycle is built from it the way the paper's symmetry assumption (section 2.1) imp
    other leg's toe-off (same time scaling as the swing); the planned stance-hip rotations meet
    the normative ones with equal position and velocity at heel strike (end conditions, eqs.
    (20)-(21)), so the splice is C1;
-2. second half = the first mirrored left <-> right;
-3. the small left/right asymmetry of the recording (mm, tenths of a degree) is spread over the
-   half cycle with a smoothstep so the cycle closes exactly;
+2. second half = the first mirrored left <-> right, about the walking midline: the lateral,
+   rotation and obliquity values half way between the half cycle's start and its end (the
+   recording's lateral origin is not the midline: mirrored about 0 the cycle jumped 66 mm
+   sideways, 1.1 deg in rotation and 1.7 deg in obliquity), so those axes close exactly; the
+   rotation and obliquity are thereby shifted by that midpoint (``ExportReport.midline``);
+3. the remaining left/right asymmetry of the recording (forward, vertical, the legs) is spread
+   over the half cycle with a smoothstep so the cycle closes exactly;
 4. T = 0 is put at the lateral minimum, as a teach is segmented (phase.py), and the pelvis
    translation is taken about its cycle mean (the replay's offset sets the working point).
 
@@ -53,6 +57,10 @@ class ExportReport:
     #: The cycle-mean pelvis position taken off the exported translations (paper's frame
     #: mapped to REP 103) [m]: the plan's pose x at sample time is ``task[:3] - mean``.
     translation_mean_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    #: The walking midline taken off the mirrored axes (lateral [m], rotation and obliquity
+    #: [rad]; zero elsewhere): the plan's pose is ``task - midline`` before the translation
+    #: mean is taken off.
+    midline: np.ndarray = field(default_factory=lambda: np.zeros(N_TASK))
 
 
 def task_vectors(q: np.ndarray, stance_leg: np.ndarray, model: HumanModel, geom: Geometry,
@@ -123,8 +131,12 @@ def planned_cycle(rollout: Rollout, reference: SwingReference, model: HumanModel
     q[~swing] = reference.q(t[~swing])
     limited: dict[str, int] = {}
     task = task_vectors(q, reference.stance_leg(t), model, geom, limited)
-    # Close the cycle: the half cycle must end where the mirrored start begins.
+    # Close the cycle: the half cycle must end where the mirrored start begins. Mirror about
+    # the midline (half way between start and end on the axes the mirror negates).
     end = task_vectors(reference.q(half), reference.stance_leg(half), model, geom)[0]
+    midline = np.where(_MIRROR_SIGN < 0, 0.5 * (task[0] + end), 0.0)
+    task -= midline
+    end = end - midline
     jump = mirror(task[0]) - end
     task += np.outer(smoothstep(t / half, 0), jump)
     cycle = np.vstack([task, mirror(task)])
@@ -135,7 +147,7 @@ def planned_cycle(rollout: Rollout, reference: SwingReference, model: HumanModel
     heel_strike = ((reference.t_f / (2.0 * half)) - start / samples) % 1.0
     traj = MeanTrajectory.from_positions(cycle, 2.0 * half, source='planner', has_pogo=False,
                                          cycles=0, heel_strike_phase=heel_strike)
-    return traj, ExportReport(2.0 * half, samples, heel_strike, limited, jump, mean)
+    return traj, ExportReport(2.0 * half, samples, heel_strike, limited, jump, mean, midline)
 
 
 def export_reference(rollout: Rollout, reference: SwingReference, model: HumanModel,

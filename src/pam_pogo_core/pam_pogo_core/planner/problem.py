@@ -132,7 +132,7 @@ def _z_offset(value: object, l_hip: float, where: str) -> float:
 
 def load_cases(l_hip_m: float, path: Path | str = 'planner/cases.yaml'
                ) -> tuple[Numerics, dict[int, CaseSpec]]:
-    """Read the numerics and the four cases (Table 4 weights).
+    """Read the numerics and the cases (the paper's four with Table 4's weights, and more).
 
     Raises:
         ConfigError: a missing or invalid value, naming it.
@@ -237,8 +237,8 @@ def _device_bounds(device: object, bounds: dict, l_hip_m: float, where: str
     from pam_pogo_core.geometry import load_geometry
     from pam_pogo_core.planner.device import torque_limits
     if not isinstance(device, dict):
-        raise ConfigError(f'{where}: expected {{geometry: FILE, stop_margin_deg: M, '
-                          'force_margin: F}')
+        raise ConfigError(f'{where}: expected {{geometry: FILE, safety: FILE, '
+                          'stop_margin_deg: M, force_margin: F, speed_margin: S}')
     geom = load_geometry(str(device.get('geometry', 'geometry.yaml')))
     margin = np.deg2rad(_number(device.get('stop_margin_deg', 0.0), f'{where}.stop_margin_deg'))
     margins = {k: _number(require(device, k, where), f'{where}.{k}', positive=True)
@@ -274,7 +274,7 @@ class CostTerms:
     ground: float = 0.0        # J_p1, eq. (13)
     legs: float = 0.0          # J_p2, eq. (14)
     final: float = 0.0         # J_p3, eq. (16)
-    device: float = 0.0        # J_p4, torques beyond PAM's capability (device case)
+    device: float = 0.0        # J_p4, torques and speeds beyond PAM's (device case)
 
     @property
     def total(self) -> float:
