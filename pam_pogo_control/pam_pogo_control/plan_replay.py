@@ -322,10 +322,7 @@ def main(argv: list[str] | None = None) -> int:
     """
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.max_iter < 1:
-        parser.error('--max-iter must be >= 1')
-    if args.samples < 40 or args.samples % 2:
-        parser.error('--samples must be even and >= 40')
+    plan_cli.check_args(parser, args)
     if args.cycles < 1:
         parser.error('--cycles must be >= 1')
     try:

@@ -34,7 +34,7 @@ import numpy as np
 from pam_pogo_core.config import load_yaml
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import (HIP_CYLINDERS, KNEE_CYLINDERS, N_CYL, N_PAM_CYL, N_TASK,
-                                    Geometry, pam_lengths, pam_wrench_capability)
+                                    Geometry, pam_capability, pam_lengths)
 from pam_pogo_core.pneumatics import CylinderBank, seal_friction
 from pam_pogo_core.timing import SAMPLE_PERIOD_S
 from pam_pogo_core.walker import BODY_AXES, N_BODY, Subject, Walker
@@ -645,7 +645,7 @@ def pam_force_capability(geom: Geometry, direction: np.ndarray, *,
     """Largest pure force [N] PAM can apply on the belt along ``direction`` (section II.A.1).
 
     The moments about rotation and obliquity held at zero, so the force is a pure force
-    (:func:`pam_pogo_core.geometry.pam_wrench_capability` with a unit force wrench).
+    (:func:`pam_pogo_core.geometry.pam_capability` of a unit force wrench).
 
     Args:
         geom: device geometry.
@@ -655,4 +655,4 @@ def pam_force_capability(geom: Geometry, direction: np.ndarray, *,
     """
     d = np.zeros(5)
     d[:3] = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
-    return pam_wrench_capability(geom, d, pose=pose, supply_gauge_pa=supply_gauge_pa)
+    return pam_capability(geom, d, pose=pose, supply_gauge_pa=supply_gauge_pa)

@@ -302,36 +302,40 @@ def pam_length_jacobian(geom: Geometry, pose: np.ndarray, eps: float = 1e-6) -> 
     return jac
 
 
-def pam_wrench_capability(geom: Geometry, wrench: np.ndarray, *,
-                          pose: np.ndarray | None = None,
-                          supply_gauge_pa: float | None = None) -> float:
-    """Largest multiple t of a pelvis wrench PAM can apply at ``pose`` (section II.A.1).
+def pam_capability(geom: Geometry, target: np.ndarray, *, pose: np.ndarray | None = None,
+                   rows: np.ndarray | None = None, supply_gauge_pa: float | None = None
+                   ) -> float:
+    """Largest multiple t of ``target`` that PAM can produce at ``pose`` (section II.A.1).
 
-    ``wrench`` is a generalized force on the five PAM axes (N along x, y, z; N m about
-    rotation and obliquity). Solves the linear program: maximise t subject to ``J^T f = t w``
-    and ``-p_s A_b <= f_i <= p_s A_a`` for every cylinder (gauge supply on one side, atmosphere
-    on the other), with J the length Jacobian of the six PAM cylinders. ``t >= 1``: PAM can
-    apply ``wrench`` there; a pure force along d is ``wrench = (d, 0, 0)``.
+    The linear program: maximise t subject to ``rows J^T f = t target`` and
+    ``-p_s A_b <= f_i <= p_s A_a`` for every cylinder (gauge supply on one side, atmosphere on
+    the other), with J the length Jacobian of the six PAM cylinders, so ``J^T f`` is the
+    generalized force on the five PAM axes (N along x, y, z; N m about rotation and
+    obliquity). ``rows`` (m, 5) picks what is asked of it (default the identity: a whole
+    wrench; :func:`pam_pogo_core.planner.device.stance_hip_capability` asks for moments about
+    the stance hip and leaves the net force free). ``t >= 1``: PAM can produce ``target``.
 
     Raises:
-        ValueError: a zero or non-finite wrench.
+        ValueError: a zero or non-finite target, or rows of the wrong shape.
         RuntimeError: the LP solver failed.
     """
     from scipy.optimize import linprog
 
-    w = np.asarray(wrench, dtype=float)
-    if w.shape != (5,) or not np.all(np.isfinite(w)) or not np.any(w):
-        raise ValueError(f'wrench must be a finite, non-zero 5-vector, got {wrench!r}')
+    w = np.asarray(target, dtype=float)
+    rows = np.eye(5) if rows is None else np.asarray(rows, dtype=float)
+    if rows.ndim != 2 or rows.shape[1] != 5 or w.shape != (rows.shape[0],):
+        raise ValueError(f'need rows (m, 5) and a target (m,), got {rows.shape} and {w.shape}')
+    if not np.all(np.isfinite(w)) or not np.any(w):
+        raise ValueError(f'target must be finite and non-zero, got {target!r}')
     pose = np.zeros(5) if pose is None else np.asarray(pose, dtype=float)
     ps = (geom.supply_pressure_pa - geom.atmosphere_pa) if supply_gauge_pa is None \
         else float(supply_gauge_pa)
-    jac = pam_length_jacobian(geom, pose)
-    a_eq = np.hstack([jac.T, -w[:, None]])
+    a_eq = np.hstack([rows @ pam_length_jacobian(geom, pose).T, -w[:, None]])
     cost = np.zeros(N_PAM_CYL + 1)
     cost[-1] = -1.0
     spec = geom.pam_cylinder
     bounds = [(-ps * spec.area_b_m2, ps * spec.area_a_m2)] * N_PAM_CYL + [(0.0, None)]
-    res = linprog(cost, A_eq=a_eq, b_eq=np.zeros(5), bounds=bounds, method='highs')
+    res = linprog(cost, A_eq=a_eq, b_eq=np.zeros(w.size), bounds=bounds, method='highs')
     if not res.success:
         raise RuntimeError(f'force capability LP failed: {res.message}')
     return float(res.x[-1])

@@ -326,14 +326,19 @@ def plan(args: argparse.Namespace) -> PlanOutput:
                                                                          ref_path])
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``pam-pogo plan --case N [--out DIR] [--max-iter N]``; returns the exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+def check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Refuse bad option values before anything is solved (``parser.error`` exits 2)."""
     if args.max_iter < 1:
         parser.error('--max-iter must be >= 1')
     if args.samples < 40 or args.samples % 2:
         parser.error('--samples must be even and >= 40')
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``pam-pogo plan --case N [--out DIR] [--max-iter N]``; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    check_args(parser, args)
     try:
         plan(args)
     except (PamPogoError, OSError) as exc:

@@ -12,7 +12,7 @@ with J the cylinders' length Jacobian (generalized belt forces ``Q = J^T f``: x,
 moments about rotation and obliquity) and A the two rows that take Q to moments about the
 stance hip's vertical axis and its forward axis (``Q_rot + z . (r x F)``, ``Q_obl + x' . (r x
 F)``, r from the stance hip to the belt origin); the net force goes into the stance leg. It is
-:func:`pam_pogo_core.geometry.pam_wrench_capability`'s LP with the stance hip as the pivot.
+:func:`pam_pogo_core.geometry.pam_capability`'s LP with the stance hip as the pivot.
 
 Frames: the planner's paper axes map to the workcell's REP 103 axes as in ``export.py``
 (rotation = q4, obliquity = q5); the stance (left) hip sits ``l_hip / 2`` to the left (+y) of
@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pam_pogo_core.geometry import N_PAM_CYL, Geometry, pam_length_jacobian, pelvis_rotation
+from pam_pogo_core.geometry import Geometry, pam_capability, pelvis_rotation
 from pam_pogo_core.planner.model import LUMBAR
 
 #: Directions (tau4, tau5) whose capabilities bound the box :func:`torque_limits` returns.
@@ -40,11 +40,9 @@ def stance_hip_capability(geom: Geometry, torque: np.ndarray, pose: np.ndarray,
         ValueError: a zero or non-finite torque.
         RuntimeError: the LP solver failed.
     """
-    from scipy.optimize import linprog
-
     tau = np.asarray(torque, dtype=float)
-    if tau.shape != (2,) or not np.all(np.isfinite(tau)) or not np.any(tau):
-        raise ValueError(f'torque must be a finite, non-zero (tau4, tau5), got {torque!r}')
+    if tau.shape != (2,):
+        raise ValueError(f'torque must be (tau4, tau5), got {torque!r}')
     pose = np.asarray(pose, dtype=float)
     rot = pelvis_rotation(pose[3], pose[4], 0.0)
     r = rot @ np.array([0.0, -0.5 * l_hip_m, 0.0])          # stance hip -> belt origin
@@ -53,17 +51,7 @@ def stance_hip_capability(geom: Geometry, torque: np.ndarray, pose: np.ndarray,
     rows = np.zeros((2, 5))
     rows[0, :3], rows[0, 3] = np.cross(z, r), 1.0
     rows[1, :3], rows[1, 4] = np.cross(x_after_rotation, r), 1.0
-    a_eq = np.hstack([rows @ pam_length_jacobian(geom, pose).T, -tau[:, None]])
-    ps = (geom.supply_pressure_pa - geom.atmosphere_pa) if supply_gauge_pa is None \
-        else float(supply_gauge_pa)
-    spec = geom.pam_cylinder
-    bounds = [(-ps * spec.area_b_m2, ps * spec.area_a_m2)] * N_PAM_CYL + [(0.0, None)]
-    cost = np.zeros(N_PAM_CYL + 1)
-    cost[-1] = -1.0
-    res = linprog(cost, A_eq=a_eq, b_eq=np.zeros(2), bounds=bounds, method='highs')
-    if not res.success:
-        raise RuntimeError(f'stance-hip capability LP failed: {res.message}')
-    return float(res.x[-1])
+    return pam_capability(geom, tau, pose=pose, rows=rows, supply_gauge_pa=supply_gauge_pa)
 
 
 def torque_limits(geom: Geometry, l_hip_m: float, margin: float) -> np.ndarray:
