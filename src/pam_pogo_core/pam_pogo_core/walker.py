@@ -397,6 +397,9 @@ class Walker:
         w_p = 2.0 * np.pi * m.passive_bandwidth_hz
         s = subject.strength
         self.muscle_stiffness = (s * w_m ** 2 + w_p ** 2) * self.inertia
+        # The share of that stiffness the muscles make (the rest is passive tissue): what
+        # activates them, for the EMG (:meth:`active_torque`).
+        self._active_share = s * w_m ** 2 / (s * w_m ** 2 + w_p ** 2)
         self.muscle_damping = 2.0 * m.damping_ratio * np.sqrt(self.muscle_stiffness * self.inertia)
         # The share of the pattern's driving force the person produces (module docstring).
         self.drive = s
@@ -558,6 +561,18 @@ class Walker:
         """Body position and velocity (12,) on the intended pattern at the current phase."""
         self._pattern(self.phase, self.cadence_hz)
         return self.q_star.copy(), self.qd_star.copy()
+
+    def active_torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """The muscles' own share of the person's force (12,) at the latest :meth:`step`, for
+        body state (q, qd): the active part of the pattern's stiffness and damping and the
+        feed-forward, without the passive tissue, the trainer and the harness (what surface EMG
+        sees; :mod:`pam_pogo_core.emg`). Computed on demand, off the plant's hot path."""
+        own = self.muscle_stiffness * (self.q_star - q)
+        own += self._drive_damping * self.qd_star
+        own -= self.muscle_damping * qd
+        own *= self._active_share
+        own += self._ff_force
+        return own
 
     # -- the step --
     def step(self, q: np.ndarray, qd: np.ndarray, robot_power_w: float, dt: float) -> np.ndarray:
