@@ -4,6 +4,7 @@ plant:
   ros__parameters:
     lockstep: true                     # read-only; pam-pogo up sets it from the graph's time_mode
     geometry_file: geometry.yaml       # read-only: the one geometry (and pneumatics)
+    emg_file: emg.yaml                 # read-only: simulated surface EMG on /pam/emg ('' : none)
     belt_piece_kg: 2.4                 # read-only: belt piece; + 6 x 0.6 kg of rods = 6 kg moving mass
     subject_file: subjects/SCI2.yaml   # who walks (Table II); settable: a new person steps on
     seed: 0                            # one random generator for walker and sensors

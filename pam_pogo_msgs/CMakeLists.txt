@@ -6,8 +6,30 @@ find_package(rosidl_default_generators REQUIRED)
 find_package(builtin_interfaces REQUIRED)
 find_package(std_msgs REQUIRED)
 
-file(GLOB _msgs RELATIVE ${CMAKE_CURRENT_SOURCE_DIR} msg/*.msg)
-file(GLOB _srvs RELATIVE ${CMAKE_CURRENT_SOURCE_DIR} srv/*.srv)
+# Listed, not globbed: a new interface changes this file, so CMake reconfigures (a glob is
+# evaluated once, at the first configure, and a cached build would miss the new file).
+set(_msgs
+  msg/ControllerStatus.msg
+  msg/CylinderStates.msg
+  msg/EmgBlock.msg
+  msg/Footswitches.msg
+  msg/GaitPhase.msg
+  msg/GroundTruth.msg
+  msg/Heartbeat.msg
+  msg/KinematicState.msg
+  msg/MeanTrajectory.msg
+  msg/ModeState.msg
+  msg/ReferenceState.msg
+  msg/SafetyStatus.msg
+  msg/SessionEvent.msg
+  msg/ValveCommands.msg
+  msg/VentCommand.msg
+)
+set(_srvs
+  srv/FilePath.srv
+  srv/SetMode.srv
+  srv/StartSession.srv
+)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   ${_msgs}

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from pam_pogo_core import emg
+from pam_pogo_core.analysis.signals import rising_edges
 from pam_pogo_core.config import config_dir, load_yaml
 from pam_pogo_core.errors import AnalysisError, ConfigError
 
@@ -33,7 +34,7 @@ def test_rms_sectioning_and_normalization_give_a_known_envelope_back():
     phase = (t / period) % 1.0
     x = carrier * np.stack([envelope(phase), 0.5 * envelope(phase)], axis=1)
     switch = phase < 0.6                                     # loaded from heel strike at 0
-    edges = emg.rising_edges(t, switch)
+    edges = rising_edges(t, switch)
     assert np.allclose(np.diff(edges), period, atol=2e-3)
     rms = emg.moving_rms(x, fs, 0.1)
     pat = emg.cycle_patterns(t, rms, edges, points=100)
@@ -67,7 +68,8 @@ def test_the_emg_config_is_validated(tmp_path, settings):
 def test_the_signal_is_band_limited_noise_scaled_by_the_activation(settings):
     model = emg.EmgModel(settings, body_weight_n=700.0, bws_fraction=0.0, strength=1.0,
                          rng=np.random.default_rng(1))
-    model._agonist[:] = 0.0
+    model._pos[:] = 0.0                                      # no drive: no activation
+    model._neg[:] = 0.0
     blocks = []
     for _ in range(2500):                                     # 5 s at 1 kHz
         out = model.step(np.array([0.0, 0.5]), np.zeros(2), np.zeros(2))
@@ -122,8 +124,7 @@ def _walk(tmp_path, name: str, *, impairment: float | None = None, trainer: floa
     t = np.arange(2 * n) * 1e-3
     settle = t > 3.0
     rms = emg.moving_rms(x, 1000.0)
-    return emg.cycle_patterns(t[settle], rms[settle], emg.rising_edges(t[settle],
-                                                                       right[settle]))
+    return emg.cycle_patterns(t[settle], rms[settle], rising_edges(t[settle], right[settle]))
 
 
 @pytest.fixture(scope='module')
@@ -158,3 +159,24 @@ def test_less_strength_lowers_the_muscles_activity(walks):
     assert np.all(weaker < 0.9 * own), (weaker / own)
     ankle = [i for i, n in enumerate(emg.CHANNELS) if n.split('_')[1] in ('SL', 'MG', 'TA')]
     assert np.all(weaker[ankle] < 0.5 * own[ankle]), (weaker / own)
+
+
+def test_the_emg_changes_no_other_sample_of_the_plant(tmp_path):
+    """The EMG draws from its own stream: with or without it the plant's samples are the same
+    (so sessions recorded before it, and the graph-vs-in-process comparisons, stand)."""
+    from pam_pogo_control.inprocess import graph_parameters
+    from pam_pogo_control.protocol import ProtocolOptions
+    from pam_pogo_sim.physics import plant_from_params
+    base = graph_parameters(ProtocolOptions(subject='SCI2', seed=5, out=tmp_path))['plant']
+    base.pop('hold_at_step', None)
+    runs = {}
+    for emg_file in ('emg.yaml', ''):
+        plant = plant_from_params(dict(base, emg_file=emg_file))
+        valves = np.zeros(10)
+        lengths = []
+        for _ in range(600):
+            out = plant.step(valves, valves)
+            lengths.append(out.length_m.copy())
+        runs[emg_file] = (np.array(lengths), out.emg is not None)
+    np.testing.assert_array_equal(runs['emg.yaml'][0], runs[''][0])
+    assert runs['emg.yaml'][1] and not runs[''][1]

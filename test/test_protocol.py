@@ -108,14 +108,23 @@ def test_the_session_bag_is_complete_and_analysed(session):
         '/plant', '/kinematics', '/controller', '/replay', '/safety', '/recorder'}
     for topic in (topics.CYLINDER_STATES, topics.KINEMATIC_STATE, topics.FOOTSWITCHES,
                   topics.CLOCK, topics.GROUND_TRUTH, topics.GAIT_PHASE, topics.REFERENCE,
-                  topics.VALVE_COMMANDS, topics.CONTROLLER_STATUS, topics.SAFETY_HEARTBEAT):
+                  topics.VALVE_COMMANDS, topics.CONTROLLER_STATUS, topics.SAFETY_HEARTBEAT,
+                  topics.EMG):
         assert reader.topics[topic].count > 0, topic
-    # Lockstep: every plant step between the first and the last recorded one is in the bag.
+    # Lockstep: every plant step between the first and the last recorded one is in the bag,
+    # and the EMG block of every step taken (two samples of twelve channels each).
     with AnyReader([out / 'bag']) as r:
         conns = [c for c in r.connections if c.topic == topics.CYLINDER_STATES]
         steps = np.array(sorted({r.deserialize(raw, c.msgtype).step
                                  for c, _, raw in r.messages(connections=conns)}))
+        conns = [c for c in r.connections if c.topic == topics.EMG]
+        blocks = [r.deserialize(raw, c.msgtype) for c, _, raw in r.messages(connections=conns)]
     assert np.array_equal(steps, np.arange(steps[0], steps[-1] + 1))
+    emg_steps = np.array(sorted(b.step for b in blocks))
+    assert np.array_equal(emg_steps, np.arange(emg_steps[0], emg_steps[-1] + 1))
+    assert emg_steps[0] <= steps[0] and emg_steps[-1] >= steps[-1] - 1
+    assert all(len(b.channel_names) == 12 and b.samples_per_channel == 2 and len(b.data) == 24
+               and b.sample_rate_hz == 1000.0 for b in blocks[:50])
     meta = json.loads((out / 'protocol.json').read_text())
     assert steps.size * 0.002 >= sum(meta['durations'].values())
     for label in 'BCDEF':
@@ -125,6 +134,32 @@ def test_the_session_bag_is_complete_and_analysed(session):
         assert 'phase_lag_pct' in n and 'work_j' in n, (label, n['skipped'])
     assert 'amplitude_gain' in conditions['C'] and 'phase_error' in conditions['C']
     assert (out / 'report' / 'fig8_work.png').is_file()
+    # The EMG of the conditions with two regular cycles (these seeds: C's 5 s hold one, a
+    # footswitch glitch missed a strike; the findings session has all six).
+    for label in 'BDEF':
+        assert conditions[label]['emg']['cycles'] >= 2, (label, conditions[label]['skipped'])
+    assert 'cycles' in conditions['C']['skipped'].get('emg', 'cycles')
+    assert (out / 'report' / 'fig10_emg_SCI2.png').is_file()
+
+
+@pytest.mark.slow
+def test_every_condition_has_its_emg_and_the_report_figs_9_and_10(findings):
+    """The paper's EMG measures (section III, Figs. 9-10) from the bag: per condition and
+    muscle the mean RMS of the cycle-normalized pattern and its correlation with (A)."""
+    out, _, conditions = findings
+    for label in 'ABCDEF':
+        e = conditions[label]['emg']
+        assert e['cycles'] >= 2 and len(e['channels']) == 12, label
+        assert all(2e-6 < v < 2e-3 for v in e['mean_rms_v'].values()), (label, e)
+    assert all(v == pytest.approx(1.0) for v in
+               conditions['A']['emg']['correlation_with_reference'].values())
+    for label in 'EF':
+        corr = conditions[label]['emg']['correlation_with_reference']
+        assert set(corr) == set(conditions[label]['emg']['channels'])
+        assert all(-1.0 <= v <= 1.0 for v in corr.values())
+    for name in ('fig9_emg_raw_SCI2.png', 'fig10_emg_SCI2.png', 'emg.csv',
+                 'SCI2_F_emg_pattern.csv'):
+        assert (out / 'report' / name).stat().st_size > 500, name
 
 
 @pytest.mark.slow

@@ -73,7 +73,7 @@ from pam_pogo_core.timing import (SAMPLE_PERIOD_S, ns_as_stamp_s, set_stamp_ns, 
                                   step_ns, steps_in)
 from pam_pogo_safety.safety_node import fill_vent, status_message
 from pam_pogo_sim.physics import apply_world_parameters, plant_from_params
-from pam_pogo_sim.plant_node import fill_samples
+from pam_pogo_sim.plant_node import emg_message, fill_emg, fill_samples
 from pam_pogo_sim.plant_node import combination_problem as plant_combination_problem
 from pam_pogo_sim.plant_node import parameter_rules as plant_rules
 
@@ -86,6 +86,7 @@ class InProcessRecorder:
         names.CLOCK: ('rosgraph_msgs/msg/Clock', 'LOOP_WRITER'),
         names.CYLINDER_STATES: ('pam_pogo_msgs/msg/CylinderStates', 'LOOP_WRITER'),
         names.FOOTSWITCHES: ('pam_pogo_msgs/msg/Footswitches', 'LOOP_WRITER'),
+        names.EMG: ('pam_pogo_msgs/msg/EmgBlock', 'LOOP_WRITER'),
         names.GROUND_TRUTH: ('pam_pogo_msgs/msg/GroundTruth', 'LOOP_WRITER'),
         names.KINEMATIC_STATE: ('pam_pogo_msgs/msg/KinematicState', 'LOOP_WRITER'),
         names.SAFETY_HEARTBEAT: ('pam_pogo_msgs/msg/Heartbeat', 'LOOP_WRITER'),
@@ -102,8 +103,9 @@ class InProcessRecorder:
 
     #: What the analysis reads (``pam-pogo analyze``), the latched state and the session events:
     #: a sweep's cells record only these (the full set costs about twice the loop's CPU).
-    ANALYSIS_TOPICS = (names.CYLINDER_STATES, names.FOOTSWITCHES, names.GROUND_TRUTH,
-                       names.KINEMATIC_STATE, names.REFERENCE, names.GAIT_PHASE, names.MODE,
+    ANALYSIS_TOPICS = (names.CYLINDER_STATES, names.FOOTSWITCHES, names.EMG,
+                       names.GROUND_TRUTH, names.KINEMATIC_STATE, names.REFERENCE,
+                       names.GAIT_PHASE, names.MODE,
                        names.MEAN_TRAJECTORY, names.SAFETY_STATUS, names.VENT, names.SESSION_EVENTS)
 
     def __init__(self, topics: tuple[str, ...] | None = None) -> None:
@@ -251,7 +253,10 @@ class InProcessWorkcell:
         self._m = {'clock': Clock(), 'cyl': CylinderStates(), 'fs': Footswitches(),
                    'gt': GroundTruth(), 'kin': KinematicState(), 'hb': Heartbeat(),
                    'ref': ReferenceState(), 'phase': GaitPhase(), 'valves': ValveCommands(),
-                   'status': ControllerStatus()}
+                   'status': ControllerStatus(),
+                   'emg': emg_message(self.plant.emg.s.sample_rate_hz)
+                   if self.plant.emg is not None else None}
+        self._emg_sent = -1
         self._m['kin'].header.frame_id = 'pam_base'
         self._m['ref'].header.frame_id = 'pam_base'
         self._m['hb'].node = '/safety'
@@ -300,6 +305,12 @@ class InProcessWorkcell:
         self._record(names.CYLINDER_STATES, m['cyl'])
         self._record(names.FOOTSWITCHES, m['fs'])
         self._record(names.GROUND_TRUTH, m['gt'])
+        if out.emg is not None and out.emg_step == k - 1 and self._emg_sent < k:
+            # The block of the step that made sample k, as the plant node publishes it after
+            # taking a step (never with a re-published sample).
+            fill_emg(out, m['emg'])
+            self._record(names.EMG, m['emg'])
+            self._emg_sent = k
         cyl = m['cyl']
         # Kinematics.
         est = self.kinematics.update(k, cyl.length_m, cyl.pressure_a_pa, cyl.pressure_b_pa,

@@ -32,6 +32,7 @@ import mujoco
 import numpy as np
 
 from pam_pogo_core.config import load_yaml
+from pam_pogo_core.emg import EmgModel, EmgSettings, load_emg_settings
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import (HIP_CYLINDERS, KNEE_CYLINDERS, N_CYL, N_PAM_CYL, N_TASK,
                                     Geometry, pam_capability, pam_lengths)
@@ -40,6 +41,14 @@ from pam_pogo_core.timing import SAMPLE_PERIOD_S
 from pam_pogo_core.walker import BODY_AXES, N_BODY, Subject, Walker
 
 from pam_pogo_sim.sensors import CylinderSensors, FootswitchSensor, SensorSettings
+
+#: Seed-sequence key of the EMG's generator (beside the plant's seed).
+_EMG_STREAM = 14
+#: 1 kHz EMG on the 2 ms plant step.
+_EMG_SAMPLES_PER_STEP = 2
+#: Body axes (walker.BODY_AXES) of the legs' hip and knee, in emg.SIDES order (right, left).
+_EMG_HIP = np.array([10, 7])
+_EMG_KNEE = np.array([11, 8])
 
 # Winter (2009), Biomechanics and Motor Control of Human Movement, table 4.1.
 _HAT_FRACTION = 0.678
@@ -338,6 +347,10 @@ class PlantOutputs:
         self.vented = True
         self.footswitch_left = False
         self.footswitch_right = False
+        # surface EMG (pam_pogo_core.emg; None without an emg_file): the block (samples, 12)
+        # of the latest step, which started at step emg_step (-1: none yet)
+        self.emg: np.ndarray | None = None
+        self.emg_step = -1
         # ground truth
         self.position = np.zeros(N_TASK)
         self.velocity = np.zeros(N_TASK)
@@ -373,10 +386,17 @@ class Plant:
     """
 
     def __init__(self, geom: Geometry, subject: Subject, *, seed: int,
-                 settings: PlantSettings | None = None, device_mass_kg: float) -> None:
+                 settings: PlantSettings | None = None, device_mass_kg: float,
+                 emg: EmgSettings | None = None) -> None:
         self.geom = geom
         self.settings = settings or PlantSettings()
         self.rng = np.random.default_rng(seed)
+        # The EMG draws from a stream of its own: with or without it, every other sample of the
+        # run is the same.
+        self.emg_settings = emg
+        self._emg_rng = np.random.default_rng((int(seed), _EMG_STREAM))
+        self.emg: EmgModel | None = None
+        self._leg_phase = np.zeros(2)
         self.device_mass_kg = device_mass_kg
         self.bank = CylinderBank(geom)
         self.dt = SAMPLE_PERIOD_S
@@ -413,6 +433,11 @@ class Plant:
                              trainer_assist=self.settings.trainer_assist,
                              inertia_product=self.physics.inertia_product)
         check_pattern_in_range(self.geom, subject, self.walker)
+        if self.emg_settings is not None:
+            self.emg = EmgModel(self.emg_settings, body_weight_n=subject.body_weight_n,
+                                bws_fraction=subject.bws_fraction, strength=subject.strength,
+                                rng=self._emg_rng, samples_per_step=_EMG_SAMPLES_PER_STEP)
+            self.out.emg = self.emg.block
         q0, qd0 = self.walker.initial_state()
         self.physics.set_state(q0, qd0)
         self.set_attached(self.settings.robot_attached, self.settings.pogo_attached)
@@ -450,8 +475,11 @@ class Plant:
         self.settings.footswitch_glitch_rate_hz = float(rate_hz)
 
     def reseed(self, seed: int) -> None:
-        """Restart the random stream (walker and sensors share it) from ``seed``."""
+        """Restart the random stream (walker and sensors share it) from ``seed``, and the
+        EMG's own stream beside it."""
         self.rng.bit_generator.state = np.random.default_rng(seed).bit_generator.state
+        self._emg_rng.bit_generator.state = np.random.default_rng(
+            (int(seed), _EMG_STREAM)).bit_generator.state
 
     # -- the step --
     def step(self, valve_a: np.ndarray, valve_b: np.ndarray, *,
@@ -472,7 +500,17 @@ class Plant:
                 f[self._detached] = 0.0
             ph.apply_cylinder_force(f)
             self.power_w = float(np.dot(f, self._vel))
+        phase = self.walker.phase
         tau = self.walker.step(ph.qpos, ph.qvel, self.person_power_w(), self.dt)
+        if self.emg is not None:
+            # The person's own muscles in this step, before the body moves on.
+            own = self.walker.active_torque(ph.qpos, ph.qvel)
+            lp = self._leg_phase
+            lp[0] = phase - self.subject.right_heel_strike_phase
+            lp[1] = lp[0] - 0.5
+            lp %= 1.0
+            self.emg.step(lp, own[_EMG_HIP], own[_EMG_KNEE])
+            self.out.emg_step = self.k
         self.bank.step(self._len, self._vel, valve_a, valve_b, self.vented, self.dt)
         ph.step(tau)
         self.k += 1
@@ -598,9 +636,11 @@ def plant_from_params(p: dict) -> Plant:
             pressure_noise_sd_pa=p['pressure_noise_sd_pa'],
             length_adc_bits=p['length_adc_bits'], pressure_adc_bits=p['pressure_adc_bits'],
             pressure_full_scale_pa=p['pressure_sensor_full_scale_pa']))
+    emg_file = str(p.get('emg_file', ''))
     return Plant(load_geometry(p['geometry_file']), load_subject(p['subject_file']),
                  seed=p['seed'], settings=settings,
-                 device_mass_kg=device_moving_mass_kg(p['geometry_file'], p['belt_piece_kg']))
+                 device_mass_kg=device_moving_mass_kg(p['geometry_file'], p['belt_piece_kg']),
+                 emg=load_emg_settings(emg_file) if emg_file else None)
 
 
 #: The plant parameters settable at run time that change the simulated world (the others are

@@ -48,7 +48,9 @@ from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import N_CYL, load_geometry
 from pam_pogo_core.safety import VentCount
 from pam_pogo_core.walker import load_subject
-from pam_pogo_msgs.msg import (CylinderStates, Footswitches, GroundTruth, Heartbeat,
+from pam_pogo_core.emg import CHANNELS as EMG_CHANNELS
+from pam_pogo_core.emg import load_emg_settings
+from pam_pogo_msgs.msg import (CylinderStates, EmgBlock, Footswitches, GroundTruth, Heartbeat,
                                ValveCommands, VentCommand)
 from pam_pogo_core.timing import SAMPLE_PERIOD_S, set_stamp_ns, stamp_ns, step_ns
 from pam_pogo_sim.physics import (Plant, apply_world_parameters, check_pattern_in_range,
@@ -70,6 +72,7 @@ def parameter_rules(geometry_file: str) -> dict[str, Validator]:
     supply = load_geometry(geometry_file).supply_pressure_pa
     return {
         'belt_piece_kg': in_range(0.0, 50.0),
+        'emg_file': _emg_rule,
         'subject_file': _subject_rule(geometry_file),
         'seed': integer(0, 2 ** 63 - 1),
         'walker.cadence_scale': in_range(0.5, 1.5),
@@ -98,6 +101,16 @@ def combination_problem(p: dict[str, Any]) -> str:
     return ''
 
 
+def _emg_rule(value: object) -> str | None:
+    if not value:
+        return None
+    try:
+        load_emg_settings(str(value))
+    except ConfigError as exc:
+        return str(exc)
+    return None
+
+
 def _subject_rule(geometry_file: str):
     def check(value: object) -> str | None:
         try:
@@ -113,6 +126,24 @@ def _check_subject(geometry_file: str, subject) -> None:
     from pam_pogo_core.walker import N_BODY, Walker
     walker = Walker(subject, np.ones(N_BODY), np.random.default_rng(0))
     check_pattern_in_range(load_geometry(geometry_file), subject, walker)
+
+
+def fill_emg(out, msg: EmgBlock) -> None:
+    """The plant's latest EMG block (``Plant.out.emg``, started at step ``out.emg_step``) into
+    its message (also used by the in-process runner); ``channel_names`` and the rate are set
+    once by :func:`emg_message`."""
+    set_stamp_ns(msg.header.stamp, step_ns(out.emg_step))
+    msg.step = out.emg_step
+    msg.samples_per_channel = out.emg.shape[0]
+    msg.data = out.emg.ravel()
+
+
+def emg_message(sample_rate_hz: float) -> EmgBlock:
+    """An EmgBlock with the channel names and rate filled."""
+    msg = EmgBlock()
+    msg.channel_names = list(EMG_CHANNELS)
+    msg.sample_rate_hz = float(sample_rate_hz)
+    return msg
 
 
 def fill_samples(out, stamp, missed_cycles: int, cyl: CylinderStates, fs: Footswitches,
@@ -217,6 +248,11 @@ class PlantNode(ManagedNode):
                                              **quiet_pub)
         self._gt_pub = self.create_publisher(GroundTruth, topics.GROUND_TRUTH, qos.LOOP_WRITER,
                                              **quiet_pub)
+        self._emg_pub = None
+        if self.plant.emg is not None:
+            self._emg_pub = self.create_publisher(EmgBlock, topics.EMG, qos.LOOP_WRITER,
+                                                  **quiet_pub)
+            self._emg_msg = emg_message(self.plant.emg.s.sample_rate_hz)
         # The plant is the root of the loop: it needs none of its inputs to activate (a
         # missing controller means closed valves, a missing safety node a vented plant).
         self._valve_sub = self.add_input(ValveCommands, topics.VALVE_COMMANDS, self._on_valves,
@@ -290,6 +326,8 @@ class PlantNode(ManagedNode):
           '/clock (sim time); false: 500 Hz wall timer, newest command', read_only=True)
         d(self, 'geometry_file', 'geometry.yaml', 'device geometry and pneumatics (one source)',
           read_only=True)
+        d(self, 'emg_file', 'emg.yaml', 'simulated surface EMG (config/emg.yaml), published on '
+          '/pam/emg; empty: none', read_only=True)
         d(self, 'belt_piece_kg', 2.4, 'mass of the belt piece riding with the cylinder rods on '
           'the pelvis (device moving mass = 6 x pam.cylinder.moving_mass_kg + this) [kg]',
           read_only=True)
@@ -537,6 +575,14 @@ class PlantNode(ManagedNode):
     def _advance(self, va: np.ndarray, vb: np.ndarray) -> None:
         self.plant.step(va, vb)
         self._publish()
+        if self._emg_pub is not None:
+            # Once per step taken (never with a re-published sample): the block of that step.
+            fill_emg(self.plant.out, self._emg_msg)
+            try:
+                self._emg_pub.publish(self._emg_msg)
+            except Exception:
+                if self.context.ok():
+                    raise
 
     def _on_lockstep_timer(self) -> None:
         if self._held() and self._commands_flowing:

@@ -4,7 +4,7 @@ The paper (Aoyagi et al. 2007, section III, Figs. 9-10) recorded the soleus (SL)
 gastrocnemius (MG), tibialis anterior (TA), medial hamstrings (MH), vastus lateralis (VL) and
 rectus femoris (RF) of both legs at 1 kHz with the footswitches. This module is both ends of
 that: :class:`EmgModel` makes the channels from what the simulated person's own muscles do, and
-:func:`moving_rms`, :func:`rising_edges` and :func:`cycle_patterns` are the paper's processing
+:func:`moving_rms` and :func:`cycle_patterns` are the paper's processing
 (RMS over a 100 ms moving window, sectioned at the right footswitch's rising edges, time
 normalized to the mean step period, mean over the cycles).
 
@@ -26,8 +26,8 @@ not yet show the reduction that assist-as-needed training relies on (Emken et al
 The signal is unit-variance band-limited noise (20-450 Hz) times ``a_m`` times the full-
 activation RMS, plus white electrode noise and mains hum, from its own seeded generator.
 
-Everything per step is numpy on preallocated (samples, 12) blocks: one band-pass filter call per
-block, no loop over samples.
+Per step: table lookups and two small products on preallocated buffers; the noise is made ahead
+in chunks (one band-pass filter call per chunk), no loop over samples.
 """
 from __future__ import annotations
 
@@ -140,15 +140,23 @@ def _periodic_bumps(phase: np.ndarray | float, bumps: np.ndarray) -> np.ndarray:
 class EmgModel:
     """The twelve channels from the person's own joint torques (module docstring).
 
+    Per step the cost is a table lookup of the timing and ankle profile at the two legs'
+    phases, two (2, 3) x (3, 6) products and a slice of noise made ahead in chunks (the band-
+    pass filter runs once per chunk, its state carried on): about 25 us here.
+
     Args:
         settings: ``config/emg.yaml``.
         body_weight_n, bws_fraction, strength: the person (walker ``Subject``).
         rng: the EMG's own generator (its draws change no other stream).
         samples_per_step: EMG samples per plant step (1 kHz on a 2 ms step: 2).
+        chunk_steps: steps of noise made at once.
     """
 
+    _TABLE = 2000          # phase bins of the timing and ankle tables (0.05 % of a cycle)
+
     def __init__(self, settings: EmgSettings, *, body_weight_n: float, bws_fraction: float,
-                 strength: float, rng: np.random.Generator, samples_per_step: int = 2) -> None:
+                 strength: float, rng: np.random.Generator, samples_per_step: int = 2,
+                 chunk_steps: int = 250) -> None:
         from scipy.signal import butter, lfilter
 
         self.s = settings
@@ -158,19 +166,27 @@ class EmgModel:
         self.strength = float(strength)
         self.ankle_scale = (strength * (1.0 - bws_fraction) * body_weight_n
                             * settings.ankle_moment_lever_m)
-        self.full_torque = np.array([settings.full_activation_torque_m[j] for j in JOINTS]
-                                    ) * body_weight_n           # (3 joints, +/- torque)
+        full = np.array([settings.full_activation_torque_m[j] for j in JOINTS]) * body_weight_n
+        self.full_torque = full                                    # (3 joints, +/- torque)
         self._ankle_bumps = np.array(settings.ankle_moment_profile, dtype=float)
-        # Per muscle: timing windows (as bumps of height 1) and its (joint, sign, share) rows
-        # as matrices over the three joints, so a step is a few small matrix products.
-        self._timing = [np.array([(c, w, 1.0) for c, w in settings.timing[m]]) for m in MUSCLES]
-        self._agonist = np.zeros((len(MUSCLES), len(JOINTS), 2))   # [muscle, joint, +/- torque]
+        timing = [np.array([(c, w, 1.0) for c, w in settings.timing[m]]) for m in MUSCLES]
+        # Agonist / antagonist weights over the joints' positive and negative torques, each
+        # divided by its full-activation torque: drive = [tau]_+ @ pos + [-tau]_+ @ neg.
+        self._pos = np.zeros((len(JOINTS), len(MUSCLES)))
+        self._neg = np.zeros((len(JOINTS), len(MUSCLES)))
         k = settings.cocontraction
         for i, m in enumerate(MUSCLES):
             for joint, sign, share in settings.torques[m]:
                 j = JOINTS.index(joint)
-                self._agonist[i, j, 0 if sign > 0 else 1] += share
-                self._agonist[i, j, 1 if sign > 0 else 0] += k * share
+                agonist, antagonist = (self._pos, self._neg) if sign > 0 else (self._neg,
+                                                                              self._pos)
+                agonist[j, i] += share
+                antagonist[j, i] += k * share
+        self._pos /= full[:, 0:1]
+        self._neg /= full[:, 1:2]
+        grid = np.arange(self._TABLE) / self._TABLE
+        self._timing_table = np.stack([_periodic_bumps(grid, w) for w in timing], axis=1)
+        self._ankle_table = self.ankle_scale * _periodic_bumps(grid, self._ankle_bumps)
         self._b, self._a = butter(2, settings.band_hz, btype='band', fs=settings.sample_rate_hz)
         impulse = np.zeros(4096)
         impulse[0] = 1.0
@@ -179,10 +195,18 @@ class EmgModel:
         self._gain = 1.0 / math.sqrt(float(np.sum(lfilter(self._b, self._a, impulse) ** 2)))
         self._zi = np.zeros((len(self._a) - 1, N_CHANNELS))
         self._mains_phase = rng.uniform(0.0, 2.0 * math.pi, N_CHANNELS)
-        self._t = 0.0
+        self._chunk = int(chunk_steps) * self.n
+        self._carrier = np.empty((self._chunk, N_CHANNELS))
+        self._floor = np.empty((self._chunk, N_CHANNELS))
+        self._next = self._chunk          # the first step makes the first chunk
+        self._t = 0.0                     # time of the next chunk's first sample
+        self._tau = np.zeros((2, len(JOINTS)))
+        self._split = np.zeros((2, len(JOINTS)))
+        self._drive = np.zeros((2, len(MUSCLES)))
+        self._idx = np.zeros(2, dtype=np.intp)
         self.activation = np.zeros(N_CHANNELS)
+        self._act2 = self.activation.reshape(2, len(MUSCLES))
         self.block = np.zeros((self.n, N_CHANNELS))
-        self._offsets = np.arange(self.n) * self.dt
 
     def ankle_torque(self, leg_phase: np.ndarray | float) -> np.ndarray:
         """The person's ankle torque [N m] at phases from the leg's heel strike."""
@@ -191,29 +215,49 @@ class EmgModel:
     def activations(self, leg_phase: np.ndarray, hip: np.ndarray, knee: np.ndarray
                     ) -> np.ndarray:
         """Activations (2 legs, 6 muscles) for leg phases (2,) and own hip, knee torques (2,)
-        [N m] (legs in :data:`SIDES` order)."""
-        tau = np.stack([hip, knee, self.ankle_torque(leg_phase)], axis=1)        # (2, 3)
-        split = np.stack([np.maximum(tau, 0.0), np.maximum(-tau, 0.0)], axis=-1)  # (2, 3, 2)
-        split /= self.full_torque
-        drive = np.einsum('mjs,ljs->lm', self._agonist, split)
-        timing = np.stack([_periodic_bumps(leg_phase, w) for w in self._timing], axis=1)
-        return np.clip(timing * drive, 0.0, 1.0)
+        [N m] (legs in :data:`SIDES` order); a view of an internal buffer."""
+        idx = self._idx
+        np.multiply(leg_phase, self._TABLE, out=idx, casting='unsafe')
+        np.clip(idx, 0, self._TABLE - 1, out=idx)
+        tau = self._tau
+        tau[:, 0] = hip
+        tau[:, 1] = knee
+        tau[:, 2] = self._ankle_table[idx]
+        split = self._split
+        np.maximum(tau, 0.0, out=split)
+        np.matmul(split, self._pos, out=self._drive)
+        np.maximum(-tau, 0.0, out=split)
+        self._drive += split @ self._neg
+        act = self._act2
+        np.multiply(self._timing_table[idx], self._drive, out=act)
+        np.clip(act, 0.0, 1.0, out=act)
+        return act
+
+    def _make_chunk(self) -> None:
+        s = self.s
+        white = self.rng.standard_normal((self._chunk, N_CHANNELS))
+        band, self._zi = self._lfilter(self._b, self._a, white, axis=0, zi=self._zi)
+        np.multiply(band, self._gain * s.full_activation_rms_v, out=self._carrier)
+        np.multiply(self.rng.standard_normal((self._chunk, N_CHANNELS)),
+                    s.electrode_noise_rms_v, out=self._floor)
+        if s.mains_rms_v > 0:
+            t = self._t + np.arange(self._chunk) * self.dt
+            self._floor += (math.sqrt(2.0) * s.mains_rms_v) * np.sin(
+                2.0 * math.pi * s.mains_hz * t[:, None] + self._mains_phase)
+        self._t += self._chunk * self.dt
+        self._next = 0
 
     def step(self, leg_phase: np.ndarray, hip: np.ndarray, knee: np.ndarray) -> np.ndarray:
         """The next block (samples_per_step, 12) [V] for one plant step; a view of an internal
         buffer, valid until the next call."""
-        s = self.s
-        self.activation[:] = self.activations(leg_phase, hip, knee).ravel()
-        white = self.rng.standard_normal((self.n, N_CHANNELS))
-        band, self._zi = self._lfilter(self._b, self._a, white, axis=0, zi=self._zi)
+        self.activations(leg_phase, hip, knee)
+        if self._next >= self._chunk:
+            self._make_chunk()
+        i = self._next
         out = self.block
-        np.multiply(band, (self._gain * s.full_activation_rms_v) * self.activation, out=out)
-        out += s.electrode_noise_rms_v * self.rng.standard_normal((self.n, N_CHANNELS))
-        if s.mains_rms_v > 0:
-            t = self._t + self._offsets
-            out += (math.sqrt(2.0) * s.mains_rms_v) * np.sin(
-                2.0 * math.pi * s.mains_hz * t[:, None] + self._mains_phase)
-        self._t += self.n * self.dt
+        np.multiply(self._carrier[i:i + self.n], self.activation, out=out)
+        out += self._floor[i:i + self.n]
+        self._next = i + self.n
         return out
 
 
@@ -230,13 +274,6 @@ def moving_rms(x: np.ndarray, sample_rate_hz: float, window_s: float = 0.1) -> n
     lo = np.clip(np.arange(n) - half, 0, n)
     hi = np.clip(np.arange(n) + half + 1, 0, n)
     return np.sqrt((csum[hi] - csum[lo]) / (hi - lo)[:, None])
-
-
-def rising_edges(t: np.ndarray, switch: np.ndarray) -> np.ndarray:
-    """Times at which a footswitch signal goes from released to loaded (heel strikes)."""
-    on = np.asarray(switch, dtype=bool)
-    idx = np.flatnonzero(on[1:] & ~on[:-1]) + 1
-    return np.asarray(t, dtype=float)[idx]
 
 
 @dataclass
@@ -256,7 +293,8 @@ class CyclePatterns:
 
 def cycle_patterns(t: np.ndarray, rms: np.ndarray, edges: np.ndarray, points: int = 100,
                    max_period_ratio: float = 1.5) -> CyclePatterns:
-    """Section ``rms`` (n, c) at the heel strikes ``edges`` and time-normalize each cycle.
+    """Section ``rms`` (n, c) at the heel strikes ``edges`` (the right footswitch's rising
+    edges, ``analysis.signals.rising_edges``) and time-normalize each cycle.
 
     Cycles longer or shorter than ``max_period_ratio`` times the median (a missed or doubled
     footswitch edge) are left out.

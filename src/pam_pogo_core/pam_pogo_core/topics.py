@@ -7,6 +7,7 @@ analysis, the in-process runner and the bag tools name the topics they read with
 # Hardware contract (plant or hardware driver)
 CYLINDER_STATES = '/pam/cylinder_states'    # pam_pogo_msgs/CylinderStates, 500 Hz
 FOOTSWITCHES = '/pam/footswitches'          # pam_pogo_msgs/Footswitches, 500 Hz
+EMG = '/pam/emg'                            # pam_pogo_msgs/EmgBlock, 1 kHz in 2-sample blocks
 VALVE_COMMANDS = '/pam/valve_commands'      # pam_pogo_msgs/ValveCommands, 500 Hz
 VENT = '/pam/vent'                          # pam_pogo_msgs/VentCommand, latched
 PLANT_RESET_VENT = '/plant/reset_vent'      # std_srvs/Trigger (honoured only with safety alive)
@@ -64,7 +65,7 @@ LINKS = (
 )
 
 __all__ = (
-    'CYLINDER_STATES', 'FOOTSWITCHES', 'VALVE_COMMANDS', 'VENT', 'PLANT_RESET_VENT', 'CLOCK',
+    'CYLINDER_STATES', 'FOOTSWITCHES', 'EMG', 'VALVE_COMMANDS', 'VENT', 'PLANT_RESET_VENT', 'CLOCK',
     'GROUND_TRUTH', 'KINEMATIC_STATE', 'REFERENCE', 'CONTROLLER_STATUS', 'GAIT_PHASE', 'MODE',
     'MEAN_TRAJECTORY', 'SET_MODE', 'SAVE_REFERENCE', 'LOAD_REFERENCE', 'SAFETY_STATUS',
     'SAFETY_HEARTBEAT', 'SAFETY_RESET', 'OPERATOR_VENT', 'PATIENT_VENT', 'DIAGNOSTICS',

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
+import math
 from typing import Any
 
 import numpy as np
@@ -186,5 +187,59 @@ def write_plots(out: Path, results: Mapping[str, list[ConditionResult]],
         ax.legend(fontsize=7)
         ax.set_title('Phase-estimation error')
         save(fig, 'phase_error.png')
+
+    # Figs. 9-10: raw EMG with the right heel strikes, and the mean RMS pattern per muscle.
+    fig9_channels = ('right_TA', 'right_SL', 'right_MH', 'right_VL')
+    for s, cs in results.items():
+        with_emg = [c for c in cs if c.emg is not None]
+        if not with_emg:
+            continue
+        shown = [c for c in with_emg if c.segment.label.split('#')[0] in FIG10_CONDITIONS] \
+            or with_emg
+        fig = Figure(figsize=(12, 1.6 * len(fig9_channels) + 1))
+        axes = fig.subplots(len(fig9_channels), len(shown), squeeze=False, sharex='col')
+        for j, c in enumerate(shown):
+            t, x, edges = c.emg_raw
+            for i, ch in enumerate(fig9_channels):
+                ax = axes[i, j]
+                if ch in c.emg_channels:
+                    ax.plot(t - t[0], 1e3 * x[:, c.emg_channels.index(ch)], lw=0.3, color='k')
+                for e in edges:
+                    ax.axvline(e - t[0], color='C3', lw=0.6)
+                if j == 0:
+                    ax.set_ylabel(f'{ch} [mV]', fontsize=8)
+                if i == 0:
+                    ax.set_title(f'{s} ({c.segment.label})', fontsize=9)
+            axes[-1, j].set_xlabel('time [s]')
+        fig.suptitle('Fig. 9: raw EMG, right heel strikes (red)')
+        save(fig, f'fig9_emg_raw_{_file_part(s)}.png')
+
+        names = with_emg[0].emg_channels
+        n_col = 6 if len(names) % 6 == 0 else len(names)
+        fig = Figure(figsize=(2.2 * n_col + 1, 2.4 * math.ceil(len(names) / n_col) + 1))
+        axes = fig.subplots(math.ceil(len(names) / n_col), n_col, squeeze=False)
+        for k, ch in enumerate(names):
+            ax = axes.flat[k]
+            for c in shown:
+                if ch in c.emg_channels:
+                    u = np.arange(c.emg.mean.shape[0]) / c.emg.mean.shape[0]
+                    ax.plot(100 * u, 1e6 * c.emg.mean[:, c.emg_channels.index(ch)], lw=1,
+                            label=c.segment.label)
+            ax.set_title(ch, fontsize=9)
+            ax.set_xlabel('% cycle from right heel strike', fontsize=7)
+            if k % n_col == 0:
+                ax.set_ylabel('RMS EMG [uV]', fontsize=8)
+        axes.flat[0].legend(fontsize=7)
+        fig.suptitle(f'Fig. 10: mean RMS EMG per muscle, {s}')
+        save(fig, f'fig10_emg_{_file_part(s)}.png')
     return files
+
+
+#: The conditions Fig. 10 compares (the paper's: trainers A, trainers with the robot attached E,
+#: the robot's replay F); others are shown when a session has none of them.
+FIG10_CONDITIONS = ('A', 'E', 'F')
+
+
+def _file_part(text: str) -> str:
+    return ''.join(ch if ch.isalnum() or ch in '-_' else '_' for ch in text)
 

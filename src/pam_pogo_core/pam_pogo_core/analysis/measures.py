@@ -13,7 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from pam_pogo_core.analysis.session import (CYLINDER_STATES, FOOTSWITCHES, GAIT_PHASE,
+from pam_pogo_core import emg as emg_lib
+from pam_pogo_core.analysis.session import (CYLINDER_STATES, EMG, FOOTSWITCHES, GAIT_PHASE,
                                             GROUND_TRUTH, KINEMATIC_STATE, REFERENCE, Segment,
                                             Session)
 from pam_pogo_core.analysis.signals import (LateralCycles, belt_friction, cumulative_work,
@@ -32,7 +33,10 @@ MEASURES: dict[str, tuple[str, ...]] = {
     'gain_vs_lag': (KINEMATIC_STATE, FOOTSWITCHES),
     'work': (CYLINDER_STATES,),
     'phase_error': (GROUND_TRUTH, GAIT_PHASE),
+    'emg': (EMG, FOOTSWITCHES),
 }
+#: Seconds of raw EMG kept per condition for Fig. 9.
+EMG_RAW_S = 4.0
 WORK_FORCES = ('belt', 'pressure')
 
 
@@ -50,6 +54,8 @@ class AnalysisOptions:
         ttest_pairs: (larger, smaller) condition pairs of the across-subject SD t test.
         work_force: ``'belt'`` (pressure force minus modelled seal friction) or ``'pressure'``
             (the paper's pressure-only force) for ``work_j`` / ``mean_power_w`` and Fig. 8.
+        emg_reference_condition: the condition each EMG pattern is correlated with (the
+            paper's A: walking with the trainers, no robot).
     """
 
     base_condition: str = 'B'
@@ -60,6 +66,7 @@ class AnalysisOptions:
     min_cycles: int = 2
     ttest_pairs: tuple[tuple[str, str], ...] = (('D', 'B'), ('D', 'C'))
     work_force: str = 'belt'
+    emg_reference_condition: str = 'A'
 
     def __post_init__(self) -> None:
         if self.work_force not in WORK_FORCES:
@@ -80,6 +87,33 @@ class ConditionResult:
     mean_trajectory: tuple[np.ndarray, np.ndarray] | None = None
     work: dict[str, np.ndarray] | None = None
     phase_error: np.ndarray | None = None
+    emg: emg_lib.CyclePatterns | None = None
+    emg_channels: tuple[str, ...] = ()
+    # (t, samples (n, c), right heel strikes) of the condition's first EMG_RAW_S (Fig. 9)
+    emg_raw: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+
+def emg_samples(session: Session, t0: float, t1: float
+                ) -> tuple[np.ndarray, np.ndarray, float, tuple[str, ...]]:
+    """The EMG samples of [t0, t1): times (n,), values (n, c), rate and channel names, from
+    blocks of any length (each stamped with its first sample's time).
+
+    Raises:
+        AnalysisError: no blocks in the window, or blocks that disagree on the channels.
+    """
+    ser = session.series[EMG].window(t0, t1)
+    if ser.t.size == 0:
+        raise AnalysisError('no EMG blocks in the condition')
+    names = tuple(ser['channel_names'][0])
+    c = len(names)
+    rate = float(ser['sample_rate_hz'][0])
+    if c == 0 or rate <= 0 or any(len(n) != c for n in ser['channel_names']):
+        raise AnalysisError('EMG blocks without channels, or with a changing channel count')
+    counts = ser['samples_per_channel'].astype(int)
+    data = [np.asarray(d, dtype=float).reshape(k, c) for d, k in zip(ser['data'], counts)]
+    x = np.concatenate(data)
+    t = np.concatenate([tb + np.arange(k) / rate for tb, k in zip(ser.t, counts)])
+    return t, x, rate, names
 
 
 def _attached_fraction(session: Session, seg: Segment, name: str) -> float | None:
@@ -217,7 +251,37 @@ def analyze_condition(session: Session, seg: Segment, geom: Geometry, opts: Anal
                 err = wrap_phase(gp['t_est'][rep][i_gp] - gt['gait_phase'][i_gt])
                 res.phase_error = err
                 num['phase_error'] = phase_error_stats(err)
+    if 'emg' in measures:
+        _emg_measure(session, seg, res)
     return res
+
+
+def _emg_measure(session: Session, seg: Segment, res: ConditionResult) -> None:
+    """The paper's EMG processing (section III, Fig. 10): RMS over a 100 ms moving window,
+    sectioned at the rising edges of the right footswitch, time-normalized to the mean step
+    period, mean over the condition's cycles (:mod:`pam_pogo_core.emg`)."""
+    try:
+        t, x, rate, names = emg_samples(session, seg.start_s, seg.end_s)
+        fs = session.series[FOOTSWITCHES].window(seg.start_s, seg.end_s)
+        # A glitch (a spurious toggle) closes the switch twice within a step: debounce at half
+        # the median interval; a missed strike leaves a double cycle, which cycle_patterns drops.
+        edges = rising_edges(fs.t, fs['right'])
+        if edges.size >= 3:
+            edges = rising_edges(fs.t, fs['right'],
+                                 min_interval_s=0.5 * float(np.median(np.diff(edges))))
+        pat = emg_lib.cycle_patterns(t, emg_lib.moving_rms(x, rate, 0.1), edges)
+    except AnalysisError as exc:
+        res.skipped['emg'] = str(exc)
+        return
+    res.emg, res.emg_channels = pat, names
+    raw = t < t[0] + EMG_RAW_S
+    res.emg_raw = (t[raw], x[raw], edges[(edges >= t[0]) & (edges < t[0] + EMG_RAW_S)])
+    res.numbers['emg'] = {
+        'channels': list(names), 'cycles': int(pat.cycles.shape[0]), 'period_s': pat.period_s,
+        'sample_rate_hz': rate,
+        'mean_rms_v': dict(zip(names, pat.mean_rms.tolist())),
+        'peak_phase': dict(zip(names, (np.argmax(pat.mean, axis=0)
+                                       / pat.mean.shape[0]).tolist()))}
 
 
 def session_power(session: Session, geom: Geometry, opts: AnalysisOptions) -> dict[str, np.ndarray]:

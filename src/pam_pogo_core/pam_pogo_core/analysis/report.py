@@ -19,6 +19,7 @@ from pam_pogo_core.analysis.session import (REFERENCE, SESSION_EVENTS, ProgressS
                                             condition_segments, load_session)
 from pam_pogo_core.analysis.signals import paired_t_test, summary_stats
 from pam_pogo_core.bag import BagReader
+from pam_pogo_core.emg import pattern_correlation
 from pam_pogo_core.errors import AnalysisError, BagError
 from pam_pogo_core.geometry import TASK_AXIS_NAMES, TASK_AXIS_UNITS, Geometry, load_geometry
 
@@ -212,6 +213,22 @@ def analyze(bags: Sequence[Path | str], out_dir: Path | str, *,
             c.numbers['amplitude_gain']['base_condition'] = opts.base_condition
             c.numbers['amplitude_gain']['base_amplitude_m'] = base_amp
 
+    # EMG: each condition's cycle pattern against condition A's, per muscle (the paper: "EMG
+    # patterns are similar whether the assistance was given by trainers or the robot").
+    for subject, conds in results.items():
+        ref = next((c for c in conds if c.segment.label == opts.emg_reference_condition
+                    and c.emg is not None), None)
+        for c in conds:
+            if c.emg is None:
+                continue
+            if ref is None or ref.emg_channels != c.emg_channels:
+                c.numbers['emg']['correlation_with_reference'] = None
+            else:
+                corr = pattern_correlation(c.emg.mean, ref.emg.mean)
+                c.numbers['emg']['correlation_with_reference'] = dict(
+                    zip(c.emg_channels, corr.tolist()))
+            c.numbers['emg']['reference_condition'] = opts.emg_reference_condition
+
     ttests: dict[str, Any] = {}
     for hi, lo in opts.ttest_pairs:
         sd_hi, sd_lo, subj = [], [], []
@@ -269,6 +286,7 @@ def analyze(bags: Sequence[Path | str], out_dir: Path | str, *,
 def write_tables(out: Path, results: Mapping[str, list[ConditionResult]]) -> list[str]:
     files: list[str] = []
     rows = []
+    emg_rows: list[list[Any]] = []
     for subject, conds in results.items():
         for c in conds:
             stem = f'{_safe_name(subject)}_{_safe_name(c.segment.label)}'
@@ -309,6 +327,17 @@ def write_tables(out: Path, results: Mapping[str, list[ConditionResult]]) -> lis
                            [phase] + [mean[:, j] for j in range(mean.shape[1])] +
                            [sd[:, j] for j in range(sd.shape[1])])
                 files.append(f'{stem}_mean_trajectory.csv')
+            if c.emg is not None:
+                _write_csv(out / f'{stem}_emg_pattern.csv',
+                           ['t_s'] + [f'{ch}_rms_v' for ch in c.emg_channels],
+                           [c.emg.time_s] + [c.emg.mean[:, j] for j in range(c.emg.mean.shape[1])])
+                files.append(f'{stem}_emg_pattern.csv')
+                e = c.numbers['emg']
+                corr = e.get('correlation_with_reference') or {}
+                for ch in c.emg_channels:
+                    emg_rows.append([subject, c.segment.label, ch, e['cycles'],
+                                     e['mean_rms_v'][ch], e['peak_phase'][ch],
+                                     corr.get(ch, '')])
     with open(out / 'conditions.csv', 'w', newline='', encoding='utf-8') as f:
         w = csv.writer(f)
         w.writerow(['subject', 'condition', 'start_s', 'end_s', 'cycles', 'amplitude_mean_m',
@@ -318,6 +347,15 @@ def write_tables(out: Path, results: Mapping[str, list[ConditionResult]]) -> lis
             w.writerow(['' if v is None else (f'{v:.9g}' if isinstance(v, float) else v)
                         for v in r])
     files.append('conditions.csv')
+    if emg_rows:
+        with open(out / 'emg.csv', 'w', newline='', encoding='utf-8') as f:
+            w = csv.writer(f)
+            w.writerow(['subject', 'condition', 'channel', 'cycles', 'mean_rms_v',
+                        'peak_phase', 'correlation_with_reference'])
+            for r in emg_rows:
+                w.writerow(['' if v is None else (f'{v:.9g}' if isinstance(v, float) else v)
+                            for v in r])
+        files.append('emg.csv')
     return files
 
 

@@ -18,7 +18,7 @@ import numpy as np
 from pam_pogo_core.bag import BagReader
 from pam_pogo_core.errors import AnalysisError, BagError
 from pam_pogo_core.timing import stamp_s
-from pam_pogo_core.topics import (CYLINDER_STATES, FOOTSWITCHES, GAIT_PHASE, GROUND_TRUTH,
+from pam_pogo_core.topics import (CYLINDER_STATES, EMG, FOOTSWITCHES, GAIT_PHASE, GROUND_TRUTH,
                                   KINEMATIC_STATE, REFERENCE, SESSION_EVENTS)
 
 # Fields decoded per topic: (name in the message, name here).
@@ -29,7 +29,10 @@ _FIELDS: dict[str, tuple[str, ...]] = {
     REFERENCE: ('position', 'pam_active', 'pogo_active'),
     GAIT_PHASE: ('step', 't_est', 't_rep', 'replaying'),
     GROUND_TRUTH: ('step', 'gait_phase', 'robot_attached', 'pogo_attached'),
+    EMG: ('data', 'samples_per_channel', 'sample_rate_hz', 'channel_names'),
 }
+# Fields whose per-message length may vary (a DAQ's blocks): kept as object arrays.
+_RAGGED = {(EMG, 'data'), (EMG, 'channel_names')}
 
 
 class ProgressSink(Protocol):
@@ -86,6 +89,15 @@ class Session:
         return topic in self.series and self.series[topic].t.size > 0
 
 
+def _column(values: list, ragged: bool) -> np.ndarray:
+    if not ragged:
+        return np.asarray(values)
+    out = np.empty(len(values), dtype=object)
+    for i, v in enumerate(values):
+        out[i] = v
+    return out
+
+
 def _stamp(msg: Any) -> float:
     return stamp_s(msg.header.stamp)
 
@@ -132,7 +144,7 @@ def load_session(path: Path | str, *, topics: Iterable[str] | None = None,
         # The plant re-publishes a sample while the graph discovers itself: keep the last copy.
         keep = np.ones(t.size, dtype=bool)
         keep[:-1] = np.diff(t) > 0
-        fields = {f: np.asarray(r[f])[order][keep] for f in _FIELDS[topic]}
+        fields = {f: _column(r[f], (topic, f) in _RAGGED)[order][keep] for f in _FIELDS[topic]}
         session.series[topic] = Series(t[keep], fields)
     session.events.sort(key=lambda e: e.t)
     return session
