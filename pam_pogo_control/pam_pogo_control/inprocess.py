@@ -305,7 +305,8 @@ class InProcessWorkcell:
         self._record(names.CYLINDER_STATES, m['cyl'])
         self._record(names.FOOTSWITCHES, m['fs'])
         self._record(names.GROUND_TRUTH, m['gt'])
-        if out.emg is not None and out.emg_step == k - 1 and self._emg_sent < k:
+        if out.emg is not None and out.emg_step >= 0 and out.emg_step == k - 1 and \
+                self._emg_sent < k:
             # The block of the step that made sample k, as the plant node publishes it after
             # taking a step (never with a re-published sample).
             fill_emg(out, m['emg'])
