@@ -39,6 +39,7 @@ from pam_pogo_core.geometry import (HIP_CYLINDERS, KNEE_CYLINDERS, N_CYL, N_PAM_
 from pam_pogo_core.pneumatics import CylinderBank, seal_friction
 from pam_pogo_core.timing import SAMPLE_PERIOD_S
 from pam_pogo_core.walker import BODY_AXES, N_BODY, Subject, Walker
+from pam_pogo_core.walker_events import Trip, WalkerScenario
 
 from pam_pogo_sim.sensors import CylinderSensors, FootswitchSensor, SensorSettings
 
@@ -49,6 +50,11 @@ _EMG_SAMPLES_PER_STEP = 2
 #: Body axes (walker.BODY_AXES) of the legs' hip and knee, in emg.SIDES order (right, left).
 _EMG_HIP = np.array([10, 7])
 _EMG_KNEE = np.array([11, 8])
+#: A fatigue's strength factor reaches the walker when it has moved by more than this (or
+#: settles at a plateau): a fade of 0.6 over 120 s updates the gains every 11th step.
+_STRENGTH_FACTOR_STEP = 1e-4
+#: Slack of the scenario clock against an event time (k dt is not exact in binary) [s].
+_EVENT_SLACK_S = 1e-9
 
 # Winter (2009), Biomechanics and Motor Control of Human Movement, table 4.1.
 _HAT_FRACTION = 0.678
@@ -362,6 +368,7 @@ class PlantOutputs:
         self.robot_power_w = 0.0
         self.perturbation = 0.0
         self.trainer_assist = 0.0
+        self.strength_factor = 1.0      # fatigue's factor on the walker's strength (1: none)
         self.robot_attached = True
         self.pogo_attached = False
         self.cylinder_length_true_m = np.zeros(N_CYL)
@@ -372,10 +379,11 @@ class PlantOutputs:
 class Plant:
     """One simulated workcell: person, device, pneumatics and sensors, stepped at 2 ms.
 
-    A step (the dm_control pattern, a short fixed sequence): the walker's muscle forces from the
-    body state k; the chambers integrated over the step under valve command k (volumes and
-    rates at k); the rigid bodies integrated with the cylinder forces of sample k; then sample
-    k + 1 (sensors, cylinder forces from the new pressures and rates, ground truth).
+    A step (the dm_control pattern, a short fixed sequence): the scripted walker events due
+    (:meth:`set_scenario`); the walker's muscle forces from the body state k; the chambers
+    integrated over the step under valve command k (volumes and rates at k); the rigid bodies
+    integrated with the cylinder forces of sample k; then sample k + 1 (sensors, cylinder
+    forces from the new pressures and rates, ground truth).
 
     Args:
         geom: device geometry.
@@ -421,18 +429,34 @@ class Plant:
         self.power_w = 0.0
         self.out.cylinder_length_true_m = self._len     # views, refreshed by every sample
         self.out.cylinder_force_n = self._force
+        # Scripted walker events (set_scenario): the scenario, the step its clock started at,
+        # the next trip to come, the running trip and the walker cycle count that ends it.
+        self.scenario: WalkerScenario | None = None
+        self._scenario_k0 = 0
+        self._next_trip = 0
+        self._trip: Trip | None = None
+        self._trip_end_cycle = 0
         self._build_person(subject)
         self._sample()
 
     # -- person --
     def _build_person(self, subject: Subject) -> None:
+        old = getattr(self, 'walker', None)
         self.subject = subject
         self.physics = Physics(self.geom, subject, device_mass_kg=self.device_mass_kg)
-        self.walker = Walker(subject, self.physics.person_inertia(), self.rng,
-                             cadence_scale=self.settings.cadence_scale,
-                             trainer_assist=self.settings.trainer_assist,
-                             inertia_product=self.physics.inertia_product)
-        check_pattern_in_range(self.geom, subject, self.walker)
+        walker = Walker(subject, self.physics.person_inertia(), self.rng,
+                        cadence_scale=self.settings.cadence_scale,
+                        trainer_assist=self.settings.trainer_assist,
+                        inertia_product=self.physics.inertia_product)
+        check_pattern_in_range(self.geom, subject, walker)
+        if old is not None:
+            # The scenario goes on with the new person: the fatigue as far as it has come, the
+            # running trip's remaining cycles.
+            walker.set_strength_factor(old.strength_factor)
+            if self._trip is not None:
+                self._trip_end_cycle = walker.cycles + max(0, self._trip_end_cycle - old.cycles)
+                walker.set_cadence_scale(self.settings.cadence_scale * self._trip.cadence_factor)
+        self.walker = walker
         if self.emg_settings is not None:
             self.emg = EmgModel(self.emg_settings, body_weight_n=subject.body_weight_n,
                                 bws_fraction=subject.bws_fraction, strength=subject.strength,
@@ -463,12 +487,49 @@ class Plant:
         self.physics.set_cylinder_stops(robot, pogo)
 
     def set_cadence_scale(self, value: float) -> None:
-        self.walker.set_cadence_scale(value)
+        """The user's cadence scale (kept in ``settings``); a running trip's quick steps stay
+        quick on top of the new value."""
+        trip = 1.0 if self._trip is None else self._trip.cadence_factor
+        self.walker.set_cadence_scale(value * trip)
         self.settings.cadence_scale = float(value)
 
     def set_trainer_assist(self, value: float) -> None:
         self.walker.set_trainer_assist(value)
         self.settings.trainer_assist = float(value)
+
+    def set_scenario(self, scenario: WalkerScenario | None) -> None:
+        """Play scripted walker events (:mod:`pam_pogo_core.walker_events`), their clock
+        starting now (sim time ``k dt``), or stop them (None: full strength, the user's
+        cadence). Setting a scenario again restarts it; a running trip ends."""
+        self.scenario = scenario
+        self._scenario_k0 = self.k
+        self._next_trip = 0
+        if self._trip is not None:
+            self._trip = None
+            self.walker.set_cadence_scale(self.settings.cadence_scale)
+        # Every fatigue starts from full strength (a no-op unless a scenario before faded it).
+        self.walker.set_strength_factor(1.0)
+        self.out.strength_factor = 1.0
+
+    def _play_scenario(self, sc: WalkerScenario) -> None:
+        """The scenario's events due at the start of step k (scalar arithmetic, no allocation):
+        the fatigue's strength factor, the end of a trip's quick cycles, trips that come due."""
+        walker = self.walker
+        t = (self.k - self._scenario_k0) * self.dt
+        f = sc.strength_factor(t)
+        cur = walker.strength_factor
+        if f != cur and (abs(f - cur) > _STRENGTH_FACTOR_STEP or sc.is_plateau(f)):
+            walker.set_strength_factor(f)
+        if self._trip is not None and walker.cycles >= self._trip_end_cycle:
+            self._trip = None
+            walker.set_cadence_scale(self.settings.cadence_scale)
+        trips = sc.trips
+        while self._next_trip < len(trips) and t >= trips[self._next_trip].at_s - _EVENT_SLACK_S:
+            trip = trips[self._next_trip]
+            self._next_trip += 1
+            self._trip = trip
+            self._trip_end_cycle = walker.cycles + trip.cycles
+            walker.set_cadence_scale(self.settings.cadence_scale * trip.cadence_factor)
 
     def set_glitch_rate(self, rate_hz: float) -> None:
         self.footswitch.set_rate(rate_hz, self.k * self.dt)
@@ -500,6 +561,8 @@ class Plant:
                 f[self._detached] = 0.0
             ph.apply_cylinder_force(f)
             self.power_w = float(np.dot(f, self._vel))
+        if self.scenario is not None:
+            self._play_scenario(self.scenario)
         phase = self.walker.phase
         tau = self.walker.step(ph.qpos, ph.qvel, self.person_power_w(), self.dt)
         if self.emg is not None:
@@ -575,6 +638,7 @@ class Plant:
         out.robot_power_w = self.power_w
         out.perturbation = walker.perturbation
         out.trainer_assist = walker.trainer_assist
+        out.strength_factor = walker.strength_factor
         out.pneumatic_force_n = pneu
 
 
@@ -622,10 +686,11 @@ def plant_from_params(p: dict) -> Plant:
     one definition for the node and the in-process runner.
 
     Raises:
-        ConfigError: invalid geometry or subject file, naming the key.
+        ConfigError: invalid geometry, subject or scenario file, naming the key.
     """
     from pam_pogo_core.geometry import load_geometry
     from pam_pogo_core.walker import load_subject
+    from pam_pogo_core.walker_events import load_scenario
     settings = PlantSettings(
         robot_attached=bool(p['robot_attached']), pogo_attached=bool(p['pogo_attached']),
         cadence_scale=float(p['walker.cadence_scale']),
@@ -637,16 +702,21 @@ def plant_from_params(p: dict) -> Plant:
             length_adc_bits=p['length_adc_bits'], pressure_adc_bits=p['pressure_adc_bits'],
             pressure_full_scale_pa=p['pressure_sensor_full_scale_pa']))
     emg_file = str(p.get('emg_file', ''))
-    return Plant(load_geometry(p['geometry_file']), load_subject(p['subject_file']),
-                 seed=p['seed'], settings=settings,
-                 device_mass_kg=device_moving_mass_kg(p['geometry_file'], p['belt_piece_kg']),
-                 emg=load_emg_settings(emg_file) if emg_file else None)
+    plant = Plant(load_geometry(p['geometry_file']), load_subject(p['subject_file']),
+                  seed=p['seed'], settings=settings,
+                  device_mass_kg=device_moving_mass_kg(p['geometry_file'], p['belt_piece_kg']),
+                  emg=load_emg_settings(emg_file) if emg_file else None)
+    scenario_file = str(p.get('walker.scenario_file', ''))
+    if scenario_file:
+        plant.set_scenario(load_scenario(scenario_file))     # its clock from step 0
+    return plant
 
 
 #: The plant parameters settable at run time that change the simulated world (the others are
 #: the node's transport: timeouts, the hold).
 WORLD_PARAMETERS = ('subject_file', 'seed', 'walker.cadence_scale', 'walker.trainer_assist',
-                    'robot_attached', 'pogo_attached', 'footswitch_glitch_rate_hz',
+                    'walker.scenario_file', 'robot_attached', 'pogo_attached',
+                    'footswitch_glitch_rate_hz',
                     'length_noise_sd_m', 'pressure_noise_sd_pa', 'length_adc_bits',
                     'pressure_adc_bits', 'pressure_sensor_full_scale_pa')
 
@@ -655,10 +725,14 @@ def apply_world_parameters(plant: Plant, new: dict) -> None:
     """Apply accepted run-time values of :data:`WORLD_PARAMETERS` (others in ``new`` are
     ignored) in the order given; attachment last, as one change of both flags."""
     from pam_pogo_core.walker import load_subject
+    from pam_pogo_core.walker_events import load_scenario
     sensors = plant.sensors.settings
     for name, value in new.items():
         if name == 'subject_file':
             plant.replace_subject(load_subject(value))
+        elif name == 'walker.scenario_file':
+            # Its clock starts now; setting the same file again restarts it.
+            plant.set_scenario(load_scenario(value) if value else None)
         elif name == 'seed':
             plant.reseed(int(value))
         elif name == 'walker.cadence_scale':

@@ -48,6 +48,7 @@ from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import N_CYL, load_geometry
 from pam_pogo_core.safety import VentCount
 from pam_pogo_core.walker import load_subject
+from pam_pogo_core.walker_events import load_scenario
 from pam_pogo_core.emg import CHANNELS as EMG_CHANNELS
 from pam_pogo_core.emg import load_emg_settings
 from pam_pogo_msgs.msg import (CylinderStates, EmgBlock, Footswitches, GroundTruth, Heartbeat,
@@ -77,6 +78,7 @@ def parameter_rules(geometry_file: str) -> dict[str, Validator]:
         'seed': integer(0, 2 ** 63 - 1),
         'walker.cadence_scale': in_range(0.5, 1.5),
         'walker.trainer_assist': in_range(0.0, 1.0),
+        'walker.scenario_file': _scenario_rule,
         'footswitch_glitch_rate_hz': in_range(0.0, 10.0),
         'length_noise_sd_m': in_range(0.0, 1.0e-3),
         'pressure_noise_sd_pa': in_range(0.0, 2.0e4),
@@ -106,6 +108,16 @@ def _emg_rule(value: object) -> str | None:
         return None
     try:
         load_emg_settings(str(value))
+    except ConfigError as exc:
+        return str(exc)
+    return None
+
+
+def _scenario_rule(value: object) -> str | None:
+    if not value:
+        return None
+    try:
+        load_scenario(str(value))
     except ConfigError as exc:
         return str(exc)
     return None
@@ -337,6 +349,8 @@ class PlantNode(ManagedNode):
           'setting it restarts the stream')
         d(self, 'walker.cadence_scale', 1.0, 'multiplies the walker\'s natural cadence [1]')
         d(self, 'walker.trainer_assist', 0.0, 'trainer assistance level [0..1]')
+        d(self, 'walker.scenario_file', '', "walker events (fatigue, trips) YAML; times count from "
+          "when it is set; '' none")
         d(self, 'robot_attached', True, 'PAM belt attached to the walker (false: condition A)')
         d(self, 'pogo_attached', False, 'POGO braces attached to the legs (false: conditions A-D)')
         d(self, 'footswitch_glitch_rate_hz', 0.05, 'mean rate of footswitch glitches (spurious '

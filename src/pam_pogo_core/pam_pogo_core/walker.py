@@ -57,7 +57,9 @@ REP 103 y left; paper section II.E):
       tau = K (q* - q) + D (s qdot* - qdot) + s M(q) qddot*
             + K_t (q_n - q) + D_t (qdot_n - qdot) - K_h q
 
-  s is the strength (1 - impairment). It sets how firmly the pattern is defended,
+  s is the strength (1 - impairment, times a fatigue factor in (0, 1] that a scripted
+  scenario may lower and restore during a run: :meth:`Walker.set_strength_factor`,
+  :mod:`pam_pogo_core.walker_events`). It sets how firmly the pattern is defended,
   ``K = (s w_m^2 + w_p^2) M`` and ``D = 2 zeta sqrt(K M)`` (M the person's diagonal inertia,
   w_m the muscle and w_p the passive-tissue bandwidth), and how much of the force that drives
   the pattern the person can produce: the feed-forward of the intended velocity and
@@ -325,6 +327,9 @@ class Walker:
             joint-space inertia into ``out`` (the plant passes MuJoCo's); the feed-forward of the
             intended acceleration then includes the coupling between segments. Default: the
             diagonal ``inertia``.
+
+    ``strength`` is the effective strength now, ``subject.strength * strength_factor`` (the
+    factor 1 unless fatigue lowers it, :meth:`set_strength_factor`).
     """
 
     def __init__(self, subject: Subject, inertia: np.ndarray, rng: np.random.Generator, *,
@@ -395,15 +400,20 @@ class Walker:
         w_m[_PELVIS_IDX] = 2.0 * np.pi * m.pelvis_muscle_bandwidth_hz
         w_m[_LEG_IDX] = 2.0 * np.pi * m.leg_muscle_bandwidth_hz
         w_p = 2.0 * np.pi * m.passive_bandwidth_hz
-        s = subject.strength
-        self.muscle_stiffness = (s * w_m ** 2 + w_p ** 2) * self.inertia
-        # The share of that stiffness the muscles make (the rest is passive tissue): what
-        # activates them, for the EMG (:meth:`active_torque`).
-        self._active_share = s * w_m ** 2 / (s * w_m ** 2 + w_p ** 2)
-        self.muscle_damping = 2.0 * m.damping_ratio * np.sqrt(self.muscle_stiffness * self.inertia)
-        # The share of the pattern's driving force the person produces (module docstring).
-        self.drive = s
-        self._drive_damping = s * self.muscle_damping
+        self._w_m2 = w_m ** 2
+        self._w_p2 = w_p ** 2
+        # Strength-dependent gains (:meth:`_apply_strength` fills them in place) and their sums
+        # with the trainer and the harness (:meth:`_update_sums`).
+        self._own_rate = np.empty(N_BODY)
+        self._stiff_rate = np.empty(N_BODY)
+        self.muscle_stiffness = np.empty(N_BODY)
+        self._active_share = np.empty(N_BODY)
+        self.muscle_damping = np.empty(N_BODY)
+        self._drive_damping = np.empty(N_BODY)
+        self._k_sum = np.empty(N_BODY)
+        self._d_sum = np.empty(N_BODY)
+        self.strength_factor = 1.0
+        self._apply_strength(subject.strength)
         self._kt_unit = (2.0 * np.pi * m.trainer_bandwidth_hz) ** 2 * self.inertia
         # State.
         self.cadence_scale = 1.0
@@ -445,8 +455,50 @@ class Walker:
         self.trainer_assist = float(value)
         self._kt = self.trainer_assist * self._kt_unit
         self._dt = 2.0 * self.subject.model.damping_ratio * np.sqrt(self._kt * self.inertia)
-        self._k_sum = self.muscle_stiffness + self._kt + self._harness
-        self._d_sum = self.muscle_damping + self._dt
+        self._update_sums()
+
+    def set_strength_factor(self, value: float) -> None:
+        """Multiply the subject's strength by ``value`` in (0, 1] (fatigue; 1: as the subject
+        file says) and recompute everything that depends on it, as the constructor does.
+
+        Works on the walker's buffers in place: no allocation, and nothing at all when the
+        factor does not change (the plant calls this from its step while a fatigue runs).
+        """
+        if not (math.isfinite(value) and 0.0 < value <= 1.0):
+            raise ValueError(f'strength_factor must be in (0, 1], got {value}')
+        if value == self.strength_factor:
+            return
+        self.strength_factor = float(value)
+        self._apply_strength(self.subject.strength * self.strength_factor)
+        self._update_sums()
+
+    def _apply_strength(self, s: float) -> None:
+        """The gains strength ``s`` sets (module docstring, Muscles), into their buffers:
+        ``K = (s w_m^2 + w_p^2) M``, ``D = 2 zeta sqrt(K M)``, the active share of K, the
+        drive s and its damping s D. The one definition, for the constructor and fatigue."""
+        self.strength = float(s)
+        own = self._own_rate
+        rate = self._stiff_rate
+        np.multiply(self._w_m2, s, out=own)                   # s w_m^2
+        np.add(own, self._w_p2, out=rate)                     # s w_m^2 + w_p^2
+        np.multiply(rate, self.inertia, out=self.muscle_stiffness)
+        # The share of that stiffness the muscles make (the rest is passive tissue): what
+        # activates them, for the EMG (:meth:`active_torque`).
+        np.divide(own, rate, out=self._active_share)
+        damping = self.muscle_damping
+        np.multiply(self.muscle_stiffness, self.inertia, out=damping)
+        np.sqrt(damping, out=damping)
+        damping *= 2.0 * self.subject.model.damping_ratio
+        # The share of the pattern's driving force the person produces (module docstring).
+        self.drive = self.strength
+        np.multiply(damping, s, out=self._drive_damping)
+
+    def _update_sums(self) -> None:
+        """Stiffness and damping of muscles, trainers and harness together (in place), and the
+        drive's advance that goes with them."""
+        np.add(self.muscle_stiffness, self._kt, out=self._k_sum)
+        self._k_sum += self._harness
+        np.add(self.muscle_damping, self._dt, out=self._d_sum)
         self._update_advance()
 
     def _update_advance(self) -> None:
