@@ -8,6 +8,9 @@ controller:
     # Table I of the paper (forward, lateral, upward, rotation, obliquity, hips, knees).
     gains_p: [3000.0, 2800.0, 3000.0, 200.0, 200.0, 80.0, 350.0, 80.0, 350.0]
     gains_d: [150.0, 150.0, 150.0, 20.0, 20.0, 5.0, 30.0, 5.0, 30.0]
+    # The reference's gain multipliers (replay: gain schedule x assistance level) are clipped
+    # to [0, max_gain_scale]: the gains never exceed these times gains_p / gains_d.
+    max_gain_scale: 3.0
     weight_compensation_n: 60.0         # constant upward force on z (paper: 40-80 N)
     # Seal friction (geometry.yaml model) added to the desired forces: 0.0 is the paper's literal
     # zero-force backdrive; 0.8 keeps a weak walker's rotation >= 80% of its free amplitude while

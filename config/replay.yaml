@@ -33,4 +33,21 @@ replay:
     max_offset_m: 0.05
     max_offset_rad: 0.2
     check_workspace: true           # also refuse shaping that reaches a hard stop or stroke end
+    # Assistance only as needed (pam_pogo_core.assist): the reference carries per-axis gain
+    # multipliers = phase schedule x assistance level, never above max_gain_scale (the
+    # controller clips at its own max_gain_scale too).
+    max_gain_scale: 3.0             # ceiling of schedule x level relative to the configured gains
+    gain_schedules_file: gain_schedules.yaml   # the schedules SetMode's gain_schedule names (read-only)
+    # assist: adaptive, once per replay cycle: a <- clip(f a + g max(0, e - e_tol), min, max)
+    # per axis, e the cycle's RMS shape error (the pose against the reference at the walker's
+    # estimated phase) relative to the reference's half-range (Emken et al. 2007).
+    assist_forgetting: 0.9          # f: a level with no error left decays to 0.9^n of itself
+    assist_error_gain: 1.0          # g per unit relative error
+    assist_error_tolerance: 0.03    # e_tol: a person's own cycle-to-cycle variability, no need
+    assist_initial_level: 1.0       # a_0: a replay starts here (and returns here on a vent)
+    assist_min_level: 0.0
+    assist_max_level: 2.0
+    # axes whose level adapts (x, y, z, rotation, obliquity, left_hip, left_knee, right_hip,
+    # right_knee); forward and vertical keep a_0 (their excursions are a few mm: noise-dominated)
+    assist_axes: [false, true, false, true, true, true, true, true, true]
     reference_file: ""              # mean-trajectory .npz to load at start-up (read-only)

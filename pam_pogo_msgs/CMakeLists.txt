@@ -10,6 +10,7 @@ find_package(std_msgs REQUIRED)
 # evaluated once, at the first configure, and a cached build would miss the new file).
 set(_msgs
   msg/ControllerStatus.msg
+  msg/AssistState.msg
   msg/CylinderStates.msg
   msg/EmgBlock.msg
   msg/Footswitches.msg

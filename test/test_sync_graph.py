@@ -32,6 +32,7 @@ import numpy as np
 import pytest
 
 from pam_pogo_core import phase
+from pam_pogo_core.analysis.signals import circular_sd, robot_walker_lag, walker_cycle_starts
 from pam_pogo_core.topics import GAIT_PHASE, GROUND_TRUTH
 from pam_pogo_core.timing import SAMPLE_PERIOD_S
 
@@ -87,22 +88,8 @@ def _taker(sub: Any):
 
 
 # ------------------------------------------------------------------ evaluation (pure numpy)
-def cycle_starts(gt_phase: np.ndarray) -> np.ndarray:
-    """Indices where the walker's true phase wraps (its own lateral minimum)."""
-    return np.flatnonzero(np.diff(gt_phase) < -0.5) + 1
-
-
-def lag_per_cycle(gt_phase: np.ndarray, t_rep: np.ndarray) -> np.ndarray:
-    """Robot-walker phase lag wrap(phase_walker - T_rep) at each walker cycle start [cycle]."""
-    idx = cycle_starts(gt_phase)
-    return phase.wrap_phase(gt_phase[idx] - t_rep[idx])
-
-
-def circular_sd(x: np.ndarray) -> float:
-    """SD of phases [cycle] about their circular mean (wrap-safe)."""
-    ang = 2 * np.pi * np.asarray(x)
-    mean = math.atan2(np.sin(ang).mean(), np.cos(ang).mean()) / (2 * np.pi)
-    return float(np.std(phase.wrap_phase(np.asarray(x) - mean)))
+cycle_starts = walker_cycle_starts
+lag_per_cycle = robot_walker_lag
 
 
 def amplitude_per_cycle(gt_phase: np.ndarray, y: np.ndarray) -> np.ndarray:

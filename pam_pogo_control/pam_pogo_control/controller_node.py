@@ -73,6 +73,7 @@ def parameter_rules(geom: Geometry) -> dict[str, Validator]:
         'weight_compensation_n': in_range(0.0, 300.0),
         'friction_compensation': in_range(0.0, 1.0),
         'friction_smoothing_mps': in_range(0.0, 1.0, open_lo=True),
+        'max_gain_scale': in_range(0.0, 10.0, open_lo=True),
         'force_gain': in_range(0.0, 450.0, open_lo=True),
         'pressure_sum_gain': in_range(0.0, 450.0),
         'mean_pressure_pa': in_range(atm, supply, open_lo=True),
@@ -137,6 +138,9 @@ class ControllerNode(ManagedNode):
                 'G_P of eq. (1) per task axis (Table I) [N/m or N m/rad]')
         declare(self, 'gains_d', list(TABLE_I_GAINS_D),
                 'G_D of eq. (1) per task axis (Table I) [N s/m or N m s/rad]')
+        declare(self, 'max_gain_scale', 3.0,
+                'ceiling of the reference\'s gain multipliers (gain schedule x assistance level, '
+                'pam_pogo_core.assist): the gains never exceed gains_p/gains_d times this')
         declare(self, 'weight_compensation_n', 60.0,
                 'constant upward force on z that partially carries the device (paper: 40-80 N)')
         declare(self, 'friction_compensation', 0.8,
@@ -258,6 +262,8 @@ class ControllerNode(ManagedNode):
             ctl.set_gains(gains_p, gains_d)
             if 'weight_compensation_n' in values:
                 ctl.set_weight_compensation(values['weight_compensation_n'])
+            if 'max_gain_scale' in values:
+                ctl.set_max_gain_scale(values['max_gain_scale'])
             if 'friction_compensation' in values or 'friction_smoothing_mps' in values:
                 ctl.set_friction_compensation(
                     values.get('friction_compensation', ctl.friction_compensation),

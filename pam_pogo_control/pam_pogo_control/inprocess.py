@@ -58,7 +58,8 @@ from pam_pogo_control.protocol import (ProtocolError, ProtocolOptions, ProtocolS
                                        write_protocol_json)
 from pam_pogo_control.recorder_node import git_revision, qos_from_rclpy
 from pam_pogo_control.replay_node import PARAMETER_RULES as REPLAY_RULES
-from pam_pogo_control.replay_node import fill_phase_and_reference, mean_message, mode_message
+from pam_pogo_control.replay_node import (assist_message, fill_phase_and_reference, mean_message,
+                                          mode_message)
 from pam_pogo_core import bag
 from pam_pogo_core import topics as names
 from pam_pogo_core.control import Reference, ReferenceSelector, controller_from_params
@@ -99,13 +100,14 @@ class InProcessRecorder:
         names.SAFETY_STATUS: ('pam_pogo_msgs/msg/SafetyStatus', 'LATCHED'),
         names.VENT: ('pam_pogo_msgs/msg/VentCommand', 'LATCHED'),
         names.SESSION_EVENTS: ('pam_pogo_msgs/msg/SessionEvent', 'SESSION_EVENTS'),
+        names.ASSIST: ('pam_pogo_msgs/msg/AssistState', 'SESSION_EVENTS'),
     }
 
     #: What the analysis reads (``pam-pogo analyze``), the latched state and the session events:
     #: a sweep's cells record only these (the full set costs about twice the loop's CPU).
     ANALYSIS_TOPICS = (names.CYLINDER_STATES, names.FOOTSWITCHES, names.EMG,
                        names.GROUND_TRUTH, names.KINEMATIC_STATE, names.REFERENCE,
-                       names.GAIT_PHASE, names.MODE,
+                       names.GAIT_PHASE, names.MODE, names.ASSIST,
                        names.MEAN_TRAJECTORY, names.SAFETY_STATUS, names.VENT, names.SESSION_EVENTS)
 
     def __init__(self, topics: tuple[str, ...] | None = None) -> None:
@@ -234,7 +236,7 @@ class InProcessWorkcell:
         self.safety = SafetySupervisor(supervisor_config(
             params['safety'], load_geometry(params['safety']['geometry_file'])))
         self.replay = manager_from_params(load_geometry(), params['replay'],
-                                          on_mean=self._on_mean)
+                                          on_mean=self._on_mean, on_assist=self._on_assist)
         self.controller = controller_from_params(
             load_geometry(params['controller']['geometry_file']), params['controller'])
         self.controller_armed = False      # the controller's view of /safety/status
@@ -368,7 +370,9 @@ class InProcessWorkcell:
         # The reference for k + 1 as the controller receives it (a copy, as a message is).
         self.selector.add(k + 1, Reference(k + 1, bool(o.pam_active), bool(o.pogo_active),
                                            np.array(o.position, dtype=float),
-                                           np.array(o.velocity, dtype=float)), t)
+                                           np.array(o.velocity, dtype=float),
+                                           np.array(o.gain_scale_p, dtype=float),
+                                           np.array(o.gain_scale_d, dtype=float)), t)
         self._answered = k
         if sup.version != self._safety_version:
             self._publish_safety()
@@ -406,6 +410,9 @@ class InProcessWorkcell:
         m = mode_message(self.replay)
         set_stamp_ns(m.header.stamp, step_ns(self.plant.k))
         self._record(names.MODE, m)
+
+    def _on_assist(self, st: Any) -> None:
+        self._record(names.ASSIST, assist_message(st))
 
     def _on_mean(self, mean: Any) -> None:
         m = mean_message(mean)

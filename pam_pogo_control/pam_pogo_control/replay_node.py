@@ -12,8 +12,8 @@ docstring).
 from __future__ import annotations
 
 import numpy as np
-from pam_pogo_msgs.msg import (Footswitches, GaitPhase, KinematicState, MeanTrajectory, ModeState,
-                               ReferenceState, SafetyStatus)
+from pam_pogo_msgs.msg import (AssistState, Footswitches, GaitPhase, KinematicState,
+                               MeanTrajectory, ModeState, ReferenceState, SafetyStatus)
 from pam_pogo_msgs.srv import FilePath, SetMode
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 
@@ -21,7 +21,8 @@ from pam_pogo_common import params, qos
 from pam_pogo_common.executor import taker
 from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
-from pam_pogo_core import phase, replay, topics
+from pam_pogo_core import assist, phase, replay, topics
+from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import N_TASK, load_geometry
 from pam_pogo_core.timing import SAMPLE_PERIOD_NS, SAMPLE_PERIOD_S, set_stamp_ns, stamp_ns, stamp_s
 _ESTIMATOR_CODE = {'state': GaitPhase.ESTIMATOR_STATE, 'footswitch': GaitPhase.ESTIMATOR_FOOTSWITCH}
@@ -32,6 +33,21 @@ def _window(value):
     if len(v) != 2 or not 0 < v[0] < 1 < v[1]:
         return 'must be [low, high] with 0 < low < 1 < high (multiples of T0)'
     return None
+
+
+def _schedules_file(value) -> str | None:
+    try:
+        assist.load_schedules(str(value))
+    except ConfigError as exc:
+        return str(exc)
+    return None
+
+
+def _flags(value) -> str | None:
+    v = list(value)
+    if len(v) != N_TASK:
+        return f'must have {N_TASK} flags (one per task axis)'
+    return None if any(bool(x) for x in v) else 'needs at least one true flag'
 
 
 def _weights(value) -> str | None:
@@ -64,6 +80,15 @@ PARAMETER_RULES: dict[str, params.Validator] = {
     'max_amplitude_scale': params.positive,
     'max_offset_m': params.non_negative,
     'max_offset_rad': params.non_negative,
+    'max_gain_scale': params.positive,
+    'gain_schedules_file': _schedules_file,
+    'assist_forgetting': params.in_range(0.0, 1.0, open_lo=True),
+    'assist_error_gain': params.non_negative,
+    'assist_error_tolerance': params.non_negative,
+    'assist_initial_level': params.non_negative,
+    'assist_min_level': params.non_negative,
+    'assist_max_level': params.non_negative,
+    'assist_axes': _flags,
 }
 
 
@@ -89,6 +114,29 @@ def fill_phase_and_reference(out: replay.ReplayStep, stamp, k: int, ph: GaitPhas
     ref.replay_time = out.replay_time
     ref.pam_active = out.pam_active
     ref.pogo_active = out.pogo_active
+    ref.gain_scale_p = out.gain_scale_p
+    ref.gain_scale_d = out.gain_scale_d
+
+
+def assist_message(st: replay.AssistState, m: AssistState | None = None) -> AssistState:
+    """The manager's assistance at a cycle boundary as a /pam/assist message (stamped with the
+    boundary's sim time); also used by the in-process runner."""
+    m = m if m is not None else AssistState()
+    set_stamp_ns(m.header.stamp, int(round(st.t * 1e9)))
+    m.cycle = int(st.cycle)
+    m.samples = int(st.samples)
+    m.assist = st.assist
+    m.level = st.level.astype(float)
+    m.mean_level = float(st.mean_level)
+    m.error = st.error.astype(float)
+    m.pattern_error = float(st.pattern_error)
+    table = st.schedule.table()
+    m.gain_schedule = table['name']
+    m.schedule_origin = table['origin']
+    m.schedule_phases = table['phases']
+    m.schedule_p = table['p']
+    m.schedule_d = table['d']
+    return m
 
 
 class ReplayNode(ManagedNode):
@@ -114,9 +162,11 @@ class ReplayNode(ManagedNode):
                                                event_callbacks=quiet_pub)
         self.pub_mode = self.create_publisher(ModeState, topics.MODE, qos.LATCHED)
         self.pub_mean = self.create_publisher(MeanTrajectory, topics.MEAN_TRAJECTORY, qos.LATCHED)
+        self.pub_assist = self.create_publisher(AssistState, topics.ASSIST, qos.SESSION_EVENTS)
         # A bad start-up reference refuses to start (run_node prints the reason, exit 2).
         self.manager = replay.manager_from_params(load_geometry(), self._values(),
-                                                  on_mean=self._publish_mean)
+                                                  on_mean=self._publish_mean,
+                                                  on_assist=self._publish_assist)
         # The safety node comes up after this one (it watches the gait phase): its latched
         # status is followed, not waited for; the graph is vented until it says otherwise.
         self.add_input(SafetyStatus, topics.SAFETY_STATUS, self._on_safety, qos.LATCHED,
@@ -177,6 +227,23 @@ class ReplayNode(ManagedNode):
           'the hard stops or a cylinder stroke')
         d(self, 'reference_file', '', 'Mean-trajectory .npz loaded at start-up ("" for none)',
           read_only=True)
+        d(self, 'max_gain_scale', 3.0, 'Ceiling of gain schedule x assistance level, relative '
+          'to the controller\'s configured gains; SetMode refuses a schedule that can exceed it')
+        d(self, 'gain_schedules_file', 'gain_schedules.yaml', 'The gain schedules SetMode\'s '
+          'gain_schedule names (pam_pogo_core.assist)', read_only=True)
+        d(self, 'assist_forgetting', 0.9, 'Assist-as-needed forgetting factor f per replay '
+          'cycle, in (0, 1]')
+        d(self, 'assist_error_gain', 1.0, 'Assist-as-needed error gain g per unit relative '
+          'tracking error')
+        d(self, 'assist_error_tolerance', 0.03, 'Assist-as-needed dead zone: relative shape '
+          'error that needs no help (a person\'s own cycle-to-cycle variability)')
+        d(self, 'assist_initial_level', 1.0, 'Assistance level a replay starts at (and returns '
+          'to on a vent) [gain multiplier]')
+        d(self, 'assist_min_level', 0.0, 'Lowest assistance level')
+        d(self, 'assist_max_level', 2.0, 'Highest assistance level')
+        d(self, 'assist_axes', [False, True, False, True, True, True, True, True, True],
+          'Task axes whose level adapts (x, y, z, rotation, obliquity, left hip, left knee, '
+          'right hip, right knee)')
 
     def _validate_parameters(self) -> None:
         self._rules = PARAMETER_RULES
@@ -220,13 +287,15 @@ class ReplayNode(ManagedNode):
             return result
         try:
             teach = replay.teach_config(values)
+            aan = replay.assist_settings(values)
             self.manager.replace_settings(replay.replay_settings(values))
-        except ValueError as exc:
+        except (ValueError, ConfigError) as exc:
             result.successful = False
             result.reason = str(exc)
             return result
         self.manager.teach_config = teach
         self.manager.limits = replay.shaping_limits(values)
+        self.manager.assist.replace_settings(aan)
         return result
 
     def _p(self, name: str):
@@ -279,7 +348,7 @@ class ReplayNode(ManagedNode):
             ok, message = self.manager.set_mode(replay.ModeRequest(
                 mode=req.mode, sync=bool(req.sync), estimator=req.estimator, pogo=bool(req.pogo),
                 teach_pogo=bool(req.teach_pogo), amplitude_scale=req.amplitude_scale,
-                offset=req.offset))
+                offset=req.offset, assist=req.assist, gain_schedule=req.gain_schedule))
         else:
             ok, message = False, f'the replay node is {self.lifecycle_state}, not active'
         res.success = ok
@@ -312,6 +381,10 @@ class ReplayNode(ManagedNode):
         mode_message(mgr, m)
         self.pub_mode.publish(m)
 
+    def _publish_assist(self, st: replay.AssistState) -> None:
+        if self.active:
+            self.pub_assist.publish(assist_message(st))
+
     def _publish_mean(self, mean: phase.MeanTrajectory) -> None:
         if not self.active:
             return
@@ -332,6 +405,8 @@ def mode_message(mgr: replay.ReplayManager, m: ModeState | None = None) -> ModeS
     m.reference_available = mgr.mean is not None
     m.reference_has_pogo = bool(mgr.mean is not None and mgr.mean.has_pogo)
     m.reference_period_s = float(mgr.mean.period_s) if mgr.mean is not None else 0.0
+    m.assist = mgr.assist_requested
+    m.gain_schedule = mgr.schedule_requested.name
     m.message = mgr.message
     return m
 

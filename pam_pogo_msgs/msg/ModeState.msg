@@ -9,4 +9,6 @@ float64[9] offset             # per-axis offset added to the reference [m or rad
 bool reference_available      # a mean trajectory is loaded
 bool reference_has_pogo       # the loaded mean trajectory includes taught POGO axes
 float64 reference_period_s    # T0 of the loaded mean trajectory [s]
+string assist                 # "fixed" or "adaptive" (requested; in force from the next replay cycle)
+string gain_schedule          # the gain schedule requested ("constant": none); the one in force is /pam/assist's
 string message                # reason of the last change

@@ -47,6 +47,7 @@ cannot see seal friction) turns positive in backdrive.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -384,6 +385,10 @@ class Reference:
     pogo_active: bool
     position: np.ndarray
     velocity: np.ndarray
+    #: Multipliers (9,) of the P and D gains for this step (gain schedule x assistance level,
+    #: pam_pogo_core.assist); None: the configured gains.
+    gain_scale_p: np.ndarray | None = None
+    gain_scale_d: np.ndarray | None = None
 
 
 @dataclass
@@ -447,7 +452,8 @@ class Controller:
                  weight_compensation_n: float = 60.0, force_rate_feedforward: bool = True,
                  force_rate_cutoff_hz: float = 20.0, period_s: float = SAMPLE_PERIOD_S,
                  force_limit_fraction: float = 0.9, friction_compensation: float = 0.0,
-                 friction_smoothing_mps: float = 0.01, **tracker: object) -> None:
+                 friction_smoothing_mps: float = 0.01, max_gain_scale: float = 3.0,
+                 **tracker: object) -> None:
         self.geom = geom
         self._coulomb = np.array([geom.cylinder_spec(i).friction_n for i in range(N_CYL)])
         self._viscous = np.array([geom.cylinder_spec(i).viscous_n_s_per_m
@@ -457,6 +463,9 @@ class Controller:
         self._fric_tmp = np.zeros(N_CYL)
         self.period_s = float(period_s)
         self.set_gains(gains_p, gains_d)
+        self.set_max_gain_scale(max_gain_scale)
+        self._gp = np.zeros(N_TASK)
+        self._gd = np.zeros(N_TASK)
         self.set_weight_compensation(weight_compensation_n)
         self.distributor = ForceDistributor(geom, force_limit_fraction=force_limit_fraction)
         self.tracker = ForceTracker(geom, period_s=period_s, **tracker)
@@ -476,6 +485,12 @@ class Controller:
         gp = _vector('gains_p', gains_p, non_negative=True)
         gd = _vector('gains_d', gains_d, non_negative=True)
         self.gains_p, self.gains_d = gp, gd
+
+    def set_max_gain_scale(self, value: float) -> None:
+        value = float(value)
+        if not (math.isfinite(value) and value > 0):
+            raise ConfigError(f'max_gain_scale must be finite and positive, got {value}')
+        self.max_gain_scale = value
 
     def set_weight_compensation(self, value: float) -> None:
         value = float(value)
@@ -584,7 +599,18 @@ class Controller:
             xd, vd = self._xd, self._vd
             xd[:] = reference.position
             vd[:] = reference.velocity
-            task_pd(position, velocity, xd, vd, self.gains_p, self.gains_d, out=self._pd)
+            gp, gd = self.gains_p, self.gains_d
+            if reference.gain_scale_p is not None:
+                # The reference's gain multipliers (schedule x assistance), never above the
+                # ceiling, never negative, whoever published them.
+                gp, gd = self._gp, self._gd
+                np.clip(reference.gain_scale_p, 0.0, self.max_gain_scale, out=gp)
+                np.clip(reference.gain_scale_d, 0.0, self.max_gain_scale, out=gd)
+                np.nan_to_num(gp, copy=False, nan=0.0)
+                np.nan_to_num(gd, copy=False, nan=0.0)
+                gp *= self.gains_p
+                gd *= self.gains_d
+            task_pd(position, velocity, xd, vd, gp, gd, out=self._pd)
             if reference.pam_active:
                 tau[:N_PAM] = self._pd[:N_PAM]
                 pam_pos = True
@@ -694,7 +720,9 @@ class ReferenceSelector:
         if decision != self.USE or not armed:
             return decision, None
         return decision, Reference(int(ref.step), bool(ref.pam_active), bool(ref.pogo_active),
-                                   ref.position, ref.velocity)
+                                   ref.position, ref.velocity,
+                                   getattr(ref, 'gain_scale_p', None),
+                                   getattr(ref, 'gain_scale_d', None))
 
     def select(self, step: int, now: float, waited: bool) -> tuple[str, object | None]:
         """Decide for kinematic state ``step``.
@@ -726,7 +754,8 @@ def controller_from_params(geom: Geometry, p: dict) -> Controller:
         force_rate_cutoff_hz=p['force_rate_cutoff_hz'], period_s=p['sample_period_s'],
         force_limit_fraction=p['force_limit_fraction'],
         friction_compensation=p['friction_compensation'],
-        friction_smoothing_mps=p['friction_smoothing_mps'], force_gain=p['force_gain'],
+        friction_smoothing_mps=p['friction_smoothing_mps'],
+        max_gain_scale=p['max_gain_scale'], force_gain=p['force_gain'],
         pressure_sum_gain=p['pressure_sum_gain'], mean_pressure_pa=p['mean_pressure_pa'],
         pressure_margin_pa=p['pressure_margin_pa'],
         valve_lag_compensation=p['valve_lag_compensation'],

@@ -12,7 +12,9 @@ trajectory (refused, keeping the old reference and the recording, if the teach i
 ``cancel`` discards a running recording instead.
 
 Per step (:meth:`ReplayManager.step`): from the kinematic state of plant step k (and the
-footswitch samples up to k) the reference of step k + 1 and the gait phase of step k.
+footswitch samples up to k) the reference of step k + 1 and the gait phase of step k, with the
+gain multipliers of the reference (:mod:`pam_pogo_core.assist`: the phase schedule in force
+times the assistance level, which adapts once per replay cycle with ``assist: adaptive``).
 """
 from __future__ import annotations
 
@@ -23,7 +25,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from pam_pogo_core import phase
+from pam_pogo_core import assist, phase
 from pam_pogo_core.errors import TeachError
 from pam_pogo_core.geometry import N_TASK, POGO_AXES, TASK_AXIS_UNITS, Geometry
 
@@ -42,6 +44,8 @@ class ModeRequest:
     teach_pogo: bool = False
     amplitude_scale: Sequence[float] = (1.0,) * N_TASK
     offset: Sequence[float] = (0.0,) * N_TASK
+    assist: str = 'fixed'
+    gain_schedule: str = ''
 
 
 @dataclass
@@ -52,6 +56,7 @@ class ShapingLimits:
     max_offset_m: float = 0.05
     max_offset_rad: float = 0.2
     check_workspace: bool = True
+    max_gain_scale: float = 2.0
 
     def max_offset(self) -> np.ndarray:
         return np.array([self.max_offset_m if u == 'm' else self.max_offset_rad
@@ -69,6 +74,8 @@ class ReplayStep:
     replay_time: float = 0.0
     pam_active: bool = False
     pogo_active: bool = False
+    gain_scale_p: np.ndarray = field(default_factory=lambda: np.ones(N_TASK))
+    gain_scale_d: np.ndarray = field(default_factory=lambda: np.ones(N_TASK))
     # /pam/gait_phase, of step k
     estimator: str = 'state'
     sync: bool = True
@@ -81,13 +88,34 @@ class ReplayStep:
     match_distance: float = 0.0
 
 
+_constant_schedule = assist.GainSchedule.constant
+
+
+@dataclass
+class AssistState:
+    """The assistance at a replay cycle boundary (``/pam/assist``, pam_pogo_msgs/AssistState)."""
+
+    t: float = 0.0                      # sim time of the boundary [s]
+    cycle: int = 0                      # replay cycles completed since the replay started
+    samples: int = 0                    # steps of the finished cycle (0: the replay starts)
+    assist: str = 'fixed'
+    level: np.ndarray = field(default_factory=lambda: np.ones(N_TASK))
+    mean_level: float = 1.0
+    error: np.ndarray = field(default_factory=lambda: np.zeros(N_TASK))
+    pattern_error: float = 0.0
+    schedule: assist.GainSchedule = field(default_factory=_constant_schedule)
+
+
 class ReplayManager:
     """Mode manager, teach buffer, phase estimation and replay timer of one workcell."""
 
     def __init__(self, geometry: Geometry, settings: phase.ReplaySettings,
                  teach: phase.TeachConfig, *, teach_max_samples: int,
                  limits: ShapingLimits | None = None,
-                 on_mean: Callable[[phase.MeanTrajectory], None] | None = None) -> None:
+                 on_mean: Callable[[phase.MeanTrajectory], None] | None = None,
+                 schedules: dict[str, assist.GainSchedule] | None = None,
+                 assist_settings: assist.AssistSettings | None = None,
+                 on_assist: Callable[['AssistState'], None] | None = None) -> None:
         self.geometry = geometry
         self.settings = settings
         self.teach_config = teach
@@ -114,6 +142,24 @@ class ReplayManager:
         self._fs_last_step = -1
         self._fs_right = False
         self._last_step = -1
+        self._last_t = 0.0
+        # Assistance (pam_pogo_core.assist): the schedules by name, the one in force, the one
+        # requested (in force from the next replay cycle boundary), the assist-as-needed loop.
+        self.schedules = schedules or {assist.CONSTANT: assist.GainSchedule.constant()}
+        self.schedule = self.schedules[assist.CONSTANT]
+        self.schedule_requested = self.schedule
+        self.assist_requested = 'fixed'
+        self.assist = assist.AssistAsNeeded(assist_settings or assist.AssistSettings())
+        #: Called with :attr:`assist_state` at each replay cycle boundary and when a replay
+        #: starts (publish it).
+        self.on_assist = on_assist
+        self.assist_state = AssistState()
+        self._prev_t_rep = -1.0          # T_rep of the previous reference (-1: none yet)
+        self._schedule_phase0 = 0.0      # T_rep of the schedule's origin
+        self._pattern_pos = np.zeros(N_TASK)
+        self._pattern_vel = np.zeros(N_TASK)
+        self._sched_p = np.ones(N_TASK)
+        self._sched_d = np.ones(N_TASK)
 
     # -- settings -----------------------------------------------------------------------------
     def replace_settings(self, settings: phase.ReplaySettings) -> None:
@@ -169,6 +215,7 @@ class ReplayManager:
             if self.engine is not None:
                 self.engine.realign()
         self._last_step = k
+        self._last_t = t
         self._consume_footswitches(k)
         if self.recording is not None and valid:
             if not self.teach_buffer.append(t, position, velocity) and \
@@ -197,12 +244,23 @@ class ReplayManager:
             out.t_est = out.t_rep = out.error = out.speed = out.nominal_speed = 0.0
             out.match_distance = 0.0
         if replaying and eng is not None:
+            if self._prev_t_rep >= 0.0 and valid:
+                # The walker's shape error: the measured pose against the reference at the
+                # phase the estimator places them (eq. (2)'s best match), not at the replay's
+                # T_rep: a timing lag is the synchronization's to correct, not a shortfall of
+                # the person's that more stiffness should make up.
+                eng.output.evaluate(out.t_est, 0.0, self._pattern_pos, self._pattern_vel)
+                self.assist.accumulate(position, self._pattern_pos)
             out.replay_time = eng.reference(out.position, out.velocity)
             out.pam_active = True
             out.pogo_active = self.pogo
             if not self.pogo:
                 out.position[POGO_AXES] = position[POGO_AXES]
                 out.velocity[POGO_AXES] = 0.0
+            if out.replay_time < self._prev_t_rep - 0.5:
+                self._cycle_boundary(t)
+            self._prev_t_rep = out.replay_time
+            self._gain_scales(out)
         else:
             # Not under position control: hold the measured pose (no PD force if ever used).
             out.position[:] = position
@@ -210,7 +268,53 @@ class ReplayManager:
             out.replay_time = 0.0
             out.pam_active = False
             out.pogo_active = False
+            out.gain_scale_p[:] = 1.0
+            out.gain_scale_d[:] = 1.0
         return True
+
+    def _gain_scales(self, out: ReplayStep) -> None:
+        """The reference's gain multipliers: schedule at its phase times the level."""
+        sp, sd = self._sched_p, self._sched_d
+        self.schedule.evaluate(out.replay_time - self._schedule_phase0, sp, sd)
+        ceiling = self.limits.max_gain_scale
+        level = self.assist.level
+        np.multiply(sp, level, out=out.gain_scale_p)
+        np.minimum(out.gain_scale_p, ceiling, out=out.gain_scale_p)
+        np.multiply(sd, level, out=out.gain_scale_d)
+        np.minimum(out.gain_scale_d, ceiling, out=out.gain_scale_d)
+
+    def _cycle_boundary(self, t: float) -> None:
+        """T_rep wrapped: the assistance's per-cycle update, then what was requested during
+        the cycle (schedule, assistance mode: ``fixed`` goes back to a_0) takes effect."""
+        report = self.assist.end_cycle()
+        if self.assist_requested != self.assist.mode:
+            self.assist.mode = self.assist_requested
+            if self.assist.mode == 'fixed':
+                self.assist.level[:] = self.assist.settings.initial_level
+        self._activate_schedule(self.schedule_requested)
+        self._announce_assist(t, report)
+
+    def _activate_schedule(self, schedule: assist.GainSchedule) -> None:
+        self.schedule = schedule
+        hs = self.mean.heel_strike_phase if self.mean is not None else math.nan
+        self._schedule_phase0 = hs if schedule.origin == 'right_heel_strike' else 0.0
+
+    def _announce_assist(self, t: float, report: assist.CycleReport | None) -> None:
+        st = self.assist_state
+        st.t = t
+        st.assist = self.assist.mode
+        st.schedule = self.schedule
+        st.level[:] = self.assist.level
+        st.mean_level = self.assist.mean_level()
+        if report is None:
+            st.cycle, st.samples, st.pattern_error = self.assist.cycles, 0, 0.0
+            st.error[:] = 0.0
+        else:
+            st.cycle, st.samples = report.cycle + 1, report.samples
+            st.error[:] = report.error
+            st.pattern_error = report.pattern_error
+        if self.on_assist is not None:
+            self.on_assist(st)
 
     def _fs_phase(self, t: float) -> float:
         p = self.engine.footswitch.phase(t)
@@ -226,6 +330,8 @@ class ReplayManager:
             if self.mode != 'vented' or previous is None:
                 dropped = ' (teach recording discarded)' if self.recording else ''
                 self._stop_recording()
+                self.assist.reset()
+                self._prev_t_rep = -1.0
                 self.mode = 'vented'
                 self.message = f'safety vented: {why or "vented"}{dropped}'
                 return True
@@ -261,6 +367,22 @@ class ReplayManager:
             return False, f'unknown estimator {req.estimator!r}; one of {", ".join(phase.ESTIMATORS)}'
         scale = np.asarray(req.amplitude_scale, dtype=float)
         offset = np.asarray(req.offset, dtype=float)
+        assist_mode = (req.assist or 'fixed').strip().lower()
+        if assist_mode not in assist.ASSIST_MODES:
+            return False, (f'unknown assist {req.assist!r}; one of '
+                           f'{", ".join(assist.ASSIST_MODES)}')
+        schedule_name = (req.gain_schedule or assist.CONSTANT).strip()
+        schedule = self.schedules.get(schedule_name)
+        if schedule is None:
+            return False, (f'unknown gain_schedule {req.gain_schedule!r}; one of '
+                           f'{", ".join(sorted(self.schedules))}')
+        settings = self.assist.settings
+        top = settings.max_level if assist_mode == 'adaptive' else settings.initial_level
+        if schedule.peak * top > self.limits.max_gain_scale + 1e-12:
+            return False, (f'gain_schedule {schedule_name!r} peaks at {schedule.peak:g} x the '
+                           f'configured gains; with assist {assist_mode} (level up to {top:g}) '
+                           f'that is {schedule.peak * top:g} x, above max_gain_scale '
+                           f'{self.limits.max_gain_scale:g}')
         if mode == 'cancel':
             if self.recording is None:
                 return False, 'no teach recording to cancel'
@@ -292,13 +414,15 @@ class ReplayManager:
                 return False, reason
         if mode == 'teach':
             self._commit(mean, mode='teach', sync=req.sync, estimator=estimator,
-                         pogo=bool(req.pogo), scale=scale, offset=offset)
+                         pogo=bool(req.pogo), scale=scale, offset=offset,
+                         assist_mode=assist_mode, schedule=schedule)
             self._start_recording('teach', bool(req.pogo))
             what = 'PAM + POGO' if req.pogo else 'PAM'
             return True, f'{note}teach: recording {what} in backdrive'
         if mode == 'backdrive':
             self._commit(mean, mode='backdrive', sync=req.sync, estimator=estimator,
-                         pogo=bool(req.pogo), scale=scale, offset=offset)
+                         pogo=bool(req.pogo), scale=scale, offset=offset,
+                         assist_mode=assist_mode, schedule=schedule)
             return True, f'{note}backdrive'
         # replay
         if mean is None:
@@ -306,6 +430,10 @@ class ReplayManager:
         if req.pogo and not mean.has_pogo:
             return False, ('the reference has no taught POGO axes: teach the legs first '
                            '(replay with teach_pogo) or replay PAM only')
+        if schedule.origin == 'right_heel_strike' and not math.isfinite(mean.heel_strike_phase):
+            return False, (f'gain_schedule {schedule_name!r} is timed from the right heel '
+                           'strike, unknown for this reference (taught without footswitches, '
+                           'or planned)')
         if estimator == 'footswitch' and not math.isfinite(mean.heel_strike_phase):
             return False, ('the footswitch estimator needs the reference\'s heel-strike phase, '
                            'unknown for this reference (taught without footswitches, or planned)')
@@ -314,12 +442,17 @@ class ReplayManager:
             pogo=bool(req.pogo), geometry=self.geometry if lim.check_workspace else None)
         if reason:
             return False, reason
+        was_replaying = self.mode == 'replay'
         self._commit(mean, mode='replay', sync=req.sync, estimator=estimator,
-                     pogo=bool(req.pogo), scale=scale, offset=offset)
+                     pogo=bool(req.pogo), scale=scale, offset=offset,
+                     assist_mode=assist_mode, schedule=schedule)
         if req.teach_pogo:
             self._start_recording('legs', True)
         parts = [f'sync {"on" if self.sync else "off"}', f'estimator {self.estimator}',
                  'PAM + POGO' if self.pogo else 'PAM only']
+        if assist_mode != 'fixed' or schedule.name != assist.CONSTANT:
+            when = ' from the next cycle' if was_replaying else ''
+            parts.append(f'assist {assist_mode}, gain schedule {schedule.name}{when}')
         if req.teach_pogo:
             parts.append('recording the legs (next set_mode computes the PAM + POGO reference)')
         return True, f'{note}replay: ' + ', '.join(parts)
@@ -336,8 +469,11 @@ class ReplayManager:
         return mean, report
 
     def _commit(self, mean, *, mode: str, sync: bool, estimator: str, pogo: bool,
-                scale: np.ndarray, offset: np.ndarray) -> None:
+                scale: np.ndarray, offset: np.ndarray, assist_mode: str = 'fixed',
+                schedule: assist.GainSchedule | None = None) -> None:
         was_replaying = self.mode == 'replay'
+        self.assist_requested = assist_mode
+        self.schedule_requested = schedule or self.schedules[assist.CONSTANT]
         self._stop_recording()
         self.sync = bool(sync)
         self.estimator = estimator
@@ -353,6 +489,18 @@ class ReplayManager:
             if not was_replaying:
                 self.engine.realign()
         self.mode = mode
+        if mode == 'replay':
+            replayed = np.zeros(N_TASK, dtype=bool)
+            replayed[:POGO_AXES.start] = True
+            replayed[POGO_AXES] = pogo
+            self.assist.set_axes(self.mean.amplitude[:N_TASK] * np.abs(self.scale), replayed)
+            if not was_replaying:
+                # A replay starts at a_0 with the requested schedule and assistance.
+                self.assist.mode = assist_mode
+                self.assist.reset()
+                self._prev_t_rep = -1.0
+                self._activate_schedule(self.schedule_requested)
+                self._announce_assist(self._last_t, None)
 
     def _start_recording(self, kind: str, pogo: bool) -> None:
         self.teach_buffer.clear()
@@ -419,7 +567,19 @@ def shaping_limits(p: dict) -> ShapingLimits:
     return ShapingLimits(max_amplitude_scale=float(p['max_amplitude_scale']),
                          max_offset_m=float(p['max_offset_m']),
                          max_offset_rad=float(p['max_offset_rad']),
-                         check_workspace=bool(p['check_workspace']))
+                         check_workspace=bool(p['check_workspace']),
+                         max_gain_scale=float(p['max_gain_scale']))
+
+
+def assist_settings(p: dict) -> assist.AssistSettings:
+    """The assist-as-needed constants from the node's parameter values (ConfigError if they
+    contradict each other)."""
+    return assist.AssistSettings(
+        forgetting=float(p['assist_forgetting']), error_gain=float(p['assist_error_gain']),
+        error_tolerance=float(p['assist_error_tolerance']),
+        initial_level=float(p['assist_initial_level']), min_level=float(p['assist_min_level']),
+        max_level=float(p['assist_max_level']),
+        axes=tuple(bool(v) for v in p['assist_axes']))
 
 
 def manager_from_params(geometry: Geometry, p: dict, **kw) -> ReplayManager:
@@ -428,7 +588,8 @@ def manager_from_params(geometry: Geometry, p: dict, **kw) -> ReplayManager:
     manager = ReplayManager(
         geometry, replay_settings(p), teach_config(p),
         teach_max_samples=int(float(p['teach_max_duration_s']) / float(p['sample_period_s'])),
-        limits=shaping_limits(p), **kw)
+        limits=shaping_limits(p), schedules=assist.load_schedules(p['gain_schedules_file']),
+        assist_settings=assist_settings(p), **kw)
     if p.get('reference_file'):
         manager.install(phase.MeanTrajectory.load(str(p['reference_file'])))
     return manager

@@ -19,6 +19,7 @@ KINEMATIC_STATE = '/pam/kinematic_state'    # pam_pogo_msgs/KinematicState, 500 
 REFERENCE = '/pam/reference'                # pam_pogo_msgs/ReferenceState, 500 Hz
 CONTROLLER_STATUS = '/pam/controller_status'  # pam_pogo_msgs/ControllerStatus, 500 Hz
 GAIT_PHASE = '/pam/gait_phase'              # pam_pogo_msgs/GaitPhase, 500 Hz
+ASSIST = '/pam/assist'                      # pam_pogo_msgs/AssistState, per replay cycle
 MODE = '/pam/mode'                          # pam_pogo_msgs/ModeState, latched
 MEAN_TRAJECTORY = '/pam/mean_trajectory'    # pam_pogo_msgs/MeanTrajectory, latched
 SET_MODE = '/replay/set_mode'               # pam_pogo_msgs/SetMode
@@ -66,7 +67,7 @@ LINKS = (
 
 __all__ = (
     'CYLINDER_STATES', 'FOOTSWITCHES', 'EMG', 'VALVE_COMMANDS', 'VENT', 'PLANT_RESET_VENT', 'CLOCK',
-    'GROUND_TRUTH', 'KINEMATIC_STATE', 'REFERENCE', 'CONTROLLER_STATUS', 'GAIT_PHASE', 'MODE',
+    'GROUND_TRUTH', 'KINEMATIC_STATE', 'REFERENCE', 'CONTROLLER_STATUS', 'GAIT_PHASE', 'ASSIST', 'MODE',
     'MEAN_TRAJECTORY', 'SET_MODE', 'SAVE_REFERENCE', 'LOAD_REFERENCE', 'SAFETY_STATUS',
     'SAFETY_HEARTBEAT', 'SAFETY_RESET', 'OPERATOR_VENT', 'PATIENT_VENT', 'DIAGNOSTICS',
     'SESSION_EVENTS', 'RECORDER_START', 'RECORDER_STOP', 'STREAMS', 'LINKS',

@@ -201,5 +201,28 @@ __all__ = [
     'LateralCycles', 'MEAN_CYCLE_SAMPLES', 'belt_friction', 'cumulative_work', 'cycle_amplitudes',
     'cylinder_power', 'dominant_period', 'filtered_derivative', 'lateral_cycles', 'lowpass',
     'mean_cycle', 'measured_forces', 'paired_t_test', 'phase_error_stats', 'phase_lag_percent',
-    'rising_edges', 'uniform', 'wrap_phase',
+    'rising_edges', 'uniform', 'wrap_phase', 'walker_cycle_starts', 'robot_walker_lag',
+    'circular_sd',
 ]
+
+
+def walker_cycle_starts(gt_phase: np.ndarray) -> np.ndarray:
+    """Indices where the walker's true phase (ground truth) wraps: its own lateral minimum."""
+    return np.flatnonzero(np.diff(gt_phase) < -0.5) + 1
+
+
+def robot_walker_lag(gt_phase: np.ndarray, t_rep: np.ndarray) -> np.ndarray:
+    """Robot-walker phase lag wrap(phase_walker - T_rep) at each walker cycle start [cycle]
+    (simulation: the walker's true phase is ground truth)."""
+    idx = walker_cycle_starts(gt_phase)
+    return wrap_phase(gt_phase[idx] - t_rep[idx])
+
+
+def circular_sd(x: np.ndarray) -> float:
+    """SD of phases [cycle] about their circular mean (wrap-safe); 0 for none."""
+    x = np.asarray(x, dtype=float)
+    if x.size == 0:
+        return 0.0
+    ang = 2 * np.pi * x
+    mean = math.atan2(np.sin(ang).mean(), np.cos(ang).mean()) / (2 * np.pi)
+    return float(np.std(wrap_phase(x - mean)))

@@ -1,0 +1,115 @@
+"""Benchmark of assistance only as needed (issue "Assistance only as needed").
+
+Lockstep, in process (the nodes' logic, graph.yaml's parameters; pam_pogo_control.assist_study):
+teach 20 s with trainers, then synchronized PAM replay without them. Prints ``name: value unit``:
+
+* ``assist.level_rise_ratio``: a fatiguing SCI walker (SCI2, config/scenarios/fatigue.yaml set
+  after 20 s of replay: strength fades over 2 min to 40 %, holds 30 s, recovers over 1 min),
+  adaptive assistance: its mean level over the hold (the end of the fatigue) over its mean
+  level in the 20 s before the fatigue starts. Goal > 1.5.
+* ``assist.pattern_error_ratio``: the walker's shape error (relative to the reference's
+  half-range) over the hold with adaptive over fixed assistance. Goal < 0.7.
+* ``assist.recovered_level_ratio``: the adaptive level at the end of the recovery over its
+  level at the end of the hold (< 1: the robot hands the work back).
+* ``assist.strong_walker_level``: adaptive level after 60 s of replay on an unimpaired walker
+  (UNI1) as a fraction of its start. Goal < 0.3.
+* ``schedule.lag_sd_delta_pct``: robot-walker phase-lag SD with the shipped
+  ``lateral_support_in_swing`` schedule minus with constant gains (SCI2, 60 s). Goal <= 1.
+  With ``schedule.single_support_work_share_*``: the share of the robot's work (|work| per
+  tenth of the cycle) in single support, where that schedule stiffens, for both runs.
+
+``--quick`` shortens every run (figures then only indicative).
+"""
+from __future__ import annotations
+
+import argparse
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from pam_pogo_control.assist_study import PHASE_BINS, AssistRunOptions, run_assist
+
+FATIGUE = {'start_s': 20.0, 'fade_s': 120.0, 'hold_s': 30.0, 'recover_s': 60.0}
+
+
+def _run(opts: AssistRunOptions):
+    return run_assist(opts)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--quick', action='store_true')
+    args = ap.parse_args()
+    k = 0.25 if args.quick else 1.0
+    fat = {key: v * k for key, v in FATIGUE.items()}
+    total = fat['start_s'] + fat['fade_s'] + fat['hold_s'] + fat['recover_s']
+    import tempfile
+    from pathlib import Path
+    tmp = tempfile.TemporaryDirectory(prefix='bench_assist_')
+    scenario = str(Path(tmp.name) / 'fatigue.yaml')
+    Path(scenario).write_text('fatigue:\n' + ''.join(f'  {key}: {v}\n' for key, v in fat.items())
+                              + '  strength_ratio: 0.4\n', encoding='utf-8')
+    runs = {
+        'fixed': AssistRunOptions('subjects/SCI2.yaml', assist='fixed', scenario=scenario,
+                                  replay_s=total),
+        'adaptive': AssistRunOptions('subjects/SCI2.yaml', assist='adaptive',
+                                     scenario=scenario, replay_s=total),
+        'strong': AssistRunOptions('subjects/UNI1.yaml', assist='adaptive', settle_s=0.0,
+                                   replay_s=60.0 * k),
+        'constant': AssistRunOptions('subjects/SCI2.yaml', replay_s=60.0 * k),
+        'schedule': AssistRunOptions('subjects/SCI2.yaml', replay_s=60.0 * k,
+                                     gain_schedule='lateral_support_in_swing'),
+    }
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        futures = {name: pool.submit(_run, o) for name, o in runs.items()}
+        res = {name: f.result() for name, f in futures.items()}
+    settle = runs['adaptive'].settle_s
+    t_fat = settle + fat['start_s']
+    t_hold = t_fat + fat['fade_s']
+    t_rec = t_hold + fat['hold_s']
+    t_end = t_rec + fat['recover_s']
+
+    def mean_in(r, what, t0, t1):
+        w = r.window(t0, t1)
+        return float(np.mean(getattr(r, what)[w]))
+
+    a, f = res['adaptive'], res['fixed']
+    before = mean_in(a, 'mean_level', t_fat - 20.0 * k, t_fat)
+    held = mean_in(a, 'mean_level', t_hold, t_rec)
+    print(f'assist.level_before_fatigue: {before:.3f} x', flush=True)
+    print(f'assist.level_end_of_fatigue: {held:.3f} x', flush=True)
+    print(f'assist.level_rise_ratio: {held / before:.2f} x', flush=True)
+    err_a = mean_in(a, 'pattern_error', t_hold, t_rec)
+    err_f = mean_in(f, 'pattern_error', t_hold, t_rec)
+    print(f'assist.pattern_error_adaptive: {err_a:.3f} rel', flush=True)
+    print(f'assist.pattern_error_fixed: {err_f:.3f} rel', flush=True)
+    print(f'assist.pattern_error_ratio: {err_a / err_f:.2f} x', flush=True)
+    end = mean_in(a, 'mean_level', t_end - 10.0 * k, t_end + 1.0)
+    print(f'assist.recovered_level_ratio: {end / held:.2f} x', flush=True)
+    s = res['strong']
+    last = float(s.mean_level[s.cycle_t <= 60.0 * k][-1])
+    print(f'assist.strong_walker_level: {last / s.mean_level[0]:.3f} x', flush=True)
+    c, sch = res['constant'], res['schedule']
+    print(f'schedule.lag_sd_constant_pct: {100 * c.lag_sd:.2f} %', flush=True)
+    print(f'schedule.lag_sd_delta_pct: {100 * (sch.lag_sd - c.lag_sd):.2f} %', flush=True)
+    # Single support in the walker's own phase (origin: its lateral minimum), from the
+    # subject's heel-strike phase and stance fraction: the bins with one foot loaded.
+    from pam_pogo_core.walker import load_subject
+    subj = load_subject('subjects/SCI2.yaml')
+    centers = (np.arange(PHASE_BINS) + 0.5) / PHASE_BINS
+    right = (centers - subj.right_heel_strike_phase) % 1.0 < subj.stance_fraction
+    left = (centers - subj.right_heel_strike_phase - 0.5) % 1.0 < subj.stance_fraction
+    single = right ^ left
+
+    def share(r):
+        w = np.abs(r.phase_work_j)
+        return float(w[single].sum() / w.sum()) if w.sum() > 0 else 0.0
+    print(f'schedule.single_support_work_share_constant: {100 * share(c):.1f} %', flush=True)
+    print(f'schedule.single_support_work_share_schedule: {100 * share(sch):.1f} %', flush=True)
+    print(f'schedule.work_per_cycle_constant: {c.phase_work_j.sum():.2f} J', flush=True)
+    print(f'schedule.work_per_cycle_schedule: {sch.phase_work_j.sum():.2f} J', flush=True)
+    tmp.cleanup()
+
+
+if __name__ == '__main__':
+    main()

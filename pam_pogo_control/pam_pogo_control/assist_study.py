@@ -1,0 +1,140 @@
+"""One synchronized replay with the assistance of :mod:`pam_pogo_core.assist`, in process.
+
+Teach (backdrive, trainers assisting), then synchronized PAM replay without trainers, with a
+chosen assistance (``fixed`` | ``adaptive``), gain schedule and walker events (a scenario file
+of :mod:`pam_pogo_core.walker_events`, set when the replay has settled). The run is the
+workcell's own logic in lockstep (:class:`~pam_pogo_control.inprocess.InProcessWorkcell`,
+graph.yaml's parameters), so what it shows is what the graph does. Used by
+``bench/bench_assist.py`` and the tests; :func:`run_assist` returns per-cycle assistance, the
+robot-walker phase lag and where in the cycle the robot's power goes.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from pam_pogo_core import topics
+from pam_pogo_core.analysis.signals import circular_sd, robot_walker_lag
+from pam_pogo_core.replay import ModeRequest
+from pam_pogo_core.timing import SAMPLE_PERIOD_S
+
+PHASE_BINS = 10
+
+
+@dataclass
+class AssistRunOptions:
+    """What to run (module docstring). ``subject``: a subject file (config name or path)."""
+
+    subject: str = 'subjects/SCI2.yaml'
+    seed: int = 1
+    teach_s: float = 20.0
+    teach_trainer_assist: float = 0.6
+    settle_s: float = 10.0
+    replay_s: float = 60.0
+    assist: str = 'fixed'
+    gain_schedule: str = ''
+    scenario: str = ''
+    replay_params: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class AssistRun:
+    """Per replay cycle (from /pam/assist) and per step of the replay window after settling."""
+
+    cycle_t: np.ndarray            # sim time of each cycle boundary [s] (0 = replay start)
+    mean_level: np.ndarray         # level over the adapting axes for the cycle starting there
+    pattern_error: np.ndarray      # the finished cycle's shape error (relative to half-range)
+    level: np.ndarray              # (n, 9)
+    schedule: list[str]            # schedule in force per boundary
+    strength: np.ndarray           # (n,) the walker's strength factor at each boundary
+    lag_sd: float                  # robot-walker phase-lag SD over the walker's cycles [cycle]
+    phase_work_j: np.ndarray       # (PHASE_BINS,) robot work into the body per cycle per bin [J]
+    cycles: int                    # walker cycles in the window
+
+    def window(self, t0: float, t1: float) -> np.ndarray:
+        """Boundaries with t0 <= t < t1 (seconds since the replay started)."""
+        return (self.cycle_t >= t0) & (self.cycle_t < t1)
+
+
+class _Recorder:
+    """The workcell's recorder: what the study needs, by step."""
+
+    def __init__(self, cell_ref: list) -> None:
+        self.cell_ref = cell_ref
+        self.assist: list[tuple] = []
+        self.gt: list[tuple[float, float, float]] = []
+        self.t_rep: list[float] = []
+        self.on = False
+
+    def record(self, topic: str, msg: Any, log_ns: int) -> None:
+        if topic == topics.ASSIST:
+            cell = self.cell_ref[0] if self.cell_ref else None
+            strength = cell.plant.walker.strength_factor if cell is not None else 1.0
+            self.assist.append((msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec,
+                                float(msg.mean_level), float(msg.pattern_error),
+                                np.array(msg.level), msg.gain_schedule, float(strength)))
+        elif not self.on:
+            return
+        elif topic == topics.GROUND_TRUTH:
+            self.gt.append((msg.gait_phase, msg.robot_power_w, 0.0))
+        elif topic == topics.GAIT_PHASE:
+            self.t_rep.append(msg.t_rep)
+
+
+def run_assist(opts: AssistRunOptions) -> AssistRun:
+    """Run one study (module docstring). Raises RuntimeError if the workcell vents."""
+    from pam_pogo_common.launcher import load_graph
+    from pam_pogo_control.inprocess import InProcessWorkcell, node_parameters
+    params = {'plant': {'subject_file': opts.subject, 'seed': opts.seed,
+                        'footswitch_glitch_rate_hz': 0.0},
+              'replay': dict(opts.replay_params)}
+    graph = load_graph('graph.yaml', domain_id=0, params=params, time_mode='lockstep')
+    ref: list = []
+    rec = _Recorder(ref)
+    cell = InProcessWorkcell(node_parameters(graph, keep_hold=False), rec)
+    ref.append(cell)
+    steps = lambda s: int(round(s / SAMPLE_PERIOD_S))  # noqa: E731
+
+    def run(seconds: float) -> None:
+        cell.advance_to(cell.step + steps(seconds))
+        if cell.tripped is not None:
+            raise RuntimeError(f'safety vented: {cell.tripped.name} ({cell.tripped.message})')
+
+    def mode(**kw: Any) -> None:
+        ok, message = cell.set_mode(ModeRequest(**kw))
+        if not ok:
+            raise RuntimeError(f'set_mode {kw} refused: {message}')
+
+    cell.advance_to(1)
+    ok, message = cell.reset()
+    if not ok:
+        raise RuntimeError(f'/safety/reset refused: {message}')
+    cell.set_plant({'walker.trainer_assist': opts.teach_trainer_assist})
+    mode(mode='teach', pogo=False)
+    run(opts.teach_s)
+    mode(mode='backdrive')
+    cell.set_plant({'walker.trainer_assist': 0.0})
+    t_start = cell.now_s
+    mode(mode='replay', assist=opts.assist, gain_schedule=opts.gain_schedule)
+    run(opts.settle_s)
+    if opts.scenario:
+        cell.set_plant({'walker.scenario_file': opts.scenario})
+    rec.on = True
+    run(opts.replay_s)
+    gt = np.array(rec.gt)
+    t_rep = np.array(rec.t_rep)
+    n = min(len(gt), len(t_rep))
+    gt, t_rep = gt[:n], t_rep[:n]
+    lags = robot_walker_lag(gt[:, 0], t_rep)
+    bins = np.minimum((gt[:, 0] * PHASE_BINS).astype(int), PHASE_BINS - 1)
+    work = np.bincount(bins, weights=gt[:, 1] * SAMPLE_PERIOD_S, minlength=PHASE_BINS)
+    cycles = max(1, int(np.count_nonzero(np.diff(gt[:, 0]) < -0.5)))
+    a = rec.assist
+    return AssistRun(
+        cycle_t=np.array([x[0] for x in a]) - t_start, mean_level=np.array([x[1] for x in a]),
+        pattern_error=np.array([x[2] for x in a]),
+        level=np.array([x[3] for x in a]).reshape(-1, 9), schedule=[x[4] for x in a],
+        strength=np.array([x[5] for x in a]), lag_sd=circular_sd(lags),
+        phase_work_j=work / cycles, cycles=cycles)
