@@ -13,6 +13,11 @@ teach 20 s with trainers, then synchronized PAM replay without them. Prints ``na
   level at the end of the hold (< 1: the robot hands the work back).
 * ``assist.strong_walker_level``: adaptive level after 60 s of replay on an unimpaired walker
   (UNI1) as a fraction of its start. Goal < 0.3.
+* ``assist.lag_sd_end_of_fatigue_{fixed,adaptive}_pct``: robot-walker lag SD over the hold.
+* ``assist.trip_*``: SCI2, adaptive, two quick steps (cadence x1.5 for two cycles) 10 s after
+  the replay settled: the level's peak in the 20 s after over its level before
+  (``trip_level_peak_ratio``, no wind-up: about 1), the walker cycles until the lag is back
+  (``trip_relock_s``) and the largest lag excursion.
 * ``schedule.lag_sd_delta_pct``: robot-walker phase-lag SD with the shipped
   ``lateral_support_in_swing`` schedule minus with constant gains (SCI2, 60 s). Goal <= 1.
   With ``schedule.single_support_work_share_*``: the share of the robot's work (|work| per
@@ -28,8 +33,10 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from pam_pogo_control.assist_study import PHASE_BINS, AssistRunOptions, run_assist
+from pam_pogo_core.analysis.signals import circular_mean, circular_sd, wrap_phase
 
 FATIGUE = {'start_s': 20.0, 'fade_s': 120.0, 'hold_s': 30.0, 'recover_s': 60.0}
+TRIP_AT_S = 10.0
 
 
 def _run(opts: AssistRunOptions):
@@ -49,6 +56,9 @@ def main() -> None:
     scenario = str(Path(tmp.name) / 'fatigue.yaml')
     Path(scenario).write_text('fatigue:\n' + ''.join(f'  {key}: {v}\n' for key, v in fat.items())
                               + '  strength_ratio: 0.4\n', encoding='utf-8')
+    trip = str(Path(tmp.name) / 'trip.yaml')
+    Path(trip).write_text(f'trips:\n  - {{at_s: {TRIP_AT_S}, cycles: 2, cadence_factor: 1.5}}\n',
+                          encoding='utf-8')
     runs = {
         'fixed': AssistRunOptions('subjects/SCI2.yaml', assist='fixed', scenario=scenario,
                                   replay_s=total),
@@ -59,6 +69,8 @@ def main() -> None:
         'constant': AssistRunOptions('subjects/SCI2.yaml', replay_s=60.0 * k),
         'schedule': AssistRunOptions('subjects/SCI2.yaml', replay_s=60.0 * k,
                                      gain_schedule='lateral_support_in_swing'),
+        'trip': AssistRunOptions('subjects/SCI2.yaml', assist='adaptive', settle_s=20.0,
+                                 replay_s=40.0, scenario=trip),
     }
     with ProcessPoolExecutor(max_workers=2) as pool:
         futures = {name: pool.submit(_run, o) for name, o in runs.items()}
@@ -86,6 +98,29 @@ def main() -> None:
     print(f'assist.pattern_error_ratio: {err_a / err_f:.2f} x', flush=True)
     end = mean_in(a, 'mean_level', t_end - 10.0 * k, t_end + 1.0)
     print(f'assist.recovered_level_ratio: {end / held:.2f} x', flush=True)
+    for name in ('fixed', 'adaptive'):
+        r = res[name]
+        w = (r.lag_t >= t_hold) & (r.lag_t < t_rec)
+        print(f'assist.lag_sd_end_of_fatigue_{name}_pct: {100 * circular_sd(r.lag[w]):.2f} %',
+              flush=True)
+    # The trip: quick steps 10 s after the replay settled (20 s).
+    tr = res['trip']
+    t_trip = 20.0 + TRIP_AT_S
+    pre = tr.mean_level[tr.window(t_trip - 8.0, t_trip)].mean()
+    post = tr.mean_level[tr.window(t_trip, t_trip + 20.0)]
+    print(f'assist.trip_level_peak_ratio: {post.max() / pre:.2f} x', flush=True)
+    print(f'assist.trip_level_after_20s_ratio: {post[-1] / pre:.2f} x', flush=True)
+    base = tr.lag[(tr.lag_t >= t_trip - 8.0) & (tr.lag_t < t_trip)]
+    centre = circular_mean(base)
+    after = (tr.lag_t >= t_trip)
+    dev = np.abs(wrap_phase(tr.lag[after] - centre))
+    ok = dev < max(0.02, 3 * circular_sd(base))
+    # Relocked: the first walker cycle from which three in a row are back near the old lag.
+    run = np.convolve(ok.astype(int), np.ones(3, dtype=int), 'valid')
+    first = int(np.argmax(run == 3)) if np.any(run == 3) else -1
+    relock = tr.lag_t[after][first] - t_trip if first >= 0 else float('nan')
+    print(f'assist.trip_relock_s: {relock:.1f} s', flush=True)
+    print(f'assist.trip_max_lag_deviation_pct: {100 * dev.max():.1f} %', flush=True)
     s = res['strong']
     last = float(s.mean_level[s.cycle_t <= 60.0 * k][-1])
     print(f'assist.strong_walker_level: {last / s.mean_level[0]:.3f} x', flush=True)

@@ -267,7 +267,6 @@ def test_adaptive_level_reaches_the_reference_and_resets_on_vent():
 # ------------------------------------------------------------------ the controller
 def test_controller_scales_its_gains_by_the_reference_and_clips():
     from pam_pogo_core.control import Controller, Reference
-    from pam_pogo_core.kinematics import KinematicsEstimator   # noqa: F401 - import check
     geom = load_geometry()
     ctl = Controller(geom, max_gain_scale=2.0)
     x = np.zeros(N_TASK)
@@ -304,3 +303,77 @@ def test_controller_scales_its_gains_by_the_reference_and_clips():
     assert f[Y] == pytest.approx(2.0 * base[Y]) and f[ROT] == 0.0
     s[Y] = math.nan
     assert pd(s)[Y] == 0.0
+
+
+# ------------------------------------------------------------------ a lockstep run
+@pytest.mark.slow
+def test_adaptive_level_rises_as_a_walker_fatigues(tmp_path):
+    """The workcell in process (lockstep, graph.yaml's parameters): SCI2 taught with trainers,
+    then synchronized replay with adaptive assistance; after 20 s the walker's strength fades
+    to 40 % over 20 s and stays there. The level settles below a_0 while they walk on their own
+    strength and rises as it fades."""
+    from pam_pogo_control.assist_study import AssistRunOptions, run_assist
+    scenario = tmp_path / 'fatigue.yaml'
+    scenario.write_text('fatigue: {start_s: 0.0, fade_s: 20.0, hold_s: 60.0, recover_s: 0.0, '
+                        'strength_ratio: 0.4}\n', encoding='utf-8')
+    r = run_assist(AssistRunOptions('subjects/SCI2.yaml', assist='adaptive', teach_s=15.0,
+                                    settle_s=20.0, scenario=str(scenario), replay_s=35.0))
+    before = r.mean_level[r.window(12.0, 20.0)].mean()
+    end = r.mean_level[r.window(45.0, 56.0)].mean()
+    print(f'adaptive level before fatigue {before:.2f}, at 40 % strength {end:.2f}; '
+          f'shape error {r.pattern_error[r.window(12.0, 20.0)].mean():.3f} -> '
+          f'{r.pattern_error[r.window(45.0, 56.0)].mean():.3f}')
+    assert before < 0.95                       # walking on their own strength: less than a_0
+    assert end > 1.5 * before
+    assert np.all(np.diff(r.strength) <= 1e-9)   # the strength only faded
+    assert r.schedule and set(r.schedule) == {'constant'}
+
+
+@pytest.mark.slow
+def test_a_protocol_with_assistance_records_and_analyses_it(tmp_path):
+    """``pam-pogo protocol --assist adaptive --gain-schedule ... --scenario ...`` in process: every
+    replay runs with them, the bag carries /pam/assist with the schedule's table, and the
+    analysis writes the level and the work per cycle (CSV, report, figure)."""
+    from rosbags.highlevel import AnyReader
+
+    from pam_pogo_control.inprocess import InProcessRecorder, run_protocol_inprocess
+    from pam_pogo_control.protocol import ProtocolOptions
+    from pam_pogo_core import analysis
+    durations = {'A': 0.5, 'B': 8.0, 'C': 6.0, 'D': 1.0, 'E': 7.0, 'F': 4.0}
+    opts = ProtocolOptions(subject='SCI2', durations=durations, settle_s=0.5, seed=2,
+                           order_seed=3, out=tmp_path / 's', engine='inprocess',
+                           assist='adaptive', gain_schedule='lateral_support_in_swing',
+                           node_params={'plant': {'walker.scenario_file': 'scenarios/trip.yaml'}})
+    session = run_protocol_inprocess(opts, progress=False,
+                                     topics=InProcessRecorder.ANALYSIS_TOPICS)
+    import json
+    meta = json.loads((session / 'protocol.json').read_text())
+    assert meta['assist'] == 'adaptive' and meta['gain_schedule'] == 'lateral_support_in_swing'
+    assert meta['walker_scenario'] == 'scenarios/trip.yaml'
+    with AnyReader([session / 'bag']) as reader:
+        conns = [c for c in reader.connections if c.topic == '/pam/assist']
+        msgs = [reader.deserialize(raw, c.msgtype)
+                for c, _, raw in reader.messages(connections=conns)]
+    assert len(msgs) >= 6
+    assert {m.assist for m in msgs} == {'adaptive'}
+    assert {m.gain_schedule for m in msgs} == {'lateral_support_in_swing'}
+    table = assist.load_schedules('gain_schedules.yaml')['lateral_support_in_swing']
+    np.testing.assert_allclose(msgs[-1].schedule_p, table.p.ravel())
+    np.testing.assert_allclose(msgs[-1].schedule_phases, table.phases)
+    # A replay starts at cycle 0 with a_0: the first of C/D, and E after the vent that straps
+    # POGO on; a replay switched to another replay keeps its level.
+    starts = [m for m in msgs if m.cycle == 0]
+    assert len(starts) == 2 and msgs[0].cycle == 0
+    assert all(np.all(np.array(m.level) == 1.0) and m.samples == 0 for m in starts)
+    report = analysis.analyze([session / 'bag'], tmp_path / 'report', progress=False)
+    conds = report['subjects']['SCI2']['conditions']
+    c = conds['C']['assist']
+    assert c['modes'] == ['adaptive'] and c['schedules'] == ['lateral_support_in_swing']
+    assert c['cycles'] >= 3 and 0.0 < c['level_mean'] <= 2.0
+    assert 'work_per_cycle_j' in c
+    assert 'assist' not in conds['B']          # no replay, no assistance
+    out = tmp_path / 'report'
+    assert (out / 'assist_SCI2.png').is_file()
+    rows = (out / 'SCI2_C_assist.csv').read_text().splitlines()
+    assert rows[0] == 'cycle_start_s,level,pattern_error,work_pam_j,work_pogo_j'
+    assert len(rows) == c['cycles'] + 1

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from pam_pogo_core import topics
-from pam_pogo_core.analysis.signals import circular_sd, robot_walker_lag
+from pam_pogo_core.analysis.signals import circular_sd, robot_walker_lag, walker_cycle_starts
 from pam_pogo_core.replay import ModeRequest
 from pam_pogo_core.timing import SAMPLE_PERIOD_S
 
@@ -47,9 +47,12 @@ class AssistRun:
     mean_level: np.ndarray         # level over the adapting axes for the cycle starting there
     pattern_error: np.ndarray      # the finished cycle's shape error (relative to half-range)
     level: np.ndarray              # (n, 9)
+    error: np.ndarray              # (n, 9) the finished cycle's shape error per axis
     schedule: list[str]            # schedule in force per boundary
     strength: np.ndarray           # (n,) the walker's strength factor at each boundary
     lag_sd: float                  # robot-walker phase-lag SD over the walker's cycles [cycle]
+    lag_t: np.ndarray              # start of each walker cycle in the window [s since replay]
+    lag: np.ndarray                # robot-walker lag wrap(phase - T_rep) there [cycle]
     phase_work_j: np.ndarray       # (PHASE_BINS,) robot work into the body per cycle per bin [J]
     cycles: int                    # walker cycles in the window
 
@@ -74,11 +77,13 @@ class _Recorder:
             strength = cell.plant.walker.strength_factor if cell is not None else 1.0
             self.assist.append((msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec,
                                 float(msg.mean_level), float(msg.pattern_error),
-                                np.array(msg.level), msg.gain_schedule, float(strength)))
+                                np.array(msg.level), msg.gain_schedule, float(strength),
+                                np.array(msg.error)))
         elif not self.on:
             return
         elif topic == topics.GROUND_TRUTH:
-            self.gt.append((msg.gait_phase, msg.robot_power_w, 0.0))
+            self.gt.append((msg.gait_phase, msg.robot_power_w,
+                            msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec))
         elif topic == topics.GAIT_PHASE:
             self.t_rep.append(msg.t_rep)
 
@@ -128,6 +133,7 @@ def run_assist(opts: AssistRunOptions) -> AssistRun:
     n = min(len(gt), len(t_rep))
     gt, t_rep = gt[:n], t_rep[:n]
     lags = robot_walker_lag(gt[:, 0], t_rep)
+    lag_t = gt[walker_cycle_starts(gt[:, 0]), 2] - t_start
     bins = np.minimum((gt[:, 0] * PHASE_BINS).astype(int), PHASE_BINS - 1)
     work = np.bincount(bins, weights=gt[:, 1] * SAMPLE_PERIOD_S, minlength=PHASE_BINS)
     cycles = max(1, int(np.count_nonzero(np.diff(gt[:, 0]) < -0.5)))
@@ -135,6 +141,7 @@ def run_assist(opts: AssistRunOptions) -> AssistRun:
     return AssistRun(
         cycle_t=np.array([x[0] for x in a]) - t_start, mean_level=np.array([x[1] for x in a]),
         pattern_error=np.array([x[2] for x in a]),
-        level=np.array([x[3] for x in a]).reshape(-1, 9), schedule=[x[4] for x in a],
-        strength=np.array([x[5] for x in a]), lag_sd=circular_sd(lags),
+        level=np.array([x[3] for x in a]).reshape(-1, 9),
+        error=np.array([x[6] for x in a]).reshape(-1, 9), schedule=[x[4] for x in a],
+        strength=np.array([x[5] for x in a]), lag_sd=circular_sd(lags), lag_t=lag_t, lag=lags,
         phase_work_j=work / cycles, cycles=cycles)

@@ -77,6 +77,10 @@ class ProtocolOptions:
     engine: str = 'graph'            # graph (DDS, one process per node) or inprocess
     # The graph file of the graph engine (config/ name or path), e.g. graph_composed.yaml.
     graph_file: str = 'graph.yaml'
+    # The replays' assistance (C, D, E, F; pam_pogo_core.assist): SetMode's assist and
+    # gain_schedule.
+    assist: str = 'fixed'
+    gain_schedule: str = ''
 
 
 # D is the longest: in the paper the beats of the No-Synch condition come at 0.05-0.1 Hz (section
@@ -186,13 +190,15 @@ class ProtocolScript:
             msg = self.set_mode('backdrive')
             print(f'  mean trajectory: {msg}', flush=True)
 
+        aid = {'assist': o.assist, 'gain_schedule': o.gain_schedule}
+
         def setup_c() -> None:
             self.set_plant(walker__trainer_assist=o.trainer_assist_replay)
-            self.set_mode('replay', sync=True, pogo=False)
+            self.set_mode('replay', sync=True, pogo=False, **aid)
 
         def setup_d() -> None:
             self.set_plant(walker__trainer_assist=o.trainer_assist_replay)
-            self.set_mode('replay', sync=False, pogo=False)
+            self.set_mode('replay', sync=False, pogo=False, **aid)
 
         def setup_e() -> None:
             # Strap POGO on with the robot vented (its cylinders jump from their parked
@@ -202,14 +208,15 @@ class ProtocolScript:
             self.set_plant(pogo_attached=True, walker__trainer_assist=o.trainer_assist_teach)
             self.wait_sim(0.5, 'attaching POGO')
             self.arm()
-            self.set_mode('replay', sync=True, pogo=False, teach_pogo=True)
+            self.set_mode('replay', sync=True, pogo=False, teach_pogo=True, **aid)
 
         def setup_f() -> None:
             self.set_plant(walker__trainer_assist=o.trainer_assist_replay)
             scale = [1.0] * 5 + [o.f_amplitude_scale] * 4
             offset = [0.0] * 9
             offset[6] = offset[8] = o.f_knee_offset_m
-            self.set_mode('replay', sync=True, pogo=True, amplitude_scale=scale, offset=offset)
+            self.set_mode('replay', sync=True, pogo=True, amplitude_scale=scale, offset=offset,
+                          **aid)
 
         setups = {'A': setup_a, 'B': setup_b, 'C': setup_c, 'D': setup_d, 'E': setup_e,
                   'F': setup_f}
@@ -219,7 +226,7 @@ class ProtocolScript:
                 end_teach()
             if c == 'E':
                 # Leaving the leg teach computes the PAM + POGO mean trajectory for (F).
-                msg = self.set_mode('replay', sync=True, pogo=False)
+                msg = self.set_mode('replay', sync=True, pogo=False, **aid)
                 print(f'  mean trajectory with legs: {msg}', flush=True)
         self.set_mode('backdrive')
 
@@ -443,6 +450,8 @@ def write_protocol_json(session: Path, opts: ProtocolOptions, subject_file: Path
          'engine': engine,
          'trainer_assist': {'teach': opts.trainer_assist_teach,
                             'replay': opts.trainer_assist_replay},
+         'assist': opts.assist, 'gain_schedule': opts.gain_schedule or 'constant',
+         'walker_scenario': opts.node_params.get('plant', {}).get('walker.scenario_file', ''),
          'conditions': log, 'interrupted': interrupted}, indent=2))
 
 
@@ -581,6 +590,15 @@ def main(argv: list[str]) -> int:
                     default=ProtocolOptions.trainer_assist_replay, metavar='LEVEL',
                     help='trainer assistance during the replays, 0..1 (default %(default)s; the '
                          'weakest walkers need a little, e.g. 0.1 for SCI1)')
+    ap.add_argument('--assist', choices=('fixed', 'adaptive'), default='fixed',
+                    help='the replays\' assistance: the configured gains, or assist-as-needed '
+                         'adapting them per cycle (default %(default)s)')
+    ap.add_argument('--gain-schedule', default='', metavar='NAME',
+                    help='phase schedule of the replays\' PD gains from '
+                         'config/gain_schedules.yaml (default: constant gains)')
+    ap.add_argument('--scenario', default=None, metavar='PATH',
+                    help='walker events (fatigue, trips; config/scenarios/*.yaml or a path), '
+                         'timed from the start of the session')
     args = ap.parse_args(argv)
     if not 0.0 <= args.trainer_assist_replay <= 1.0:
         ap.error(f'--trainer-assist-replay must be in [0, 1], got {args.trainer_assist_replay}')
@@ -598,6 +616,25 @@ def main(argv: list[str]) -> int:
         except ConfigError as exc:
             print(f'pam-pogo protocol: --graph: {exc}', file=sys.stderr)
             return 2
+    node_params: dict[str, dict[str, Any]] = {}
+    try:
+        # Checked here, before a folder or a process exists: a bad name or file changes nothing.
+        from pam_pogo_core.assist import load_schedules
+        if args.gain_schedule:
+            known = load_schedules('gain_schedules.yaml')
+            if args.gain_schedule not in known:
+                print(f'pam-pogo protocol: --gain-schedule {args.gain_schedule!r}: not in '
+                      f'gain_schedules.yaml; have {", ".join(sorted(known))}', file=sys.stderr)
+                return 2
+        if args.scenario is not None:
+            from pam_pogo_core.config import resolve
+            from pam_pogo_core.walker_events import load_scenario
+            load_scenario(args.scenario)
+            node_params['plant'] = {'walker.scenario_file':
+                                    str(resolve(args.scenario).resolve())}
+    except ConfigError as exc:
+        print(f'pam-pogo protocol: {exc}', file=sys.stderr)
+        return 2
     subject_file = None
     if args.subject_file is not None:
         # Validated here, before a folder or a process exists: a bad file changes nothing.
@@ -638,7 +675,9 @@ def main(argv: list[str]) -> int:
                                    settle_s=1.0 if args.quick else 3.0,
                                    trainer_assist_replay=args.trainer_assist_replay,
                                    out=base / subj if args.all_subjects else base,
-                                   engine=args.engine, graph_file=args.graph)
+                                   engine=args.engine, graph_file=args.graph,
+                                   node_params=node_params, assist=args.assist,
+                                   gain_schedule=args.gain_schedule)
             if args.engine == 'inprocess':
                 from pam_pogo_control.inprocess import run_protocol_inprocess
                 session = run_protocol_inprocess(opts)

@@ -9,7 +9,7 @@ string assist                 # "fixed" or "adaptive"
 float64[9] level              # assistance level per axis for the cycle now starting (P and D gain multiplier) [1]
 float64 mean_level            # mean level over the adapting, replayed axes [1]
 float64[9] error              # finished cycle's RMS tracking error per axis / the reference half-range [1]
-float64 pattern_error         # RMS of error over the replayed axes carrying a signal [1]
+float64 pattern_error         # RMS of error over the adapting, replayed axes (the walker's pattern error) [1]
 string gain_schedule          # the schedule in force ("constant": none)
 string schedule_origin        # "reference" (its lateral minimum) or "right_heel_strike"
 float64[] schedule_phases     # breakpoints [cycles from the origin]

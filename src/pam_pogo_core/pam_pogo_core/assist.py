@@ -307,11 +307,13 @@ class AssistAsNeeded:
         else:
             rep.error[:] = 0.0
         rep.error[~self._active] = 0.0
-        scored = self._active
+        # The walker's pattern error: over the axes the assistance acts on (forward and
+        # vertical move a few mm, their relative error is mostly sensor noise).
+        adapt = self._active & np.asarray(s.axes, dtype=bool)
+        scored = adapt if adapt.any() else self._active
         rep.pattern_error = float(np.sqrt(np.mean(rep.error[scored] ** 2))) if scored.any() \
             else 0.0
         if self.mode == 'adaptive' and n > 0:
-            adapt = scored & np.asarray(s.axes, dtype=bool)
             excess = np.maximum(rep.error - s.error_tolerance, 0.0)
             new = s.forgetting * self.level + s.error_gain * excess
             np.clip(new, s.min_level, s.max_level, out=new)

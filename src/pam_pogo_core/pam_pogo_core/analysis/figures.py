@@ -188,6 +188,38 @@ def write_plots(out: Path, results: Mapping[str, list[ConditionResult]],
         ax.set_title('Phase-estimation error')
         save(fig, 'phase_error.png')
 
+    # Assistance (pam_pogo_core.assist): level per replay cycle beside the work per cycle.
+    for s, cs in results.items():
+        with_assist = [c for c in cs if c.assist is not None]
+        if not with_assist:
+            continue
+        fig = Figure(figsize=(max(4.0, 3.2 * len(with_assist)), 5.0))
+        axes = fig.subplots(2, len(with_assist), squeeze=False, sharex='col')
+        for j, c in enumerate(with_assist):
+            a = c.assist
+            n = np.arange(a['t'].size)
+            top, bottom = axes[0, j], axes[1, j]
+            top.plot(n, a['level'], '-o', ms=2, lw=1, color='C0', label='level')
+            top.set_ylim(bottom=0.0)
+            err = top.twinx()
+            err.plot(n, a['pattern_error'], '-', lw=0.8, color='C3', label='shape error')
+            err.set_ylim(bottom=0.0)
+            if j == len(with_assist) - 1:
+                err.set_ylabel('shape error [rel.]', fontsize=8, color='C3')
+            modes = '/'.join(c.numbers['assist']['modes'])
+            sched = '/'.join(c.numbers['assist']['schedules'])
+            top.set_title(f'{c.segment.label}: {modes}, {sched}', fontsize=8)
+            if 'work_pam_j' in a:
+                bottom.bar(n - 0.2, a['work_pam_j'], width=0.4, label='PAM')
+                bottom.bar(n + 0.2, a['work_pogo_j'], width=0.4, label='POGO')
+                bottom.axhline(0.0, color='0.6', lw=0.5)
+            bottom.set_xlabel('replay cycle')
+        axes[0, 0].set_ylabel('assistance level [x gains]')
+        axes[1, 0].set_ylabel('work per cycle [J]')
+        axes[1, 0].legend(fontsize=7)
+        fig.suptitle(f'Assistance per replay cycle and the work delivered in it, {s}')
+        save(fig, f'assist_{_file_part(s)}.png')
+
     # Figs. 9-10: raw EMG with the right heel strikes, and the mean RMS pattern per muscle.
     fig9_channels = ('right_TA', 'right_SL', 'right_MH', 'right_VL')
     for s, cs in results.items():

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from pam_pogo_core import emg as emg_lib
-from pam_pogo_core.analysis.session import (CYLINDER_STATES, EMG, FOOTSWITCHES, GAIT_PHASE,
+from pam_pogo_core.analysis.session import (ASSIST, CYLINDER_STATES, EMG, FOOTSWITCHES, GAIT_PHASE,
                                             GROUND_TRUTH, KINEMATIC_STATE, REFERENCE, Segment,
                                             Session)
 from pam_pogo_core.analysis.signals import (LateralCycles, belt_friction, cumulative_work,
@@ -34,6 +34,7 @@ MEASURES: dict[str, tuple[str, ...]] = {
     'work': (CYLINDER_STATES,),
     'phase_error': (GROUND_TRUTH, GAIT_PHASE),
     'emg': (EMG, FOOTSWITCHES),
+    'assist': (ASSIST, CYLINDER_STATES),
 }
 #: Seconds of raw EMG kept per condition for Fig. 9.
 EMG_RAW_S = 4.0
@@ -91,6 +92,9 @@ class ConditionResult:
     emg_channels: tuple[str, ...] = ()
     # (t, samples (n, c), right heel strikes) of the condition's first EMG_RAW_S (Fig. 9)
     emg_raw: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    # per replay cycle: start time, assistance level in force, the cycle's shape error and the
+    # work PAM and POGO delivered in it (pam_pogo_core.assist)
+    assist: dict[str, np.ndarray] | None = None
 
 
 def emg_samples(session: Session, t0: float, t1: float
@@ -253,7 +257,39 @@ def analyze_condition(session: Session, seg: Segment, geom: Geometry, opts: Anal
                 num['phase_error'] = phase_error_stats(err)
     if 'emg' in measures:
         _emg_measure(session, seg, res)
+    if 'assist' in measures:
+        _assist_measure(session, seg, res, power)
     return res
+
+
+def _assist_measure(session: Session, seg: Segment, res: ConditionResult,
+                    power: dict[str, np.ndarray] | None) -> None:
+    """Per replay cycle of the condition (between consecutive /pam/assist boundaries): the
+    assistance level in force, the cycle's shape error and the work PAM and POGO delivered."""
+    ser = session.series[ASSIST].window(seg.start_s, seg.end_s)
+    running = ser['samples'] > 0
+    if ser.t.size < 2 or not running[1:].any():
+        res.skipped['assist'] = 'fewer than one whole replay cycle in the condition'
+        return
+    t = ser.t
+    out: dict[str, np.ndarray] = {'t': t[:-1], 'level': ser['mean_level'][:-1].astype(float),
+                                  'pattern_error': ser['pattern_error'][1:].astype(float)}
+    if power is not None:
+        sel = (power['t'] >= seg.start_s) & (power['t'] < seg.end_s)
+        if sel.sum() >= 2:
+            tw = power['t'][sel]
+            for k in ('pam', 'pogo'):
+                w = np.interp(t, tw, cumulative_work(tw, power[k][sel]))
+                out[f'work_{k}_j'] = np.diff(w)
+    res.assist = out
+    num = {'modes': sorted({str(v) for v in ser['assist']}),
+           'schedules': sorted({str(v) for v in ser['gain_schedule']}),
+           'cycles': int(t.size - 1), 'level_first': float(out['level'][0]),
+           'level_last': float(ser['mean_level'][-1]), 'level_mean': float(out['level'].mean()),
+           'pattern_error_mean': float(out['pattern_error'].mean())}
+    if 'work_pam_j' in out:
+        num['work_per_cycle_j'] = {k: float(out[f'work_{k}_j'].mean()) for k in ('pam', 'pogo')}
+    res.numbers['assist'] = num
 
 
 def _emg_measure(session: Session, seg: Segment, res: ConditionResult) -> None:

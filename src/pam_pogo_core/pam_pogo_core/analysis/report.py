@@ -102,8 +102,9 @@ def analyze(bags: Sequence[Path | str], out_dir: Path | str, *,
     """Analyse session bags and write a report folder.
 
     Writes ``report.json`` (every number), ``conditions.csv`` (one row per subject and
-    condition), per condition ``<subject>_<cond>_{cycles,lateral,work,mean_trajectory}.csv`` and
-    the figures ``fig3_mean_trajectories.png`` ... ``fig8_work.png``, ``phase_error.png``.
+    condition), per condition ``<subject>_<cond>_{cycles,lateral,work,mean_trajectory}.csv``
+    (``_assist.csv`` where the replay published its assistance, ``_emg_pattern.csv`` with EMG),
+    the figures (``assist_<subject>.png``: assistance level and work per replay cycle) ``fig3_mean_trajectories.png`` ... ``fig8_work.png``, ``phase_error.png``.
 
     Args:
         bags: bag directories (several subjects, or several bags of one subject).
@@ -327,6 +328,15 @@ def write_tables(out: Path, results: Mapping[str, list[ConditionResult]]) -> lis
                            [phase] + [mean[:, j] for j in range(mean.shape[1])] +
                            [sd[:, j] for j in range(sd.shape[1])])
                 files.append(f'{stem}_mean_trajectory.csv')
+            if c.assist is not None:
+                a = c.assist
+                nan = np.full(a['t'].size, np.nan)
+                _write_csv(out / f'{stem}_assist.csv',
+                           ['cycle_start_s', 'level', 'pattern_error', 'work_pam_j',
+                            'work_pogo_j'],
+                           [a['t'], a['level'], a['pattern_error'], a.get('work_pam_j', nan),
+                            a.get('work_pogo_j', nan)])
+                files.append(f'{stem}_assist.csv')
             if c.emg is not None:
                 _write_csv(out / f'{stem}_emg_pattern.csv',
                            ['t_s'] + [f'{ch}_rms_v' for ch in c.emg_channels],

@@ -18,8 +18,8 @@ import numpy as np
 from pam_pogo_core.bag import BagReader
 from pam_pogo_core.errors import AnalysisError, BagError
 from pam_pogo_core.timing import stamp_s
-from pam_pogo_core.topics import (CYLINDER_STATES, EMG, FOOTSWITCHES, GAIT_PHASE, GROUND_TRUTH,
-                                  KINEMATIC_STATE, REFERENCE, SESSION_EVENTS)
+from pam_pogo_core.topics import (ASSIST, CYLINDER_STATES, EMG, FOOTSWITCHES, GAIT_PHASE,
+                                  GROUND_TRUTH, KINEMATIC_STATE, REFERENCE, SESSION_EVENTS)
 
 # Fields decoded per topic: (name in the message, name here).
 _FIELDS: dict[str, tuple[str, ...]] = {
@@ -30,6 +30,7 @@ _FIELDS: dict[str, tuple[str, ...]] = {
     GAIT_PHASE: ('step', 't_est', 't_rep', 'replaying'),
     GROUND_TRUTH: ('step', 'gait_phase', 'robot_attached', 'pogo_attached'),
     EMG: ('data', 'samples_per_channel', 'sample_rate_hz', 'channel_names'),
+    ASSIST: ('cycle', 'samples', 'assist', 'mean_level', 'pattern_error', 'gain_schedule'),
 }
 # Fields whose per-message length may vary (a DAQ's blocks): kept as object arrays.
 _RAGGED = {(EMG, 'data'), (EMG, 'channel_names')}

@@ -202,7 +202,7 @@ __all__ = [
     'cylinder_power', 'dominant_period', 'filtered_derivative', 'lateral_cycles', 'lowpass',
     'mean_cycle', 'measured_forces', 'paired_t_test', 'phase_error_stats', 'phase_lag_percent',
     'rising_edges', 'uniform', 'wrap_phase', 'walker_cycle_starts', 'robot_walker_lag',
-    'circular_sd',
+    'circular_mean', 'circular_sd',
 ]
 
 
@@ -218,11 +218,18 @@ def robot_walker_lag(gt_phase: np.ndarray, t_rep: np.ndarray) -> np.ndarray:
     return wrap_phase(gt_phase[idx] - t_rep[idx])
 
 
+def circular_mean(x: np.ndarray) -> float:
+    """Circular mean of phases [cycle] (wrap-safe); 0 for none."""
+    x = np.asarray(x, dtype=float)
+    if x.size == 0:
+        return 0.0
+    ang = 2 * np.pi * x
+    return math.atan2(np.sin(ang).mean(), np.cos(ang).mean()) / (2 * np.pi)
+
+
 def circular_sd(x: np.ndarray) -> float:
     """SD of phases [cycle] about their circular mean (wrap-safe); 0 for none."""
     x = np.asarray(x, dtype=float)
     if x.size == 0:
         return 0.0
-    ang = 2 * np.pi * x
-    mean = math.atan2(np.sin(ang).mean(), np.cos(ang).mean()) / (2 * np.pi)
-    return float(np.std(wrap_phase(x - mean)))
+    return float(np.std(wrap_phase(x - circular_mean(x))))
