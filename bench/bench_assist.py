@@ -21,7 +21,8 @@ teach 20 s with trainers, then synchronized PAM replay without them. Prints ``na
 * ``schedule.lag_sd_delta_pct``: robot-walker phase-lag SD with the shipped
   ``lateral_support_in_swing`` schedule minus with constant gains (SCI2, 60 s). Goal <= 1.
   With ``schedule.single_support_work_share_*``: the share of the robot's work (|work| per
-  tenth of the cycle) in single support, where that schedule stiffens, for both runs.
+  tenth of the cycle) in single support, where that schedule stiffens, for both runs, and
+  ``schedule.lateral_*`` the same for the lateral axis alone (lateral force x velocity).
 
 ``--quick`` shortens every run (figures then only indicative).
 """
@@ -136,11 +137,22 @@ def main() -> None:
     left = (centers - subj.right_heel_strike_phase - 0.5) % 1.0 < subj.stance_fraction
     single = right ^ left
 
-    def share(r):
-        w = np.abs(r.phase_work_j)
+    def share(w):
+        w = np.abs(w)
         return float(w[single].sum() / w.sum()) if w.sum() > 0 else 0.0
-    print(f'schedule.single_support_work_share_constant: {100 * share(c):.1f} %', flush=True)
-    print(f'schedule.single_support_work_share_schedule: {100 * share(sch):.1f} %', flush=True)
+    print(f'schedule.single_support_work_share_constant: {100 * share(c.phase_work_j):.1f} %',
+          flush=True)
+    print(f'schedule.single_support_work_share_schedule: {100 * share(sch.phase_work_j):.1f} %',
+          flush=True)
+    # The axis the schedule acts on: the lateral force times the lateral velocity.
+    y = 1
+    print('schedule.lateral_single_support_work_share_constant: '
+          f'{100 * share(c.axis_phase_work_j[:, y]):.1f} %', flush=True)
+    print('schedule.lateral_single_support_work_share_schedule: '
+          f'{100 * share(sch.axis_phase_work_j[:, y]):.1f} %', flush=True)
+    for name, r in (('constant', c), ('schedule', sch)):
+        print(f'schedule.lateral_abs_work_per_cycle_{name}: '
+              f'{np.abs(r.axis_phase_work_j[:, y]).sum():.3f} J', flush=True)
     print(f'schedule.work_per_cycle_constant: {c.phase_work_j.sum():.2f} J', flush=True)
     print(f'schedule.work_per_cycle_schedule: {sch.phase_work_j.sum():.2f} J', flush=True)
     tmp.cleanup()

@@ -264,6 +264,42 @@ def test_adaptive_level_reaches_the_reference_and_resets_on_vent():
     assert m.assist.mode == 'fixed' and np.all(m.assist.level == 1.0)
 
 
+def test_an_unknown_footswitch_phase_is_not_counted_as_error():
+    """The footswitch estimator knows no phase before its first strides: those steps are no
+    shape error (they would read the walker against phase 0 and raise the level)."""
+    m, states = _manager()
+    assert m.set_mode(ModeRequest(mode='replay', assist='adaptive', estimator='footswitch'))[0]
+    _, pos, vel, _, right = _WALK
+    for k in range(3000):
+        m.add_footswitch(k, k * 0.002, bool(right[k]))
+        m.step(k, k * 0.002, pos[k], vel[k], True)
+    levels = [st[3][Y] for st in states]
+    assert levels[0] == 1.0 and max(levels) <= 1.0 and levels[-1] < 1.0
+
+
+def test_run_time_settings_keep_the_ceiling_and_reset_what_does_not_adapt():
+    m, states = _manager()
+    assert m.set_mode(ModeRequest(mode='replay', assist='adaptive',
+                                  gain_schedule='lateral_support_in_swing'))[0]
+    _walk(m, 2.5, 0)
+    s = m.assist.settings
+    why = m.assist_limits_problem(ShapingLimits(max_gain_scale=2.5), s)
+    assert 'above max_gain_scale 2.5' in why
+    assert m.assist_limits_problem(ShapingLimits(max_gain_scale=3.0), s) == ''
+    higher = assist.AssistSettings(max_level=2.5)
+    assert 'above max_gain_scale 3' in m.assist_limits_problem(m.limits, higher)
+    # An axis that stops adapting takes a_0; the others keep their level.
+    y_level = m.assist.level[Y]
+    assert y_level < 1.0
+    axes = list(s.axes)
+    axes[ROT] = False
+    m.assist.replace_settings(assist.AssistSettings(axes=tuple(axes), initial_level=0.8))
+    assert m.assist.level[ROT] == 0.8 and m.assist.level[Y] == y_level
+    m.assist.mode = 'fixed'
+    m.assist.replace_settings(assist.AssistSettings(initial_level=0.7))
+    assert np.all(m.assist.level == 0.7)
+
+
 # ------------------------------------------------------------------ the controller
 def test_controller_scales_its_gains_by_the_reference_and_clips():
     from pam_pogo_core.control import Controller, Reference
@@ -360,10 +396,10 @@ def test_a_protocol_with_assistance_records_and_analyses_it(tmp_path):
     table = assist.load_schedules('gain_schedules.yaml')['lateral_support_in_swing']
     np.testing.assert_allclose(msgs[-1].schedule_p, table.p.ravel())
     np.testing.assert_allclose(msgs[-1].schedule_phases, table.phases)
-    # A replay starts at cycle 0 with a_0: the first of C/D, and E after the vent that straps
-    # POGO on; a replay switched to another replay keeps its level.
+    # Every replay condition starts at cycle 0 with a_0 (another replay: sync, legs, reference;
+    # E after the vent that straps POGO on).
     starts = [m for m in msgs if m.cycle == 0]
-    assert len(starts) == 2 and msgs[0].cycle == 0
+    assert len(starts) >= 4 and msgs[0].cycle == 0
     assert all(np.all(np.array(m.level) == 1.0) and m.samples == 0 for m in starts)
     report = analysis.analyze([session / 'bag'], tmp_path / 'report', progress=False)
     conds = report['subjects']['SCI2']['conditions']

@@ -16,6 +16,10 @@ pytestmark = [pytest.mark.graph, pytest.mark.solo]
 
 ORDER = ['A', 'B', 'C']
 DURATIONS = {'A': 1.0, 'B': 9.0, 'C': 3.0, 'D': 3.0, 'E': 3.0, 'F': 3.0}
+# The replay adapts its assistance under a phase schedule: every reference carries gain
+# multipliers that change within and between cycles, so the comparison covers their way
+# through ReferenceState and the controller node as well.
+ASSIST = {'assist': 'adaptive', 'gain_schedule': 'lateral_support_in_swing'}
 
 
 def sample_values(m) -> tuple:
@@ -57,7 +61,7 @@ def _session(tmp_path, domain: int, hogs: int, graph_file: str = 'graph.yaml',
     from pam_pogo_common.client import BackgroundNode
     from pam_pogo_control.protocol import ProtocolOptions, SessionDriver, session_graph
     opts = ProtocolOptions(subject='SCI2', durations=DURATIONS, settle_s=0.5, seed=5,
-                           domain_id=domain, out=tmp_path, graph_file=graph_file)
+                           domain_id=domain, out=tmp_path, graph_file=graph_file, **ASSIST)
     graph = session_graph(opts, tmp_path / 'logs')
     busy = [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(hogs)]
     graph.start()
@@ -103,7 +107,7 @@ def inprocess_session(tmp_path) -> tuple[dict, list]:
     from pam_pogo_control.inprocess import InProcessDriver, InProcessWorkcell, graph_parameters
     from pam_pogo_control.protocol import ProtocolOptions
     opts = ProtocolOptions(subject='SCI2', durations=DURATIONS, settle_s=0.5, seed=5,
-                           out=tmp_path)
+                           out=tmp_path, **ASSIST)
     samples = _Recorded()
     cell = InProcessWorkcell(graph_parameters(opts), samples)
     driver = InProcessDriver(cell, opts, progress=False)

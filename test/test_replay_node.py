@@ -393,3 +393,55 @@ def test_mode_cli_reports_a_missing_node(domain_id, capsys):
     from pam_pogo_control import mode_cli
     assert mode_cli.main(['teach', '--domain-id', str(domain_id), '--timeout', '1']) == 1
     assert 'no answer from the replay node' in capsys.readouterr().err
+
+
+def test_assistance_reaches_the_reference_and_the_assist_topic(replay_node, tmp_path):
+    """SetMode's assist and gain_schedule over DDS: each reference carries the schedule's
+    multipliers at its phase times the level, /pam/assist reports each cycle with the schedule's
+    table, a run-time ceiling that the schedule in force would break is refused."""
+    from pam_pogo_core import assist
+    from pam_pogo_msgs.msg import AssistState
+    graph, client, d = replay_node
+    states: list = []
+    client.node.create_subscription(AssistState, topics.ASSIST, states.append, qos.EVENTS)
+    d.safety(SafetyStatus.STATE_ARMED)
+    d.wait_mode('backdrive')
+    heel = 0.3
+    path = _planned_reference(tmp_path, period_s=1.0, heel=heel)
+    assert client.call(FilePath, topics.LOAD_REFERENCE, FilePath.Request(path=str(path))).success
+    time.sleep(0.5)                                  # the assist subscription matched
+    res = d.set_mode('replay', assist='adaptive', gain_schedule='lateral_support_in_swing')
+    assert res.success and 'assist adaptive' in res.message, res.message
+    mode = d.wait_mode('replay')
+    assert mode.assist == 'adaptive' and mode.gain_schedule == 'lateral_support_in_swing'
+    pos, vel, _, right = _walk(3.5, seed=51)
+    steps = d.feed(pos, vel, right)
+    client.wait_for(lambda: len(states) >= 3, TIMEOUT, 'three /pam/assist messages')
+    lat = assist.load_schedules('gain_schedules.yaml')['lateral_support_in_swing']
+    p, dd = np.empty(9), np.empty(9)
+    y = 1
+    for k in list(steps)[-300::41]:
+        ref = d.refs[k + 1]
+        lvl = [s for s in states if s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec
+               <= k * DT][-1].level
+        lat.evaluate(ref.replay_time - heel, p, dd)
+        assert ref.gain_scale_p[y] == pytest.approx(p[y] * lvl[y], rel=1e-9)
+        assert ref.gain_scale_d[y] == pytest.approx(dd[y] * lvl[y], rel=1e-9)
+        assert ref.gain_scale_p[0] == pytest.approx(lvl[0])   # x: not scheduled, a_0
+    first = states[0]
+    assert first.cycle == 0 and first.samples == 0 and np.all(np.array(first.level) == 1.0)
+    assert first.gain_schedule == 'lateral_support_in_swing'
+    assert first.schedule_origin == 'right_heel_strike'
+    np.testing.assert_allclose(first.schedule_p, lat.p.ravel())
+    assert states[-1].samples > 0 and states[-1].level[y] < 1.0   # on the pattern: it forgets
+    # 1.5 x the gains times a level up to 2 is 3: a ceiling of 2.5 is refused now.
+    pv = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=2.5)
+    req = SetParameters.Request(parameters=[Parameter(name='max_gain_scale', value=pv)])
+    r = client.call(SetParameters, '/replay/set_parameters', req).results[0]
+    assert not r.successful and 'above max_gain_scale 2.5' in r.reason
+    # A vent resets the level and says so.
+    n = len(states)
+    d.safety(SafetyStatus.STATE_VENTED, 'test_vent')
+    d.wait_mode('vented')
+    client.wait_for(lambda: len(states) > n, TIMEOUT, 'the reset on /pam/assist')
+    assert states[-1].samples == 0 and np.all(np.array(states[-1].level) == 1.0)

@@ -17,10 +17,10 @@ miss", says why each).
   of every stream in one fresh-clone suite out of five. The loop's own readers keep their 10.
 * ``LATCHED``: state a late joiner must see (mode, safety status, vent, mean trajectory):
   reliable, transient-local, depth 1.
-* ``SESSION_EVENTS``: the session's events (condition start/end; also the replay's per-cycle
-  assistance, /pam/assist): reliable, transient-local, keep-last 100, so a recorder that
-  subscribes late still gets the session's first events.
-* ``EVENTS``: periodic reports (diagnostics), reliable, keep a longer history, volatile.
+* ``SESSION_EVENTS``: the session's events (condition start/end): reliable, transient-local,
+  keep-last 100, so a recorder that subscribes late still gets the session's first events.
+* ``EVENTS``: periodic reports (diagnostics, the replay's per-cycle assistance /pam/assist),
+  reliable, keep a longer history, volatile: a session records those made during it.
 """
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 

@@ -54,6 +54,7 @@ class AssistRun:
     lag_t: np.ndarray              # start of each walker cycle in the window [s since replay]
     lag: np.ndarray                # robot-walker lag wrap(phase - T_rep) there [cycle]
     phase_work_j: np.ndarray       # (PHASE_BINS,) robot work into the body per cycle per bin [J]
+    axis_phase_work_j: np.ndarray  # (PHASE_BINS, 9) the same per task axis (force x velocity)
     cycles: int                    # walker cycles in the window
 
     def window(self, t0: float, t1: float) -> np.ndarray:
@@ -68,6 +69,7 @@ class _Recorder:
         self.cell_ref = cell_ref
         self.assist: list[tuple] = []
         self.gt: list[tuple[float, float, float]] = []
+        self.axis_power: list[np.ndarray] = []
         self.t_rep: list[float] = []
         self.on = False
 
@@ -84,6 +86,7 @@ class _Recorder:
         elif topic == topics.GROUND_TRUTH:
             self.gt.append((msg.gait_phase, msg.robot_power_w,
                             msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec))
+            self.axis_power.append(np.asarray(msg.robot_task_force) * np.asarray(msg.velocity))
         elif topic == topics.GAIT_PHASE:
             self.t_rep.append(msg.t_rep)
 
@@ -136,6 +139,9 @@ def run_assist(opts: AssistRunOptions) -> AssistRun:
     lag_t = gt[walker_cycle_starts(gt[:, 0]), 2] - t_start
     bins = np.minimum((gt[:, 0] * PHASE_BINS).astype(int), PHASE_BINS - 1)
     work = np.bincount(bins, weights=gt[:, 1] * SAMPLE_PERIOD_S, minlength=PHASE_BINS)
+    ap = np.array(rec.axis_power[:n]).reshape(-1, 9) * SAMPLE_PERIOD_S
+    axis_work = np.stack([np.bincount(bins, weights=ap[:, j], minlength=PHASE_BINS)
+                          for j in range(9)], axis=1)
     cycles = max(1, int(np.count_nonzero(np.diff(gt[:, 0]) < -0.5)))
     a = rec.assist
     return AssistRun(
@@ -144,4 +150,4 @@ def run_assist(opts: AssistRunOptions) -> AssistRun:
         level=np.array([x[3] for x in a]).reshape(-1, 9),
         error=np.array([x[6] for x in a]).reshape(-1, 9), schedule=[x[4] for x in a],
         strength=np.array([x[5] for x in a]), lag_sd=circular_sd(lags), lag_t=lag_t, lag=lags,
-        phase_work_j=work / cycles, cycles=cycles)
+        phase_work_j=work / cycles, axis_phase_work_j=axis_work / cycles, cycles=cycles)

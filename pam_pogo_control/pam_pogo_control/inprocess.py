@@ -67,7 +67,7 @@ from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import N_CYL, load_geometry
 from pam_pogo_core.kinematics import estimator_from_params
 from pam_pogo_core.modes import MODE_SAFE
-from pam_pogo_core.replay import ModeRequest, manager_from_params, teach_config
+from pam_pogo_core.replay import ModeRequest, assist_settings, manager_from_params, teach_config
 from pam_pogo_core.safety import SafetyState, SafetySupervisor, supervisor_config
 from pam_pogo_core.session_log import SessionLog, metadata_values
 from pam_pogo_core.timing import (SAMPLE_PERIOD_S, ns_as_stamp_s, set_stamp_ns, stamp_ns, stamp_s,
@@ -100,7 +100,7 @@ class InProcessRecorder:
         names.SAFETY_STATUS: ('pam_pogo_msgs/msg/SafetyStatus', 'LATCHED'),
         names.VENT: ('pam_pogo_msgs/msg/VentCommand', 'LATCHED'),
         names.SESSION_EVENTS: ('pam_pogo_msgs/msg/SessionEvent', 'SESSION_EVENTS'),
-        names.ASSIST: ('pam_pogo_msgs/msg/AssistState', 'SESSION_EVENTS'),
+        names.ASSIST: ('pam_pogo_msgs/msg/AssistState', 'EVENTS'),
     }
 
     #: What the analysis reads (``pam-pogo analyze``), the latched state and the session events:
@@ -215,6 +215,12 @@ def check_parameters(params: dict[str, dict[str, Any]]) -> None:
             pass                            # not all given: the manager's defaults apply
         except ValueError as exc:
             raise ValueError(f'replay: teach parameters: {exc}') from exc
+        try:
+            assist_settings(params['replay'])
+        except KeyError:
+            pass
+        except ConfigError as exc:
+            raise ValueError(f'replay: {exc}') from exc
         safety = params['safety']
         supervisor_config(safety, load_geometry(safety.get('geometry_file', 'geometry.yaml')))
     except (ValueError, ConfigError) as exc:

@@ -619,13 +619,25 @@ def main(argv: list[str]) -> int:
     node_params: dict[str, dict[str, Any]] = {}
     try:
         # Checked here, before a folder or a process exists: a bad name or file changes nothing.
-        from pam_pogo_core.assist import load_schedules
-        if args.gain_schedule:
-            known = load_schedules('gain_schedules.yaml')
-            if args.gain_schedule not in known:
-                print(f'pam-pogo protocol: --gain-schedule {args.gain_schedule!r}: not in '
-                      f'gain_schedules.yaml; have {", ".join(sorted(known))}', file=sys.stderr)
-                return 2
+        # The replay node's own parameters (its schedules file, levels and ceiling) decide.
+        from pam_pogo_common.launcher import load_graph
+        from pam_pogo_core import replay as replay_logic
+        from pam_pogo_core.assist import CONSTANT, load_schedules
+        rp = load_graph(args.graph if args.engine == 'graph' else 'graph.yaml',
+                        domain_id=0).nodes['replay'].parameter_values()
+        known = load_schedules(rp['gain_schedules_file'])
+        schedule = known.get(args.gain_schedule or CONSTANT)
+        if schedule is None:
+            print(f'pam-pogo protocol: --gain-schedule {args.gain_schedule!r}: not in '
+                  f'{rp["gain_schedules_file"]}; have {", ".join(sorted(known))}',
+                  file=sys.stderr)
+            return 2
+        why = replay_logic.ceiling_problem(schedule, args.assist,
+                                           replay_logic.assist_settings(rp),
+                                           replay_logic.shaping_limits(rp))
+        if why:
+            print(f'pam-pogo protocol: --gain-schedule/--assist: {why}', file=sys.stderr)
+            return 2
         if args.scenario is not None:
             from pam_pogo_core.config import resolve
             from pam_pogo_core.walker_events import load_scenario

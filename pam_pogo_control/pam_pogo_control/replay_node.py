@@ -80,7 +80,7 @@ PARAMETER_RULES: dict[str, params.Validator] = {
     'max_amplitude_scale': params.positive,
     'max_offset_m': params.non_negative,
     'max_offset_rad': params.non_negative,
-    'max_gain_scale': params.positive,
+    'max_gain_scale': params.in_range(0.0, 10.0, open_lo=True),
     'gain_schedules_file': _schedules_file,
     'assist_forgetting': params.in_range(0.0, 1.0, open_lo=True),
     'assist_error_gain': params.non_negative,
@@ -162,7 +162,7 @@ class ReplayNode(ManagedNode):
                                                event_callbacks=quiet_pub)
         self.pub_mode = self.create_publisher(ModeState, topics.MODE, qos.LATCHED)
         self.pub_mean = self.create_publisher(MeanTrajectory, topics.MEAN_TRAJECTORY, qos.LATCHED)
-        self.pub_assist = self.create_publisher(AssistState, topics.ASSIST, qos.SESSION_EVENTS)
+        self.pub_assist = self.create_publisher(AssistState, topics.ASSIST, qos.EVENTS)
         # A bad start-up reference refuses to start (run_node prints the reason, exit 2).
         self.manager = replay.manager_from_params(load_geometry(), self._values(),
                                                   on_mean=self._publish_mean,
@@ -288,13 +288,17 @@ class ReplayNode(ManagedNode):
         try:
             teach = replay.teach_config(values)
             aan = replay.assist_settings(values)
+            limits = replay.shaping_limits(values)
+            why = self.manager.assist_limits_problem(limits, aan)
+            if why:
+                raise ValueError(why)
             self.manager.replace_settings(replay.replay_settings(values))
         except (ValueError, ConfigError) as exc:
             result.successful = False
             result.reason = str(exc)
             return result
         self.manager.teach_config = teach
-        self.manager.limits = replay.shaping_limits(values)
+        self.manager.limits = limits
         self.manager.assist.replace_settings(aan)
         return result
 

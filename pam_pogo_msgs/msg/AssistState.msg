@@ -1,5 +1,6 @@
 # Assistance of the replay (pam_pogo_core.assist), published by the replay node when a replay
-# starts and at every replay cycle boundary (T_rep wrapping): what the finished cycle measured,
+# starts, at every replay cycle boundary (T_rep wrapping) and when a vent resets the level
+# (samples 0 when no cycle ended: a start or a reset): what the finished cycle measured,
 # the level and the gain schedule in force for the cycle now starting. Axis order as in
 # KinematicState (x, y, z, rotation, obliquity, left hip, left knee, right hip, right knee).
 std_msgs/Header header        # stamp: sim time of the boundary
@@ -8,7 +9,8 @@ uint32 samples                # plant steps in the finished cycle (0 when the re
 string assist                 # "fixed" or "adaptive"
 float64[9] level              # assistance level per axis for the cycle now starting (P and D gain multiplier) [1]
 float64 mean_level            # mean level over the adapting, replayed axes [1]
-float64[9] error              # finished cycle's RMS tracking error per axis / the reference half-range [1]
+float64[9] error              # finished cycle's RMS shape error per axis (the pose against the reference at the
+                              # walker's estimated phase T_est, not at T_rep) / the reference half-range [1]
 float64 pattern_error         # RMS of error over the adapting, replayed axes (the walker's pattern error) [1]
 string gain_schedule          # the schedule in force ("constant": none)
 string schedule_origin        # "reference" (its lateral minimum) or "right_heel_strike"

@@ -100,8 +100,12 @@ class GainSchedule:
         object.__setattr__(self, 'd', d)
         # Periodic interpolation table: the first breakpoint repeated one cycle later.
         object.__setattr__(self, '_knots', np.append(phases, phases[0] + 1.0).tolist())
-        object.__setattr__(self, '_rows_p', np.vstack([p, p[:1]]))
-        object.__setattr__(self, '_rows_d', np.vstack([d, d[:1]]))
+        rows_p, rows_d = np.vstack([p, p[:1]]), np.vstack([d, d[:1]])
+        object.__setattr__(self, '_rows_p', rows_p)
+        object.__setattr__(self, '_rows_d', rows_d)
+        # Per segment: the change to the next breakpoint (the interpolation allocates nothing).
+        object.__setattr__(self, '_step_p', np.diff(rows_p, axis=0))
+        object.__setattr__(self, '_step_d', np.diff(rows_d, axis=0))
 
     @classmethod
     def constant(cls) -> 'GainSchedule':
@@ -124,11 +128,10 @@ class GainSchedule:
         if i >= len(knots) - 1:
             i = len(knots) - 2
         w = (t - knots[i]) / (knots[i + 1] - knots[i])
-        rp, rd = self._rows_p, self._rows_d
-        np.multiply(rp[i], 1.0 - w, out=out_p)
-        out_p += w * rp[i + 1]
-        np.multiply(rd[i], 1.0 - w, out=out_d)
-        out_d += w * rd[i + 1]
+        np.multiply(self._step_p[i], w, out=out_p)
+        out_p += self._rows_p[i]
+        np.multiply(self._step_d[i], w, out=out_d)
+        out_d += self._rows_d[i]
 
     def table(self) -> dict[str, Any]:
         """The schedule as plain lists (for the AssistState message and reports)."""
@@ -267,9 +270,14 @@ class AssistAsNeeded:
         self.report = CycleReport()
 
     def replace_settings(self, settings: AssistSettings) -> None:
-        """New constants; the level is kept, clipped into the new bounds."""
+        """New constants: an adapting axis keeps its level, clipped into the new bounds; the
+        others (and every axis in ``fixed``) take the new a_0."""
         self.settings = settings
         np.clip(self.level, settings.min_level, settings.max_level, out=self.level)
+        fixed = ~np.asarray(settings.axes, dtype=bool)
+        if self.mode != 'adaptive':
+            fixed[:] = True
+        self.level[fixed] = settings.initial_level
 
     def reset(self) -> None:
         """Back to a_0 with no cycle measured (a vent, a replay starting)."""

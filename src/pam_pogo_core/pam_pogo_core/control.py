@@ -603,11 +603,12 @@ class Controller:
             if reference.gain_scale_p is not None:
                 # The reference's gain multipliers (schedule x assistance), never above the
                 # ceiling, never negative, whoever published them.
+                # fmax/fmin drop a NaN for the other operand: NaN -> 0.
                 gp, gd = self._gp, self._gd
-                np.clip(reference.gain_scale_p, 0.0, self.max_gain_scale, out=gp)
-                np.clip(reference.gain_scale_d, 0.0, self.max_gain_scale, out=gd)
-                np.nan_to_num(gp, copy=False, nan=0.0)
-                np.nan_to_num(gd, copy=False, nan=0.0)
+                np.fmax(reference.gain_scale_p, 0.0, out=gp)
+                np.fmin(gp, self.max_gain_scale, out=gp)
+                np.fmax(reference.gain_scale_d, 0.0, out=gd)
+                np.fmin(gd, self.max_gain_scale, out=gd)
                 gp *= self.gains_p
                 gd *= self.gains_d
             task_pd(position, velocity, xd, vd, gp, gd, out=self._pd)

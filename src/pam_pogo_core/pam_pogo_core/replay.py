@@ -56,7 +56,7 @@ class ShapingLimits:
     max_offset_m: float = 0.05
     max_offset_rad: float = 0.2
     check_workspace: bool = True
-    max_gain_scale: float = 2.0
+    max_gain_scale: float = 3.0
 
     def max_offset(self) -> np.ndarray:
         return np.array([self.max_offset_m if u == 'm' else self.max_offset_rad
@@ -104,6 +104,20 @@ class AssistState:
     error: np.ndarray = field(default_factory=lambda: np.zeros(N_TASK))
     pattern_error: float = 0.0
     schedule: assist.GainSchedule = field(default_factory=_constant_schedule)
+
+
+def ceiling_problem(schedule: assist.GainSchedule, assist_mode: str,
+                    settings: assist.AssistSettings, limits: ShapingLimits) -> str:
+    """Why a schedule with an assistance mode can exceed the gain ceiling, or '': its peak
+    times the highest level the mode reaches (a_max adaptive, a_0 fixed) against
+    ``max_gain_scale``. SetMode, the node's run-time parameters and the protocol's command line
+    check with this."""
+    top = settings.max_level if assist_mode == 'adaptive' else settings.initial_level
+    if schedule.peak * top > limits.max_gain_scale + 1e-12:
+        return (f'gain_schedule {schedule.name!r} peaks at {schedule.peak:g} x the configured '
+                f'gains; with assist {assist_mode} (level up to {top:g}) that is '
+                f'{schedule.peak * top:g} x, above max_gain_scale {limits.max_gain_scale:g}')
+    return ''
 
 
 class ReplayManager:
@@ -172,6 +186,17 @@ class ReplayManager:
             self.engine = engine
         self.settings = settings
 
+    def assist_limits_problem(self, limits: ShapingLimits,
+                              settings: assist.AssistSettings) -> str:
+        """Why new limits / assistance constants do not hold for the schedule and assistance
+        in force or requested, or '' (the node's run-time parameter check)."""
+        for schedule, mode in ((self.schedule, self.assist.mode),
+                               (self.schedule_requested, self.assist_requested)):
+            reason = ceiling_problem(schedule, mode, settings, limits)
+            if reason:
+                return f'{reason} (in force or requested now)'
+        return ''
+
     def install(self, mean: phase.MeanTrajectory,
                 engine: phase.ReplayEngine | None = None) -> None:
         """Make ``mean`` the reference; the next replay step starts in phase with the estimate."""
@@ -233,8 +258,13 @@ class ReplayManager:
                 eng.catch_up(gap)
             eng.step(t, position, velocity, valid=valid, replaying=replaying, sync=self.sync,
                      estimator=self.estimator)
-            out.t_est = eng.t_est if self.estimator == 'state' or eng.footswitch is None \
-                else self._fs_phase(t)
+            phase_known = True
+            if self.estimator == 'state' or eng.footswitch is None:
+                out.t_est = eng.t_est
+            else:
+                fs = eng.footswitch.phase(t)
+                phase_known = math.isfinite(fs)
+                out.t_est = fs if phase_known else 0.0
             out.t_rep = eng.t_rep
             out.error = eng.error
             out.speed = eng.speed
@@ -243,8 +273,9 @@ class ReplayManager:
         else:
             out.t_est = out.t_rep = out.error = out.speed = out.nominal_speed = 0.0
             out.match_distance = 0.0
+            phase_known = False
         if replaying and eng is not None:
-            if self._prev_t_rep >= 0.0 and valid:
+            if self._prev_t_rep >= 0.0 and valid and phase_known:
                 # The walker's shape error: the measured pose against the reference at the
                 # phase the estimator places them (eq. (2)'s best match), not at the replay's
                 # T_rep: a timing lag is the synchronization's to correct, not a shortfall of
@@ -316,10 +347,6 @@ class ReplayManager:
         if self.on_assist is not None:
             self.on_assist(st)
 
-    def _fs_phase(self, t: float) -> float:
-        p = self.engine.footswitch.phase(t)
-        return p if math.isfinite(p) else 0.0
-
     # -- safety -------------------------------------------------------------------------------
     def on_safety(self, armed: bool, why: str = '') -> bool:
         """The safety status (ARMED or VENTED, with the fault's name or message). Returns True
@@ -330,9 +357,12 @@ class ReplayManager:
             if self.mode != 'vented' or previous is None:
                 dropped = ' (teach recording discarded)' if self.recording else ''
                 self._stop_recording()
+                was_replaying = self.mode == 'replay'
                 self.assist.reset()
                 self._prev_t_rep = -1.0
                 self.mode = 'vented'
+                if was_replaying:
+                    self._announce_assist(self._last_t, None)   # the level is back at a_0
                 self.message = f'safety vented: {why or "vented"}{dropped}'
                 return True
         elif self.mode == 'vented':
@@ -376,13 +406,9 @@ class ReplayManager:
         if schedule is None:
             return False, (f'unknown gain_schedule {req.gain_schedule!r}; one of '
                            f'{", ".join(sorted(self.schedules))}')
-        settings = self.assist.settings
-        top = settings.max_level if assist_mode == 'adaptive' else settings.initial_level
-        if schedule.peak * top > self.limits.max_gain_scale + 1e-12:
-            return False, (f'gain_schedule {schedule_name!r} peaks at {schedule.peak:g} x the '
-                           f'configured gains; with assist {assist_mode} (level up to {top:g}) '
-                           f'that is {schedule.peak * top:g} x, above max_gain_scale '
-                           f'{self.limits.max_gain_scale:g}')
+        reason = ceiling_problem(schedule, assist_mode, self.assist.settings, self.limits)
+        if reason:
+            return False, reason
         if mode == 'cancel':
             if self.recording is None:
                 return False, 'no teach recording to cancel'
@@ -451,7 +477,8 @@ class ReplayManager:
         parts = [f'sync {"on" if self.sync else "off"}', f'estimator {self.estimator}',
                  'PAM + POGO' if self.pogo else 'PAM only']
         if assist_mode != 'fixed' or schedule.name != assist.CONSTANT:
-            when = ' from the next cycle' if was_replaying else ''
+            pending = self.schedule is not schedule or self.assist.mode != assist_mode
+            when = ' from the next cycle' if pending else ''
             parts.append(f'assist {assist_mode}, gain schedule {schedule.name}{when}')
         if req.teach_pogo:
             parts.append('recording the legs (next set_mode computes the PAM + POGO reference)')
@@ -472,6 +499,11 @@ class ReplayManager:
                 scale: np.ndarray, offset: np.ndarray, assist_mode: str = 'fixed',
                 schedule: assist.GainSchedule | None = None) -> None:
         was_replaying = self.mode == 'replay'
+        # Another replay (a new reference, sync, estimator, legs or shaping) starts the
+        # assistance afresh; changing only the assistance or the schedule continues it.
+        same_replay = was_replaying and mean is self.mean and bool(sync) == self.sync and \
+            estimator == self.estimator and pogo == self.pogo and \
+            np.array_equal(scale, self.scale) and np.array_equal(offset, self.offset)
         self.assist_requested = assist_mode
         self.schedule_requested = schedule or self.schedules[assist.CONSTANT]
         self._stop_recording()
@@ -494,7 +526,7 @@ class ReplayManager:
             replayed[:POGO_AXES.start] = True
             replayed[POGO_AXES] = pogo
             self.assist.set_axes(self.mean.amplitude[:N_TASK] * np.abs(self.scale), replayed)
-            if not was_replaying:
+            if not same_replay:
                 # A replay starts at a_0 with the requested schedule and assistance.
                 self.assist.mode = assist_mode
                 self.assist.reset()

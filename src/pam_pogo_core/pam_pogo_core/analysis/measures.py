@@ -267,24 +267,26 @@ def _assist_measure(session: Session, seg: Segment, res: ConditionResult,
     """Per replay cycle of the condition (between consecutive /pam/assist boundaries): the
     assistance level in force, the cycle's shape error and the work PAM and POGO delivered."""
     ser = session.series[ASSIST].window(seg.start_s, seg.end_s)
-    running = ser['samples'] > 0
-    if ser.t.size < 2 or not running[1:].any():
+    # A message with samples > 0 ends a replay cycle that began at the message before it (the
+    # level in force is that one's); samples == 0 marks a replay starting or a vent's reset.
+    ends = np.flatnonzero(ser['samples'][1:] > 0) + 1 if ser.t.size > 1 else np.zeros(0, int)
+    if ends.size == 0:
         res.skipped['assist'] = 'fewer than one whole replay cycle in the condition'
         return
-    t = ser.t
-    out: dict[str, np.ndarray] = {'t': t[:-1], 'level': ser['mean_level'][:-1].astype(float),
-                                  'pattern_error': ser['pattern_error'][1:].astype(float)}
+    t0, t1 = ser.t[ends - 1], ser.t[ends]
+    out: dict[str, np.ndarray] = {'t': t0, 'level': ser['mean_level'][ends - 1].astype(float),
+                                  'pattern_error': ser['pattern_error'][ends].astype(float)}
     if power is not None:
         sel = (power['t'] >= seg.start_s) & (power['t'] < seg.end_s)
         if sel.sum() >= 2:
             tw = power['t'][sel]
             for k in ('pam', 'pogo'):
-                w = np.interp(t, tw, cumulative_work(tw, power[k][sel]))
-                out[f'work_{k}_j'] = np.diff(w)
+                w = cumulative_work(tw, power[k][sel])
+                out[f'work_{k}_j'] = np.interp(t1, tw, w) - np.interp(t0, tw, w)
     res.assist = out
     num = {'modes': sorted({str(v) for v in ser['assist']}),
            'schedules': sorted({str(v) for v in ser['gain_schedule']}),
-           'cycles': int(t.size - 1), 'level_first': float(out['level'][0]),
+           'cycles': int(ends.size), 'level_first': float(out['level'][0]),
            'level_last': float(ser['mean_level'][-1]), 'level_mean': float(out['level'].mean()),
            'pattern_error_mean': float(out['pattern_error'].mean())}
     if 'work_pam_j' in out:

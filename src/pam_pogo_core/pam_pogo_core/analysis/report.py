@@ -179,7 +179,7 @@ def analyze(bags: Sequence[Path | str], out_dir: Path | str, *,
     bags_of: dict[str, list[str]] = {}
     for s in sessions:
         avail = per_bag_measures[s.path]
-        power = session_power(s, geom, opts) if 'work' in avail else None
+        power = session_power(s, geom, opts) if avail & {'work', 'assist'} else None
         segs = condition_segments(s)
         if not segs:
             skipped.append({'bag': str(s.path), 'measure': '*', 'reason': 'no data'})
