@@ -468,7 +468,6 @@ class ReplayManager:
             pogo=bool(req.pogo), geometry=self.geometry if lim.check_workspace else None)
         if reason:
             return False, reason
-        was_replaying = self.mode == 'replay'
         self._commit(mean, mode='replay', sync=req.sync, estimator=estimator,
                      pogo=bool(req.pogo), scale=scale, offset=offset,
                      assist_mode=assist_mode, schedule=schedule)
