@@ -363,18 +363,21 @@ def test_mode_cli_is_a_client_of_the_mode_service(replay_node, tmp_path, capsys,
     assert mode_cli.main(['replay'] + dom) == 1
     assert 'no reference' in capsys.readouterr().err
     # Relative paths mean the CLI's working directory, not the node's.
-    path = _planned_reference(tmp_path)
+    path = _planned_reference(tmp_path, heel=0.3)
     monkeypatch.chdir(tmp_path)
     assert mode_cli.main(['load', path.name] + dom) == 0
     assert mode_cli.main(['replay', '--sync', 'off', '--scale', 'y=1.2', '--offset',
-                          'knees=-0.01'] + dom) == 0
-    assert 'sync off' in capsys.readouterr().out
+                          'knees=-0.01', '--assist', 'adaptive', '--gain-schedule',
+                          'rotation_at_heel_strike'] + dom) == 0
+    out = capsys.readouterr().out
+    assert 'sync off' in out and 'assist adaptive' in out
     mode = d.wait_mode('replay')
     assert not mode.sync and mode.amplitude_scale[1] == pytest.approx(1.2)
     assert mode.offset[6] == mode.offset[8] == pytest.approx(-0.01) and mode.offset[0] == 0.0
     assert mode_cli.main(['status'] + dom) == 0
     out = capsys.readouterr().out
     assert 'mode: replay' in out and 'y=1.2' in out and 'left_knee=-0.01 m' in out
+    assert 'assist: adaptive   gain schedule: rotation_at_heel_strike' in out
     assert mode_cli.main(['save', 'copy.npz'] + dom) == 0
     assert (tmp_path / 'copy.npz').is_file()
     assert mode_cli.main(['save', 'copy.npz'] + dom) == 1

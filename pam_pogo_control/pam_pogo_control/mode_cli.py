@@ -9,6 +9,8 @@ install, with names instead of index lists. Fields not given take the service's 
   pam-pogo mode replay [--sync off] [--estimator footswitch] [--pogo]
                        [--scale y=1.2] [--scale pogo=1.3] [--offset knees=-0.01]
   pam-pogo mode replay --teach-pogo            PAM replays while the legs are taught (cond. E)
+  pam-pogo mode replay --assist adaptive --gain-schedule lateral_support_in_swing
+                                               assistance only as needed (pam_pogo_core.assist)
   pam-pogo mode cancel                         discard a running teach recording
   pam-pogo mode save FILE.npz | load FILE.npz  the mean trajectory, on the replay node's machine
   pam-pogo mode status                         print the latched ModeState
@@ -87,6 +89,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help='amplitude scale about the midrange, e.g. y=1.2 or pogo=1.3')
     ap.add_argument('--offset', action='append', default=[], metavar='AXIS=VALUE',
                     help='offset added to the reference [m or rad], e.g. knees=-0.01')
+    ap.add_argument('--assist', choices=('fixed', 'adaptive'), default='fixed',
+                    help='replay: the configured gains, or assist-as-needed per cycle')
+    ap.add_argument('--gain-schedule', default='', metavar='NAME',
+                    help='replay: a phase schedule of config/gain_schedules.yaml (default none)')
     ap.add_argument('--domain-id', type=int, default=None,
                     help='ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else config/graph.yaml)')
     ap.add_argument('--timeout', type=float, default=10.0,
@@ -108,6 +114,7 @@ def format_mode(m) -> str:
         f'reference: {ref}',
         f'amplitude_scale: {", ".join(scale) or "1 on every axis"}',
         f'offset: {", ".join(offset) or "none"}',
+        f'assist: {m.assist or "fixed"}   gain schedule: {m.gain_schedule or "constant"}',
         f'message: {m.message}',
     ])
 
@@ -157,6 +164,8 @@ def main(argv: list[str]) -> int:
                 req.pogo = args.pogo
                 req.teach_pogo = args.teach_pogo
                 req.amplitude_scale = scale
+                req.assist = args.assist
+                req.gain_schedule = args.gain_schedule
                 req.offset = offset
                 res = client.call(SetMode, topics.SET_MODE, req, args.timeout)
         except TimeoutError:
