@@ -20,6 +20,7 @@ def write_plots(out: Path, results: Mapping[str, list[ConditionResult]],
     # The object API with the Agg canvas: no pyplot state, no backend switch in the caller.
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
 
     files: list[str] = []
     subjects = list(results)
@@ -214,6 +215,7 @@ def write_plots(out: Path, results: Mapping[str, list[ConditionResult]],
                 bottom.bar(n + 0.2, a['work_pogo_j'], width=0.4, label='POGO')
                 bottom.axhline(0.0, color='0.6', lw=0.5)
             bottom.set_xlabel('replay cycle')
+            bottom.xaxis.set_major_locator(MaxNLocator(integer=True))
         axes[0, 0].set_ylabel('assistance level [x gains]')
         axes[1, 0].set_ylabel('work per cycle [J]')
         axes[1, 0].legend(fontsize=7)
