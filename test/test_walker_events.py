@@ -293,3 +293,29 @@ def test_scenario_at_start_up_and_a_new_subject(tmp_path):
     assert w.subject.id == 'UNI1' and w.strength_factor == 0.6
     assert w.strength == pytest.approx(0.6 * w.subject.strength)
     assert plant.out.strength_factor == 0.6
+
+
+def test_fatigue_fades_the_ankle_emg_too():
+    """The EMG's ankle moment follows the faded strength (hip and knee follow the walker's own
+    muscles already)."""
+    import tempfile
+
+    from pam_pogo_core.emg import load_emg_settings
+    from pam_pogo_core.geometry import load_geometry
+    from pam_pogo_sim.physics import Plant, device_moving_mass_kg
+    subj = load_subject('subjects/SCI2.yaml')
+    plant = Plant(load_geometry(), subj, seed=3, device_mass_kg=device_moving_mass_kg(),
+                  emg=load_emg_settings())
+    full = plant.emg.ankle_scale
+    assert plant.emg.strength == subj.strength
+    with tempfile.TemporaryDirectory() as tmp:
+        f = Path(tmp) / 'f.yaml'
+        f.write_text('fatigue: {start_s: 0.0, fade_s: 0.2, hold_s: 10.0, recover_s: 0.0, '
+                     'strength_ratio: 0.5}\n', encoding='utf-8')
+        plant.set_scenario(load_scenario(f))
+    closed = np.zeros(10)
+    for _ in range(200):
+        plant.step(closed, closed)
+    assert plant.walker.strength_factor == 0.5
+    assert plant.emg.strength == pytest.approx(0.5 * subj.strength)
+    assert plant.emg.ankle_scale == pytest.approx(0.5 * full)

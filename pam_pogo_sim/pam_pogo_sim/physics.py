@@ -459,7 +459,7 @@ class Plant:
         self.walker = walker
         if self.emg_settings is not None:
             self.emg = EmgModel(self.emg_settings, body_weight_n=subject.body_weight_n,
-                                bws_fraction=subject.bws_fraction, strength=subject.strength,
+                                bws_fraction=subject.bws_fraction, strength=walker.strength,
                                 rng=self._emg_rng, samples_per_step=_EMG_SAMPLES_PER_STEP)
             self.out.emg = self.emg.block
         q0, qd0 = self.walker.initial_state()
@@ -567,6 +567,8 @@ class Plant:
         tau = self.walker.step(ph.qpos, ph.qvel, self.person_power_w(), self.dt)
         if self.emg is not None:
             # The person's own muscles in this step, before the body moves on.
+            if self.emg.strength != self.walker.strength:
+                self.emg.set_strength(self.walker.strength)      # fatigue: the ankle too
             own = self.walker.active_torque(ph.qpos, ph.qvel)
             lp = self._leg_phase
             lp[0] = phase - self.subject.right_heel_strike_phase

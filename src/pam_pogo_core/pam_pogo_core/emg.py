@@ -163,12 +163,9 @@ class EmgModel:
         self.rng = rng
         self.n = int(samples_per_step)
         self.dt = 1.0 / settings.sample_rate_hz
-        self.strength = float(strength)
-        self.ankle_scale = (strength * (1.0 - bws_fraction) * body_weight_n
-                            * settings.ankle_moment_lever_m)
+        self._unloaded = (1.0 - bws_fraction, float(body_weight_n), settings.ankle_moment_lever_m)
         full = np.array([settings.full_activation_torque_m[j] for j in JOINTS]) * body_weight_n
         self.full_torque = full                                    # (3 joints, +/- torque)
-        self._ankle_bumps = np.array(settings.ankle_moment_profile, dtype=float)
         timing = [np.array([(c, w, 1.0) for c, w in settings.timing[m]]) for m in MUSCLES]
         # Agonist / antagonist weights over the joints' positive and negative torques, each
         # divided by its full-activation torque: drive = [tau]_+ @ pos + [-tau]_+ @ neg.
@@ -186,7 +183,10 @@ class EmgModel:
         self._neg /= full[:, 1:2]
         grid = np.arange(self._TABLE) / self._TABLE
         self._timing_table = np.stack([_periodic_bumps(grid, w) for w in timing], axis=1)
-        self._ankle_table = self.ankle_scale * _periodic_bumps(grid, self._ankle_bumps)
+        self._ankle_profile = _periodic_bumps(
+            grid, np.array(settings.ankle_moment_profile, dtype=float))
+        self._ankle_table = np.empty(self._TABLE)
+        self.set_strength(strength)
         self._b, self._a = butter(2, settings.band_hz, btype='band', fs=settings.sample_rate_hz)
         impulse = np.zeros(4096)
         impulse[0] = 1.0
@@ -208,9 +208,14 @@ class EmgModel:
         self._act2 = self.activation.reshape(2, len(MUSCLES))
         self.block = np.zeros((self.n, N_CHANNELS))
 
-    def ankle_torque(self, leg_phase: np.ndarray | float) -> np.ndarray:
-        """The person's ankle torque [N m] at phases from the leg's heel strike."""
-        return self.ankle_scale * _periodic_bumps(leg_phase, self._ankle_bumps)
+    def set_strength(self, strength: float) -> None:
+        """The person's strength now (a fatigue changes it; the plant follows the walker's):
+        it scales the ankle moment the person produces (the hip and knee torques come from the
+        walker's own muscles, which follow it already)."""
+        self.strength = float(strength)
+        unloaded, weight, lever = self._unloaded
+        self.ankle_scale = self.strength * unloaded * weight * lever
+        np.multiply(self._ankle_profile, self.ankle_scale, out=self._ankle_table)
 
     def activations(self, leg_phase: np.ndarray, hip: np.ndarray, knee: np.ndarray
                     ) -> np.ndarray:
