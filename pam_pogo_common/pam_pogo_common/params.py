@@ -8,6 +8,7 @@ import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 
+from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.timing import SAMPLE_PERIOD_S
 
 Validator = Callable[[Any], 'str | None']
@@ -124,6 +125,20 @@ def floats(n: int, *, lo: float | None = None, names: Sequence[str] | None = Non
 def length(n: int) -> Validator:
     def check(value: Any) -> str | None:
         return None if len(value) == n else f'must have {n} elements'
+    return check
+
+
+def loadable(load: Callable[[str], Any], *, empty_ok: bool = False) -> Validator:
+    """A config file that ``load`` reads without a ConfigError (its message, which names the
+    file and the key, is the reason); ``empty_ok``: '' means none and passes."""
+    def check(value: Any) -> str | None:
+        if empty_ok and not value:
+            return None
+        try:
+            load(str(value))
+        except ConfigError as exc:
+            return str(exc)
+        return None
     return check
 
 

@@ -35,14 +35,6 @@ def _window(value):
     return None
 
 
-def _schedules_file(value) -> str | None:
-    try:
-        assist.load_schedules(str(value))
-    except ConfigError as exc:
-        return str(exc)
-    return None
-
-
 def _flags(value) -> str | None:
     v = list(value)
     if len(v) != N_TASK:
@@ -81,7 +73,7 @@ PARAMETER_RULES: dict[str, params.Validator] = {
     'max_offset_m': params.non_negative,
     'max_offset_rad': params.non_negative,
     'max_gain_scale': params.in_range(0.0, 10.0, open_lo=True),
-    'gain_schedules_file': _schedules_file,
+    'gain_schedules_file': params.loadable(assist.load_schedules),
     'assist_forgetting': params.in_range(0.0, 1.0, open_lo=True),
     'assist_error_gain': params.non_negative,
     'assist_error_tolerance': params.non_negative,

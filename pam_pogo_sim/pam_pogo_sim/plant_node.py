@@ -41,8 +41,8 @@ from pam_pogo_common import qos
 from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
 from pam_pogo_common.writers import SingleWriterWatch
-from pam_pogo_common.params import (Validator, declare, in_range, integer, make_validator,
-                                    validate_startup)
+from pam_pogo_common.params import (Validator, declare, in_range, integer, loadable,
+                                    make_validator, validate_startup)
 from pam_pogo_core import topics
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import N_CYL, load_geometry
@@ -73,12 +73,12 @@ def parameter_rules(geometry_file: str) -> dict[str, Validator]:
     supply = load_geometry(geometry_file).supply_pressure_pa
     return {
         'belt_piece_kg': in_range(0.0, 50.0),
-        'emg_file': _emg_rule,
+        'emg_file': loadable(load_emg_settings, empty_ok=True),
         'subject_file': _subject_rule(geometry_file),
         'seed': integer(0, 2 ** 63 - 1),
         'walker.cadence_scale': in_range(0.5, 1.5),
         'walker.trainer_assist': in_range(0.0, 1.0),
-        'walker.scenario_file': _scenario_rule,
+        'walker.scenario_file': loadable(load_scenario, empty_ok=True),
         'footswitch_glitch_rate_hz': in_range(0.0, 10.0),
         'length_noise_sd_m': in_range(0.0, 1.0e-3),
         'pressure_noise_sd_pa': in_range(0.0, 2.0e4),
@@ -101,26 +101,6 @@ def combination_problem(p: dict[str, Any]) -> str:
         return ('hold_at_step is lockstep only (a realtime plant follows the wall clock); leave '
                 'it at -1')
     return ''
-
-
-def _emg_rule(value: object) -> str | None:
-    if not value:
-        return None
-    try:
-        load_emg_settings(str(value))
-    except ConfigError as exc:
-        return str(exc)
-    return None
-
-
-def _scenario_rule(value: object) -> str | None:
-    if not value:
-        return None
-    try:
-        load_scenario(str(value))
-    except ConfigError as exc:
-        return str(exc)
-    return None
 
 
 def _subject_rule(geometry_file: str):

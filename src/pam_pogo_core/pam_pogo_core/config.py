@@ -5,6 +5,7 @@ The repository's ``config/`` folder is installed to ``share/pam_pogo_core/config
 """
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -69,6 +70,23 @@ def load_yaml(path: Path | str) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ConfigError(f'{p}: expected a mapping at top level')
     return data
+
+
+def require_number(mapping: dict[str, Any], key: str, where: str, lo: float | None = None,
+                   hi: float | None = None, *, lo_open: bool = False) -> float:
+    """``mapping[key]`` as a finite float within [lo, hi] (``lo_open``: > lo), or a
+    ConfigError naming ``where.key`` (a bool is no number)."""
+    value = require(mapping, key, where)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f'{where}.{key}: expected a number, got {value!r}')
+    v = float(value)
+    if not math.isfinite(v):
+        raise ConfigError(f'{where}.{key}: must be finite, got {v}')
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        raise ConfigError(f'{where}.{key}: must be {">" if lo_open else ">="} {lo}, got {v}')
+    if hi is not None and v > hi:
+        raise ConfigError(f'{where}.{key}: must be <= {hi}, got {v}')
+    return v
 
 
 def require(mapping: dict[str, Any], key: str, where: str) -> Any:

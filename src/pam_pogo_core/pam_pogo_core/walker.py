@@ -85,6 +85,7 @@ from typing import Any, Callable
 import numpy as np
 
 from pam_pogo_core.config import load_yaml, require, resolve
+from pam_pogo_core.config import require_number as _num
 from pam_pogo_core.errors import ConfigError
 
 GRAVITY = 9.81
@@ -195,21 +196,6 @@ class Subject:
 # ---------------------------------------------------------------------------------------------
 # Subject files
 # ---------------------------------------------------------------------------------------------
-
-def _num(data: dict, key: str, where: str, lo: float | None = None, hi: float | None = None,
-         *, lo_open: bool = False) -> float:
-    value = require(data, key, where)
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f'{where}.{key}: expected a number, got {value!r}')
-    v = float(value)
-    if not math.isfinite(v):
-        raise ConfigError(f'{where}.{key}: must be finite, got {v}')
-    if lo is not None and (v < lo or (lo_open and v == lo)):
-        raise ConfigError(f'{where}.{key}: must be {">" if lo_open else ">="} {lo}, got {v}')
-    if hi is not None and v > hi:
-        raise ConfigError(f'{where}.{key}: must be <= {hi}, got {v}')
-    return v
-
 
 def _axis_pattern(data: Any, where: str) -> AxisPattern:
     if not isinstance(data, dict):

@@ -30,14 +30,13 @@ A scenario needs at least one of the two; unknown keys are refused by name.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from pam_pogo_core.config import load_yaml, require, resolve
+from pam_pogo_core.config import load_yaml, require, require_number, resolve
 from pam_pogo_core.errors import ConfigError
 
 _TOP_KEYS = ('fatigue', 'trips')
@@ -107,16 +106,6 @@ class WalkerScenario:
                                  and factor == self.fatigue.strength_ratio)
 
 
-def _number(data: dict, key: str, where: str) -> float:
-    value = require(data, key, where)
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f'{where}.{key}: expected a number, got {value!r}')
-    v = float(value)
-    if not math.isfinite(v):
-        raise ConfigError(f'{where}.{key} must be finite, got {v}')
-    return v
-
-
 def _mapping(data: Any, where: str, keys: tuple[str, ...]) -> dict:
     if not isinstance(data, dict):
         raise ConfigError(f'{where}: expected a mapping with {", ".join(keys)}')
@@ -129,7 +118,7 @@ def _mapping(data: Any, where: str, keys: tuple[str, ...]) -> dict:
 def _fatigue(data: Any, name: str) -> Fatigue:
     where = f'{name}: fatigue'
     d = _mapping(data, where, _FATIGUE_KEYS)
-    v = {k: _number(d, k, where) for k in _FATIGUE_KEYS}
+    v = {k: require_number(d, k, where) for k in _FATIGUE_KEYS}
     for k in ('start_s', 'hold_s', 'recover_s'):
         if v[k] < 0.0:
             raise ConfigError(f'{name}: fatigue.{k} must be >= 0, got {v[k]}')
@@ -144,13 +133,13 @@ def _fatigue(data: Any, name: str) -> Fatigue:
 def _trip(data: Any, name: str, i: int) -> Trip:
     where = f'{name}: trips[{i}]'
     d = _mapping(data, where, _TRIP_KEYS)
-    at_s = _number(d, 'at_s', where)
+    at_s = require_number(d, 'at_s', where)
     if at_s < 0.0:
         raise ConfigError(f'{name}: trips[{i}].at_s must be >= 0, got {at_s}')
     cycles = require(d, 'cycles', where)
     if isinstance(cycles, bool) or not isinstance(cycles, int) or cycles < 1:
         raise ConfigError(f'{name}: trips[{i}].cycles must be an integer >= 1, got {cycles!r}')
-    factor = _number(d, 'cadence_factor', where)
+    factor = require_number(d, 'cadence_factor', where)
     if not 1.0 < factor <= _MAX_CADENCE_FACTOR:
         raise ConfigError(f'{name}: trips[{i}].cadence_factor must be in '
                           f'(1, {_MAX_CADENCE_FACTOR}], got {factor}')
