@@ -88,12 +88,8 @@ def _taker(sub: Any):
 
 
 # ------------------------------------------------------------------ evaluation (pure numpy)
-cycle_starts = walker_cycle_starts
-lag_per_cycle = robot_walker_lag
-
-
 def amplitude_per_cycle(gt_phase: np.ndarray, y: np.ndarray) -> np.ndarray:
-    idx = cycle_starts(gt_phase)
+    idx = walker_cycle_starts(gt_phase)
     return np.array([0.5 * np.ptp(y[a:b]) for a, b in zip(idx[:-1], idx[1:])])
 
 
@@ -111,7 +107,7 @@ class Window:
     replaying: np.ndarray
 
     def lags(self) -> np.ndarray:
-        return lag_per_cycle(self.gt_phase, self.t_rep)
+        return robot_walker_lag(self.gt_phase, self.t_rep)
 
     def estimator_error(self) -> np.ndarray:
         r = self.replaying

@@ -65,8 +65,8 @@ class AssistRun:
 class _Recorder:
     """The workcell's recorder: what the study needs, by step."""
 
-    def __init__(self, cell_ref: list) -> None:
-        self.cell_ref = cell_ref
+    def __init__(self) -> None:
+        self.cell: Any = None          # the workcell, once built (its walker's strength)
         self.assist: list[tuple] = []
         self.gt: list[tuple[float, float, float]] = []
         self.axis_power: list[np.ndarray] = []
@@ -75,7 +75,7 @@ class _Recorder:
 
     def record(self, topic: str, msg: Any, log_ns: int) -> None:
         if topic == topics.ASSIST:
-            cell = self.cell_ref[0] if self.cell_ref else None
+            cell = self.cell
             strength = cell.plant.walker.strength_factor if cell is not None else 1.0
             self.assist.append((msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec,
                                 float(msg.mean_level), float(msg.pattern_error),
@@ -99,10 +99,8 @@ def run_assist(opts: AssistRunOptions) -> AssistRun:
                         'footswitch_glitch_rate_hz': 0.0},
               'replay': dict(opts.replay_params)}
     graph = load_graph('graph.yaml', domain_id=0, params=params, time_mode='lockstep')
-    ref: list = []
-    rec = _Recorder(ref)
-    cell = InProcessWorkcell(node_parameters(graph, keep_hold=False), rec)
-    ref.append(cell)
+    rec = _Recorder()
+    cell = rec.cell = InProcessWorkcell(node_parameters(graph, keep_hold=False), rec)
     steps = lambda s: int(round(s / SAMPLE_PERIOD_S))  # noqa: E731
 
     def run(seconds: float) -> None:

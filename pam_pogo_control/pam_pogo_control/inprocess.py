@@ -264,7 +264,6 @@ class InProcessWorkcell:
                    'status': ControllerStatus(),
                    'emg': emg_message(self.plant.emg.s.sample_rate_hz)
                    if self.plant.emg is not None else None}
-        self._emg_sent = -1
         self._m['kin'].header.frame_id = 'pam_base'
         self._m['ref'].header.frame_id = 'pam_base'
         self._m['hb'].node = '/safety'
@@ -313,13 +312,11 @@ class InProcessWorkcell:
         self._record(names.CYLINDER_STATES, m['cyl'])
         self._record(names.FOOTSWITCHES, m['fs'])
         self._record(names.GROUND_TRUTH, m['gt'])
-        if out.emg is not None and out.emg_step >= 0 and out.emg_step == k - 1 and \
-                self._emg_sent < k:
+        if out.emg is not None and out.emg_step >= 0 and out.emg_step == k - 1:
             # The block of the step that made sample k, as the plant node publishes it after
-            # taking a step (never with a re-published sample).
+            # taking a step (a sample is answered once: advance_to's _answered guard).
             fill_emg(out, m['emg'])
             self._record(names.EMG, m['emg'])
-            self._emg_sent = k
         cyl = m['cyl']
         # Kinematics.
         est = self.kinematics.update(k, cyl.length_m, cyl.pressure_a_pa, cyl.pressure_b_pa,
