@@ -426,3 +426,49 @@ def test_two_bags_of_one_subject_keep_both_repeats(tmp_path: Path) -> None:
     assert set(conds) == {'B', 'B#2'}
     assert rep['subjects']['SCI3']['bags'] == [str(b) for b in bags]
     assert all(c['lateral_amplitude_m']['n'] == 12 for c in conds.values())
+
+
+def test_a_session_recorded_before_a_ground_truth_field_still_analyses(tmp_path: Path) -> None:
+    """A bag whose GroundTruth schema predates ``walker_effort`` (sessions recorded before the
+    walker's effort was published) is read with its own schema: the analysis computes what it
+    can and reports no effort, rather than failing or inventing one."""
+    from dataclasses import replace
+
+    from pam_pogo_core.bag.reader import typestore_from_definitions
+    rng = np.random.default_rng(10)
+    new = tmp_path / 'new'
+    write_session(new, 'S', three_conditions(rng, 0.02, 0.3)[:1], rate_hz=50.0,
+                  topics={names.KINEMATIC_STATE, names.GROUND_TRUTH, names.GAIT_PHASE})
+    reader = bag.BagReader(new)
+    gt_type = reader.topics[names.GROUND_TRUTH].info.type
+    new_def = reader.topics[names.GROUND_TRUTH].info.msgdef
+    old_def = '\n'.join(line for line in new_def.splitlines() if 'walker_effort' not in line)
+    assert old_def != new_def
+    new_store, old_store = reader.typestore(), typestore_from_definitions({gt_type: old_def})
+    old_cls = old_store.types[gt_type]
+    old = tmp_path / 'old'
+    with bag.BagWriter(old, custom_data={'subject': 'S'}) as w:
+        for t in reader.topics.values():
+            info = t.info
+            if info.name == names.GROUND_TRUTH:
+                info = replace(info, msgdef=old_def,
+                               type_hash=str(old_store.hash_rihs01(gt_type)))
+            w.add_topic(info)
+        for m in reader.messages():
+            data = m.data
+            if m.topic == names.GROUND_TRUTH:
+                msg = new_store.deserialize_cdr(data, gt_type)
+                fields = {f: getattr(msg, f) for f in old_cls.__dataclass_fields__
+                          if f != '__msgtype__'}
+                data = bytes(old_store.serialize_cdr(old_cls(**fields), gt_type))
+            w.write(m.topic, data, m.log_time_ns)
+    reports = {name: analysis.analyze([p], tmp_path / f'out_{name}', progress=False, plots=False)
+               for name, p in (('new', new), ('old', old))}
+    conds = {k: r['subjects']['S']['conditions'] for k, r in reports.items()}
+    assert set(conds['old']) == set(conds['new'])
+    label = next(iter(conds['new']))
+    # write_session leaves the field at its default (zeros); the old bag has none.
+    assert conds['new'][label]['walker_effort'] == {'pelvis': 0.0, 'left_leg': 0.0,
+                                                    'right_leg': 0.0}
+    assert 'walker_effort' not in conds['old'][label]
+    assert conds['old'][label]['lateral_amplitude_m'] == conds['new'][label]['lateral_amplitude_m']

@@ -402,7 +402,7 @@ def _step_response(axis, force, *, ideal=False, gains_d=TABLE_I_GAINS_D):
     loop = _Loop('UNI1', friction_compensation=0.8, gains_d=gains_d)
     disturbance = np.zeros(12)
     # A passive person: only the step disturbance acts on the body, not the walker's muscles.
-    loop.plant.walker.step = lambda q, qd, power, dt: disturbance
+    loop.plant.walker.step = lambda q, qd, power, dt, device_force=None: disturbance
     for _ in range(250):
         loop.step()
     x0 = loop.loop.kinematics.estimate.position.copy()

@@ -119,7 +119,8 @@ def _walk(tmp_path, name: str, *, impairment: float | None = None, trainer: floa
         plant.step(closed, closed)
         own = w.active_torque(q, qd)
         phase = (w.phase - s.right_heel_strike_phase - np.array([0.0, 0.5])) % 1.0
-        x[2 * k:2 * k + 2] = model.step(phase, own[legs['hip']], own[legs['knee']])
+        effort = w.effort[[2, 1]]                        # EFFORT_GROUPS: right, left leg
+        x[2 * k:2 * k + 2] = model.step(phase, own[legs['hip']], own[legs['knee']], effort)
         right[2 * k:2 * k + 2] = plant.out.footswitch_right
     t = np.arange(2 * n) * 1e-3
     settle = t > 3.0
@@ -130,7 +131,8 @@ def _walk(tmp_path, name: str, *, impairment: float | None = None, trainer: floa
 @pytest.fixture(scope='module')
 def walks(tmp_path_factory):
     tmp = tmp_path_factory.mktemp('emg')
-    return {'own': _walk(tmp, 'own'), 'weaker': _walk(tmp, 'weaker', impairment=0.85)}
+    return {'own': _walk(tmp, 'own'), 'weaker': _walk(tmp, 'weaker', impairment=0.85),
+            'trainers': _walk(tmp, 'trainers', trainer=0.6)}
 
 
 @pytest.mark.slow
@@ -153,8 +155,6 @@ def test_each_simulated_muscle_is_active_in_its_phase_of_the_cycle(walks, settin
 
 @pytest.mark.slow
 def test_less_strength_lowers_the_muscles_activity(walks):
-    # (A trainer's help does not: the walker model's own drive does not slack when assisted,
-    # see the module docstring of emg.py.)
     own, weaker = walks['own'].mean_rms, walks['weaker'].mean_rms
     assert np.all(weaker < 0.9 * own), (weaker / own)
     ankle = [i for i, n in enumerate(emg.CHANNELS) if n.split('_')[1] in ('SL', 'MG', 'TA')]
@@ -180,3 +180,18 @@ def test_the_emg_changes_no_other_sample_of_the_plant(tmp_path):
         runs[emg_file] = (np.array(lengths), out.emg is not None)
     np.testing.assert_array_equal(runs['emg.yaml'][0], runs[''][0])
     assert runs['emg.yaml'][1] and not runs[''][1]
+
+
+@pytest.mark.slow
+def test_trainers_doing_part_of_the_work_lower_the_muscles_activity(walks):
+    """Trainers supply part of the walker's drive and the walker lets out less of their own
+    (walker docstring, Effort): the muscles do less on the whole. (Not
+    every one: where the trainers pull toward the nominal pattern against the person's own
+    cycle-to-cycle variation, the muscles holding the pattern, MH and VL, work about as
+    before.)"""
+    own, helped = walks['own'], walks['trainers']
+    ratio = helped.mean_rms / own.mean_rms
+    assert ratio.mean() < 0.92, ratio
+    assert np.all(ratio < 1.15), ratio
+    ankle = [i for i, n in enumerate(emg.CHANNELS) if n.split('_')[1] in ('SL', 'MG', 'TA')]
+    assert np.all(ratio[ankle] < 0.9), ratio

@@ -158,8 +158,31 @@ def test_every_condition_has_its_emg_and_the_report_figs_9_and_10(findings):
         assert set(corr) == set(conditions[label]['emg']['channels'])
         assert all(-1.0 <= v <= 1.0 for v in corr.values())
     for name in ('fig9_emg_raw_SCI2.png', 'fig10_emg_SCI2.png', 'emg.csv',
-                 'SCI2_F_emg_pattern.csv'):
+                 'SCI2_F_emg_pattern.csv', 'emg_comparison.csv', 'emg_comparison.png'):
         assert (out / 'report' / name).stat().st_size > 500, name
+    # The comparison the paper could not make: the robot's F against the trainers' A and E,
+    # per muscle (one subject here: the ratio of the two conditions' mean RMS).
+    comparison = json.loads((out / 'report' / 'report.json').read_text())['emg_comparison']
+    for against in 'AE':
+        entry = comparison[f'F_vs_{against}']
+        assert entry['subjects'] == ['SCI2']
+        for ch, e in entry['channels'].items():
+            expect = (conditions['F']['emg']['mean_rms_v'][ch]
+                      / conditions[against]['emg']['mean_rms_v'][ch])
+            assert e['ratio_per_subject'] == [pytest.approx(expect)], ch
+            assert e['subjects_lower'] == int(expect < 1.0)
+
+
+@pytest.mark.slow
+def test_the_walkers_effort_is_in_the_ground_truth_and_the_report(findings):
+    """The simulated person's effort per body part (walker.py, Effort) per condition: the
+    trainers of (A) supply part of SCI2's drive, so they let out less of their own."""
+    conditions = findings[2]
+    for label in 'ABCDEF':
+        effort = conditions[label]['walker_effort']
+        assert set(effort) == {'pelvis', 'left_leg', 'right_leg'}, label
+        assert all(0.0 <= v <= 1.0 for v in effort.values()), (label, effort)
+    assert conditions['A']['walker_effort']['pelvis'] < 0.95, conditions['A']['walker_effort']
 
 
 @pytest.mark.slow

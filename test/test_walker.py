@@ -362,3 +362,74 @@ def test_a_weak_walker_falls_short_of_their_own_pattern_and_trainers_make_it_up(
     assert uni / uni_pattern > 0.85
     assert sci / sci_pattern < 0.8 * (uni / uni_pattern)
     assert sci_trained > 1.15 * sci
+
+
+# -- effort (slacking) -------------------------------------------------------------------------
+
+def _efforts(plant, seconds: float, drive=None) -> np.ndarray:
+    """The walker's effort per body part at the end of every cycle over ``seconds``."""
+    walker, zero, out = plant.walker, np.zeros(10), []
+    cycles = walker.cycles
+    for _ in range(int(seconds / DT)):
+        if drive is None:
+            plant.step(zero, zero)
+        else:
+            drive(plant)
+        if walker.cycles != cycles:
+            cycles = walker.cycles
+            out.append(walker.effort.copy())
+    return np.array(out)
+
+
+def test_a_helped_walker_does_less_and_one_alone_or_resisted_does_not():
+    """Effort (walker docstring): alone the person drives their whole pattern (u = 1, no
+    share of it supplied by anyone); trainers supply part of a weak walker's drive and the
+    walker lets out less of their own, by more the more the trainers supply; a backdriven
+    device resists and leaves the effort at 1."""
+    alone = make_plant('subjects/SCI2.yaml', seed=5, settings=PlantSettings(robot_attached=False))
+    assert np.all(_efforts(alone, 10.0) == 1.0)
+    assert np.all(alone.walker.help_share == 0.0)
+    helped = {}
+    for assist in (0.3, 0.6):
+        plant = make_plant('subjects/SCI2.yaml', seed=5,
+                           settings=PlantSettings(robot_attached=False, trainer_assist=assist))
+        helped[assist] = _efforts(plant, 16.0)[-3:].mean(axis=0)
+        assert np.all(plant.walker.help_share > 0.1), plant.walker.help_share
+    assert np.all(helped[0.6] < 0.85) and np.all(helped[0.6] > 0.0), helped
+    assert np.all(helped[0.6] < helped[0.3] - 0.03), helped
+    backdrive = make_plant('subjects/SCI2.yaml', seed=5, settings=PlantSettings(robot_attached=True))
+    _pd_replay(backdrive, 12.0, backdrive.subject.natural_cadence_hz, 0.0,
+               gains=(np.zeros(5), np.zeros(5)))
+    assert backdrive.walker.effort[0] > 0.97, backdrive.walker.effort
+
+
+def test_a_robot_that_carries_the_walker_takes_over_part_of_their_drive_and_gives_it_back():
+    """PAM replaying the walker's own pattern a tenth of a cycle ahead of them (eq. (1),
+    Table I gains; PAM led SCI1 so in Fig. 6) pushes with their drive and supplies part of a
+    weak walker's pelvis drive: the pelvis effort falls. Lagging them, the same forces
+    resist the drive and the effort stays. Detached again, the walker takes their whole drive
+    back."""
+    lagging = make_plant('subjects/SCI2.yaml', seed=5)
+    _pd_replay(lagging, 12.0, lagging.subject.natural_cadence_hz, -0.05, track_walker=True,
+               compensate_friction=True)
+    assert lagging.walker.help_share[0] < 0.0 and lagging.walker.effort[0] == 1.0
+    plant = make_plant('subjects/SCI2.yaml', seed=5)
+    _pd_replay(plant, 16.0, plant.subject.natural_cadence_hz, 0.1, track_walker=True,
+               compensate_friction=True)
+    carried = plant.walker.effort.copy()
+    assert carried[0] < 0.85, carried
+    assert plant.walker.help_share[0] > 0.2, plant.walker.help_share
+    assert np.all(carried[1:] == 1.0)          # POGO not attached: the legs drive themselves
+    plant.set_attached(False, False)
+    back = _efforts(plant, 16.0)
+    assert back[-1, 0] > 0.98 and back[-1, 0] > carried[0] + 0.15, back[-1]
+
+
+def test_effort_adaptation_rate_zero_never_slacks(tmp_path):
+    path = _write(tmp_path, lambda d: d.update(model={'effort_adaptation_rate': 0}))
+    plant = make_plant(str(path), seed=5, settings=PlantSettings(robot_attached=False,
+                                                            trainer_assist=0.6))
+    assert np.all(_efforts(plant, 6.0) == 1.0)
+    assert np.all(plant.walker.help_share > 0.1)
+    with pytest.raises(ConfigError, match='effort_adaptation_rate'):
+        load_subject(_write(tmp_path, lambda d: d.update(model={'effort_adaptation_rate': -0.1})))

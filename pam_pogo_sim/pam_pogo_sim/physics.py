@@ -38,7 +38,7 @@ from pam_pogo_core.geometry import (HIP_CYLINDERS, KNEE_CYLINDERS, N_CYL, N_PAM_
                                     Geometry, pam_capability, pam_lengths)
 from pam_pogo_core.pneumatics import CylinderBank, seal_friction
 from pam_pogo_core.timing import SAMPLE_PERIOD_S
-from pam_pogo_core.walker import BODY_AXES, N_BODY, Subject, Walker
+from pam_pogo_core.walker import BODY_AXES, EFFORT_GROUPS, N_BODY, Subject, Walker
 from pam_pogo_core.walker_events import Trip, WalkerScenario
 
 from pam_pogo_sim.sensors import CylinderSensors, FootswitchSensor, SensorSettings
@@ -49,6 +49,8 @@ _EMG_STREAM = 14
 _EMG_SAMPLES_PER_STEP = 2
 #: Body axes (walker.BODY_AXES) of the legs' hip and knee, in emg.SIDES order (right, left).
 _EMG_HIP = np.array([10, 7])
+#: walker.EFFORT_GROUPS of the legs, in emg.SIDES order (right, left).
+_EMG_LEG_EFFORT = np.array([EFFORT_GROUPS.index('right_leg'), EFFORT_GROUPS.index('left_leg')])
 _EMG_KNEE = np.array([11, 8])
 #: A fatigue's strength factor reaches the walker when it has moved by more than this (or
 #: settles at a plateau): a fade of 0.6 over 120 s updates the gains every 11th step.
@@ -307,6 +309,11 @@ class Physics:
     def tilt(self) -> float:
         return float(self.qpos[_Q['tilt']])
 
+    @property
+    def device_force(self) -> np.ndarray:
+        """The cylinders' generalized force on the body joints (12,) as last applied (a view)."""
+        return self.data.qfrc_actuator
+
     def apply_cylinder_force(self, force: np.ndarray) -> None:
         """Set the cylinder forces for the coming step and compute their generalized force."""
         self.ctrl[:] = force
@@ -368,6 +375,7 @@ class PlantOutputs:
         self.robot_power_w = 0.0
         self.perturbation = 0.0
         self.trainer_assist = 0.0
+        self.walker_effort = np.ones(len(EFFORT_GROUPS))
         self.strength_factor = 1.0      # fatigue's factor on the walker's strength (1: none)
         self.robot_attached = True
         self.pogo_attached = False
@@ -405,6 +413,7 @@ class Plant:
         self._emg_rng = np.random.default_rng((int(seed), _EMG_STREAM))
         self.emg: EmgModel | None = None
         self._leg_phase = np.zeros(2)
+        self._leg_effort = np.ones(2)
         self.device_mass_kg = device_mass_kg
         self.bank = CylinderBank(geom)
         self.dt = SAMPLE_PERIOD_S
@@ -564,7 +573,8 @@ class Plant:
         if self.scenario is not None:
             self._play_scenario(self.scenario)
         phase = self.walker.phase
-        tau = self.walker.step(ph.qpos, ph.qvel, self.person_power_w(), self.dt)
+        tau = self.walker.step(ph.qpos, ph.qvel, self.person_power_w(), self.dt,
+                               ph.device_force)
         if self.emg is not None:
             # The person's own muscles in this step, before the body moves on.
             if self.emg.strength != self.walker.strength:
@@ -574,7 +584,9 @@ class Plant:
             lp[0] = phase - self.subject.right_heel_strike_phase
             lp[1] = lp[0] - 0.5
             lp %= 1.0
-            self.emg.step(lp, own[_EMG_HIP], own[_EMG_KNEE])
+            effort = self._leg_effort
+            np.take(self.walker.effort, _EMG_LEG_EFFORT, out=effort)
+            self.emg.step(lp, own[_EMG_HIP], own[_EMG_KNEE], effort)
             self.out.emg_step = self.k
         self.bank.step(self._len, self._vel, valve_a, valve_b, self.vented, self.dt)
         ph.step(tau)
@@ -640,6 +652,7 @@ class Plant:
         out.robot_power_w = self.power_w
         out.perturbation = walker.perturbation
         out.trainer_assist = walker.trainer_assist
+        np.copyto(out.walker_effort, walker.effort)
         out.strength_factor = walker.strength_factor
         out.pneumatic_force_n = pneu
 

@@ -167,6 +167,7 @@ def fill_samples(out, stamp, missed_cycles: int, cyl: CylinderStates, fs: Footsw
     gt.robot_power_w = float(out.robot_power_w)
     gt.perturbation = float(out.perturbation)
     gt.trainer_assist = float(out.trainer_assist)
+    np.copyto(gt.walker_effort, out.walker_effort)
     gt.robot_attached = bool(out.robot_attached)
     gt.pogo_attached = bool(out.pogo_attached)
 

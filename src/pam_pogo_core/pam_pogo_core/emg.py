@@ -17,12 +17,12 @@ clipped to [0, 1]: ``tau_j`` the torque the person's own muscles produce at hip,
 (``kappa`` the co-contraction), ``tau_full_j`` the torque at which the group is fully active
 (per N of body weight and direction: the dorsiflexors are the weak group), ``w_m`` the muscle's timing in normal gait (periodic windows from the
 same leg's heel strike). The walker model has no ankle joint: its ankle torque is the normative
-ankle moment of walking carried by the unloaded weight, times strength. So a weaker person has
-less activity; the timing stays. Help from a trainer or the robot lowers it only as far as it
-lowers the person's own force: in the walker model (``walker.py``) that is the feedback part
-(the body nearer its pattern); the feed-forward drive does not slack when assisted (measured
-with SCI2 and trainers at 0.6: hip and knee muscles 0.8-1.04 of unassisted), so the model does
-not yet show the reduction that assist-as-needed training relies on (Emken et al. 2007).
+ankle moment of walking carried by the unloaded weight, times strength and times the leg's
+effort (the walker's slacking, ``walker.py`` Effort: the push-off and the swing's dorsiflexion
+drive the same stride the leg's effort does). So a weaker person has less activity; the timing
+stays. Help from a trainer or the robot lowers it as far as it lowers the person's own force:
+the feedback part (the body nearer its pattern) and the feed-forward drive, which the person
+lets out less of while something else moves their body further than they would alone.
 The signal is unit-variance band-limited noise (20-450 Hz) times ``a_m`` times the full-
 activation RMS, plus white electrode noise and mains hum, from its own seeded generator.
 
@@ -217,10 +217,11 @@ class EmgModel:
         self.ankle_scale = self.strength * unloaded * weight * lever
         np.multiply(self._ankle_profile, self.ankle_scale, out=self._ankle_table)
 
-    def activations(self, leg_phase: np.ndarray, hip: np.ndarray, knee: np.ndarray
-                    ) -> np.ndarray:
+    def activations(self, leg_phase: np.ndarray, hip: np.ndarray, knee: np.ndarray,
+                    leg_effort: np.ndarray | None = None) -> np.ndarray:
         """Activations (2 legs, 6 muscles) for leg phases (2,) and own hip, knee torques (2,)
-        [N m] (legs in :data:`SIDES` order); a view of an internal buffer."""
+        [N m] (legs in :data:`SIDES` order), the ankle moment times ``leg_effort`` (2,) (the
+        walker's effort of each leg; default 1); a view of an internal buffer."""
         idx = self._idx
         np.multiply(leg_phase, self._TABLE, out=idx, casting='unsafe')
         np.clip(idx, 0, self._TABLE - 1, out=idx)
@@ -228,6 +229,8 @@ class EmgModel:
         tau[:, 0] = hip
         tau[:, 1] = knee
         tau[:, 2] = self._ankle_table[idx]
+        if leg_effort is not None:
+            tau[:, 2] *= leg_effort
         split = self._split
         np.maximum(tau, 0.0, out=split)
         np.matmul(split, self._pos, out=self._drive)
@@ -252,10 +255,11 @@ class EmgModel:
         self._t += self._chunk * self.dt
         self._next = 0
 
-    def step(self, leg_phase: np.ndarray, hip: np.ndarray, knee: np.ndarray) -> np.ndarray:
-        """The next block (samples_per_step, 12) [V] for one plant step; a view of an internal
-        buffer, valid until the next call."""
-        self.activations(leg_phase, hip, knee)
+    def step(self, leg_phase: np.ndarray, hip: np.ndarray, knee: np.ndarray,
+             leg_effort: np.ndarray | None = None) -> np.ndarray:
+        """The next block (samples_per_step, 12) [V] for one plant step (arguments as
+        :meth:`activations`); a view of an internal buffer, valid until the next call."""
+        self.activations(leg_phase, hip, knee, leg_effort)
         if self._next >= self._chunk:
             self._make_chunk()
         i = self._next

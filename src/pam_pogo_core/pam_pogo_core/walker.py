@@ -72,6 +72,23 @@ REP 103 y left; paper section II.E):
   ``K_t = assist w_t^2 M``: trainers make a weak walker's pattern consistent. ``K_h`` is the BWS harness (a pendulum of the unloaded weight
   laterally and forward, a spring vertically). The person's weight itself is carried by the BWS
   and the stance legs; the plant models that as gravity compensation of the person's segments.
+* Effort (slacking): the person lets out only the share ``u`` in [0, 1] of their drive,
+  the feed-forward ``F = s D qdot* + s M qddot*`` above becoming ``u F``, one ``u`` per body
+  part (:data:`EFFORT_GROUPS`: pelvis, left leg, right leg; 1 at the start). Over each of
+  their cycles they sense how much of that drive something else supplies, the regression
+  of the others' force (the trainers' pull and the device's generalized force on the joints)
+  on F over the part's axes, ``h = sum F f_others / sum F^2``, and move their effort toward
+  the rest, ``u <- u + effort_adaptation_rate (clip(1 - h, 0, 1) - u)``: together they
+  supply the drive the person would alone. A force that resists (a backdriven device's
+  seals and mass, h < 0) leaves u at 1, their strength's limit; constant forces (weight
+  compensation) hardly correlate with F. So a person walking alone, or only resisted, keeps
+  u = 1 and every sample as without this term, and one carried by trainers or the robot does
+  less: the "slacking" of the human motor system that assist-as-needed training is built
+  against (Emken et al. 2007, J Neurophysiol 97: step-to-step adaptation that trades error
+  against effort, ``x_{i+1} = f x_i + g e_i``, effort falling whenever a robot takes on part
+  of the work; Reinkensmeyer et al. 2009). The muscle stiffness and damping (the person
+  holding their pattern) are not scaled: a slacking person still resists being moved off it.
+  The surface EMG (:meth:`active_torque`, :mod:`pam_pogo_core.emg`) follows u.
 * Footswitches: the right heel is loaded for ``(phi - phi_R) mod 1 < stance_fraction``, the left
   for ``(phi - phi_R - 0.5) mod 1 < stance_fraction``.
 """
@@ -110,6 +127,9 @@ _PHASE_AXES = (1, 3)   # lateral and rotation: the body phase is read from them
 _TWO_PI = 2.0 * math.pi
 _INV_TWO_PI = 1.0 / _TWO_PI
 _STRIDE_FACTOR_MAX = 1.2   # longest step relative to natural: legs do not stretch further
+#: The body parts whose effort adapts on its own (module docstring, Effort).
+EFFORT_GROUPS = ('pelvis', 'left_leg', 'right_leg')
+_EFFORT_SLICES = (_PELVIS_IDX, slice(6, 9), slice(9, 12))
 
 
 @dataclass(frozen=True)
@@ -159,6 +179,13 @@ class WalkerModel:
     stride_time_constant_s: float = 0.5
     harness_length_m: float = 1.5         # BWS cable: lateral/forward pendulum of the unloaded weight
     harness_vertical_stiffness_n_per_m: float = 2000.0
+    # Effort (module docstring): the share of the way to the new effort taken per walker
+    # cycle (0: never slacks; Emken et al. 2007 fit 1 - f = 0.1-0.3 per step).
+    effort_adaptation_rate: float = 0.2
+
+
+#: Model constants that may be 0 (the others must be positive).
+_MODEL_ZERO_OK = frozenset({'effort_adaptation_rate'})
 
 
 @dataclass(frozen=True)
@@ -262,7 +289,8 @@ def load_subject(path: Path | str) -> Subject:
         bad = set(md) - known
         if bad:
             raise ConfigError(f'{where}.model: unknown keys {sorted(bad)}; known: {sorted(known)}')
-        model = replace(model, **{k: _num(md, k, f'{where}.model', 0.0, lo_open=True) for k in md})
+        model = replace(model, **{k: _num(md, k, f'{where}.model', 0.0,
+                                          lo_open=k not in _MODEL_ZERO_OK) for k in md})
     cadence = _num(data, 'natural_cadence_hz', where, 0.3, 2.0)
     kappa = _num(data, 'phase_coupling_hz', where, 0.0) if 'phase_coupling_hz' in data \
         else model.phase_coupling_hz
@@ -398,6 +426,20 @@ class Walker:
         self._drive_damping = np.empty(N_BODY)
         self._k_sum = np.empty(N_BODY)
         self._d_sum = np.empty(N_BODY)
+        # Effort per body part (module docstring, Effort), per axis, the drive it lets out
+        # (s u, s u D), and the cycle's sums of drive x drive and drive x others' force.
+        self.effort = np.ones(len(EFFORT_GROUPS))
+        self.help_share = np.zeros(len(EFFORT_GROUPS))
+        self._effort_axes = np.ones(N_BODY)
+        self._drive_axes = np.empty(N_BODY)
+        self._drive_damping_axes = np.empty(N_BODY)
+        self._full_drive = np.empty(N_BODY)
+        self._others = np.empty(N_BODY)
+        self._prod = np.empty(N_BODY)
+        self._trainer_pos = np.empty(N_BODY)
+        self._trainer_vel = np.empty(N_BODY)
+        self._sum_dd = np.zeros(N_BODY)
+        self._sum_do = np.zeros(N_BODY)
         self.strength_factor = 1.0
         self._apply_strength(subject.strength)
         self._kt_unit = (2.0 * np.pi * m.trainer_bandwidth_hz) ** 2 * self.inertia
@@ -478,6 +520,30 @@ class Walker:
         # The share of the pattern's driving force the person produces (module docstring).
         self.drive = self.strength
         np.multiply(damping, s, out=self._drive_damping)
+        self._apply_effort()
+
+    def _apply_effort(self) -> None:
+        """The drive the effort lets out, per axis: ``s u`` and ``s u D`` (in place)."""
+        for u, sl in zip(self.effort, _EFFORT_SLICES):
+            self._effort_axes[sl] = u
+        np.multiply(self._effort_axes, self.drive, out=self._drive_axes)
+        np.multiply(self._effort_axes, self._drive_damping, out=self._drive_damping_axes)
+
+    def _adapt_effort(self) -> None:
+        """At the end of a walker cycle: each body part's share of the drive that others
+        supplied in the cycle, and the effort moved toward the rest (module docstring)."""
+        rate = self.subject.model.effort_adaptation_rate
+        for g, sl in enumerate(_EFFORT_SLICES):
+            dd = float(self._sum_dd[sl].sum())
+            if dd <= 0.0:
+                continue
+            h = float(self._sum_do[sl].sum()) / dd
+            self.help_share[g] = h
+            target = min(1.0, max(0.0, 1.0 - h))
+            self.effort[g] += rate * (target - self.effort[g])
+        self._sum_dd.fill(0.0)
+        self._sum_do.fill(0.0)
+        self._apply_effort()
 
     def _update_sums(self) -> None:
         """Stiffness and damping of muscles, trainers and harness together (in place), and the
@@ -606,20 +672,24 @@ class Walker:
         feed-forward, without the passive tissue, the trainer and the harness (what surface EMG
         sees; :mod:`pam_pogo_core.emg`). Computed on demand, off the plant's hot path."""
         own = self.muscle_stiffness * (self.q_star - q)
-        own += self._drive_damping * self.qd_star
+        own += self._drive_damping_axes * self.qd_star
         own -= self.muscle_damping * qd
         own *= self._active_share
         own += self._ff_force
         return own
 
     # -- the step --
-    def step(self, q: np.ndarray, qd: np.ndarray, robot_power_w: float, dt: float) -> np.ndarray:
+    def step(self, q: np.ndarray, qd: np.ndarray, robot_power_w: float, dt: float,
+             device_force: np.ndarray | None = None) -> np.ndarray:
         """Muscle and trainer forces for the body state, then advance the gait by ``dt``.
 
         Args:
             q, qd: body position and velocity (12,) in :data:`BODY_AXES` order [m, rad].
             robot_power_w: mechanical power the device delivers into the body now [W].
             dt: step [s].
+            device_force: the device's generalized force on the body joints now (12,) [N or
+                N m] (the plant's cylinder forces through their Jacobians), for the share of
+                the person's drive that it supplies (Effort); None: no device.
 
         Returns:
             The generalized force (12,) the person (and trainer) applies [N or N m]; a view of
@@ -647,16 +717,45 @@ class Walker:
         tau = self.tau
         np.multiply(self.muscle_stiffness, self.q_star, out=tau)
         tau -= self._k_sum * q
-        tau += self._drive_damping * self.qd_star
+        tau += self._drive_damping_axes * self.qd_star
         tau -= self._d_sum * qd
         self._inertia_product(self.qdd_star, self._ff_force)
-        self._ff_force *= self.drive
+        # The drive at full effort, s (D qdot* + M qddot*), of which the person lets out u.
+        full = self._full_drive
+        np.multiply(self._ff_force, self.drive, out=full)
+        self._ff_force *= self._drive_axes
         tau += self._ff_force
+        np.multiply(self._drive_damping, self.qd_star, out=self._prod)
+        full += self._prod
+        others = self._others
+        if device_force is None:
+            others.fill(0.0)
+        else:
+            others[:] = device_force
         if self.trainer_assist > 0.0:
             nom = self._nom_amp
             nom[self._stride_idx] = self.stride_factor
-            tau += self._kt * (self.offset + nom * self._g0)
-            tau += self._dt * (nom * self._g1 * rate)
+            pos, vel = self._trainer_pos, self._trainer_vel
+            np.multiply(nom, self._g0, out=pos)
+            pos += self.offset
+            np.multiply(nom, self._g1, out=vel)
+            vel *= rate
+            np.multiply(self._kt, pos, out=self._prod)
+            tau += self._prod
+            np.multiply(self._dt, vel, out=self._prod)
+            tau += self._prod
+            # The trainers' own force, K_t (q_n - q) + D_t (qdot_n - qdot), is others' too.
+            pos -= q
+            pos *= self._kt
+            others += pos
+            vel -= qd
+            vel *= self._dt
+            others += vel
+        # The cycle's sums for the share of the drive others supply (Effort).
+        np.multiply(full, full, out=self._prod)
+        self._sum_dd += self._prod
+        np.multiply(full, others, out=self._prod)
+        self._sum_do += self._prod
         # Perceived perturbation: the resisting part of the low-passed robot power, normalized
         # (section V). Filtered before rectified: the power a compliant device exchanges with
         # the body swings both ways within a step, and only a net resistance is felt as one.
@@ -672,6 +771,7 @@ class Walker:
             self._amp_next = 1.0 + subj.amplitude_variability * self.rng.standard_normal(N_BODY)
             self._amp_diff = self._amp_next - self._amp_cur
             self._cycle_factor = self._draw_cycle_factor()
+            self._adapt_effort()
         elif phi < 0.0:   # cannot happen while phase_coupling_hz < natural cadence
             phi += 1.0
         self.phase = phi

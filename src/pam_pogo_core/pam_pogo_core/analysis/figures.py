@@ -16,7 +16,10 @@ from pam_pogo_core.geometry import TASK_AXIS_NAMES, TASK_AXIS_UNITS
 
 
 def write_plots(out: Path, results: Mapping[str, list[ConditionResult]],
-                 opts: AnalysisOptions) -> list[str]:
+                 opts: AnalysisOptions, *, emg_comparison: Mapping[str, Any] | None = None
+                 ) -> list[str]:
+    """Every figure the results allow; ``emg_comparison`` (``report.compare_emg``) adds the
+    across-subject EMG ratios. Returns the file names written into ``out``."""
     # The object API with the Agg canvas: no pyplot state, no backend switch in the caller.
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -266,6 +269,29 @@ def write_plots(out: Path, results: Mapping[str, list[ConditionResult]],
         axes.flat[0].legend(fontsize=7)
         fig.suptitle(f'Fig. 10: mean RMS EMG per muscle, {s}')
         save(fig, f'fig10_emg_{_file_part(s)}.png')
+
+    # Across subjects: each muscle's mean RMS EMG in one condition over another's, per subject.
+    if emg_comparison:
+        pairs = list(emg_comparison.items())
+        fig = Figure(figsize=(11, 3.2 * len(pairs) + 0.6))
+        axes = fig.subplots(len(pairs), 1, squeeze=False)
+        for ax, (pair, entry) in zip(axes[:, 0], pairs):
+            chans = list(entry['channels'])
+            x = np.arange(len(chans))
+            for k, subject in enumerate(entry['subjects']):
+                r = [entry['channels'][ch]['ratio_per_subject'][k] for ch in chans]
+                ax.plot(x + 0.5 * (k / max(1, len(entry['subjects']) - 1) - 0.25), r, 'o',
+                        ms=4, label=subject)
+            ax.bar(x, [entry['channels'][ch]['ratio_mean'] for ch in chans], width=0.7,
+                   color='0.85', zorder=0)
+            ax.axhline(1.0, color='0.4', lw=0.8)
+            ax.set_xticks(x, chans, fontsize=8)
+            cond, against = pair.split('_vs_')
+            ax.set_ylabel(f'RMS EMG {cond} / {against}', fontsize=9)
+        axes[0, 0].legend(fontsize=7, ncol=min(8, len(pairs[0][1]['subjects'])))
+        fig.suptitle('Muscle activity with the robot against the trainers: mean per muscle '
+                     '(bars) and per subject')
+        save(fig, 'emg_comparison.png')
     return files
 
 

@@ -24,6 +24,7 @@ from pam_pogo_core.analysis.signals import (LateralCycles, belt_friction, cumula
                                             summary_stats, wrap_phase)
 from pam_pogo_core.errors import AnalysisError
 from pam_pogo_core.geometry import LATERAL_AXIS, N_PAM_CYL, TASK_AXIS_NAMES, Geometry
+from pam_pogo_core.walker import EFFORT_GROUPS
 
 MEASURES: dict[str, tuple[str, ...]] = {
     'mean_trajectory': (KINEMATIC_STATE,),
@@ -57,6 +58,8 @@ class AnalysisOptions:
             (the paper's pressure-only force) for ``work_j`` / ``mean_power_w`` and Fig. 8.
         emg_reference_condition: the condition each EMG pattern is correlated with (the
             paper's A: walking with the trainers, no robot).
+        emg_comparison_pairs: (condition, against) pairs whose mean RMS EMG per muscle the
+            across-subject comparison divides (the robot's F against the trainers' A and E).
     """
 
     base_condition: str = 'B'
@@ -68,6 +71,7 @@ class AnalysisOptions:
     ttest_pairs: tuple[tuple[str, str], ...] = (('D', 'B'), ('D', 'C'))
     work_force: str = 'belt'
     emg_reference_condition: str = 'A'
+    emg_comparison_pairs: tuple[tuple[str, str], ...] = (('F', 'A'), ('F', 'E'))
 
     def __post_init__(self) -> None:
         if self.work_force not in WORK_FORCES:
@@ -257,6 +261,9 @@ def analyze_condition(session: Session, seg: Segment, geom: Geometry, opts: Anal
                 num['phase_error'] = phase_error_stats(err)
     if 'emg' in measures:
         _emg_measure(session, seg, res)
+    effort = _walker_effort(session, seg)
+    if effort is not None:
+        num['walker_effort'] = effort
     if 'assist' in measures:
         _assist_measure(session, seg, res, power)
     return res
@@ -292,6 +299,22 @@ def _assist_measure(session: Session, seg: Segment, res: ConditionResult,
     if 'work_pam_j' in out:
         num['work_per_cycle_j'] = {k: float(out[f'work_{k}_j'].mean()) for k in ('pam', 'pogo')}
     res.numbers['assist'] = num
+
+
+def _walker_effort(session: Session, seg: Segment) -> dict[str, float] | None:
+    """The simulated walker's mean effort per body part over the condition (ground truth,
+    ``walker.py`` Effort: the share of their own drive they let out), or None (a rig, or a
+    session recorded before the field)."""
+    if not session.has(GROUND_TRUTH):
+        return None
+    gt = session.series[GROUND_TRUTH]
+    if 'walker_effort' not in gt.fields:
+        return None
+    gt = gt.window(seg.start_s, seg.end_s)
+    if gt.t.size == 0:
+        return None
+    mean = np.asarray(gt['walker_effort'], dtype=float).mean(axis=0)
+    return dict(zip(EFFORT_GROUPS, (float(v) for v in mean)))
 
 
 def _emg_measure(session: Session, seg: Segment, res: ConditionResult) -> None:

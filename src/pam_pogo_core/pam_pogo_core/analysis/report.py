@@ -230,6 +230,8 @@ def analyze(bags: Sequence[Path | str], out_dir: Path | str, *,
                     zip(c.emg_channels, corr.tolist()))
             c.numbers['emg']['reference_condition'] = opts.emg_reference_condition
 
+    emg_comparison = compare_emg(results, opts.emg_comparison_pairs)
+
     ttests: dict[str, Any] = {}
     for hi, lo in opts.ttest_pairs:
         sd_hi, sd_lo, subj = [], [], []
@@ -253,8 +255,10 @@ def analyze(bags: Sequence[Path | str], out_dir: Path | str, *,
 
     out.mkdir(parents=True, exist_ok=True)
     files = write_tables(out, results)
+    if emg_comparison:
+        files.append(_write_emg_comparison(out, emg_comparison))
     if plots:
-        files += write_plots(out, results, opts)
+        files += write_plots(out, results, opts, emg_comparison=emg_comparison)
     report = {
         'generated_unix_s': round(time.time(), 3),
         'bags': [str(b) for b in bags],
@@ -276,12 +280,63 @@ def analyze(bags: Sequence[Path | str], out_dir: Path | str, *,
                                for c in conds},
             } for subject, conds in results.items()},
         't_tests': ttests,
+        'emg_comparison': emg_comparison,
         'skipped': skipped,
         'files': sorted(files + ['report.json']),
     }
     report = _json_safe(report)
     (out / 'report.json').write_text(json.dumps(report, indent=2), encoding='utf-8')
     return report
+
+
+def compare_emg(results: Mapping[str, list[ConditionResult]],
+                pairs: Sequence[tuple[str, str]]) -> dict[str, Any]:
+    """Across subjects, per pair (condition, against) and channel: the ratio of the mean RMS
+    EMG (condition / against) of each subject with both, its mean, range and how many
+    subjects' muscle did less, and the mean correlation of the condition's cycle pattern with
+    the reference condition's (the shape). Empty when no subject has a pair."""
+    out: dict[str, Any] = {}
+    for cond, against in pairs:
+        ratios: dict[str, list[float]] = {}
+        corrs: dict[str, list[float]] = {}
+        subjects = []
+        for subject, conds in results.items():
+            by = {c.segment.label: c for c in conds}
+            a, b = by.get(cond), by.get(against)
+            if a is None or b is None or a.emg is None or b.emg is None or \
+                    a.emg_channels != b.emg_channels:
+                continue
+            subjects.append(subject)
+            corr = a.numbers['emg'].get('correlation_with_reference') or {}
+            for ch, va, vb in zip(a.emg_channels, a.emg.mean_rms, b.emg.mean_rms):
+                ratios.setdefault(ch, []).append(float(va / vb) if vb > 0 else float('nan'))
+                if corr.get(ch) is not None:
+                    corrs.setdefault(ch, []).append(float(corr[ch]))
+        if not subjects:
+            continue
+        out[f'{cond}_vs_{against}'] = {
+            'subjects': subjects,
+            'channels': {ch: {'ratio_per_subject': r, 'ratio_mean': float(np.nanmean(r)),
+                              'ratio_min': float(np.nanmin(r)), 'ratio_max': float(np.nanmax(r)),
+                              'subjects_lower': int(np.sum(np.asarray(r) < 1.0)),
+                              'correlation_with_reference_mean':
+                                  float(np.mean(corrs[ch])) if corrs.get(ch) else None}
+                         for ch, r in ratios.items()}}
+    return out
+
+
+def _write_emg_comparison(out: Path, comparison: Mapping[str, Any]) -> str:
+    name = 'emg_comparison.csv'
+    with open(out / name, 'w', newline='', encoding='utf-8') as f:
+        w = csv.writer(f)
+        w.writerow(['pair', 'channel', 'subjects', 'ratio_mean', 'ratio_min', 'ratio_max',
+                    'subjects_lower', 'correlation_with_reference_mean'])
+        for pair, entry in comparison.items():
+            for ch, e in entry['channels'].items():
+                w.writerow([pair, ch, len(entry['subjects']), e['ratio_mean'], e['ratio_min'],
+                            e['ratio_max'], e['subjects_lower'],
+                            e['correlation_with_reference_mean']])
+    return name
 
 
 def write_tables(out: Path, results: Mapping[str, list[ConditionResult]]) -> list[str]:

@@ -28,12 +28,14 @@ _FIELDS: dict[str, tuple[str, ...]] = {
     FOOTSWITCHES: ('left', 'right'),
     REFERENCE: ('position', 'pam_active', 'pogo_active'),
     GAIT_PHASE: ('step', 't_est', 't_rep', 'replaying'),
-    GROUND_TRUTH: ('step', 'gait_phase', 'robot_attached', 'pogo_attached'),
+    GROUND_TRUTH: ('step', 'gait_phase', 'robot_attached', 'pogo_attached', 'walker_effort'),
     EMG: ('data', 'samples_per_channel', 'sample_rate_hz', 'channel_names'),
     ASSIST: ('cycle', 'samples', 'assist', 'mean_level', 'pattern_error', 'gain_schedule'),
 }
 # Fields whose per-message length may vary (a DAQ's blocks): kept as object arrays.
 _RAGGED = {(EMG, 'data'), (EMG, 'channel_names')}
+# Fields that sessions recorded before them do not have: left out of the series there.
+_OPTIONAL = {(GROUND_TRUTH, 'walker_effort')}
 
 
 class ProgressSink(Protocol):
@@ -135,7 +137,7 @@ def load_session(path: Path | str, *, topics: Iterable[str] | None = None,
         r = rows[m.topic]
         r['t'].append(_stamp(msg))
         for f in _FIELDS[m.topic]:
-            r[f].append(getattr(msg, f))
+            r[f].append(getattr(msg, f, None))
     for topic, r in rows.items():
         if topic == SESSION_EVENTS or not r['t']:
             continue
@@ -145,7 +147,8 @@ def load_session(path: Path | str, *, topics: Iterable[str] | None = None,
         # The plant re-publishes a sample while the graph discovers itself: keep the last copy.
         keep = np.ones(t.size, dtype=bool)
         keep[:-1] = np.diff(t) > 0
-        fields = {f: _column(r[f], (topic, f) in _RAGGED)[order][keep] for f in _FIELDS[topic]}
+        fields = {f: _column(r[f], (topic, f) in _RAGGED)[order][keep] for f in _FIELDS[topic]
+                  if not ((topic, f) in _OPTIONAL and any(v is None for v in r[f]))}
         session.series[topic] = Series(t[keep], fields)
     session.events.sort(key=lambda e: e.t)
     return session
