@@ -21,8 +21,8 @@ ankle moment of walking carried by the unloaded weight, times strength and times
 effort (the walker's slacking, ``walker.py`` Effort: the push-off and the swing's dorsiflexion
 drive the same stride the leg's effort does). So a weaker person has less activity; the timing
 stays. Help from a trainer or the robot lowers it as far as it lowers the person's own force:
-the feedback part (the body nearer its pattern) and the feed-forward drive, which the person
-lets out less of while something else moves their body further than they would alone.
+the feedback part (the body nearer its pattern) and the feed-forward drive, of which the person
+lets out less while something else supplies part of it.
 The signal is unit-variance band-limited noise (20-450 Hz) times ``a_m`` times the full-
 activation RMS, plus white electrode noise and mains hum, from its own seeded generator.
 
