@@ -15,6 +15,7 @@ from pam_pogo_core import emg
 from pam_pogo_core.analysis.signals import rising_edges
 from pam_pogo_core.config import config_dir, load_yaml
 from pam_pogo_core.errors import AnalysisError, ConfigError
+from pam_pogo_core.walker import EFFORT_GROUPS
 
 
 @pytest.fixture(scope='module')
@@ -113,13 +114,14 @@ def _walk(tmp_path, name: str, *, impairment: float | None = None, trainer: floa
     n = int(seconds / 0.002)
     x = np.empty((2 * n, emg.N_CHANNELS))
     right = np.empty(2 * n, dtype=bool)
-    legs = {'hip': [10, 7], 'knee': [11, 8]}           # BODY_AXES: right, left
+    legs = {'hip': [10, 7], 'knee': [11, 8],            # BODY_AXES: right, left
+            'effort': [EFFORT_GROUPS.index('right_leg'), EFFORT_GROUPS.index('left_leg')]}
     for k in range(n):
         q, qd = plant.physics.qpos.copy(), plant.physics.qvel.copy()
         plant.step(closed, closed)
         own = w.active_torque(q, qd)
         phase = (w.phase - s.right_heel_strike_phase - np.array([0.0, 0.5])) % 1.0
-        effort = w.effort[[2, 1]]                        # EFFORT_GROUPS: right, left leg
+        effort = w.effort[legs['effort']]
         x[2 * k:2 * k + 2] = model.step(phase, own[legs['hip']], own[legs['knee']], effort)
         right[2 * k:2 * k + 2] = plant.out.footswitch_right
     t = np.arange(2 * n) * 1e-3

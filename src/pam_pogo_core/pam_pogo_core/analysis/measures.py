@@ -124,13 +124,20 @@ def emg_samples(session: Session, t0: float, t1: float
     return t, x, rate, names
 
 
-def _attached_fraction(session: Session, seg: Segment, name: str) -> float | None:
-    if not session.has(GROUND_TRUTH):
+def _ground_truth_mean(session: Session, seg: Segment, name: str) -> np.ndarray | None:
+    """Mean of a ground-truth field over the condition, or None (no ground truth: a rig; a
+    session recorded before the field; no sample in the condition)."""
+    if not session.has(GROUND_TRUTH) or name not in session.series[GROUND_TRUTH].fields:
         return None
     gt = session.series[GROUND_TRUTH].window(seg.start_s, seg.end_s)
     if gt.t.size == 0:
         return None
-    return float(np.mean(gt[name].astype(bool)))
+    return np.asarray(gt[name], dtype=float).mean(axis=0)
+
+
+def _attached_fraction(session: Session, seg: Segment, name: str) -> float | None:
+    mean = _ground_truth_mean(session, seg, name)
+    return None if mean is None else float(mean)
 
 
 def analyze_condition(session: Session, seg: Segment, geom: Geometry, opts: AnalysisOptions,
@@ -303,18 +310,9 @@ def _assist_measure(session: Session, seg: Segment, res: ConditionResult,
 
 def _walker_effort(session: Session, seg: Segment) -> dict[str, float] | None:
     """The simulated walker's mean effort per body part over the condition (ground truth,
-    ``walker.py`` Effort: the share of their own drive they let out), or None (a rig, or a
-    session recorded before the field)."""
-    if not session.has(GROUND_TRUTH):
-        return None
-    gt = session.series[GROUND_TRUTH]
-    if 'walker_effort' not in gt.fields:
-        return None
-    gt = gt.window(seg.start_s, seg.end_s)
-    if gt.t.size == 0:
-        return None
-    mean = np.asarray(gt['walker_effort'], dtype=float).mean(axis=0)
-    return dict(zip(EFFORT_GROUPS, (float(v) for v in mean)))
+    ``walker.py`` Effort: the share of their own drive they let out), or None."""
+    mean = _ground_truth_mean(session, seg, 'walker_effort')
+    return None if mean is None else dict(zip(EFFORT_GROUPS, (float(v) for v in mean)))
 
 
 def _emg_measure(session: Session, seg: Segment, res: ConditionResult) -> None:
