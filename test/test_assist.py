@@ -277,6 +277,27 @@ def test_an_unknown_footswitch_phase_is_not_counted_as_error():
     assert levels[0] == 1.0 and max(levels) <= 1.0 and levels[-1] < 1.0
 
 
+def test_the_anchored_estimator_needs_a_heel_strike_and_reports_its_phase():
+    """SetMode estimator "anchored": refused (nothing changed) on a reference without a
+    heel-strike phase; replaying, GaitPhase's T_est is the heel-anchored phase."""
+    m, _ = _manager()
+    n = 500
+    m.install(phase.MeanTrajectory.from_positions(pattern(np.arange(n) / n), 1.0))
+    ok, why = m.set_mode(ModeRequest(mode='replay', estimator='anchored'))
+    assert not ok and 'anchored estimator needs' in why and 'heel-strike phase' in why
+    assert m.mode == 'backdrive'
+    m, _ = _manager()
+    assert m.set_mode(ModeRequest(mode='replay', estimator='anchored'))[0]
+    _, pos, vel, truth, right = _WALK
+    for k in range(3000):
+        m.add_footswitch(k, k * 0.002, bool(right[k]))
+        m.step(k, k * 0.002, pos[k], vel[k], True)
+    eng = m.engine
+    assert m.out.estimator == 'anchored' and eng.anchor.strikes >= 4
+    assert m.out.t_est == eng.anchor.phase(2999 * 0.002, eng.t_est)
+    assert abs(phase.timing_error(m.out.t_est, truth[2999])) < 0.02
+
+
 def test_run_time_settings_keep_the_ceiling_and_reset_what_does_not_adapt():
     m, states = _manager()
     assert m.set_mode(ModeRequest(mode='replay', assist='adaptive',

@@ -405,6 +405,124 @@ def test_footswitch_baseline_tracks_clean_and_degrades_with_glitches():
     assert glitchy.std() > 2 * clean.std()
 
 
+def _heel_walk(duration_s: float, *, bias, chatter_hz: float = 0.0, seed: int = 3,
+               cadence_hz=lambda t: np.full_like(t, 1.05)):
+    """A walker's true phase, their right heel switch and an eq. (2) estimate that reads
+    ``truth + bias(t)`` (the robot's motion, not theirs). Chatter: switch toggles of 10-60 ms
+    at random times, in swing and in stance alike."""
+    rng = np.random.default_rng(seed)
+    n = int(duration_s / DT)
+    t = np.arange(n) * DT
+    truth = np.cumsum(cadence_hz(t) * DT) % 1.0
+    closed = ((truth - HEEL_PHASE) % 1.0) < 0.6
+    if chatter_hz:
+        for start in rng.uniform(0.0, duration_s, int(chatter_hz * duration_s)):
+            span = (t >= start) & (t < start + rng.uniform(0.01, 0.06))
+            closed[span] = ~closed[span]
+    return t, truth, closed, (truth + bias(t)) % 1.0
+
+
+def _anchored_errors(t, truth, closed, t_state, period_s=1.0, **kw):
+    anchor = phase.HeelAnchor(HEEL_PHASE, period_s, **kw)
+    out = np.empty(t.size)
+    for i in range(t.size):
+        anchor.update(t[i], closed[i])
+        out[i] = phase.timing_error(anchor.phase(t[i], t_state[i]), truth[i])
+    return out, anchor
+
+
+def test_heel_anchor_follows_the_walker_where_the_state_reads_the_robot():
+    # Eq. (2) off by a wandering 0-0.2 cycle (the body moved by the robot) and a walker whose
+    # cadence wanders by 5 %: the heel strikes and the last stride's period follow the walker.
+    t, truth, closed, t_state = _heel_walk(
+        60.0, bias=lambda t: 0.1 + 0.1 * np.sin(0.3 * t),
+        cadence_hz=lambda t: 1.05 * (1.0 + 0.05 * np.sin(0.2 * t)))
+    err, anchor = _anchored_errors(t, truth, closed, t_state)
+    raw = np.array([phase.timing_error(a, b) for a, b in zip(t_state, truth)])
+    tail = t > 5.0
+    print(f'heel anchor: error SD {err[tail].std():.4f} (eq. 2 alone {raw[tail].std():.4f}), '
+          f'|mean| {abs(err[tail].mean()):.4f}, strikes {anchor.strikes}')
+    assert raw[tail].std() > 0.05 and abs(raw[tail].mean()) > 0.05
+    assert err[tail].std() < 0.01 and abs(err[tail].mean()) < 0.01
+    assert anchor.strikes == pytest.approx(60.0 * 1.05, abs=2)   # one per stride
+
+
+def test_heel_anchor_ignores_chatter_and_starts_as_eq_2():
+    t, truth, closed, t_state = _heel_walk(40.0, bias=lambda t: np.full_like(t, 0.15),
+                                           chatter_hz=1.0)
+    err, anchor = _anchored_errors(t, truth, closed, t_state, period_s=1 / 1.05)
+    # Before the first confirmed strike the estimate is eq. (2)'s own.
+    first = np.argmax(np.abs(err - err[0]) > 1e-9)
+    assert first > 0 and np.allclose(err[:first], phase.timing_error(0.15, 0.0))
+    # 40 toggles of 10-60 ms in swing and stance: the estimate stays on the walker, to the
+    # sample an edge is seen in (1.05 cycles/s x 2 ms, in the strike and in the period).
+    tail = t > 3.0
+    assert np.abs(err[tail]).max() < 0.01
+    assert anchor.period_s == pytest.approx(1 / 1.05, abs=0.003)
+    _, clean = _anchored_errors(t, truth, ((truth - HEEL_PHASE) % 1.0) < 0.6, t_state)
+    # A toggle within the debounce before or after a strike costs that strike (about 1 in 5).
+    assert 0.75 * clean.strikes <= anchor.strikes <= clean.strikes
+
+
+def test_heel_anchor_learns_the_stride_period_and_skips_a_missed_strike():
+    t, truth, closed, t_state = _heel_walk(20.0, bias=lambda t: np.zeros_like(t),
+                                           cadence_hz=lambda t: np.full_like(t, 1.25))
+    strikes = np.flatnonzero(closed[1:] & ~closed[:-1]) + 1
+    missed = strikes[8]
+    closed[missed:missed + int(0.4 / DT)] = False          # the eighth strike not seen
+    anchor = phase.HeelAnchor(HEEL_PHASE, 1.0, gain=0.5)
+    periods = []
+    for i in range(t.size):
+        if anchor.update(t[i], closed[i]):
+            periods.append(anchor.period_s)
+    # Half of each new period per strike: 1.0 -> 0.9 -> 0.85 -> ... -> 0.8 (1 / 1.25 Hz).
+    assert periods[0] == 1.0 and periods[1] == pytest.approx(0.9, abs=0.002)
+    assert periods[2] == pytest.approx(0.85, abs=0.002)
+    assert periods[-1] == pytest.approx(0.8, abs=0.002)
+    assert anchor.strikes == strikes.size - 2   # the first (no opening seen before it), the miss
+    assert min(periods[7:]) > 0.79                      # the 1.6 s across the miss not taken
+    anchor.reset()
+    assert anchor.strikes == 0 and anchor.period_s == 1.0
+    assert anchor.phase(5.0, 0.42) == 0.42
+    for kw, match in [(dict(gain=0.0), 'gain'), (dict(gain=1.5), 'gain'),
+                      (dict(debounce_s=-0.1), 'debounce'), (dict(gain=float('nan')), 'gain'),
+                      (dict(period_ratio=1.0), 'period')]:
+        with pytest.raises(ValueError, match=match):
+            phase.HeelAnchor(HEEL_PHASE, 1.0, **kw)
+    with pytest.raises(ValueError, match='heel-strike phase'):
+        phase.HeelAnchor(float('nan'), 1.0)
+    with pytest.raises(ValueError, match='period'):
+        phase.HeelAnchor(HEEL_PHASE, 0.0)
+
+
+def test_anchored_replay_holds_a_walker_whose_body_the_robot_moves(taught):
+    """The robot moves the body entirely (its state is the reference at T_rep), the walker keeps
+    their own 1.0 Hz against the taught 0.9: eq. (2) reads the robot, its error stays near 0
+    and the replay runs off at f0; anchored at the heel strikes it follows the walker."""
+    mean, _ = taught
+    ref_pos, ref_vel = np.empty(9), np.empty(9)
+    lags = {}
+    for name in ('state', 'anchored'):
+        eng = phase.ReplayEngine(mean)
+        body_pos, body_vel = mean.state[0, :9].copy(), mean.state[0, 9:].copy()
+        t_w, out = 0.0, []
+        for k in range(int(40.0 / DT)):
+            t = k * DT
+            eng.footswitch_sample(t, ((t_w - mean.heel_strike_phase) % 1.0) < 0.6)
+            eng.step(t, body_pos, body_vel, replaying=True, sync=True, estimator=name)
+            eng.reference(ref_pos, ref_vel)
+            body_pos[:], body_vel[:] = ref_pos, ref_vel      # the robot moves the body
+            out.append(phase.timing_error(eng.t_rep, t_w % 1.0))
+            t_w += 1.0 * DT
+        lags[name] = np.asarray(out[int(10.0 / DT):])
+    print(f'robot-moved walker, replay lag: state |max| {np.abs(lags["state"]).max():.3f}, '
+          f'anchored SD {lags["anchored"].std():.4f} max {np.abs(lags["anchored"]).max():.3f}')
+    assert np.abs(lags['state']).max() > 0.4                 # drifts through the cycle
+    assert lags['anchored'].std() < 0.02 and np.abs(lags['anchored']).max() < 0.08
+    # Locked with eqs. (3)-(6)'s constant lag, (f_walker - f0) / K behind.
+    assert lags['anchored'].mean() == pytest.approx(-(1.0 - mean.nominal_speed) / 2.5, abs=0.005)
+
+
 # ------------------------------------------------------------------ output
 def test_reference_output_scales_about_the_midrange_and_offsets(taught):
     mean, _ = taught
@@ -458,12 +576,13 @@ def test_shaping_is_validated_against_limits_and_the_device(taught):
     assert 'hard stop' in phase.shaping_problem(mean, s, o, **ok)
 
 
-def test_replay_engine_runs_both_estimators(taught):
+def test_replay_engine_runs_every_estimator(taught):
     mean, _ = taught
     eng = phase.ReplayEngine(mean)
     t, pos, vel, truth, right = synthetic_walk(12.0, cadence_hz=0.95, seed=13)
     ref_pos, ref_vel = np.empty(9), np.empty(9)
-    errs = {'state': [], 'footswitch': []}
+    errs = {name: [] for name in phase.ESTIMATORS}
+    assert set(errs) == {'state', 'footswitch', 'anchored'}
     for name in errs:
         eng.realign()
         for i in range(t.size):

@@ -195,6 +195,7 @@ def test_mode_manager_refuses_bad_requests_and_follows_safety(replay_node, tmp_p
     client.wait_for(lambda: d.mode.reference_available, TIMEOUT, 'reference_available')
     for kw, why in [(dict(mode='replay', pogo=True), 'no taught POGO'),
                     (dict(mode='replay', estimator='footswitch'), 'heel-strike phase'),
+                    (dict(mode='replay', estimator='anchored'), 'heel-strike phase'),
                     (dict(mode='replay', amplitude_scale=[1.0] * 4 + [6.0] + [1.0] * 4),
                      r'amplitude_scale\[obliquity\]'),
                     (dict(mode='replay', amplitude_scale=[1.0] * 4 + [2.0] + [1.0] * 4,
@@ -275,6 +276,13 @@ def test_teach_replay_and_reference_timing(replay_node, tmp_path):
     fs_err = np.array([phase.wrap_phase(d.phases[k].t_est - truth[i])
                        for i, k in enumerate(steps) if i > 2000])
     assert np.abs(fs_err).max() < 0.1
+    # Anchored at the heel strikes (the extension): its own code on /pam/gait_phase.
+    assert d.set_mode('replay', estimator='anchored').success
+    steps = d.feed(pos, vel, right)
+    assert d.phases[steps[-1]].estimator == GaitPhase.ESTIMATOR_ANCHORED
+    anc_err = np.array([phase.wrap_phase(d.phases[k].t_est - truth[i])
+                        for i, k in enumerate(steps) if i > 2000])
+    assert np.abs(anc_err).max() < 0.1
     # Save (never overwriting) and load back.
     path = tmp_path / 'taught.npz'
     res = client.call(FilePath, topics.SAVE_REFERENCE, FilePath.Request(path=str(path)))

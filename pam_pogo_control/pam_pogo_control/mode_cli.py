@@ -25,6 +25,7 @@ import os
 import sys
 from pathlib import Path
 
+from pam_pogo_core import phase
 from pam_pogo_core.geometry import TASK_AXIS_NAMES, TASK_AXIS_UNITS
 
 GROUPS = {
@@ -79,8 +80,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('file', nargs='?', help='mean-trajectory file (save / load)')
     ap.add_argument('--sync', choices=('on', 'off'), default='on',
                     help='replay timing adjusted by the phase estimate (default on)')
-    ap.add_argument('--estimator', choices=('state', 'footswitch'), default='state',
-                    help='phase estimator: state comparison, eq. (2), or the footswitch baseline')
+    ap.add_argument('--estimator', choices=phase.ESTIMATORS, default='state',
+                    help='phase estimator: state comparison, eq. (2) (default); the footswitch '
+                    'baseline; or anchored (eq. (2) reset at each right heel strike, for walkers '
+                    'whose body the robot moves)')
     ap.add_argument('--pogo', action='store_true',
                     help='POGO replayed (replay) or taught (teach) together with PAM')
     ap.add_argument('--teach-pogo', action='store_true',

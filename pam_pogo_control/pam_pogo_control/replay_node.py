@@ -25,7 +25,8 @@ from pam_pogo_core import assist, phase, replay, topics
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import N_TASK, load_geometry
 from pam_pogo_core.timing import SAMPLE_PERIOD_NS, SAMPLE_PERIOD_S, set_stamp_ns, stamp_ns, stamp_s
-_ESTIMATOR_CODE = {'state': GaitPhase.ESTIMATOR_STATE, 'footswitch': GaitPhase.ESTIMATOR_FOOTSWITCH}
+_ESTIMATOR_CODE = {'state': GaitPhase.ESTIMATOR_STATE, 'footswitch': GaitPhase.ESTIMATOR_FOOTSWITCH,
+                   'anchored': GaitPhase.ESTIMATOR_ANCHORED}
 
 
 def _window(value):
@@ -69,6 +70,8 @@ PARAMETER_RULES: dict[str, params.Validator] = {
     'footswitch_gain': params.in_range(0.0, 1.0, open_lo=True),
     'footswitch_lead_lag': params.in_range(0.0, 1.0, open_hi=True),
     'footswitch_period_window': _window,
+    'anchor_gain': params.in_range(0.0, 1.0, open_lo=True),
+    'heel_debounce_s': params.in_range(0.0, 1.0),
     'max_amplitude_scale': params.positive,
     'max_offset_m': params.non_negative,
     'max_offset_rad': params.non_negative,
@@ -212,6 +215,10 @@ class ReplayNode(ManagedNode):
           'as a fraction of f0')
         d(self, 'footswitch_period_window', [0.5, 2.0], 'Footswitch baseline: plausible stride '
           'period [low, high] as multiples of T0; others are ignored')
+        d(self, 'anchor_gain', 1.0, 'Estimator "anchored": fraction of the heel-strike '
+          'innovation taken into the offset per right heel strike')
+        d(self, 'heel_debounce_s', 0.08, 'Estimator "anchored": shortest open time before and '
+          'closed time after a right heel strike [s] (shorter chatter is no strike)')
         d(self, 'max_amplitude_scale', 2.0, 'Largest per-axis amplitude scale accepted')
         d(self, 'max_offset_m', 0.05, 'Largest offset accepted on a length axis [m]')
         d(self, 'max_offset_rad', 0.2, 'Largest offset accepted on an angle axis [rad]')

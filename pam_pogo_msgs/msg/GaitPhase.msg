@@ -1,9 +1,10 @@
 # Phase estimation and replay-timer state (eqs. 2-6), published every cycle.
 uint8 ESTIMATOR_STATE=0       # state comparison, eq. (2)
 uint8 ESTIMATOR_FOOTSWITCH=1  # legacy footswitch algorithm, section II.D
+uint8 ESTIMATOR_ANCHORED=2    # eq. (2) anchored at the right heel strikes (an extension)
 std_msgs/Header header        # stamp: stamp of the KinematicState it was computed from
 uint64 step                   # KinematicState.step it was computed from
-uint8 estimator               # ESTIMATOR_STATE or ESTIMATOR_FOOTSWITCH
+uint8 estimator               # ESTIMATOR_STATE, ESTIMATOR_FOOTSWITCH or ESTIMATOR_ANCHORED
 bool sync                     # true: replay speed adjusted by u = f0 + K e; false: u = f0
 bool replaying                # a reference is being replayed
 float64 t_est                 # estimated gait phase T_est in [0, 1) [1]

@@ -261,6 +261,8 @@ class ReplayManager:
             phase_known = True
             if self.estimator == 'state' or eng.footswitch is None:
                 out.t_est = eng.t_est
+            elif self.estimator == 'anchored':
+                out.t_est = eng.anchor.phase(t, eng.t_est)
             else:
                 fs = eng.footswitch.phase(t)
                 phase_known = math.isfinite(fs)
@@ -460,8 +462,8 @@ class ReplayManager:
             return False, (f'gain_schedule {schedule_name!r} is timed from the right heel '
                            'strike, unknown for this reference (taught without footswitches, '
                            'or planned)')
-        if estimator == 'footswitch' and not math.isfinite(mean.heel_strike_phase):
-            return False, ('the footswitch estimator needs the reference\'s heel-strike phase, '
+        if estimator != 'state' and not math.isfinite(mean.heel_strike_phase):
+            return False, (f'the {estimator} estimator needs the reference\'s heel-strike phase, '
                            'unknown for this reference (taught without footswitches, or planned)')
         reason = phase.shaping_problem(
             mean, scale, offset, max_scale=lim.max_amplitude_scale, max_offset=lim.max_offset(),
@@ -578,7 +580,8 @@ def replay_settings(p: dict) -> phase.ReplaySettings:
         weights=tuple(float(w) for w in p['weights']),
         footswitch_gain=float(p['footswitch_gain']),
         footswitch_lead_lag=float(p['footswitch_lead_lag']),
-        footswitch_period_window=tuple(float(w) for w in p['footswitch_period_window']))
+        footswitch_period_window=tuple(float(w) for w in p['footswitch_period_window']),
+        anchor_gain=float(p['anchor_gain']), heel_debounce_s=float(p['heel_debounce_s']))
 
 
 def teach_config(p: dict) -> phase.TeachConfig:

@@ -19,7 +19,8 @@ import numpy as np
 from pam_pogo_core.geometry import (N_TASK, OBLIQUITY_AXIS, ROTATION_AXIS, TASK_AXIS_NAMES,
                                     TASK_AXIS_UNITS, Geometry, pam_lengths)
 from pam_pogo_core.phase.mean_trajectory import N_STATE, MeanTrajectory
-from pam_pogo_core.phase.sync import FootswitchSync, PhaseEstimator, ReplayTimer, timing_error
+from pam_pogo_core.phase.sync import (FootswitchSync, HeelAnchor, PhaseEstimator, ReplayTimer,
+                                      timing_error)
 from pam_pogo_core.timing import SAMPLE_PERIOD_S
 
 
@@ -131,7 +132,7 @@ def shaping_problem(mean: MeanTrajectory | None, scale: np.ndarray, offset: np.n
 # ---------------------------------------------------------------------------------------------
 # One replay step: estimator + timer + footswitch baseline + output (the node's hot path)
 # ---------------------------------------------------------------------------------------------
-ESTIMATORS = ('state', 'footswitch')
+ESTIMATORS = ('state', 'footswitch', 'anchored')
 
 
 @dataclass(frozen=True)
@@ -144,6 +145,7 @@ class ReplaySettings:
         min_speed_ratio, max_speed_ratio: saturation of u, fractions of f0.
         weights: W of eq. (2), 18 values (positions then velocities).
         footswitch_gain, footswitch_lead_lag, footswitch_period_window: see FootswitchSync.
+        anchor_gain, heel_debounce_s: see HeelAnchor (estimator "anchored").
     """
 
     step_period_s: float = SAMPLE_PERIOD_S
@@ -154,6 +156,8 @@ class ReplaySettings:
     footswitch_gain: float = 1.0
     footswitch_lead_lag: float = 0.05
     footswitch_period_window: tuple[float, float] = (0.5, 2.0)
+    anchor_gain: float = 1.0
+    heel_debounce_s: float = 0.08
 
 
 class ReplayEngine:
@@ -178,6 +182,11 @@ class ReplayEngine:
                 lead_lag=settings.footswitch_lead_lag,
                 period_window=tuple(settings.footswitch_period_window),
                 min_speed_ratio=settings.min_speed_ratio, max_speed_ratio=settings.max_speed_ratio)
+        self.anchor: HeelAnchor | None = None
+        if math.isfinite(mean.heel_strike_phase):
+            self.anchor = HeelAnchor(mean.heel_strike_phase, mean.period_s,
+                                     gain=settings.anchor_gain,
+                                     debounce_s=settings.heel_debounce_s)
         self.output = ReferenceOutput(mean)
         self.t_est = 0.0
         self.distance = 0.0
@@ -190,6 +199,7 @@ class ReplayEngine:
         """Feed the right heel switch; True on a rising edge."""
         if self.footswitch is None:
             return False
+        self.anchor.update(t, right_closed)
         return self.footswitch.update(t, right_closed, self.timer.t_rep)
 
     def continue_from(self, other: 'ReplayEngine') -> None:
@@ -197,6 +207,8 @@ class ReplayEngine:
         self.timer.reset(other.timer.t_rep)
         self._align = other._align
         self.t_est, self.distance = other.t_est, other.distance
+        if self.anchor is not None and other.anchor is not None:
+            self.anchor.continue_from(other.anchor)
         self.t_rep, self.error, self.speed = other.t_rep, other.error, other.speed
 
     def realign(self) -> None:
@@ -219,7 +231,9 @@ class ReplayEngine:
             return
         use_fs = estimator == 'footswitch' and self.footswitch is not None
         t_phase = self.t_est
-        if use_fs:
+        if estimator == 'anchored' and self.anchor is not None:
+            t_phase = self.anchor.phase(t, self.t_est)
+        elif use_fs:
             p = self.footswitch.phase(t)
             t_phase = p if math.isfinite(p) else self.t_est
         if self._align:

@@ -7,6 +7,8 @@ footswitch baseline of section II.D (Aoyagi et al. 2007, sections II.D-E).
   u = f0 + K e, saturated so it never runs backwards nor too fast; sync off gives u = f0.
 * :class:`FootswitchSync` is the legacy algorithm of section II.D (step period between right-heel
   rising edges plus a small lead/lag constant), kept as a selectable baseline.
+* :class:`HeelAnchor` is an extension (not in the paper): the walker's phase from their own
+  right heel strikes, for walkers whose body the robot moves (eq. (2) then reads the robot).
 
 The per-sample methods (``estimate``, ``step``, ``update``) run in the replay node's 500 Hz
 loop: they allocate nothing per call beyond numpy scalars.
@@ -232,3 +234,110 @@ class FootswitchSync:
             return float('nan')
         return (self.heel_strike_phase + (t - self._last_edge) / self._period) % 1.0
 
+
+
+# ---------------------------------------------------------------------------------------------
+# The walker's own heel strikes (an extension)
+# ---------------------------------------------------------------------------------------------
+class HeelAnchor:
+    """The walker's phase from their own right heel strikes, for the replay timer of eqs. 3-6.
+
+    Eq. (2) compares the body's state with the reference. When the robot moves the body (a weak
+    walker under a replay), that state is the robot's own motion: eq. (2) then reads the robot,
+    and a timer fed with it chases the robot's own shadow while the person drifts. What the
+    person alone still decides is when they put their heel down. So the estimate is anchored at
+    each confirmed right heel strike (the reference's heel-strike phase T_hs) and advances
+    between strikes at the walker's own stride rate, ``T = T_hs + (t - t_strike) / P``, with P
+    the stride period (each plausible period between consecutive strikes moves P by ``gain``;
+    P starts at the reference's T0). Until the first strike it is eq. (2)'s estimate. Unlike the
+    footswitch baseline of section II.D (a speed set once a stride plus a lead/lag constant),
+    the timer runs eqs. 3-6 on it, continuously.
+
+    A rising edge counts as a heel strike when the switch was open for at least ``debounce_s``
+    before it and stays closed for ``debounce_s`` after it: a switch that chatters for a few tens
+    of milliseconds in swing or stance (glitches) moves nothing. A missed strike leaves the
+    estimate running on; the period across it (about 2P) is not taken.
+
+    Args:
+        heel_strike_phase: T_hs, the reference's mean phase of the right heel strike [1].
+        period_s: the reference's T0 [s], the first stride period assumed.
+        gain: fraction of a new stride period taken into P, (0, 1].
+        debounce_s: shortest open time before and closed time after a heel strike [s].
+        period_ratio: a period between strikes off P by more than this factor (either way) is
+            not taken (a missed strike, a stumble).
+    """
+
+    def __init__(self, heel_strike_phase: float, period_s: float, *, gain: float = 1.0,
+                 debounce_s: float = 0.08, period_ratio: float = 1.5) -> None:
+        if not math.isfinite(heel_strike_phase) or not 0 <= heel_strike_phase < 1:
+            raise ValueError('the reference has no heel-strike phase (taught without footswitches?)')
+        check = anchor_problem(gain, debounce_s)
+        if check:
+            raise ValueError(check)
+        if not (math.isfinite(period_s) and period_s > 0 and period_ratio > 1):
+            raise ValueError('need a positive reference period and a period ratio above 1')
+        self.heel_strike_phase = float(heel_strike_phase)
+        self.nominal_period_s = float(period_s)
+        self.gain = float(gain)
+        self.debounce_s = float(debounce_s)
+        self.period_ratio = float(period_ratio)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the strikes and the switch's history (eq. (2) until the next strike)."""
+        self.period_s = self.nominal_period_s
+        self.strikes = 0
+        self.strike_t = float('nan')        # last confirmed heel strike [s]
+        self._closed: bool | None = None     # unknown until the first sample
+        self._opened_at = float('nan')      # last falling edge [s]
+        self._edge_t = float('nan')         # pending rising edge [s]
+        self._pending = False
+
+    def continue_from(self, other: 'HeelAnchor') -> None:
+        """Take over another anchor's strikes and switch history (the same walker, new
+        settings)."""
+        for name in ('period_s', 'strikes', 'strike_t', '_closed', '_opened_at', '_edge_t',
+                     '_pending'):
+            setattr(self, name, getattr(other, name))
+
+    def update(self, t: float, right_closed: bool) -> bool:
+        """Feed one right-footswitch sample at time ``t``; True when a heel strike is
+        confirmed (``debounce_s`` after its rising edge)."""
+        closed = bool(right_closed)
+        was = self._closed
+        self._closed = closed
+        if was is None or closed == was:
+            if closed and self._pending and t - self._edge_t >= self.debounce_s:
+                self._pending = False
+                edge = self._edge_t
+                if self.strikes:
+                    p = edge - self.strike_t
+                    if self.period_s / self.period_ratio <= p <= self.period_s * self.period_ratio:
+                        self.period_s += self.gain * (p - self.period_s)
+                self.strike_t = edge
+                self.strikes += 1
+                return True
+            return False
+        if closed:          # rising edge: a strike if the switch was open long enough
+            self._pending = t - self._opened_at >= self.debounce_s   # False while NaN
+            self._edge_t = t
+        else:               # falling edge: a closure shorter than the debounce was no strike
+            self._pending = False
+            self._opened_at = t
+        return False
+
+    def phase(self, t: float, t_state: float) -> float:
+        """The walker's phase at time ``t`` in [0, 1); eq. (2)'s ``t_state`` before the first
+        strike."""
+        if not self.strikes:
+            return t_state
+        return (self.heel_strike_phase + (t - self.strike_t) / self.period_s) % 1.0
+
+
+def anchor_problem(gain: float, debounce_s: float) -> str | None:
+    """Why these heel-anchor settings are unusable, or None."""
+    if not (math.isfinite(gain) and 0.0 < gain <= 1.0):
+        return f'anchor gain must be in (0, 1], got {gain}'
+    if not (math.isfinite(debounce_s) and debounce_s >= 0.0):
+        return f'heel debounce must be a non-negative time, got {debounce_s}'
+    return None
