@@ -1,6 +1,7 @@
 """Analysis (pam_pogo_core.analysis) on synthetic signals and bags with known answers."""
 from __future__ import annotations
 
+import csv
 import json
 import math
 import shutil
@@ -216,7 +217,8 @@ def write_session(path: Path, subject: str, conds: list[Cond], *, rate_hz: float
                 stamp(gt, ti)
                 put(names.GROUND_TRUTH, gt, ti)
                 gp = GaitPhase(step=step, replaying=c.replaying,
-                               t_est=float((frac[i] + c.phase_error) % 1.0))
+                               t_est=float((frac[i] + c.phase_error) % 1.0),
+                               t_rep=float((frac[i] + 2 * c.phase_error) % 1.0))
                 stamp(gp, ti)
                 put(names.GAIT_PHASE, gp, ti)
                 step += 1
@@ -320,6 +322,9 @@ def test_per_condition_measures_match_the_known_answers(report: tuple, subjects:
         assert conds['B']['amplitude_gain']['mean'] == pytest.approx(1.0, abs=0.01)
         perr = conds['C']['phase_error']
         assert perr['mean'] == pytest.approx(0.02, abs=1e-6) and perr['sd'] < 1e-6
+        lag = conds['C']['replay_lag']          # T_rep against the walker's true phase
+        assert lag['mean'] == pytest.approx(0.04, abs=1e-6) and lag['sd'] < 1e-6
+        assert 'replay_lag' not in conds['B']
         assert 'replaying' in conds['B']['skipped']['phase_error']
 
 
@@ -354,6 +359,10 @@ def test_report_folder_has_json_csv_and_plots(report: tuple) -> None:
     assert cycles['phase_lag_pct'][-1] > 100.0
     rows = (out / 'conditions.csv').read_text().splitlines()
     assert len(rows) == 1 + 9 and rows[0].startswith('subject,condition')
+    table = {(r['subject'], r['condition']): r for r in csv.DictReader(rows)}
+    assert float(table['SCI1', 'C']['replay_lag_sd']) < 1e-6
+    assert float(table['SCI1', 'C']['phase_error_sd']) < 1e-6
+    assert float(table['SCI1', 'C']['replay_lag_mean']) == pytest.approx(0.04, abs=1e-6)
     mean = np.genfromtxt(out / 'SCI1_B_mean_trajectory.csv', delimiter=',', names=True)
     assert mean.size == analysis.MEAN_CYCLE_SAMPLES
     assert np.ptp(mean['y_mean_m']) == pytest.approx(

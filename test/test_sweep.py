@@ -85,6 +85,8 @@ def test_a_failed_cell_is_reported_and_a_rerun_skips_finished_cells(tmp_path, ca
      "non-negative"),
     ('seed: 1\npopulation: {table_ii: [SCI2]}\ngrid: {safety.rotation_limit_rad: [big]}\n',
      'must be a number'),
+    ('seed: 1\npopulation: {table_ii: [SCI2]}\ngrid: {protocol.estimator: [state, kalman]}\n',
+     "grid.protocol.estimator: 'kalman' is not an estimator; one of state, footswitch, anchored"),
 ])
 def test_a_bad_spec_names_the_key_and_runs_nothing(tmp_path, capsys, text, where):
     from pam_pogo_control.sweep import main
@@ -120,11 +122,13 @@ def _rows(people: dict[str, dict]) -> list[dict]:
 def test_the_summary_counts_each_finding_per_person_and_by_impairment(tmp_path):
     from pam_pogo_control.sweep import plot_against, summarize
     holds = {'B': {'work_pam_j': -5, 'amplitude_sd_m': 0.001},
-             'C': {'work_pam_j': 3, 'amplitude_sd_m': 0.001},
+             'C': {'work_pam_j': 3, 'amplitude_sd_m': 0.001, 'replay_lag_sd': 0.02,
+                   'phase_error_sd': 0.01},
              'D': {'amplitude_sd_m': 0.004}, 'E': {'work_pogo_j': -1},
              'F': {'work_pogo_j': 2}}
     fails = {'B': {'work_pam_j': 1, 'amplitude_sd_m': 0.003},
-             'C': {'work_pam_j': -3, 'amplitude_sd_m': 0.003},
+             'C': {'work_pam_j': -3, 'amplitude_sd_m': 0.003, 'replay_lag_sd': 0.2,
+                   'phase_error_sd': 0.01},
              'D': {'amplitude_sd_m': 0.002}, 'E': {'work_pogo_j': 1},
              'F': {'work_pogo_j': -2}}
     people = {'P1': {'impairment': 0.0, 'coupling': 0.1, **holds},
@@ -136,7 +140,7 @@ def test_the_summary_counts_each_finding_per_person_and_by_impairment(tmp_path):
     s = summarize(rows, ['replay.feedback_gain'])['settings']['k=2.5']
     assert s['people'] == 4 and s['complete'] == 2
     for name in ('amplitude_sd_D_gt_B', 'amplitude_sd_D_gt_C', 'B_dissipates', 'E_dissipates',
-                 'C_delivers', 'F_delivers'):
+                 'C_delivers', 'F_delivers', 'C_holds_sync'):
         assert s['findings'][name]['fraction'] == 0.5, name
     assert s['by_impairment']['[0.0, 0.15)'] == {'people': 1, **{
         n: 1.0 for n in s['findings']}}

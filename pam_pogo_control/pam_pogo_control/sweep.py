@@ -58,7 +58,7 @@ POPULATION_KEYS = {'table_ii', 'draw', 'templates', 'distributions'}
 PROTOCOL_KEYS = {'quick', 'durations', 'order_seed', 'settle_s'}
 # ProtocolOptions fields a grid may set (protocol.<name>).
 PROTOCOL_SETTINGS = ('trainer_assist_replay', 'trainer_assist_teach', 'f_amplitude_scale',
-                     'f_knee_offset_m')
+                     'f_knee_offset_m', 'estimator')
 NODES = ('plant', 'kinematics', 'replay', 'safety', 'controller')
 # Scalar subject-schema keys a distribution may draw (config/subjects/*.yaml).
 DRAWABLE = ('impairment', 'natural_cadence_hz', 'cadence_variability', 'amplitude_variability',
@@ -155,6 +155,12 @@ def load_spec(path: Path | str, out: Path | None = None) -> Spec:
             if name not in PROTOCOL_SETTINGS:
                 raise SpecError(f'{where}.grid.{key}: protocol settings are '
                                 f'{", ".join(PROTOCOL_SETTINGS)}')
+            if name == 'estimator' and isinstance(values, list):
+                from pam_pogo_core.phase import ESTIMATORS
+                bad = [v for v in values if v not in ESTIMATORS]
+                if bad:
+                    raise SpecError(f'{where}.grid.{key}: {bad[0]!r} is not an estimator; '
+                                    f'one of {", ".join(ESTIMATORS)}')
         elif node not in NODES or not name:
             raise SpecError(f'{where}.grid.{key}: expected <node>.<parameter> with node one of '
                             f'{", ".join(NODES)}, or protocol.<setting>')
@@ -482,6 +488,10 @@ FINDINGS = {
                    lambda c: _f(c['C'], 'work_pam_j') > 0),
     'F_delivers': ('POGO delivers power in replay (F: work > 0)',
                    lambda c: _f(c['F'], 'work_pogo_j') > 0),
+    'C_holds_sync': ('synchronized replay holds the walker (C: replay lag SD < 5 % and '
+                     'estimator error SD < 3 % of a cycle)',
+                     lambda c: _f(c['C'], 'replay_lag_sd') < 0.05 and
+                     _f(c['C'], 'phase_error_sd') < 0.03),
 }
 
 
@@ -513,7 +523,7 @@ def summarize(rows: list[dict[str, Any]], grid_keys: list[str]) -> dict[str, Any
         means = {}
         for cond in 'ABCDEF':
             for key in ('phase_lag_sd_pct', 'work_pam_j', 'work_pogo_j', 'amplitude_sd_m',
-                        'phase_error_rms'):
+                        'phase_error_rms', 'phase_error_sd', 'replay_lag_sd'):
                 v = np.array([_f(c[cond], key) for c in complete.values() if cond in c])
                 v = v[np.isfinite(v)]
                 if v.size:
@@ -609,6 +619,7 @@ def plot_against(rows: list[dict[str, Any]], key: str, path: Path) -> None:
     import matplotlib.pyplot as plt
     panels = [('phase_lag_sd_pct', 'phase-lag SD [% cycle]'),
               ('phase_error_rms', 'phase error RMS [cycle]'),
+              ('replay_lag_sd', 'replay lag SD [cycle]'),
               ('amplitude_sd_m', 'amplitude SD [m]'),
               ('work_pam_j', 'PAM work [J]'), ('work_pogo_j', 'POGO work [J]')]
     values = sorted({_f(r, key) for r in rows if math.isfinite(_f(r, key))})

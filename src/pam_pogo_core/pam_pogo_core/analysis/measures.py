@@ -263,9 +263,13 @@ def analyze_condition(session: Session, seg: Segment, geom: Geometry, opts: Anal
             if steps.size == 0:
                 res.skipped['phase_error'] = 'no replaying gait-phase sample with ground truth'
             else:
-                err = wrap_phase(gp['t_est'][rep][i_gp] - gt['gait_phase'][i_gt])
+                truth = gt['gait_phase'][i_gt]
+                err = wrap_phase(gp['t_est'][rep][i_gp] - truth)
                 res.phase_error = err
                 num['phase_error'] = phase_error_stats(err)
+                # The replay against the walker: T_rep minus the walker's true phase (the
+                # synchronization's result, where phase_error is its estimator's).
+                num['replay_lag'] = phase_error_stats(wrap_phase(gp['t_rep'][rep][i_gp] - truth))
     if 'emg' in measures:
         _emg_measure(session, seg, res)
     effort = _walker_effort(session, seg)

@@ -272,6 +272,8 @@ def analyze(bags: Sequence[Path | str], out_dir: Path | str, *,
                     ', v filtered d/dt of measured lengths; PAM cylinders 0-5, POGO 6-9 [J]; '
                     'work_pressure_only_j: the pressure force alone',
             'phase_error': 'T_est minus ground-truth phase, wrapped to [-0.5, 0.5) [cycle]',
+            'replay_lag': 'T_rep minus ground-truth phase, wrapped to [-0.5, 0.5) [cycle]: '
+                          'the replay against the walker',
         },
         'subjects': {
             subject: {
@@ -352,10 +354,12 @@ def write_tables(out: Path, results: Mapping[str, list[ConditionResult]]) -> lis
             gain = n.get('amplitude_gain') or {}
             work = n.get('work_j') or {}
             perr = n.get('phase_error') or {}
+            rlag = n.get('replay_lag') or {}
             rows.append([subject, c.segment.label, n['start_s'], n['end_s'], n.get('cycles', ''),
                          amp.get('mean', ''), amp.get('sd', ''), lag.get('mean', ''),
                          lag.get('sd', ''), gain.get('mean', ''), gain.get('sd', ''),
-                         work.get('pam', ''), work.get('pogo', ''), perr.get('rms', '')])
+                         work.get('pam', ''), work.get('pogo', ''), perr.get('rms', ''),
+                         perr.get('sd', ''), rlag.get('mean', ''), rlag.get('sd', '')])
             if c.cycles is not None:
                 cols = ['start_s', 'period_s', 'amplitude_m', 'phase_lag_pct', 'gain']
                 k = c.cycles['amplitude_m'].size
@@ -407,7 +411,8 @@ def write_tables(out: Path, results: Mapping[str, list[ConditionResult]]) -> lis
         w = csv.writer(f)
         w.writerow(['subject', 'condition', 'start_s', 'end_s', 'cycles', 'amplitude_mean_m',
                     'amplitude_sd_m', 'phase_lag_mean_pct', 'phase_lag_sd_pct', 'gain_mean',
-                    'gain_sd', 'work_pam_j', 'work_pogo_j', 'phase_error_rms'])
+                    'gain_sd', 'work_pam_j', 'work_pogo_j', 'phase_error_rms', 'phase_error_sd',
+                    'replay_lag_mean', 'replay_lag_sd'])
         for r in rows:
             w.writerow(['' if v is None else (f'{v:.9g}' if isinstance(v, float) else v)
                         for v in r])
