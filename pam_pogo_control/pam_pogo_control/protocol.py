@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from pam_pogo_core import topics
+from pam_pogo_core.phase import ESTIMATORS
 from pam_pogo_core.timing import SAMPLE_PERIOD_S, stamp_ns, stamp_s, step_at_ns, steps_in
 
 CONDITIONS = ('A', 'B', 'C', 'D', 'E', 'F')
@@ -81,6 +82,8 @@ class ProtocolOptions:
     # gain_schedule.
     assist: str = 'fixed'
     gain_schedule: str = ''
+    # The replays' phase estimator (SetMode's estimator): eq. (2), the paper's, by default.
+    estimator: str = 'state'
 
 
 # D is the longest: in the paper the beats of the No-Synch condition come at 0.05-0.1 Hz (section
@@ -190,7 +193,7 @@ class ProtocolScript:
             msg = self.set_mode('backdrive')
             print(f'  mean trajectory: {msg}', flush=True)
 
-        aid = {'assist': o.assist, 'gain_schedule': o.gain_schedule}
+        aid = {'assist': o.assist, 'gain_schedule': o.gain_schedule, 'estimator': o.estimator}
 
         def setup_c() -> None:
             self.set_plant(walker__trainer_assist=o.trainer_assist_replay)
@@ -451,6 +454,7 @@ def write_protocol_json(session: Path, opts: ProtocolOptions, subject_file: Path
          'trainer_assist': {'teach': opts.trainer_assist_teach,
                             'replay': opts.trainer_assist_replay},
          'assist': opts.assist, 'gain_schedule': opts.gain_schedule or 'constant',
+         'estimator': opts.estimator,
          'walker_scenario': opts.node_params.get('plant', {}).get('walker.scenario_file', ''),
          'conditions': log, 'interrupted': interrupted}, indent=2))
 
@@ -588,14 +592,17 @@ def main(argv: list[str]) -> int:
     ap.add_argument('--no-analysis', action='store_true', help='skip the analysis at the end')
     ap.add_argument('--trainer-assist-replay', type=float,
                     default=ProtocolOptions.trainer_assist_replay, metavar='LEVEL',
-                    help='trainer assistance during the replays, 0..1 (default %(default)s; the '
-                         'weakest walkers need a little, e.g. 0.1 for SCI1)')
+                    help='trainer assistance during the replays, 0..1 (default %(default)s)')
     ap.add_argument('--assist', choices=('fixed', 'adaptive'), default='fixed',
                     help='the replays\' assistance: the configured gains, or assist-as-needed '
                          'adapting them per cycle (default %(default)s)')
     ap.add_argument('--gain-schedule', default='', metavar='NAME',
                     help='phase schedule of the replays\' PD gains from '
                          'config/gain_schedules.yaml (default: constant gains)')
+    ap.add_argument('--estimator', choices=ESTIMATORS, default=ProtocolOptions.estimator,
+                    help='the replays\' phase estimator (default %(default)s, eq. (2)); anchored '
+                         'resets eq. (2) at each right heel strike and holds walkers whose body '
+                         'the robot moves (the weakest, e.g. SCI1)')
     ap.add_argument('--scenario', default=None, metavar='PATH',
                     help='walker events (fatigue, trips; config/scenarios/*.yaml or a path), '
                          'timed from the start of the session')
@@ -689,7 +696,8 @@ def main(argv: list[str]) -> int:
                                    out=base / subj if args.all_subjects else base,
                                    engine=args.engine, graph_file=args.graph,
                                    node_params=node_params, assist=args.assist,
-                                   gain_schedule=args.gain_schedule)
+                                   gain_schedule=args.gain_schedule,
+                                   estimator=args.estimator)
             if args.engine == 'inprocess':
                 from pam_pogo_control.inprocess import run_protocol_inprocess
                 session = run_protocol_inprocess(opts)
