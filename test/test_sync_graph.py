@@ -653,6 +653,29 @@ def run_benchmarks(subjects: list[str] | None = None, quick: bool = False) -> No
         out(f'{label}.lag_sd_pct.{subj}', 100 * circular_sd(r[key].lags()), '%')
 
 
+@pytest.mark.slow
+def test_the_anchored_estimator_holds_the_weakest_walker_that_eq_2_loses():
+    """SCI1 (strength 0.1) taught with the trainers, replayed without them (issue 17): the
+    robot moves his body, eq. (2) reads the robot and the replay slips against him; anchored at
+    his own heel strikes it holds him (lag SD < 5 %, estimator error SD < 3 % of a cycle)."""
+    with InProcessSync('SCI1') as g:
+        g.arm()
+        g.teach(14.0)
+        g.set_plant(walker__trainer_assist=0.0)
+        g.set_mode('replay', sync=True, estimator='state')
+        g.run(2.0)
+        state = g.run(20.0)
+        g.set_mode('replay', sync=True, estimator='anchored')
+        g.run(3.0)
+        anchored = g.run(20.0)
+    sd = {name: (circular_sd(w.lags()), circular_sd(w.estimator_error()))
+          for name, w in (('state', state), ('anchored', anchored))}
+    print('SCI1 replay lag SD / estimator error SD: ' + ', '.join(
+        f'{k} {100 * a:.1f} % / {100 * b:.1f} %' for k, (a, b) in sd.items()))
+    assert sd['state'][0] > 0.08 and sd['state'][1] > 0.08
+    assert sd['anchored'][0] < 0.05 and sd['anchored'][1] < 0.03
+
+
 def test_evaluation_tells_a_locked_timer_from_a_drifting_one():
     """The metrics above on synthetic windows: they can fail, and measure what they claim."""
     f0, f = 1.0, 1.1
