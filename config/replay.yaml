@@ -28,9 +28,9 @@ replay:
     footswitch_gain: 1.0            # speed set to 1 / (period between right-heel rising edges)
     footswitch_lead_lag: 0.05       # the "small constant", fraction of f0, + when leading, - lagging
     footswitch_period_window: [0.5, 2.0]  # stride periods outside this x T0 are ignored
-    # Estimator "anchored" (an extension): eq. (2) plus an offset reset at each right heel
-    # strike, for walkers whose body the robot moves (pam_pogo_core.phase.HeelAnchor).
-    anchor_gain: 1.0                # fraction of the heel-strike innovation taken per strike
+    # Estimator "anchored" (an extension): the walker's phase from their own right heel strikes,
+    # for walkers whose body the robot moves (pam_pogo_core.phase.HeelAnchor).
+    anchor_gain: 1.0                # fraction of each new stride period taken into P
     heel_debounce_s: 0.08           # open before / closed after a strike at least this long [s]
     # Reference shaping (Table IV (F)): refused beyond these limits.
     max_amplitude_scale: 2.0

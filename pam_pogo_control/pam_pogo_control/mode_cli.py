@@ -82,8 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help='replay timing adjusted by the phase estimate (default on)')
     ap.add_argument('--estimator', choices=phase.ESTIMATORS, default='state',
                     help='phase estimator: state comparison, eq. (2) (default); the footswitch '
-                    'baseline; or anchored (eq. (2) reset at each right heel strike, for walkers '
-                    'whose body the robot moves)')
+                    'baseline; or anchored (the phase from the walker\'s own right heel strikes, '
+                    'for walkers whose body the robot moves)')
     ap.add_argument('--pogo', action='store_true',
                     help='POGO replayed (replay) or taught (teach) together with PAM')
     ap.add_argument('--teach-pogo', action='store_true',

@@ -600,9 +600,9 @@ def main(argv: list[str]) -> int:
                     help='phase schedule of the replays\' PD gains from '
                          'config/gain_schedules.yaml (default: constant gains)')
     ap.add_argument('--estimator', choices=ESTIMATORS, default=ProtocolOptions.estimator,
-                    help='the replays\' phase estimator (default %(default)s, eq. (2)); anchored '
-                         'resets eq. (2) at each right heel strike and holds walkers whose body '
-                         'the robot moves (the weakest, e.g. SCI1)')
+                    help='the replays\' phase estimator (default %(default)s, eq. (2)); anchored: '
+                         'the walker\'s phase from their own right heel strikes, which holds '
+                         'walkers whose body the robot moves (the weakest, e.g. SCI1)')
     ap.add_argument('--scenario', default=None, metavar='PATH',
                     help='walker events (fatigue, trips; config/scenarios/*.yaml or a path), '
                          'timed from the start of the session')

@@ -215,8 +215,8 @@ class ReplayNode(ManagedNode):
           'as a fraction of f0')
         d(self, 'footswitch_period_window', [0.5, 2.0], 'Footswitch baseline: plausible stride '
           'period [low, high] as multiples of T0; others are ignored')
-        d(self, 'anchor_gain', 1.0, 'Estimator "anchored": fraction of the heel-strike '
-          'innovation taken into the offset per right heel strike')
+        d(self, 'anchor_gain', 1.0, 'Estimator "anchored": fraction of each new stride period '
+          '(between right heel strikes) taken into the walker\'s period')
         d(self, 'heel_debounce_s', 0.08, 'Estimator "anchored": shortest open time before and '
           'closed time after a right heel strike [s] (shorter chatter is no strike)')
         d(self, 'max_amplitude_scale', 2.0, 'Largest per-axis amplitude scale accepted')

@@ -1,7 +1,7 @@
 # Phase estimation and replay-timer state (eqs. 2-6), published every cycle.
 uint8 ESTIMATOR_STATE=0       # state comparison, eq. (2)
 uint8 ESTIMATOR_FOOTSWITCH=1  # legacy footswitch algorithm, section II.D
-uint8 ESTIMATOR_ANCHORED=2    # eq. (2) anchored at the right heel strikes (an extension)
+uint8 ESTIMATOR_ANCHORED=2    # the walker's own right heel strikes, for eqs. 3-6 (an extension)
 std_msgs/Header header        # stamp: stamp of the KinematicState it was computed from
 uint64 step                   # KinematicState.step it was computed from
 uint8 estimator               # ESTIMATOR_STATE, ESTIMATOR_FOOTSWITCH or ESTIMATOR_ANCHORED
