@@ -239,6 +239,8 @@ class ReplayManager:
             self._fs_last_step = -1   # the plant restarted
             if self.engine is not None:
                 self.engine.realign()
+                if self.engine.anchor is not None:
+                    self.engine.anchor.reset()    # its strikes are of the old clock
         self._last_step = k
         self._last_t = t
         self._consume_footswitches(k)
