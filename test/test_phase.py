@@ -485,7 +485,8 @@ def test_heel_anchor_learns_the_stride_period_and_skips_a_missed_strike():
     assert anchor.strikes == 0 and anchor.period_s == 1.0
     assert anchor.phase(5.0, 0.42) == 0.42
     for kw, match in [(dict(gain=0.0), 'gain'), (dict(gain=1.5), 'gain'),
-                      (dict(debounce_s=-0.1), 'debounce'), (dict(gain=float('nan')), 'gain'),
+                      (dict(debounce_s=-0.1), 'debounce'), (dict(debounce_s=1.5), 'debounce'),
+                      (dict(gain=float('nan')), 'gain'),
                       (dict(period_ratio=1.0), 'period')]:
         with pytest.raises(ValueError, match=match):
             phase.HeelAnchor(HEEL_PHASE, 1.0, **kw)

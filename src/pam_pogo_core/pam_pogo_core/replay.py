@@ -260,15 +260,8 @@ class ReplayManager:
                 eng.catch_up(gap)
             eng.step(t, position, velocity, valid=valid, replaying=replaying, sync=self.sync,
                      estimator=self.estimator)
-            phase_known = True
-            if self.estimator == 'state' or eng.footswitch is None:
-                out.t_est = eng.t_est
-            elif self.estimator == 'anchored':
-                out.t_est = eng.anchor.phase(t, eng.t_est)
-            else:
-                fs = eng.footswitch.phase(t)
-                phase_known = math.isfinite(fs)
-                out.t_est = fs if phase_known else 0.0
+            phase_known = eng.phase_known
+            out.t_est = eng.t_phase
             out.t_rep = eng.t_rep
             out.error = eng.error
             out.speed = eng.speed

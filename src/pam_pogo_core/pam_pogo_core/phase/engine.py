@@ -164,7 +164,8 @@ class ReplayEngine:
     """The per-sample replay computation for one reference (sections II.D-E, Fig. 2).
 
     Call :meth:`footswitch_sample` for each footswitch sample and :meth:`step` for each state
-    sample k; afterwards :attr:`t_est`, :attr:`t_rep`, :attr:`error`, :attr:`speed` describe step
+    sample k; afterwards :attr:`t_est` (eq. (2)), :attr:`t_phase` (the chosen estimator's, what
+    is published; :attr:`phase_known`), :attr:`t_rep`, :attr:`error`, :attr:`speed` describe step
     k and :meth:`reference` gives x_d for step k + 1 (the timer has already advanced).
     """
 
@@ -189,6 +190,10 @@ class ReplayEngine:
                                      debounce_s=settings.heel_debounce_s)
         self.output = ReferenceOutput(mean)
         self.t_est = 0.0
+        # The walker's phase by the chosen estimator (what GaitPhase publishes), and whether it
+        # is known (the footswitch baseline's is not before its first stride).
+        self.t_phase = 0.0
+        self.phase_known = True
         self.distance = 0.0
         self.t_rep = 0.0
         self.error = 0.0
@@ -196,10 +201,12 @@ class ReplayEngine:
         self._align = True
 
     def footswitch_sample(self, t: float, right_closed: bool) -> bool:
-        """Feed the right heel switch; True on a rising edge."""
+        """Feed the right heel switch; True on a rising edge (False without a heel-strike
+        phase in the reference: then neither heel estimator exists)."""
+        if self.anchor is not None:
+            self.anchor.update(t, right_closed)
         if self.footswitch is None:
             return False
-        self.anchor.update(t, right_closed)
         return self.footswitch.update(t, right_closed, self.timer.t_rep)
 
     def continue_from(self, other: 'ReplayEngine') -> None:
@@ -225,17 +232,22 @@ class ReplayEngine:
         """Process state sample k at time ``t`` and advance the replay timer to step k + 1."""
         if valid:
             self.t_est, self.distance = self.estimator.estimate(position, velocity)
+        use_fs = estimator == 'footswitch' and self.footswitch is not None
+        self.phase_known = True
+        if estimator == 'anchored' and self.anchor is not None:
+            self.t_phase = self.anchor.phase(t, self.t_est)
+        elif use_fs:
+            p = self.footswitch.phase(t)
+            self.phase_known = math.isfinite(p)
+            self.t_phase = p if self.phase_known else 0.0
+        else:
+            self.t_phase = self.t_est
         if not replaying:
             self._align = True
             self.t_rep = self.error = self.speed = 0.0
             return
-        use_fs = estimator == 'footswitch' and self.footswitch is not None
-        t_phase = self.t_est
-        if estimator == 'anchored' and self.anchor is not None:
-            t_phase = self.anchor.phase(t, self.t_est)
-        elif use_fs:
-            p = self.footswitch.phase(t)
-            t_phase = p if math.isfinite(p) else self.t_est
+        # Until the footswitch baseline knows the phase, the timer runs on eq. (2)'s.
+        t_phase = self.t_phase if self.phase_known else self.t_est
         if self._align:
             self.timer.reset(t_phase)
             self._align = False

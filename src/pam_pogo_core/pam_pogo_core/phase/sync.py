@@ -16,6 +16,7 @@ loop: they allocate nothing per call beyond numpy scalars.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, replace
 from typing import Sequence
 
 import numpy as np
@@ -239,6 +240,20 @@ class FootswitchSync:
 # ---------------------------------------------------------------------------------------------
 # The walker's own heel strikes (an extension)
 # ---------------------------------------------------------------------------------------------
+@dataclass
+class HeelRecord:
+    """What a :class:`HeelAnchor` has seen of the walker: the stride period and strikes so far
+    and the switch's recent history (handed on whole when the settings change)."""
+
+    period_s: float                  # stride period P [s]
+    strikes: int = 0
+    strike_t: float = math.nan       # last confirmed heel strike [s]
+    closed: bool | None = None       # the switch at the last sample; unknown before the first
+    opened_at: float = math.nan      # last falling edge [s]
+    edge_t: float = math.nan         # pending rising edge [s]
+    pending: bool = False            # that edge may still be a strike
+
+
 class HeelAnchor:
     """The walker's phase from their own right heel strikes, for the replay timer of eqs. 3-6.
 
@@ -283,61 +298,70 @@ class HeelAnchor:
         self.period_ratio = float(period_ratio)
         self.reset()
 
+    @property
+    def period_s(self) -> float:
+        """The stride period P now [s]."""
+        return self.record.period_s
+
+    @property
+    def strikes(self) -> int:
+        """Heel strikes confirmed since the last :meth:`reset`."""
+        return self.record.strikes
+
     def reset(self) -> None:
         """Forget the strikes and the switch's history (eq. (2) until the next strike)."""
-        self.period_s = self.nominal_period_s
-        self.strikes = 0
-        self.strike_t = float('nan')        # last confirmed heel strike [s]
-        self._closed: bool | None = None     # unknown until the first sample
-        self._opened_at = float('nan')      # last falling edge [s]
-        self._edge_t = float('nan')         # pending rising edge [s]
-        self._pending = False
+        self.record = HeelRecord(self.nominal_period_s)
 
     def continue_from(self, other: 'HeelAnchor') -> None:
         """Take over another anchor's strikes and switch history (the same walker, new
         settings)."""
-        for name in ('period_s', 'strikes', 'strike_t', '_closed', '_opened_at', '_edge_t',
-                     '_pending'):
-            setattr(self, name, getattr(other, name))
+        self.record = replace(other.record)
 
     def update(self, t: float, right_closed: bool) -> bool:
         """Feed one right-footswitch sample at time ``t``; True when a heel strike is
         confirmed (``debounce_s`` after its rising edge)."""
+        r = self.record
         closed = bool(right_closed)
-        was = self._closed
-        self._closed = closed
+        was = r.closed
+        r.closed = closed
         if was is None or closed == was:
-            if closed and self._pending and t - self._edge_t >= self.debounce_s:
-                self._pending = False
-                edge = self._edge_t
-                if self.strikes:
-                    p = edge - self.strike_t
-                    if self.period_s / self.period_ratio <= p <= self.period_s * self.period_ratio:
-                        self.period_s += self.gain * (p - self.period_s)
-                self.strike_t = edge
-                self.strikes += 1
+            if closed and r.pending and t - r.edge_t >= self.debounce_s:
+                r.pending = False
+                edge = r.edge_t
+                if r.strikes:
+                    p = edge - r.strike_t
+                    if r.period_s / self.period_ratio <= p <= r.period_s * self.period_ratio:
+                        r.period_s += self.gain * (p - r.period_s)
+                r.strike_t = edge
+                r.strikes += 1
                 return True
             return False
         if closed:          # rising edge: a strike if the switch was open long enough
-            self._pending = t - self._opened_at >= self.debounce_s   # False while NaN
-            self._edge_t = t
+            r.pending = t - r.opened_at >= self.debounce_s   # False while NaN
+            r.edge_t = t
         else:               # falling edge: a closure shorter than the debounce was no strike
-            self._pending = False
-            self._opened_at = t
+            r.pending = False
+            r.opened_at = t
         return False
 
     def phase(self, t: float, t_state: float) -> float:
         """The walker's phase at time ``t`` in [0, 1); eq. (2)'s ``t_state`` before the first
         strike."""
-        if not self.strikes:
+        r = self.record
+        if not r.strikes:
             return t_state
-        return (self.heel_strike_phase + (t - self.strike_t) / self.period_s) % 1.0
+        return (self.heel_strike_phase + (t - r.strike_t) / r.period_s) % 1.0
+
+
+#: Longest heel debounce [s]: a switch must close and open within a stride (over 0.5 Hz).
+MAX_HEEL_DEBOUNCE_S = 1.0
 
 
 def anchor_problem(gain: float, debounce_s: float) -> str | None:
-    """Why these heel-anchor settings are unusable, or None."""
+    """Why these heel-anchor settings are unusable, or None (the replay node's parameter rules
+    use the same bounds)."""
     if not (math.isfinite(gain) and 0.0 < gain <= 1.0):
         return f'anchor gain must be in (0, 1], got {gain}'
-    if not (math.isfinite(debounce_s) and debounce_s >= 0.0):
-        return f'heel debounce must be a non-negative time, got {debounce_s}'
+    if not (math.isfinite(debounce_s) and 0.0 <= debounce_s <= MAX_HEEL_DEBOUNCE_S):
+        return f'heel debounce must be in [0, {MAX_HEEL_DEBOUNCE_S:g}] s, got {debounce_s}'
     return None
