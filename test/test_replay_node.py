@@ -269,20 +269,16 @@ def test_teach_replay_and_reference_timing(replay_node, tmp_path):
     ref = d.refs[steps[-1] + 1]
     assert ref.pam_active and not ref.pogo_active
     np.testing.assert_allclose(ref.position[5:], pos[199, 5:])
-    # Footswitch baseline: selectable since the teach saw heel strikes.
-    assert d.set_mode('replay', estimator='footswitch').success
-    steps = d.feed(pos, vel, right)
-    assert d.phases[steps[-1]].estimator == GaitPhase.ESTIMATOR_FOOTSWITCH
-    fs_err = np.array([phase.wrap_phase(d.phases[k].t_est - truth[i])
-                       for i, k in enumerate(steps) if i > 2000])
-    assert np.abs(fs_err).max() < 0.1
-    # Anchored at the heel strikes (the extension): its own code on /pam/gait_phase.
-    assert d.set_mode('replay', estimator='anchored').success
-    steps = d.feed(pos, vel, right)
-    assert d.phases[steps[-1]].estimator == GaitPhase.ESTIMATOR_ANCHORED
-    anc_err = np.array([phase.wrap_phase(d.phases[k].t_est - truth[i])
+    # The footswitch baseline and the heel-anchored extension: selectable since the teach saw
+    # heel strikes, each with its own code on /pam/gait_phase and the walker's phase.
+    for estimator, code in (('footswitch', GaitPhase.ESTIMATOR_FOOTSWITCH),
+                            ('anchored', GaitPhase.ESTIMATOR_ANCHORED)):
+        assert d.set_mode('replay', estimator=estimator).success
+        steps = d.feed(pos, vel, right)
+        assert d.phases[steps[-1]].estimator == code
+        err = np.array([phase.wrap_phase(d.phases[k].t_est - truth[i])
                         for i, k in enumerate(steps) if i > 2000])
-    assert np.abs(anc_err).max() < 0.1
+        assert np.abs(err).max() < 0.1, estimator
     # Save (never overwriting) and load back.
     path = tmp_path / 'taught.npz'
     res = client.call(FilePath, topics.SAVE_REFERENCE, FilePath.Request(path=str(path)))

@@ -71,7 +71,7 @@ PARAMETER_RULES: dict[str, params.Validator] = {
     'footswitch_lead_lag': params.in_range(0.0, 1.0, open_hi=True),
     'footswitch_period_window': _window,
     'anchor_gain': params.in_range(0.0, 1.0, open_lo=True),
-    'heel_debounce_s': params.in_range(0.0, 1.0),
+    'heel_debounce_s': params.in_range(0.0, phase.MAX_HEEL_DEBOUNCE_S),
     'max_amplitude_scale': params.positive,
     'max_offset_m': params.non_negative,
     'max_offset_rad': params.non_negative,
