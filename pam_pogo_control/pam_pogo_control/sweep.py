@@ -155,12 +155,6 @@ def load_spec(path: Path | str, out: Path | None = None) -> Spec:
             if name not in PROTOCOL_SETTINGS:
                 raise SpecError(f'{where}.grid.{key}: protocol settings are '
                                 f'{", ".join(PROTOCOL_SETTINGS)}')
-            if name == 'estimator' and isinstance(values, list):
-                from pam_pogo_core.phase import ESTIMATORS
-                bad = [v for v in values if v not in ESTIMATORS]
-                if bad:
-                    raise SpecError(f'{where}.grid.{key}: {bad[0]!r} is not an estimator; '
-                                    f'one of {", ".join(ESTIMATORS)}')
         elif node not in NODES or not name:
             raise SpecError(f'{where}.grid.{key}: expected <node>.<parameter> with node one of '
                             f'{", ".join(NODES)}, or protocol.<setting>')
@@ -169,11 +163,11 @@ def load_spec(path: Path | str, out: Path | None = None) -> Spec:
                             f'(config/{node}.yaml: {", ".join(sorted(_node_parameters(node)))})')
         if not isinstance(values, list) or not values:
             raise SpecError(f'{where}.grid.{key}: expected a non-empty list of values')
-        if node != 'protocol':
-            for value in values:
-                reason = _refused(node, name, value)
-                if reason:
-                    raise SpecError(f'{where}.grid.{key}: {value!r} refused: {reason}')
+        rule = _protocol_rules()[name] if node == 'protocol' else None
+        for value in values:
+            reason = rule(value) if rule else _refused(node, name, value)
+            if reason:
+                raise SpecError(f'{where}.grid.{key}: {value!r} refused: {reason}')
     proto = data.get('protocol') or {}
     if set(proto) - PROTOCOL_KEYS:
         raise SpecError(f'{where}.protocol: unknown keys {sorted(set(proto) - PROTOCOL_KEYS)}')
@@ -198,6 +192,22 @@ def _node_parameters(node: str) -> set[str]:
     """The parameters a node of graph.yaml starts with (its files' names)."""
     from pam_pogo_common.launcher import load_graph
     return set(load_graph('graph.yaml', only=[node]).nodes[node].parameter_values())
+
+
+def _finite(value: Any) -> str | None:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    return None if ok else 'must be a finite number'
+
+
+def _protocol_rules() -> dict[str, Any]:
+    """What each protocol setting of a grid must be (:data:`PROTOCOL_SETTINGS`; the checks of
+    ``pam-pogo protocol``'s own options), so a bad value is named before any cell runs."""
+    from pam_pogo_common import params
+    from pam_pogo_core.phase import ESTIMATORS
+    level = params.in_range(0.0, 1.0)
+    return {'trainer_assist_replay': level, 'trainer_assist_teach': level,
+            'f_amplitude_scale': params.positive, 'f_knee_offset_m': _finite,
+            'estimator': params.one_of(*ESTIMATORS)}
 
 
 def _refused(node: str, name: str, value: Any) -> str:
