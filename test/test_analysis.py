@@ -56,6 +56,38 @@ def test_phase_lag_constant_and_growing_past_100_percent() -> None:
     assert lag[-1] > 200.0
 
 
+def test_power_flow_reversals_count_the_direction_changes_of_the_work() -> None:
+    """A flow that turns every 10 s under a stride's two-way exchange (the paper's (D)), read
+    over windows of five whole 1 s strides: + + - - + + - : three reversals. A steady flow
+    under the same exchange at 0.9 Hz: none over whole strides, while fixed 5 s windows, cutting
+    strides, read the exchange as turns. Windows that hardly exchange anything carry no
+    direction."""
+    t = np.arange(0.0, 40.0, 0.002)
+
+    def work(power):
+        return analysis.cumulative_work(t, power)
+
+    edges, per_window = analysis.flow_windows(t, 5.0, np.arange(0.0, 40.0, 1.0))
+    assert per_window == 5 and edges.size == 8
+    turning = 4.0 * np.sign(np.sin(2 * np.pi * t / 20.0)) + 30.0 * np.sin(2 * np.pi * t)
+    windows, reversals = analysis.power_flow_reversals(t, work(turning), edges)
+    assert windows.size == 7 and reversals == 3, windows
+    steady = 1.5 + 30.0 * np.sin(2 * np.pi * 0.9 * t)
+    edges, per_window = analysis.flow_windows(t, 5.0, np.arange(0.0, 40.0, 1 / 0.9))
+    assert per_window in (4, 5)                 # 4.5 strides: either is whole
+    windows, reversals = analysis.power_flow_reversals(t, work(steady), edges)
+    assert reversals == 0 and np.all(windows > 0), windows
+    fixed, per_window = analysis.flow_windows(t, 5.0)
+    assert per_window == 0 and fixed.size == 8
+    assert analysis.power_flow_reversals(t, work(steady), fixed)[1] > 0
+    quiet = np.where(t < 20.0, 2.0, 0.0) + 1e-3 * np.sin(2 * np.pi * t)   # then (nearly) none
+    assert analysis.power_flow_reversals(t, work(quiet), fixed)[1] == 0
+    with pytest.raises(ValueError, match='window_s'):
+        analysis.flow_windows(t, 0.0)
+    with pytest.raises(ValueError, match='power_window_s'):
+        analysis.AnalysisOptions(power_window_s=-1.0)
+
+
 def test_cumulative_work_of_known_force_and_velocity() -> None:
     geom = load_geometry()
     t = np.arange(0.0, 12.0, 0.002)
@@ -311,8 +343,13 @@ def test_per_condition_measures_match_the_known_answers(report: tuple, subjects:
                                                        rel=0.02, abs=0.1)
             assert n['work_j']['pogo'] == pytest.approx(a['work_pogo'] - a['friction_pogo'],
                                                         rel=0.02, abs=0.1)
-        # Paper's Fig. 8 signs: B dissipates, C delivers power.
+        # Paper's Fig. 8 signs: B dissipates, C delivers power, each steadily (one direction).
         assert conds['B']['work_j']['pam'] < 0 < conds['C']['work_j']['pam']
+        for label in 'BC':
+            flow = conds[label]['power_flow']
+            assert flow['reversals']['pam'] == 0 and flow['window_cycles'] >= 1
+            assert len(flow['pam_window_work_j']) == (conds[label]['cycles']
+                                                      // flow['window_cycles'])
         # D's lag keeps growing past 100 %, the beat of the paper's No-Synch condition.
         assert conds['D']['phase_lag_pct']['per_cycle'][-1] > 100.0
         gain = conds['C']['amplitude_gain']

@@ -8,6 +8,7 @@ pressures minus the modelled seal friction (``work_force='belt'``, the default) 
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -20,8 +21,9 @@ from pam_pogo_core.analysis.session import (ASSIST, CYLINDER_STATES, EMG, FOOTSW
 from pam_pogo_core.analysis.signals import (LateralCycles, belt_friction, cumulative_work,
                                             cycle_amplitudes, filtered_derivative,
                                             lateral_cycles, mean_cycle, measured_forces,
-                                            phase_error_stats, phase_lag_percent, rising_edges,
-                                            summary_stats, wrap_phase)
+                                            flow_windows, phase_error_stats,
+                                            phase_lag_percent, power_flow_reversals,
+                                            rising_edges, summary_stats, wrap_phase)
 from pam_pogo_core.errors import AnalysisError
 from pam_pogo_core.geometry import LATERAL_AXIS, N_PAM_CYL, TASK_AXIS_NAMES, Geometry
 from pam_pogo_core.walker import EFFORT_GROUPS
@@ -60,6 +62,10 @@ class AnalysisOptions:
             paper's A: walking with the trainers, no robot).
         emg_comparison_pairs: (condition, against) pairs whose mean RMS EMG per muscle the
             across-subject comparison divides (the robot's F against the trainers' A and E).
+        power_window_s: window of the power flow's direction (``power_flow``; the whole
+            number of gait cycles nearest it): a few strides, so the two-way exchange within a
+            step averages out, and shorter than the paper's "every 10 s or so" between
+            reversals in (D) [s].
     """
 
     base_condition: str = 'B'
@@ -72,8 +78,11 @@ class AnalysisOptions:
     work_force: str = 'belt'
     emg_reference_condition: str = 'A'
     emg_comparison_pairs: tuple[tuple[str, str], ...] = (('F', 'A'), ('F', 'E'))
+    power_window_s: float = 5.0
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.power_window_s) and self.power_window_s > 0):
+            raise ValueError(f'power_window_s must be a positive time, got {self.power_window_s}')
         if self.work_force not in WORK_FORCES:
             raise ValueError(f'work_force must be one of {", ".join(WORK_FORCES)}, '
                              f'got {self.work_force!r}')
@@ -251,6 +260,15 @@ def analyze_condition(session: Session, seg: Segment, geom: Geometry, opts: Anal
                                            'pogo': float(works['pogo_pressure'][-1])}
             num['mean_power_pressure_only_w'] = {'pam': slope(works['pam_pressure']),
                                                  'pogo': slope(works['pogo_pressure'])}
+            edges, per_window = flow_windows(tw, opts.power_window_s,
+                                             None if cyc is None else cyc.start_times)
+            flow: dict[str, Any] = {'window_s': opts.power_window_s,
+                                    'window_cycles': per_window, 'reversals': {}}
+            for k in ('pam', 'pogo'):
+                windows, reversals = power_flow_reversals(tw, works[k], edges)
+                flow['reversals'][k] = reversals
+                flow[f'{k}_window_work_j'] = [round(float(w), 4) for w in windows]
+            num['power_flow'] = flow
     if 'phase_error' in measures:
         if not (session.has(GROUND_TRUTH) and session.has(GAIT_PHASE)):
             res.skipped['phase_error'] = f'needs {GROUND_TRUTH} and {GAIT_PHASE}'

@@ -152,6 +152,47 @@ def cumulative_work(t: np.ndarray, power_w: np.ndarray) -> np.ndarray:
 
 
 
+def flow_windows(t: np.ndarray, window_s: float,
+                 cycle_starts: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+    """Edges of the windows the power flow's direction is read over, and the gait cycles per
+    window (0: fixed windows). With the condition's gait cycle starts, each window is the
+    whole number of cycles nearest ``window_s`` (at least one): the power a device and a
+    person exchange swings both ways within a stride, and a window cutting a stride would
+    read that swing as a direction. Without them, windows of ``window_s`` from ``t[0]``."""
+    if not window_s > 0:
+        raise ValueError(f'window_s must be positive, got {window_s}')
+    t = np.asarray(t, dtype=float)
+    if t.size < 2:
+        return np.zeros(0), 0
+    if cycle_starts is not None and len(cycle_starts) >= 2:
+        starts = np.asarray(cycle_starts, dtype=float)
+        starts = starts[(starts >= t[0]) & (starts <= t[-1])]
+        if starts.size >= 2:
+            n = max(1, int(round(window_s / float(np.median(np.diff(starts))))))
+            return starts[::n], n
+    return t[0] + window_s * np.arange(int((t[-1] - t[0]) // window_s) + 1), 0
+
+
+def power_flow_reversals(t: np.ndarray, work_j: np.ndarray, edges: np.ndarray,
+                         floor: float = 0.05) -> tuple[np.ndarray, int]:
+    """How often the power flow between device and person changes direction over a condition.
+
+    The work exchanged between consecutive ``edges`` (:func:`flow_windows`), from the
+    cumulative ``work_j`` at times ``t``; a window exchanging less than ``floor`` times the
+    largest window's |work| has no direction and is passed over. Returns the windows' work [J]
+    and the number of sign changes between successive directed windows (paper section IV: in
+    (D) "the direction of power flow changed every 10 s or so").
+    """
+    edges = np.asarray(edges, dtype=float)
+    if edges.size < 2:
+        return np.zeros(0), 0
+    windows = np.diff(np.interp(edges, np.asarray(t, dtype=float),
+                                np.asarray(work_j, dtype=float)))
+    mag = np.abs(windows)
+    signs = np.sign(windows[mag >= floor * mag.max()]) if mag.max() > 0 else np.zeros(0)
+    return windows, int(np.count_nonzero(signs[1:] != signs[:-1]))
+
+
 def summary_stats(x: np.ndarray) -> dict[str, float | int | None]:
     """n, mean and SD (ddof 1) of the finite values (None when there are none)."""
     x = np.asarray(x, dtype=float)
