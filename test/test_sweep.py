@@ -87,7 +87,8 @@ def test_a_failed_cell_is_reported_and_a_rerun_skips_finished_cells(tmp_path, ca
      'must be a number'),
     ('seed: 1\npopulation: {table_ii: [SCI2]}\ngrid: {protocol.estimator: [state, kalman]}\n',
      "grid.protocol.estimator: 'kalman' refused: must be one of state, footswitch, anchored"),
-    ('seed: 1\npopulation: {table_ii: [SCI2]}\ngrid: {protocol.trainer_assist_replay: [0.2, 1.5]}\n',
+    ('seed: 1\npopulation: {table_ii: [SCI2]}\n'
+     'grid: {protocol.trainer_assist_replay: [0.2, 1.5]}\n',
      "grid.protocol.trainer_assist_replay: 1.5 refused: must be in [0.0, 1.0]"),
 ])
 def test_a_bad_spec_names_the_key_and_runs_nothing(tmp_path, capsys, text, where):
@@ -126,12 +127,14 @@ def test_the_summary_counts_each_finding_per_person_and_by_impairment(tmp_path):
     holds = {'B': {'work_pam_j': -5, 'amplitude_sd_m': 0.001},
              'C': {'work_pam_j': 3, 'amplitude_sd_m': 0.001, 'replay_lag_sd': 0.02,
                    'phase_error_sd': 0.01},
-             'D': {'amplitude_sd_m': 0.004}, 'E': {'work_pogo_j': -1},
+             'D': {'amplitude_sd_m': 0.004, 'power_reversals_pam': 2, 'start_s': 10,
+                   'end_s': 50}, 'E': {'work_pogo_j': -1},
              'F': {'work_pogo_j': 2}}
     fails = {'B': {'work_pam_j': 1, 'amplitude_sd_m': 0.003},
              'C': {'work_pam_j': -3, 'amplitude_sd_m': 0.003, 'replay_lag_sd': 0.2,
                    'phase_error_sd': 0.01},
-             'D': {'amplitude_sd_m': 0.002}, 'E': {'work_pogo_j': 1},
+             'D': {'amplitude_sd_m': 0.002, 'power_reversals_pam': 1, 'start_s': 10,
+                   'end_s': 60}, 'E': {'work_pogo_j': 1},
              'F': {'work_pogo_j': -2}}
     people = {'P1': {'impairment': 0.0, 'coupling': 0.1, **holds},
               'P2': {'impairment': 0.6, 'coupling': 0.4, **fails},
@@ -142,8 +145,12 @@ def test_the_summary_counts_each_finding_per_person_and_by_impairment(tmp_path):
     s = summarize(rows, ['replay.feedback_gain'])['settings']['k=2.5']
     assert s['people'] == 4 and s['complete'] == 2
     for name in ('amplitude_sd_D_gt_B', 'amplitude_sd_D_gt_C', 'B_dissipates', 'E_dissipates',
-                 'C_delivers', 'F_delivers', 'C_holds_sync'):
+                 'C_delivers', 'F_delivers', 'C_holds_sync', 'D_power_reverses'):
         assert s['findings'][name]['fraction'] == 0.5, name
+    # Results of a version before a measure existed: that finding is not counted as failed.
+    old = [{k: v for k, v in r.items() if k != 'power_reversals_pam'} for r in rows]
+    assert summarize(old, ['replay.feedback_gain'])['settings']['k=2.5']['findings'][
+        'D_power_reverses']['fraction'] is None
     assert s['by_impairment']['[0.0, 0.15)'] == {'people': 1, **{
         n: 1.0 for n in s['findings']}}
     assert s['by_impairment']['[0.45, 1.0)']['people'] == 1

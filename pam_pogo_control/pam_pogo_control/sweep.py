@@ -484,8 +484,19 @@ def _f(row: dict[str, Any], key: str) -> float:
         return math.nan
 
 
+def _reverses(row: dict[str, Any], interval_s: float) -> bool | None:
+    """The condition's PAM power flow turned at least once and on average every
+    ``interval_s`` (its duration over the reversals plus one); None when not measured (the
+    results of a version before the measure)."""
+    turns = _f(row, 'power_reversals_pam')
+    if math.isnan(turns):
+        return None
+    duration = _f(row, 'end_s') - _f(row, 'start_s')
+    return turns >= 1 and duration / (turns + 1) <= interval_s
+
+
 FINDINGS = {
-    # name: (description, test on one person's conditions {cond: row})
+    # name: (description, test on one person's conditions {cond: row}; None: not measured)
     'amplitude_sd_D_gt_B': ('amplitude SD of D above B (beats without synchronization)',
                             lambda c: _f(c['D'], 'amplitude_sd_m') > _f(c['B'], 'amplitude_sd_m')),
     'amplitude_sd_D_gt_C': ('amplitude SD of D above C',
@@ -498,11 +509,21 @@ FINDINGS = {
                    lambda c: _f(c['C'], 'work_pam_j') > 0),
     'F_delivers': ('POGO delivers power in replay (F: work > 0)',
                    lambda c: _f(c['F'], 'work_pogo_j') > 0),
+    'D_power_reverses': ('PAM\'s power flow in D changes direction at least every 20 s on '
+                         'average (the paper: "every 10 s or so")',
+                         lambda c: _reverses(c['D'], 20.0)),
     'C_holds_sync': ('synchronized replay holds the walker (C: replay lag SD < 5 % and '
                      'estimator error SD < 3 % of a cycle)',
                      lambda c: _f(c['C'], 'replay_lag_sd') < 0.05 and
                      _f(c['C'], 'phase_error_sd') < 0.03),
 }
+
+
+def _fraction(test: Any, people: Any) -> float | None:
+    """The fraction of ``people`` (each {cond: row}) for whom a finding holds, of those it
+    could be tested on; None when nobody."""
+    holds = [bool(h) for h in map(test, people) if h is not None]
+    return float(np.mean(holds)) if holds else None
 
 
 def summarize(rows: list[dict[str, Any]], grid_keys: list[str]) -> dict[str, Any]:
@@ -518,9 +539,8 @@ def summarize(rows: list[dict[str, Any]], grid_keys: list[str]) -> dict[str, Any
         entry: dict[str, Any] = {'people': len(people), 'complete': len(complete),
                                  'findings': {}, 't_tests': {}}
         for name, (text, test) in FINDINGS.items():
-            holds = [bool(test(c)) for c in complete.values()]
             entry['findings'][name] = {'description': text,
-                                       'fraction': float(np.mean(holds)) if holds else None}
+                                       'fraction': _fraction(test, complete.values())}
         for a, b in (('D', 'B'), ('D', 'C')):
             x = np.array([_f(c[a], 'amplitude_sd_m') for c in complete.values()])
             y = np.array([_f(c[b], 'amplitude_sd_m') for c in complete.values()])
@@ -533,7 +553,8 @@ def summarize(rows: list[dict[str, Any]], grid_keys: list[str]) -> dict[str, Any
         means = {}
         for cond in 'ABCDEF':
             for key in ('phase_lag_sd_pct', 'work_pam_j', 'work_pogo_j', 'amplitude_sd_m',
-                        'phase_error_rms', 'phase_error_sd', 'replay_lag_sd'):
+                        'phase_error_rms', 'phase_error_sd', 'replay_lag_sd',
+                        'power_reversals_pam'):
                 v = np.array([_f(c[cond], key) for c in complete.values() if cond in c])
                 v = v[np.isfinite(v)]
                 if v.size:
@@ -560,8 +581,7 @@ def _fractions_by(people: dict[str, dict[str, dict[str, Any]]], trait: str,
         group = [c for c in people.values() if lo <= _f(c['A'], trait) < hi]
         out[f'[{lo}, {hi})'] = {
             'people': len(group),
-            **{name: (float(np.mean([bool(test(c)) for c in group])) if group else None)
-               for name, (_, test) in FINDINGS.items()}}
+            **{name: _fraction(test, group) for name, (_, test) in FINDINGS.items()}}
     return out
 
 
