@@ -151,7 +151,6 @@ def cumulative_work(t: np.ndarray, power_w: np.ndarray) -> np.ndarray:
                                 initial=0.0, axis=0)
 
 
-
 def flow_windows(t: np.ndarray, window_s: float,
                  cycle_starts: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """Edges of the windows the power flow's direction is read over, and the gait cycles per
@@ -180,8 +179,8 @@ def power_flow_reversals(t: np.ndarray, work_j: np.ndarray, edges: np.ndarray,
     The work exchanged between consecutive ``edges`` (:func:`flow_windows`), from the
     cumulative ``work_j`` at times ``t``; a window exchanging less than ``floor`` times the
     largest window's |work| has no direction and is passed over. Returns the windows' work [J]
-    and the number of sign changes between successive directed windows (paper section IV: in
-    (D) "the direction of power flow changed every 10 s or so").
+    and the number of sign changes between successive directed windows (paper section IV.B:
+    in (D) "the direction of power flow changed every 10 s or so").
     """
     edges = np.asarray(edges, dtype=float)
     if edges.size < 2:
