@@ -296,9 +296,12 @@ def test_the_anchored_estimator_needs_a_heel_strike_and_reports_its_phase():
     assert m.out.estimator == 'anchored' and eng.anchor.strikes >= 4
     assert m.out.t_est == eng.anchor.phase(2999 * 0.002, eng.t_est)
     assert abs(phase.timing_error(m.out.t_est, truth[2999])) < 0.02
-    # The plant restarts (its steps and clock from 0): the old clock's strikes are forgotten.
+    # The plant restarts (its steps and clock from 0): the old clock's strikes are forgotten,
+    # the footswitch baseline's too (its phase is unknown again, not run from a future edge).
+    assert eng.footswitch.edges >= 4 and math.isfinite(eng.footswitch.phase(0.0))
     m.step(0, 0.0, pos[0], vel[0], True)
     assert eng.anchor.strikes == 0 and m.out.t_est == eng.t_est
+    assert eng.footswitch.edges == 0 and math.isnan(eng.footswitch.phase(0.0))
 
 
 def test_run_time_settings_keep_the_ceiling_and_reset_what_does_not_adapt():

@@ -238,9 +238,7 @@ class ReplayManager:
         if k < self._last_step:
             self._fs_last_step = -1   # the plant restarted
             if self.engine is not None:
-                self.engine.realign()
-                if self.engine.anchor is not None:
-                    self.engine.anchor.reset()    # its strikes are of the old clock
+                self.engine.restart()
         self._last_step = k
         self._last_t = t
         self._consume_footswitches(k)

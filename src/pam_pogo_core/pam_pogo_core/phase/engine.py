@@ -222,6 +222,16 @@ class ReplayEngine:
         """Start the next replay step in phase with the estimate (no initial jolt)."""
         self._align = True
 
+    def restart(self) -> None:
+        """The plant restarted (its steps and clock from 0): realign, and forget the heel
+        strikes, which are of the old clock (a phase extrapolated from them would run from
+        a strike in the future)."""
+        self.realign()
+        if self.anchor is not None:
+            self.anchor.reset()
+        if self.footswitch is not None:
+            self.footswitch.reset()
+
     def catch_up(self, steps: int) -> None:
         """Advance the timer over ``steps`` missed samples at the last speed."""
         if steps > 0 and self.speed > 0:
