@@ -157,6 +157,8 @@ class Cond:
     power_pogo: float = 0.0
     replaying: bool = False
     phase_error: float = 0.0       # constant T_est - true phase
+    taught_period_s: float = 0.0   # the replayed reference's T0 (0: none in the gait-phase stream)
+    sync: bool = False             # the replay synchronized (C), or at f0 (D)
 
 
 def write_session(path: Path, subject: str, conds: list[Cond], *, rate_hz: float = 200.0,
@@ -247,9 +249,12 @@ def write_session(path: Path, subject: str, conds: list[Cond], *, rate_hz: float
                 gt = GroundTruth(step=step, gait_phase=float(frac[i]), robot_attached=True)
                 stamp(gt, ti)
                 put(names.GROUND_TRUTH, gt, ti)
-                gp = GaitPhase(step=step, replaying=c.replaying,
+                gp = GaitPhase(step=step, replaying=c.replaying, sync=c.sync,
                                t_est=float((frac[i] + c.phase_error) % 1.0),
-                               t_rep=float((frac[i] + 2 * c.phase_error) % 1.0))
+                               t_rep=float((frac[i] + 2 * c.phase_error) % 1.0),
+                               error=-c.phase_error, speed=1.0 / c.period_s,
+                               nominal_speed=1.0 / c.taught_period_s if c.taught_period_s
+                               else 0.0)
                 stamp(gp, ti)
                 put(names.GAIT_PHASE, gp, ti)
                 step += 1
@@ -282,9 +287,11 @@ def three_conditions(rng: np.random.Generator, base: float, d_beat: float) -> li
         Cond('B', n, 1.0, base * (1 + 0.03 * rng.standard_normal(n)), np.full(n, 0.15),
              power_pam=-40.0),
         Cond('C', n, 1.0, 1.2 * base * (1 + 0.03 * rng.standard_normal(n)), np.full(n, 0.05),
-             power_pam=200.0, replaying=True, phase_error=0.02),
+             power_pam=200.0, replaying=True, phase_error=0.02, taught_period_s=1.05,
+             sync=True),
         Cond('D', n, 1.1, base * (1 + d_beat * np.sin(2 * np.pi * np.arange(n) / 7)),
-             0.05 + 0.09 * np.arange(n), power_pam=10.0, power_pogo=-20.0, replaying=True),
+             0.05 + 0.09 * np.arange(n), power_pam=10.0, power_pogo=-20.0, replaying=True,
+             taught_period_s=1.0),
     ]
 
 
@@ -315,8 +322,9 @@ def test_per_condition_measures_match_the_known_answers(report: tuple, subjects:
         assert set(conds) == {'B', 'C', 'D'}
         for label, a in ans.items():
             n = conds[label]
-            # B is not a replay: no phase estimate to score, and the report says so.
-            assert set(n['skipped']) == ({'phase_error'} if label == 'B' else set()), n['skipped']
+            # B is not a replay: no phase estimate or replay timing, and the report says so.
+            assert set(n['skipped']) == ({'phase_error', 'replay_timing'} if label == 'B'
+                                         else set()), n['skipped']
             # Partial cycles at the condition's edges are dropped: 14 built, 12 complete.
             assert n['cycles'] == 12
             k = np.rint((np.asarray(n['cycle_start_s']) - a['start_s']) / a['period_s'])
@@ -362,6 +370,18 @@ def test_per_condition_measures_match_the_known_answers(report: tuple, subjects:
         assert lag['mean'] == pytest.approx(0.04, abs=1e-6) and lag['sd'] < 1e-6
         assert 'replay_lag' not in conds['B']
         assert 'replaying' in conds['B']['skipped']['phase_error']
+        # The replay's timing from the gait-phase stream alone: C walked 1.0 s cycles against a
+        # 1.05 s teach (5 % quicker) with the timer 2 % ahead of its estimate; D 10 % slower.
+        timing = conds['C']['replay_timing']
+        assert timing['taught_period_s'] == pytest.approx(1.05)
+        assert timing['lead'] == pytest.approx(0.02, abs=1e-9)
+        assert timing['replay_speed_hz'] == pytest.approx(1.0)
+        assert timing['cadence_vs_taught'] == pytest.approx(1.05, rel=0.003)
+        assert conds['D']['replay_timing']['cadence_vs_taught'] == pytest.approx(1 / 1.1,
+                                                                                 rel=0.003)
+        assert conds['D']['replay_timing']['lead'] is None      # e has no mean without sync
+        assert 'replay_timing' not in conds['B']
+        assert 'replaying' in conds['B']['skipped']['replay_timing']
 
 
 def test_t_test_of_amplitude_sd_across_subjects(report: tuple, subjects: tuple) -> None:
@@ -399,6 +419,9 @@ def test_report_folder_has_json_csv_and_plots(report: tuple) -> None:
     assert float(table['SCI1', 'C']['replay_lag_sd']) < 1e-6
     assert float(table['SCI1', 'C']['phase_error_sd']) < 1e-6
     assert float(table['SCI1', 'C']['replay_lag_mean']) == pytest.approx(0.04, abs=1e-6)
+    assert float(table['SCI1', 'C']['replay_lead']) == pytest.approx(0.02, abs=1e-6)
+    assert float(table['SCI1', 'D']['cadence_vs_taught']) == pytest.approx(1 / 1.1, rel=0.003)
+    assert table['SCI1', 'B']['cadence_vs_taught'] == table['SCI1', 'D']['replay_lead'] == ''
     mean = np.genfromtxt(out / 'SCI1_B_mean_trajectory.csv', delimiter=',', names=True)
     assert mean.size == analysis.MEAN_CYCLE_SAMPLES
     assert np.ptp(mean['y_mean_m']) == pytest.approx(

@@ -36,6 +36,7 @@ MEASURES: dict[str, tuple[str, ...]] = {
     'gain_vs_lag': (KINEMATIC_STATE, FOOTSWITCHES),
     'work': (CYLINDER_STATES,),
     'phase_error': (GROUND_TRUTH, GAIT_PHASE),
+    'replay_timing': (GAIT_PHASE,),
     'emg': (EMG, FOOTSWITCHES),
     'assist': (ASSIST, CYLINDER_STATES),
 }
@@ -288,6 +289,12 @@ def analyze_condition(session: Session, seg: Segment, geom: Geometry, opts: Anal
                 # The replay against the walker: T_rep minus the walker's true phase (the
                 # synchronization's result, where phase_error is its estimator's).
                 num['replay_lag'] = phase_error_stats(wrap_phase(gp['t_rep'][rep][i_gp] - truth))
+    if 'replay_timing' in measures:
+        timing = _replay_timing(session, seg, cyc)
+        if isinstance(timing, str):
+            res.skipped['replay_timing'] = timing
+        else:
+            num['replay_timing'] = timing
     if 'emg' in measures:
         _emg_measure(session, seg, res)
     for name in ('walker_effort', 'trainer_share'):
@@ -297,6 +304,32 @@ def analyze_condition(session: Session, seg: Segment, geom: Geometry, opts: Anal
     if 'assist' in measures:
         _assist_measure(session, seg, res, power)
     return res
+
+
+def _replay_timing(session: Session, seg: Segment,
+                   cyc: LateralCycles | None) -> dict[str, float | None] | str:
+    """The replay's timing against the taught cadence, from the replay node's own stream (a rig
+    has it too): the reference's period T0 = 1 / f0, the timer's mean speed u, its mean lead
+    over the estimated phase (-e of eq. (3); synchronized replay only: without sync, as in D,
+    e sweeps the whole cycle and has no mean), and, with lateral cycles, the walker's cadence
+    relative to the taught one (T0 over the mean cycle period; above 1: quicker steps than
+    taught, section V). Synchronized, the P-law holds the mean lead at (f0 - f) / K: a walker
+    slower than the teach is led by the replay, and power flows into them. A reason (str) when
+    nothing was replayed."""
+    gp = session.series[GAIT_PHASE].window(seg.start_s, seg.end_s)
+    rep = gp['replaying'].astype(bool) & (gp['nominal_speed'] > 0)
+    if not rep.any():
+        return 'no replaying gait-phase sample in the condition'
+    f0 = float(gp['nominal_speed'][rep].mean())
+    synced = rep & gp['sync'].astype(bool)
+    out: dict[str, float | None] = {
+        'taught_period_s': 1.0 / f0,
+        'replay_speed_hz': float(gp['speed'][rep].mean()),
+        'lead': float(-gp['error'][synced].mean()) if synced.any() else None,
+        'cadence_vs_taught': None}
+    if cyc is not None and cyc.count >= 1:
+        out['cadence_vs_taught'] = 1.0 / (f0 * float(cyc.periods.mean()))
+    return out
 
 
 def _assist_measure(session: Session, seg: Segment, res: ConditionResult,

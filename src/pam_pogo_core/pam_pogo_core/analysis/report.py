@@ -274,6 +274,10 @@ def analyze(bags: Sequence[Path | str], out_dir: Path | str, *,
             'phase_error': 'T_est minus ground-truth phase, wrapped to [-0.5, 0.5) [cycle]',
             'replay_lag': 'T_rep minus ground-truth phase, wrapped to [-0.5, 0.5) [cycle]: '
                           'the replay against the walker',
+            'replay_timing': 'from /pam/gait_phase: taught_period_s = 1 / f0; lead = mean of '
+                             '-e (T_rep minus T_est) while synchronized [cycle]; '
+                             'cadence_vs_taught = T0 over the mean lateral cycle period '
+                             '(above 1: quicker than taught)',
         },
         'subjects': {
             subject: {
@@ -356,12 +360,14 @@ def write_tables(out: Path, results: Mapping[str, list[ConditionResult]]) -> lis
             perr = n.get('phase_error') or {}
             rlag = n.get('replay_lag') or {}
             reversals = (n.get('power_flow') or {}).get('reversals') or {}
+            timing = n.get('replay_timing') or {}
             rows.append([subject, c.segment.label, n['start_s'], n['end_s'], n.get('cycles', ''),
                          amp.get('mean', ''), amp.get('sd', ''), lag.get('mean', ''),
                          lag.get('sd', ''), gain.get('mean', ''), gain.get('sd', ''),
                          work.get('pam', ''), work.get('pogo', ''), perr.get('rms', ''),
                          perr.get('sd', ''), rlag.get('mean', ''), rlag.get('sd', ''),
-                         reversals.get('pam', ''), reversals.get('pogo', '')])
+                         reversals.get('pam', ''), reversals.get('pogo', ''),
+                         timing.get('cadence_vs_taught', ''), timing.get('lead', '')])
             if c.cycles is not None:
                 cols = ['start_s', 'period_s', 'amplitude_m', 'phase_lag_pct', 'gain']
                 k = c.cycles['amplitude_m'].size
@@ -415,7 +421,7 @@ def write_tables(out: Path, results: Mapping[str, list[ConditionResult]]) -> lis
                     'amplitude_sd_m', 'phase_lag_mean_pct', 'phase_lag_sd_pct', 'gain_mean',
                     'gain_sd', 'work_pam_j', 'work_pogo_j', 'phase_error_rms', 'phase_error_sd',
                     'replay_lag_mean', 'replay_lag_sd', 'power_reversals_pam',
-                    'power_reversals_pogo'])
+                    'power_reversals_pogo', 'cadence_vs_taught', 'replay_lead'])
         for r in rows:
             w.writerow(['' if v is None else (f'{v:.9g}' if isinstance(v, float) else v)
                         for v in r])

@@ -27,7 +27,7 @@ _FIELDS: dict[str, tuple[str, ...]] = {
     CYLINDER_STATES: ('length_m', 'pressure_a_pa', 'pressure_b_pa'),
     FOOTSWITCHES: ('left', 'right'),
     REFERENCE: ('position', 'pam_active', 'pogo_active'),
-    GAIT_PHASE: ('step', 't_est', 't_rep', 'replaying'),
+    GAIT_PHASE: ('step', 't_est', 't_rep', 'replaying', 'sync', 'error', 'speed', 'nominal_speed'),
     GROUND_TRUTH: ('step', 'gait_phase', 'robot_attached', 'pogo_attached', 'walker_effort',
                    'trainer_share'),
     EMG: ('data', 'samples_per_channel', 'sample_rate_hz', 'channel_names'),
