@@ -137,7 +137,7 @@ def test_the_summary_counts_each_finding_per_person_and_by_impairment(tmp_path):
     from pam_pogo_control.sweep import format_summary, plot_against, summarize
     holds = {'B': {'work_pam_j': -5, 'amplitude_sd_m': 0.001},
              'C': {'work_pam_j': 3, 'amplitude_sd_m': 0.001, 'replay_lag_sd': 0.02,
-                   'phase_error_sd': 0.01},
+                   'phase_error_sd': 0.01, 'replay_lead': 0.02, 'cadence_vs_taught': 0.95},
              'D': {'amplitude_sd_m': 0.004, 'power_reversals_pam': 2, 'start_s': 10,
                    'end_s': 50}, 'E': {'work_pogo_j': -1},
              'F': {'work_pogo_j': 2}}
@@ -175,5 +175,13 @@ def test_the_summary_counts_each_finding_per_person_and_by_impairment(tmp_path):
     text = format_summary({'settings': {'k=2.5': s}})
     assert 'mean work delivered by impairment [J]: C.work_pam_j | F.work_pogo_j' in text
     assert '[0.45, 1.0)    n=  1:   -3.0 |   -2.0' in text
+    # And the replay's timing (P2 has none recorded: a version before the measure).
+    timing = s['timing_by_impairment']
+    assert timing['[0.0, 0.15)'] == {'people': 1, 'C.replay_lead': 0.02,
+                                     'C.cadence_vs_taught': 0.95, 'F.replay_lead': None,
+                                     'F.cadence_vs_taught': None}
+    assert timing['[0.45, 1.0)']['C.replay_lead'] is None
+    assert 'mean replay timing by impairment' in text
+    assert '[0.0, 0.15)    n=  1:  +0.020 |  +0.950 |   n/a |   n/a' in text
     plot_against(rows, 'replay.feedback_gain', tmp_path / 'k.png')
     assert (tmp_path / 'k.png').stat().st_size > 5_000

@@ -28,7 +28,9 @@ legs were raised for them ``f.<key>`` and the settings), ``failed.csv`` (cells t
 with the error; retried on the next run),
 ``population/`` (each drawn person's subject file), ``summary.json`` (per setting: the fraction
 of people for whom each of the paper's findings holds, overall and by bins of impairment and of
-entrainment, and the paired t tests of the amplitude SD at population size),
+entrainment, per impairment bin the mean work delivered in C and F and the synchronized
+replay's timing there (lead, cadence against the taught one), and the paired t tests of the
+amplitude SD at population size),
 ``population_measures.png`` (the measures' distributions per condition and setting) and, for
 each numeric grid setting, ``against_<key>.png`` (the replay measures against it).
 
@@ -564,7 +566,7 @@ def summarize(rows: list[dict[str, Any]], grid_keys: list[str]) -> dict[str, Any
         for cond in 'ABCDEF':
             for key in ('phase_lag_sd_pct', 'work_pam_j', 'work_pogo_j', 'amplitude_sd_m',
                         'phase_error_rms', 'phase_error_sd', 'replay_lag_sd',
-                        'power_reversals_pam'):
+                        'power_reversals_pam', 'replay_lead', 'cadence_vs_taught'):
                 mean = _finite_mean(_f(c[cond], key) for c in complete.values() if cond in c)
                 if mean is not None:
                     means[f'{cond}.{key}'] = mean
@@ -573,7 +575,8 @@ def summarize(rows: list[dict[str, Any]], grid_keys: list[str]) -> dict[str, Any
                                                IMPAIRMENT_BINS)
         entry['by_entrainment'] = _fractions_by(complete, 'subject.phase_coupling_hz',
                                                 ENTRAINMENT_BINS)
-        entry['work_by_impairment'] = _work_by_impairment(complete)
+        entry['work_by_impairment'] = _means_by_impairment(complete, DELIVERED_WORK)
+        entry['timing_by_impairment'] = _means_by_impairment(complete, REPLAY_TIMING)
         out['settings'][sid] = entry
     return out
 
@@ -610,14 +613,20 @@ def _fractions_by(people: dict[str, dict[str, dict[str, Any]]], trait: str,
 #: delivered to participants with SCI than the unimpaired" in C; "more power assistance with
 #: SCI individuals" in F): PAM's work in C and POGO's in F.
 DELIVERED_WORK = (('C', 'work_pam_j'), ('F', 'work_pogo_j'))
+#: What sets that power's sign for a walker who keeps their own rhythm: the synchronized
+#: replay's lead over them (the P-law holds it at (f0 - f) / K) and their cadence against the
+#: taught one (analysis measure replay_timing).
+REPLAY_TIMING = (('C', 'replay_lead'), ('C', 'cadence_vs_taught'), ('F', 'replay_lead'),
+                 ('F', 'cadence_vs_taught'))
 
 
-def _work_by_impairment(people: dict[str, dict[str, dict[str, Any]]]) -> dict[str, Any]:
+def _means_by_impairment(people: dict[str, dict[str, dict[str, Any]]],
+                         columns: tuple[tuple[str, str], ...]) -> dict[str, Any]:
     """Per impairment bin (:data:`IMPAIRMENT_BINS`): how many people, and the mean of each
-    :data:`DELIVERED_WORK` [J] over those measured (None: nobody)."""
+    (condition, column) over those measured (None: nobody)."""
     return {label: {'people': len(group),
                     **{f'{cond}.{key}': _finite_mean(_f(c[cond], key) for c in group)
-                       for cond, key in DELIVERED_WORK}}
+                       for cond, key in columns}}
             for label, group in _binned(people, 'subject.impairment', IMPAIRMENT_BINS).items()}
 
 
@@ -638,11 +647,16 @@ def format_summary(summary: dict[str, Any]) -> str:
                 cells_ = ' | '.join('  n/a' if g[n] is None else f'{100 * g[n]:4.0f}%'
                                     for n in names)
                 lines.append(f'    {group:14s} n={g["people"]:3d}: {cells_}')
-        keys = [f'{c}.{k}' for c, k in DELIVERED_WORK]
-        lines.append('  mean work delivered by impairment [J]: ' + ' | '.join(keys))
-        for group, g in e.get('work_by_impairment', {}).items():
-            cells_ = ' | '.join('  n/a' if g[k] is None else f'{g[k]:6.1f}' for k in keys)
-            lines.append(f'    {group:14s} n={g["people"]:3d}: {cells_}')
+        for title, key, columns, fmt in (
+                ('mean work delivered by impairment [J]', 'work_by_impairment',
+                 DELIVERED_WORK, '{:6.1f}'),
+                ('mean replay timing by impairment (lead [cycle], cadence / taught)',
+                 'timing_by_impairment', REPLAY_TIMING, '{:+7.3f}')):
+            keys = [f'{c}.{k}' for c, k in columns]
+            lines.append(f'  {title}: ' + ' | '.join(keys))
+            for group, g in e.get(key, {}).items():
+                cells_ = ' | '.join('  n/a' if g[k] is None else fmt.format(g[k]) for k in keys)
+                lines.append(f'    {group:14s} n={g["people"]:3d}: {cells_}')
     if summary.get('failed'):
         lines.append(f'failed cells ({len(summary["failed"])}): {", ".join(summary["failed"])} '
                      '(failed.csv; a rerun retries them)')
