@@ -90,6 +90,18 @@ def test_the_trainers_request_is_their_share_of_the_legs_drive_within_0_1():
     assert trainers_request([[0.0, -0.2, 0.0]]) == 0.0
 
 
+def test_f_raises_the_legs_by_the_request_or_fully_when_fixed_without_claiming_one():
+    from pam_pogo_control.protocol import f_legs
+    shares = [[0.9, 0.2, 0.4], [0.0, 0.3, 0.1]]          # request 0.25
+    assert f_legs('trainers', 1.3, -0.01, shares) == {
+        'adjust': 'trainers', 'trainers_request': 0.25, 'amplitude_scale': 1.075,
+        'knee_offset_m': -0.0025}
+    # Fixed: the full adjustment whatever the trainers did, and no request recorded.
+    assert f_legs('fixed', 1.3, -0.01, shares) == {
+        'adjust': 'fixed', 'trainers_request': None, 'amplitude_scale': 1.3,
+        'knee_offset_m': -0.01}
+
+
 def check_beats(conditions: dict) -> None:
     # Without synchronization the robot's replay and the walker's steps drift apart: the phase
     # error between the walker's estimated phase and the replay's (GaitPhase e) spreads far more

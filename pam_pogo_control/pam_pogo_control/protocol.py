@@ -118,6 +118,22 @@ def trainers_request(shares: list[Any]) -> float:
     return min(1.0, max(0.0, sum(legs) / len(legs)))
 
 
+def f_legs(f_adjust: str, amplitude_scale: float, knee_offset_m: float,
+           shares: list[Any]) -> dict[str, Any]:
+    """How condition F raises the legs (protocol.json's F ``legs``): with ``f_adjust``
+    'trainers', by the trainers' request r (:func:`trainers_request`), the amplitude scale
+    ``1 + (amplitude_scale - 1) r`` and the knee offset ``knee_offset_m r``; with 'fixed', the
+    full adjustment, and no request (None: nobody was asked)."""
+    if f_adjust == 'trainers':
+        request: float | None = round(trainers_request(shares), 4)
+        r = request
+    else:
+        request, r = None, 1.0
+    return {'adjust': f_adjust, 'trainers_request': request,
+            'amplitude_scale': round(1.0 + (amplitude_scale - 1.0) * r, 4),
+            'knee_offset_m': round(knee_offset_m * r, 5)}
+
+
 class ProtocolError(RuntimeError):
     """A step of the protocol was refused or timed out (the message says which and why)."""
 
@@ -251,11 +267,9 @@ class ProtocolScript:
 
         def setup_f() -> None:
             self.set_plant(walker__trainer_assist=o.trainer_assist_replay)
-            request = trainers_request(shares) if o.f_adjust == 'trainers' else 1.0
-            legs.update(adjust=o.f_adjust, trainers_request=round(request, 4),
-                        amplitude_scale=round(1.0 + (o.f_amplitude_scale - 1.0) * request, 4),
-                        knee_offset_m=round(o.f_knee_offset_m * request, 5))
-            if o.f_adjust == 'trainers':
+            legs.update(f_legs(o.f_adjust, o.f_amplitude_scale, o.f_knee_offset_m, shares))
+            request = legs['trainers_request']
+            if request is not None:
                 print(f'  trainers\' request {request:.2f}: legs\' amplitude '
                       f'x{legs["amplitude_scale"]:.3f}, knee offset '
                       f'{1e3 * legs["knee_offset_m"]:+.1f} mm', flush=True)
