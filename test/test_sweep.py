@@ -182,6 +182,6 @@ def test_the_summary_counts_each_finding_per_person_and_by_impairment(tmp_path):
                                      'F.cadence_vs_taught': None}
     assert timing['[0.45, 1.0)']['C.replay_lead'] is None
     assert 'mean replay timing by impairment' in text
-    assert '[0.0, 0.15)    n=  1:  +0.020 |  +0.950 |   n/a |   n/a' in text
+    assert '[0.0, 0.15)    n=  1:  0.020 |  0.950 |   n/a |   n/a' in text
     plot_against(rows, 'replay.feedback_gain', tmp_path / 'k.png')
     assert (tmp_path / 'k.png').stat().st_size > 5_000

@@ -124,12 +124,9 @@ def f_legs(f_adjust: str, amplitude_scale: float, knee_offset_m: float,
     'trainers', by the trainers' request r (:func:`trainers_request`), the amplitude scale
     ``1 + (amplitude_scale - 1) r`` and the knee offset ``knee_offset_m r``; with 'fixed', the
     full adjustment, and no request (None: nobody was asked)."""
-    if f_adjust == 'trainers':
-        request: float | None = round(trainers_request(shares), 4)
-        r = request
-    else:
-        request, r = None, 1.0
-    return {'adjust': f_adjust, 'trainers_request': request,
+    r = trainers_request(shares) if f_adjust == 'trainers' else 1.0
+    return {'adjust': f_adjust,
+            'trainers_request': round(r, 4) if f_adjust == 'trainers' else None,
             'amplitude_scale': round(1.0 + (amplitude_scale - 1.0) * r, 4),
             'knee_offset_m': round(knee_offset_m * r, 5)}
 

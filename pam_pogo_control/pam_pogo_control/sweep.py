@@ -651,7 +651,7 @@ def format_summary(summary: dict[str, Any]) -> str:
                 ('mean work delivered by impairment [J]', 'work_by_impairment',
                  DELIVERED_WORK, '{:6.1f}'),
                 ('mean replay timing by impairment (lead [cycle], cadence / taught)',
-                 'timing_by_impairment', REPLAY_TIMING, '{:+7.3f}')):
+                 'timing_by_impairment', REPLAY_TIMING, '{:6.3f}')):
             keys = [f'{c}.{k}' for c, k in columns]
             lines.append(f'  {title}: ' + ' | '.join(keys))
             for group, g in e.get(key, {}).items():
