@@ -159,6 +159,8 @@ class Cond:
     phase_error: float = 0.0       # constant T_est - true phase
     taught_period_s: float = 0.0   # the replayed reference's T0 (0: none in the gait-phase stream)
     sync: bool = False             # the replay synchronized (C), or at f0 (D)
+    ref_scale: float = 1.1         # the replayed reference's lateral: ref_scale y ...
+    ref_lead_frac: float = 0.0     # ... that many cycles ahead of the body
 
 
 def write_session(path: Path, subject: str, conds: list[Cond], *, rate_hz: float = 200.0,
@@ -215,6 +217,8 @@ def write_session(path: Path, subject: str, conds: list[Cond], *, rate_hz: float
             # Continuous waveform: every cycle starts and ends at y = -0.02 (the rightmost
             # position); its peak is 2 A_k higher, so its amplitude is exactly A_k.
             y = -0.02 + c.amplitudes_m[k] * (1 - np.cos(2 * np.pi * frac))
+            y_ref = c.ref_scale * (-0.02 + c.amplitudes_m[k] * (
+                1 - np.cos(2 * np.pi * (frac + c.ref_lead_frac))))
             x = 0.005 * np.sin(4 * np.pi * phase)
             wl = 2 * np.pi / c.period_s
             lengths = 0.6 + 0.02 * np.sin(wl * (tt - start))[:, None] * np.linspace(0.5, 1.5, 10)
@@ -242,7 +246,7 @@ def write_session(path: Path, subject: str, conds: list[Cond], *, rate_hz: float
                 put(names.FOOTSWITCHES, fsw, ti)
                 ref = ReferenceState(step=step, pam_active=c.replaying)
                 rp = np.zeros(9)
-                rp[1] = 1.1 * y[i]
+                rp[1] = y_ref[i]
                 ref.position = rp.tolist()
                 stamp(ref, ti)
                 put(names.REFERENCE, ref, ti)
@@ -288,7 +292,7 @@ def three_conditions(rng: np.random.Generator, base: float, d_beat: float) -> li
              power_pam=-40.0),
         Cond('C', n, 1.0, 1.2 * base * (1 + 0.03 * rng.standard_normal(n)), np.full(n, 0.05),
              power_pam=200.0, replaying=True, phase_error=0.02, taught_period_s=1.05,
-             sync=True),
+             sync=True, ref_scale=0.8, ref_lead_frac=0.05),
         Cond('D', n, 1.1, base * (1 + d_beat * np.sin(2 * np.pi * np.arange(n) / 7)),
              0.05 + 0.09 * np.arange(n), power_pam=10.0, power_pogo=-20.0, replaying=True,
              taught_period_s=1.0),
@@ -382,6 +386,16 @@ def test_per_condition_measures_match_the_known_answers(report: tuple, subjects:
         assert conds['D']['replay_timing']['lead'] is None      # e has no mean without sync
         assert 'replay_timing' not in conds['B']
         assert 'replaying' in conds['B']['skipped']['replay_timing']
+        # The body against the replayed reference: C's reference is 0.8 of the body's motion and
+        # 5 % of a cycle ahead of it, D's 1.1 of it in phase; B replays none.
+        vs = conds['C']['lateral_vs_reference']
+        assert vs['sd_ratio'] == pytest.approx(1 / 0.8, rel=0.02)
+        assert vs['first_harmonic_ratio'] == pytest.approx(1 / 0.8, rel=0.02)
+        assert vs['reference_lead'] == pytest.approx(0.05, abs=0.003)
+        vs = conds['D']['lateral_vs_reference']
+        assert vs['sd_ratio'] == pytest.approx(1 / 1.1, rel=1e-6)
+        assert vs['reference_lead'] == pytest.approx(0.0, abs=0.003)
+        assert conds['B']['lateral_vs_reference'] is None
 
 
 def test_t_test_of_amplitude_sd_across_subjects(report: tuple, subjects: tuple) -> None:
@@ -422,6 +436,9 @@ def test_report_folder_has_json_csv_and_plots(report: tuple) -> None:
     assert float(table['SCI1', 'C']['replay_lead']) == pytest.approx(0.02, abs=1e-6)
     assert float(table['SCI1', 'D']['cadence_vs_taught']) == pytest.approx(1 / 1.1, rel=0.003)
     assert table['SCI1', 'B']['cadence_vs_taught'] == table['SCI1', 'D']['replay_lead'] == ''
+    assert float(table['SCI1', 'C']['lateral_sd_vs_reference']) == pytest.approx(1.25, rel=0.02)
+    assert float(table['SCI1', 'C']['reference_lead_lateral']) == pytest.approx(0.05, abs=0.003)
+    assert table['SCI1', 'B']['lateral_sd_vs_reference'] == ''
     mean = np.genfromtxt(out / 'SCI1_B_mean_trajectory.csv', delimiter=',', names=True)
     assert mean.size == analysis.MEAN_CYCLE_SAMPLES
     assert np.ptp(mean['y_mean_m']) == pytest.approx(

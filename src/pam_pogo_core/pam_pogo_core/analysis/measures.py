@@ -239,6 +239,8 @@ def analyze_condition(session: Session, seg: Segment, geom: Geometry, opts: Anal
                     num['phase_lag_pct']['per_cycle'] = [round(float(v), 3) for v in lags]
         res.cycles = cycles
         num['lateral_amplitude_per_cycle_m'] = [round(float(a), 6) for a in amps]
+        if res.lateral is not None:
+            num['lateral_vs_reference'] = _lateral_vs_reference(res.lateral, cyc)
     if 'work' in measures and power is not None:
         sel = (power['t'] >= seg.start_s) & (power['t'] < seg.end_s)
         if sel.sum() < 2:
@@ -300,6 +302,36 @@ def analyze_condition(session: Session, seg: Segment, geom: Geometry, opts: Anal
     if 'assist' in measures:
         _assist_measure(session, seg, res, power)
     return res
+
+
+def _lateral_vs_reference(lat: dict[str, np.ndarray], cyc: LateralCycles
+                          ) -> dict[str, float | int] | None:
+    """The body's lateral motion against the reference PAM replayed, over the samples where it
+    replayed one: the SD ratio body / reference (the paper's sign of the "sort of resonance",
+    its Discussion: "the larger amplitude of resulting lateral pelvic motion compared to the
+    desired trajectory"), the same ratio of the first harmonics at the mean cycle frequency, and
+    the reference's first-harmonic lead over the body [cycles, wrapped to [-0.5, 0.5)]. None
+    without a replayed reference (or fewer than two cycles' worth of its samples)."""
+    yd = lat['y_desired']
+    sel = np.isfinite(yd)
+    period = float(cyc.periods.mean())
+    t = lat['t'][sel]
+    if t.size < 2 or t[-1] - t[0] < 2.0 * period:
+        return None
+    y = lat['y'][sel]
+    yd = yd[sel]
+    sd_ref = float(np.std(yd))
+    if sd_ref <= 0.0:
+        return None
+    basis = np.exp(-2j * np.pi * t / period)
+    h_body = complex(np.mean((y - y.mean()) * basis))
+    h_ref = complex(np.mean((yd - yd.mean()) * basis))
+    ratio = h_ref / h_body if abs(h_body) > 0.0 else 0j
+    return {'samples': int(t.size),
+            'sd_ratio': float(np.std(y)) / sd_ref,
+            'first_harmonic_ratio': abs(h_body) / abs(h_ref) if abs(h_ref) > 0.0 else None,
+            'reference_lead': float(wrap_phase(np.angle(ratio) / (2.0 * np.pi)))
+            if abs(ratio) > 0.0 else None}
 
 
 def _replay_timing(session: Session, seg: Segment, cyc: LateralCycles | None,

@@ -361,13 +361,15 @@ def write_tables(out: Path, results: Mapping[str, list[ConditionResult]]) -> lis
             rlag = n.get('replay_lag') or {}
             reversals = (n.get('power_flow') or {}).get('reversals') or {}
             timing = n.get('replay_timing') or {}
+            vs_ref = n.get('lateral_vs_reference') or {}
             rows.append([subject, c.segment.label, n['start_s'], n['end_s'], n.get('cycles', ''),
                          amp.get('mean', ''), amp.get('sd', ''), lag.get('mean', ''),
                          lag.get('sd', ''), gain.get('mean', ''), gain.get('sd', ''),
                          work.get('pam', ''), work.get('pogo', ''), perr.get('rms', ''),
                          perr.get('sd', ''), rlag.get('mean', ''), rlag.get('sd', ''),
                          reversals.get('pam', ''), reversals.get('pogo', ''),
-                         timing.get('cadence_vs_taught', ''), timing.get('lead', '')])
+                         timing.get('cadence_vs_taught', ''), timing.get('lead', ''),
+                         vs_ref.get('sd_ratio', ''), vs_ref.get('reference_lead', '')])
             if c.cycles is not None:
                 cols = ['start_s', 'period_s', 'amplitude_m', 'phase_lag_pct', 'gain']
                 k = c.cycles['amplitude_m'].size
@@ -421,7 +423,8 @@ def write_tables(out: Path, results: Mapping[str, list[ConditionResult]]) -> lis
                     'amplitude_sd_m', 'phase_lag_mean_pct', 'phase_lag_sd_pct', 'gain_mean',
                     'gain_sd', 'work_pam_j', 'work_pogo_j', 'phase_error_rms', 'phase_error_sd',
                     'replay_lag_mean', 'replay_lag_sd', 'power_reversals_pam',
-                    'power_reversals_pogo', 'cadence_vs_taught', 'replay_lead'])
+                    'power_reversals_pogo', 'cadence_vs_taught', 'replay_lead',
+                    'lateral_sd_vs_reference', 'reference_lead_lateral'])
         for r in rows:
             w.writerow(['' if v is None else (f'{v:.9g}' if isinstance(v, float) else v)
                         for v in r])
