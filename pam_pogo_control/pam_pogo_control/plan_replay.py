@@ -165,15 +165,13 @@ class SwingComparison:
 def planned_pose(out: plan_cli.PlanOutput, t: np.ndarray) -> np.ndarray:
     """The planned pelvis pose (n, 5) at swing times t, in the exported reference's terms
     (the midline and the cycle-mean translation taken off as ``export.planned_cycle`` does;
-    the reference itself differs from it by the closure ramp, mm)."""
+    the reference itself differs from it by the closure ramp, mm; the export's report, not a
+    second build of the cycle)."""
     from pam_pogo_core.geometry import load_geometry
-    from pam_pogo_core.planner.export import planned_cycle, task_vectors
+    from pam_pogo_core.planner.export import task_vectors
 
-    planner, roll = out.planner, out.result.rollout
-    traj = MeanTrajectory.load(out.reference_path)
+    planner, roll, report = out.planner, out.result.rollout, out.export
     geom = load_geometry()
-    _, report = planned_cycle(roll, planner.reference, planner.model, samples=traj.samples,
-                              geometry=geom)
     q = np.stack([np.interp(t, roll.t, roll.q[:, j]) for j in range(roll.q.shape[1])], axis=1)
     pose = (task_vectors(q, planner.reference.stance_leg(t), planner.model, geom)
             - report.midline)[:, _POSE]

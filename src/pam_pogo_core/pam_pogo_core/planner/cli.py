@@ -20,7 +20,7 @@ import numpy as np
 from pam_pogo_core.errors import PamPogoError
 from pam_pogo_core.geometry import load_geometry
 from pam_pogo_core.planner.device import device_report
-from pam_pogo_core.planner.export import export_reference
+from pam_pogo_core.planner.export import ExportReport, export_reference
 from pam_pogo_core.planner.model import HATS, HumanModel
 from pam_pogo_core.planner.normative import NormativeGait, SwingReference
 from pam_pogo_core.planner.passive import load_passive_params
@@ -271,6 +271,7 @@ class PlanOutput:
     out: Path
     reference_path: Path
     files: list[Path]
+    export: ExportReport          # how the reference was cut from the rollout (midline, mean)
 
 
 def output_files(args: argparse.Namespace) -> tuple[Path, list[Path]]:
@@ -322,8 +323,8 @@ def plan(args: argparse.Namespace) -> PlanOutput:
         print(f'wrote {f}')
     print(f'replay it: /replay/load_reference with path {ref_path.resolve()} '
           f'(period {report.period_s:.3f} s)')
-    return PlanOutput(planner, result, summary, device, out, ref_path, [*pngs, files[2],
-                                                                         ref_path])
+    return PlanOutput(planner, result, summary, device, out, ref_path,
+                      [*pngs, files[2], ref_path], report)
 
 
 def check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
