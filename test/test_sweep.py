@@ -137,13 +137,14 @@ def test_the_summary_counts_each_finding_per_person_and_by_impairment(tmp_path):
     from pam_pogo_control.sweep import format_summary, plot_against, summarize
     holds = {'B': {'work_pam_j': -5, 'amplitude_sd_m': 0.001},
              'C': {'work_pam_j': 3, 'amplitude_sd_m': 0.001, 'replay_lag_sd': 0.02,
-                   'phase_error_sd': 0.01, 'replay_lead': 0.02, 'cadence_vs_taught': 0.95},
+                   'phase_error_sd': 0.01, 'replay_lead': 0.02, 'cadence_vs_taught': 0.95,
+                   'gain_mean': 1.1, 'lateral_sd_vs_reference': 1.05},
              'D': {'amplitude_sd_m': 0.004, 'power_reversals_pam': 2, 'start_s': 10,
                    'end_s': 50}, 'E': {'work_pogo_j': -1},
              'F': {'work_pogo_j': 2}}
     fails = {'B': {'work_pam_j': 1, 'amplitude_sd_m': 0.003},
              'C': {'work_pam_j': -3, 'amplitude_sd_m': 0.003, 'replay_lag_sd': 0.2,
-                   'phase_error_sd': 0.01},
+                   'phase_error_sd': 0.01, 'gain_mean': 0.9, 'lateral_sd_vs_reference': 0.95},
              'D': {'amplitude_sd_m': 0.002, 'power_reversals_pam': 1, 'start_s': 10,
                    'end_s': 60}, 'E': {'work_pogo_j': 1},
              'F': {'work_pogo_j': -2}}
@@ -156,12 +157,15 @@ def test_the_summary_counts_each_finding_per_person_and_by_impairment(tmp_path):
     s = summarize(rows, ['replay.feedback_gain'])['settings']['k=2.5']
     assert s['people'] == 4 and s['complete'] == 2
     for name in ('amplitude_sd_D_gt_B', 'amplitude_sd_D_gt_C', 'B_dissipates', 'E_dissipates',
-                 'C_delivers', 'F_delivers', 'C_holds_sync', 'D_power_reverses'):
+                 'C_delivers', 'F_delivers', 'C_holds_sync', 'D_power_reverses',
+                 'C_gain_above_B', 'C_body_outruns_reference'):
         assert s['findings'][name]['fraction'] == 0.5, name
     # Results of a version before a measure existed: that finding is not counted as failed.
-    old = [{k: v for k, v in r.items() if k != 'power_reversals_pam'} for r in rows]
-    assert summarize(old, ['replay.feedback_gain'])['settings']['k=2.5']['findings'][
-        'D_power_reverses']['fraction'] is None
+    old = [{k: v for k, v in r.items() if k not in ('power_reversals_pam',
+                                                       'lateral_sd_vs_reference')} for r in rows]
+    old_findings = summarize(old, ['replay.feedback_gain'])['settings']['k=2.5']['findings']
+    assert old_findings['D_power_reverses']['fraction'] is None
+    assert old_findings['C_body_outruns_reference']['fraction'] is None
     assert s['by_impairment']['[0.0, 0.15)'] == {'people': 1, **{
         n: 1.0 for n in s['findings']}}
     assert s['by_impairment']['[0.45, 1.0)']['people'] == 1

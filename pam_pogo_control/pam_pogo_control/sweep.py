@@ -507,6 +507,12 @@ def _reverses(row: dict[str, Any], interval_s: float) -> bool | None:
     return turns >= 1 and duration / (turns + 1) <= interval_s
 
 
+def _above(row: dict[str, Any], key: str, limit: float) -> bool | None:
+    """``row[key] > limit``; None when not measured (empty, or a version before the measure)."""
+    v = _f(row, key)
+    return None if math.isnan(v) else v > limit
+
+
 FINDINGS = {
     # name: (description, test on one person's conditions {cond: row}; None: not measured)
     'amplitude_sd_D_gt_B': ('amplitude SD of D above B (beats without synchronization)',
@@ -524,6 +530,13 @@ FINDINGS = {
     'D_power_reverses': ('PAM\'s power flow in D changes direction at least every 20 s on '
                          'average (the paper: "every 10 s or so")',
                          lambda c: _reverses(c['D'], 20.0)),
+    'C_gain_above_B': ('synchronized replay raises the lateral amplitude above backdrive (C: '
+                       'mean gain over B > 1; Figs. 4, 5, 7)',
+                       lambda c: _above(c['C'], 'gain_mean', 1.0)),
+    'C_body_outruns_reference': ('the body moves more than the reference PAM replays (C: '
+                                 'lateral SD over the reference\'s > 1; the Discussion\'s '
+                                 '"sort of resonance")',
+                                 lambda c: _above(c['C'], 'lateral_sd_vs_reference', 1.0)),
     'C_holds_sync': ('synchronized replay holds the walker (C: replay lag SD < 5 % and '
                      'estimator error SD < 3 % of a cycle)',
                      lambda c: _f(c['C'], 'replay_lag_sd') < 0.05 and
