@@ -326,12 +326,11 @@ def _lateral_vs_reference(lat: dict[str, np.ndarray], cyc: LateralCycles
     basis = np.exp(-2j * np.pi * t / period)
     h_body = complex(np.mean((y - y.mean()) * basis))
     h_ref = complex(np.mean((yd - yd.mean()) * basis))
-    ratio = h_ref / h_body if abs(h_body) > 0.0 else 0j
     return {'samples': int(t.size),
             'sd_ratio': float(np.std(y)) / sd_ref,
             'first_harmonic_ratio': abs(h_body) / abs(h_ref) if abs(h_ref) > 0.0 else None,
-            'reference_lead': float(wrap_phase(np.angle(ratio) / (2.0 * np.pi)))
-            if abs(ratio) > 0.0 else None}
+            'reference_lead': float(wrap_phase(np.angle(h_ref / h_body) / (2.0 * np.pi)))
+            if abs(h_body) > 0.0 and abs(h_ref) > 0.0 else None}
 
 
 def _replay_timing(session: Session, seg: Segment, cyc: LateralCycles | None,
