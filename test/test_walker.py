@@ -457,3 +457,56 @@ def test_effort_adaptation_rate_zero_never_slacks(tmp_path):
     assert np.all(plant.walker.help_share > 0.1)
     with pytest.raises(ConfigError, match='effort_adaptation_rate'):
         load_subject(_write(tmp_path, lambda d: d.update(model={'effort_adaptation_rate': -0.1})))
+
+
+# -- lateral balance by foot placement (walker docstring, Lateral balance) -----------------------
+
+def _stepping_plant(sid: str, **settings):
+    return make_plant(f'subjects/{sid}.yaml', seed=5,
+                      settings=PlantSettings(lateral_balance='foot_placement', **settings))
+
+
+@pytest.mark.parametrize('sid', ['SCI2', 'UNI2'])
+def test_a_stepping_walker_alone_sways_about_their_pattern_and_learns_no_device(sid):
+    """Alone, the inverted pendulum steered by foot placement sways about the pattern's lateral
+    amplitude (the calibrated margin), the feet to either side of the midline, and nothing
+    teaches the person a device stiffness."""
+    phases: list = []
+    y, plant = _walk(sid, 20.0, phases=phases, robot_attached=False,
+                     lateral_balance='foot_placement')
+    w = plant.walker
+    starts = np.nonzero(np.diff(phases[0]) < -0.5)[0]
+    amps = np.array([0.5 * np.ptp(y[a:b]) for a, b in zip(starts[3:-1], starts[4:])])
+    pattern = w.subject.pattern['y'].evaluate(np.linspace(0.0, 1.0, 400))
+    ratio = amps.mean() / (0.5 * np.ptp(pattern))
+    assert 0.8 < ratio < 1.6, ratio
+    assert len(amps) >= 10 and w.device_stiffness == 0.0
+    assert np.all(w.muscle_stiffness[1] == 0.0) and w.muscle_stiffness[0] > 0.0
+
+
+@pytest.mark.parametrize('sid', ['SCI2', 'UNI2'])
+def test_a_device_that_holds_a_position_is_learned_and_narrows_the_steps(sid):
+    """PAM replaying the walker's pattern at a constant speed (eq. (1), Table I: 2800 N/m
+    laterally) answers a step off the routine with a restoring force: the person learns a
+    stiffness and steps narrower (Donelan et al. 2004; IJmker et al. 2013). Backdriven, the
+    same device answers with its mass and seals only: nothing learned, full-width steps."""
+    learned, width = {}, {}
+    for name, gains in (('backdrive', (np.zeros(5), np.zeros(5))), ('replay', (GP, GD))):
+        plant = _stepping_plant(sid)
+        half_widths = []
+        for _ in range(40):
+            _pd_replay(plant, 0.5, 0.95 * plant.subject.natural_cadence_hz, 0.0, gains=gains)
+            half_widths.append(abs(plant.walker.foot_y - plant.walker.lateral_midline_m))
+        learned[name] = plant.walker.device_stiffness
+        width[name] = np.mean(half_widths[-20:])
+    assert learned['backdrive'] < 100.0 and 300.0 < learned['replay'] < 2.0 * GP[1], learned
+    assert width['replay'] < 0.5 * width['backdrive'], width
+
+
+def test_an_unknown_lateral_balance_is_refused_naming_the_choices():
+    from pam_pogo_sim.plant_node import parameter_rules
+    subject = load_subject('subjects/SCI2.yaml')
+    with pytest.raises(ValueError, match='impedance, foot_placement'):
+        Walker(subject, np.ones(N_BODY), np.random.default_rng(0), lateral_balance='stepping')
+    rule = parameter_rules('geometry.yaml')['walker.lateral_balance']
+    assert rule('foot_placement') is None and 'foot_placement' in rule('stepping')

@@ -41,6 +41,7 @@ from typing import Any, Callable
 
 from pam_pogo_core import topics
 from pam_pogo_core.phase import ESTIMATORS
+from pam_pogo_core.walker import LATERAL_BALANCE
 from pam_pogo_core.timing import SAMPLE_PERIOD_S, stamp_ns, stamp_s, step_at_ns, steps_in
 
 CONDITIONS = ('A', 'B', 'C', 'D', 'E', 'F')
@@ -542,6 +543,8 @@ def write_protocol_json(session: Path, opts: ProtocolOptions, subject_file: Path
          'assist': opts.assist, 'gain_schedule': opts.gain_schedule or 'constant',
          'estimator': opts.estimator, 'f_adjust': opts.f_adjust,
          'walker_scenario': opts.node_params.get('plant', {}).get('walker.scenario_file', ''),
+         # null: the graph's plant.yaml value (impedance as shipped)
+         'lateral_balance': opts.node_params.get('plant', {}).get('walker.lateral_balance'),
          'conditions': log, 'interrupted': interrupted}, indent=2))
 
 
@@ -697,6 +700,10 @@ def main(argv: list[str]) -> int:
     ap.add_argument('--scenario', default=None, metavar='PATH',
                     help='walker events (fatigue, trips; config/scenarios/*.yaml or a path), '
                          'timed from the start of the session')
+    ap.add_argument('--lateral-balance', choices=LATERAL_BALANCE, default=None,
+                    help='how the simulated people balance sideways (default: the plant\'s '
+                         'walker.lateral_balance, impedance); foot_placement: an inverted '
+                         'pendulum steered by where they step (pam_pogo_core.walker)')
     args = ap.parse_args(argv)
     if not 0.0 <= args.trainer_assist_replay <= 1.0:
         ap.error(f'--trainer-assist-replay must be in [0, 1], got {args.trainer_assist_replay}')
@@ -742,6 +749,8 @@ def main(argv: list[str]) -> int:
             load_scenario(args.scenario)
             node_params['plant'] = {'walker.scenario_file':
                                     str(resolve(args.scenario).resolve())}
+        if args.lateral_balance is not None:
+            node_params.setdefault('plant', {})['walker.lateral_balance'] = args.lateral_balance
     except ConfigError as exc:
         print(f'pam-pogo protocol: {exc}', file=sys.stderr)
         return 2

@@ -344,6 +344,7 @@ class PlantSettings:
     pogo_attached: bool = False
     cadence_scale: float = 1.0
     trainer_assist: float = 0.0
+    lateral_balance: str = 'impedance'     # pam_pogo_core.walker.LATERAL_BALANCE
     footswitch_glitch_rate_hz: float = 0.05
     sensors: SensorSettings = field(default_factory=SensorSettings)
 
@@ -457,6 +458,7 @@ class Plant:
         walker = Walker(subject, self.physics.person_inertia(), self.rng,
                         cadence_scale=self.settings.cadence_scale,
                         trainer_assist=self.settings.trainer_assist,
+                        lateral_balance=self.settings.lateral_balance,
                         inertia_product=self.physics.inertia_product)
         check_pattern_in_range(self.geom, subject, walker)
         if old is not None:
@@ -712,6 +714,7 @@ def plant_from_params(p: dict) -> Plant:
         robot_attached=bool(p['robot_attached']), pogo_attached=bool(p['pogo_attached']),
         cadence_scale=float(p['walker.cadence_scale']),
         trainer_assist=float(p['walker.trainer_assist']),
+        lateral_balance=str(p.get('walker.lateral_balance', 'impedance')),
         footswitch_glitch_rate_hz=float(p['footswitch_glitch_rate_hz']),
         sensors=SensorSettings(
             length_noise_sd_m=p['length_noise_sd_m'],

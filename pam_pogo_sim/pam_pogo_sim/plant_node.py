@@ -41,13 +41,13 @@ from pam_pogo_common import qos
 from pam_pogo_common.lifecycle import ManagedNode
 from pam_pogo_common.node_main import run_node
 from pam_pogo_common.writers import SingleWriterWatch
-from pam_pogo_common.params import (Validator, declare, in_range, integer, loadable,
+from pam_pogo_common.params import (Validator, declare, in_range, integer, loadable, one_of,
                                     make_validator, validate_startup)
 from pam_pogo_core import topics
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import N_CYL, load_geometry
 from pam_pogo_core.safety import VentCount
-from pam_pogo_core.walker import load_subject
+from pam_pogo_core.walker import LATERAL_BALANCE, load_subject
 from pam_pogo_core.walker_events import load_scenario
 from pam_pogo_core.emg import CHANNELS as EMG_CHANNELS
 from pam_pogo_core.emg import load_emg_settings
@@ -79,6 +79,7 @@ def parameter_rules(geometry_file: str) -> dict[str, Validator]:
         'walker.cadence_scale': in_range(0.5, 1.5),
         'walker.trainer_assist': in_range(0.0, 1.0),
         'walker.scenario_file': loadable(load_scenario, empty_ok=True),
+        'walker.lateral_balance': one_of(*LATERAL_BALANCE),
         'footswitch_glitch_rate_hz': in_range(0.0, 10.0),
         'length_noise_sd_m': in_range(0.0, 1.0e-3),
         'pressure_noise_sd_pa': in_range(0.0, 2.0e4),
@@ -333,6 +334,9 @@ class PlantNode(ManagedNode):
         d(self, 'walker.trainer_assist', 0.0, 'trainer assistance level [0..1]')
         d(self, 'walker.scenario_file', '', "walker events (fatigue, trips) YAML; times count from "
           "when it is set; '' none")
+        d(self, 'walker.lateral_balance', 'impedance', 'how the simulated people balance '
+          'sideways: impedance (held to their pattern) or foot_placement (an inverted pendulum '
+          'steered by where they step; pam_pogo_core.walker)', read_only=True)
         d(self, 'robot_attached', True, 'PAM belt attached to the walker (false: condition A)')
         d(self, 'pogo_attached', False, 'POGO braces attached to the legs (false: conditions A-D)')
         d(self, 'footswitch_glitch_rate_hz', 0.05, 'mean rate of footswitch glitches (spurious '

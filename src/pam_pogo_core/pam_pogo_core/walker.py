@@ -91,6 +91,35 @@ REP 103 y left; paper section II.E):
   The surface EMG (:meth:`active_torque`, :mod:`pam_pogo_core.emg`) follows u. The
   trainers' part of h alone, their pull without the device's force, is ``trainer_share``
   (what they would ask the robot to take on: the protocol's condition F answers it).
+* Lateral balance (``lateral_balance``, a population-wide choice; the plant's
+  ``walker.lateral_balance``). ``impedance`` (the default): the lateral axis is held to the
+  pattern by the muscle law above, like every other axis. ``foot_placement``: the lateral
+  axis has no pattern stiffness and no drive; the unloaded weight is an inverted pendulum of
+  length ``leg_length_m`` over the stance foot, ``F = k_g (y - y_foot - c s ydot)`` with
+  ``k_g = (1 - bws) W / l`` (the harness pendulum still pulls back), ``c`` the
+  ``ankle_damping_s`` of the lateral ankle strategy (a centre-of-pressure shift under the
+  foot against the CoM's velocity, at most a few cm; Hof et al. 2010, J Exp Biol 213: 2655).
+  At each step (phases 1/4 and 3/4) the person places the new foot at the extrapolated centre
+  of mass plus a margin (Hof et al. 2005, J Biomech 38: 1; ``XcoM = y + ydot / w0``,
+  ``w0 = sqrt(k_g / m)``), ``y_foot = mid + (1 - kc)(XcoM - mid) +- b``, ``kc`` the
+  ``foot_centering`` toward the pattern's midline, the step ``min_/max_step_half_width_m`` from
+  the midline at least and at most. ``b`` is calibrated once (the periodic orbit of that step
+  map) so that alone the body sways the pattern's lateral amplitude, and is scaled by the
+  pelvis effort (a person who lets the device carry the pelvis pushes out less) and by
+  ``k_g / (k_g + k_d)``, ``k_d`` the lateral stiffness the person has learned the device to
+  have: people walking in external lateral springs take narrower, less variable steps, the
+  more so the stiffer the springs (Donelan et al. 2004, J Biomech 37: 827: -47 %; IJmker et
+  al. 2013, J Biomech 46: 2109: 760-1820 N/m). ``k_d`` is what the person can sense: at each
+  step the mean lateral force of the device over the step against the step's mean lateral
+  position, each as the deviation from that side's running mean (over
+  ``step_mean_steps``), regressed over ``device_learning_steps`` steps with a prior of no
+  device (deviations below ``device_prior_sd_m`` teach little):
+  ``k_d = max(0, -cov(dF, dy) / (var(dy) + sd0^2))``. A device that holds a position (PAM
+  replaying, with its PD stiffness) answers a step off the routine with a proportional
+  restoring force; a backdriven one answers with its mass and seals, not with the position,
+  and teaches ``k_d ~ 0``. The internal model of a novel environment is learned over tens of
+  movements (Shadmehr & Mussa-Ivaldi 1994, J Neurosci 14: 3208; Burdet et al. 2001, Nature
+  414: 446).
 * Footswitches: the right heel is loaded for ``(phi - phi_R) mod 1 < stance_fraction``, the left
   for ``(phi - phi_R - 0.5) mod 1 < stance_fraction``.
 """
@@ -108,6 +137,8 @@ from pam_pogo_core.config import require_number as _num
 from pam_pogo_core.errors import ConfigError
 
 GRAVITY = 9.81
+#: The lateral balance models (module docstring, Lateral balance).
+LATERAL_BALANCE = ('impedance', 'foot_placement')
 BODY_AXES = ('x', 'y', 'z', 'rotation', 'obliquity', 'tilt',
              'left_abduction', 'left_hip', 'left_knee',
              'right_abduction', 'right_hip', 'right_knee')
@@ -184,10 +215,20 @@ class WalkerModel:
     # Effort (module docstring): the share of the way to the new effort taken per walker
     # cycle (0: never slacks; Emken et al. 2007 fit 1 - f = 0.1-0.3 per step).
     effort_adaptation_rate: float = 0.2
+    # Lateral balance by foot placement (module docstring; used with lateral_balance
+    # 'foot_placement' only).
+    leg_length_m: float = 0.9             # the pendulum of the unloaded weight over the foot
+    foot_centering: float = 0.1           # share of the step toward the pattern's midline
+    ankle_damping_s: float = 0.3          # CoP shift per CoM velocity (x strength) [s]
+    min_step_half_width_m: float = 0.02
+    max_step_half_width_m: float = 0.3
+    step_mean_steps: float = 10.0         # the person's picture of their routine step
+    device_learning_steps: float = 25.0   # the device's stiffness, learned over so many steps
+    device_prior_sd_m: float = 0.001      # step deviations that teach little about the device
 
 
 #: Model constants that may be 0 (the others must be positive).
-_MODEL_ZERO_OK = frozenset({'effort_adaptation_rate'})
+_MODEL_ZERO_OK = frozenset({'effort_adaptation_rate', 'foot_centering', 'ankle_damping_s'})
 
 
 @dataclass(frozen=True)
@@ -339,6 +380,7 @@ class Walker:
         rng: the plant's random generator (all randomness of a run comes from it).
         cadence_scale: multiplies the natural cadence.
         trainer_assist: trainer assistance level in [0, 1].
+        lateral_balance: one of :data:`LATERAL_BALANCE` (module docstring).
         inertia_product: optional ``f(vec, out)`` writing ``M(q) vec`` with the body's current
             joint-space inertia into ``out`` (the plant passes MuJoCo's); the feed-forward of the
             intended acceleration then includes the coupling between segments. Default: the
@@ -350,10 +392,16 @@ class Walker:
 
     def __init__(self, subject: Subject, inertia: np.ndarray, rng: np.random.Generator, *,
                  cadence_scale: float = 1.0, trainer_assist: float = 0.0,
+                 lateral_balance: str = 'impedance',
                  inertia_product: Callable[[np.ndarray, np.ndarray], None] | None = None) -> None:
         inertia = np.asarray(inertia, dtype=float)
         if inertia.shape != (N_BODY,) or not np.all(inertia > 0):
             raise ValueError(f'inertia must be {N_BODY} positive values')
+        if lateral_balance not in LATERAL_BALANCE:
+            raise ValueError(f'lateral_balance must be one of {", ".join(LATERAL_BALANCE)}, '
+                             f'got {lateral_balance!r}')
+        self.lateral_balance = lateral_balance
+        self._stepping = lateral_balance == 'foot_placement'
         self.subject = subject
         self.rng = rng
         self.inertia = inertia.copy()
@@ -447,6 +495,8 @@ class Walker:
         self._sum_do = np.zeros(N_BODY)
         self._sum_dt = np.zeros(N_BODY)
         self.strength_factor = 1.0
+        if self._stepping:
+            self._setup_stepping()
         self._apply_strength(subject.strength)
         self._kt_unit = (2.0 * np.pi * m.trainer_bandwidth_hz) ** 2 * self.inertia
         # State.
@@ -526,7 +576,46 @@ class Walker:
         # The share of the pattern's driving force the person produces (module docstring).
         self.drive = self.strength
         np.multiply(damping, s, out=self._drive_damping)
+        if self._stepping:       # the lateral axis balances by stepping, not by a pattern
+            self.muscle_stiffness[1] = self.muscle_damping[1] = 0.0
+            self._drive_damping[1] = self._active_share[1] = 0.0
         self._apply_effort()
+
+    def _setup_stepping(self) -> None:
+        """The inverted pendulum over the stance foot and the step margin that lets it sway
+        the pattern's lateral amplitude alone (module docstring, Lateral balance)."""
+        from scipy.linalg import expm
+        subj, m = self.subject, self.subject.model
+        mass = self.inertia[1]
+        self._k_g = (1.0 - subj.bws_fraction) * subj.body_weight_n / m.leg_length_m
+        self._w0 = math.sqrt(self._k_g / mass)
+        y = subj.pattern['y'].evaluate(np.linspace(0.0, 1.0, 400, endpoint=False))
+        self.lateral_midline_m = 0.5 * (float(y.max()) + float(y.min()))
+        amp = 0.5 * (float(y.max()) - float(y.min()))
+        kc, w0, kg = m.foot_centering, self._w0, self._k_g
+        # One step of the free walker from the left foot's placement: z = [y, v, y0, v0, 1]
+        # (about the midline), the foot at (1 - kc)(y0 + v0 / w0) + b with b = 1.
+        a = np.zeros((5, 5))
+        a[0, 1] = 1.0
+        a[1, 0] = (kg - self._harness[1]) / mass
+        a[1, 2:] = -(kg / mass) * np.array([1.0 - kc, (1.0 - kc) / w0, 1.0])
+        t_step = 0.5 / subj.natural_cadence_hz
+        e_full, e_half = expm(a * t_step), expm(a * 0.5 * t_step)
+        # The periodic orbit: a step ends where the next (mirrored) one starts.
+        y0, v0 = np.linalg.solve(e_full[:2, :2] + e_full[:2, 2:4] + np.eye(2), -e_full[:2, 4])
+        y_mid = float(e_half[0] @ np.array([y0, v0, y0, v0, 1.0]))
+        self.step_margin_m = amp / abs(y_mid)            # b for the pattern's amplitude
+        # The right foot down mid-stance at phi = 0 (the lateral minimum).
+        self.foot_y = (self.lateral_midline_m
+                       - self.step_margin_m * ((1.0 - kc) * (y0 + v0 / w0) + 1.0))
+        # What the person has learned of the device (module docstring): per side the
+        # running mean step [y, F]; the step's sums [y, F, samples]; the regression's sums.
+        self._step_sums = np.zeros(3)
+        self._step_mean = np.zeros((2, 2))
+        self._step_seen = [False, False]
+        self._var_dy = 0.0
+        self._cov_dy_df = 0.0
+        self.device_stiffness = 0.0
 
     def _apply_effort(self) -> None:
         """The drive the effort lets out, per axis: ``s u`` and ``s u D`` (in place)."""
@@ -534,6 +623,36 @@ class Walker:
             self._effort_axes[sl] = u
         np.multiply(self._effort_axes, self.drive, out=self._drive_axes)
         np.multiply(self._effort_axes, self._drive_damping, out=self._drive_damping_axes)
+        if self._stepping:
+            self._drive_axes[1] = 0.0
+
+    def _place_foot(self, side: float, y: float, yd: float) -> None:
+        """A step (side +1: left foot, -1: right): learn from the step that ended, then put
+        the new foot down (module docstring, Lateral balance)."""
+        m = self.subject.model
+        sums = self._step_sums
+        if sums[2] > 0.0:
+            mean_y, mean_f = sums[0] / sums[2], sums[1] / sums[2]
+            i = 0 if side > 0 else 1
+            mean = self._step_mean[i]
+            if self._step_seen[i]:
+                dy, df = mean_y - mean[0], mean_f - mean[1]
+                mean[0] += dy / m.step_mean_steps
+                mean[1] += df / m.step_mean_steps
+                rate = 1.0 / m.device_learning_steps
+                self._var_dy += rate * (dy * dy - self._var_dy)
+                self._cov_dy_df += rate * (dy * df - self._cov_dy_df)
+                self.device_stiffness = max(
+                    0.0, -self._cov_dy_df / (self._var_dy + m.device_prior_sd_m ** 2))
+            else:
+                mean[0], mean[1] = mean_y, mean_f
+                self._step_seen[i] = True
+            sums.fill(0.0)
+        kc = m.foot_centering
+        b = self.step_margin_m * self.effort[0] * self._k_g / (self._k_g + self.device_stiffness)
+        off = (1.0 - kc) * (y + yd / self._w0 - self.lateral_midline_m) + side * b
+        half_width = min(m.max_step_half_width_m, max(m.min_step_half_width_m, side * off))
+        self.foot_y = self.lateral_midline_m + side * half_width
 
     def _adapt_effort(self) -> None:
         """At the end of a walker cycle: each body part's share of the drive that others
@@ -564,13 +683,18 @@ class Walker:
     def _update_advance(self) -> None:
         # The person times their drive ahead by the lag of their own response, so that the
         # body (not the intent) reaches its lateral minimum at phi = 0.
-        h = self._own_response(_PHASE_AXES[0], 2.0 * math.pi * self.natural_cadence_hz)
+        # (Stepping: the lateral axis follows the steps, not an intent; the rotation sets it.)
+        h = self._own_response(_PHASE_AXES[1] if self._stepping else _PHASE_AXES[0],
+                               2.0 * math.pi * self.natural_cadence_hz)
         self._advance = -math.atan2(h.imag, h.real) / (2.0 * math.pi)
 
     def _own_response(self, i: int, omega: float) -> complex:
         """The person's expectation of how body axis ``i`` follows their intended motion at
         ``omega`` (first harmonic; their own diagonal inertia, muscles, trainers, harness):
-        q = H q*, from ``tau`` above with q* = e^{j omega t}."""
+        q = H q*, from ``tau`` above with q* = e^{j omega t} (1 for a stepping lateral axis:
+        the body there is compared with the pattern itself)."""
+        if i == 1 and self._stepping:
+            return 1.0 + 0j
         m = self.inertia[i]
         w2 = omega * omega
         num = complex(self.muscle_stiffness[i] + self._kt[i] - self.drive * m * w2,
@@ -731,6 +855,11 @@ class Walker:
         # The drive at full effort, s (D qdot* + M qddot*), of which the person lets out u.
         full = self._full_drive
         np.multiply(self._ff_force, self.drive, out=full)
+        if self._stepping:       # the stance leg's push: the lateral drive
+            f_stance = self._k_g * (q[1] - self.foot_y
+                                    - mdl.ankle_damping_s * self.strength * qd[1])
+            full[1] = f_stance
+            tau[1] += f_stance
         self._ff_force *= self._drive_axes
         tau += self._ff_force
         np.multiply(self._drive_damping, self.qd_star, out=self._prod)
@@ -740,6 +869,11 @@ class Walker:
             others.fill(0.0)
         else:
             others[:] = device_force
+        if self._stepping:
+            sums = self._step_sums
+            sums[0] += q[1]
+            sums[1] += others[1]
+            sums[2] += 1.0
         if self.trainer_assist > 0.0:
             nom = self._nom_amp
             nom[self._stride_idx] = self.stride_factor
@@ -775,7 +909,13 @@ class Walker:
         self.perturbation = min(1.0, self.resisting_power_w / mdl.reference_power_w)
         self.stride_factor += (self._stride_target() - self.stride_factor) * self._a_stride
         # Advance the phase; a new cycle draws its cadence and next amplitude factors.
+        phi_before = phi
         phi += rate * dt
+        if self._stepping:
+            if phi_before < 0.25 <= phi:
+                self._place_foot(1.0, float(q[1]), float(qd[1]))
+            elif phi_before < 0.75 <= phi:
+                self._place_foot(-1.0, float(q[1]), float(qd[1]))
         if phi >= 1.0:
             phi -= 1.0
             self.cycles += 1
