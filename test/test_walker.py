@@ -136,6 +136,8 @@ def _write(tmp_path: Path, mutate) -> Path:
     (lambda d: d['pattern']['y']['harmonics'][0].update(n=0), r'pattern.y.harmonics\[0\].n'),
     (lambda d: d['pattern'].update(y={'offset': 0.0, 'harmonics': []}), r'pattern.y: needs a first'),
     (lambda d: d.update(phase_coupling_hz=5.0), r'phase_coupling_hz: must be below'),
+    (lambda d: d.update(model={'device_learning_steps': 0.5}), r'device_learning_steps: must be at'),
+    (lambda d: d.update(model={'min_step_half_width_m': 0.4}), r'min_step_half_width_m: must be'),
 ])
 def test_bad_subject_files_are_refused_naming_the_key(tmp_path, mutate, match):
     with pytest.raises(ConfigError, match=match):

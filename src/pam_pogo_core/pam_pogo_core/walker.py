@@ -104,7 +104,8 @@ REP 103 y left; paper section II.E):
   ``w0 = sqrt(k_g / m)``), ``y_foot = mid + (1 - kc)(XcoM - mid) +- b``, ``kc`` the
   ``foot_centering`` toward the pattern's midline, the step ``min_/max_step_half_width_m`` from
   the midline at least and at most. ``b`` is calibrated once (the periodic orbit of that step
-  map) so that alone the body sways the pattern's lateral amplitude, and is scaled by the
+  map of the pendulum and the harness alone) so that the body sways the pattern's lateral
+  amplitude (with the whole body, detached, it sways 1.1-1.4 times it), and is scaled by the
   pelvis effort (a person who lets the device carry the pelvis pushes out less) and by
   ``k_g / (k_g + k_d)``, ``k_d`` the lateral stiffness the person has learned the device to
   have: people walking in external lateral springs take narrower, less variable steps, the
@@ -334,6 +335,13 @@ def load_subject(path: Path | str) -> Subject:
             raise ConfigError(f'{where}.model: unknown keys {sorted(bad)}; known: {sorted(known)}')
         model = replace(model, **{k: _num(md, k, f'{where}.model', 0.0,
                                           lo_open=k not in _MODEL_ZERO_OK) for k in md})
+        for k in ('step_mean_steps', 'device_learning_steps'):     # running means' lengths
+            if getattr(model, k) < 1.0:
+                raise ConfigError(f'{where}.model.{k}: must be at least 1 (steps), got '
+                                  f'{getattr(model, k)}')
+        if model.min_step_half_width_m >= model.max_step_half_width_m:
+            raise ConfigError(f'{where}.model.min_step_half_width_m: must be below '
+                              f'max_step_half_width_m ({model.max_step_half_width_m})')
     cadence = _num(data, 'natural_cadence_hz', where, 0.3, 2.0)
     kappa = _num(data, 'phase_coupling_hz', where, 0.0) if 'phase_coupling_hz' in data \
         else model.phase_coupling_hz
