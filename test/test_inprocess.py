@@ -66,6 +66,7 @@ def test_a_recorder_with_an_unknown_topic_is_refused():
     ('kinematics', 'velocity_cutoff_hz', 300.0, 'Nyquist'),
     ('replay', 'sample_period_s', 0.001, "the plant's sample period"),
     ('plant', 'seed', -1, 'must be an integer'),
+    ('plant', 'walker.lateral_balance', 'stepping', 'must be one of impedance, foot_placement'),
 ])
 def test_the_runner_refuses_what_the_node_refuses_at_start_up(tmp_path, node, name, value,
                                                                reason):
@@ -75,6 +76,19 @@ def test_the_runner_refuses_what_the_node_refuses_at_start_up(tmp_path, node, na
     params[node][name] = value
     with pytest.raises(ProtocolError, match=f'{node}: parameter {name}=.*{reason}'):
         InProcessWorkcell(params)
+
+
+def test_the_runner_walks_the_lateral_balance_it_is_given(tmp_path):
+    """The plant's walker.lateral_balance (a sweep's grid, ``protocol --lateral-balance``)
+    reaches the walker; impedance as shipped."""
+    from pam_pogo_control.inprocess import InProcessWorkcell, graph_parameters
+    from pam_pogo_control.protocol import ProtocolOptions
+    shipped = InProcessWorkcell(graph_parameters(ProtocolOptions(subject='UNI1', out=tmp_path)))
+    assert shipped.plant.walker.lateral_balance == 'impedance'
+    opts = ProtocolOptions(subject='UNI1', out=tmp_path,
+                           node_params={'plant': {'walker.lateral_balance': 'foot_placement'}})
+    walker = InProcessWorkcell(graph_parameters(opts)).plant.walker
+    assert walker.lateral_balance == 'foot_placement' and walker.muscle_stiffness[1] == 0.0
 
 
 @pytest.mark.parametrize('node, values, reason', [

@@ -101,6 +101,10 @@ def test_a_failed_cell_is_reported_and_a_rerun_skips_finished_cells(tmp_path, ca
      "grid.protocol.trainer_assist_replay: 1.5 refused: must be in [0.0, 1.0]"),
     ('seed: 1\npopulation: {table_ii: [SCI2]}\ngrid: {protocol.f_adjust: [trainers, manual]}\n',
      "grid.protocol.f_adjust: 'manual' refused: must be one of trainers, fixed"),
+    ('seed: 1\npopulation: {table_ii: [SCI2]}\n'
+     'grid: {plant.walker.lateral_balance: [impedance, stepping]}\n',
+     "grid.plant.walker.lateral_balance: 'stepping' refused: plant: parameter "
+     "walker.lateral_balance='stepping' must be one of impedance, foot_placement"),
 ])
 def test_a_bad_spec_names_the_key_and_runs_nothing(tmp_path, capsys, text, where):
     from pam_pogo_control.sweep import main
@@ -109,6 +113,19 @@ def test_a_bad_spec_names_the_key_and_runs_nothing(tmp_path, capsys, text, where
     assert main([str(path), '--out', str(tmp_path / 'out')]) == 2
     assert where in capsys.readouterr().err
     assert not (tmp_path / 'out').exists()
+
+
+def test_the_shipped_specs_load(tmp_path):
+    """Every spec under config/sweeps/ is one a user can run as shipped."""
+    from pam_pogo_control.sweep import cells, load_spec
+    from pam_pogo_core.config import config_dir
+    specs = sorted((config_dir() / 'sweeps').glob('*.yaml'))
+    assert len(specs) >= 2
+    for path in specs:
+        assert cells(load_spec(path, tmp_path / path.stem)), path
+    spec = load_spec(config_dir() / 'sweeps' / 'lateral_balance.yaml', tmp_path / 'both')
+    both = {c.setting['plant.walker.lateral_balance'] for c in cells(spec)}
+    assert both == {'impedance', 'foot_placement'}
 
 
 def test_bad_spec_message(tmp_path, capsys):
