@@ -714,7 +714,7 @@ def plant_from_params(p: dict) -> Plant:
         robot_attached=bool(p['robot_attached']), pogo_attached=bool(p['pogo_attached']),
         cadence_scale=float(p['walker.cadence_scale']),
         trainer_assist=float(p['walker.trainer_assist']),
-        lateral_balance=str(p.get('walker.lateral_balance', 'impedance')),
+        lateral_balance=str(p['walker.lateral_balance']),
         footswitch_glitch_rate_hz=float(p['footswitch_glitch_rate_hz']),
         sensors=SensorSettings(
             length_noise_sd_m=p['length_noise_sd_m'],
