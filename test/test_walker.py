@@ -483,6 +483,16 @@ def test_a_stepping_walker_alone_sways_about_their_pattern_and_learns_no_device(
     ratio = amps.mean() / (0.5 * np.ptp(pattern))
     assert 0.8 < ratio < 1.6, ratio
     assert len(amps) >= 10 and w.device_stiffness == 0.0
+    # The weight goes to the new foot in double support, timed so that the body turns near
+    # the walker's phase 0 (the lateral minimum, section II.E; placed at heel strike instead,
+    # the CoP damping brought the turn 7-8 % of a cycle early).
+    phi_r = w.subject.right_heel_strike_phase
+    delay = (w.step_phases[1] - phi_r) % 1.0
+    assert 0.0 <= delay <= w.subject.stance_fraction - 0.5
+    assert w.step_phases[0] == pytest.approx((w.step_phases[1] - 0.5) % 1.0)
+    minima = _lateral_minima_times(y, w.subject.natural_cadence_hz)
+    at_minima = phases[0][(minima / DT).astype(int) - 1]
+    assert np.median(np.abs((at_minima + 0.5) % 1.0 - 0.5)) < 0.06
     assert np.all(w.muscle_stiffness[1] == 0.0) and w.muscle_stiffness[0] > 0.0
 
 

@@ -99,14 +99,19 @@ REP 103 y left; paper section II.E):
   ``k_g = (1 - bws) W / l`` (the harness pendulum still pulls back), ``c`` the
   ``ankle_damping_s`` of the lateral ankle strategy (a centre-of-pressure shift under the
   foot against the CoM's velocity, at most a few cm; Hof et al. 2010, J Exp Biol 213: 2655).
-  At each step (phases 1/4 and 3/4) the person places the new foot at the extrapolated centre
-  of mass plus a margin (Hof et al. 2005, J Biomech 38: 1; ``XcoM = y + ydot / w0``,
+  At each step the person places the new foot at the extrapolated centre of mass plus a
+  margin (Hof et al. 2005, J Biomech 38: 1; ``XcoM = y + ydot / w0``,
   ``w0 = sqrt(k_g / m)``), ``y_foot = mid + (1 - kc)(XcoM - mid) +- b``, ``kc`` the
   ``foot_centering`` toward the pattern's midline, the step ``min_/max_step_half_width_m`` from
   the midline at least and at most. ``b`` is calibrated once (the periodic orbit of that step
-  map of the pendulum and the harness alone) so that the body sways the pattern's lateral
-  amplitude (with the whole body, detached, it sways 1.1-1.4 times it), and is scaled by the
-  pelvis effort (a person who lets the device carry the pelvis pushes out less) and by
+  map of the pendulum, its CoP damping and the harness alone) so that the body sways the
+  pattern's lateral amplitude (with the whole body, detached, it sways 1.1-1.3 times it, a
+  very weak walker more). The weight moves to the new foot in double support (from its heel
+  strike until the other foot leaves the ground), at the moment that puts the orbit's turn at
+  phi = 0 (right foot) and 1/2 (left): the CoP damping brings the turn early in the step, so
+  the transfer comes late in double support (at heel strike, the lateral minimum came 7-10 %
+  of a cycle before phi = 0; so timed, 3-6 %, the rest mostly the push of the other axes
+  through the body's inertia). ``b`` is scaled by the pelvis effort (a person who lets the device carry the pelvis pushes out less) and by
   ``k_g / (k_g + k_d)``, ``k_d`` the lateral stiffness the person has learned the device to
   have: people walking in external lateral springs take narrower, less variable steps, the
   more so the stiffer the springs (Donelan et al. 2004, J Biomech 37: 827: -47 %; IJmker et
@@ -602,18 +607,35 @@ class Walker:
         amp = 0.5 * (float(y.max()) - float(y.min()))
         kc, w0, kg = m.foot_centering, self._w0, self._k_g
         # One step of the free walker from the left foot's placement: z = [y, v, y0, v0, 1]
-        # (about the midline), the foot at (1 - kc)(y0 + v0 / w0) + b with b = 1.
+        # (about the midline), the foot at (1 - kc)(y0 + v0 / w0) + b with b = 1, the CoP
+        # damping of the stance foot included.
         a = np.zeros((5, 5))
         a[0, 1] = 1.0
         a[1, 0] = (kg - self._harness[1]) / mass
+        a[1, 1] = -kg * m.ankle_damping_s * subj.strength / mass
         a[1, 2:] = -(kg / mass) * np.array([1.0 - kc, (1.0 - kc) / w0, 1.0])
         t_step = 0.5 / subj.natural_cadence_hz
-        e_full, e_half = expm(a * t_step), expm(a * 0.5 * t_step)
+        n_s = 200
+        e_full, e_tick = expm(a * t_step), expm(a * (t_step / n_s))
         # The periodic orbit: a step ends where the next (mirrored) one starts.
         y0, v0 = np.linalg.solve(e_full[:2, :2] + e_full[:2, 2:4] + np.eye(2), -e_full[:2, 4])
-        y_mid = float(e_half[0] @ np.array([y0, v0, y0, v0, 1.0]))
-        self.step_margin_m = amp / abs(y_mid)            # b for the pattern's amplitude
-        # The right foot down mid-stance at phi = 0 (the lateral minimum).
+        z = np.array([y0, v0, y0, v0, 1.0])
+        ys = np.empty(n_s + 1)
+        for k in range(n_s + 1):         # once, at construction
+            ys[k] = z[0]
+            z = e_tick @ z
+        k_ext = int(np.argmax(np.abs(ys)))
+        self.step_margin_m = amp / abs(ys[k_ext])       # b for the pattern's amplitude
+        # The new foot takes the weight so that the body turns over it at phi = 0 (right) and
+        # 1/2 (left), the lateral minimum and maximum; the CoP damping brings the turn early in
+        # the step. The weight moves to the new foot in double support: from its heel strike
+        # until the other foot leaves the ground.
+        lead = 0.5 * k_ext / n_s                         # cycles from placement to the turn
+        self._double_support = max(0.0, subj.stance_fraction - 0.5)
+        self._transfer_delay = min(max(
+            (1.0 - lead - subj.right_heel_strike_phase) % 1.0, 0.0), self._double_support)
+        self._set_step_phases()
+        # The right foot down at phi = 0 (the lateral minimum) as on the orbit.
         self.foot_y = (self.lateral_midline_m
                        - self.step_margin_m * ((1.0 - kc) * (y0 + v0 / w0) + 1.0))
         # What the person has learned of the device (module docstring): per side the
@@ -624,6 +646,11 @@ class Walker:
         self._var_dy = 0.0
         self._cov_dy_df = 0.0
         self.device_stiffness = 0.0
+
+    def _set_step_phases(self) -> None:
+        right = (self.subject.right_heel_strike_phase + self._transfer_delay) % 1.0
+        #: The phases at which the left and the right foot take the weight, in (0, 1].
+        self.step_phases = ((right - 0.5) % 1.0 or 1.0, right or 1.0)
 
     def _apply_effort(self) -> None:
         """The drive the effort lets out, per axis: ``s u`` and ``s u D`` (in place)."""
@@ -920,9 +947,10 @@ class Walker:
         phi_before = phi
         phi += rate * dt
         if self._stepping:
-            if phi_before < 0.25 <= phi:
+            left, right = self.step_phases
+            if phi_before < left <= phi:
                 self._place_foot(1.0, float(q[1]), float(qd[1]))
-            elif phi_before < 0.75 <= phi:
+            elif phi_before < right <= phi:
                 self._place_foot(-1.0, float(q[1]), float(qd[1]))
         if phi >= 1.0:
             phi -= 1.0
