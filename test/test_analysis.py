@@ -5,7 +5,7 @@ import csv
 import json
 import math
 import shutil
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -161,6 +161,8 @@ class Cond:
     sync: bool = False             # the replay synchronized (C), or at f0 (D)
     ref_scale: float = 1.1         # the replayed reference's lateral: ref_scale y ...
     ref_lead_frac: float = 0.0     # ... that many cycles ahead of the body
+    step_half_width_m: float = 0.0  # a foot-placement walker's stance foot from the midline
+    device_stiffness: tuple[float, float] = (0.0, 0.0)  # learned, from .. to over the condition
 
 
 def write_session(path: Path, subject: str, conds: list[Cond], *, rate_hz: float = 200.0,
@@ -250,7 +252,10 @@ def write_session(path: Path, subject: str, conds: list[Cond], *, rate_hz: float
                 ref.position = rp.tolist()
                 stamp(ref, ti)
                 put(names.REFERENCE, ref, ti)
-                gt = GroundTruth(step=step, gait_phase=float(frac[i]), robot_attached=True)
+                gt = GroundTruth(step=step, gait_phase=float(frac[i]), robot_attached=True,
+                                 step_half_width_m=c.step_half_width_m,
+                                 learned_device_stiffness_n_per_m=float(np.interp(
+                                     i, [0, n - 1], c.device_stiffness)))
                 stamp(gt, ti)
                 put(names.GROUND_TRUTH, gt, ti)
                 gp = GaitPhase(step=step, replaying=c.replaying, sync=c.sync,
@@ -398,6 +403,35 @@ def test_per_condition_measures_match_the_known_answers(report: tuple, subjects:
         assert conds['B']['lateral_vs_reference'] is None
 
 
+def test_a_foot_placement_walkers_steps_are_reported_per_condition(tmp_path: Path) -> None:
+    """The ground truth of a walker who balances by foot placement (walker.py, Lateral
+    balance): per condition the stance foot's mean distance from the midline and the device
+    stiffness they learned (mean, at the end), in report.json, conditions.csv and a figure. An
+    impedance walker's NaN, and a writer's zeros, report none."""
+    rng = np.random.default_rng(12)
+    b, c, d = three_conditions(rng, 0.02, 0.3)
+    conds = [replace(b, step_half_width_m=0.08), replace(c, step_half_width_m=0.05,
+                                                          device_stiffness=(0.0, 1500.0)),
+             replace(d, step_half_width_m=math.nan, device_stiffness=(math.nan, math.nan))]
+    write_session(tmp_path / 'bag', 'S', conds, rate_hz=50.0,
+                  topics={names.KINEMATIC_STATE, names.GROUND_TRUTH})
+    rep = analysis.analyze([tmp_path / 'bag'], tmp_path / 'out', progress=False)
+    got = {k: v.get('lateral_balance') for k, v in rep['subjects']['S']['conditions'].items()}
+    assert got['B'] == {'step_half_width_m': pytest.approx(0.08),
+                        'learned_device_stiffness_n_per_m': 0.0,
+                        'learned_device_stiffness_end_n_per_m': 0.0}
+    assert got['C']['step_half_width_m'] == pytest.approx(0.05)
+    assert got['C']['learned_device_stiffness_n_per_m'] == pytest.approx(750.0, rel=0.02)
+    assert got['C']['learned_device_stiffness_end_n_per_m'] == pytest.approx(1500.0, rel=0.02)
+    assert got['D'] is None
+    table = {r['condition']: r for r in
+             csv.DictReader((tmp_path / 'out' / 'conditions.csv').read_text().splitlines())}
+    assert float(table['C']['step_half_width_m']) == pytest.approx(0.05)
+    assert float(table['C']['learned_device_stiffness_n_per_m']) == pytest.approx(1500, rel=0.02)
+    assert table['D']['step_half_width_m'] == ''
+    assert 'lateral_balance.png' in rep['files']
+
+
 def test_t_test_of_amplitude_sd_across_subjects(report: tuple, subjects: tuple) -> None:
     rep, _ = report
     for pair in ('D_vs_B', 'D_vs_C'):
@@ -416,6 +450,7 @@ def test_report_folder_has_json_csv_and_plots(report: tuple) -> None:
     rep, out = report
     on_disk = sorted(p.name for p in out.iterdir())
     assert on_disk == rep['files']
+    assert 'lateral_balance.png' not in on_disk        # write_session's zeros: no feet
     for name in ('report.json', 'conditions.csv', 'fig3_mean_trajectories.png',
                  'fig4_lateral.png', 'fig5_amplitude.png', 'fig6_phase_lag.png',
                  'fig7_gain_vs_lag.png', 'fig8_work.png', 'phase_error.png',
@@ -517,8 +552,6 @@ def test_a_session_recorded_before_a_ground_truth_field_still_analyses(tmp_path:
     """A bag whose GroundTruth schema predates ``walker_effort`` and ``trainer_share`` (sessions
     recorded before the walker's effort was published) is read with its own schema: the analysis computes what it
     can and reports no effort, rather than failing or inventing one."""
-    from dataclasses import replace
-
     from pam_pogo_core.bag.reader import typestore_from_definitions
     rng = np.random.default_rng(10)
     new = tmp_path / 'new'
@@ -527,8 +560,10 @@ def test_a_session_recorded_before_a_ground_truth_field_still_analyses(tmp_path:
     reader = bag.BagReader(new)
     gt_type = reader.topics[names.GROUND_TRUTH].info.type
     new_def = reader.topics[names.GROUND_TRUTH].info.msgdef
+    added = ('walker_effort', 'trainer_share', 'step_half_width_m',
+             'learned_device_stiffness_n_per_m')
     old_def = '\n'.join(line for line in new_def.splitlines()
-                        if 'walker_effort' not in line and 'trainer_share' not in line)
+                        if not any(name in line for name in added))
     assert old_def != new_def
     new_store, old_store = reader.typestore(), typestore_from_definitions({gt_type: old_def})
     old_cls = old_store.types[gt_type]
@@ -560,4 +595,5 @@ def test_a_session_recorded_before_a_ground_truth_field_still_analyses(tmp_path:
                                                     'right_leg': 0.0}
     assert 'walker_effort' not in conds['old'][label]
     assert 'trainer_share' not in conds['old'][label]
+    assert 'lateral_balance' not in conds['old'][label]
     assert conds['old'][label]['lateral_amplitude_m'] == conds['new'][label]['lateral_amplitude_m']

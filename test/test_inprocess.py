@@ -3,6 +3,7 @@ same subject, seed and conditions give the same samples, bit for bit, and the sa
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 
@@ -80,15 +81,26 @@ def test_the_runner_refuses_what_the_node_refuses_at_start_up(tmp_path, node, na
 
 def test_the_runner_walks_the_lateral_balance_it_is_given(tmp_path):
     """The plant's walker.lateral_balance (a sweep's grid, ``protocol --lateral-balance``)
-    reaches the walker; impedance as shipped."""
+    reaches the walker, and the ground truth it records carries the steps (NaN without feet:
+    impedance as shipped)."""
     from pam_pogo_control.inprocess import InProcessWorkcell, graph_parameters
     from pam_pogo_control.protocol import ProtocolOptions
     shipped = InProcessWorkcell(graph_parameters(ProtocolOptions(subject='UNI1', out=tmp_path)))
     assert shipped.plant.walker.lateral_balance == 'impedance'
     opts = ProtocolOptions(subject='UNI1', out=tmp_path,
                            node_params={'plant': {'walker.lateral_balance': 'foot_placement'}})
-    walker = InProcessWorkcell(graph_parameters(opts)).plant.walker
+    stepping = InProcessWorkcell(graph_parameters(opts))
+    walker = stepping.plant.walker
     assert walker.lateral_balance == 'foot_placement' and walker.muscle_stiffness[1] == 0.0
+    for cell in (shipped, stepping):
+        cell.advance_to(cell.step + 600)
+    truth = stepping.ground_truth
+    assert truth.step_half_width_m == pytest.approx(abs(walker.foot_y
+                                                        - walker.lateral_midline_m))
+    assert truth.step_half_width_m > 0.0
+    assert truth.learned_device_stiffness_n_per_m == walker.device_stiffness
+    assert math.isnan(shipped.ground_truth.step_half_width_m)
+    assert math.isnan(shipped.ground_truth.learned_device_stiffness_n_per_m)
 
 
 @pytest.mark.parametrize('node, values, reason', [

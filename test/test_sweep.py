@@ -204,5 +204,31 @@ def test_the_summary_counts_each_finding_per_person_and_by_impairment(tmp_path):
     assert timing['[0.45, 1.0)']['C.replay_lead'] is None
     assert 'mean replay timing by impairment' in text
     assert '[0.0, 0.15)    n=  1:  0.020 |  0.950 |   n/a |   n/a' in text
+    # No feet measured (impedance walkers): no steps line.
+    assert 'steps_by_impairment' not in s and 'mean steps' not in text
     plot_against(rows, 'replay.feedback_gain', tmp_path / 'k.png')
     assert (tmp_path / 'k.png').stat().st_size > 5_000
+
+
+def test_the_summary_shows_a_foot_placement_walkers_steps_by_impairment():
+    """Walkers who balance by foot placement: their half step width in B and C and the
+    stiffness learned in C, mean per impairment bin, only over those measured."""
+    from pam_pogo_control.sweep import format_summary, summarize
+    conds = {c: {} for c in 'ABDEF'}
+    people = {'P1': {'impairment': 0.0, 'coupling': 0.1, **conds,
+                     'B': {'step_half_width_m': 0.2}, 'C': {'step_half_width_m': 0.1,
+                     'learned_device_stiffness_n_per_m': 1000}},
+              'P2': {'impairment': 0.1, 'coupling': 0.1, **conds,
+                     'B': {'step_half_width_m': 0.1}, 'C': {'step_half_width_m': 0.05,
+                     'learned_device_stiffness_n_per_m': 500}},
+              'P3': {'impairment': 0.6, 'coupling': 0.1, **conds}}
+    s = summarize(_rows(people), ['replay.feedback_gain'])['settings']['k=2.5']
+    steps = s['steps_by_impairment']
+    assert steps['[0.0, 0.15)'] == {'people': 2, 'B.step_half_width_m': pytest.approx(0.15),
+                                    'C.step_half_width_m': pytest.approx(0.075),
+                                    'C.learned_device_stiffness_n_per_m': 750.0}
+    assert steps['[0.45, 1.0)'] == {'people': 1, 'B.step_half_width_m': None,
+                                    'C.step_half_width_m': None,
+                                    'C.learned_device_stiffness_n_per_m': None}
+    text = format_summary({'settings': {'k=2.5': s}})
+    assert '[0.0, 0.15)    n=  2:     0.15 |    0.075 |      750' in text

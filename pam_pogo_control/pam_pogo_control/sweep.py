@@ -590,6 +590,9 @@ def summarize(rows: list[dict[str, Any]], grid_keys: list[str]) -> dict[str, Any
                                                 ENTRAINMENT_BINS)
         entry['work_by_impairment'] = _means_by_impairment(complete, DELIVERED_WORK)
         entry['timing_by_impairment'] = _means_by_impairment(complete, REPLAY_TIMING)
+        steps = _means_by_impairment(complete, STEPS)
+        if any(v is not None for g in steps.values() for k, v in g.items() if k != 'people'):
+            entry['steps_by_impairment'] = steps
         out['settings'][sid] = entry
     return out
 
@@ -631,6 +634,12 @@ DELIVERED_WORK = (('C', 'work_pam_j'), ('F', 'work_pogo_j'))
 #: taught one (analysis measure replay_timing).
 REPLAY_TIMING = (('C', 'replay_lead'), ('C', 'cadence_vs_taught'), ('F', 'replay_lead'),
                  ('F', 'cadence_vs_taught'))
+#: A walker who balances by foot placement (walker.py, Lateral balance): their steps'
+#: half width backdriven and in synchronized replay, and the device stiffness they had
+#: learned by the end of it (narrower steps in stiffer springs: IJmker et al. 2013). Only
+#: where measured (an impedance walker has no feet).
+STEPS = (('B', 'step_half_width_m'), ('C', 'step_half_width_m'),
+         ('C', 'learned_device_stiffness_n_per_m'))
 
 
 def _means_by_impairment(people: dict[str, dict[str, dict[str, Any]]],
@@ -664,7 +673,11 @@ def format_summary(summary: dict[str, Any]) -> str:
                 ('mean work delivered by impairment [J]', 'work_by_impairment',
                  DELIVERED_WORK, '{:6.1f}'),
                 ('mean replay timing by impairment (lead [cycle], cadence / taught)',
-                 'timing_by_impairment', REPLAY_TIMING, '{:6.3f}')):
+                 'timing_by_impairment', REPLAY_TIMING, '{:6.3f}'),
+                ('mean steps by impairment (half width [m]; learned stiffness [N/m])',
+                 'steps_by_impairment', STEPS, '{:8.4g}')):
+            if key not in e:
+                continue
             keys = [f'{c}.{k}' for c, k in columns]
             lines.append(f'  {title}: ' + ' | '.join(keys))
             for group, g in e.get(key, {}).items():

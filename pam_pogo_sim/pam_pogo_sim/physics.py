@@ -378,6 +378,8 @@ class PlantOutputs:
         self.trainer_assist = 0.0
         self.walker_effort = np.ones(len(EFFORT_GROUPS))
         self.trainer_share = np.zeros(len(EFFORT_GROUPS))
+        self.step_half_width_m = math.nan                 # foot placement only (walker.py)
+        self.learned_device_stiffness_n_per_m = math.nan  # foot placement only
         self.strength_factor = 1.0      # fatigue's factor on the walker's strength (1: none)
         self.robot_attached = True
         self.pogo_attached = False
@@ -657,6 +659,8 @@ class Plant:
         out.trainer_assist = walker.trainer_assist
         np.copyto(out.walker_effort, walker.effort)
         np.copyto(out.trainer_share, walker.trainer_share)
+        out.step_half_width_m = walker.step_half_width_m
+        out.learned_device_stiffness_n_per_m = walker.device_stiffness
         out.strength_factor = walker.strength_factor
         out.pneumatic_force_n = pneu
 

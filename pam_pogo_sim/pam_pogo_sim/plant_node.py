@@ -170,6 +170,8 @@ def fill_samples(out, stamp, missed_cycles: int, cyl: CylinderStates, fs: Footsw
     gt.trainer_assist = float(out.trainer_assist)
     np.copyto(gt.walker_effort, out.walker_effort)
     np.copyto(gt.trainer_share, out.trainer_share)
+    gt.step_half_width_m = float(out.step_half_width_m)
+    gt.learned_device_stiffness_n_per_m = float(out.learned_device_stiffness_n_per_m)
     gt.robot_attached = bool(out.robot_attached)
     gt.pogo_attached = bool(out.pogo_attached)
 

@@ -508,6 +508,10 @@ class Walker:
         self._sum_do = np.zeros(N_BODY)
         self._sum_dt = np.zeros(N_BODY)
         self.strength_factor = 1.0
+        # Lateral balance by foot placement (module docstring): the stance foot's distance from
+        # the pattern's midline and the device stiffness learned; NaN for the impedance walker.
+        self.step_half_width_m = math.nan
+        self.device_stiffness = math.nan
         if self._stepping:
             self._setup_stepping()
         self._apply_strength(subject.strength)
@@ -638,6 +642,7 @@ class Walker:
         # The right foot down at phi = 0 (the lateral minimum) as on the orbit.
         self.foot_y = (self.lateral_midline_m
                        - self.step_margin_m * ((1.0 - kc) * (y0 + v0 / w0) + 1.0))
+        self.step_half_width_m = self.lateral_midline_m - self.foot_y
         # What the person has learned of the device (module docstring): per side the
         # running mean step [y, F]; the step's sums [y, F, samples]; the regression's sums.
         self._step_sums = np.zeros(3)
@@ -688,6 +693,7 @@ class Walker:
         off = (1.0 - kc) * (y + yd / self._w0 - self.lateral_midline_m) + side * b
         half_width = min(m.max_step_half_width_m, max(m.min_step_half_width_m, side * off))
         self.foot_y = self.lateral_midline_m + side * half_width
+        self.step_half_width_m = half_width
 
     def _adapt_effort(self) -> None:
         """At the end of a walker cycle: each body part's share of the drive that others

@@ -192,6 +192,29 @@ def write_plots(out: Path, results: Mapping[str, list[ConditionResult]],
         ax.set_title('Phase-estimation error')
         save(fig, 'phase_error.png')
 
+    # Foot placement (walker.py, Lateral balance): step width against the device stiffness the
+    # walker learned, per condition (IJmker et al. 2013: the stiffer, the narrower).
+    balance = {s: [(c.segment.label, c.numbers['lateral_balance']) for c in cs
+                   if c.numbers.get('lateral_balance')] for s, cs in results.items()}
+    balance = {s: v for s, v in balance.items() if v}
+    if balance:
+        fig = Figure(figsize=(10, 3.6))
+        ax_w, ax_k = fig.subplots(1, 2)
+        for s, entries in balance.items():
+            x = np.arange(len(entries))
+            width = [100 * b['step_half_width_m'] for _, b in entries]
+            line, = ax_w.plot(x, width, 'o-', lw=1, ms=4, label=s)
+            ax_k.plot(x, [b['learned_device_stiffness_end_n_per_m'] for _, b in entries], 'o-',
+                      lw=1, ms=4, color=line.get_color(), label=s)
+            for ax in (ax_w, ax_k):
+                ax.set_xticks(x, [lab for lab, _ in entries], fontsize=8)
+        ax_w.set_ylabel('stance foot from midline, mean [cm]')
+        ax_k.set_ylabel('learned device stiffness, at the end [N/m]')
+        ax_w.legend(fontsize=7)
+        fig.suptitle('Foot placement: half step width and the device stiffness the walker '
+                     'learned, per condition')
+        save(fig, 'lateral_balance.png')
+
     # Assistance (pam_pogo_core.assist): level per replay cycle beside the work per cycle.
     for s, cs in results.items():
         with_assist = [c for c in cs if c.assist is not None]

@@ -299,6 +299,9 @@ def analyze_condition(session: Session, seg: Segment, geom: Geometry, opts: Anal
         per_group = _per_body_part(session, seg, name)
         if per_group is not None:
             num[name] = per_group
+    balance = _lateral_balance(session, seg)
+    if balance is not None:
+        num['lateral_balance'] = balance
     if 'assist' in measures:
         _assist_measure(session, seg, res, power)
     return res
@@ -399,6 +402,29 @@ def _per_body_part(session: Session, seg: Segment, name: str) -> dict[str, float
     (the share of it the trainers supplied)."""
     mean = _ground_truth_mean(session, seg, name)
     return None if mean is None else dict(zip(EFFORT_GROUPS, (float(v) for v in mean)))
+
+
+def _lateral_balance(session: Session, seg: Segment) -> dict[str, float] | None:
+    """A walker who balances by foot placement (``walker.py``, Lateral balance), over the
+    condition: the stance foot's mean distance from the lateral midline and the lateral
+    stiffness the walker had learned the device to have, mean and at the condition's end.
+    None for an impedance walker (the fields are NaN), a writer that leaves them at the
+    message's zeros (no stance foot is on the midline), a rig, or a bag recorded before them."""
+    if not session.has(GROUND_TRUTH):
+        return None
+    series = session.series[GROUND_TRUTH]
+    names = ('step_half_width_m', 'learned_device_stiffness_n_per_m')
+    if any(n not in series.fields for n in names):
+        return None
+    gt = series.window(seg.start_s, seg.end_s)
+    width = np.asarray(gt[names[0]], dtype=float)
+    stiffness = np.asarray(gt[names[1]], dtype=float)
+    ok = np.isfinite(width) & (width > 0.0) & np.isfinite(stiffness)
+    if not ok.any():
+        return None
+    return {'step_half_width_m': float(width[ok].mean()),
+            'learned_device_stiffness_n_per_m': float(stiffness[ok].mean()),
+            'learned_device_stiffness_end_n_per_m': float(stiffness[ok][-1])}
 
 
 def _emg_measure(session: Session, seg: Segment, res: ConditionResult) -> None:

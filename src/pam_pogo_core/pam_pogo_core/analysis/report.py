@@ -104,7 +104,8 @@ def analyze(bags: Sequence[Path | str], out_dir: Path | str, *,
     Writes ``report.json`` (every number), ``conditions.csv`` (one row per subject and
     condition), per condition ``<subject>_<cond>_{cycles,lateral,work,mean_trajectory}.csv``
     (``_assist.csv`` where the replay published its assistance, ``_emg_pattern.csv`` with EMG),
-    the figures (``assist_<subject>.png``: assistance level and work per replay cycle) ``fig3_mean_trajectories.png`` ... ``fig8_work.png``, ``phase_error.png``.
+    the figures (``assist_<subject>.png``: assistance level and work per replay cycle) ``fig3_mean_trajectories.png`` ... ``fig8_work.png``, ``phase_error.png``,
+    ``lateral_balance.png`` for a walker who balances by foot placement.
 
     Args:
         bags: bag directories (several subjects, or several bags of one subject).
@@ -362,6 +363,7 @@ def write_tables(out: Path, results: Mapping[str, list[ConditionResult]]) -> lis
             reversals = (n.get('power_flow') or {}).get('reversals') or {}
             timing = n.get('replay_timing') or {}
             vs_ref = n.get('lateral_vs_reference') or {}
+            balance = n.get('lateral_balance') or {}
             rows.append([subject, c.segment.label, n['start_s'], n['end_s'], n.get('cycles', ''),
                          amp.get('mean', ''), amp.get('sd', ''), lag.get('mean', ''),
                          lag.get('sd', ''), gain.get('mean', ''), gain.get('sd', ''),
@@ -369,7 +371,9 @@ def write_tables(out: Path, results: Mapping[str, list[ConditionResult]]) -> lis
                          perr.get('sd', ''), rlag.get('mean', ''), rlag.get('sd', ''),
                          reversals.get('pam', ''), reversals.get('pogo', ''),
                          timing.get('cadence_vs_taught', ''), timing.get('lead', ''),
-                         vs_ref.get('sd_ratio', ''), vs_ref.get('reference_lead', '')])
+                         vs_ref.get('sd_ratio', ''), vs_ref.get('reference_lead', ''),
+                         balance.get('step_half_width_m', ''),
+                         balance.get('learned_device_stiffness_end_n_per_m', '')])
             if c.cycles is not None:
                 cols = ['start_s', 'period_s', 'amplitude_m', 'phase_lag_pct', 'gain']
                 k = c.cycles['amplitude_m'].size
@@ -424,7 +428,8 @@ def write_tables(out: Path, results: Mapping[str, list[ConditionResult]]) -> lis
                     'gain_sd', 'work_pam_j', 'work_pogo_j', 'phase_error_rms', 'phase_error_sd',
                     'replay_lag_mean', 'replay_lag_sd', 'power_reversals_pam',
                     'power_reversals_pogo', 'cadence_vs_taught', 'replay_lead',
-                    'lateral_sd_vs_reference', 'reference_lead_lateral'])
+                    'lateral_sd_vs_reference', 'reference_lead_lateral', 'step_half_width_m',
+                    'learned_device_stiffness_n_per_m'])
         for r in rows:
             w.writerow(['' if v is None else (f'{v:.9g}' if isinstance(v, float) else v)
                         for v in r])

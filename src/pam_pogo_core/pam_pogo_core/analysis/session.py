@@ -29,14 +29,16 @@ _FIELDS: dict[str, tuple[str, ...]] = {
     REFERENCE: ('position', 'pam_active', 'pogo_active'),
     GAIT_PHASE: ('step', 't_est', 't_rep', 'replaying', 'sync', 'error', 'speed', 'nominal_speed'),
     GROUND_TRUTH: ('step', 'gait_phase', 'robot_attached', 'pogo_attached', 'walker_effort',
-                   'trainer_share'),
+                   'trainer_share', 'step_half_width_m', 'learned_device_stiffness_n_per_m'),
     EMG: ('data', 'samples_per_channel', 'sample_rate_hz', 'channel_names'),
     ASSIST: ('cycle', 'samples', 'assist', 'mean_level', 'pattern_error', 'gain_schedule'),
 }
 # Fields whose per-message length may vary (a DAQ's blocks): kept as object arrays.
 _RAGGED = {(EMG, 'data'), (EMG, 'channel_names')}
 # Fields that sessions recorded before them do not have: left out of the series there.
-_OPTIONAL = {(GROUND_TRUTH, 'walker_effort'), (GROUND_TRUTH, 'trainer_share')}
+_OPTIONAL = {(GROUND_TRUTH, 'walker_effort'), (GROUND_TRUTH, 'trainer_share'),
+             (GROUND_TRUTH, 'step_half_width_m'),
+             (GROUND_TRUTH, 'learned_device_stiffness_n_per_m')}
 
 
 class ProgressSink(Protocol):
