@@ -427,7 +427,8 @@ def test_a_foot_placement_walkers_steps_are_reported_per_condition(tmp_path: Pat
     table = {r['condition']: r for r in
              csv.DictReader((tmp_path / 'out' / 'conditions.csv').read_text().splitlines())}
     assert float(table['C']['step_half_width_m']) == pytest.approx(0.05)
-    assert float(table['C']['learned_device_stiffness_n_per_m']) == pytest.approx(1500, rel=0.02)
+    assert float(table['C']['learned_device_stiffness_end_n_per_m']) == pytest.approx(1500,
+                                                                         rel=0.02)
     assert table['D']['step_half_width_m'] == ''
     assert 'lateral_balance.png' in rep['files']
 

@@ -217,18 +217,18 @@ def test_the_summary_shows_a_foot_placement_walkers_steps_by_impairment():
     conds = {c: {} for c in 'ABDEF'}
     people = {'P1': {'impairment': 0.0, 'coupling': 0.1, **conds,
                      'B': {'step_half_width_m': 0.2}, 'C': {'step_half_width_m': 0.1,
-                     'learned_device_stiffness_n_per_m': 1000}},
+                     'learned_device_stiffness_end_n_per_m': 1000}},
               'P2': {'impairment': 0.1, 'coupling': 0.1, **conds,
                      'B': {'step_half_width_m': 0.1}, 'C': {'step_half_width_m': 0.05,
-                     'learned_device_stiffness_n_per_m': 500}},
+                     'learned_device_stiffness_end_n_per_m': 500}},
               'P3': {'impairment': 0.6, 'coupling': 0.1, **conds}}
     s = summarize(_rows(people), ['replay.feedback_gain'])['settings']['k=2.5']
     steps = s['steps_by_impairment']
     assert steps['[0.0, 0.15)'] == {'people': 2, 'B.step_half_width_m': pytest.approx(0.15),
                                     'C.step_half_width_m': pytest.approx(0.075),
-                                    'C.learned_device_stiffness_n_per_m': 750.0}
+                                    'C.learned_device_stiffness_end_n_per_m': 750.0}
     assert steps['[0.45, 1.0)'] == {'people': 1, 'B.step_half_width_m': None,
                                     'C.step_half_width_m': None,
-                                    'C.learned_device_stiffness_n_per_m': None}
+                                    'C.learned_device_stiffness_end_n_per_m': None}
     text = format_summary({'settings': {'k=2.5': s}})
     assert '[0.0, 0.15)    n=  2:     0.15 |    0.075 |      750' in text

@@ -639,7 +639,7 @@ REPLAY_TIMING = (('C', 'replay_lead'), ('C', 'cadence_vs_taught'), ('F', 'replay
 #: learned by the end of it (narrower steps in stiffer springs: IJmker et al. 2013). Only
 #: where measured (an impedance walker has no feet).
 STEPS = (('B', 'step_half_width_m'), ('C', 'step_half_width_m'),
-         ('C', 'learned_device_stiffness_n_per_m'))
+         ('C', 'learned_device_stiffness_end_n_per_m'))
 
 
 def _means_by_impairment(people: dict[str, dict[str, dict[str, Any]]],

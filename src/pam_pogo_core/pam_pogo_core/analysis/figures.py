@@ -192,8 +192,8 @@ def write_plots(out: Path, results: Mapping[str, list[ConditionResult]],
         ax.set_title('Phase-estimation error')
         save(fig, 'phase_error.png')
 
-    # Foot placement (walker.py, Lateral balance): step width against the device stiffness the
-    # walker learned, per condition (IJmker et al. 2013: the stiffer, the narrower).
+    # Foot placement (walker.py, Lateral balance): the half step width and the device stiffness
+    # the walker learned, per condition (IJmker et al. 2013: the stiffer, the narrower).
     balance = {s: [(c.segment.label, c.numbers['lateral_balance']) for c in cs
                    if c.numbers.get('lateral_balance')] for s, cs in results.items()}
     balance = {s: v for s, v in balance.items() if v}

@@ -429,7 +429,7 @@ def write_tables(out: Path, results: Mapping[str, list[ConditionResult]]) -> lis
                     'replay_lag_mean', 'replay_lag_sd', 'power_reversals_pam',
                     'power_reversals_pogo', 'cadence_vs_taught', 'replay_lead',
                     'lateral_sd_vs_reference', 'reference_lead_lateral', 'step_half_width_m',
-                    'learned_device_stiffness_n_per_m'])
+                    'learned_device_stiffness_end_n_per_m'])
         for r in rows:
             w.writerow(['' if v is None else (f'{v:.9g}' if isinstance(v, float) else v)
                         for v in r])
