@@ -111,15 +111,15 @@ REP 103 y left; paper section II.E):
   phi = 0 (right foot) and 1/2 (left): the CoP damping brings the turn early in the step, so
   the transfer comes late in double support (at heel strike, the lateral minimum came 7-10 %
   of a cycle before phi = 0; so timed, 3-6 %, the rest mostly the push of the other axes
-  through the body's inertia). ``b`` is scaled by the pelvis effort (a person who lets the device carry the pelvis pushes out less) and by
-  ``k_g / (k_g + k_d)``, ``k_d`` the lateral stiffness the person has learned the device to
-  have: people walking in external lateral springs take narrower, less variable steps, the
-  more so the stiffer the springs (Donelan et al. 2004, J Biomech 37: 827: -47 %; IJmker et
-  al. 2013, J Biomech 46: 2109: 760-1820 N/m). ``k_d`` is what the person can sense: at each
-  step the mean lateral force of the device over the step against the step's mean lateral
-  position, each as the deviation from that side's running mean (over
-  ``step_mean_steps``), regressed over ``device_learning_steps`` steps with a prior of no
-  device (deviations below ``device_prior_sd_m`` teach little):
+  through the body's inertia). ``b`` is scaled by the pelvis effort (a person who lets the
+  device carry the pelvis pushes out less) and by ``k_g / (k_g + k_d)``, ``k_d`` the lateral
+  stiffness the person has learned the device to have: people walking in external lateral
+  springs take narrower, less variable steps, the more so the stiffer the springs (Donelan et
+  al. 2004, J Biomech 37: 827: -47 %; IJmker et al. 2013, J Biomech 46: 2109: 760-1820 N/m).
+  ``k_d`` is what the person can sense: at each step the mean lateral force of the device over
+  the step against the step's mean lateral position, each as the deviation from that side's
+  running mean (over ``step_mean_steps``), regressed over ``device_learning_steps`` steps
+  with a prior of no device (deviations below ``device_prior_sd_m`` teach little):
   ``k_d = max(0, -cov(dF, dy) / (var(dy) + sd0^2))``. A device that holds a position (PAM
   replaying, with its PD stiffness) answers a step off the routine with a proportional
   restoring force; a backdriven one answers with its mass and seals, not with the position,

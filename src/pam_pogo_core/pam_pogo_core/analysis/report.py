@@ -104,7 +104,8 @@ def analyze(bags: Sequence[Path | str], out_dir: Path | str, *,
     Writes ``report.json`` (every number), ``conditions.csv`` (one row per subject and
     condition), per condition ``<subject>_<cond>_{cycles,lateral,work,mean_trajectory}.csv``
     (``_assist.csv`` where the replay published its assistance, ``_emg_pattern.csv`` with EMG),
-    the figures (``assist_<subject>.png``: assistance level and work per replay cycle) ``fig3_mean_trajectories.png`` ... ``fig8_work.png``, ``phase_error.png``,
+    the figures (``assist_<subject>.png``: assistance level and work per replay cycle)
+    ``fig3_mean_trajectories.png`` ... ``fig8_work.png``, ``phase_error.png``,
     ``lateral_balance.png`` for a walker who balances by foot placement.
 
     Args:
