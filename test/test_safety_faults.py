@@ -853,11 +853,18 @@ def test_full_graph_killed_controller_vents(fg):
     fg.wait_until(lambda: fg.status.state == fg.status.STATE_VENTED, 'the watchdog vent')
     assert fg.status.fault_name == 'watchdog_controller_status', fg.status.message
     onset = _t(fg.status.fault_stamp)    # its last status the safety node saw
-    # The watchdog counts from the controller's last status: no older than one this client had
-    # already heard before the kill, and no newer than the last one this client got (by the
-    # vent, 10 steps later, every status sent has arrived) plus one step: a status can reach
-    # the safety node and not this client when the process dies between the two deliveries.
-    assert seen_before_kill - 1e-9 <= onset <= fg.controller_t + DT + 1e-9, \
+    # The watchdog counts from the controller's last status the safety node got. A killed
+    # writer's samples still on their way die with it, to either reader: a status can reach
+    # the safety node and not this client (so: no newer than the last one this client got,
+    # plus one step; by the vent, 10 steps later, every status sent has arrived), or this
+    # client and not the safety node (seen: 0.342 s against 0.344 s heard here before the
+    # kill). Older than this client's last one before the kill by the watchdog's timeout (plus
+    # the step the plant may be ahead), and the safety node, armed until the kill, would have
+    # vented before it.
+    from pam_pogo_core.config import load_yaml
+    safety = load_yaml('safety.yaml')['safety']['ros__parameters']     # the graph's, as shipped
+    timeout = safety['watchdog_timeout_s'][safety['watched_streams'].index('controller_status')]
+    assert seen_before_kill - timeout - DT - 1e-9 <= onset <= fg.controller_t + DT + 1e-9, \
         (onset, seen_before_kill, fg.controller_t)
     fg.run(0.05)
     lat = fg.latency(onset, 'watchdog_controller_status')
