@@ -508,9 +508,8 @@ class Walker:
         self._sum_do = np.zeros(N_BODY)
         self._sum_dt = np.zeros(N_BODY)
         self.strength_factor = 1.0
-        # Lateral balance by foot placement (module docstring): the stance foot's distance from
-        # the pattern's midline and the device stiffness learned; NaN for the impedance walker.
-        self.step_half_width_m = math.nan
+        # Lateral balance by foot placement (module docstring): the device stiffness learned;
+        # NaN for the impedance walker.
         self.device_stiffness = math.nan
         if self._stepping:
             self._setup_stepping()
@@ -635,14 +634,14 @@ class Walker:
         # the step. The weight moves to the new foot in double support: from its heel strike
         # until the other foot leaves the ground.
         lead = 0.5 * k_ext / n_s                         # cycles from placement to the turn
-        self._double_support = max(0.0, subj.stance_fraction - 0.5)
-        self._transfer_delay = min(max(
-            (1.0 - lead - subj.right_heel_strike_phase) % 1.0, 0.0), self._double_support)
-        self._set_step_phases()
+        phi_r = subj.right_heel_strike_phase
+        delay = min((1.0 - lead - phi_r) % 1.0, max(0.0, subj.stance_fraction - 0.5))
+        right = (phi_r + delay) % 1.0
+        #: The phases at which the left and the right foot take the weight, in (0, 1].
+        self.step_phases = ((right - 0.5) % 1.0 or 1.0, right or 1.0)
         # The right foot down at phi = 0 (the lateral minimum) as on the orbit.
         self.foot_y = (self.lateral_midline_m
                        - self.step_margin_m * ((1.0 - kc) * (y0 + v0 / w0) + 1.0))
-        self.step_half_width_m = self.lateral_midline_m - self.foot_y
         # What the person has learned of the device (module docstring): per side the
         # running mean step [y, F]; the step's sums [y, F, samples]; the regression's sums.
         self._step_sums = np.zeros(3)
@@ -651,11 +650,6 @@ class Walker:
         self._var_dy = 0.0
         self._cov_dy_df = 0.0
         self.device_stiffness = 0.0
-
-    def _set_step_phases(self) -> None:
-        right = (self.subject.right_heel_strike_phase + self._transfer_delay) % 1.0
-        #: The phases at which the left and the right foot take the weight, in (0, 1].
-        self.step_phases = ((right - 0.5) % 1.0 or 1.0, right or 1.0)
 
     def _apply_effort(self) -> None:
         """The drive the effort lets out, per axis: ``s u`` and ``s u D`` (in place)."""
@@ -693,7 +687,6 @@ class Walker:
         off = (1.0 - kc) * (y + yd / self._w0 - self.lateral_midline_m) + side * b
         half_width = min(m.max_step_half_width_m, max(m.min_step_half_width_m, side * off))
         self.foot_y = self.lateral_midline_m + side * half_width
-        self.step_half_width_m = half_width
 
     def _adapt_effort(self) -> None:
         """At the end of a walker cycle: each body part's share of the drive that others
@@ -742,6 +735,12 @@ class Walker:
                       omega * (self._drive_damping[i] + self._dt[i]))
         den = complex(self._k_sum[i] - m * w2, omega * self._d_sum[i])
         return num / den
+
+    @property
+    def step_half_width_m(self) -> float:
+        """The stance foot's distance from the pattern's midline [m] (foot placement; NaN for
+        the impedance walker, who has no feet)."""
+        return abs(self.foot_y - self.lateral_midline_m) if self._stepping else math.nan
 
     @property
     def resisting_power_w(self) -> float:
