@@ -37,6 +37,12 @@ replay:
     max_offset_m: 0.05
     max_offset_rad: 0.2
     check_workspace: true           # also refuse shaping that reaches a hard stop or stroke end
+    # What the safety node vents at (its parameters file; read-only): SetMode refuses a shaped
+    # reference beyond its hard-stop limits, or faster than its over-speed limits at the taught
+    # speed, and lowers the replay timer's top speed (max_speed_ratio) where the scaled pattern
+    # would reach them sooner. The body rides on the reference: a fraction below 1 keeps room.
+    safety_file: safety.yaml
+    reference_velocity_fraction: 1.0  # of pelvis_velocity_limit / pogo_velocity_limit (read-only)
     # Assistance only as needed (pam_pogo_core.assist): the reference carries per-axis gain
     # multipliers = phase schedule x assistance level, never above max_gain_scale (the
     # controller clips at its own max_gain_scale too).

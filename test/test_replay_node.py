@@ -203,6 +203,11 @@ def test_mode_manager_refuses_bad_requests_and_follows_safety(replay_node, tmp_p
         res = d.set_mode(**kw)
         assert not res.success and re.search(why, res.message), res.message
     assert d.mode.mode == 'backdrive'
+    # Twice the lateral amplitude would reach the shipped safety.yaml's 0.6 m/s over-speed
+    # limit beyond 0.6 / (2 x the pattern's peak) of the taught speed: the timer stops there.
+    peak = phase.MeanTrajectory.load(path).peak_velocity[1]
+    res = d.set_mode('replay', amplitude_scale=[1.0, 2.0] + [1.0] * 7)
+    assert res.success and f'capped at {0.6 / (2 * peak):.2f} x the taught' in res.message
     # Replay, then a vent: references go inactive at once, mode vented; re-arm: backdrive.
     assert d.set_mode('replay').success
     d.wait_mode('replay')

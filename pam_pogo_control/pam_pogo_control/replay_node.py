@@ -24,6 +24,7 @@ from pam_pogo_common.node_main import run_node
 from pam_pogo_core import assist, phase, replay, topics
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import N_TASK, load_geometry
+from pam_pogo_core.safety import config_from_file as safety_config_from_file
 from pam_pogo_core.timing import SAMPLE_PERIOD_NS, SAMPLE_PERIOD_S, set_stamp_ns, stamp_ns, stamp_s
 _ESTIMATOR_CODE = {'state': GaitPhase.ESTIMATOR_STATE, 'footswitch': GaitPhase.ESTIMATOR_FOOTSWITCH,
                    'anchored': GaitPhase.ESTIMATOR_ANCHORED}
@@ -75,6 +76,8 @@ PARAMETER_RULES: dict[str, params.Validator] = {
     'max_amplitude_scale': params.positive,
     'max_offset_m': params.non_negative,
     'max_offset_rad': params.non_negative,
+    'safety_file': params.loadable(safety_config_from_file),
+    'reference_velocity_fraction': params.in_range(0.0, 1.0, open_lo=True),
     'max_gain_scale': params.in_range(0.0, 10.0, open_lo=True),
     'gain_schedules_file': params.loadable(assist.load_schedules),
     'assist_forgetting': params.in_range(0.0, 1.0, open_lo=True),
@@ -158,8 +161,12 @@ class ReplayNode(ManagedNode):
         self.pub_mode = self.create_publisher(ModeState, topics.MODE, qos.LATCHED)
         self.pub_mean = self.create_publisher(MeanTrajectory, topics.MEAN_TRAJECTORY, qos.LATCHED)
         self.pub_assist = self.create_publisher(AssistState, topics.ASSIST, qos.EVENTS)
-        # A bad start-up reference refuses to start (run_node prints the reason, exit 2).
+        # What the safety node vents at, from the file it is started with (read once: the
+        # parameter is read-only); a bad start-up reference refuses to start (run_node prints
+        # the reason, exit 2).
+        self._safety = safety_config_from_file(str(self._p('safety_file')))
         self.manager = replay.manager_from_params(load_geometry(), self._values(),
+                                                  safety=self._safety,
                                                   on_mean=self._publish_mean,
                                                   on_assist=self._publish_assist)
         # The safety node comes up after this one (it watches the gait phase): its latched
@@ -224,6 +231,11 @@ class ReplayNode(ManagedNode):
         d(self, 'max_offset_rad', 0.2, 'Largest offset accepted on an angle axis [rad]')
         d(self, 'check_workspace', True, 'Refuse a scale/offset that drives the reference past '
           'the hard stops or a cylinder stroke')
+        d(self, 'safety_file', 'safety.yaml', 'The safety node\'s parameters file: SetMode '
+          'refuses a shaped reference beyond its hard-stop and over-speed limits, the replay '
+          'timer\'s top speed is lowered to keep the reference inside them', read_only=True)
+        d(self, 'reference_velocity_fraction', 1.0, 'Fraction of the safety node\'s over-speed '
+          'limits a replayed reference may reach, in (0, 1]', read_only=True)
         d(self, 'reference_file', '', 'Mean-trajectory .npz loaded at start-up ("" for none)',
           read_only=True)
         d(self, 'max_gain_scale', 3.0, 'Ceiling of gain schedule x assistance level, relative '
@@ -287,7 +299,7 @@ class ReplayNode(ManagedNode):
         try:
             teach = replay.teach_config(values)
             aan = replay.assist_settings(values)
-            limits = replay.shaping_limits(values)
+            limits = replay.shaping_limits(values, self._safety)
             why = self.manager.assist_limits_problem(limits, aan)
             if why:
                 raise ValueError(why)

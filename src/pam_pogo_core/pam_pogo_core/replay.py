@@ -18,6 +18,7 @@ times the assistance level, which adapts once per replay cycle with ``assist: ad
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -27,7 +28,8 @@ import numpy as np
 
 from pam_pogo_core import assist, phase
 from pam_pogo_core.errors import TeachError
-from pam_pogo_core.geometry import N_TASK, POGO_AXES, TASK_AXIS_UNITS, Geometry
+from pam_pogo_core.geometry import N_TASK, POGO_AXES, TASK_AXIS_NAMES, TASK_AXIS_UNITS, Geometry
+from pam_pogo_core.safety import SafetyConfig, config_from_file
 
 MODES = ('vented', 'backdrive', 'teach', 'replay')
 REQUESTS = ('backdrive', 'teach', 'replay', 'cancel')
@@ -50,17 +52,39 @@ class ModeRequest:
 
 @dataclass
 class ShapingLimits:
-    """What an amplitude scale / offset may be (the replay node's parameters)."""
+    """What an amplitude scale / offset may be (the replay node's parameters), and what the
+    safety node vents at (its parameters file, the replay node's ``safety_file``): a shaped
+    reference beyond those would be vented mid-replay, so SetMode refuses it, and the replay
+    timer's top speed is lowered to keep the reference's velocity inside them."""
 
     max_amplitude_scale: float = 2.0
     max_offset_m: float = 0.05
     max_offset_rad: float = 0.2
     check_workspace: bool = True
     max_gain_scale: float = 3.0
+    # The safety node's over-speed limits of the 9 task axes (pelvis_velocity_limit then
+    # pogo_velocity_limit) and hard-stop limits; the fraction of the speeds a reference may use.
+    velocity_limit: tuple[float, ...] = (SafetyConfig.pelvis_velocity_limit
+                                         + SafetyConfig.pogo_velocity_limit)
+    rotation_limit_rad: float = SafetyConfig.rotation_limit_rad
+    obliquity_limit_rad: float = SafetyConfig.obliquity_limit_rad
+    reference_velocity_fraction: float = 1.0
 
     def max_offset(self) -> np.ndarray:
         return np.array([self.max_offset_m if u == 'm' else self.max_offset_rad
                          for u in TASK_AXIS_UNITS])
+
+    def with_safety(self, safety: SafetyConfig) -> 'ShapingLimits':
+        """These limits with the safety node's hard-stop and over-speed limits."""
+        return dataclasses.replace(
+            self, velocity_limit=tuple(safety.pelvis_velocity_limit)
+            + tuple(safety.pogo_velocity_limit),
+            rotation_limit_rad=float(safety.rotation_limit_rad),
+            obliquity_limit_rad=float(safety.obliquity_limit_rad))
+
+    def reference_velocity_limit(self) -> np.ndarray:
+        """(9,) the fastest a replayed reference may move each task axis."""
+        return self.reference_velocity_fraction * np.asarray(self.velocity_limit, dtype=float)
 
 
 @dataclass
@@ -104,6 +128,38 @@ class AssistState:
     error: np.ndarray = field(default_factory=lambda: np.zeros(N_TASK))
     pattern_error: float = 0.0
     schedule: assist.GainSchedule = field(default_factory=_constant_schedule)
+
+
+def replay_problem(mean: phase.MeanTrajectory, scale: np.ndarray, offset: np.ndarray, *,
+                   pogo: bool, limits: ShapingLimits, geometry: Geometry,
+                   max_speed_ratio: float) -> str | None:
+    """SetMode's reason to refuse replaying ``mean`` with this amplitude scale and offset (PAM,
+    and POGO if ``pogo``), or None: the shaping limits; with ``check_workspace`` the device's
+    strokes and the hard stops (the tighter of geometry's and the safety node's); and the
+    safety node's over-speed limits, which the shaped reference must not reach at the taught
+    speed (:func:`pam_pogo_core.phase.speed_ceiling`; faster replays are capped below them)."""
+    reason = phase.shaping_problem(
+        mean, scale, offset, max_scale=limits.max_amplitude_scale,
+        max_offset=limits.max_offset(), pogo=pogo,
+        geometry=geometry if limits.check_workspace else None,
+        stop_limits=(limits.rotation_limit_rad, limits.obliquity_limit_rad))
+    if reason:
+        return reason
+    ceiling, axis = phase.speed_ceiling(mean, scale, pogo=pogo,
+                                        velocity_limit=limits.reference_velocity_limit(),
+                                        max_speed_ratio=max_speed_ratio)
+    if ceiling > 1.0:
+        return None
+    name, unit = TASK_AXIS_NAMES[axis], TASK_AXIS_UNITS[axis]
+    taught = float(mean.peak_velocity[axis])
+    which = 'pelvis_velocity_limit' if axis < POGO_AXES.start else 'pogo_velocity_limit'
+    share = ('' if limits.reference_velocity_fraction == 1.0
+             else f'{limits.reference_velocity_fraction:g} x ')
+    return (f'shaped reference moves {name} at up to {abs(scale[axis]) * taught:.3g} {unit}/s '
+            f'at the taught speed, beyond {share}the safety node\'s {which} '
+            f'({limits.velocity_limit[axis]:g} {unit}/s), which would vent the replay: '
+            f'amplitude_scale[{name}] must stay below '
+            f'{limits.reference_velocity_limit()[axis] / taught:.3g}')
 
 
 def ceiling_problem(schedule: assist.GainSchedule, assist_mode: str,
@@ -168,6 +224,10 @@ class ReplayManager:
         #: starts (publish it).
         self.on_assist = on_assist
         self.assist_state = AssistState()
+        #: The replay timer's top speed in force [x f0] and the task axis whose over-speed
+        #: limit sets it (-1: the settings' max_speed_ratio does).
+        self.speed_ceiling = settings.max_speed_ratio
+        self.speed_ceiling_axis = -1
         self._prev_t_rep = -1.0          # T_rep of the previous reference (-1: none yet)
         self._schedule_phase0 = 0.0      # T_rep of the schedule's origin
         self._pattern_pos = np.zeros(N_TASK)
@@ -185,6 +245,25 @@ class ReplayManager:
             engine.output.set_shaping(self.scale, self.offset)
             self.engine = engine
         self.settings = settings
+        self._apply_speed_ceiling()
+
+    def _ceiling(self, mean: phase.MeanTrajectory, scale: np.ndarray,
+                 pogo: bool) -> tuple[float, int]:
+        return phase.speed_ceiling(mean, scale, pogo=pogo,
+                                   velocity_limit=self.limits.reference_velocity_limit(),
+                                   max_speed_ratio=self.settings.max_speed_ratio)
+
+    def _apply_speed_ceiling(self) -> None:
+        """Saturate the engine's timer where the shaped reference reaches the safety node's
+        over-speed limits (SetMode has refused a replay too fast even at the taught speed)."""
+        if self.engine is None or self.mean is None:
+            return
+        ratio, axis = self._ceiling(self.mean, self.scale, self.pogo)
+        if ratio <= 1.0:
+            ratio, axis = self.settings.max_speed_ratio, -1   # no such replay is accepted
+        self.engine.set_speed_ceiling(ratio)
+        self.speed_ceiling, self.speed_ceiling_axis = ratio, axis
+
 
     def assist_limits_problem(self, limits: ShapingLimits,
                               settings: assist.AssistSettings) -> str:
@@ -458,9 +537,9 @@ class ReplayManager:
         if estimator != 'state' and not math.isfinite(mean.heel_strike_phase):
             return False, (f'the {estimator} estimator needs the reference\'s heel-strike phase, '
                            'unknown for this reference (taught without footswitches, or planned)')
-        reason = phase.shaping_problem(
-            mean, scale, offset, max_scale=lim.max_amplitude_scale, max_offset=lim.max_offset(),
-            pogo=bool(req.pogo), geometry=self.geometry if lim.check_workspace else None)
+        reason = replay_problem(mean, scale, offset, pogo=bool(req.pogo), limits=lim,
+                                geometry=self.geometry,
+                                max_speed_ratio=self.settings.max_speed_ratio)
         if reason:
             return False, reason
         self._commit(mean, mode='replay', sync=req.sync, estimator=estimator,
@@ -474,6 +553,9 @@ class ReplayManager:
             pending = self.schedule is not schedule or self.assist.mode != assist_mode
             when = ' from the next cycle' if pending else ''
             parts.append(f'assist {assist_mode}, gain schedule {schedule.name}{when}')
+        if self.speed_ceiling_axis >= 0:
+            parts.append(f'replay speed capped at {self.speed_ceiling:.2f} x the taught '
+                         f'({TASK_AXIS_NAMES[self.speed_ceiling_axis]} over-speed limit)')
         if req.teach_pogo:
             parts.append('recording the legs (next set_mode computes the PAM + POGO reference)')
         return True, f'{note}replay: ' + ', '.join(parts)
@@ -515,6 +597,7 @@ class ReplayManager:
             if not was_replaying:
                 self.engine.realign()
         self.mode = mode
+        self._apply_speed_ceiling()
         if mode == 'replay':
             replayed = np.zeros(N_TASK, dtype=bool)
             replayed[:POGO_AXES.start] = True
@@ -590,12 +673,18 @@ def teach_config(p: dict) -> phase.TeachConfig:
         min_lateral_amplitude_m=float(p['teach_min_lateral_amplitude_m']))
 
 
-def shaping_limits(p: dict) -> ShapingLimits:
+def shaping_limits(p: dict, safety: SafetyConfig | None = None) -> ShapingLimits:
+    """The shaping limits from the node's parameter values and the safety node's
+    configuration (default: read from ``p['safety_file']``; ConfigError if unusable)."""
+    if safety is None:
+        safety = config_from_file(str(p['safety_file']))
     return ShapingLimits(max_amplitude_scale=float(p['max_amplitude_scale']),
                          max_offset_m=float(p['max_offset_m']),
                          max_offset_rad=float(p['max_offset_rad']),
                          check_workspace=bool(p['check_workspace']),
-                         max_gain_scale=float(p['max_gain_scale']))
+                         max_gain_scale=float(p['max_gain_scale']),
+                         reference_velocity_fraction=float(p['reference_velocity_fraction'])
+                         ).with_safety(safety)
 
 
 def assist_settings(p: dict) -> assist.AssistSettings:
@@ -609,13 +698,15 @@ def assist_settings(p: dict) -> assist.AssistSettings:
         axes=tuple(bool(v) for v in p['assist_axes']))
 
 
-def manager_from_params(geometry: Geometry, p: dict, **kw) -> ReplayManager:
-    """The replay node's manager as its parameters (``p``, names as in replay.yaml) make it;
-    a ``reference_file`` is loaded (MeanTrajectoryError if it is unusable)."""
+def manager_from_params(geometry: Geometry, p: dict, safety: SafetyConfig | None = None,
+                        **kw) -> ReplayManager:
+    """The replay node's manager as its parameters (``p``, names as in replay.yaml) make it,
+    with the safety node's limits (``safety``, default: read from ``p['safety_file']``); a
+    ``reference_file`` is loaded (MeanTrajectoryError if it is unusable)."""
     manager = ReplayManager(
         geometry, replay_settings(p), teach_config(p),
         teach_max_samples=int(float(p['teach_max_duration_s']) / float(p['sample_period_s'])),
-        limits=shaping_limits(p), schedules=assist.load_schedules(p['gain_schedules_file']),
+        limits=shaping_limits(p, safety), schedules=assist.load_schedules(p['gain_schedules_file']),
         assist_settings=assist_settings(p), **kw)
     if p.get('reference_file'):
         manager.install(phase.MeanTrajectory.load(str(p['reference_file'])))

@@ -37,8 +37,10 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from pam_pogo_core.config import load_yaml
 from pam_pogo_core.errors import ConfigError
-from pam_pogo_core.geometry import CYLINDER_NAMES, N_CYL, Geometry, TASK_AXIS_NAMES, TASK_AXIS_UNITS
+from pam_pogo_core.geometry import (CYLINDER_NAMES, N_CYL, TASK_AXIS_NAMES, TASK_AXIS_UNITS,
+                                    Geometry, load_geometry)
 from pam_pogo_core.timing import SAMPLE_PERIOD_S
 
 #: Streams the safety node can watch, in the order of the loop (also every node's heartbeat).
@@ -1233,3 +1235,25 @@ def supervisor_config(p: Mapping[str, Any], geom: Geometry) -> SafetyConfig:
     in-process runner. Raises ConfigError naming a bad value."""
     return SafetyConfig.from_mapping(
         {k: v for k, v in p.items() if k not in NODE_ONLY_PARAMETERS}, geom)
+
+
+def config_from_file(path: str, node_name: str = 'safety') -> SafetyConfig:
+    """The supervisor's configuration of a safety node started with ``--params-file path``:
+    the file's ``/**`` then ``node_name`` section (as ROS applies them), defaults for what it
+    leaves out, the geometry it names. For another node that must respect the same limits (the
+    replay node's shaping). Raises ConfigError naming the file and the bad value."""
+    data = load_yaml(path)
+    values: dict[str, Any] = {}
+    found = False
+    for section in ('/**', node_name, f'/{node_name}'):
+        block = data.get(section)
+        if isinstance(block, dict) and isinstance(block.get('ros__parameters'), dict):
+            values.update(block['ros__parameters'])
+            found = True
+    if not found:
+        raise ConfigError(f'{path}: no {node_name}.ros__parameters (or /**) section')
+    try:
+        return supervisor_config(values, load_geometry(values.get('geometry_file',
+                                                                  'geometry.yaml')))
+    except ConfigError as exc:
+        raise ConfigError(f'{path}: {exc}') from exc

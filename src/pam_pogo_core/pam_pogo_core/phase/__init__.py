@@ -33,8 +33,8 @@ The modules, one concern each (this package re-exports their public API, so
   detector the analysis uses too, which also defines :func:`wrap_phase`);
 * :mod:`.sync`: :class:`PhaseEstimator` (eq. (2)), :class:`ReplayTimer` (eqs. (3)-(6)),
   :func:`timing_error`, :func:`timer_problem`, :class:`FootswitchSync`;
-* :mod:`.engine`: :class:`ReferenceOutput`, :func:`shaping_problem`, :class:`ReplaySettings`,
-  :class:`ReplayEngine`.
+* :mod:`.engine`: :class:`ReferenceOutput`, :func:`shaping_problem`, :func:`speed_ceiling`,
+  :class:`ReplaySettings`, :class:`ReplayEngine`.
 """
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ from pam_pogo_core.gait_cycles import wrap_phase
 from pam_pogo_core.geometry import (LATERAL_AXIS, N_TASK, OBLIQUITY_AXIS, POGO_AXES, ROTATION_AXIS,
                                     TASK_AXIS_NAMES, TASK_AXIS_UNITS)
 from pam_pogo_core.phase.engine import (ESTIMATORS, ReferenceOutput, ReplayEngine, ReplaySettings,
-                                        shaping_problem)
+                                        shaping_problem, speed_ceiling)
 from pam_pogo_core.phase.mean_trajectory import (FORMAT_VERSION, MIN_SAMPLES, N_STATE, PAM_STATE,
                                                  POGO_STATE, STATE_NAMES, MeanTrajectory,
                                                  MeanTrajectoryError)
@@ -59,5 +59,6 @@ __all__ = [
     'POGO_AXES', 'POGO_STATE', 'PhaseEstimator', 'ROTATION_AXIS', 'ReferenceOutput',
     'ReplayEngine', 'ReplaySettings', 'ReplayTimer', 'STATE_NAMES', 'TASK_AXIS_NAMES',
     'TASK_AXIS_UNITS', 'TeachBuffer', 'TeachConfig', 'TeachReport', 'compute_mean_trajectory',
-    'anchor_problem', 'find_lateral_minima', 'shaping_problem', 'timer_problem', 'timing_error', 'wrap_phase',
+    'anchor_problem', 'find_lateral_minima', 'shaping_problem', 'speed_ceiling', 'timer_problem',
+    'timing_error', 'wrap_phase',
 ]

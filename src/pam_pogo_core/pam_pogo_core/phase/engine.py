@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pam_pogo_core.geometry import (N_TASK, OBLIQUITY_AXIS, ROTATION_AXIS, TASK_AXIS_NAMES,
+from pam_pogo_core.geometry import (N_PAM, N_TASK, OBLIQUITY_AXIS, ROTATION_AXIS, TASK_AXIS_NAMES,
                                     TASK_AXIS_UNITS, Geometry, pam_lengths)
 from pam_pogo_core.phase.mean_trajectory import N_STATE, MeanTrajectory
 from pam_pogo_core.phase.sync import (FootswitchSync, HeelAnchor, PhaseEstimator, ReplayTimer,
@@ -76,14 +76,16 @@ class ReferenceOutput:
 
 def shaping_problem(mean: MeanTrajectory | None, scale: np.ndarray, offset: np.ndarray, *,
                     max_scale: float, max_offset: np.ndarray, pogo: bool,
-                    geometry: Geometry | None = None) -> str | None:
+                    geometry: Geometry | None = None,
+                    stop_limits: tuple[float, float] | None = None) -> str | None:
     """Why an amplitude scale / offset is refused, or None (checked before anything changes).
 
     Each value must be finite, the scale in [0, max_scale] (negative would invert the pattern),
     the offset within ``max_offset`` per axis. With ``geometry`` and ``mean``, the shaped reference of the
     axes to be replayed (PAM, and POGO if ``pogo``) must stay within the device: rotation and
-    obliquity inside the hard stops, every PAM cylinder and POGO knee cylinder inside its stroke,
-    hip angles inside their range.
+    obliquity inside the hard stops (or the tighter ``stop_limits`` (rotation, obliquity) [rad]
+    the safety node vents at), every PAM cylinder and POGO knee cylinder inside its stroke, hip
+    angles inside their range.
     """
     scale = np.asarray(scale, dtype=float)
     offset = np.asarray(offset, dtype=float)
@@ -100,13 +102,15 @@ def shaping_problem(mean: MeanTrajectory | None, scale: np.ndarray, offset: np.n
         return None
     mid = mean.midrange[:N_TASK]
     pos = mid + scale * (mean.position - mid) + offset
-    stops = ((ROTATION_AXIS, geometry.rotation_limit_rad), (OBLIQUITY_AXIS,
-                                                           geometry.obliquity_limit_rad))
-    for axis, lim in stops:
+    safety = stop_limits or (math.inf, math.inf)
+    stops = ((ROTATION_AXIS, geometry.rotation_limit_rad, safety[0]),
+             (OBLIQUITY_AXIS, geometry.obliquity_limit_rad, safety[1]))
+    for axis, stop, vent in stops:
+        lim, what = (stop, 'hard stop') if stop <= vent else (vent, "safety node's limit")
         peak = float(np.max(np.abs(pos[:, axis])))
         if peak > lim:
             return (f'shaped reference reaches {TASK_AXIS_NAMES[axis]} {np.degrees(peak):.1f} deg, '
-                    f'beyond the +-{np.degrees(lim):.0f} deg hard stop')
+                    f'beyond the +-{np.degrees(lim):.1f} deg {what}')
     lo, hi = geometry.pam_cylinder.min_length_m, geometry.pam_cylinder.max_length_m
     step = max(1, mean.samples // 200)
     lengths = np.array([pam_lengths(geometry, p) for p in pos[::step, :5]])
@@ -127,6 +131,29 @@ def shaping_problem(mean: MeanTrajectory | None, scale: np.ndarray, offset: np.n
                 return (f'shaped reference drives {TASK_AXIS_NAMES[axis]} cylinder to '
                         f'{q.min():.3f}..{q.max():.3f} m, outside its stroke [{klo}, {khi}] m')
     return None
+
+
+def speed_ceiling(mean: MeanTrajectory, scale: np.ndarray, *, pogo: bool,
+                  velocity_limit: np.ndarray, max_speed_ratio: float) -> tuple[float, int]:
+    """The replay timer's top speed, as a fraction of f0, for a shaped reference.
+
+    The reference velocity is ``scale * dx_d/dt * u / f0``: at the timer's top speed u_max a
+    scaled pattern moves faster than the walker taught it. ``velocity_limit`` (9 task axes, the
+    speeds the safety node vents at, or a fraction of them) bounds it on every replayed axis
+    (PAM, and POGO if ``pogo``): the ceiling is ``max_speed_ratio`` or lower so that the
+    reference never reaches the limit. Returns (ceiling, the axis that sets it, -1 if none); a
+    ceiling at or below 1 means the reference is too fast even at the taught speed.
+    """
+    axes = N_TASK if pogo else N_PAM
+    peak = np.abs(np.asarray(scale, dtype=float)[:axes]) * mean.peak_velocity[:axes]
+    limit = np.asarray(velocity_limit, dtype=float)[:axes]
+    ratio = np.full(axes, math.inf)
+    moving = peak > 0.0
+    ratio[moving] = limit[moving] / peak[moving]
+    axis = int(np.argmin(ratio))
+    if ratio[axis] >= max_speed_ratio:
+        return float(max_speed_ratio), -1
+    return float(ratio[axis]), axis
 
 
 # ---------------------------------------------------------------------------------------------
@@ -231,6 +258,17 @@ class ReplayEngine:
             self.anchor.reset()
         if self.footswitch is not None:
             self.footswitch.reset()
+
+    def set_speed_ceiling(self, ratio: float) -> None:
+        """Saturate the timer (and the footswitch baseline) at ``ratio`` x f0 instead of the
+        settings' ``max_speed_ratio`` (never above it): the shaped reference's velocity limit
+        (:func:`speed_ceiling`). Needs ratio > 1, as the settings' own ceiling does."""
+        r = min(float(ratio), self.settings.max_speed_ratio)
+        if not r > 1.0:
+            raise ValueError(f'speed ceiling {ratio} x f0 leaves the replay no room to catch up')
+        self.timer.u_max = r * self.timer.nominal_speed
+        if self.footswitch is not None:
+            self.footswitch.u_max = r * self.footswitch.nominal_speed
 
     def catch_up(self, steps: int) -> None:
         """Advance the timer over ``steps`` missed samples at the last speed."""

@@ -124,6 +124,11 @@ class MeanTrajectory:
         s = self.state
         return 0.5 * (s.max(axis=0) - s.min(axis=0))
 
+    @property
+    def peak_velocity(self) -> np.ndarray:
+        """(9,) largest |velocity| of each task axis over the cycle, at the nominal speed."""
+        return np.abs(self.velocity).max(axis=0)
+
     def signal_mask(self) -> np.ndarray:
         """(18,) signals that carry a reference: not constant, and POGO only if taught."""
         amp = self.amplitude

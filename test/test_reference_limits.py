@@ -1,0 +1,162 @@
+"""The replay node's shaping against what the safety node vents at (pam_pogo_core.replay):
+a scaled reference too fast at the taught speed is refused by SetMode, one that would reach the
+over-speed limits at the timer's top speed gets a lower top speed, and the hard-stop check
+uses the safety node's limits where they are tighter than the device's stops. ROS-free."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pam_pogo_common.launcher import load_graph
+from pam_pogo_core import phase
+from pam_pogo_core.errors import ConfigError
+from pam_pogo_core.geometry import TASK_AXIS_NAMES, load_geometry
+from pam_pogo_core.replay import ModeRequest, ReplayManager, ShapingLimits, manager_from_params
+from pam_pogo_core.safety import SafetyConfig, config_from_file
+from test_phase import pattern, synthetic_walk
+
+Y = TASK_AXIS_NAMES.index('y')
+KNEE = TASK_AXIS_NAMES.index('left_knee')
+OBL = TASK_AXIS_NAMES.index('obliquity')
+DT = 0.002
+
+
+def _mean(period_s: float = 1.0) -> phase.MeanTrajectory:
+    T = np.arange(500) / 500
+    return phase.MeanTrajectory.from_positions(pattern(T), period_s, has_pogo=True,
+                                                heel_strike_phase=0.3)
+
+
+def _manager(**limits) -> ReplayManager:
+    m = ReplayManager(load_geometry(), phase.ReplaySettings(), phase.TeachConfig(),
+                      teach_max_samples=1000, limits=ShapingLimits(**limits))
+    m.install(_mean())
+    m.on_safety(True)
+    return m
+
+
+def _scale(axis: int, value: float) -> list[float]:
+    s = [1.0] * 9
+    s[axis] = value
+    return s
+
+
+def test_speed_ceiling_is_the_limit_over_the_scaled_peak():
+    mean = _mean()
+    peak = mean.peak_velocity
+    lim = np.asarray(SafetyConfig.pelvis_velocity_limit + SafetyConfig.pogo_velocity_limit)
+    # Unscaled, the pattern is far inside the limits: the settings' ceiling stays.
+    assert phase.speed_ceiling(mean, np.ones(9), pogo=True, velocity_limit=lim,
+                               max_speed_ratio=2.0) == (2.0, -1)
+    s = np.ones(9)
+    s[Y] = 2.0
+    ratio, axis = phase.speed_ceiling(mean, s, pogo=False, velocity_limit=lim,
+                                      max_speed_ratio=2.0)
+    assert axis == Y and ratio == pytest.approx(lim[Y] / (2.0 * peak[Y]))
+    # The legs count only when POGO replays them.
+    s = np.ones(9)
+    s[KNEE] = 2.0
+    assert phase.speed_ceiling(mean, s, pogo=False, velocity_limit=lim,
+                               max_speed_ratio=2.0) == (2.0, -1)
+    ratio, axis = phase.speed_ceiling(mean, s, pogo=True, velocity_limit=lim,
+                                      max_speed_ratio=2.0)
+    assert axis == KNEE and ratio == pytest.approx(lim[KNEE] / (2.0 * peak[KNEE]))
+    # A still axis (scale 0) sets nothing.
+    assert phase.speed_ceiling(mean, np.zeros(9), pogo=True, velocity_limit=lim,
+                               max_speed_ratio=2.0) == (2.0, -1)
+
+
+def test_a_reference_too_fast_at_the_taught_speed_is_refused_and_nothing_changes():
+    m = _manager(reference_velocity_fraction=0.5)
+    assert m.set_mode(ModeRequest(mode='replay'))[0]
+    before = (m.mode, m.scale.copy(), m.speed_ceiling)
+    ok, why = m.set_mode(ModeRequest(mode='replay', amplitude_scale=_scale(Y, 2.0)))
+    peak = m.mean.peak_velocity[Y]
+    assert not ok
+    assert 'y' in why and 'pelvis_velocity_limit' in why and '0.5 x' in why
+    # The largest scale that fits is named: 0.5 x 0.6 m/s over the taught peak.
+    assert f'{0.3 / peak:.3g}' in why
+    assert (m.mode, m.speed_ceiling) == (before[0], before[2])
+    np.testing.assert_array_equal(m.scale, before[1])
+    # Just under that scale is accepted (the timer's room to catch up is what is left).
+    ok, msg = m.set_mode(ModeRequest(mode='replay',
+                                     amplitude_scale=_scale(Y, 0.95 * 0.3 / peak)))
+    assert ok and 'capped at 1.05 x' in msg and '(y over-speed limit)' in msg
+    # The legs: refused only when POGO replays them.
+    m = _manager(reference_velocity_fraction=0.5)
+    assert m.set_mode(ModeRequest(mode='replay', amplitude_scale=_scale(KNEE, 2.0)))[0]
+    ok, why = m.set_mode(ModeRequest(mode='replay', pogo=True,
+                                     amplitude_scale=_scale(KNEE, 2.0)))
+    assert not ok and 'left_knee' in why and 'pogo_velocity_limit' in why
+
+
+def test_the_timer_is_capped_so_the_reference_stays_under_the_over_speed_limit():
+    m = _manager()
+    lim = np.asarray(m.limits.velocity_limit)
+    ok, msg = m.set_mode(ModeRequest(mode='replay', amplitude_scale=_scale(Y, 2.0)))
+    cap = lim[Y] / (2.0 * m.mean.peak_velocity[Y])
+    assert ok and m.speed_ceiling == pytest.approx(cap) and m.speed_ceiling_axis == Y
+    assert f'capped at {cap:.2f} x' in msg
+    # A walker half a cycle away drives eqs. (3)-(6) to saturation: the timer stops at the cap,
+    # and the reference's lateral velocity never reaches the safety node's limit.
+    _, pos, vel, _, _ = synthetic_walk(6.0, cadence_hz=1.6, cv=0.0, seed=2, phase0=0.5)
+    speeds, vy = [], []
+    for k in range(pos.shape[0]):
+        m.step(k, k * DT, pos[k], vel[k], True)
+        speeds.append(m.out.speed)
+        vy.append(m.out.velocity[Y])
+    speeds = np.asarray(speeds) / m.mean.nominal_speed
+    assert speeds.max() == pytest.approx(cap, rel=1e-9)
+    assert np.mean(speeds > cap - 1e-9) > 0.1         # it did saturate there
+    assert np.abs(vy).max() < lim[Y]
+    # Run-time settings (a new engine) keep the cap; a lower max_speed_ratio wins over it.
+    m.replace_settings(phase.ReplaySettings(gain=3.0))
+    assert m.engine.timer.u_max == pytest.approx(cap * m.mean.nominal_speed)
+    m.replace_settings(phase.ReplaySettings(max_speed_ratio=1.2))
+    assert m.speed_ceiling == 1.2 and m.speed_ceiling_axis == -1
+    # Back to scale 1: the settings' own ceiling again.
+    m.replace_settings(phase.ReplaySettings())
+    ok, msg = m.set_mode(ModeRequest(mode='replay'))
+    assert ok and 'capped' not in msg and m.speed_ceiling == 2.0
+    assert m.engine.timer.u_max == pytest.approx(2.0 * m.mean.nominal_speed)
+
+
+def test_the_safety_nodes_tighter_stop_refuses_what_the_device_would_allow():
+    geom = load_geometry()
+    tight = 0.8 * geom.obliquity_limit_rad
+    # Obliquity amplitude 0.05 rad: an offset that keeps the peak between the two limits.
+    offset = [0.0] * 9
+    offset[OBL] = 0.5 * (tight + geom.obliquity_limit_rad) - 0.05
+    m = _manager()
+    assert m.set_mode(ModeRequest(mode='replay', offset=offset))[0]
+    m = _manager(obliquity_limit_rad=tight)
+    ok, why = m.set_mode(ModeRequest(mode='replay', offset=offset))
+    assert not ok and "safety node's limit" in why and 'obliquity' in why
+    assert f'{math.degrees(tight):.1f} deg' in why
+
+
+def test_the_limits_come_from_the_safety_nodes_file(tmp_path):
+    shipped = config_from_file('safety.yaml')
+    values = load_graph('graph.yaml', domain_id=0).nodes['replay'].parameter_values()
+    assert values['safety_file'] == 'safety.yaml' and values['reference_velocity_fraction'] == 1.0
+    m = manager_from_params(load_geometry(), values)
+    assert m.limits.velocity_limit == shipped.pelvis_velocity_limit + shipped.pogo_velocity_limit
+    assert m.limits.obliquity_limit_rad == shipped.obliquity_limit_rad
+    # A file as ROS reads it: '/**' then the node's own section, defaults for the rest.
+    f = tmp_path / 'mine.yaml'
+    f.write_text('/**:\n  ros__parameters:\n    pogo_velocity_limit: [4.0, 0.4, 4.0, 0.4]\n'
+                 'safety:\n  ros__parameters:\n'
+                 '    pelvis_velocity_limit: [0.5, 0.3, 0.5, 2.0, 1.5]\n')
+    m = manager_from_params(load_geometry(), dict(values, safety_file=str(f)))
+    assert m.limits.velocity_limit == (0.5, 0.3, 0.5, 2.0, 1.5, 4.0, 0.4, 4.0, 0.4)
+    assert m.limits.rotation_limit_rad == SafetyConfig.rotation_limit_rad
+    # Unusable files: refused with the file and the reason.
+    f.write_text('replay:\n  ros__parameters:\n    feedback_gain: 1.0\n')
+    with pytest.raises(ConfigError, match='no safety.ros__parameters'):
+        config_from_file(str(f))
+    f.write_text('safety:\n  ros__parameters:\n'
+                 '    pelvis_velocity_limit: [0.5, 0.0, 0.5, 2.0, 1.5]\n')
+    with pytest.raises(ConfigError, match=r'mine.yaml.*pelvis_velocity_limit\[1\]'):
+        config_from_file(str(f))
