@@ -476,7 +476,8 @@ def test_lumbar_hat_cuts_case3s_peak_abduction_torque_five_fold(case3, model, lu
 
 
 def test_device_case_replays_inside_pam_and_case3_is_still_refused(case3, lumbar_model,
-                                                                   passive, setup, model):
+                                                                   passive, setup, model,
+                                                                   tmp_path):
     numerics, cases, ref = setup
     geom = load_geometry()
     problem = SwingProblem(lumbar_model, passive, ref, cases[5], numerics)
@@ -488,6 +489,17 @@ def test_device_case_replays_inside_pam_and_case3_is_still_refused(case3, lumbar
     assert np.abs(roll.q[:, 4]).max() <= np.deg2rad(12.0) + 1e-9      # 15 deg stop less 3
     report = device_report(roll, ref, lumbar_model, geom)
     assert report['workspace_refusal'] is None
+    # Planned inside 0.8 of the rotation / obliquity over-speed limits: the replay timer keeps
+    # room above the planned speed (what caps it, if anything, is named).
+    assert report['speed_ceiling'] > 1.0
+    assert (report['speed_ceiling'] == 2.0) == (report['speed_ceiling_axis'] == '')
+    # Against a safety node that vents at a third of the shipped obliquity speed, SetMode
+    # would refuse the same cycle, naming the limit.
+    tight = tmp_path / 'safety.yaml'
+    tight.write_text('safety:\n  ros__parameters:\n'
+                     '    pelvis_velocity_limit: [0.6, 0.6, 0.6, 2.5, 0.667]\n')
+    refused = device_report(roll, ref, lumbar_model, geom, safety_file=str(tight))
+    assert 'pelvis_velocity_limit' in refused['workspace_refusal']
     assert report['capability_ratio_max'] <= 1.0
     assert report['lumbar_bending_max_deg'] < 30.0
     old = device_report(case3.rollout, ref, model, geom)

@@ -115,8 +115,13 @@ def format_device(report: dict) -> str:
     """How the plan fits PAM (:func:`pam_pogo_core.planner.device.device_report`)."""
     refusal = report['workspace_refusal']
     ratio = report['capability_ratio_max']
-    lines = ['PAM (geometry.yaml)',
-             '  SetMode replay check: ' + ('passes' if refusal is None else f'refused: {refusal}'),
+    capped = ''
+    if refusal is None and report.get('speed_ceiling_axis'):
+        capped = (f' (replay speed capped at {report["speed_ceiling"]:.2f} x the planned, '
+                  f'{report["speed_ceiling_axis"]} over-speed limit)')
+    lines = ['PAM (geometry.yaml, safety.yaml)',
+             '  SetMode replay check: ' + ('passes' + capped if refusal is None
+                                           else f'refused: {refusal}'),
              f'  stance-hip torques: at most {ratio:.2f} x PAM\'s capability '
              f'(t = {report["capability_ratio_max_t_s"]:.3f} s)'
              + (': within it' if ratio <= 1.0 else ': beyond it')]

@@ -87,8 +87,8 @@ def capability_along(geom: Geometry, torque: np.ndarray, poses: np.ndarray, l_hi
 
 
 def device_report(rollout, reference, model, geom: Geometry, *, samples: int = 200,
-                  every: int = 5) -> dict:
-    """How a planned swing fits PAM: SetMode's workspace check, force capability, lumbar.
+                  every: int = 5, safety_file: str = 'safety.yaml') -> dict:
+    """How a planned swing fits PAM: SetMode's replay check, force capability, lumbar.
 
     Args:
         rollout: the planned swing (:class:`~pam_pogo_core.planner.problem.Rollout`).
@@ -97,21 +97,36 @@ def device_report(rollout, reference, model, geom: Geometry, *, samples: int = 2
         geom: the workcell geometry.
         samples: samples per exported cycle (as ``pam-pogo plan --samples``).
         every: evaluate the capability LP on every ``every``-th integration step.
+        safety_file: the safety node's parameters (the replay node's ``safety_file``): its
+            hard-stop and over-speed limits.
 
     Returns:
         ``workspace_refusal``: SetMode's reason to refuse the exported cycle at amplitude 1
-        and offset 0, or None when it passes; ``capability_ratio_max``: the largest demand
+        and offset 0 (:func:`pam_pogo_core.replay.replay_problem`), or None when it passes;
+        ``speed_ceiling``: the replay timer's top speed for it [x f0] and
+        ``speed_ceiling_axis`` (the axis whose over-speed limit sets it, '' for the default
+        ``max_speed_ratio``); ``capability_ratio_max``: the largest demand
         over capability along the swing (> 1: PAM cannot produce the torques) and
         ``capability_ratio_max_t_s``; ``lumbar_bending_max_deg`` for the lumbar HAT (else
         None).
     """
-    from pam_pogo_core.phase.engine import shaping_problem
+    from pam_pogo_core.geometry import TASK_AXIS_NAMES
+    from pam_pogo_core.phase import ReplaySettings, speed_ceiling
     from pam_pogo_core.planner.export import planned_cycle, task_vectors
+    from pam_pogo_core.replay import ShapingLimits, replay_problem
+    from pam_pogo_core.safety import config_from_file
 
     traj, report = planned_cycle(rollout, reference, model, samples=samples, geometry=geom)
     n_task = traj.position.shape[1]
-    refusal = shaping_problem(traj, np.ones(n_task), np.zeros(n_task), max_scale=1.0,
-                              max_offset=np.full(n_task, np.inf), pogo=False, geometry=geom)
+    limits = ShapingLimits(max_amplitude_scale=1.0, max_offset_m=np.inf,
+                           max_offset_rad=np.inf).with_safety(config_from_file(safety_file))
+    top = ReplaySettings().max_speed_ratio
+    ones = np.ones(n_task)
+    refusal = replay_problem(traj, ones, np.zeros(n_task), pogo=False, limits=limits,
+                             geometry=geom, max_speed_ratio=top)
+    ceiling, axis = speed_ceiling(traj, ones, pogo=False,
+                                  velocity_limit=limits.reference_velocity_limit(),
+                                  max_speed_ratio=top)
     k = np.arange(0, rollout.t.size, every)
     poses = task_vectors(rollout.q[k], reference.stance_leg(rollout.t[k]), model, geom)[:, :5]
     poses[:, :3] -= report.translation_mean_m
@@ -121,6 +136,8 @@ def device_report(rollout, reference, model, geom: Geometry, *, samples: int = 2
     if model.hat == 'lumbar':
         bending = (rollout.q @ model.coupling.T)[:, LUMBAR[0]]
         bend = float(np.rad2deg(np.abs(bending).max()))
-    return {'workspace_refusal': refusal, 'capability_ratio_max': float(ratio[worst]),
+    return {'workspace_refusal': refusal, 'speed_ceiling': ceiling,
+            'speed_ceiling_axis': TASK_AXIS_NAMES[axis] if axis >= 0 else '',
+            'capability_ratio_max': float(ratio[worst]),
             'capability_ratio_max_t_s': float(rollout.t[k][worst]),
             'lumbar_bending_max_deg': bend}
