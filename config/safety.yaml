@@ -72,3 +72,8 @@ safety:
     reset_clear_s: 0.2
 
     diagnostics_period_s: 0.5         # /diagnostics and fault_active refresh (wall clock)
+    # A limit monitor (speeds, force error, stops, redundancy) whose value reached this fraction
+    # of its limit within the last diagnostics period is WARN there ("pelvis_overspeed: |y|
+    # reached 0.51 m/s, 85 % of the 0.6 m/s limit"), with a log line: before the vent, the
+    # operator can lower the amplitude or the speed. Read-only.
+    diagnostics_warn_ratio: 0.8

@@ -9,11 +9,12 @@ import pytest
 from pam_pogo_core.config import load_yaml
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import load_geometry
-from pam_pogo_core.safety import (MANUAL_SWITCHES, STREAMS, FlagMonitor, LimitMonitor,
-                                  RangeMonitor, SafetyConfig, SafetyState, SafetySupervisor)
+from pam_pogo_core.safety import (MANUAL_SWITCHES, NODE_ONLY_PARAMETERS, STREAMS, FlagMonitor,
+                                  LimitMonitor, RangeMonitor, SafetyConfig, SafetyState,
+                                  SafetySupervisor)
 
 DT = 0.002
-NODE_ONLY = ('geometry_file', 'watchdog_check_period_s', 'diagnostics_period_s')
+NODE_ONLY = NODE_ONLY_PARAMETERS
 
 
 @pytest.fixture(scope='module')
@@ -517,6 +518,27 @@ def test_peak_ratio_is_tracked_only_while_armed(loop):
     loop.velocity[0] = 0.3
     loop.step(3)
     assert loop.sup.pelvis_speed.peak_ratio == pytest.approx(0.3 / 0.6)
+
+
+def test_an_approached_limit_warns_once_per_interval_and_not_while_vented(loop):
+    mon = loop.sup.pelvis_speed
+    loop.velocity[1] = 0.55                             # vented: nothing to warn of
+    loop.step(3)
+    assert mon.approach(0.8, 0.5) == ''
+    loop.velocity[1] = 0.0
+    loop.arm()
+    loop.velocity[1] = -0.51                            # 85 % of 0.6 m/s, for one sample
+    loop.step(1)
+    loop.velocity[1] = 0.1
+    loop.step(5)
+    msg = mon.approach(0.8, 0.5)
+    assert msg == ('pelvis_overspeed: |y| reached 0.51 m/s, 85 % of the 0.6 m/s limit, in the '
+                   'last 0.5 s')
+    assert mon.approach(0.8, 0.5) == ''                 # read: the next interval starts clean
+    loop.velocity[1] = 0.45                             # 75 %: below the warning
+    loop.step(2)
+    assert mon.approach(0.8, 0.5) == ''
+    assert loop.sup.state is SafetyState.ARMED
 
 
 def test_each_numbered_vent_command_vents_the_plant_once_whichever_topic_brings_it_first():

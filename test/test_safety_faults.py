@@ -105,19 +105,14 @@ class Workcell:
         from rostest_helpers import TRANSITIONS
         from pam_pogo_core.geometry import load_geometry
         from pam_pogo_core.pneumatics import CylinderBank
-        from pam_pogo_core.safety import SafetyConfig, VentCount
-        from pam_pogo_core.config import load_yaml
+        from pam_pogo_core.safety import VentCount, config_from_file
 
         self.graph, self.client = graph, client
         self.msgs = dict(Clock=Clock, CylinderStates=CylinderStates, Footswitches=Footswitches,
                          ControllerStatus=ControllerStatus, Trigger=Trigger,
                          SafetyStatus=SafetyStatus)
         self.geom = load_geometry()
-        params = load_yaml('safety.yaml')['safety']['ros__parameters']
-        self.cfg = SafetyConfig.from_mapping(
-            {k: v for k, v in params.items()
-             if k not in ('geometry_file', 'watchdog_check_period_s', 'diagnostics_period_s')},
-            self.geom)
+        self.cfg = config_from_file('safety.yaml')
         self.bank = CylinderBank(self.geom)
         self.atm = self.geom.atmosphere_pa
         self.cond = threading.Condition()

@@ -6,6 +6,7 @@ lockstep graph); its plant follows /pam/vent and offers /plant/reset_vent.
 """
 from __future__ import annotations
 
+import re
 import threading
 import time
 
@@ -415,10 +416,19 @@ def test_parameters_are_validated_on_set_and_diagnostics_list_every_monitor(safe
     assert not bad.successful and 'mechanical hard stop' in bad.reason
     good = _set_param(s.client, 'rotation_limit_rad', 0.3)
     assert good.successful, good.reason
+    s.diagnostics.clear()
     s.position[3] = 0.35
+    s.position[4] = 0.9 * 0.2618          # obliquity at 90 % of its limit: warned, not vented
     s.step(4)
     s.wait_until(lambda: s.status.fault_name == 'rotation_limit', 'the new limit to trip')
     assert s.status.fault_threshold == pytest.approx(0.3)
+
+    def obliquity_warnings():
+        return [st for arr in list(s.diagnostics) for st in arr.status
+                if st.name == 'safety: obliquity_limit' and st.level == DiagnosticStatus.WARN]
+    s.wait_until(lambda: obliquity_warnings(), 'the obliquity warning', timeout=WAIT)
+    assert re.search(r'\|obliquity\| reached 0\.236 rad, 90 % of the 0\.2618 rad limit',
+                     obliquity_warnings()[0].message), obliquity_warnings()[0].message
     s.diagnostics.clear()
     s.wait_until(lambda: len(s.diagnostics) >= 1, 'diagnostics', timeout=WAIT)
     arr = s.diagnostics[-1]

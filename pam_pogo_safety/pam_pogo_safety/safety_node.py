@@ -43,9 +43,9 @@ from pam_pogo_core import topics
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import load_geometry
 from pam_pogo_core.modes import MODE_SAFE
-from pam_pogo_core.safety import (NODE_ONLY_PARAMETERS, STREAM_SOURCE, STREAMS, Fault, Monitor,
-                                  SafetyConfig, SafetyState, SafetySupervisor, WatchdogMonitor,
-                                  supervisor_config)
+from pam_pogo_core.safety import (NODE_ONLY_PARAMETERS, STREAM_SOURCE, STREAMS, Fault,
+                                  LimitMonitor, Monitor, SafetyConfig, SafetyState,
+                                  SafetySupervisor, WatchdogMonitor, supervisor_config)
 from pam_pogo_core.timing import seconds_to_ns, set_stamp_ns, stamp_s
 
 _HARDWARE_ID = 'pam_pogo'
@@ -106,6 +106,10 @@ _PARAMETERS: dict[str, tuple[Any, str, bool]] = {
                       'has been clear this long [s]', False),
     'diagnostics_period_s': (0.5, 'period of /diagnostics and of the fault_active refresh, wall '
                              'clock [s]', True),
+    'diagnostics_warn_ratio': (0.8, 'a limit monitor (speeds, force error, stops, redundancy) '
+                               'whose value reached this fraction of its limit since the last '
+                               '/diagnostics is WARN there, with a log line: the operator\'s '
+                               'warning before a vent, in (0, 1]', True),
 }
 # Parameters that are the node's, not the supervisor's.
 _NODE_ONLY = NODE_ONLY_PARAMETERS
@@ -158,6 +162,11 @@ class SafetyNode(ManagedNode):
             if not values[key] > 0.0:
                 raise ValueError(f'{self.get_name()}: parameter {key}={values[key]!r} must be '
                                  'positive')
+        self._warn_ratio = float(values['diagnostics_warn_ratio'])
+        if not 0.0 < self._warn_ratio <= 1.0:
+            raise ValueError(f'{self.get_name()}: parameter diagnostics_warn_ratio='
+                             f'{self._warn_ratio!r} must be in (0, 1]')
+        self._diag_period_s = float(values['diagnostics_period_s'])
         self._sup = SafetySupervisor(supervisor_config(values, self._geom))
         self.on_set_parameters(self._on_set_parameters)
 
@@ -495,6 +504,9 @@ class SafetyNode(ManagedNode):
 
     def _monitor_status(self, mon: Monitor, latched: str) -> DiagnosticStatus:
         st = DiagnosticStatus(name=f'safety: {mon.name}', hardware_id=_HARDWARE_ID)
+        # Read every period (it starts the next interval), whatever the level shown.
+        near = (mon.approach(self._warn_ratio, self._diag_period_s)
+                if isinstance(mon, LimitMonitor) else '')
         if not mon.enabled:
             st.level, st.message = DiagnosticStatus.STALE, f'disabled: {mon.description}'
         elif isinstance(mon, WatchdogMonitor) and not self._sup.streams[mon.stream].received:
@@ -505,6 +517,9 @@ class SafetyNode(ManagedNode):
             st.level, st.message = DiagnosticStatus.ERROR, mon.describe()
         elif mon.counter_s > 0.0:
             st.level, st.message = DiagnosticStatus.WARN, mon.describe()
+        elif near:
+            st.level, st.message = DiagnosticStatus.WARN, near
+            self.get_logger().warning(f'near a vent: {near}', throttle_duration_sec=2.0)
         elif not mon.evaluated:
             st.level, st.message = DiagnosticStatus.OK, f'not triggered: {mon.description}'
         else:

@@ -123,6 +123,11 @@ class Monitor:
         #: tuning; NaN if not a ratio or never armed). Set by the supervisor.
         self.peak_ratio = math.nan
         self.track_peak = False
+        #: the same since :meth:`take_recent` last read it (limit monitors: the worst element
+        #: and its value), for the operator's warning before a trip.
+        self.recent_ratio = math.nan
+        self.recent_value = math.nan
+        self.recent_label = ''
         self._counter_s = 0.0
         self._last_t: float | None = None
         self._last_holds = False
@@ -199,6 +204,14 @@ class Monitor:
         return (f'{self.name}{what}: {self.value:.6g} {self.unit} {rel} {self.threshold:.6g} '
                 f'{self.unit}, held {self._counter_s:.3f} s of a {self.window_s:.3f} s window')
 
+    def take_recent(self) -> tuple[float, float, str]:
+        """The largest value / threshold seen while armed since the last call (NaN if none),
+        the value and the element; starts the next interval."""
+        out = (self.recent_ratio, self.recent_value, self.recent_label)
+        self.recent_ratio = self.recent_value = math.nan
+        self.recent_label = ''
+        return out
+
     def fault(self, t: float) -> Fault:
         onset = self.onset_s if self.onset_s is not None else t
         return Fault(self.name, float(self.value), float(self.threshold), self.unit, onset, t,
@@ -233,13 +246,27 @@ class LimitMonitor(Monitor):
         i = int(np.argmax(ratio))       # argmax returns the first NaN, which is what we want
         r = float(ratio[i])
         self.holds = not r <= 1.0
-        if self.track_peak and not r <= self.peak_ratio:   # also replaces the initial NaN
-            self.peak_ratio = r
         self.value = float(values[i])
         self.threshold = float(self.limits[i])
         self.label = self.labels[i]
         self.unit = self.units[i]
+        if self.track_peak:
+            if not r <= self.peak_ratio:                    # also replaces the initial NaN
+                self.peak_ratio = r
+            if not r <= self.recent_ratio:
+                self.recent_ratio, self.recent_value, self.recent_label = r, self.value, self.label
         return self._debounce(t)
+
+    def approach(self, warn_ratio: float, interval_s: float) -> str:
+        """Why an operator should be warned (the limit was approached since the last call,
+        :meth:`take_recent`, to ``warn_ratio`` of it or more, without holding), or ''."""
+        r, value, label = self.take_recent()
+        if not r >= warn_ratio or self.holds:
+            return ''
+        i = self.labels.index(label)
+        return (f'{self.name}: |{label}| reached {abs(value):.3g} {self.units[i]}, '
+                f'{100.0 * r:.0f} % of the {self.limits[i]:.6g} {self.units[i]} limit, in the '
+                f'last {interval_s:.2g} s')
 
     def describe(self) -> str:
         rel = '>' if self.holds else '<='
@@ -1226,7 +1253,8 @@ class SafetySupervisor:
 
 
 #: Safety node parameters that are the node's (transport, timers), not the supervisor's.
-NODE_ONLY_PARAMETERS = ('geometry_file', 'watchdog_check_period_s', 'diagnostics_period_s')
+NODE_ONLY_PARAMETERS = ('geometry_file', 'watchdog_check_period_s', 'diagnostics_period_s',
+                        'diagnostics_warn_ratio')
 
 
 def supervisor_config(p: Mapping[str, Any], geom: Geometry) -> SafetyConfig:
