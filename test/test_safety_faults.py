@@ -856,9 +856,9 @@ def test_full_graph_killed_controller_vents(fg):
     # kill). Older than this client's last one before the kill by the watchdog's timeout (plus
     # the step the plant may be ahead), and the safety node, armed until the kill, would have
     # vented before it.
-    from pam_pogo_core.config import load_yaml
-    safety = load_yaml('safety.yaml')['safety']['ros__parameters']     # the graph's, as shipped
-    timeout = safety['watchdog_timeout_s'][safety['watched_streams'].index('controller_status')]
+    from pam_pogo_core.safety import config_from_file
+    safety = config_from_file('safety.yaml')                           # the graph's, as shipped
+    timeout = safety.watchdog_timeout_s[safety.watched_streams.index('controller_status')]
     assert seen_before_kill - timeout - DT - 1e-9 <= onset <= fg.controller_t + DT + 1e-9, \
         (onset, seen_before_kill, fg.controller_t)
     fg.run(0.05)

@@ -264,7 +264,6 @@ class ReplayManager:
         self.engine.set_speed_ceiling(ratio)
         self.speed_ceiling, self.speed_ceiling_axis = ratio, axis
 
-
     def assist_limits_problem(self, limits: ShapingLimits,
                               settings: assist.AssistSettings) -> str:
         """Why new limits / assistance constants do not hold for the schedule and assistance
