@@ -184,6 +184,8 @@ def test_the_summary_counts_each_finding_per_person_and_by_impairment(tmp_path):
     for pogo, pam, expected in ((2.0, 0.3, True), (2.0, -1.0, True), (3.0, 1.0, False),
                                 (-2.0, -1.0, False)):
         assert dominates({'F': {'work_pogo_j': pogo, 'work_pam_j': pam}}) is expected
+    # An unmeasured PAM work is not "PAM took no power": the answer is "not measured".
+    assert dominates({'F': {'work_pogo_j': 2.0}}) is None
     # Results of a version before a measure existed: that finding is not counted as failed.
     old = [{k: v for k, v in r.items() if k not in ('power_reversals_pam',
                                                        'lateral_sd_vs_reference')} for r in rows]

@@ -513,10 +513,13 @@ def _above(row: dict[str, Any], key: str, limit: float) -> bool | None:
     return None if math.isnan(v) else v > limit
 
 
-def _pogo_dominates(row: dict[str, Any], ratio: float) -> bool:
+def _pogo_dominates(row: dict[str, Any], ratio: float) -> bool | None:
     """POGO delivered work and at least ``ratio`` times PAM's (any POGO delivery beats a PAM
-    that took power)."""
-    return _f(row, 'work_pogo_j') > max(0.0, ratio * _f(row, 'work_pam_j'))
+    that took power); None when either work was not measured."""
+    pogo, pam = _f(row, 'work_pogo_j'), _f(row, 'work_pam_j')
+    if math.isnan(pogo) or math.isnan(pam):
+        return None
+    return pogo > max(0.0, ratio * pam)
 
 
 FINDINGS = {
