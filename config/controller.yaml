@@ -11,6 +11,10 @@ controller:
     # The reference's gain multipliers (replay: gain schedule x assistance level) are clipped
     # to [0, max_gain_scale]: the gains never exceed these times gains_p / gains_d.
     max_gain_scale: 3.0
+    # Bumpless transfer: a joint group's PD force fades in (smoothstep) over this time when it
+    # comes under position control, so engaging toward a scaled or offset reference, or a body
+    # in motion, does not step the force [s]; 0: no fade.
+    engage_ramp_s: 0.5
     weight_compensation_n: 60.0         # constant upward force on z (paper: 40-80 N)
     # Seal friction (geometry.yaml model) added to the desired forces: 0.0 is the paper's literal
     # zero-force backdrive; 0.8 keeps a weak walker's rotation >= 80% of its free amplitude while

@@ -331,7 +331,7 @@ def test_run_time_settings_keep_the_ceiling_and_reset_what_does_not_adapt():
 def test_controller_scales_its_gains_by_the_reference_and_clips():
     from pam_pogo_core.control import Controller, Reference
     geom = load_geometry()
-    ctl = Controller(geom, max_gain_scale=2.0)
+    ctl = Controller(geom, max_gain_scale=2.0, engage_ramp_s=0.0)   # PD at once
     x = np.zeros(N_TASK)
     xd = np.zeros(N_TASK)
     xd[Y] = 0.01

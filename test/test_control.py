@@ -278,7 +278,7 @@ def test_backdrive_is_weight_compensation_only(geom):
 
 
 def test_position_only_where_the_reference_says(geom):
-    ctl = Controller(geom, weight_compensation_n=60.0)
+    ctl = Controller(geom, weight_compensation_n=60.0, engage_ramp_s=0.0)   # no fade-in
     kin = _kin(geom)
     x_d = kin.position + np.array([0.01, 0.0, 0.0, 0.0, 0.0, 0.1, 0.0, 0.0, 0.0])
     out = _step(ctl, kin, reference=Reference(7, True, False, x_d, np.zeros(9)))
@@ -293,12 +293,58 @@ def test_position_only_where_the_reference_says(geom):
     assert out.task_force_desired[5] == pytest.approx(0.1 * TABLE_I_GAINS_P[5])
 
 
+def test_engaging_fades_the_pd_force_in_per_joint_group(geom):
+    """Bumpless transfer: a group coming under position control starts at the backdrive's
+    force (zero PD force, though the reference is away and the body moving) and reaches the
+    full PD law of eq. (1) after engage_ramp_s, smoothly; the other group is not disturbed."""
+    ramp_steps = 50
+    ctl = Controller(geom, weight_compensation_n=60.0, engage_ramp_s=ramp_steps * DT)
+    kin = _kin(geom)
+    kin.velocity[:] = 0.05
+    x_d = kin.position + np.r_[0.01, 0.0, 0.0, 0.0, 0.0, 0.1, 0.0, 0.0, 0.0]
+    full = task_pd(kin.position, kin.velocity, x_d, np.zeros(9), np.array(TABLE_I_GAINS_P),
+                   np.array(TABLE_I_GAINS_D))
+
+    def run(first, n, pam, pogo):
+        return np.array([_step(ctl, kin, step=k, reference=Reference(k, pam, pogo, x_d,
+                                                                     np.zeros(9)))
+                         .task_force_desired.copy() for k in range(first, first + n)])
+
+    pam = run(100, 80, True, False)
+    assert pam[0, 0] == 0.0 and pam[0, 2] == 60.0           # the first engaged step: backdrive's
+    frac = pam[:, 0] / full[0]
+    s = np.minimum(np.arange(80) / ramp_steps, 1.0)
+    np.testing.assert_allclose(frac, s * s * (3 - 2 * s), atol=1e-12)   # smoothstep
+    np.testing.assert_allclose(pam[ramp_steps:, :5], np.tile(full[:5], (80 - ramp_steps, 1))
+                               + np.r_[0, 0, 60.0, 0, 0])
+    assert np.diff(frac).max() <= 1.5 / ramp_steps + 1e-12  # no step anywhere
+    # POGO engages while PAM is under position control: PAM keeps its full force.
+    both = run(180, ramp_steps + 1, True, True)
+    assert both[0, 5] == 0.0 and both[-1, 5] == pytest.approx(full[5])
+    np.testing.assert_allclose(both[:, 0], full[0])
+    # Backdrive (no reference) for one step, or safe: the next engagement fades in again.
+    _step(ctl, kin, step=300)
+    assert run(301, 1, True, True)[0, 0] == 0.0
+    assert run(302, 1, True, True)[0, 0] > 0.0
+    _step(ctl, kin, step=303, armed=False)
+    assert run(304, 1, True, True)[0, 5] == 0.0
+    # A plant that restarts its step count re-engages from its new step.
+    assert run(5, 1, True, True)[0, 0] == 0.0
+    assert run(5 + ramp_steps, 1, True, True)[0, 0] == pytest.approx(full[0])
+    # 0 disables the fade.
+    ctl.set_engage_ramp(0.0)
+    _step(ctl, kin, step=400)
+    assert run(401, 1, True, False)[0, 0] == pytest.approx(full[0])
+
+
 @pytest.mark.parametrize('kwargs, match', [
     (dict(gains_p=[1.0] * 8), 'gains_p'),
     (dict(gains_d=[-1.0] + [1.0] * 8), 'non-negative'),
     (dict(weight_compensation_n=-5.0), 'weight_compensation'),
     (dict(gains_p=[np.nan] * 9), 'gains_p'),
     (dict(friction_compensation=1.5), 'friction_compensation'),
+    (dict(engage_ramp_s=-0.1), 'engage_ramp_s'),
+    (dict(engage_ramp_s=np.inf), 'engage_ramp_s'),
 ])
 def test_bad_settings_are_rejected(geom, kwargs, match):
     with pytest.raises(ConfigError, match=match):

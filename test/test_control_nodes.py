@@ -21,6 +21,7 @@ from pam_pogo_common.launcher import load_graph
 from pam_pogo_control.kinematics_node import fill_kinematic_state
 from pam_pogo_core import geometry as g, topics
 from pam_pogo_core.control import TABLE_I_GAINS_P
+from pam_pogo_core.timing import SAMPLE_PERIOD_S
 from rostest_helpers import (TestClient, bring_up_feeding, refuses_bad_startup_parameter,
                              set_params, wait_matched)
 
@@ -252,10 +253,12 @@ def controller(domain_id, tmp_path):
     # A late reference is waited for up to 1.5 s (2 s in config): the rule is under test, and on
     # a loaded machine this process can be held up for a second between the sample and its
     # reference. The stream counts as stopped after 2.5 s without a reference (longer than the
-    # wait, or a reference waited for would end the stream it belongs to).
+    # wait, or a reference waited for would end the stream it belongs to). The PD law applies
+    # at once (no engagement fade: test_control's, and the run-time test below).
     graph = load_graph('graph.yaml', domain_id=domain_id, only=['controller'], log_dir=tmp_path,
                        params={'controller': {'reference_wait_s': REFERENCE_WAIT_S,
-                                              'reference_timeout_s': REFERENCE_TIMEOUT_S}})
+                                              'reference_timeout_s': REFERENCE_TIMEOUT_S,
+                                              'engage_ramp_s': 0.0}})
     graph.start()
     try:
         with TestClient('controller_driver', domain_id=domain_id) as client:
@@ -352,23 +355,28 @@ def test_controller_parameters_validated_at_run_time(controller):
     bad = [({'gains_p': [1.0] * 8}, '9 values'), ({'gains_d': [-1.0] + [1.0] * 8}, 'non-negative'),
            ({'weight_compensation_n': -3.0}, '[0.0, 300.0]'),
            ({'friction_compensation': 1.2}, '[0.0, 1.0]'),
+           ({'engage_ramp_s': -0.5}, '[0.0, 10.0]'),
            # (the fixture waits 1.5 s for a late reference)
            ({'reference_timeout_s': 1.0}, 'must be longer than the wait for a late reference'),
            ({'reference_wait_s': 3.0}, 'must be longer than the wait for a late reference')]
     for values, reason in bad:
         res = set_params(client, 'controller', **values)
         assert not res[0].successful and reason in res[0].reason, (values, res[0].reason)
-    res = set_params(client, 'controller', gains_p=[1000.0] * 9, weight_compensation_n=45.0)
+    # An engagement fade of two steps: 0, smoothstep(1/2) = 1/2, then the full 10 N.
+    res = set_params(client, 'controller', gains_p=[1000.0] * 9, weight_compensation_n=45.0,
+                     engage_ramp_s=2 * SAMPLE_PERIOD_S)
     assert res[0].successful
     drv.arm()
     client.wait_for(lambda: _probe(drv, True), WAIT, 'controller to see ARMED')
     k = 30000
-    drv.reference(k, offset=np.r_[0.01, np.zeros(8)])
-    time.sleep(0.2)
-    drv.pub_kin.publish(drv.sample(k))
-    st = drv.status.wait(k)
-    assert st.task_force_desired[0] == pytest.approx(10.0, rel=1e-6)
-    assert st.task_force_desired[2] == pytest.approx(45.0, rel=1e-6)
+    for i, expected in enumerate((0.0, 5.0, 10.0)):
+        drv.reference(k + i, offset=np.r_[0.01, np.zeros(8)])
+        time.sleep(0.2)
+        drv.pub_kin.publish(drv.sample(k + i))
+        st = drv.status.wait(k + i)
+        assert st.reference_step == k + i
+        assert st.task_force_desired[0] == pytest.approx(expected, rel=1e-6, abs=1e-9)
+        assert st.task_force_desired[2] == pytest.approx(45.0, rel=1e-6)
 
 
 def test_controller_refuses_bad_startup_parameters(domain_id, tmp_path):

@@ -74,6 +74,7 @@ def parameter_rules(geom: Geometry) -> dict[str, Validator]:
         'friction_compensation': in_range(0.0, 1.0),
         'friction_smoothing_mps': in_range(0.0, 1.0, open_lo=True),
         'max_gain_scale': in_range(0.0, 10.0, open_lo=True),
+        'engage_ramp_s': in_range(0.0, 10.0),
         'force_gain': in_range(0.0, 450.0, open_lo=True),
         'pressure_sum_gain': in_range(0.0, 450.0),
         'mean_pressure_pa': in_range(atm, supply, open_lo=True),
@@ -141,6 +142,9 @@ class ControllerNode(ManagedNode):
         declare(self, 'max_gain_scale', 3.0,
                 'ceiling of the reference\'s gain multipliers (gain schedule x assistance level, '
                 'pam_pogo_core.assist): the gains never exceed gains_p/gains_d times this')
+        declare(self, 'engage_ramp_s', 0.5,
+                'fade-in time of a joint group\'s PD force when it comes under position control '
+                '(bumpless transfer from backdrive; 0: none) [s]')
         declare(self, 'weight_compensation_n', 60.0,
                 'constant upward force on z that partially carries the device (paper: 40-80 N)')
         declare(self, 'friction_compensation', 0.8,
@@ -264,6 +268,8 @@ class ControllerNode(ManagedNode):
                 ctl.set_weight_compensation(values['weight_compensation_n'])
             if 'max_gain_scale' in values:
                 ctl.set_max_gain_scale(values['max_gain_scale'])
+            if 'engage_ramp_s' in values:
+                ctl.set_engage_ramp(values['engage_ramp_s'])
             if 'friction_compensation' in values or 'friction_smoothing_mps' in values:
                 ctl.set_friction_compensation(
                     values.get('friction_compensation', ctl.friction_compensation),

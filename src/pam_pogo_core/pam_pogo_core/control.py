@@ -8,6 +8,15 @@ with the sign that restores toward the reference (the printed eq. (1) lacks the 
 plus a constant upward force ``w`` on z that partially carries the device's weight (40-80 N).
 In backdrive the PD term is absent: only ``w e_z`` is commanded, the device yields.
 
+Engagement (bumpless transfer): when a joint group (PAM's five axes, POGO's four) comes under
+position control, from backdrive or from safe, its PD term is faded in over ``engage_ramp_s``
+with a smoothstep ``3 s^2 - 2 s^3`` of the time since: at the first engaged step the group's
+force is the backdrive's (zero PD force, whatever the distance to the reference and the body's
+speed), and the force and its rate are continuous at both ends of the ramp. Without it a
+reference that starts away from the body (an amplitude scale, a knee offset, a walker out of
+step) or a moving body (``-G_D xdot``) steps the force at the switch; the inner loop then drives
+the valves at their limits and the leg, lightly damped, rings. 0 disables the fade.
+
 Force distribution: ``tau_d`` is a generalized force on the nine task axes; the cylinders
 produce ``tau = J^T f`` (virtual work, ``J = d length / d position``). POGO is block diagonal
 (hip torque / (d length / d angle), knee force directly). PAM has six cylinders for five DOF, so
@@ -445,6 +454,9 @@ class Controller:
             desired pneumatic forces (module docstring); 0 = the paper's zero-force backdrive.
         friction_smoothing_mps: velocity scale of the smoothed Coulomb term ``tanh(v / v_0)``
             (larger than the velocity noise, so the compensation does not chatter) [m/s].
+        max_gain_scale: ceiling of the reference's gain multipliers.
+        engage_ramp_s: fade-in time of a joint group's PD term when it comes under position
+            control (module docstring, "Engagement") [s]; 0: none.
         tracker: keyword arguments of :class:`ForceTracker`.
     """
 
@@ -453,7 +465,7 @@ class Controller:
                  force_rate_cutoff_hz: float = 20.0, period_s: float = SAMPLE_PERIOD_S,
                  force_limit_fraction: float = 0.9, friction_compensation: float = 0.0,
                  friction_smoothing_mps: float = 0.01, max_gain_scale: float = 3.0,
-                 **tracker: object) -> None:
+                 engage_ramp_s: float = 0.5, **tracker: object) -> None:
         self.geom = geom
         self._coulomb = np.array([geom.cylinder_spec(i).friction_n for i in range(N_CYL)])
         self._viscous = np.array([geom.cylinder_spec(i).viscous_n_s_per_m
@@ -464,6 +476,9 @@ class Controller:
         self.period_s = float(period_s)
         self.set_gains(gains_p, gains_d)
         self.set_max_gain_scale(max_gain_scale)
+        self.set_engage_ramp(engage_ramp_s)
+        #: Step at which PAM (0) / POGO (1) came under position control; -1: not engaged.
+        self._engaged_at = [-1, -1]
         self._gp = np.zeros(N_TASK)
         self._gd = np.zeros(N_TASK)
         self.set_weight_compensation(weight_compensation_n)
@@ -492,6 +507,12 @@ class Controller:
             raise ConfigError(f'max_gain_scale must be finite and positive, got {value}')
         self.max_gain_scale = value
 
+    def set_engage_ramp(self, value: float) -> None:
+        value = float(value)
+        if not (math.isfinite(value) and value >= 0):
+            raise ConfigError(f'engage_ramp_s must be finite and non-negative, got {value}')
+        self.engage_ramp_s = value
+
     def set_weight_compensation(self, value: float) -> None:
         value = float(value)
         if not np.isfinite(value) or value < 0:
@@ -514,6 +535,18 @@ class Controller:
         self.rate.reset()
         self._last_step = None
         self._last_mode = ''
+        self._engaged_at[0] = self._engaged_at[1] = -1
+
+    def _engagement(self, group: int, step: int) -> float:
+        """Fraction in [0, 1] of the PD term group ``group`` gets at ``step`` (it is under
+        position control this step): 0 at the step it engaged, 1 from ``engage_ramp_s`` on."""
+        k0 = self._engaged_at[group]
+        if k0 < 0 or step < k0:          # engages now (or the plant restarted its count)
+            self._engaged_at[group] = k0 = step
+        if self.engage_ramp_s <= 0.0:
+            return 1.0
+        s = (step - k0) * self.period_s / self.engage_ramp_s
+        return 1.0 if s >= 1.0 else s * s * (3.0 - 2.0 * s)
 
     # -- the step --
     def _safe(self, out: ControlOutput, reason: str, force_measured: np.ndarray) -> ControlOutput:
@@ -531,6 +564,7 @@ class Controller:
         np.negative(force_measured, out=out.force_error_n)
         self.rate.reset()
         self._last_mode = MODE_SAFE
+        self._engaged_at[0] = self._engaged_at[1] = -1
         return out
 
     def step_state(self, state: Any, *, armed: bool,
@@ -614,15 +648,21 @@ class Controller:
             task_pd(position, velocity, xd, vd, gp, gd, out=self._pd)
             if reference.pam_active:
                 tau[:N_PAM] = self._pd[:N_PAM]
+                tau[:N_PAM] *= self._engagement(0, step)
                 pam_pos = True
             if reference.pogo_active:
                 tau[N_PAM:] = self._pd[N_PAM:]
+                tau[N_PAM:] *= self._engagement(1, step)
                 pogo_pos = True
             out.reference_used = True
             out.reference_step = reference.step
         else:
             out.reference_used = False
             out.reference_step = 0
+        if not pam_pos:
+            self._engaged_at[0] = -1
+        if not pogo_pos:
+            self._engaged_at[1] = -1
         tau[_Z] += self.weight_compensation_n
         mode = MODE_POSITION if (pam_pos or pogo_pos) else MODE_BACKDRIVE
         out.mode = mode
@@ -756,7 +796,8 @@ def controller_from_params(geom: Geometry, p: dict) -> Controller:
         force_limit_fraction=p['force_limit_fraction'],
         friction_compensation=p['friction_compensation'],
         friction_smoothing_mps=p['friction_smoothing_mps'],
-        max_gain_scale=p['max_gain_scale'], force_gain=p['force_gain'],
+        max_gain_scale=p['max_gain_scale'], engage_ramp_s=p['engage_ramp_s'],
+        force_gain=p['force_gain'],
         pressure_sum_gain=p['pressure_sum_gain'], mean_pressure_pa=p['mean_pressure_pa'],
         pressure_margin_pa=p['pressure_margin_pa'],
         valve_lag_compensation=p['valve_lag_compensation'],
