@@ -14,8 +14,8 @@ with a smoothstep ``3 s^2 - 2 s^3`` of the time since: at the first engaged step
 force is the backdrive's (zero PD force, whatever the distance to the reference and the body's
 speed), and the force and its rate are continuous at both ends of the ramp. Without it a
 reference that starts away from the body (an amplitude scale, a knee offset, a walker out of
-step) or a moving body (``-G_D xdot``) steps the force at the switch; the inner loop then drives
-the valves at their limits and the leg, lightly damped, rings. 0 disables the fade.
+step) or a moving body (``-G_D xdot``) steps the force at the switch (measured in
+docs/ARCHITECTURE.md, "Modes"). 0 disables the fade.
 
 Force distribution: ``tau_d`` is a generalized force on the nine task axes; the cylinders
 produce ``tau = J^T f`` (virtual work, ``J = d length / d position``). POGO is block diagonal
