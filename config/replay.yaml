@@ -42,6 +42,9 @@ replay:
     # speed, and lowers the replay timer's top speed (max_speed_ratio) where the scaled pattern
     # would reach them sooner. The body rides on the reference: a fraction below 1 keeps room.
     safety_file: safety.yaml
+    # ... until the safety node says otherwise: its limits are run-time parameters, read from it
+    # when it arms and followed through /parameter_events ("" follows the file alone).
+    safety_node: safety
     reference_velocity_fraction: 1.0  # of pelvis_velocity_limit / pogo_velocity_limit (read-only)
     # Assistance only as needed (pam_pogo_core.assist): the reference carries per-axis gain
     # multipliers = phase schedule x assistance level, never above max_gain_scale (the

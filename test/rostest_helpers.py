@@ -36,8 +36,8 @@ class TestClient(BackgroundNode):
     __test__ = False  # not a pytest test class
 
     def __init__(self, name: str = 'test_client', domain_id: int | None = None,
-                 use_sim_time: bool = False) -> None:
-        super().__init__(name, domain_id, use_sim_time=use_sim_time)
+                 use_sim_time: bool = False, cli_args: list[str] | None = None) -> None:
+        super().__init__(name, domain_id, use_sim_time=use_sim_time, cli_args=cli_args)
 
 
 def bring_up_feeding(graph, feed, *, period_s: float = 0.02, timeout_s: float = 60.0,

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from pam_pogo_common.launcher import load_graph
-from pam_pogo_core import phase
+from pam_pogo_core import phase, replay
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import TASK_AXIS_NAMES, load_geometry
 from pam_pogo_core.replay import ModeRequest, ReplayManager, ShapingLimits, manager_from_params
@@ -160,3 +160,48 @@ def test_the_limits_come_from_the_safety_nodes_file(tmp_path):
                  '    pelvis_velocity_limit: [0.5, 0.0, 0.5, 2.0, 1.5]\n')
     with pytest.raises(ConfigError, match=r'mine.yaml.*pelvis_velocity_limit\[1\]'):
         config_from_file(str(f))
+
+
+def test_limits_changed_at_run_time_reshape_the_running_replay():
+    """The safety node's limits set at run time (safety_with, then set_limits): the running
+    replay's top speed follows at once; one that no longer fits even at the taught speed is
+    named (it goes on: the safety node decides), and later requests are checked against them."""
+    m = _manager()
+    assert m.set_mode(ModeRequest(mode='replay', amplitude_scale=_scale(Y, 1.5)))[0]
+    peak = m.mean.peak_velocity[Y]
+    safety = SafetyConfig()
+    # y at 1.2 x the scaled peak: the timer may run at most 1.2 x the taught speed.
+    lim = list(safety.pelvis_velocity_limit)
+    lim[Y] = 1.2 * 1.5 * peak
+    lowered = replay.safety_with(safety, {'pelvis_velocity_limit': lim, 'unrelated': 3})
+    assert lowered.pelvis_velocity_limit == tuple(lim)
+    assert lowered.pogo_velocity_limit == safety.pogo_velocity_limit
+    assert m.set_limits(m.limits.with_safety(lowered)) == ''
+    assert m.speed_ceiling == pytest.approx(1.2) and m.speed_ceiling_axis == Y
+    assert m.engine.timer.u_max == pytest.approx(1.2 * m.mean.nominal_speed)
+    # Below the scaled peak: the replay no longer fits (named), the timer keeps its own top.
+    lim[Y] = 0.9 * 1.5 * peak
+    why = m.set_limits(m.limits.with_safety(replay.safety_with(safety,
+                                                               {'pelvis_velocity_limit': lim})))
+    assert 'pelvis_velocity_limit' in why and 'amplitude_scale[y]' in why
+    assert m.mode == 'replay' and m.speed_ceiling == 2.0
+    ok, why = m.set_mode(ModeRequest(mode='replay', amplitude_scale=_scale(Y, 1.5)))
+    assert not ok and f'{lim[Y]:g} m/s' in why
+    assert m.set_mode(ModeRequest(mode='replay'))[0]         # scale 1 fits under 1.35 x peak
+    # Back up: the ceiling is the settings' again. Outside a replay nothing is to fit.
+    assert m.set_limits(m.limits.with_safety(safety)) == '' and m.speed_ceiling == 2.0
+    m.set_mode(ModeRequest(mode='backdrive'))
+    assert m.set_limits(m.limits.with_safety(SafetyConfig(pelvis_velocity_limit=(0.01,) * 5))) \
+        == ''
+    assert not m.set_mode(ModeRequest(mode='replay'))[0]
+
+
+@pytest.mark.parametrize('values, match', [
+    ({'pelvis_velocity_limit': [0.6, 0.6]}, 'pelvis_velocity_limit needs 5'),
+    ({'pogo_velocity_limit': [8.0, -0.8, 8.0, 0.8]}, r'pogo_velocity_limit\[1\]'),
+    ({'rotation_limit_rad': 'wide'}, 'rotation_limit_rad'),
+    ({'obliquity_limit_rad': 0.0}, 'obliquity_limit_rad'),
+])
+def test_malformed_safety_limits_are_refused_by_name(values, match):
+    with pytest.raises(ConfigError, match=match):
+        replay.safety_with(SafetyConfig(), values)

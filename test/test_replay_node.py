@@ -12,12 +12,14 @@ from pam_pogo_msgs.msg import (Footswitches, GaitPhase, KinematicState, MeanTraj
 from pam_pogo_msgs.srv import FilePath, SetMode
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter as RclParameter
 from rostest_helpers import TRANSITIONS, TestClient, bring_up_feeding, wait_matched
 from test_phase import synthetic_walk
 
 from pam_pogo_common import qos
 from pam_pogo_common.launcher import load_graph
 from pam_pogo_core import phase, topics
+from pam_pogo_core.safety import SafetyConfig
 
 pytestmark = pytest.mark.graph   # node processes over DDS (not in make test-quick)
 
@@ -222,6 +224,60 @@ def test_mode_manager_refuses_bad_requests_and_follows_safety(replay_node, tmp_p
     assert not d.set_mode('replay').success
     d.safety(SafetyStatus.STATE_ARMED)
     d.wait_mode('backdrive')
+    assert graph.alive('replay')
+
+
+def test_shaping_follows_the_safety_nodes_limits_at_run_time(replay_node, tmp_path, domain_id):
+    """The safety node's over-speed limits are its run-time parameters: the replay node reads
+    them when it arms and follows every change it publishes (here a stand-in node named
+    safety; the shipped safety.yaml, which the replay node starts from, allows these replays)."""
+    graph, client, d = replay_node
+    path = _planned_reference(tmp_path)
+    peak = phase.MeanTrajectory.load(path).peak_velocity[1]
+    low = [0.6, round(0.8 * peak, 4), 0.6, 2.5, 2.0]
+
+    def stand_in(**kw) -> TestClient:
+        node = TestClient('safety', domain_id=domain_id, **kw)
+        for name, value in (('pelvis_velocity_limit', low),
+                            ('pogo_velocity_limit', list(SafetyConfig.pogo_velocity_limit)),
+                            ('rotation_limit_rad', SafetyConfig.rotation_limit_rad),
+                            ('obliquity_limit_rad', SafetyConfig.obliquity_limit_rad)):
+            node.node.declare_parameter(name, value)
+        return node
+
+    def logged(what: str, count: int = 1) -> str:
+        return client.wait_for(lambda: graph.log_tail('replay', 200).count(what) >= count,
+                               TIMEOUT, f'{count} x {what!r} in the replay log')
+
+    # Its parameter events elsewhere: what the replay node learns, it learns by asking.
+    with stand_in(cli_args=['--ros-args', '-r', '/parameter_events:=/not_heard']):
+        d.safety(SafetyStatus.STATE_ARMED)
+        d.wait_mode('backdrive')
+        assert client.call(FilePath, topics.LOAD_REFERENCE,
+                           FilePath.Request(path=str(path))).success
+        logged('shaping limits read from /safety')
+        res = d.set_mode('replay')
+        assert not res.success and 'pelvis_velocity_limit' in res.message, res.message
+        assert f'({low[1]:g} m/s)' in res.message
+    # A safety node that publishes its changes: each is followed as it is accepted.
+    with stand_in() as safety:
+        n = safety.node
+        client.wait_for(lambda: n._parameter_event_publisher.get_subscription_count() > 0,
+                        TIMEOUT, "the replay node's parameter-event reader")
+        n.set_parameters([RclParameter('pelvis_velocity_limit', value=[0.6] * 3 + [2.5, 2.0])])
+        logged('shaping limits changed by /safety')
+        res = d.set_mode('replay')
+        assert res.success, res.message
+        # Lowered under the running replay: it goes on (the safety node decides), named.
+        n.set_parameters([RclParameter('pelvis_velocity_limit', value=low)])
+        logged('the running replay no longer fits')
+        assert d.mode.mode == 'replay'
+        # Something no safety node would accept is not used.
+        n.set_parameters([RclParameter('pelvis_velocity_limit', value=[0.6, 0.6])])
+        logged('not used: safety: pelvis_velocity_limit needs 5 values')
+        res = d.set_mode('replay', amplitude_scale=[1.0, 0.5] + [1.0] * 7)
+        assert res.success, res.message
+        assert not d.set_mode('replay').success
     assert graph.alive('replay')
 
 

@@ -60,10 +60,10 @@ class BackgroundNode:
     """
 
     def __init__(self, name: str, domain_id: int | None = None, *,
-                 use_sim_time: bool = False) -> None:
+                 use_sim_time: bool = False, cli_args: list[str] | None = None) -> None:
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = Node(name, context=self.context, parameter_overrides=[
+        self.node = Node(name, context=self.context, cli_args=cli_args, parameter_overrides=[
             Parameter('use_sim_time', Parameter.Type.BOOL, use_sim_time)])
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)

@@ -11,11 +11,18 @@ docstring).
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from pam_pogo_msgs.msg import (AssistState, Footswitches, GaitPhase, KinematicState,
                                MeanTrajectory, ModeState, ReferenceState, SafetyStatus)
 from pam_pogo_msgs.srv import FilePath, SetMode
+from rcl_interfaces.msg import ParameterEvent
+from rcl_interfaces.srv import GetParameters
+from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.parameter import parameter_value_to_python
+from rclpy.qos import qos_profile_parameter_events
 
 from pam_pogo_common import params, qos
 from pam_pogo_common.executor import taker
@@ -26,6 +33,9 @@ from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import N_TASK, load_geometry
 from pam_pogo_core.safety import config_from_file as safety_config_from_file
 from pam_pogo_core.timing import SAMPLE_PERIOD_NS, SAMPLE_PERIOD_S, set_stamp_ns, stamp_ns, stamp_s
+# How often the node asks the safety node for its limits after it armed, and for how long.
+_SAFETY_QUERY_PERIOD_S = 0.5
+_SAFETY_QUERY_TRIES = 20
 _ESTIMATOR_CODE = {'state': GaitPhase.ESTIMATOR_STATE, 'footswitch': GaitPhase.ESTIMATOR_FOOTSWITCH,
                    'anchored': GaitPhase.ESTIMATOR_ANCHORED}
 
@@ -161,9 +171,9 @@ class ReplayNode(ManagedNode):
         self.pub_mode = self.create_publisher(ModeState, topics.MODE, qos.LATCHED)
         self.pub_mean = self.create_publisher(MeanTrajectory, topics.MEAN_TRAJECTORY, qos.LATCHED)
         self.pub_assist = self.create_publisher(AssistState, topics.ASSIST, qos.EVENTS)
-        # What the safety node vents at, from the file it is started with (read once: the
-        # parameter is read-only); a bad start-up reference refuses to start (run_node prints
-        # the reason, exit 2).
+        # What the safety node vents at: from the file it is started with until the safety
+        # node itself says (its parameters when it arms, then every change it accepts); a bad
+        # start-up reference refuses to start (run_node prints the reason, exit 2).
         self._safety = safety_config_from_file(str(self._p('safety_file')))
         self.manager = replay.manager_from_params(load_geometry(), self._values(),
                                                   safety=self._safety,
@@ -181,6 +191,7 @@ class ReplayNode(ManagedNode):
         self.create_service(SetMode, topics.SET_MODE, self._on_set_mode)
         self.create_service(FilePath, topics.SAVE_REFERENCE, self._on_save)
         self.create_service(FilePath, topics.LOAD_REFERENCE, self._on_load)
+        self._follow_safety_node()
         ref_file = str(self._p('reference_file'))
         self.get_logger().info(
             f'replay configured: K={self._p("feedback_gain")}, reference '
@@ -234,6 +245,10 @@ class ReplayNode(ManagedNode):
         d(self, 'safety_file', 'safety.yaml', 'The safety node\'s parameters file: SetMode '
           'refuses a shaped reference beyond its hard-stop and over-speed limits, the replay '
           'timer\'s top speed is lowered to keep the reference inside them', read_only=True)
+        d(self, 'safety_node', 'safety', 'The safety node whose over-speed and hard-stop limits '
+          'the shaping follows at run time (its parameters when it arms, then its parameter '
+          'events; relative to this node\'s namespace); "" for safety_file alone',
+          read_only=True)
         d(self, 'reference_velocity_fraction', 1.0, 'Fraction of the safety node\'s over-speed '
           'limits a replayed reference may reach, in (0, 1]', read_only=True)
         d(self, 'reference_file', '', 'Mean-trajectory .npz loaded at start-up ("" for none)',
@@ -353,9 +368,120 @@ class ReplayNode(ManagedNode):
         if self.manager.on_safety(armed, msg.fault_name or msg.message):
             if armed:
                 self.get_logger().info(self.manager.message)
+                self._ask_safety_limits()
             else:
                 self.get_logger().warning(self.manager.message)
             self._publish_mode()
+
+    # The safety node's limits are its run-time parameters (``ros2 param set /safety ...``, or
+    # a launch that overrides its file): SetMode checks a shaped reference against them and
+    # the replay timer's top speed keeps a running replay inside them, so they are followed
+    # from the node itself: its values are read each time it arms (a safety node started
+    # before or after this one, or restarted, arms before any replay), and every change it
+    # accepts arrives on /parameter_events.
+    def _follow_safety_node(self) -> None:
+        name = str(self._p('safety_node')).strip()
+        self._safety_node = ''
+        if not name:
+            return
+        if not name.startswith('/'):
+            ns = self.get_namespace().rstrip('/')
+            name = f'{ns}/{name}'
+        self._safety_node = name
+        self._safety_events = 0            # limit changes heard since configure
+        self._safety_query = None          # (request number, _safety_events, sent at) pending
+        self._safety_requests = 0
+        self._safety_tries = 0
+        self.create_subscription(ParameterEvent, '/parameter_events', self._on_parameter_event,
+                                 qos_profile_parameter_events,
+                                 event_callbacks=SubscriptionEventCallbacks(
+                                     use_default_callbacks=False))
+        self._safety_client = self.create_client(GetParameters, f'{name}/get_parameters')
+        self._safety_timer = self.create_timer(_SAFETY_QUERY_PERIOD_S, self._query_safety,
+                                               clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._safety_timer.cancel()
+
+    def _ask_safety_limits(self) -> None:
+        if self._safety_node:
+            self._safety_tries = 0
+            self._safety_query = None
+            self._safety_timer.reset()
+            self._query_safety()
+
+    def _query_safety(self) -> None:
+        """Ask the safety node for its limits until it answers (a server drops the response to
+        a client it has not discovered yet: a request unanswered for a period is sent again)."""
+        now = time.monotonic()
+        if self._safety_query is not None:
+            if now - self._safety_query[2] < 2 * _SAFETY_QUERY_PERIOD_S:
+                return                      # an answer may be on its way
+            self._safety_query = None       # lost: ask again
+        if self._safety_tries >= _SAFETY_QUERY_TRIES:
+            self._safety_timer.cancel()
+            self.get_logger().warning(
+                f'{self._safety_node} did not answer for its limits: SetMode checks against '
+                f'{self._p("safety_file")} and the changes {self._safety_node} publishes')
+            return
+        self._safety_tries += 1
+        if not self._safety_client.service_is_ready():
+            return
+        self._safety_requests += 1
+        self._safety_query = (self._safety_requests, self._safety_events, now)
+        future = self._safety_client.call_async(
+            GetParameters.Request(names=list(replay.SAFETY_SHAPING_PARAMETERS)))
+        future.add_done_callback(
+            lambda f, n=self._safety_requests: self._on_safety_parameters(n, f))
+
+    def _on_safety_parameters(self, request: int, future) -> None:
+        query = self._safety_query
+        if query is None or query[0] != request or self.manager is None:
+            return                          # a request given up for lost, or cleaned up
+        self._safety_query = None
+        result = future.result()
+        if result is None:
+            return                          # the timer asks again
+        if self._safety_events != query[1]:
+            self._ask_safety_limits()       # a change came meanwhile: this answer may be older
+            return
+        self._safety_timer.cancel()
+        names = replay.SAFETY_SHAPING_PARAMETERS
+        if len(result.values) != len(names):
+            # rclpy answers nothing at all when one of the names is not declared.
+            self.get_logger().error(
+                f'{self._safety_node} does not declare all of {", ".join(names)}: is it the '
+                f'safety node? SetMode checks against {self._p("safety_file")}')
+            return
+        self._adopt_safety({n: parameter_value_to_python(v)
+                            for n, v in zip(names, result.values)}, 'read from')
+
+    def _on_parameter_event(self, msg: ParameterEvent) -> None:
+        if msg.node != self._safety_node or self.manager is None:
+            return
+        values = {p.name: parameter_value_to_python(p.value)
+                  for p in (*msg.new_parameters, *msg.changed_parameters)
+                  if p.name in replay.SAFETY_SHAPING_PARAMETERS}
+        if values:
+            self._safety_events += 1
+            self._adopt_safety(values, 'changed by')
+
+    def _adopt_safety(self, values: dict, how: str) -> None:
+        """Shape against the safety node's limits ``values`` (its names and values)."""
+        try:
+            safety = replay.safety_with(self._safety, values)
+            limits = replay.shaping_limits(self._values(), safety)
+        except ConfigError as exc:
+            self.get_logger().error(f'limits {how} {self._safety_node} not used: {exc}')
+            return
+        if limits == self.manager.limits:
+            return
+        changed = ', '.join(f'{n}={getattr(safety, n)}' for n in replay.SAFETY_SHAPING_PARAMETERS
+                            if getattr(safety, n) != getattr(self._safety, n))
+        self._safety = safety
+        problem = self.manager.set_limits(limits)
+        self.get_logger().info(f'shaping limits {how} {self._safety_node}: {changed}')
+        if problem:
+            self.get_logger().warning(f'the running replay no longer fits: {problem}; the '
+                                      'safety node may vent it')
 
     # ------------------------------------------------------------------ services
     def _on_set_mode(self, req: SetMode.Request, res: SetMode.Response) -> SetMode.Response:

@@ -27,7 +27,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from pam_pogo_core import assist, phase
-from pam_pogo_core.errors import TeachError
+from pam_pogo_core.errors import ConfigError, TeachError
 from pam_pogo_core.geometry import N_TASK, POGO_AXES, TASK_AXIS_NAMES, TASK_AXIS_UNITS, Geometry
 from pam_pogo_core.safety import SafetyConfig, config_from_file
 
@@ -263,6 +263,19 @@ class ReplayManager:
             ratio, axis = self.settings.max_speed_ratio, -1   # no such replay is accepted
         self.engine.set_speed_ceiling(ratio)
         self.speed_ceiling, self.speed_ceiling_axis = ratio, axis
+
+    def set_limits(self, limits: ShapingLimits) -> str:
+        """New shaping limits (the safety node's limits changed at run time): later requests
+        are checked against them and a running replay's speed ceiling follows them at once.
+        Returns why the running replay's shaped reference now reaches them even at the taught
+        speed (the safety node may vent it; SetMode would refuse it now), or ''."""
+        self.limits = limits
+        self._apply_speed_ceiling()
+        if self.mode != 'replay' or self.mean is None:
+            return ''
+        return replay_problem(self.mean, self.scale, self.offset, pogo=self.pogo, limits=limits,
+                              geometry=self.geometry,
+                              max_speed_ratio=self.settings.max_speed_ratio) or ''
 
     def assist_limits_problem(self, limits: ShapingLimits,
                               settings: assist.AssistSettings) -> str:
@@ -670,6 +683,34 @@ def teach_config(p: dict) -> phase.TeachConfig:
         max_shape_error=float(p['teach_max_shape_error']),
         max_outlier_fraction=float(p['teach_max_outlier_fraction']),
         min_lateral_amplitude_m=float(p['teach_min_lateral_amplitude_m']))
+
+
+#: The safety node's parameters the shaping limits are made of (:meth:`ShapingLimits.with_safety`).
+SAFETY_SHAPING_PARAMETERS = ('pelvis_velocity_limit', 'pogo_velocity_limit',
+                             'rotation_limit_rad', 'obliquity_limit_rad')
+
+
+def safety_with(safety: SafetyConfig, values: dict) -> SafetyConfig:
+    """``safety`` with the values of :data:`SAFETY_SHAPING_PARAMETERS` in ``values`` (the
+    safety node's parameters as they are now; other names are ignored). ConfigError, naming
+    the parameter, if one is malformed."""
+    changes = {}
+    for name in SAFETY_SHAPING_PARAMETERS:
+        if name not in values:
+            continue
+        value = values[name]
+        default = getattr(SafetyConfig, name)
+        try:
+            if isinstance(default, tuple):
+                changes[name] = tuple(float(v) for v in value)
+            else:
+                changes[name] = float(value)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f'safety: {name} = {value!r} is not a number or a list of '
+                              f'numbers ({exc})') from exc
+    merged = dataclasses.replace(safety, **changes)
+    merged.validate()
+    return merged
 
 
 def shaping_limits(p: dict, safety: SafetyConfig | None = None) -> ShapingLimits:
