@@ -1,7 +1,8 @@
 """The replay node's shaping against what the safety node vents at (pam_pogo_core.replay):
 a scaled reference too fast at the taught speed is refused by SetMode, one that would reach the
 over-speed limits at the timer's top speed gets a lower top speed, and the hard-stop check
-uses the safety node's limits where they are tighter than the device's stops. ROS-free."""
+uses the safety node's limits where they are tighter than the device's stops; a running
+replay's new shaping is blended in (shaping_ramp_s). ROS-free."""
 from __future__ import annotations
 
 import math
@@ -12,7 +13,7 @@ import pytest
 from pam_pogo_common.launcher import load_graph
 from pam_pogo_core import phase, replay
 from pam_pogo_core.errors import ConfigError
-from pam_pogo_core.geometry import TASK_AXIS_NAMES, load_geometry
+from pam_pogo_core.geometry import POGO_AXES, TASK_AXIS_NAMES, load_geometry
 from pam_pogo_core.replay import ModeRequest, ReplayManager, ShapingLimits, manager_from_params
 from pam_pogo_core.safety import SafetyConfig, config_from_file
 from test_phase import pattern, synthetic_walk
@@ -29,9 +30,12 @@ def _mean(period_s: float = 1.0) -> phase.MeanTrajectory:
                                                 heel_strike_phase=0.3)
 
 
-def _manager(**limits) -> ReplayManager:
-    m = ReplayManager(load_geometry(), phase.ReplaySettings(), phase.TeachConfig(),
-                      teach_max_samples=1000, limits=ShapingLimits(**limits))
+def _manager(ramp_s: float = 0.0, **limits) -> ReplayManager:
+    """A manager replaying _mean(); ``ramp_s``: shaping_ramp_s (0 here: a new shaping at once,
+    as the ceiling tests read it)."""
+    m = ReplayManager(load_geometry(), phase.ReplaySettings(shaping_ramp_s=ramp_s),
+                      phase.TeachConfig(), teach_max_samples=1000,
+                      limits=ShapingLimits(**limits))
     m.install(_mean())
     m.on_safety(True)
     return m
@@ -112,12 +116,12 @@ def test_the_timer_is_capped_so_the_reference_stays_under_the_over_speed_limit()
     assert np.mean(speeds > cap - 1e-9) > 0.1         # it did saturate there
     assert np.abs(vy).max() < lim[Y]
     # Run-time settings (a new engine) keep the cap; a lower max_speed_ratio wins over it.
-    m.replace_settings(phase.ReplaySettings(gain=3.0))
+    m.replace_settings(phase.ReplaySettings(gain=3.0, shaping_ramp_s=0.0))
     assert m.engine.timer.u_max == pytest.approx(cap * m.mean.nominal_speed)
-    m.replace_settings(phase.ReplaySettings(max_speed_ratio=1.2))
+    m.replace_settings(phase.ReplaySettings(max_speed_ratio=1.2, shaping_ramp_s=0.0))
     assert m.speed_ceiling == 1.2 and m.speed_ceiling_axis == -1
     # Back to scale 1: the settings' own ceiling again.
-    m.replace_settings(phase.ReplaySettings())
+    m.replace_settings(phase.ReplaySettings(shaping_ramp_s=0.0))
     ok, msg = m.set_mode(ModeRequest(mode='replay'))
     assert ok and 'capped' not in msg and m.speed_ceiling == 2.0
     assert m.engine.timer.u_max == pytest.approx(2.0 * m.mean.nominal_speed)
@@ -205,3 +209,77 @@ def test_limits_changed_at_run_time_reshape_the_running_replay():
 def test_malformed_safety_limits_are_refused_by_name(values, match):
     with pytest.raises(ConfigError, match=match):
         replay.safety_with(SafetyConfig(), values)
+
+
+def _replay(m: ReplayManager, seconds: float, k0: int = 0) -> dict[str, np.ndarray]:
+    """Step ``m`` on a walker at the taught cadence: per step the reference, its velocity,
+    T_rep and the replay speed."""
+    _, pos, vel, _, _ = synthetic_walk(seconds, cadence_hz=1.0, cv=0.0, seed=4)
+    out: dict[str, list] = {'x': [], 'v': [], 't': [], 'u': []}
+    for i in range(pos.shape[0]):
+        m.step(k0 + i, (k0 + i) * DT, pos[i], vel[i], True)
+        out['x'].append(m.out.position.copy())
+        out['v'].append(m.out.velocity.copy())
+        out['t'].append(m.out.replay_time)
+        out['u'].append(m.out.speed)
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def test_a_running_replays_new_shaping_is_blended_in():
+    """Scale and offset changed mid-replay (the trainers' request of Table IV (F)): the
+    reference goes from the old shaping to the new one over shaping_ramp_s with a smoothstep,
+    x = x_old + b (x_new - x_old), its velocity with the ramp's rate, so it never steps;
+    without the ramp it steps by the whole change."""
+    Z = TASK_AXIS_NAMES.index('z')
+    scale, offset = _scale(Z, 1.5), [0.0] * 9
+    offset[Y] = 0.03
+    n0 = round(1.0 / DT)
+    jumps = {}
+    for ramp_s in (0.0, 0.5):
+        m = _manager(ramp_s=ramp_s)
+        assert m.set_mode(ModeRequest(mode='replay'))[0]
+        before = _replay(m, 1.0)
+        ok, msg = m.set_mode(ModeRequest(mode='replay', amplitude_scale=scale, offset=offset))
+        assert ok and (('new shaping blended in over 0.5 s' in msg) == (ramp_s > 0)), msg
+        after = _replay(m, 1.5, k0=n0)
+        y = np.concatenate([before['x'][:, Y], after['x'][:, Y]])
+        jumps[ramp_s] = np.abs(np.diff(y)).max()
+        # Each reference against the two shapings at its own T_rep and speed.
+        old, new = phase.ReferenceOutput(m.mean), m.engine.output
+        old.set_shaping(np.ones(9), np.zeros(9))
+        n = round(ramp_s / DT)
+        xo, vo, xn, vn = (np.zeros(9) for _ in range(4))
+        for i, (t, u) in enumerate(zip(after['t'], after['u'])):
+            old.evaluate(t, u, xo, vo)
+            new.evaluate(t, u, xn, vn)
+            x = min(1.0, (i + 1) / n) if n else 1.0
+            b, db = x * x * (3 - 2 * x), (6 * x * (1 - x) / ramp_s if x < 1 else 0.0)
+            pam = slice(0, POGO_AXES.start)     # POGO is not replayed: the measured pose
+            np.testing.assert_allclose(after['x'][i][pam], (xo + b * (xn - xo))[pam],
+                                       atol=1e-12)
+            np.testing.assert_allclose(after['v'][i][pam],
+                                       (vo + b * (vn - vo) + db * (xn - xo))[pam], atol=1e-12)
+        assert m.engine.output.scale[Z] == 1.5 and not m._ramp_active
+    # Without the ramp the lateral reference steps by the 30 mm offset; with it the largest
+    # step is the pattern's own motion plus a few tenths of a millimetre.
+    assert jumps[0.0] > 0.029
+    assert jumps[0.5] < 0.05 * jumps[0.0]
+
+
+def test_the_ceiling_holds_the_larger_scale_while_blending():
+    """During a ramp from a large scale to a small one the reference still moves at the old
+    amplitude: the timer's top speed is that of the larger scale of each axis until the ramp
+    ends, then the new shaping's own."""
+    m = _manager(ramp_s=0.2)
+    assert m.set_mode(ModeRequest(mode='replay', amplitude_scale=_scale(Y, 2.0)))[0]
+    capped = m.speed_ceiling
+    assert m.speed_ceiling_axis == Y and capped < 2.0
+    _replay(m, 0.2)
+    ok, msg = m.set_mode(ModeRequest(mode='replay'))
+    assert ok and m.speed_ceiling == pytest.approx(capped) and 'capped' in msg
+    _replay(m, 0.3, k0=100)
+    assert m.speed_ceiling == 2.0 and m.speed_ceiling_axis == -1
+    # Another request mid-ramp starts from the blend in force; a new mode ends the ramp.
+    assert m.set_mode(ModeRequest(mode='replay', offset=[0.0, 0.01] + [0.0] * 7))[0]
+    assert m._ramp_active
+    assert m.set_mode(ModeRequest(mode='backdrive'))[0] and not m._ramp_active

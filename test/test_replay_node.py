@@ -413,6 +413,17 @@ def test_parameters_are_validated_and_applied(replay_node, tmp_path):
     assert set_param('feedback_gain', 0.0).successful
     steps = d.feed(pos, vel)
     assert all(d.phases[k].speed == pytest.approx(1.0) for k in steps)
+    # A 20 mm lateral offset set mid-replay is blended in over shaping_ramp_s: the reference
+    # moves less than 2 mm a step (its own motion and the ramp's), where it would jump 20 mm.
+    assert not set_param('shaping_ramp_s', -0.1).successful
+    assert not set_param('shaping_ramp_s', 11.0).successful
+    assert set_param('shaping_ramp_s', 0.2).successful
+    y = [d.refs[d.step].position[1]]
+    res = d.set_mode('replay', offset=[0.0, 0.02] + [0.0] * 7)
+    assert res.success and 'new shaping blended in over 0.2 s' in res.message, res.message
+    steps = d.feed(pos[:200], vel[:200])
+    y += [d.refs[k + 1].position[1] for k in steps]
+    assert np.abs(np.diff(y)).max() < 0.002
 
 
 def test_mode_cli_is_a_client_of_the_mode_service(replay_node, tmp_path, capsys, monkeypatch):

@@ -234,6 +234,17 @@ class ReplayManager:
         self._pattern_vel = np.zeros(N_TASK)
         self._sched_p = np.ones(N_TASK)
         self._sched_d = np.ones(N_TASK)
+        # A shaping ramp (settings.shaping_ramp_s): the reference blends from the shaping in
+        # force before (a second output of the same mean) to the new one, steps k0 .. k0 + n.
+        self._ramp_from: phase.ReferenceOutput | None = None
+        self._ramp_active = False
+        self._ramp_k0 = 0
+        self._ramp_steps = 1
+        self._ramp_s = 0.0
+        self._ramp_pos = np.zeros(N_TASK)
+        self._ramp_vel = np.zeros(N_TASK)
+        self._ramp_d = np.zeros(N_TASK)
+        self._ramp_dv = np.zeros(N_TASK)
 
     # -- settings -----------------------------------------------------------------------------
     def replace_settings(self, settings: phase.ReplaySettings) -> None:
@@ -255,10 +266,14 @@ class ReplayManager:
 
     def _apply_speed_ceiling(self) -> None:
         """Saturate the engine's timer where the shaped reference reaches the safety node's
-        over-speed limits (SetMode has refused a replay too fast even at the taught speed)."""
+        over-speed limits (SetMode has refused a replay too fast even at the taught speed);
+        during a shaping ramp for the larger of the two scales of each axis."""
         if self.engine is None or self.mean is None:
             return
-        ratio, axis = self._ceiling(self.mean, self.scale, self.pogo)
+        scale = self.scale
+        if self._ramp_active:
+            scale = np.maximum(np.abs(scale), np.abs(self._ramp_from.scale))
+        ratio, axis = self._ceiling(self.mean, scale, self.pogo)
         if ratio <= 1.0:
             ratio, axis = self.settings.max_speed_ratio, -1   # no such replay is accepted
         self.engine.set_speed_ceiling(ratio)
@@ -295,6 +310,8 @@ class ReplayManager:
         engine.output.set_shaping(self.scale, self.offset)
         self.mean = mean
         self.engine = engine
+        self._ramp_active = False
+        self._ramp_from = None
         if self.on_mean is not None:
             self.on_mean(mean)
 
@@ -369,6 +386,8 @@ class ReplayManager:
                 eng.output.evaluate(out.t_est, 0.0, self._pattern_pos, self._pattern_vel)
                 self.assist.accumulate(position, self._pattern_pos)
             out.replay_time = eng.reference(out.position, out.velocity)
+            if self._ramp_active:
+                self._blend_shaping(k + 1, out, eng.speed)
             out.pam_active = True
             out.pogo_active = self.pogo
             if not self.pogo:
@@ -388,6 +407,51 @@ class ReplayManager:
             out.gain_scale_p[:] = 1.0
             out.gain_scale_d[:] = 1.0
         return True
+
+    def _ramp_fraction(self, k: int) -> float:
+        return min(1.0, max(0.0, (k - self._ramp_k0) / self._ramp_steps))
+
+    def _blend_shaping(self, k: int, out: ReplayStep, speed: float) -> None:
+        """The reference of step ``k`` during a shaping ramp: a smoothstep b from the old
+        shaping's reference to the new one's, ``x = x_old + b (x_new - x_old)``, and its
+        velocity with the ramp's own rate ``db/dt (x_new - x_old)``."""
+        x = self._ramp_fraction(k)
+        if x >= 1.0:
+            self._ramp_active = False
+            self._apply_speed_ceiling()     # the new shaping's own ceiling from now on
+            return
+        b = x * x * (3.0 - 2.0 * x)
+        db = 6.0 * x * (1.0 - x) / self._ramp_s
+        self._ramp_from.evaluate(out.replay_time, speed, self._ramp_pos, self._ramp_vel)
+        d, dv = self._ramp_d, self._ramp_dv
+        np.subtract(out.position, self._ramp_pos, out=d)
+        np.subtract(out.velocity, self._ramp_vel, out=dv)
+        np.multiply(d, b, out=out.position)
+        out.position += self._ramp_pos
+        np.multiply(dv, b, out=out.velocity)
+        out.velocity += self._ramp_vel
+        d *= db
+        out.velocity += d
+
+    def _shaping_in_force(self) -> tuple[np.ndarray, np.ndarray]:
+        """The scale and offset of the last reference (a ramp's blend of the two)."""
+        if not self._ramp_active:
+            return self.scale.copy(), self.offset.copy()
+        x = self._ramp_fraction(self._last_step + 1)
+        b = x * x * (3.0 - 2.0 * x)
+        old = self._ramp_from
+        return (old.scale + b * (self.scale - old.scale),
+                old.offset + b * (self.offset - old.offset))
+
+    def _start_ramp(self, scale: np.ndarray, offset: np.ndarray) -> None:
+        """Blend from ``scale`` / ``offset`` to the shaping in force over shaping_ramp_s."""
+        if self._ramp_from is None:
+            self._ramp_from = phase.ReferenceOutput(self.mean)
+        self._ramp_from.set_shaping(scale, offset)
+        self._ramp_s = float(self.settings.shaping_ramp_s)
+        self._ramp_steps = max(1, round(self._ramp_s / self.settings.step_period_s))
+        self._ramp_k0 = self._last_step + 1
+        self._ramp_active = True
 
     def _gain_scales(self, out: ReplayStep) -> None:
         """The reference's gain multipliers: schedule at its phase times the level."""
@@ -565,6 +629,8 @@ class ReplayManager:
             pending = self.schedule is not schedule or self.assist.mode != assist_mode
             when = ' from the next cycle' if pending else ''
             parts.append(f'assist {assist_mode}, gain schedule {schedule.name}{when}')
+        if self._ramp_active:
+            parts.append(f'new shaping blended in over {self._ramp_s:g} s')
         if self.speed_ceiling_axis >= 0:
             parts.append(f'replay speed capped at {self.speed_ceiling:.2f} x the taught '
                          f'({TASK_AXIS_NAMES[self.speed_ceiling_axis]} over-speed limit)')
@@ -595,6 +661,13 @@ class ReplayManager:
         self.assist_requested = assist_mode
         self.schedule_requested = schedule or self.schedules[assist.CONSTANT]
         self._stop_recording()
+        # A running replay that only changes its shaping blends into it (another reference,
+        # or no replay before or after, needs none: the controller fades a group in).
+        reshape = was_replaying and mode == 'replay' and mean is self.mean and \
+            self.settings.shaping_ramp_s > 0.0 and \
+            not (np.array_equal(scale, self.scale) and np.array_equal(offset, self.offset))
+        ramp_from = self._shaping_in_force() if reshape else None
+        self._ramp_active = False
         self.sync = bool(sync)
         self.estimator = estimator
         self.pogo = pogo
@@ -609,6 +682,8 @@ class ReplayManager:
             if not was_replaying:
                 self.engine.realign()
         self.mode = mode
+        if ramp_from is not None:
+            self._start_ramp(*ramp_from)
         self._apply_speed_ceiling()
         if mode == 'replay':
             replayed = np.zeros(N_TASK, dtype=bool)
@@ -669,7 +744,8 @@ def replay_settings(p: dict) -> phase.ReplaySettings:
         footswitch_gain=float(p['footswitch_gain']),
         footswitch_lead_lag=float(p['footswitch_lead_lag']),
         footswitch_period_window=tuple(float(w) for w in p['footswitch_period_window']),
-        anchor_gain=float(p['anchor_gain']), heel_debounce_s=float(p['heel_debounce_s']))
+        anchor_gain=float(p['anchor_gain']), heel_debounce_s=float(p['heel_debounce_s']),
+        shaping_ramp_s=float(p['shaping_ramp_s']))
 
 
 def teach_config(p: dict) -> phase.TeachConfig:

@@ -173,6 +173,8 @@ class ReplaySettings:
         weights: W of eq. (2), 18 values (positions then velocities).
         footswitch_gain, footswitch_lead_lag, footswitch_period_window: see FootswitchSync.
         anchor_gain, heel_debounce_s: see HeelAnchor (estimator "anchored").
+        shaping_ramp_s: a running replay's new amplitude scale / offset is blended in over
+            this long [s] (0: at once), so the reference, and the PD force, do not step.
     """
 
     step_period_s: float = SAMPLE_PERIOD_S
@@ -185,6 +187,7 @@ class ReplaySettings:
     footswitch_period_window: tuple[float, float] = (0.5, 2.0)
     anchor_gain: float = 1.0
     heel_debounce_s: float = 0.08
+    shaping_ramp_s: float = 1.0
 
 
 class ReplayEngine:
