@@ -279,7 +279,16 @@ def test_the_ceiling_holds_the_larger_scale_while_blending():
     assert ok and m.speed_ceiling == pytest.approx(capped) and 'capped' in msg
     _replay(m, 0.3, k0=100)
     assert m.speed_ceiling == 2.0 and m.speed_ceiling_axis == -1
-    # Another request mid-ramp starts from the blend in force; a new mode ends the ramp.
+    # Another request mid-ramp starts from the blend in force; a plant restart (steps from
+    # 0 again: the controller re-engages) or a new mode ends the ramp.
     assert m.set_mode(ModeRequest(mode='replay', offset=[0.0, 0.01] + [0.0] * 7))[0]
+    assert m._ramp_active
+    _replay(m, 0.05)
+    assert not m._ramp_active
+    full = np.zeros(9), np.zeros(9)
+    m.engine.output.evaluate(m.out.replay_time, m.out.speed, *full)
+    np.testing.assert_allclose(m.out.position[:POGO_AXES.start], full[0][:POGO_AXES.start],
+                               atol=1e-12)
+    assert m.set_mode(ModeRequest(mode='replay', offset=[0.0, 0.02] + [0.0] * 7))[0]
     assert m._ramp_active
     assert m.set_mode(ModeRequest(mode='backdrive'))[0] and not m._ramp_active

@@ -347,6 +347,9 @@ class ReplayManager:
             self._fs_last_step = -1   # the plant restarted
             if self.engine is not None:
                 self.engine.restart()
+            if self._ramp_active:     # the controller re-engages: no blend to finish
+                self._ramp_active = False
+                self._apply_speed_ceiling()
         self._last_step = k
         self._last_t = t
         self._consume_footswitches(k)
