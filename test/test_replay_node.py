@@ -278,6 +278,17 @@ def test_shaping_follows_the_safety_nodes_limits_at_run_time(replay_node, tmp_pa
         res = d.set_mode('replay', amplitude_scale=[1.0, 0.5] + [1.0] * 7)
         assert res.success, res.message
         assert not d.set_mode('replay').success
+    # A node of that name without the safety node's limits is named, and changes nothing
+    # (its parameter events elsewhere: its one limit must not arrive that way).
+    with TestClient('safety', domain_id=domain_id,
+                    cli_args=['--ros-args', '-r', '/parameter_events:=/not_heard']) as other:
+        other.node.declare_parameter('pelvis_velocity_limit', [0.6] * 3 + [2.5, 2.0])
+        d.safety(SafetyStatus.STATE_VENTED, 'operator_vent')
+        d.wait_mode('vented')
+        d.safety(SafetyStatus.STATE_ARMED)
+        d.wait_mode('backdrive')
+        logged('/safety does not declare all of pelvis_velocity_limit, pogo_velocity_limit')
+        assert not d.set_mode('replay').success
     assert graph.alive('replay')
 
 

@@ -423,8 +423,9 @@ class ReplayNode(ManagedNode):
         if self._safety_tries >= _SAFETY_QUERY_TRIES:
             self._safety_timer.cancel()
             self.get_logger().warning(
-                f'{self._safety_node} did not answer for its limits: SetMode checks against '
-                f'{self._p("safety_file")} and the changes {self._safety_node} publishes')
+                f'{self._safety_node} did not answer for its limits: the ones in force stay '
+                f'(from {self._p("safety_file")} or the last heard), and the changes it '
+                'publishes are followed')
             return
         self._safety_tries += 1
         if not self._safety_client.service_is_ready():
@@ -453,7 +454,8 @@ class ReplayNode(ManagedNode):
             # rclpy answers nothing at all when one of the names is not declared.
             self.get_logger().error(
                 f'{self._safety_node} does not declare all of {", ".join(names)}: is it the '
-                f'safety node? SetMode checks against {self._p("safety_file")}')
+                f'safety node? The limits in force stay (from {self._p("safety_file")} or the '
+                'last heard)')
             return
         self._adopt_safety({n: parameter_value_to_python(v)
                             for n, v in zip(names, result.values)}, 'read from')
