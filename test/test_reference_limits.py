@@ -291,4 +291,7 @@ def test_the_ceiling_holds_the_larger_scale_while_blending():
                                atol=1e-12)
     assert m.set_mode(ModeRequest(mode='replay', offset=[0.0, 0.02] + [0.0] * 7))[0]
     assert m._ramp_active
+    # Sync off mid-blend, the shaping as requested: the blend goes on.
+    assert m.set_mode(ModeRequest(mode='replay', sync=False, offset=[0.0, 0.02] + [0.0] * 7))[0]
+    assert m._ramp_active
     assert m.set_mode(ModeRequest(mode='backdrive'))[0] and not m._ramp_active

@@ -664,13 +664,16 @@ class ReplayManager:
         self.assist_requested = assist_mode
         self.schedule_requested = schedule or self.schedules[assist.CONSTANT]
         self._stop_recording()
-        # A running replay that only changes its shaping blends into it (another reference,
-        # or no replay before or after, needs none: the controller fades a group in).
-        reshape = was_replaying and mode == 'replay' and mean is self.mean and \
-            self.settings.shaping_ramp_s > 0.0 and \
-            not (np.array_equal(scale, self.scale) and np.array_equal(offset, self.offset))
-        ramp_from = self._shaping_in_force() if reshape else None
-        self._ramp_active = False
+        # A running replay that changes its shaping blends into it (another reference, or no
+        # replay before or after, needs none: the controller fades a group in); one that
+        # changes something else (sync, estimator, assistance) lets a blend in progress go on.
+        same_reference = was_replaying and mode == 'replay' and mean is self.mean
+        reshaped = not (np.array_equal(scale, self.scale) and np.array_equal(offset, self.offset))
+        ramp_from = None
+        if same_reference and reshaped and self.settings.shaping_ramp_s > 0.0:
+            ramp_from = self._shaping_in_force()
+        if not (same_reference and not reshaped):
+            self._ramp_active = False
         self.sync = bool(sync)
         self.estimator = estimator
         self.pogo = pogo
