@@ -159,6 +159,10 @@ def test_pam_pogo_up_starts_and_stops_cleanly(tmp_path, domain_id):
 
 
 @pytest.mark.graph
+# Wall-clock bound on a recording graph: a second test file beside it writing its bags (the
+# protocol tests write hundreds of MB) stalls the recorder's writes and fsyncs at its stop (a
+# fresh clone: recorder 2.23 s; dd writing beside it: the whole stop 0.6-1.0 -> 1.2-1.9 s).
+@pytest.mark.solo
 def test_full_graph_up_then_sigint_every_node_exits_0_within_2_s_and_the_bag_reads(
         tmp_path, domain_id):
     from rosbags.highlevel import AnyReader
