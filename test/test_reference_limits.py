@@ -205,6 +205,9 @@ def test_limits_changed_at_run_time_reshape_the_running_replay():
     ({'pogo_velocity_limit': [8.0, -0.8, 8.0, 0.8]}, r'pogo_velocity_limit\[1\]'),
     ({'rotation_limit_rad': 'wide'}, 'rotation_limit_rad'),
     ({'obliquity_limit_rad': 0.0}, 'obliquity_limit_rad'),
+    ({'obliquity_limit_rad': True}, 'obliquity_limit_rad must be a number'),
+    ({'pelvis_velocity_limit': [0.6, 0.6, float('nan'), 0.6, 0.6]},
+     'pelvis_velocity_limit must be finite'),
 ])
 def test_malformed_safety_limits_are_refused_by_name(values, match):
     with pytest.raises(ConfigError, match=match):

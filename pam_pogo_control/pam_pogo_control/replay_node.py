@@ -393,8 +393,7 @@ class ReplayNode(ManagedNode):
             name = f'{ns}/{name}'
         self._safety_node = name
         self._safety_events = 0            # limit changes heard since configure
-        self._safety_query = None          # (request number, _safety_events, sent at) pending
-        self._safety_requests = 0
+        self._safety_query = None          # (future, _safety_events, sent at) pending
         self._safety_tries = 0
         self.create_subscription(ParameterEvent, '/parameter_events', self._on_parameter_event,
                                  qos_profile_parameter_events,
@@ -430,16 +429,14 @@ class ReplayNode(ManagedNode):
         self._safety_tries += 1
         if not self._safety_client.service_is_ready():
             return
-        self._safety_requests += 1
-        self._safety_query = (self._safety_requests, self._safety_events, now)
         future = self._safety_client.call_async(
             GetParameters.Request(names=list(replay.SAFETY_SHAPING_PARAMETERS)))
-        future.add_done_callback(
-            lambda f, n=self._safety_requests: self._on_safety_parameters(n, f))
+        self._safety_query = (future, self._safety_events, now)
+        future.add_done_callback(self._on_safety_parameters)
 
-    def _on_safety_parameters(self, request: int, future) -> None:
+    def _on_safety_parameters(self, future) -> None:
         query = self._safety_query
-        if query is None or query[0] != request or self.manager is None:
+        if query is None or query[0] is not future or self.manager is None:
             return                          # a request given up for lost, or cleaned up
         self._safety_query = None
         result = future.result()

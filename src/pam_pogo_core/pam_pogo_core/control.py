@@ -63,6 +63,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg.lapack import dgels
 
+from pam_pogo_core.blend import smoothstep
 from pam_pogo_core.errors import ConfigError
 from pam_pogo_core.geometry import (HIP_CYLINDERS, KNEE_CYLINDERS, N_CYL, N_PAM, N_PAM_CYL,
                                     N_TASK, Geometry)
@@ -545,8 +546,7 @@ class Controller:
             self._engaged_at[group] = k0 = step
         if self.engage_ramp_s <= 0.0:
             return 1.0
-        s = (step - k0) * self.period_s / self.engage_ramp_s
-        return 1.0 if s >= 1.0 else s * s * (3.0 - 2.0 * s)
+        return smoothstep((step - k0) * self.period_s / self.engage_ramp_s)[0]
 
     # -- the step --
     def _safe(self, out: ControlOutput, reason: str, force_measured: np.ndarray) -> ControlOutput:

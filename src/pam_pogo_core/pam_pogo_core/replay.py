@@ -27,7 +27,8 @@ from typing import Callable, Sequence
 import numpy as np
 
 from pam_pogo_core import assist, phase
-from pam_pogo_core.errors import ConfigError, TeachError
+from pam_pogo_core.blend import smoothstep
+from pam_pogo_core.errors import TeachError
 from pam_pogo_core.geometry import N_TASK, POGO_AXES, TASK_AXIS_NAMES, TASK_AXIS_UNITS, Geometry
 from pam_pogo_core.safety import SafetyConfig, config_from_file
 
@@ -423,8 +424,8 @@ class ReplayManager:
             self._ramp_active = False
             self._apply_speed_ceiling()     # the new shaping's own ceiling from now on
             return
-        b = x * x * (3.0 - 2.0 * x)
-        db = 6.0 * x * (1.0 - x) / self._ramp_s
+        b, db = smoothstep(x)
+        db /= self._ramp_s
         self._ramp_from.evaluate(out.replay_time, speed, self._ramp_pos, self._ramp_vel)
         d, dv = self._ramp_d, self._ramp_dv
         np.subtract(out.position, self._ramp_pos, out=d)
@@ -440,8 +441,7 @@ class ReplayManager:
         """The scale and offset of the last reference (a ramp's blend of the two)."""
         if not self._ramp_active:
             return self.scale.copy(), self.offset.copy()
-        x = self._ramp_fraction(self._last_step + 1)
-        b = x * x * (3.0 - 2.0 * x)
+        b = smoothstep(self._ramp_fraction(self._last_step + 1))[0]
         old = self._ramp_from
         return (old.scale + b * (self.scale - old.scale),
                 old.offset + b * (self.offset - old.offset))
@@ -776,23 +776,9 @@ def safety_with(safety: SafetyConfig, values: dict) -> SafetyConfig:
     """``safety`` with the values of :data:`SAFETY_SHAPING_PARAMETERS` in ``values`` (the
     safety node's parameters as they are now; other names are ignored). ConfigError, naming
     the parameter, if one is malformed."""
-    changes = {}
-    for name in SAFETY_SHAPING_PARAMETERS:
-        if name not in values:
-            continue
-        value = values[name]
-        default = getattr(SafetyConfig, name)
-        try:
-            if isinstance(default, tuple):
-                changes[name] = tuple(float(v) for v in value)
-            else:
-                changes[name] = float(value)
-        except (TypeError, ValueError) as exc:
-            raise ConfigError(f'safety: {name} = {value!r} is not a number or a list of '
-                              f'numbers ({exc})') from exc
-    merged = dataclasses.replace(safety, **changes)
-    merged.validate()
-    return merged
+    merged = {**dataclasses.asdict(safety),
+              **{name: values[name] for name in SAFETY_SHAPING_PARAMETERS if name in values}}
+    return SafetyConfig.from_mapping(merged)
 
 
 def shaping_limits(p: dict, safety: SafetyConfig | None = None) -> ShapingLimits:

@@ -138,6 +138,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from pam_pogo_core.blend import smoothstep
 from pam_pogo_core.config import load_yaml, require, resolve
 from pam_pogo_core.config import require_number as _num
 from pam_pogo_core.errors import ConfigError
@@ -775,8 +776,7 @@ class Walker:
         # Per-cycle amplitude blended with smoothstep (zero slope at the cycle ends keeps the
         # lateral minimum at phi = 0), times the stride factor on the stride axes:
         # q* = c + a G, dq*/dphi = a' G + a G', d2q*/dphi2 = a G'' + 2 a' G' (a'' neglected).
-        b = phi * phi * (3.0 - 2.0 * phi)
-        db = 6.0 * phi * (1.0 - phi)
+        b, db = smoothstep(phi)
         sfv = self._sfv
         sfv[self._stride_idx] = self.stride_factor
         amp = self._amp_buf

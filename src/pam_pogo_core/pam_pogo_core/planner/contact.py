@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pam_pogo_core.blend import smoothstep
 from pam_pogo_core.planner.model import N_Q, HumanModel
 
 CONTACT_POINTS = ('heel', 'toe')
@@ -71,7 +72,8 @@ class GroundContactForce:
             x = d / delta
             if x < 1.0:
                 spring, d_spring = 0.5 * k * d * x, k * x
-                ramp, d_ramp = x * x * (3.0 - 2.0 * x), 6.0 * x * (1.0 - x) / delta
+                ramp, d_ramp = smoothstep(x)
+                d_ramp /= delta
             else:
                 spring, d_spring = k * (d - 0.5 * delta), k
                 ramp, d_ramp = 1.0, 0.0
