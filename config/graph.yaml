@@ -9,6 +9,7 @@ time_mode: lockstep             # lockstep (plant steps when the command arrives
 # Nodes are brought up (configure, then activate) in the order listed: each node's required
 # inputs come from nodes above it, and the controller, which closes the loop, comes last, so the
 # lockstep loop starts with every other node active and in step (pam_pogo_common.manager).
+# They stop in the reverse order, one at a time, after those marked stop_first.
 nodes:
   plant:
     package: pam_pogo_sim
@@ -34,6 +35,7 @@ nodes:
     package: pam_pogo_control
     executable: recorder
     params: [recorder.yaml]
+    stop_first: true            # its bag closes while the loop still runs as recorded
   controller:
     package: pam_pogo_control
     executable: controller

@@ -303,7 +303,13 @@ def test_bad_inputs_get_clear_errors(tmp_path: Path, library: bag.InterfaceLibra
         w.add_topic(library.topic('/a', 'rosgraph_msgs/msg/Clock'))
     with pytest.raises(BagError, match='not a topic of this bag'):
         w.write('/b', b'\x00\x01\x00\x00', 1)
-    w.close()
+    # The final entries come with close; a bad one closes nothing and loses nothing.
+    with pytest.raises(BagError, match='custom_data entries must be strings'):
+        w.close(custom_data={'end': 'now', 'n': 3})  # type: ignore[dict-item]
+    w.write('/a', b'\x00\x01\x00\x00\x00\x00\x00\x00', 1)
+    w.close(custom_data={'end': 'now'})
+    assert bag.read_metadata(tmp_path / 'b')['custom_data']['end'] == 'now'
+    assert bag.read_metadata(tmp_path / 'b')['topics_with_message_count'][0]['message_count'] == 1
     with pytest.raises(BagError, match='unknown policy'):
         bag.QosProfile(reliability='sometimes')
     with pytest.raises(BagError, match='not found'):

@@ -58,6 +58,32 @@ def test_graph_file_errors(tmp_path):
         'package': 'pam_pogo_sim', 'executable': 'plant', 'params': ['missing.yaml']}}}))
     with pytest.raises(ConfigError, match='not found'):
         load_graph(bad)
+    bad.write_text(yaml.safe_dump({'nodes': {'recorder': {
+        'package': 'pam_pogo_control', 'executable': 'recorder', 'stop_first': 'yes'}}}))
+    with pytest.raises(ConfigError, match="'recorder': stop_first must be true or false"):
+        load_graph(bad)
+
+
+@pytest.mark.parametrize('graph_file, expected', [
+    ('graph.yaml', ['recorder', 'controller', 'safety', 'replay', 'kinematics', 'plant']),
+    # The loop's process starts where kinematics is listed, with both.
+    ('graph_composed.yaml', ['recorder', 'safety', 'replay', 'controller', 'kinematics',
+                             'plant']),
+])
+def test_the_recorder_stops_first_then_the_reverse_bring_up_order(graph_file, expected):
+    """The recorder closes its bag while the loop runs as it ran; then the rest in the
+    reverse of the order their processes started: the plant, whose samples everyone waits
+    for, last. A composed process is signalled once, at its first member."""
+    graph = load_graph(graph_file, domain_id=7)
+    procs = {}
+    for process, members in graph.processes.items():      # as Graph.start fills it
+        proc = object()
+        for member in members:
+            procs[member] = proc
+    graph.procs = procs
+    order = [name for name, _ in graph.stop_order()]
+    assert order == expected
+    assert len({id(p) for _, p in graph.stop_order()}) == len(graph.processes)
 
 
 def test_unknown_executable_is_a_clear_error():
@@ -161,7 +187,8 @@ def test_pam_pogo_up_starts_and_stops_cleanly(tmp_path, domain_id):
 @pytest.mark.graph
 # Wall-clock bound on a recording graph: a second test file beside it writing its bags (the
 # protocol tests write hundreds of MB) stalls the recorder's writes and fsyncs at its stop (a
-# fresh clone: recorder 2.23 s; dd writing beside it: the whole stop 0.6-1.0 -> 1.2-1.9 s).
+# fresh clone: recorder 2.23 s; dd writing beside it: the whole stop 0.6-1.0 -> 1.2-1.9 s; with
+# the recorder stopped first and one fsync less, 0.82-1.09 s: still the disk's, not ours).
 @pytest.mark.solo
 def test_full_graph_up_then_sigint_every_node_exits_0_within_2_s_and_the_bag_reads(
         tmp_path, domain_id):

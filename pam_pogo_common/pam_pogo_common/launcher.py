@@ -65,6 +65,7 @@ class NodeSpec:
     params: dict[str, Any] = field(default_factory=dict)
     realtime_priority: int = 0       # SCHED_FIFO priority in realtime mode (0: normal)
     process: str = ''                # nodes with the same name share a process ('': its own)
+    stop_first: bool = False         # stopped before the reverse bring-up order (a recorder)
 
     def parameter_values(self) -> dict[str, Any]:
         """The parameters the node starts with, as ``--params-file`` and ``-p`` give them
@@ -351,6 +352,9 @@ class Graph:
         """Stop the nodes one at a time, in the reverse of the bring-up order, each with SIGINT
         (it does its own cleanup and exits within 2 s), escalating to SIGTERM and SIGKILL
         only for a node that does not (a defect: :attr:`escalated` and the exit codes say so).
+        Nodes marked ``stop_first`` go before the others: the recorder closes its bag while
+        the loop still runs as it ran, instead of recording the plant's steps without a
+        controller (on the safety heartbeat) while its final drain and fsyncs wait.
 
         One at a time, as nav2's lifecycle manager shuts a graph down: a Fast DDS participant
         being destroyed while it processes another participant's departure can deadlock
@@ -363,7 +367,7 @@ class Graph:
         t0 = time.monotonic()
         self.stop_times = {}
         self.escalated = {}
-        for name, p in reversed(list(self.procs.items())):
+        for name, p in self.stop_order():
             if p.poll() is not None:
                 continue
             t_node = time.monotonic()
@@ -398,6 +402,13 @@ class Graph:
             f.close()
         self._logs.clear()
         return codes
+
+    def stop_order(self) -> list[tuple[str, subprocess.Popen]]:
+        """``(node, its process)`` in the order :meth:`stop` signals them (the members of a
+        composed process after the first are passed over: it is gone then)."""
+        last_first = list(reversed(self.procs.items()))     # node name -> its process
+        marked = [(n, p) for n, p in last_first if n in self.nodes and self.nodes[n].stop_first]
+        return marked + [np for np in last_first if np not in marked]
 
     def stop_report(self) -> str:
         """The nodes that stopped slowly (over 2 s) or needed another signal, or ''."""
@@ -457,8 +468,12 @@ def load_graph(path: Path | str = 'graph.yaml', *, domain_id: int | None = None,
         if process and nd['executable'] not in COMPONENTS:
             raise ConfigError(f'{path}: node {name!r}: {nd["executable"]!r} cannot be '
                               f'composed (one of {", ".join(COMPONENTS)})')
+        stop_first = nd.get('stop_first', False)
+        if not isinstance(stop_first, bool):
+            raise ConfigError(f'{path}: node {name!r}: stop_first must be true or false, got '
+                              f'{stop_first!r}')
         specs.append(NodeSpec(name, nd['package'], nd['executable'], files, node_params, prio,
-                              process))
+                              process, stop_first))
     if only is not None:
         missing = set(only) - {s.name for s in specs}
         if missing:

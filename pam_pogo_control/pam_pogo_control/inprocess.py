@@ -181,11 +181,10 @@ class InProcessRecorder:
         writer, self.writer = self.writer, None
         if writer is None:
             return 'no session is running'
-        writer.update_custom_data(metadata_values(
+        writer.close(custom_data=metadata_values(
             received_counts=self.counts, missed_counts={},   # nothing is lost in one loop
             session_end_unix_s=f'{time.time():.3f}',
             parameters=parameters))
-        writer.close()
         return f'stopped; {writer.path}: {sum(writer.counts.values())} messages'
 
 

@@ -688,13 +688,13 @@ class RecorderNode(ManagedNode):
         self._take_followed()
         self._drain_timer.cancel()
         missed = {t: c.skipped for t, c in sorted(self._gaps.items()) if c.skipped}
-        self._update_metadata(received_counts=self._received, missed_counts=missed,
-                              session_end_unix_s=f'{time.time():.3f}',
-                              parameters=self._all_parameters())
+        final = metadata_values(received_counts=self._received, missed_counts=missed,
+                                session_end_unix_s=f'{time.time():.3f}',
+                                parameters=self._all_parameters())
         self._writer = None
         self._unsubscribe_streams()
         try:
-            writer.close()
+            writer.close(custom_data=final)     # written with the bag's last metadata.yaml
         except (BagError, OSError) as exc:
             return False, f'closing {writer.path} failed: {exc}; run pam-pogo recover'
         counts = writer.counts

@@ -167,11 +167,19 @@ class BagWriter:
         self._mcap = None
         self._stream = None
 
-    def close(self) -> None:
-        """Finish the open file (summary, rosbag2 record) and write the final metadata.yaml."""
+    def close(self, custom_data: Mapping[str, str] | None = None) -> None:
+        """Finish the open file (summary, rosbag2 record) and write the final metadata.yaml,
+        with ``custom_data``'s entries set first (one metadata.yaml write and fsync instead
+        of two: under another process's disk writes each fsync can wait hundreds of ms).
+
+        Raises:
+            BagError: a non-string key or value in ``custom_data`` (nothing is closed then).
+        """
+        values = self._checked_custom(custom_data or {})
         with self._lock:
             if self._mcap is None:
                 return
+            self._custom.update(values)
             self._finish_file()
             self._closed = True
             self._write_metadata()
@@ -267,13 +275,18 @@ class BagWriter:
         Raises:
             BagError: a non-string key or value.
         """
-        for k, v in values.items():
-            if not isinstance(k, str) or not isinstance(v, str):
-                raise BagError(f'custom_data entries must be strings, got {k!r}: {v!r}')
+        values = self._checked_custom(values)
         with self._lock:
             self._custom.update(values)
             if self._mcap is not None:
                 self._write_metadata()
+
+    @staticmethod
+    def _checked_custom(values: Mapping[str, str]) -> dict[str, str]:
+        for k, v in values.items():
+            if not isinstance(k, str) or not isinstance(v, str):
+                raise BagError(f'custom_data entries must be strings, got {k!r}: {v!r}')
+        return dict(values)
 
     @property
     def custom_data(self) -> dict[str, str]:
