@@ -33,7 +33,8 @@ replay:
     anchor_gain: 1.0                # fraction of each new stride period taken into P
     heel_debounce_s: 0.08           # open before / closed after a strike at least this long [s]
     # Reference shaping (Table IV (F)): refused beyond these limits. A running replay's new
-    # scale / offset is blended in over shaping_ramp_s (smoothstep; 0: at once).
+    # scale / offset is blended in, and a new reference (the legs' teach) faded in, over
+    # shaping_ramp_s (smoothstep, cubic Hermite; 0: at once).
     shaping_ramp_s: 1.0
     max_amplitude_scale: 2.0
     max_offset_m: 0.05

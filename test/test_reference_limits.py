@@ -30,11 +30,11 @@ def _mean(period_s: float = 1.0) -> phase.MeanTrajectory:
                                                 heel_strike_phase=0.3)
 
 
-def _manager(ramp_s: float = 0.0, **limits) -> ReplayManager:
+def _manager(ramp_s: float = 0.0, teach_samples: int = 1000, **limits) -> ReplayManager:
     """A manager replaying _mean(); ``ramp_s``: shaping_ramp_s (0 here: a new shaping at once,
     as the ceiling tests read it)."""
     m = ReplayManager(load_geometry(), phase.ReplaySettings(shaping_ramp_s=ramp_s),
-                      phase.TeachConfig(), teach_max_samples=1000,
+                      phase.TeachConfig(), teach_max_samples=teach_samples,
                       limits=ShapingLimits(**limits))
     m.install(_mean())
     m.on_safety(True)
@@ -298,3 +298,62 @@ def test_the_ceiling_holds_the_larger_scale_while_blending():
     assert m.set_mode(ModeRequest(mode='replay', sync=False, offset=[0.0, 0.02] + [0.0] * 7))[0]
     assert m._ramp_active
     assert m.set_mode(ModeRequest(mode='backdrive'))[0] and not m._ramp_active
+
+
+def test_a_new_reference_installed_mid_replay_is_faded_in_without_a_step():
+    """(E) -> (F): PAM replays while the legs are recorded, then replays the new PAM + POGO
+    reference computed from that recording. Here the walker held its pelvis 20 mm to the side
+    while recorded, so the new reference is 20 mm off the old one: without the fade the
+    lateral reference steps by that; with it the reference starts on the old one's
+    continuation (position and velocity) and ends on the new one, each step the formula
+    x_new + p e + T q ev of the cubic Hermite fade, on PAM's axes only (POGO engages now: the
+    controller fades it in)."""
+    n_legs = round(8.0 / DT)
+    shift = np.zeros(9)
+    shift[Y] = 0.02
+    jumps = {}
+    for ramp_s in (0.0, 0.5):
+        m = _manager(ramp_s=ramp_s, teach_samples=n_legs)
+        assert m.set_mode(ModeRequest(mode='replay'))[0]
+        _replay(m, 1.0)
+        assert m.set_mode(ModeRequest(mode='replay', teach_pogo=True))[0]
+        _, pos, vel, _, right = synthetic_walk(8.0, cadence_hz=1.0, cv=0.0, seed=5)
+        k0 = round(1.0 / DT)
+        for i in range(n_legs):
+            m.add_footswitch(k0 + i, (k0 + i) * DT, bool(right[i]))
+            m.step(k0 + i, (k0 + i) * DT, pos[i] + shift, vel[i], True)
+        last_x, last_v = m.out.position.copy(), m.out.velocity.copy()
+        old_mean = m.mean
+        ok, msg = m.set_mode(ModeRequest(mode='replay', pogo=True))
+        assert ok and m.mean is not old_mean and m.mean.has_pogo, msg
+        assert ('new reference faded in over 0.5 s' in msg) == (ramp_s > 0), msg
+        after = _replay(m, 1.0, k0=k0 + n_legs)
+        pam = slice(0, POGO_AXES.start)
+        first = after['x'][0]
+        jumps[ramp_s] = abs(first[Y] - last_x[Y])
+        if not ramp_s:
+            continue
+        # The first reference continues the last one sent, position and velocity.
+        np.testing.assert_allclose(first[pam], (last_x + last_v * DT)[pam], atol=1e-12)
+        np.testing.assert_allclose(after['v'][0][pam], last_v[pam], atol=1e-12)
+        # Each reference against the new one at its own T_rep and speed plus the fade.
+        new = m.engine.output
+        xn, vn = np.zeros(9), np.zeros(9)
+        new.evaluate(after['t'][0], after['u'][0], xn, vn)
+        e, ev = (last_x + last_v * DT - xn)[pam], (last_v - vn)[pam]
+        n = round(ramp_s / DT)
+        for i, (t, u) in enumerate(zip(after['t'], after['u'])):
+            new.evaluate(t, u, xn, vn)
+            s = min(1.0, i / n)
+            b, db = 3 * s * s - 2 * s ** 3, 6 * s * (1 - s)
+            p, q, dq = 1 - b, s * (1 - s) ** 2, (1 - s) * (1 - 3 * s)
+            np.testing.assert_allclose(after['x'][i][pam], xn[pam] + p * e + ramp_s * q * ev,
+                                       atol=1e-12)
+            np.testing.assert_allclose(after['v'][i][pam],
+                                       vn[pam] - db / ramp_s * e + dq * ev, atol=1e-12)
+        assert not m._fade_active
+        # The legs are the new reference's from the first step (the controller fades them in).
+        new.evaluate(after['t'][0], after['u'][0], xn, vn)
+        np.testing.assert_allclose(first[POGO_AXES], xn[POGO_AXES], atol=1e-12)
+    assert jumps[0.0] > 0.015                   # the walker's 20 mm, less what PAM held
+    assert jumps[0.5] < 0.02 * jumps[0.0]

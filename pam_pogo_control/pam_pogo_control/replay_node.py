@@ -239,8 +239,8 @@ class ReplayNode(ManagedNode):
         d(self, 'heel_debounce_s', 0.08, 'Estimator "anchored": shortest open time before and '
           'closed time after a right heel strike [s] (shorter chatter is no strike)')
         d(self, 'shaping_ramp_s', 1.0, 'A running replay\'s new amplitude_scale / offset is '
-          'blended in over this long [s, 0-10; 0: at once], so the reference and the PD force '
-          'do not step')
+          'blended in, and a new reference (the legs\' teach) faded in, over this long [s, '
+          '0-10; 0: at once], so the reference and the PD force do not step')
         d(self, 'max_amplitude_scale', 2.0, 'Largest per-axis amplitude scale accepted')
         d(self, 'max_offset_m', 0.05, 'Largest offset accepted on a length axis [m]')
         d(self, 'max_offset_rad', 0.2, 'Largest offset accepted on an angle axis [rad]')

@@ -27,7 +27,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from pam_pogo_core import assist, phase
-from pam_pogo_core.blend import smoothstep
+from pam_pogo_core.blend import hermite_fade, smoothstep
 from pam_pogo_core.errors import TeachError
 from pam_pogo_core.geometry import N_TASK, POGO_AXES, TASK_AXIS_NAMES, TASK_AXIS_UNITS, Geometry
 from pam_pogo_core.safety import SafetyConfig, config_from_file
@@ -246,6 +246,21 @@ class ReplayManager:
         self._ramp_vel = np.zeros(N_TASK)
         self._ramp_d = np.zeros(N_TASK)
         self._ramp_dv = np.zeros(N_TASK)
+        # A new reference installed mid-replay: the step between the last reference sent (its
+        # continuation) and the new one's first is faded out over shaping_ramp_s, on the axes
+        # under position control before and after (a group that engages the controller fades).
+        self._fade_active = False
+        self._fade_pending = False       # the step is measured at the first new reference
+        self._fade_k0 = 0
+        self._fade_steps = 1
+        self._fade_s = 0.0
+        self._fade_prev_k = 0            # the step the last reference sent was for
+        self._fade_prev_x = np.zeros(N_TASK)
+        self._fade_prev_v = np.zeros(N_TASK)
+        self._fade_axes = np.zeros(N_TASK, dtype=bool)
+        self._fade_e = np.zeros(N_TASK)
+        self._fade_ev = np.zeros(N_TASK)
+        self._fade_tmp = np.zeros(N_TASK)
 
     # -- settings -----------------------------------------------------------------------------
     def replace_settings(self, settings: phase.ReplaySettings) -> None:
@@ -351,6 +366,7 @@ class ReplayManager:
             if self._ramp_active:     # the controller re-engages: no blend to finish
                 self._ramp_active = False
                 self._apply_speed_ceiling()
+            self._fade_active = self._fade_pending = False
         self._last_step = k
         self._last_t = t
         self._consume_footswitches(k)
@@ -392,6 +408,8 @@ class ReplayManager:
             out.replay_time = eng.reference(out.position, out.velocity)
             if self._ramp_active:
                 self._blend_shaping(k + 1, out, eng.speed)
+            if self._fade_active:
+                self._fade_step(k + 1, out)
             out.pam_active = True
             out.pogo_active = self.pogo
             if not self.pogo:
@@ -436,6 +454,49 @@ class ReplayManager:
         out.velocity += self._ramp_vel
         d *= db
         out.velocity += d
+
+    def _fade_step(self, k: int, out: ReplayStep) -> None:
+        """The reference of step ``k`` while a new reference's step is faded out: at its first
+        step the new reference is off the old one's continuation (the last reference sent plus
+        its velocity times the steps since) by ``e`` and ``ev``; ``out`` gets the cubic Hermite
+        fade of both, so it starts at the continuation with its velocity and ends on the new
+        reference, both without a step."""
+        e, ev, tmp = self._fade_e, self._fade_ev, self._fade_tmp
+        if self._fade_pending:
+            self._fade_pending = False
+            self._fade_k0 = k
+            np.multiply(self._fade_prev_v, (k - self._fade_prev_k) * self.settings.step_period_s,
+                        out=e)
+            e += self._fade_prev_x
+            e -= out.position
+            np.subtract(self._fade_prev_v, out.velocity, out=ev)
+            e[~self._fade_axes] = 0.0
+            ev[~self._fade_axes] = 0.0
+        p, dp, q, dq = hermite_fade((k - self._fade_k0) / self._fade_steps)
+        if p == 0.0 and q == 0.0:
+            self._fade_active = False
+            return
+        np.multiply(e, p, out=tmp)
+        out.position += tmp
+        np.multiply(ev, self._fade_s * q, out=tmp)
+        out.position += tmp
+        np.multiply(e, dp / self._fade_s, out=tmp)
+        out.velocity += tmp
+        np.multiply(ev, dq, out=tmp)
+        out.velocity += tmp
+
+    def _start_fade(self, pogo_before: bool) -> None:
+        """Fade the new reference in from the last one sent (``self.out``) over
+        shaping_ramp_s."""
+        self._fade_prev_x[:] = self.out.position
+        self._fade_prev_v[:] = self.out.velocity
+        self._fade_prev_k = self.out.step + 1
+        self._fade_axes[:] = False
+        self._fade_axes[:POGO_AXES.start] = True
+        self._fade_axes[POGO_AXES] = pogo_before and self.pogo
+        self._fade_s = float(self.settings.shaping_ramp_s)
+        self._fade_steps = max(1, round(self._fade_s / self.settings.step_period_s))
+        self._fade_active = self._fade_pending = True
 
     def _shaping_in_force(self) -> tuple[np.ndarray, np.ndarray]:
         """The scale and offset of the last reference (a ramp's blend of the two)."""
@@ -634,6 +695,8 @@ class ReplayManager:
             parts.append(f'assist {assist_mode}, gain schedule {schedule.name}{when}')
         if self._ramp_active:
             parts.append(f'new shaping blended in over {self._ramp_s:g} s')
+        if self._fade_pending:
+            parts.append(f'new reference faded in over {self._fade_s:g} s')
         if self.speed_ceiling_axis >= 0:
             parts.append(f'replay speed capped at {self.speed_ceiling:.2f} x the taught '
                          f'({TASK_AXIS_NAMES[self.speed_ceiling_axis]} over-speed limit)')
@@ -664,9 +727,9 @@ class ReplayManager:
         self.assist_requested = assist_mode
         self.schedule_requested = schedule or self.schedules[assist.CONSTANT]
         self._stop_recording()
-        # A running replay that changes its shaping blends into it (another reference, or no
-        # replay before or after, needs none: the controller fades a group in); one that
-        # changes something else (sync, estimator, assistance) lets a blend in progress go on.
+        # A running replay that changes its shaping blends into it (another reference is faded
+        # in below; no replay before or after needs either: the controller fades a group in);
+        # one that changes something else (sync, estimator, assistance) lets a blend go on.
         same_reference = was_replaying and mode == 'replay' and mean is self.mean
         reshaped = not (np.array_equal(scale, self.scale) and np.array_equal(offset, self.offset))
         ramp_from = None
@@ -674,6 +737,12 @@ class ReplayManager:
             ramp_from = self._shaping_in_force()
         if not (same_reference and not reshaped):
             self._ramp_active = False
+        # A new reference mid-replay is faded in from the last one sent (which may be a blend).
+        fade = was_replaying and mode == 'replay' and mean is not self.mean and \
+            self.out.replaying and self.settings.shaping_ramp_s > 0.0
+        pogo_before = self.pogo
+        if mode != 'replay':
+            self._fade_active = self._fade_pending = False
         self.sync = bool(sync)
         self.estimator = estimator
         self.pogo = pogo
@@ -690,6 +759,8 @@ class ReplayManager:
         self.mode = mode
         if ramp_from is not None:
             self._start_ramp(*ramp_from)
+        if fade:
+            self._start_fade(pogo_before)
         self._apply_speed_ceiling()
         if mode == 'replay':
             replayed = np.zeros(N_TASK, dtype=bool)

@@ -173,8 +173,9 @@ class ReplaySettings:
         weights: W of eq. (2), 18 values (positions then velocities).
         footswitch_gain, footswitch_lead_lag, footswitch_period_window: see FootswitchSync.
         anchor_gain, heel_debounce_s: see HeelAnchor (estimator "anchored").
-        shaping_ramp_s: a running replay's new amplitude scale / offset is blended in over
-            this long [s] (0: at once), so the reference, and the PD force, do not step.
+        shaping_ramp_s: a running replay's new amplitude scale / offset is blended in, and
+            a new reference installed mid-replay faded in, over this long [s] (0: at once),
+            so the reference, and the PD force, do not step.
     """
 
     step_period_s: float = SAMPLE_PERIOD_S
