@@ -408,7 +408,7 @@ class Graph:
         composed process after the first are passed over: it is gone then)."""
         last_first = list(reversed(self.procs.items()))     # node name -> its process
         marked = [(n, p) for n, p in last_first if n in self.nodes and self.nodes[n].stop_first]
-        return marked + [np for np in last_first if np not in marked]
+        return marked + [entry for entry in last_first if entry not in marked]
 
     def stop_report(self) -> str:
         """The nodes that stopped slowly (over 2 s) or needed another signal, or ''."""

@@ -470,8 +470,8 @@ class ReplayManager:
             e += self._fade_prev_x
             e -= out.position
             np.subtract(self._fade_prev_v, out.velocity, out=ev)
-            e[~self._fade_axes] = 0.0
-            ev[~self._fade_axes] = 0.0
+            e *= self._fade_axes             # the others are not faded
+            ev *= self._fade_axes
         p, dp, q, dq = hermite_fade((k - self._fade_k0) / self._fade_steps)
         if p == 0.0 and q == 0.0:
             self._fade_active = False
