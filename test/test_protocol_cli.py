@@ -1,9 +1,12 @@
 """`pam-pogo protocol` arguments that are refused before anything starts (no graph, no DDS).
 
 The session with a subject file from outside config/ is run end to end in test_protocol.py
-(the Ctrl-C test); here, a bad file: a clear error naming the key, exit 2, nothing created.
+(the Ctrl-C test); here, a bad file: a clear error naming the key, exit 2, nothing created;
+and the driver's lockstep wait on a loop that stopped (stand-ins for its three streams).
 """
 from __future__ import annotations
+
+import time
 
 import pytest
 import yaml
@@ -68,3 +71,52 @@ def test_a_bad_duration_is_refused_naming_it_and_creates_nothing(tmp_path, capsy
     err = capsys.readouterr().err
     assert exc.value.code == 2 and named in err, err
     assert not out.exists()
+
+
+class _Latest:
+    """A client.latest stand-in: poll() gives the message ``make`` builds from the step."""
+
+    def __init__(self, steps, make):
+        self.steps, self.make = steps, make
+
+    def poll(self):
+        return self.make(next(self.steps))
+
+
+def _driver(clock_steps, phase_steps, status_steps, stall_s, held=5):
+    from itertools import chain, repeat
+    from types import SimpleNamespace as NS
+
+    from pam_pogo_core.timing import SAMPLE_PERIOD_NS
+
+    d = protocol.SessionDriver.__new__(protocol.SessionDriver)
+    d.held_step, d.armed, d.safety, d.STALL_S = held, False, None, stall_s
+    d.graph = NS(poll=lambda: [])
+
+    def steps(seq):
+        return chain(seq, repeat(seq[-1]))
+    d._clock = _Latest(steps(clock_steps), lambda k: NS(clock=NS(
+        sec=k * SAMPLE_PERIOD_NS // 1_000_000_000, nanosec=k * SAMPLE_PERIOD_NS % 1_000_000_000)))
+    d._phase = _Latest(steps(phase_steps), lambda k: NS(step=k))
+    d._status = _Latest(steps(status_steps), lambda k: NS(step=k))
+    return d
+
+
+def test_a_lockstep_wait_on_a_loop_that_stopped_fails_naming_what_it_saw():
+    """A hold the loop never reaches (the gait phase stuck a step behind) ends the wait with an
+    error naming each stream's last step, after STALL_S without progress, not never."""
+    d = _driver([2], [1], [2], stall_s=0.3)
+    with pytest.raises(protocol.ProtocolError, match='stopped during starting: plant released '
+                       'to step 5.*/clock at step 2, the gait phase at step 1 and the '
+                       'controller status at step 2'):
+        d._wait(d._at_hold, 'starting', 0.0, 1.0, 0.0, None)
+
+
+def test_a_lockstep_wait_that_moves_is_not_cut_short():
+    """Longer than STALL_S in all (about 0.5 s: two steps a poll, 0.05 s apart), each step
+    within it: the wait ends at the hold."""
+    seq = list(range(1, 41))
+    d = _driver(seq, seq, seq, stall_s=0.12, held=40)
+    t0 = time.monotonic()
+    d._wait(d._at_hold, 'starting', 0.0, 1.0, 0.0, None)
+    assert d._at_hold() and time.monotonic() - t0 > 0.3

@@ -296,6 +296,8 @@ class SessionDriver(ProtocolScript):
     #: The step the plant is launched held at in lockstep (``run_protocol``): its first step
     #: (the ready barrier waits for /clock past step 0) is taken, then nothing until the driver.
     FIRST_HOLD = 1
+    #: Lockstep: seconds (wall) without any step seen after which a wait is a stopped loop.
+    STALL_S = 60.0
 
     def __init__(self, client: Any, graph: Any, opts: ProtocolOptions) -> None:
         from pam_pogo_common import qos
@@ -440,8 +442,23 @@ class SessionDriver(ProtocolScript):
 
     def _wait(self, done: Callable[[], bool], label: str, start: float, seconds: float,
               last_print: float, sample: Callable[[], None] | None) -> float:
+        # Lockstep: the loop must move; one that stopped (a sample or an answer lost for good)
+        # would hold the driver for ever. Bounded by the time without any progress, not by the
+        # wait's length (a long condition takes minutes of wall time on a loaded machine).
+        progress, moved = None, time.monotonic()
         while not done():
             self.check_graph()
+            if self.held_step is not None:
+                now_progress = (self.clock_step, self.phase_step, self.status_step)
+                if now_progress != progress:
+                    progress, moved = now_progress, time.monotonic()
+                elif time.monotonic() - moved > self.STALL_S:
+                    raise ProtocolError(
+                        f'the lockstep loop stopped during {label}: plant released to step '
+                        f'{self.held_step}, this node last saw /clock at step {progress[0]}, '
+                        f'the gait phase at step {progress[1]} and the controller status at '
+                        f'step {progress[2]}, none moving for {self.STALL_S:g} s (the node logs '
+                        'say which waits)')
             if self.armed and self.safety is not None and self.safety.state == 0:
                 raise ProtocolError(f'safety vented during {label}: {self.safety.fault_name} '
                                     f'({self.safety.message})')
