@@ -56,7 +56,8 @@ class Watcher:
         for st in m.status:
             if st.name == 'plant: loop deadlines':
                 with self.cond:
-                    self.deadlines = {kv.key: int(kv.value) for kv in st.values}
+                    self.deadlines = {kv.key: int(kv.value) for kv in st.values
+                                      if kv.key != 'waits_for'}
                     self.cond.notify_all()
 
     def _on_cyl(self, m) -> None:

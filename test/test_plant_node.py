@@ -9,6 +9,7 @@ import time
 import mujoco
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
@@ -564,6 +565,15 @@ def test_hold_at_step_holds_the_plant_without_timeouts_until_released(domain_id,
         time.sleep(0.5)
         assert drv.newest_step() == 200
         assert not drv.sample(200)[6]       # not vented: no dead-man while held
+        # /diagnostics says where the loop waits (the protocol driver names it when stuck).
+        seen = {}
+        client.node.create_subscription(
+            DiagnosticArray, topics.DIAGNOSTICS,
+            lambda m: seen.update({kv.key: kv.value for st in m.status for kv in st.values
+                                   if st.name == 'plant: loop deadlines'}), qos.EVENTS)
+        client.wait_for(lambda: seen.get('step') == '200', 10.0, 'the plant diagnostics')
+        assert seen['waits_for'] == 'a release (held at step 200)', seen
+        assert seen['hold_at_step'] == '200'
         bad = _set_param(client, 'hold_at_step', 1.5)
         assert not bad.successful
         assert _set_param(client, 'hold_at_step', -1).successful

@@ -92,6 +92,7 @@ def _driver(clock_steps, phase_steps, status_steps, stall_s, held=5):
     d = protocol.SessionDriver.__new__(protocol.SessionDriver)
     d.held_step, d.armed, d.safety, d.STALL_S = held, False, None, stall_s
     d.graph = NS(poll=lambda: [])
+    d.diagnostics = {}
 
     def steps(seq):
         return chain(seq, repeat(seq[-1]))
@@ -105,10 +106,21 @@ def _driver(clock_steps, phase_steps, status_steps, stall_s, held=5):
 def test_a_lockstep_wait_on_a_loop_that_stopped_fails_naming_what_it_saw():
     """A hold the loop never reaches (the gait phase stuck a step behind) ends the wait with an
     error naming each stream's last step, after STALL_S without progress, not never."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
     d = _driver([2], [1], [2], stall_s=0.3)
     with pytest.raises(protocol.ProtocolError, match='stopped during starting: plant released '
                        'to step 5.*/clock at step 2, the gait phase at step 1 and the '
-                       'controller status at step 2'):
+                       'controller status at step 2.*no node said what it waits for'):
+        d._wait(d._at_hold, 'starting', 0.0, 1.0, 0.0, None)
+    # With the plant's /diagnostics in, the error says where its loop waits.
+    d._on_diagnostics(DiagnosticArray(status=[
+        DiagnosticStatus(name='safety', values=[KeyValue(key='fault', value='none')]),
+        DiagnosticStatus(name='plant: loop deadlines', values=[
+            KeyValue(key='step', value='5'),
+            KeyValue(key='waits_for', value='a release (held at step 5)')])]))
+    with pytest.raises(protocol.ProtocolError, match=r'\(plant: loop deadlines: at step 5 '
+                       r'waits for a release \(held at step 5\)\)$'):
         d._wait(d._at_hold, 'starting', 0.0, 1.0, 0.0, None)
 
 

@@ -300,6 +300,7 @@ class SessionDriver(ProtocolScript):
     STALL_S = 60.0
 
     def __init__(self, client: Any, graph: Any, opts: ProtocolOptions) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
         from pam_pogo_common import qos
         from pam_pogo_msgs.msg import ControllerStatus, GaitPhase, SafetyStatus, SessionEvent
         from rosgraph_msgs.msg import Clock
@@ -325,6 +326,11 @@ class SessionDriver(ProtocolScript):
         self._wall0 = time.monotonic()
         self.node.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_safety,
                                       qos.LATCHED)
+        # Each node's newest /diagnostics status by name (1-2 Hz): a lockstep plant says there
+        # what its loop waits for, named in the error when the loop stops.
+        self.diagnostics: dict[str, Any] = {}
+        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
+                                      qos.EVENTS)
         self.events = self.node.create_publisher(SessionEvent, topics.SESSION_EVENTS,
                                                  qos.SESSION_EVENTS)
         self._event_type = SessionEvent
@@ -356,6 +362,21 @@ class SessionDriver(ProtocolScript):
 
     def _on_safety(self, msg: Any) -> None:
         self.safety = msg
+
+    def _on_diagnostics(self, msg: Any) -> None:
+        for status in msg.status:
+            self.diagnostics[status.name] = status
+
+    def loop_waits(self) -> str:
+        """What the nodes' newest /diagnostics say their lockstep loop waits for ('' if none
+        says)."""
+        lines = []
+        for name, status in sorted(self.diagnostics.items()):
+            values = {kv.key: kv.value for kv in status.values}
+            if 'waits_for' in values:
+                lines.append(f'{name}: at step {values.get("step", "?")} waits for '
+                             f'{values["waits_for"]}')
+        return '; '.join(lines)
 
     # -- primitives --
     def check_graph(self) -> None:
@@ -453,12 +474,12 @@ class SessionDriver(ProtocolScript):
                 if now_progress != progress:
                     progress, moved = now_progress, time.monotonic()
                 elif time.monotonic() - moved > self.STALL_S:
+                    waits = self.loop_waits() or 'no node said what it waits for on /diagnostics'
                     raise ProtocolError(
                         f'the lockstep loop stopped during {label}: plant released to step '
                         f'{self.held_step}, this node last saw /clock at step {progress[0]}, '
                         f'the gait phase at step {progress[1]} and the controller status at '
-                        f'step {progress[2]}, none moving for {self.STALL_S:g} s (the node logs '
-                        'say which waits)')
+                        f'step {progress[2]}, none moving for {self.STALL_S:g} s ({waits})')
             if self.armed and self.safety is not None and self.safety.state == 0:
                 raise ProtocolError(f'safety vented during {label}: {self.safety.fault_name} '
                                     f'({self.safety.message})')

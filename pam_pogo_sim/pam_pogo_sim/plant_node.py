@@ -715,8 +715,28 @@ class PlantNode(ManagedNode):
             ('late_commands', d['late']), ('never_answered', d['missed'] - d['late']),
             ('consecutive_missed', d['run']), ('longest_missed_run', d['longest_run']),
             ('lockstep_missed_commands', self.stats['missed_commands']))]
+        if self.lockstep:
+            # Where a stopped loop waits, for the operator's `ros2 topic echo /diagnostics` and
+            # the protocol driver's error when the loop does not move.
+            status.values += [KeyValue(key=k, value=str(v)) for k, v in (
+                ('step', self.plant.k), ('hold_at_step', self._hold_at),
+                ('newest_heartbeat_step', self._hb_step), ('waits_for', self._lockstep_waits()))]
         self._diag_msg.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(self._diag_msg)
+
+    def _lockstep_waits(self) -> str:
+        """What the lockstep loop waits for before the plant takes its next step."""
+        k = self.plant.k
+        if not self._commands_flowing:
+            return (f'the first valve command (step {k} re-published every '
+                    f'{_REPUBLISH_PERIOD_S:g} s)')
+        if self._held():
+            return f'a release (held at step {self._hold_at})'
+        if not self._pending:
+            return f'the valve command for step {k}'
+        if self._awaits_heartbeat():
+            return f'the safety heartbeat for step >= {k - self._hb_lag_steps}'
+        return 'nothing (stepping)'
 
     def _stats_line(self) -> str:
         s = self.stats
