@@ -54,6 +54,10 @@ def test_the_pool_and_local_ray_write_the_same_table(tmp_path):
     assert 0.1 < float(sci_r) < 0.6 and float(drawn_r) < float(sci_r), f
     assert float(sci_scale) == pytest.approx(1.0 + 0.3 * float(sci_r), abs=1e-4)
     assert (tmp_path / 'pool' / 'population_measures.png').stat().st_size > 10_000
+    # Each cell's rows say what software ran them; the summary counts the cells per software.
+    from pam_pogo_core.provenance import software_id
+    assert {r['software'] for r in a} == {software_id()}
+    assert pool['software'] == {software_id(): 2}
     setting = pool['settings']['default']
     assert setting['complete'] == 2
     assert setting['findings']['B_dissipates']['fraction'] is not None
@@ -241,3 +245,46 @@ def test_the_summary_shows_a_foot_placement_walkers_steps_by_impairment():
                                     'C.learned_device_stiffness_end_n_per_m': None}
     text = format_summary({'settings': {'k=2.5': s}})
     assert '[0.0, 0.15)    n=  2:     0.15 |    0.075 |      750' in text
+
+
+def test_a_resumed_sweep_of_an_older_version_gains_the_software_column_and_says_it_is_mixed(
+        tmp_path):
+    """results.csv begun without the software column (before it was recorded): the next cell's
+    row adds it (the file rewritten, the older rows empty there, nothing dropped), and the
+    summary names both, with a warning."""
+    from pam_pogo_control.sweep import Results, format_summary, software_counts
+    old = tmp_path / 'results.csv'
+    old.write_text('cell,subject,setting,seed,order_seed,condition,work_pam_j\n'
+                   'P1__s000,P1,default,0,3,A,1.5\nP1__s000,P1,default,0,3,B,2.5\n')
+    results = Results(tmp_path, [])
+    results.add([{'cell': 'P2__s000', 'subject': 'P2', 'setting': 'default', 'seed': 0,
+                  'order_seed': 3, 'condition': c, 'software': 'pam_pogo 0.1.0 abc',
+                  'work_pam_j': w} for c, w in (('A', 3.5), ('B', 4.5))])
+    rows = _table(old)
+    assert [(r['cell'], r['condition'], r['work_pam_j'], r['software']) for r in rows] == [
+        ('P1__s000', 'A', '1.5', ''), ('P1__s000', 'B', '2.5', ''),
+        ('P2__s000', 'A', '3.5', 'pam_pogo 0.1.0 abc'),
+        ('P2__s000', 'B', '4.5', 'pam_pogo 0.1.0 abc')]
+    assert Results(tmp_path, []).rows == results.rows
+    counts = software_counts(results.rows)
+    assert counts == {'not recorded': 1, 'pam_pogo 0.1.0 abc': 1}
+    text = format_summary({'settings': {}, 'software': counts})
+    assert text.startswith('warning: the cells ran on different software')
+    assert format_summary({'settings': {}, 'software': {'pam_pogo 0.1.0 abc': 2}}) == \
+        'software: pam_pogo 0.1.0 abc'
+
+
+def test_the_software_id_names_the_source_trees_commit():
+    import subprocess
+    from pathlib import Path
+
+    from pam_pogo_core import provenance
+    here = Path(provenance.__file__).resolve().parent
+    head = subprocess.run(['git', '-C', str(here), 'rev-parse', '--short=12', 'HEAD'],
+                          capture_output=True, text=True)
+    sid = provenance.software_id()
+    assert sid.startswith('pam_pogo 0.')
+    if head.returncode != 0:
+        assert sid.endswith(provenance.UNKNOWN_COMMIT)
+    else:
+        assert head.stdout.strip() in sid.split()[-1]

@@ -572,10 +572,11 @@ def prepare_session(opts: ProtocolOptions) -> tuple[Path, Path, list[str], int]:
 def write_protocol_json(session: Path, opts: ProtocolOptions, subject_file: Path,
                         order: list[str], order_seed: int, log: list[dict[str, Any]],
                         interrupted: bool, engine: str = 'graph') -> None:
+    from pam_pogo_core.provenance import software_id
     (session / 'protocol.json').write_text(json.dumps(
         {'subject': opts.subject, 'subject_file': str(subject_file), 'order': order,
          'order_seed': order_seed, 'seed': opts.seed, 'durations': opts.durations,
-         'engine': engine,
+         'engine': engine, 'software': software_id(),
          'trainer_assist': {'teach': opts.trainer_assist_teach,
                             'replay': opts.trainer_assist_replay},
          'assist': opts.assist, 'gain_schedule': opts.gain_schedule or 'constant',

@@ -347,8 +347,8 @@ def run_cell(cell: Cell) -> list[dict[str, Any]]:
     f_cols = {f'f.{k}': legs.get(k, '') for k in F_COLUMNS}
     for r in rows:
         r.update(cell=cell.cell_id, setting=cell.setting_id, seed=cell.seed,
-                 order_seed=cell.order_seed, **{k: v for k, v in cell.setting.items()},
-                 **traits, **f_cols)
+                 order_seed=cell.order_seed, software=meta.get('software', ''),
+                 **{k: v for k, v in cell.setting.items()}, **traits, **f_cols)
     return rows
 
 
@@ -362,7 +362,7 @@ def _run_cell_safely(cell: Cell) -> tuple[str, list[dict[str, Any]] | None, str]
 class Results:
     """results.csv and failed.csv of a sweep folder (appended cell by cell: resumable)."""
 
-    BASE = ['cell', 'subject', 'setting', 'seed', 'order_seed', 'condition']
+    BASE = ['cell', 'subject', 'setting', 'seed', 'order_seed', 'condition', 'software']
 
     def __init__(self, out: Path, grid_keys: list[str]) -> None:
         self.path = out / 'results.csv'
@@ -385,6 +385,19 @@ class Results:
         if fields is None:
             measures = [k for k in rows[0] if k not in self.BASE and k not in self.grid_keys]
             fields = self.BASE + self.grid_keys + measures
+        new = [k for k in rows[0] if k not in fields]
+        if new:
+            # A column the file's first cells did not have (a sweep begun by an older version,
+            # resumed by this one): the file is rewritten with it, earlier rows left empty there,
+            # rather than the new cells' values dropped.
+            fields = fields + new
+            tmp = self.path.with_suffix('.csv.tmp')
+            with open(tmp, 'w', newline='', encoding='utf-8') as f:
+                w = csv.DictWriter(f, fieldnames=fields, extrasaction='ignore')
+                w.writeheader()
+                w.writerows(self.rows)
+            os.replace(tmp, self.path)
+            self.rows = [{k: r.get(k, '') for k in fields} for r in self.rows]
         with open(self.path, 'a', newline='', encoding='utf-8') as f:
             w = csv.DictWriter(f, fieldnames=fields, extrasaction='ignore')
             if f.tell() == 0:
@@ -478,6 +491,7 @@ def run_sweep(spec: Spec, *, workers: int | None = None, ray_address: str | None
     summary = summarize(results.rows, grid_keys)
     summary['failed'] = sorted(results.failed)
     summary['cells'] = len(all_cells)
+    summary['software'] = software_counts(results.rows)
     (spec.out / 'summary.json').write_text(json.dumps(summary, indent=2, sort_keys=True))
     if results.rows:
         plot_population(results.rows, spec.out / 'population_measures.png')
@@ -665,8 +679,24 @@ def _means_by_impairment(people: dict[str, dict[str, dict[str, Any]]],
             for label, group in _binned(people, 'subject.impairment', IMPAIRMENT_BINS).items()}
 
 
+def software_counts(rows: list[dict[str, Any]]) -> dict[str, int]:
+    """Cells per software that ran them (provenance.software_id; cells of a sweep begun
+    before it was recorded: 'not recorded')."""
+    per_cell = {r['cell']: r.get('software') or 'not recorded' for r in rows}
+    counts: dict[str, int] = {}
+    for software in per_cell.values():
+        counts[software] = counts.get(software, 0) + 1
+    return counts
+
+
 def format_summary(summary: dict[str, Any]) -> str:
     lines = []
+    software = summary.get('software', {})
+    if len(software) > 1:
+        lines.append('warning: the cells ran on different software (a resumed sweep?): ' +
+                     '; '.join(f'{k}: {n} cells' for k, n in sorted(software.items())))
+    elif software:
+        lines.append(f'software: {next(iter(software))}')
     for sid, e in summary['settings'].items():
         lines.append(f'{sid}: {e["complete"]} of {e["people"]} people with all six conditions')
         for name, f in e['findings'].items():
