@@ -321,6 +321,29 @@ def test_resisting_power_makes_quicker_shorter_steps():
     assert np.ptp(short[:, rot]) == pytest.approx(np.ptp(normal[:, rot]), rel=1e-9)
 
 
+def test_a_weaker_walker_feels_the_same_resistance_more():
+    """The perceived perturbation is the resistance against how firmly the person's pelvis
+    resists a push, (s w_m^2 + w_p^2) / (w_m^2 + w_p^2) of an unimpaired one's: the same 0.5 W
+    of resistance perturbs a walker of strength 0.3 about twice as much, and saturates alike."""
+    from dataclasses import replace
+    base = replace(load_subject('subjects/UNI3.yaml'), amplitude_variability=0.0,
+                   cadence_variability=0.0)
+    strong = Walker(base, np.ones(N_BODY), np.random.default_rng(0))
+    weak = Walker(replace(base, impairment=0.7), np.ones(N_BODY), np.random.default_rng(0))
+    m = base.model
+    wm2, wp2 = m.pelvis_muscle_bandwidth_hz ** 2, m.passive_bandwidth_hz ** 2
+    assert strong.resistance_capacity == pytest.approx(1.0)
+    assert weak.resistance_capacity == pytest.approx((0.3 * wm2 + wp2) / (wm2 + wp2))
+    for w in (strong, weak):
+        for _ in range(int(8.0 / DT)):
+            w.step(w.q_star.copy(), w.qd_star.copy(), -0.5, DT)
+    assert strong.perturbation == pytest.approx(0.5 / m.reference_power_w, rel=0.01)
+    assert weak.perturbation == pytest.approx(strong.perturbation / weak.resistance_capacity,
+                                              rel=0.01)
+    weak.set_strength_factor(0.5)            # fatigue: weaker still, felt more
+    assert weak.resistance_capacity == pytest.approx((0.15 * wm2 + wp2) / (wm2 + wp2))
+
+
 def test_footswitch_glitches():
     """Glitches at the configured rate: spurious toggles and missed strikes; none at rate 0."""
     from pam_pogo_sim.sensors import FootswitchSensor

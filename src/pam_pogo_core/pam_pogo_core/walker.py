@@ -35,8 +35,11 @@ REP 103 y left; paper section II.E):
       f_c = f_nat * cadence_scale * (1 + sigma_c * eps_n) * (1 + reaction_gain * p)
 
   ``eps_n`` ~ N(0, 1) drawn once per cycle (cycle-to-cycle variability, clipped at 3 SD), ``p``
-  the perceived perturbation ``min(1, max(0, -LP(P_robot)) / reference_power_w)``, LP a
-  first-order low-pass with time constant ``perturbation_time_constant_s``. A device that
+  the perceived perturbation ``min(1, max(0, -LP(P_robot)) / (reference_power_w c))``, LP a
+  first-order low-pass with time constant ``perturbation_time_constant_s`` and ``c =
+  (s w_m^2 + w_p^2) / (w_m^2 + w_p^2)`` at the pelvis (Muscles below) how firmly the person
+  resists a push against an unimpaired person: the same resistance threatens the balance of a
+  weak walker more (1 for s = 1, 0.22 for SCI1's 0.1, lower still while fatigued). A device that
   resists the walker on balance (out-of-phase forces, or the drag of a backdriven device's
   seals) makes quicker steps (paper sections I and V: "a tendency to take shorter and quicker
   steps on average when they were attached to the device"); net assistance (P_robot > 0) does
@@ -582,6 +585,9 @@ class Walker:
         rate = self._stiff_rate
         np.multiply(self._w_m2, s, out=own)                   # s w_m^2
         np.add(own, self._w_p2, out=rate)                     # s w_m^2 + w_p^2
+        # How firmly the pelvis resists a push, against an unimpaired person's: a resistance
+        # is felt against it (module docstring, Cadence).
+        self.resistance_capacity = float(rate[1] / (self._w_m2[1] + self._w_p2))
         np.multiply(rate, self.inertia, out=self.muscle_stiffness)
         # The share of that stiffness the muscles make (the rest is passive tissue): what
         # activates them, for the EMG (:meth:`active_torque`).
@@ -946,7 +952,8 @@ class Walker:
         # (section V). Filtered before rectified: the power a compliant device exchanges with
         # the body swings both ways within a step, and only a net resistance is felt as one.
         self.robot_power_lp += (robot_power_w - self.robot_power_lp) * self._a_pert
-        self.perturbation = min(1.0, self.resisting_power_w / mdl.reference_power_w)
+        self.perturbation = min(1.0, self.resisting_power_w /
+                                (mdl.reference_power_w * self.resistance_capacity))
         self.stride_factor += (self._stride_target() - self.stride_factor) * self._a_stride
         # Advance the phase; a new cycle draws its cadence and next amplitude factors.
         phi_before = phi
