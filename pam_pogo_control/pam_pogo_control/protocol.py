@@ -371,7 +371,7 @@ class SessionDriver(ProtocolScript):
         """What the nodes' newest /diagnostics say their lockstep loop waits for ('' if none
         says)."""
         lines = []
-        for name, status in sorted(self.diagnostics.items()):
+        for name, status in sorted(dict(self.diagnostics).items()):   # (the spin thread adds)
             values = {kv.key: kv.value for kv in status.values}
             if 'waits_for' in values:
                 lines.append(f'{name}: at step {values.get("step", "?")} waits for '

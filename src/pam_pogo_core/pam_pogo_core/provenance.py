@@ -17,8 +17,10 @@ UNKNOWN_COMMIT = 'no git checkout'
 
 def _git(repo: Path, *args: str) -> str | None:
     try:
-        out = subprocess.run(['git', '-C', str(repo), *args], capture_output=True, text=True,
-                             timeout=10.0, check=True)
+        # --no-optional-locks: `status` would otherwise refresh the index under its lock, and
+        # a sweep's workers and a test run's processes ask at once.
+        out = subprocess.run(['git', '--no-optional-locks', '-C', str(repo), *args],
+                             capture_output=True, text=True, timeout=10.0, check=True)
     except (OSError, subprocess.SubprocessError):
         return None
     return out.stdout.strip()
@@ -27,8 +29,8 @@ def _git(repo: Path, *args: str) -> str | None:
 @functools.lru_cache(maxsize=1)
 def software_id() -> str:
     """``pam_pogo <version> <commit>``; the commit is the source tree's (this module resolved
-    through colcon's symlinks), with ``+dirty`` when tracked files differ from it, or
-    :data:`UNKNOWN_COMMIT` for an install without one."""
+    through colcon's symlinks), with ``+dirty`` when tracked files differ from it (``+dirty?``
+    when that could not be read), or :data:`UNKNOWN_COMMIT` for an install without one."""
     try:
         version = metadata.version('pam_pogo_core')
     except metadata.PackageNotFoundError:
@@ -37,5 +39,6 @@ def software_id() -> str:
     commit = _git(here, 'rev-parse', '--short=12', 'HEAD')
     if not commit:
         return f'pam_pogo {version} {UNKNOWN_COMMIT}'
-    dirty = _git(here, 'status', '--porcelain', '--untracked-files=no')
-    return f'pam_pogo {version} {commit}{"+dirty" if dirty else ""}'
+    status = _git(here, 'status', '--porcelain', '--untracked-files=no')
+    mark = '+dirty?' if status is None else '+dirty' if status else ''
+    return f'pam_pogo {version} {commit}{mark}'
