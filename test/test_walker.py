@@ -324,7 +324,8 @@ def test_resisting_power_makes_quicker_shorter_steps():
 def test_a_weaker_walker_feels_the_same_resistance_more():
     """The perceived perturbation is the resistance against how firmly the person's pelvis
     resists a push, (s w_m^2 + w_p^2) / (w_m^2 + w_p^2) of an unimpaired one's: the same 0.5 W
-    of resistance perturbs a walker of strength 0.3 about twice as much, and saturates alike."""
+    of resistance perturbs a walker of strength 0.3 about 2.5 times as much; fatigue lowers
+    the capacity further."""
     from dataclasses import replace
     base = replace(load_subject('subjects/UNI3.yaml'), amplitude_variability=0.0,
                    cadence_variability=0.0)
