@@ -301,7 +301,8 @@ def test_node_runs_under_its_realtime_priority(tmp_path, domain_id, time_mode):
 @pytest.mark.graph
 def test_nodes_stop_when_their_launcher_is_killed(tmp_path, domain_id):
     """A launcher that dies without stopping its graph (SIGKILL here; an uncaught SIGTERM is the
-    same) leaves no node behind: each gets the SIGINT of a normal stop from the kernel."""
+    same) leaves no node behind: each reads end-of-file on the launcher's pipe and stops as on
+    the SIGINT of a normal stop."""
     script = (
         'import sys, time\n'
         'from pam_pogo_common.launcher import Graph, NodeSpec\n'
@@ -333,6 +334,41 @@ def test_nodes_stop_when_their_launcher_is_killed(tmp_path, domain_id):
             launcher.kill()
         if node_pid and _running(node_pid):
             os.kill(node_pid, signal.SIGKILL)
+
+
+@pytest.mark.graph
+def test_a_node_stops_when_its_launcher_died_before_the_node_was_up(tmp_path, domain_id):
+    """The launcher dies the moment it has started the node, while the node is still importing,
+    and its parent (this test) has not reaped it yet: the node still stops, by itself, within
+    seconds. (A node that looked for its launcher by process id, as with PR_SET_PDEATHSIG,
+    took the unreaped zombie for a live launcher that was not its parent and ran on for good.)"""
+    script = (
+        'import os, signal\n'
+        'from pam_pogo_common.launcher import Graph, NodeSpec\n'
+        f'g = Graph([NodeSpec("kinematics", "pam_pogo_control", "kinematics")], '
+        f'domain_id={domain_id}, log_dir={str(tmp_path)!r})\n'
+        'g.start()\n'
+        'print(g.procs["kinematics"].pid, flush=True)\n'
+        'os.kill(os.getpid(), signal.SIGKILL)\n')
+    launcher = subprocess.Popen([sys.executable, '-c', script], stdout=subprocess.PIPE,
+                                text=True, start_new_session=True)
+    node_pid = 0
+    try:
+        node_pid = int(launcher.stdout.readline())
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and _running(node_pid):
+            time.sleep(0.1)
+        with open(f'/proc/{launcher.pid}/stat') as f:       # not reaped: a zombie until wait()
+            assert f.read().rsplit(')', 1)[1].split()[0] == 'Z'
+        assert not _running(node_pid), 'the node outlived its launcher'
+        log = (tmp_path / 'kinematics.log').read_text()
+        assert 'the launcher that started this node is gone: stopping' in log, log
+    finally:
+        if node_pid and _running(node_pid):
+            os.kill(node_pid, signal.SIGKILL)
+        if launcher.poll() is None:
+            launcher.kill()
+        launcher.wait(10)
 
 
 def _running(pid: int) -> bool:

@@ -39,7 +39,8 @@ from pam_pogo_core.errors import ConfigError
 __all__ = ['BringUpError', 'Graph', 'NodeSpec', 'find_executable', 'load_graph']
 
 TIME_MODES = ('lockstep', 'realtime')
-LAUNCHER_PID_ENV = 'PAM_POGO_LAUNCHER_PID'   # read by node_main._stop_with_launcher
+LAUNCHER_PID_ENV = 'PAM_POGO_LAUNCHER_PID'   # which launcher started a process (for finding it)
+LIFELINE_ENV = 'PAM_POGO_LIFELINE'   # "<fd>:<inode>" of the pipe read by node_main._stop_with_launcher
 DISCOVERY_RANGES = ('LOCALHOST', 'SUBNET', 'OFF', 'SYSTEM_DEFAULT')
 FASTDDS_PROFILES_ENV = 'FASTRTPS_DEFAULT_PROFILES_FILE'
 _LEASE_S = 3.0          # participant lease of config/fastdds.xml
@@ -156,6 +157,7 @@ class Graph:
         self.stop_times: dict[str, float] = {}
         self.escalated: dict[str, str] = {}
         self._params_dir: str | None = None
+        self._lifeline: tuple[int, int] | None = None     # (read end, write end)
 
     def process_of(self, name: str) -> str:
         """The name of the process node ``name`` runs in (its own name if not composed)."""
@@ -168,9 +170,9 @@ class Graph:
         env['ROS_DOMAIN_ID'] = str(self.domain_id)
         env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = self.discovery_range
         env['PYTHONUNBUFFERED'] = '1'
-        # Each node asks for a SIGINT when this process dies (node_main._stop_with_launcher):
-        # no graph outlives a launcher that was killed. The kernel ties it to the thread that
-        # starts the node, so start nodes from a thread that lives as long as the graph.
+        # Marks the processes this launcher started (a test finds them by it). Each node also
+        # gets the read end of this graph's lifeline pipe (start_node), and stops when it
+        # reads end-of-file there: no graph outlives a launcher that was killed.
         env[LAUNCHER_PID_ENV] = str(os.getpid())
         # One BLAS thread per node: threaded BLAS on small matrices is much slower under load.
         env.setdefault('OPENBLAS_NUM_THREADS', '1')
@@ -222,6 +224,28 @@ class Graph:
             {s.name: {'ros__parameters': self._overrides(s)} for s in specs}))
         return cmd + ['--params-file', str(path)]
 
+    def _lifeline_read_end(self) -> int:
+        """The read end of the pipe every node of this graph inherits (made at the first start).
+
+        Only this process holds the write end (not inheritable: no other child gets it), so a
+        node reads end-of-file there the moment the launcher is gone, however it went (SIGKILL,
+        a crash, an exit that skipped :meth:`stop`) and however early: a node still importing
+        when the launcher died sees it at once when it starts watching
+        (``node_main._stop_with_launcher``). What the kernel's ``PR_SET_PDEATHSIG`` did before
+        could not: the link was made only once the node's own code ran, and a launcher that
+        died before that, not yet reaped by its parent, looked alive to the node (measured:
+        such a node ran on for good)."""
+        if self._lifeline is None:
+            self._lifeline = os.pipe()
+        return self._lifeline[0]
+
+    def _close_lifeline(self) -> None:
+        """Close the pipe (after a stop: a node that somehow outlived it reads end-of-file)."""
+        if self._lifeline is not None:
+            for fd in self._lifeline:
+                os.close(fd)
+            self._lifeline = None
+
     # -- lifecycle --
     def start(self, names: list[str] | None = None) -> None:
         """Start the node processes (unconfigured until :meth:`bring_up`)."""
@@ -252,9 +276,12 @@ class Graph:
             self._logs[process] = out
         else:
             out = None if self.echo else subprocess.DEVNULL
+        env = self.env()
+        lifeline = self._lifeline_read_end()
+        env[LIFELINE_ENV] = f'{lifeline}:{os.fstat(lifeline).st_ino}'
         proc = subprocess.Popen(
-            self.command(spec), env=self.env(), stdout=out, stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL, start_new_session=True)
+            self.command(spec), env=env, stdout=out, stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL, start_new_session=True, pass_fds=(lifeline,))
         for member in members:
             self.procs[member] = proc
             self.reported_dead.discard(member)
@@ -401,6 +428,7 @@ class Graph:
         for f in self._logs.values():
             f.close()
         self._logs.clear()
+        self._close_lifeline()
         return codes
 
     def stop_order(self) -> list[tuple[str, subprocess.Popen]]:

@@ -1,11 +1,11 @@
 """The Jazzy ``main()`` shared by every node executable."""
 from __future__ import annotations
 
-import ctypes
 import faulthandler
 import gc
 import os
 import signal
+import stat
 import sys
 import threading
 import time
@@ -20,7 +20,7 @@ from rclpy.node import Node
 
 from pam_pogo_common.client import InvalidHandle
 from pam_pogo_common.executor import LeanExecutor
-from pam_pogo_common.launcher import LAUNCHER_PID_ENV
+from pam_pogo_common.launcher import LIFELINE_ENV
 from pam_pogo_common.lifecycle import SUCCESS, ManagedNode
 from pam_pogo_common.realtime import PARAM as REALTIME_PARAM
 from pam_pogo_common.realtime import apply_realtime_priority, set_process_fifo
@@ -79,37 +79,46 @@ class _ShutdownWatchdog:
         os._exit(code)
 
 
-_PR_SET_PDEATHSIG = 1
-
-
 def _stop_with_launcher() -> None:
-    """Ask the kernel for a SIGINT when the launcher that started this node dies.
+    """Stop (the SIGINT of a normal stop) when the launcher that started this node is gone.
 
     The launcher (:mod:`pam_pogo_common.launcher`) starts each node in its own session, so a
     terminal's Ctrl-C reaches only the launcher, which stops the graph. If the launcher dies
     without doing so (SIGKILL, or SIGTERM to a script that does not catch it) the nodes would
-    run on, spinning: with ``PR_SET_PDEATHSIG`` they get the SIGINT of a normal stop instead
-    (the recorder still closes its bag). Only when the launcher named in the environment is
-    this process's parent: a node started by ``ros2 run`` or ``ros2 launch`` is left alone.
+    run on, spinning. So each node inherits the read end of a pipe whose write end only the
+    launcher holds (``LIFELINE_ENV``: its descriptor and inode), and a thread of ours reads it:
+    end-of-file means the launcher is gone, and the thread sends this process the SIGINT of a
+    normal stop (the recorder still closes its bag). Called after :class:`_SignalStop`, so the
+    signal is taken by its thread; a launcher that died while this node was still importing
+    is seen at once. A node started by ``ros2 run`` or ``ros2 launch`` has no such pipe, nor
+    has a process started by one of ours that inherited the environment (the descriptor is
+    not passed on, and one that is not the same pipe is left alone).
     """
-    launcher = os.environ.get(LAUNCHER_PID_ENV, '')
-    if not launcher.isdigit() or not sys.platform.startswith('linux'):
+    fd_text, _, inode = os.environ.get(LIFELINE_ENV, '').partition(':')
+    if not (fd_text.isdigit() and inode.isdigit()):
         return
+    fd = int(fd_text)
     try:
-        prctl = ctypes.CDLL(None, use_errno=True).prctl
-    except (OSError, AttributeError):
+        info = os.fstat(fd)
+    except OSError:
         return
-    prctl(_PR_SET_PDEATHSIG, int(signal.SIGINT), 0, 0, 0)
-    if os.getppid() == int(launcher):
+    if not stat.S_ISFIFO(info.st_mode) or info.st_ino != int(inode):
         return
-    prctl(_PR_SET_PDEATHSIG, 0, 0, 0, 0)   # started by something else in between
+    os.set_inheritable(fd, False)
+    threading.Thread(target=_watch_lifeline, args=(fd,), daemon=True,
+                     name='launcher-lifeline').start()
+
+
+def _watch_lifeline(fd: int) -> None:
+    """Read the launcher's pipe until end-of-file (nobody writes to it), then stop."""
     try:
-        os.kill(int(launcher), 0)
-    except ProcessLookupError:             # the launcher died before the link was made
-        print('[FATAL] the launcher that started this node is gone', file=sys.stderr)
-        raise SystemExit(1) from None
-    except PermissionError:
-        pass
+        while os.read(fd, 64):
+            pass
+    except OSError:
+        return
+    sys.stderr.write('[WARN] the launcher that started this node is gone: stopping\n')
+    sys.stderr.flush()
+    os.kill(os.getpid(), signal.SIGINT)
 
 
 _STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
