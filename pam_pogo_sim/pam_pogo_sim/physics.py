@@ -600,9 +600,9 @@ class Plant:
         return self.out
 
     def person_power_w(self) -> float:
-        """Power the device delivers into the person at the belt: its cylinder forces (pneumatic
-        less seal friction), less what goes into carrying and accelerating the device's own
-        moving mass.
+        """Power the device delivers into the person at the belt and, with POGO strapped on,
+        at the legs: all its cylinder forces (pneumatic less seal friction), less what goes into
+        carrying and accelerating the device's own moving mass.
 
         The person reacts to its low-passed resisting part (walker docstring; section V). Seal
         friction is in: a backdriven device drags, and the paper's participants took "shorter

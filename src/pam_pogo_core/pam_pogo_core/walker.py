@@ -44,8 +44,11 @@ REP 103 y left; paper section II.E):
   seals) makes quicker steps (paper sections I and V: "a tendency to take shorter and quicker
   steps on average when they were attached to the device"); net assistance (P_robot > 0) does
   not. Low-passed before it is rectified: within a step power flows both ways. P_robot is
-  the power the device delivers into the person at the belt (the plant passes its cylinder
-  forces, seal friction included, less the work of carrying the device's own mass).
+  the power the device delivers into the person at the belt and, with POGO strapped on, at the
+  legs (the plant passes all ten cylinders' forces, seal friction included, less the work of
+  carrying the device's own mass): a leg held back in its swing unsettles the step as a push
+  at the pelvis unsettles balance (PAM's power alone was tried: docs/ARCHITECTURE.md, "What
+  the walker reacts to").
 * Intended pattern: per body axis a short Fourier series,
   ``q*_i(phi) = c_i + s_i(phi) * sum_k a_ik cos(2 pi n_k (phi - phi0_i) + p_ik)``, with
   phi0 = 0 for the pelvis and the leg's heel-strike phase for the legs (right at
