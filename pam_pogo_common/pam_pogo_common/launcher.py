@@ -227,8 +227,9 @@ class Graph:
     def _lifeline_read_end(self) -> int:
         """The read end of the pipe every node of this graph inherits (made at the first start).
 
-        Only this process holds the write end (not inheritable: no other child gets it), so a
-        node reads end-of-file there the moment the launcher is gone, however it went (SIGKILL,
+        Only this process holds the write end (not inheritable: no program it starts gets it;
+        a child it forks without exec, as multiprocessing's fork start method does, holds a
+        copy while that child lives), so a node reads end-of-file there the moment the launcher is gone, however it went (SIGKILL,
         a crash, an exit that skipped :meth:`stop`) and however early: a node still importing
         when the launcher died sees it at once when it starts watching
         (``node_main._stop_with_launcher``). What the kernel's ``PR_SET_PDEATHSIG`` did before
