@@ -303,17 +303,7 @@ def test_nodes_stop_when_their_launcher_is_killed(tmp_path, domain_id):
     """A launcher that dies without stopping its graph (SIGKILL here; an uncaught SIGTERM is the
     same) leaves no node behind: each reads end-of-file on the launcher's pipe and stops as on
     the SIGINT of a normal stop."""
-    script = (
-        'import sys, time\n'
-        'from pam_pogo_common.launcher import Graph, NodeSpec\n'
-        f'g = Graph([NodeSpec("kinematics", "pam_pogo_control", "kinematics")], '
-        f'domain_id={domain_id}, log_dir={str(tmp_path)!r})\n'
-        'g.start()\n'
-        'g.configure()\n'
-        'print(g.procs["kinematics"].pid, flush=True)\n'
-        'time.sleep(600)\n')
-    launcher = subprocess.Popen([sys.executable, '-c', script], stdout=subprocess.PIPE,
-                                text=True, start_new_session=True)
+    launcher = _launch_kinematics(tmp_path, domain_id, 'g.configure()\n', 'time.sleep(600)\n')
     node_pid = 0
     try:
         node_pid = int(launcher.stdout.readline())
@@ -325,10 +315,7 @@ def test_nodes_stop_when_their_launcher_is_killed(tmp_path, domain_id):
         assert 'kinematics configured' in log.read_text()
         launcher.kill()
         launcher.wait(10)
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline and _running(node_pid):
-            time.sleep(0.1)
-        assert not _running(node_pid), 'the node outlived its launcher'
+        assert _gone_within(node_pid, 20.0), 'the node outlived its launcher'
     finally:
         if launcher.poll() is None:
             launcher.kill()
@@ -342,25 +329,14 @@ def test_a_node_stops_when_its_launcher_died_before_the_node_was_up(tmp_path, do
     and its parent (this test) has not reaped it yet: the node still stops, by itself, within
     seconds. (A node that looked for its launcher by process id, as with PR_SET_PDEATHSIG,
     took the unreaped zombie for a live launcher that was not its parent and ran on for good.)"""
-    script = (
-        'import os, signal\n'
-        'from pam_pogo_common.launcher import Graph, NodeSpec\n'
-        f'g = Graph([NodeSpec("kinematics", "pam_pogo_control", "kinematics")], '
-        f'domain_id={domain_id}, log_dir={str(tmp_path)!r})\n'
-        'g.start()\n'
-        'print(g.procs["kinematics"].pid, flush=True)\n'
-        'os.kill(os.getpid(), signal.SIGKILL)\n')
-    launcher = subprocess.Popen([sys.executable, '-c', script], stdout=subprocess.PIPE,
-                                text=True, start_new_session=True)
+    launcher = _launch_kinematics(tmp_path, domain_id, '',
+                                  'os.kill(os.getpid(), signal.SIGKILL)\n')
     node_pid = 0
     try:
         node_pid = int(launcher.stdout.readline())
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and _running(node_pid):
-            time.sleep(0.1)
-        with open(f'/proc/{launcher.pid}/stat') as f:       # not reaped: a zombie until wait()
-            assert f.read().rsplit(')', 1)[1].split()[0] == 'Z'
-        assert not _running(node_pid), 'the node outlived its launcher'
+        gone = _gone_within(node_pid, 30.0)
+        assert _state(launcher.pid) == 'Z'      # not reaped: a zombie until wait()
+        assert gone, 'the node outlived its launcher'
         log = (tmp_path / 'kinematics.log').read_text()
         assert 'the launcher that started this node is gone: stopping' in log, log
     finally:
@@ -371,13 +347,43 @@ def test_a_node_stops_when_its_launcher_died_before_the_node_was_up(tmp_path, do
         launcher.wait(10)
 
 
-def _running(pid: int) -> bool:
-    """True while ``pid`` exists and is not a zombie (its parent is gone: init reaps it)."""
+def _launch_kinematics(tmp_path: Path, domain_id: int, before: str,
+                       after: str) -> subprocess.Popen:
+    """A launcher process (its own session) that starts a graph of the kinematics node alone,
+    runs ``before``, prints the node's pid on its stdout, then runs ``after``."""
+    script = (
+        'import os, signal, sys, time\n'
+        'from pam_pogo_common.launcher import Graph, NodeSpec\n'
+        f'g = Graph([NodeSpec("kinematics", "pam_pogo_control", "kinematics")], '
+        f'domain_id={domain_id}, log_dir={str(tmp_path)!r})\n'
+        'g.start()\n'
+        + before +
+        'print(g.procs["kinematics"].pid, flush=True)\n'
+        + after)
+    return subprocess.Popen([sys.executable, '-c', script], stdout=subprocess.PIPE, text=True,
+                            start_new_session=True)
+
+
+def _gone_within(pid: int, timeout_s: float) -> bool:
+    """Wait up to ``timeout_s`` for ``pid`` to stop running; True if it did."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and _running(pid):
+        time.sleep(0.1)
+    return not _running(pid)
+
+
+def _state(pid: int) -> str | None:
+    """The process state letter of ``pid`` (``Z``: a zombie), or None if there is none."""
     try:
         with open(f'/proc/{pid}/stat') as f:
-            return f.read().rsplit(')', 1)[1].split()[0] != 'Z'
+            return f.read().rsplit(')', 1)[1].split()[0]
     except FileNotFoundError:
-        return False
+        return None
+
+
+def _running(pid: int) -> bool:
+    """True while ``pid`` exists and is not a zombie (its parent is gone: init reaps it)."""
+    return _state(pid) not in (None, 'Z')
 
 
 @pytest.mark.graph
