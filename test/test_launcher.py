@@ -109,6 +109,37 @@ def test_bad_parameter_fails_configure_naming_it_and_stops_the_rest(tmp_path, do
     assert 'does_not_exist' in graph.log_tail('plant', 50)
 
 
+@pytest.mark.graph
+def test_a_graph_on_a_domain_in_use_is_refused_and_the_running_one_is_left_alone(tmp_path,
+                                                                                  domain_id):
+    def kinematics(log_dir: Path) -> Graph:
+        return Graph([NodeSpec('kinematics', 'pam_pogo_control', 'kinematics')],
+                     domain_id=domain_id, log_dir=log_dir)
+
+    first = kinematics(tmp_path / 'first')
+    first.start()
+    try:
+        first.configure()
+        second = kinematics(tmp_path / 'second')
+        with pytest.raises(ConfigError, match=f'ROS_DOMAIN_ID {domain_id} has /kinematics '
+                                              'running already.*--domain-id'):
+            second.start()
+        assert second.procs == {}, 'the refused graph started a process'
+        # Its bring-up would have reached the first graph's node: still as its own left it.
+        assert first.manager.get_state('kinematics') == 'inactive'
+        assert first.alive('kinematics')
+    finally:
+        codes = first.stop()
+    assert codes == {'kinematics': 0}, codes
+    # A node that stopped cleanly has left the domain: the next graph on it starts.
+    third = kinematics(tmp_path / 'third')
+    third.start()
+    try:
+        third.configure()
+    finally:
+        assert third.stop() == {'kinematics': 0}
+
+
 def _up(tmp_path, domain_id, *args):
     return subprocess.Popen(
         [str(ROOT / 'pam-pogo'), 'up', '--domain-id', str(domain_id), '--log-dir',

@@ -44,6 +44,10 @@ LIFELINE_ENV = 'PAM_POGO_LIFELINE'   # "<fd>:<inode>" of the pipe read by node_m
 DISCOVERY_RANGES = ('LOCALHOST', 'SUBNET', 'OFF', 'SYSTEM_DEFAULT')
 FASTDDS_PROFILES_ENV = 'FASTRTPS_DEFAULT_PROFILES_FILE'
 _LEASE_S = 3.0          # participant lease of config/fastdds.xml
+# How long a new graph watches its domain for nodes already running there: longer than the
+# participants' announcement period (1 s, config/fastdds.xml); measured: a running graph's six
+# nodes all seen 0.8 s after the watcher's participant was created.
+_DISCOVERY_WINDOW_S = 1.5
 # The nodes a container can hold (pam_pogo_control.container): executable -> module:class.
 COMPONENTS = {
     'plant': 'pam_pogo_sim.plant_node:PlantNode',
@@ -251,9 +255,26 @@ class Graph:
     def start(self, names: list[str] | None = None) -> None:
         """Start the node processes (unconfigured until :meth:`bring_up`)."""
         self._started_at = time.monotonic()
-        for name in names or list(self.nodes):
+        todo = [n for n in names or list(self.nodes) if not self.alive(n)]
+        if todo and not self.procs:
+            self._check_domain_free(todo)
+        for name in todo:
             if not self.alive(name):      # a composed node's process may be up already
                 self.start_node(name)
+
+    def _check_domain_free(self, names: list[str]) -> None:
+        """Refuse to start nodes whose names run on this domain already: two graphs on one
+        domain answer each other's lifecycle and service requests (a second session's
+        bring-up configured the first's nodes, and was refused by them as already active)
+        and write each other's command streams."""
+        running = self.manager.running_already(names, _DISCOVERY_WINDOW_S, _LEASE_S + 1.0)
+        if running:
+            self._manager.close()       # nothing of this graph is left running
+            self._manager = None
+            raise ConfigError(
+                f'ROS_DOMAIN_ID {self.domain_id} has {", ".join("/" + n for n in running)} '
+                f'running already (another graph: a `pam-pogo up` or protocol, or `ros2 run`): '
+                f'stop it, or start this graph on another domain (--domain-id N)')
 
     def start_node(self, name: str) -> None:
         """Start one node's process (a composed node's: with the other nodes of it). A node

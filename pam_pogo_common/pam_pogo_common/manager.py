@@ -178,6 +178,29 @@ class LifecycleManager:
             time.sleep(0.05)
         return True
 
+    def running_already(self, names: list[str], window_s: float,
+                        lease_s: float) -> list[str]:
+        """Which of ``names`` run on this domain already (another graph's nodes): the graph
+        watched for ``window_s`` (each participant on the host announces itself within it); a
+        node seen is given ``lease_s`` more to leave, as a killed one does at its lease end."""
+        node = self._client.node
+        wanted = set(names)
+
+        def seen() -> set[str]:
+            return {n for n, ns in node.get_node_names_and_namespaces()
+                    if n in wanted and ns == '/'}
+
+        deadline = time.monotonic() + window_s
+        found = seen()
+        while not found and time.monotonic() < deadline:
+            time.sleep(0.05)
+            found = seen()
+        deadline = time.monotonic() + lease_s
+        while found and time.monotonic() < deadline:
+            time.sleep(0.05)
+            found = seen()
+        return [n for n in names if n in found]
+
     # -- internals ----------------------------------------------------------------------------
     @staticmethod
     def _link_seen(node: Any, topic: str, pub: str, sub: str) -> bool:

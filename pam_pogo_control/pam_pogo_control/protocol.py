@@ -591,6 +591,7 @@ def run_protocol(opts: ProtocolOptions) -> Path:
     """Run one subject's session; return the session folder (bag + report)."""
     from pam_pogo_common.client import BackgroundNode
     from pam_pogo_common.launcher import BringUpError
+    from pam_pogo_core.errors import ConfigError
     from pam_pogo_msgs.srv import StartSession
     from rclpy.duration import Duration
     from std_srvs.srv import Trigger
@@ -607,7 +608,12 @@ def run_protocol(opts: ProtocolOptions) -> Path:
     # SIGTERM (a `timeout`, a job scheduler) ends the session the way Ctrl-C does.
     old = {sig: signal.signal(sig, on_sigint) for sig in (signal.SIGINT, signal.SIGTERM)}
     log: list[dict[str, Any]] = []
-    graph.start()
+    try:
+        graph.start()
+    except ConfigError as exc:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        raise ProtocolError(str(exc)) from None
     try:
         # The driver's subscriptions exist before the graph steps (lockstep: it is held at
         # SessionDriver.FIRST_HOLD until the driver releases it).
