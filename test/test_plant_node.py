@@ -574,6 +574,16 @@ def test_hold_at_step_holds_the_plant_without_timeouts_until_released(domain_id,
         client.wait_for(lambda: seen.get('step') == '200', 10.0, 'the plant diagnostics')
         assert seen['waits_for'] == 'a release (held at step 200)', seen
         assert seen['hold_at_step'] == '200'
+        # Set again to the step it is held at: that step's samples again, nothing steps (a
+        # client that lost them asks so).
+        def published_200() -> int:
+            with drv.lock:
+                return sum(1 for s in drv.samples if s[0] == 200)
+        assert published_200() == 1
+        assert _set_param(client, 'hold_at_step', 200).successful
+        client.wait_for(lambda: published_200() == 2, 10.0, 'step 200 published again')
+        time.sleep(0.3)
+        assert drv.newest_step() == 200 and published_200() == 2
         bad = _set_param(client, 'hold_at_step', 1.5)
         assert not bad.successful
         assert _set_param(client, 'hold_at_step', -1).successful

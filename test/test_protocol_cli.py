@@ -124,6 +124,42 @@ def test_a_lockstep_wait_on_a_loop_that_stopped_fails_naming_what_it_saw():
         d._wait(d._at_hold, 'starting', 0.0, 1.0, 0.0, None)
 
 
+def _held_at(step, hold):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    return DiagnosticArray(status=[DiagnosticStatus(name='plant: loop deadlines', values=[
+        KeyValue(key='step', value=str(step)), KeyValue(key='hold_at_step', value=str(hold))])])
+
+
+def test_a_lockstep_wait_asks_again_for_a_held_step_it_never_saw(capsys):
+    """The plant says it is held at the step waited for, the driver's three streams stopped
+    short of it (its samples lost to this node): after ASK_AGAIN_S the driver sets the same
+    hold again, the plant publishes the step again, and the wait ends there; a plant not yet
+    at the hold is not asked."""
+    from itertools import repeat
+
+    d = _driver([2], [2], [2], stall_s=0.6)
+    d.ASK_AGAIN_S = 0.2
+    asked = []
+
+    def set_plant(**params):
+        asked.append(params)
+        for stream in (d._clock, d._phase, d._status):
+            stream.steps = repeat(5)
+    d.set_plant = set_plant
+    d._on_diagnostics(_held_at(3, 5))         # still on its way: a slow loop, not a lost step
+    with pytest.raises(protocol.ProtocolError, match='stopped during starting'):
+        d._wait(d._at_hold, 'starting', 0.0, 1.0, 0.0, None)
+    assert asked == []
+    d._on_diagnostics(_held_at(5, 5))
+    t0 = time.monotonic()
+    d._wait(d._at_hold, 'starting', 0.0, 1.0, 0.0, None)
+    assert asked == [{'hold_at_step': 5}]
+    assert d._at_hold() and 0.2 <= time.monotonic() - t0 < 0.6
+    assert 'the plant is held at step 5, this node saw /clock, the gait phase and the ' \
+        'controller status only up to steps (2, 2, 2)' in capsys.readouterr().err
+
+
 def test_a_lockstep_wait_that_moves_is_not_cut_short():
     """Longer than STALL_S in all (about 0.5 s: two steps a poll, 0.05 s apart), each step
     within it: the wait ends at the hold."""

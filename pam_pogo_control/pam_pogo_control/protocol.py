@@ -298,6 +298,13 @@ class SessionDriver(ProtocolScript):
     FIRST_HOLD = 1
     #: Lockstep: seconds (wall) without any step seen after which a wait is a stopped loop.
     STALL_S = 60.0
+    #: Lockstep: seconds (wall) without any step seen, the plant's /diagnostics saying it is
+    #: held at the step waited for, after which the driver asks it to publish that step again.
+    #: The samples of the loop's volatile streams published while this node's participant was
+    #: out of the others' graph (a process stalled past the DDS lease, config/fastdds.xml)
+    #: are never sent to it; the loop then waits at the hold for ever (measured: the driver
+    #: SIGSTOPped 12 s as the plant ran to its hold).
+    ASK_AGAIN_S = 5.0
 
     def __init__(self, client: Any, graph: Any, opts: ProtocolOptions) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
@@ -366,6 +373,20 @@ class SessionDriver(ProtocolScript):
     def _on_diagnostics(self, msg: Any) -> None:
         for status in msg.status:
             self.diagnostics[status.name] = status
+
+    def plant_held_at(self) -> int | None:
+        """The step the plant's newest /diagnostics say it is held at (None: not held, or no
+        such report)."""
+        for status in list(self.diagnostics.values()):   # (the spin thread adds)
+            values = {kv.key: kv.value for kv in status.values}
+            if 'hold_at_step' in values and 'step' in values:
+                try:
+                    step, hold = int(values['step']), int(values['hold_at_step'])
+                except ValueError:
+                    continue
+                if 0 <= hold == step:
+                    return step
+        return None
 
     def loop_waits(self) -> str:
         """What the nodes' newest /diagnostics say their lockstep loop waits for ('' if none
@@ -467,13 +488,25 @@ class SessionDriver(ProtocolScript):
         # would hold the driver for ever. Bounded by the time without any progress, not by the
         # wait's length (a long condition takes minutes of wall time on a loaded machine).
         progress, moved = None, time.monotonic()
+        asked = moved
         while not done():
             self.check_graph()
             if self.held_step is not None:
                 now_progress = (self.clock_step, self.phase_step, self.status_step)
                 if now_progress != progress:
                     progress, moved = now_progress, time.monotonic()
-                elif time.monotonic() - moved > self.STALL_S:
+                    asked = moved
+                elif time.monotonic() - asked > self.ASK_AGAIN_S and \
+                        self.plant_held_at() == self.held_step:
+                    # The plant is where it was sent and this node has not seen it get there:
+                    # its samples were lost to this node (see ASK_AGAIN_S). Ask for them again.
+                    asked = time.monotonic()
+                    print(f'\nprotocol: the plant is held at step {self.held_step}, this node '
+                          f'saw /clock, the gait phase and the controller status only up to '
+                          f'steps {progress}: asking for the held step\'s samples again',
+                          file=sys.stderr, flush=True)
+                    self.set_plant(hold_at_step=self.held_step)
+                if time.monotonic() - moved > self.STALL_S:
                     waits = self.loop_waits() or 'no node said what it waits for on /diagnostics'
                     raise ProtocolError(
                         f'the lockstep loop stopped during {label}: plant released to step '

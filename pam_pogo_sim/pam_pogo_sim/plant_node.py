@@ -359,7 +359,8 @@ class PlantNode(ManagedNode):
           'every sample before the next step, so a vent lands on the same step in every run); '
           'at most deadman_timeout_s of steps')
         d(self, 'hold_at_step', -1, 'lockstep: do not step past this step until it is set '
-          'again (a client changes things at the same step in every run); -1: never hold')
+          'again (a client changes things at the same step in every run); -1: never hold; '
+          'set to the step it is held at: that step\'s samples are published again')
         d(self, 'command_timeout_s', 0.01, 'realtime: a valve command older than this (wall '
           'time) is not applied any more, the valves close (a dead or inactive controller) [s]')
 
@@ -521,6 +522,14 @@ class PlantNode(ManagedNode):
 
     def _set_hold(self, step: int) -> None:
         was = self._held()
+        if was and step == self._hold_at == self.plant.k and self._commands_flowing:
+            # Set again to the step it is held at: a client that lost that step's samples asks
+            # for them again (its participant was out of the graph for a moment, past its DDS
+            # lease: nothing volatile published meanwhile is ever sent to it). The loop
+            # answers a re-published sample unchanged, as at start-up; nothing steps.
+            self.stats['republished'] += 1
+            self._publish()
+            return
         self._hold_at = step
         if was and not self._held():
             # The time spent held is nobody's lateness: the wall-clock bounds restart now.
