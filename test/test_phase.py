@@ -447,6 +447,29 @@ def test_heel_anchor_follows_the_walker_where_the_state_reads_the_robot():
     assert anchor.strikes == pytest.approx(60.0 * 1.05, abs=2)   # one per stride
 
 
+def test_heel_anchor_window_keeps_eq_2_near_the_heel_and_clips_it_beyond():
+    """window w: eq. (2)'s estimate where it is within w of the heel-anchored phase (its lean
+    kept), the window's edge where it strays further (the body read as the robot's)."""
+    def errors(bias, window):
+        t, truth, closed, t_state = _heel_walk(30.0, bias=bias)
+        err, _ = _anchored_errors(t, truth, closed, t_state, window=window)
+        return err[t > 3.0]
+
+    lean = errors(lambda t: np.full_like(t, 0.04), 0.1)        # within the window: eq. (2)
+    assert lean.mean() == pytest.approx(0.04, abs=0.005) and lean.std() < 0.005
+    assert np.abs(errors(lambda t: np.full_like(t, 0.04), 0.0)).max() < 0.01   # heel alone
+    for bias in (0.3, -0.3):      # eq. (2) a third of a cycle off, either way (wrapped)
+        lost = errors(lambda t, b=bias: np.full_like(t, b), 0.1)
+        assert lost.mean() == pytest.approx(np.sign(bias) * 0.1, abs=0.005)
+        assert lost.std() < 0.005
+    # Wandering across the window's edge: never further than the window from the walker.
+    wander = errors(lambda t: 0.2 * np.sin(0.5 * t), 0.1)
+    assert np.abs(wander).max() < 0.1 + 0.01 and wander.std() > 0.03
+    for window in (-0.1, 0.5, float('nan')):
+        with pytest.raises(ValueError, match='anchor window'):
+            phase.HeelAnchor(HEEL_PHASE, 1.0, window=window)
+
+
 def test_heel_anchor_ignores_chatter_and_starts_as_eq_2():
     t, truth, closed, t_state = _heel_walk(40.0, bias=lambda t: np.full_like(t, 0.15),
                                            chatter_hz=1.0)
@@ -499,12 +522,15 @@ def test_heel_anchor_learns_the_stride_period_and_skips_a_missed_strike():
 def test_anchored_replay_holds_a_walker_whose_body_the_robot_moves(taught):
     """The robot moves the body entirely (its state is the reference at T_rep), the walker keeps
     their own 1.0 Hz against the taught 0.9: eq. (2) reads the robot, its error stays near 0
-    and the replay runs off at f0; anchored at the heel strikes it follows the walker."""
+    and the replay runs off at f0; anchored at the heel strikes it follows the walker; with an
+    anchor window, eq. (2)'s reading of the robot is kept to the window's edge, and the replay
+    stays that close to the walker."""
     mean, _ = taught
     ref_pos, ref_vel = np.empty(9), np.empty(9)
     lags = {}
-    for name in ('state', 'anchored'):
-        eng = phase.ReplayEngine(mean)
+    for label, name, window in (('state', 'state', 0.0), ('anchored', 'anchored', 0.0),
+                                ('window', 'anchored', 0.1)):
+        eng = phase.ReplayEngine(mean, phase.ReplaySettings(anchor_window=window))
         body_pos, body_vel = mean.state[0, :9].copy(), mean.state[0, 9:].copy()
         t_w, out = 0.0, []
         for k in range(int(40.0 / DT)):
@@ -515,9 +541,15 @@ def test_anchored_replay_holds_a_walker_whose_body_the_robot_moves(taught):
             body_pos[:], body_vel[:] = ref_pos, ref_vel      # the robot moves the body
             out.append(phase.timing_error(eng.t_rep, t_w % 1.0))
             t_w += 1.0 * DT
-        lags[name] = np.asarray(out[int(10.0 / DT):])
+        lags[label] = np.asarray(out[int(10.0 / DT):])
     print(f'robot-moved walker, replay lag: state |max| {np.abs(lags["state"]).max():.3f}, '
-          f'anchored SD {lags["anchored"].std():.4f} max {np.abs(lags["anchored"]).max():.3f}')
+          f'anchored SD {lags["anchored"].std():.4f} max {np.abs(lags["anchored"]).max():.3f}, '
+          f'window 0.1 mean {lags["window"].mean():.3f} SD {lags["window"].std():.4f}')
+    # Eq. (2) sees no error inside the window: the replay falls behind to its edge and is held
+    # there, the window plus the P-law's lag behind.
+    assert lags['window'].std() < 0.02
+    assert lags['window'].mean() == pytest.approx(-0.1 - (1.0 - mean.nominal_speed) / 2.5,
+                                                  abs=0.005)
     assert np.abs(lags['state']).max() > 0.4                 # drifts through the cycle
     assert lags['anchored'].std() < 0.02 and np.abs(lags['anchored']).max() < 0.08
     # Locked with eqs. (3)-(6)'s constant lag, (f_walker - f0) / K behind.

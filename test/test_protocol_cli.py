@@ -73,6 +73,19 @@ def test_a_bad_duration_is_refused_naming_it_and_creates_nothing(tmp_path, capsy
     assert not out.exists()
 
 
+@pytest.mark.parametrize('args, named', [
+    (['--anchor-window', '0.1'], '--estimator anchored'),
+    (['--estimator', 'anchored', '--anchor-window', '0.5'], 'anchor window must be in'),
+    (['--estimator', 'anchored', '--anchor-window', 'nan'], 'anchor window must be in')])
+def test_a_bad_anchor_window_is_refused_and_creates_nothing(tmp_path, capsys, args, named):
+    out = tmp_path / 'session'
+    with pytest.raises(SystemExit) as exc:
+        protocol.main(['--quick', *args, '--out', str(out)])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and named in err, err
+    assert not out.exists()
+
+
 class _Latest:
     """A client.latest stand-in: poll() gives the message ``make`` builds from the step."""
 

@@ -617,6 +617,8 @@ def write_protocol_json(session: Path, opts: ProtocolOptions, subject_file: Path
          'walker_scenario': opts.node_params.get('plant', {}).get('walker.scenario_file', ''),
          # null: the graph's plant.yaml value (impedance as shipped)
          'lateral_balance': opts.node_params.get('plant', {}).get('walker.lateral_balance'),
+         # null: the replay node's anchor_window (config/replay.yaml)
+         'anchor_window': opts.node_params.get('replay', {}).get('anchor_window'),
          'conditions': log, 'interrupted': interrupted}, indent=2))
 
 
@@ -775,6 +777,11 @@ def main(argv: list[str]) -> int:
                     help='the replays\' phase estimator (default %(default)s, eq. (2)); anchored: '
                          'the walker\'s phase from their own right heel strikes, which holds '
                          'walkers whose body the robot moves (the weakest, e.g. SCI1)')
+    ap.add_argument('--anchor-window', type=float, default=None, metavar='W',
+                    help='with --estimator anchored: eq. (2)\'s estimate held within W (a '
+                         'fraction of a cycle, [0, 0.5)) of the heel-anchored phase, so eq. '
+                         '(2) leads while it sees the walker (default: the replay node\'s '
+                         'anchor_window, 0: the heel-anchored phase alone)')
     ap.add_argument('--scenario', default=None, metavar='PATH',
                     help='walker events (fatigue, trips; config/scenarios/*.yaml or a path), '
                          'timed from the start of the session')
@@ -789,6 +796,13 @@ def main(argv: list[str]) -> int:
         ap.error('--engine inprocess is lockstep only (it has no wall clock to keep)')
     if args.engine == 'inprocess' and args.graph != 'graph.yaml':
         ap.error('--graph is the graph engine\'s (the in-process runner has no processes)')
+    if args.anchor_window is not None:
+        from pam_pogo_core.phase import anchor_problem
+        why = anchor_problem(1.0, 0.0, args.anchor_window)
+        if why:
+            ap.error(f'--anchor-window: {why}')
+        if args.estimator != 'anchored':
+            ap.error('--anchor-window is the anchored estimator\'s (--estimator anchored)')
 
     from pam_pogo_core.config import config_dir
     from pam_pogo_core.errors import ConfigError
@@ -829,6 +843,8 @@ def main(argv: list[str]) -> int:
                                     str(resolve(args.scenario).resolve())}
         if args.lateral_balance is not None:
             node_params.setdefault('plant', {})['walker.lateral_balance'] = args.lateral_balance
+        if args.anchor_window is not None:
+            node_params.setdefault('replay', {})['anchor_window'] = args.anchor_window
     except ConfigError as exc:
         print(f'pam-pogo protocol: {exc}', file=sys.stderr)
         return 2

@@ -172,7 +172,7 @@ class ReplaySettings:
         min_speed_ratio, max_speed_ratio: saturation of u, fractions of f0.
         weights: W of eq. (2), 18 values (positions then velocities).
         footswitch_gain, footswitch_lead_lag, footswitch_period_window: see FootswitchSync.
-        anchor_gain, heel_debounce_s: see HeelAnchor (estimator "anchored").
+        anchor_gain, heel_debounce_s, anchor_window: see HeelAnchor (estimator "anchored").
         shaping_ramp_s: a running replay's new amplitude scale / offset is blended in, and
             a new reference installed mid-replay faded in, over this long [s] (0: at once),
             so the reference, and the PD force, do not step.
@@ -188,6 +188,7 @@ class ReplaySettings:
     footswitch_period_window: tuple[float, float] = (0.5, 2.0)
     anchor_gain: float = 1.0
     heel_debounce_s: float = 0.08
+    anchor_window: float = 0.0
     shaping_ramp_s: float = 1.0
 
 
@@ -218,7 +219,8 @@ class ReplayEngine:
         if math.isfinite(mean.heel_strike_phase):
             self.anchor = HeelAnchor(mean.heel_strike_phase, mean.period_s,
                                      gain=settings.anchor_gain,
-                                     debounce_s=settings.heel_debounce_s)
+                                     debounce_s=settings.heel_debounce_s,
+                                     window=settings.anchor_window)
         self.output = ReferenceOutput(mean)
         self.t_est = 0.0
         # The walker's phase by the chosen estimator (what GaitPhase publishes), and whether it

@@ -273,6 +273,15 @@ class HeelAnchor:
     of milliseconds in swing or stance (glitches) moves nothing. A missed strike leaves the
     estimate running on; the period across it (about 2P) is not taken.
 
+    ``window`` w > 0 keeps eq. (2)'s lean where eq. (2) still sees the walker: the estimate is
+    eq. (2)'s own, held within w of the heel-anchored phase (clipped to its edge beyond). While
+    the person's own motion dominates their body, eq. (2) and the heel timing differ by eq.
+    (2)'s bias (the body's state leans towards the robot's, 2-4 % of a cycle in (C)) plus the
+    anchor's spread within a stride (the stride-to-stride variability, 2-3 % SD): a window of
+    0.1 passes that unclipped. A walker whose body the robot moves lets eq. (2) drift without
+    bound (a lost lock: its error SD 20-27 % of a cycle for the weakest), and the window keeps
+    the estimate on the heel's side of it. w = 0: the heel-anchored phase alone.
+
     Args:
         heel_strike_phase: T_hs, the reference's mean phase of the right heel strike [1].
         period_s: the reference's T0 [s], the first stride period assumed.
@@ -280,13 +289,16 @@ class HeelAnchor:
         debounce_s: shortest open time before and closed time after a heel strike [s].
         period_ratio: a period between strikes off P by more than this factor (either way) is
             not taken (a missed strike, a stumble).
+        window: how far eq. (2)'s estimate may stray from the heel-anchored phase [1 cycle],
+            [0, 0.5); 0: not used.
     """
 
     def __init__(self, heel_strike_phase: float, period_s: float, *, gain: float = 1.0,
-                 debounce_s: float = 0.08, period_ratio: float = 1.5) -> None:
+                 debounce_s: float = 0.08, period_ratio: float = 1.5,
+                 window: float = 0.0) -> None:
         if not math.isfinite(heel_strike_phase) or not 0 <= heel_strike_phase < 1:
             raise ValueError('the reference has no heel-strike phase (taught without footswitches?)')
-        check = anchor_problem(gain, debounce_s)
+        check = anchor_problem(gain, debounce_s, window)
         if check:
             raise ValueError(check)
         if not (math.isfinite(period_s) and period_s > 0 and period_ratio > 1):
@@ -296,6 +308,7 @@ class HeelAnchor:
         self.gain = float(gain)
         self.debounce_s = float(debounce_s)
         self.period_ratio = float(period_ratio)
+        self.window = float(window)
         self.reset()
 
     @property
@@ -345,23 +358,30 @@ class HeelAnchor:
         return False
 
     def phase(self, t: float, t_state: float) -> float:
-        """The walker's phase at time ``t`` in [0, 1); eq. (2)'s ``t_state`` before the first
-        strike."""
+        """The walker's phase at time ``t`` in [0, 1): heel-anchored, or eq. (2)'s
+        ``t_state`` held within :attr:`window` of it; ``t_state`` before the first strike."""
         r = self.record
         if not r.strikes:
             return t_state
-        return (self.heel_strike_phase + (t - r.strike_t) / r.period_s) % 1.0
+        anchored = (self.heel_strike_phase + (t - r.strike_t) / r.period_s) % 1.0
+        w = self.window
+        if w <= 0.0:
+            return anchored
+        lean = timing_error(t_state, anchored)
+        return (anchored + min(max(lean, -w), w)) % 1.0
 
 
 #: Longest heel debounce [s]: a switch must close and open within a stride (over 0.5 Hz).
 MAX_HEEL_DEBOUNCE_S = 1.0
 
 
-def anchor_problem(gain: float, debounce_s: float) -> str | None:
+def anchor_problem(gain: float, debounce_s: float, window: float = 0.0) -> str | None:
     """Why these heel-anchor settings are unusable, or None (the replay node's parameter rules
     use the same bounds)."""
     if not (math.isfinite(gain) and 0.0 < gain <= 1.0):
         return f'anchor gain must be in (0, 1], got {gain}'
     if not (math.isfinite(debounce_s) and 0.0 <= debounce_s <= MAX_HEEL_DEBOUNCE_S):
         return f'heel debounce must be in [0, {MAX_HEEL_DEBOUNCE_S:g}] s, got {debounce_s}'
+    if not (math.isfinite(window) and 0.0 <= window < 0.5):
+        return f'anchor window must be in [0, 0.5) of a cycle, got {window}'
     return None
