@@ -276,9 +276,9 @@ class HeelAnchor:
     ``window`` w > 0 keeps eq. (2)'s lean where eq. (2) still sees the walker: the estimate is
     eq. (2)'s own, held within w of the heel-anchored phase (clipped to its edge beyond). While
     the person's own motion dominates their body, eq. (2) and the heel timing differ by eq.
-    (2)'s bias (the body's state leans towards the robot's, 2-4 % of a cycle in (C)) plus the
-    anchor's spread within a stride (the stride-to-stride variability, 2-3 % SD): a window of
-    0.1 passes that unclipped. A walker whose body the robot moves lets eq. (2) drift without
+    (2)'s bias (the body's state leans towards the robot's, about 2-3 % of a cycle in (C)) plus
+    the anchor's spread within a stride (the stride-to-stride variability, 2-3 % SD): a window
+    of 0.1 passes that (the eight Table II people but SCI1, seeds 1-3: reached in 2 of 21 runs). A walker whose body the robot moves lets eq. (2) drift without
     bound (a lost lock: its error SD 20-27 % of a cycle for the weakest), and the window keeps
     the estimate on the heel's side of it. w = 0: the heel-anchored phase alone.
 
