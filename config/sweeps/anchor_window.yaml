@@ -1,0 +1,23 @@
+# pam-pogo sweep: the anchored estimator on the 50 drawn people of lateral_balance.yaml (same
+# seed and draw; ARCHITECTURE "Phase estimators", "The anchor window"): the walker's own heel
+# strikes alone, and eq. (2) held within 0.1 of a cycle of them (eq. (2) itself, the default:
+# lateral_balance.yaml's impedance setting). Format: pam_pogo_control/sweep.py. About 40 min
+# per setting on two cores.
+out: sweeps/anchor_window
+seed: 23
+population:
+  table_ii: []
+  draw: 50
+  templates: [SCI1, SCI2, SCI3, SCI4, SCI5, UNI1, UNI2, UNI3]
+  distributions:
+    impairment: {uniform: [0.0, 0.9]}                # unimpaired .. weaker than SCI1
+    phase_coupling_hz: {uniform: [0.1, 0.75]}        # the eight subject files: 0.1-0.75
+    natural_cadence_hz: {normal: [0.86, 0.05], min: 0.75, max: 1.0}
+    bws_fraction: {uniform: [0.2, 0.65]}             # Table II: 0.2-0.65
+grid:
+  protocol.estimator: [anchored]
+  replay.anchor_window: [0.0, 0.1]
+protocol:
+  quick: true
+  order_seed: 3
+keep_bags: false
