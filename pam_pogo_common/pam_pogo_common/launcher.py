@@ -255,10 +255,10 @@ class Graph:
     def start(self, names: list[str] | None = None) -> None:
         """Start the node processes (unconfigured until :meth:`bring_up`)."""
         self._started_at = time.monotonic()
-        todo = [n for n in names or list(self.nodes) if not self.alive(n)]
-        if todo and not self.procs:
-            self._check_domain_free(todo)
-        for name in todo:
+        names = names or list(self.nodes)
+        if not self.procs:                # the graph's first processes
+            self._check_domain_free(names)
+        for name in names:
             if not self.alive(name):      # a composed node's process may be up already
                 self.start_node(name)
 

@@ -170,36 +170,35 @@ class LifecycleManager:
     def wait_gone(self, name: str, timeout_s: float = 10.0) -> bool:
         """Until no node ``name`` is in the graph (a killed process stays in it for the DDS
         participant lease, config/fastdds.xml). Returns whether it left in time."""
-        deadline = time.monotonic() + timeout_s
-        node = self._client.node
-        while any(n == name for n, _ in node.get_node_names_and_namespaces()):
-            if time.monotonic() > deadline:
-                return False
-            time.sleep(0.05)
-        return True
+        return not self._still_there({name}, timeout_s)
 
     def running_already(self, names: list[str], window_s: float,
                         lease_s: float) -> list[str]:
         """Which of ``names`` run on this domain already (another graph's nodes): the graph
         watched for ``window_s`` (each participant on the host announces itself within it); a
         node seen is given ``lease_s`` more to leave, as a killed one does at its lease end."""
-        node = self._client.node
-        wanted = set(names)
-
-        def seen() -> set[str]:
-            return {n for n, ns in node.get_node_names_and_namespaces()
-                    if n in wanted and ns == '/'}
-
         deadline = time.monotonic() + window_s
-        found = seen()
+        found = self._in_graph(set(names))
         while not found and time.monotonic() < deadline:
             time.sleep(0.05)
-            found = seen()
-        deadline = time.monotonic() + lease_s
-        while found and time.monotonic() < deadline:
+            found = self._in_graph(set(names))
+        left = self._still_there(found, lease_s)
+        return [n for n in names if n in left]
+
+    def _in_graph(self, names: set[str]) -> set[str]:
+        """Which of ``names`` are in the manager's graph view (at the root namespace, where
+        the graph's nodes run)."""
+        return {n for n, ns in self._client.node.get_node_names_and_namespaces()
+                if n in names and ns == '/'}
+
+    def _still_there(self, names: set[str], timeout_s: float) -> set[str]:
+        """Wait up to ``timeout_s`` for ``names`` to leave the graph; those that did not."""
+        deadline = time.monotonic() + timeout_s
+        present = self._in_graph(names)
+        while present and time.monotonic() <= deadline:
             time.sleep(0.05)
-            found = seen()
-        return [n for n in names if n in found]
+            present = self._in_graph(names)
+        return present
 
     # -- internals ----------------------------------------------------------------------------
     @staticmethod
