@@ -83,7 +83,7 @@ PARAMETER_RULES: dict[str, params.Validator] = {
     'footswitch_period_window': _window,
     'anchor_gain': params.in_range(0.0, 1.0, open_lo=True),
     'heel_debounce_s': params.in_range(0.0, phase.MAX_HEEL_DEBOUNCE_S),
-    'anchor_window': params.in_range(0.0, 0.5, open_hi=True),
+    'anchor_window': params.in_range(0.0, phase.MAX_ANCHOR_WINDOW, open_hi=True),
     'shaping_ramp_s': params.in_range(0.0, 10.0),
     'max_amplitude_scale': params.positive,
     'max_offset_m': params.non_negative,

@@ -373,6 +373,8 @@ class HeelAnchor:
 
 #: Longest heel debounce [s]: a switch must close and open within a stride (over 0.5 Hz).
 MAX_HEEL_DEBOUNCE_S = 1.0
+#: The anchor window's bound (open) [cycle]: half a cycle either way is no window at all.
+MAX_ANCHOR_WINDOW = 0.5
 
 
 def anchor_problem(gain: float, debounce_s: float, window: float = 0.0) -> str | None:
@@ -382,6 +384,6 @@ def anchor_problem(gain: float, debounce_s: float, window: float = 0.0) -> str |
         return f'anchor gain must be in (0, 1], got {gain}'
     if not (math.isfinite(debounce_s) and 0.0 <= debounce_s <= MAX_HEEL_DEBOUNCE_S):
         return f'heel debounce must be in [0, {MAX_HEEL_DEBOUNCE_S:g}] s, got {debounce_s}'
-    if not (math.isfinite(window) and 0.0 <= window < 0.5):
-        return f'anchor window must be in [0, 0.5) of a cycle, got {window}'
+    if not (math.isfinite(window) and 0.0 <= window < MAX_ANCHOR_WINDOW):
+        return f'anchor window must be in [0, {MAX_ANCHOR_WINDOW:g}) of a cycle, got {window}'
     return None
