@@ -374,11 +374,16 @@ class SessionDriver(ProtocolScript):
         for status in msg.status:
             self.diagnostics[status.name] = status
 
+    def _reports(self) -> list[tuple[str, dict[str, str]]]:
+        """The nodes' newest /diagnostics statuses by name, each one's values as a dict (a
+        snapshot: the spin thread adds)."""
+        return [(name, {kv.key: kv.value for kv in status.values})
+                for name, status in sorted(dict(self.diagnostics).items())]
+
     def plant_held_at(self) -> int | None:
         """The step the plant's newest /diagnostics say it is held at (None: not held, or no
         such report)."""
-        for status in list(self.diagnostics.values()):   # (the spin thread adds)
-            values = {kv.key: kv.value for kv in status.values}
+        for _, values in self._reports():
             if 'hold_at_step' in values and 'step' in values:
                 try:
                     step, hold = int(values['step']), int(values['hold_at_step'])
@@ -392,8 +397,7 @@ class SessionDriver(ProtocolScript):
         """What the nodes' newest /diagnostics say their lockstep loop waits for ('' if none
         says)."""
         lines = []
-        for name, status in sorted(dict(self.diagnostics).items()):   # (the spin thread adds)
-            values = {kv.key: kv.value for kv in status.values}
+        for name, values in self._reports():
             if 'waits_for' in values:
                 lines.append(f'{name}: at step {values.get("step", "?")} waits for '
                              f'{values["waits_for"]}')
@@ -798,7 +802,7 @@ def main(argv: list[str]) -> int:
         ap.error('--graph is the graph engine\'s (the in-process runner has no processes)')
     if args.anchor_window is not None:
         from pam_pogo_core.phase import anchor_problem
-        why = anchor_problem(1.0, 0.0, args.anchor_window)
+        why = anchor_problem(1.0, 0.0, args.anchor_window)   # (the gain and debounce: valid)
         if why:
             ap.error(f'--anchor-window: {why}')
         if args.estimator != 'anchored':
