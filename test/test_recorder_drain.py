@@ -151,3 +151,19 @@ def test_gap_counter_counts_runs_and_ignores_republished_and_restarted_numbers()
     values = {kv.key: kv.value for kv in status.values}
     assert values == {'/pam/x samples': '9', '/pam/x skipped': '6', '/pam/x longest_skip': '3'}
     assert loss_status('n', 'h', {'/pam/x': GapCounter()}, 'skipped').level == status.OK
+
+
+def test_the_stop_drain_ends_every_stream_at_the_stop() -> None:
+    """At a session's stop the loop runs on (the recorder stops first) while the recorder takes
+    its queues: what every stream received after the stop is dropped alike, so /clock does not
+    run on past the streams by the steps made while the recorder was starved."""
+    plant = Plant(run_on=9)      # 18 ms without the CPU between taking the stream and /clock
+    recorded: list[str] = []
+    node = recorder(plant, lambda topic, data, now: recorded.append(topic))
+    plant.publish(20)
+    stop_ns = plant.t0 + 19 * SAMPLE_PERIOD_NS + SAMPLE_PERIOD_NS // 2   # between steps 19, 20
+    RecorderNode._drain(node, until_ns=stop_ns)
+    assert plant.step == 29
+    assert recorded.count(STREAM) == recorded.count(topics.CLOCK) == 20, recorded.count(
+        topics.CLOCK)
+    assert node._gaps[STREAM].samples == node._gaps[topics.CLOCK].samples == 20

@@ -269,6 +269,15 @@ class RecorderNode(ManagedNode):
         self._discover()
         if self.get_parameter('record_on_activate').value:
             ok, message, _ = self.start_session('', self.get_parameter('subject').value, '')
+            if ok:
+                # Active once the streams' subscriptions have matched their publishers, as
+                # /recorder/start answers: the loop the controller's activation starts next is
+                # in the bag from its first step. Matching happens in the middleware's threads,
+                # so this callback may wait for it (bounded) without spinning.
+                deadline = time.monotonic() + _MATCH_TIMEOUT_S
+                while not self._all_matched() and time.monotonic() < deadline:
+                    time.sleep(0.01)
+                message += self._unmatched_note()
             (self.get_logger().info if ok else self.get_logger().error)(message)
 
     def deactivate_node(self) -> None:
@@ -397,7 +406,7 @@ class RecorderNode(ManagedNode):
         self._received.setdefault(topic, 0)
 
     # -- the hot path: bytes in, bytes out --
-    def _drain(self) -> None:
+    def _drain(self, until_ns: int | None = None) -> None:
         """Take what every stream has queued and record it, each sample at its log time.
 
         With sim time a sample is stamped with the sim time of the newest ``/clock`` received
@@ -407,6 +416,12 @@ class RecorderNode(ManagedNode):
         the plant ran on (taking ``/clock`` first logged such samples at an older step's
         time). A sample received after its stream was taken waits for the next drain, so the
         ``/clock`` samples received since this drain began are kept for it.
+
+        ``until_ns`` (system time) is a session's end: samples received after it are taken
+        and dropped, so every stream ends at the same instant. Without it, the last drain's
+        ``/clock`` ran on by every step the plant made while this node, starved by the lockstep
+        loop on a loaded machine, was taking the streams (a CI run's bag: 528 ``/clock``
+        samples against 519 cylinder states, the launcher's loop at about 250 steps/s).
         """
         clock_take = self._takers.get(names.CLOCK) if self._sim_time else None
         if clock_take is not None:
@@ -425,16 +440,22 @@ class RecorderNode(ManagedNode):
                 got = take()
                 if got is None:
                     break
+                received_ns = int(got[1]['received_timestamp'])
+                if until_ns is not None and received_ns > until_ns:
+                    continue
                 self._count(topic, got[1])
-                taken.append((topic, got[0], int(got[1]['received_timestamp'])))
+                taken.append((topic, got[0], received_ns))
         if clock_take is not None:
             for _ in range(_MAX_DRAIN):
                 got = clock_take()
                 if got is None:
                     break
                 data, info = got
+                received_ns = int(info['received_timestamp'])
+                if until_ns is not None and received_ns > until_ns:
+                    continue
                 self._count(names.CLOCK, info)
-                recv_ns.append(int(info['received_timestamp']))
+                recv_ns.append(received_ns)
                 sim_ns.append(_clock_message_ns(data))
                 self._record(names.CLOCK, data, sim_ns[-1])
         for topic, data, received_ns in taken:
@@ -684,7 +705,8 @@ class RecorderNode(ManagedNode):
         writer = self._writer
         if writer is None:
             return False, 'no session is running'
-        self._drain()                  # everything received up to the stop is in the bag
+        # Everything received up to the stop is in the bag, nothing received after it.
+        self._drain(until_ns=time.time_ns())
         self._take_followed()
         self._drain_timer.cancel()
         missed = {t: c.skipped for t, c in sorted(self._gaps.items()) if c.skipped}
@@ -725,10 +747,12 @@ class RecorderNode(ManagedNode):
             deadline = time.monotonic() + _MATCH_TIMEOUT_S
             while not self._all_matched() and time.monotonic() < deadline:
                 await self._wall_sleep(0.02)
-            if not self._all_matched():
-                res.message += '; some publishers not matched yet: ' + ', '.join(
-                    t for t in self._subs if not self._matched(t))
+            res.message += self._unmatched_note()
         return res
+
+    def _unmatched_note(self) -> str:
+        unmatched = [t for t in self._subs if not self._matched(t)]
+        return '; some publishers not matched yet: ' + ', '.join(unmatched) if unmatched else ''
 
     def _matched(self, topic: str) -> bool:
         publishers = [p for p in self.get_publishers_info_by_topic(topic)
