@@ -174,6 +174,31 @@ def test_a_lockstep_wait_asks_again_for_a_held_step_it_never_saw(capsys):
         'controller status only up to steps (2, 2, 2)' in capsys.readouterr().err
 
 
+def test_a_service_call_left_unanswered_is_a_protocol_error_naming_the_service():
+    """A node that never answers (stalled, or the request lost while the driver was out of the
+    graph) ends the session with a ProtocolError naming the service, which the CLI prints and
+    the session's stop handles, not with a TimeoutError traceback."""
+    from types import SimpleNamespace as NS
+
+    from pam_pogo_common.client import BackgroundNode
+
+    d = protocol.SessionDriver.__new__(protocol.SessionDriver)
+    d.CALL_TIMEOUT_S = 0.2
+    timeouts = []
+
+    def never_answers(srv_type, name, request, timeout):
+        timeouts.append(timeout)
+        BackgroundNode.wait_for(NS(), lambda: False, timeout, f'response of {name}')
+    d.client = NS(call=never_answers)
+    with pytest.raises(protocol.ProtocolError, match=r'^/replay/set_mode: no answer within 0.2 '
+                       r's \(timed out after 0.2 s waiting for response of /replay/set_mode\); the '
+                       r'node stalled or left the graph$'):
+        d.set_mode('replay')
+    with pytest.raises(protocol.ProtocolError, match='^/safety/reset: no answer'):
+        d.trigger('/safety/reset')
+    assert timeouts == [0.2, 0.2]
+
+
 def test_a_lockstep_wait_that_moves_is_not_cut_short():
     """Longer than STALL_S in all (about 0.5 s: two steps a poll, 0.05 s apart), each step
     within it: the wait ends at the hold."""

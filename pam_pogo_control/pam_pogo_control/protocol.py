@@ -305,6 +305,10 @@ class SessionDriver(ProtocolScript):
     #: are never sent to it; the loop then waits at the hold for ever (measured: the driver
     #: SIGSTOPped 12 s as the plant ran to its hold).
     ASK_AGAIN_S = 5.0
+    #: How long a service call may go unanswered [s, wall]: a node's services answer in
+    #: well under a second, so a call unanswered this long is to a node that stalled
+    #: or a request lost while the driver was out of the graph (the SIGSTOP experiments).
+    CALL_TIMEOUT_S = 30.0
 
     def __init__(self, client: Any, graph: Any, opts: ProtocolOptions) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
@@ -421,9 +425,18 @@ class SessionDriver(ProtocolScript):
         msg.detail = detail if isinstance(detail, str) else json.dumps(detail)
         self.events.publish(msg)
 
+    def call(self, srv_type: Any, name: str, request: Any) -> Any:
+        """Call a node's service; a service that does not answer within CALL_TIMEOUT_S is a
+        ProtocolError naming it (the session stops as on any other failure, its bag kept)."""
+        try:
+            return self.client.call(srv_type, name, request, timeout=self.CALL_TIMEOUT_S)
+        except TimeoutError as exc:
+            raise ProtocolError(f'{name}: no answer within {self.CALL_TIMEOUT_S:g} s ({exc}); '
+                                'the node stalled or left the graph') from None
+
     def trigger(self, name: str) -> str:
         from std_srvs.srv import Trigger
-        res = self.client.call(Trigger, name, Trigger.Request(), timeout=30.0)
+        res = self.call(Trigger, name, Trigger.Request())
         if not res.success:
             raise ProtocolError(f'{name} refused: {res.message}')
         return res.message
@@ -434,7 +447,7 @@ class SessionDriver(ProtocolScript):
         req.mode = mode
         for k, v in kw.items():
             setattr(req, k, v)
-        res = self.client.call(SetMode, topics.SET_MODE, req, timeout=30.0)
+        res = self.call(SetMode, topics.SET_MODE, req)
         if not res.success:
             raise ProtocolError(f'set_mode {mode} refused: {res.message}')
         return res.message
@@ -446,7 +459,7 @@ class SessionDriver(ProtocolScript):
         req = SetParameters.Request(parameters=[
             Parameter(name.replace('__', '.'), value=value).to_parameter_msg()
             for name, value in params.items()])
-        res = self.client.call(SetParameters, '/plant/set_parameters', req, timeout=30.0)
+        res = self.call(SetParameters, '/plant/set_parameters', req)
         for p, r in zip(req.parameters, res.results):
             if not r.successful:
                 raise ProtocolError(f'plant parameter {p.name} refused: {r.reason}')
@@ -667,7 +680,7 @@ def run_protocol(opts: ProtocolOptions) -> Path:
             req = StartSession.Request(output_dir=str(bag_dir.resolve()), subject=opts.subject,
                                        notes=json.dumps({'order': order, 'order_seed': order_seed,
                                                          'seed': opts.seed}))
-            res = client.call(StartSession, topics.RECORDER_START, req, timeout=30.0)
+            res = driver.call(StartSession, topics.RECORDER_START, req)
             if not res.success:
                 raise ProtocolError(f'recorder refused to start: {res.message}')
             driver.event('protocol', opts.subject, {'order': order, 'order_seed': order_seed,
@@ -677,7 +690,7 @@ def run_protocol(opts: ProtocolOptions) -> Path:
             finally:
                 try:
                     driver.trigger(topics.OPERATOR_VENT)
-                except (ProtocolError, TimeoutError):
+                except ProtocolError:
                     pass
                 # The session's last events in the recorder's queue before it is asked to stop
                 # (it records what it has received, the executor's backlog included).
@@ -685,9 +698,9 @@ def run_protocol(opts: ProtocolOptions) -> Path:
                     print('protocol: the recorder did not acknowledge every session event in '
                           '5 s; the bag may lack the last ones', file=sys.stderr)
                 try:
-                    client.call(Trigger, topics.RECORDER_STOP, Trigger.Request(), timeout=30.0)
-                except TimeoutError:
-                    print('protocol: recorder did not answer stop; run `pam-pogo recover`',
+                    driver.call(Trigger, topics.RECORDER_STOP, Trigger.Request())
+                except ProtocolError as exc:
+                    print(f'protocol: {exc}; run `pam-pogo recover` on the bag',
                           file=sys.stderr)
     except KeyboardInterrupt:
         print('\nprotocol: interrupted: robot vented, graph stopping, bag kept', file=sys.stderr)
