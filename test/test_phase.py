@@ -447,27 +447,38 @@ def test_heel_anchor_follows_the_walker_where_the_state_reads_the_robot():
     assert anchor.strikes == pytest.approx(60.0 * 1.05, abs=2)   # one per stride
 
 
-def test_heel_anchor_window_keeps_eq_2_near_the_heel_and_clips_it_beyond():
-    """window w: eq. (2)'s estimate where it is within w of the heel-anchored phase (its lean
-    kept), the window's edge where it strays further (the body read as the robot's)."""
-    def errors(bias, window):
+def test_heel_anchor_lead_and_trail_keep_eq_2_near_the_heel_and_clip_it_beyond():
+    """lead L, trail T: eq. (2)'s estimate where it is within L ahead of and T behind the
+    heel-anchored phase (its lean kept), that edge where it strays further (the body read as
+    the robot's); T 0 (the default): never behind the heel."""
+    def errors(bias, **kw):
         t, truth, closed, t_state = _heel_walk(30.0, bias=bias)
-        err, _ = _anchored_errors(t, truth, closed, t_state, window=window)
+        err, _ = _anchored_errors(t, truth, closed, t_state, **kw)
         return err[t > 3.0]
 
-    lean = errors(lambda t: np.full_like(t, 0.04), 0.1)        # within the window: eq. (2)
+    def const(b):
+        return lambda t: np.full_like(t, b)
+
+    lean = errors(const(0.04), lead=0.1)                        # ahead, within: eq. (2)
     assert lean.mean() == pytest.approx(0.04, abs=0.005) and lean.std() < 0.005
-    assert np.abs(errors(lambda t: np.full_like(t, 0.04), 0.0)).max() < 0.01   # heel alone
+    behind = errors(const(-0.04), lead=0.1)                     # behind, trail 0: the heel
+    assert np.abs(behind).max() < 0.01
+    kept = errors(const(-0.04), lead=0.1, trail=0.1)            # behind, within the trail
+    assert kept.mean() == pytest.approx(-0.04, abs=0.005)
+    assert np.abs(errors(const(0.04))).max() < 0.01            # lead = trail = 0: heel alone
     for bias in (0.3, -0.3):      # eq. (2) a third of a cycle off, either way (wrapped)
-        lost = errors(lambda t, b=bias: np.full_like(t, b), 0.1)
-        assert lost.mean() == pytest.approx(np.sign(bias) * 0.1, abs=0.005)
+        lost = errors(const(bias), lead=0.1, trail=0.05)
+        assert lost.mean() == pytest.approx(0.1 if bias > 0 else -0.05, abs=0.005)
         assert lost.std() < 0.005
-    # Wandering across the window's edge: never further than the window from the walker.
-    wander = errors(lambda t: 0.2 * np.sin(0.5 * t), 0.1)
+    # Wandering across the edges: never further ahead than the lead, behind than the trail.
+    wander = errors(lambda t: 0.2 * np.sin(0.5 * t), lead=0.1, trail=0.1)
     assert np.abs(wander).max() < 0.1 + 0.01 and wander.std() > 0.03
-    for window in (-0.1, 0.5, float('nan')):
-        with pytest.raises(ValueError, match='anchor window'):
-            phase.HeelAnchor(HEEL_PHASE, 1.0, window=window)
+    ahead = errors(lambda t: 0.2 * np.sin(0.5 * t), lead=0.1)
+    assert ahead.min() > -0.01 and ahead.max() < 0.1 + 0.01 and ahead.std() > 0.03
+    for name in ('lead', 'trail'):
+        for value in (-0.1, 0.5, float('nan')):
+            with pytest.raises(ValueError, match=f'anchor {name} must be in'):
+                phase.HeelAnchor(HEEL_PHASE, 1.0, **{name: value})
 
 
 def test_heel_anchor_ignores_chatter_and_starts_as_eq_2():
@@ -523,14 +534,17 @@ def test_anchored_replay_holds_a_walker_whose_body_the_robot_moves(taught):
     """The robot moves the body entirely (its state is the reference at T_rep), the walker keeps
     their own 1.0 Hz against the taught 0.9: eq. (2) reads the robot, its error stays near 0
     and the replay runs off at f0; anchored at the heel strikes it follows the walker; with an
-    anchor window, eq. (2)'s reading of the robot is kept to the window's edge, and the replay
-    stays that close to the walker."""
+    anchor lead and trail, eq. (2)'s reading of the robot is kept to the trail's edge, and the replay
+    stays that close to the walker; with no trail (the default) it is not let behind the heel
+    at all."""
     mean, _ = taught
     ref_pos, ref_vel = np.empty(9), np.empty(9)
     lags = {}
-    for label, name, window in (('state', 'state', 0.0), ('anchored', 'anchored', 0.0),
-                                ('window', 'anchored', 0.1)):
-        eng = phase.ReplayEngine(mean, phase.ReplaySettings(anchor_window=window))
+    for label, name, lean in (('state', 'state', (0.0, 0.0)), ('anchored', 'anchored', (0.0, 0.0)),
+                              ('window', 'anchored', (0.1, 0.1)),
+                              ('lead', 'anchored', (0.1, 0.0))):
+        eng = phase.ReplayEngine(mean, phase.ReplaySettings(anchor_lead=lean[0],
+                                                            anchor_trail=lean[1]))
         body_pos, body_vel = mean.state[0, :9].copy(), mean.state[0, 9:].copy()
         t_w, out = 0.0, []
         for k in range(int(40.0 / DT)):
@@ -544,16 +558,20 @@ def test_anchored_replay_holds_a_walker_whose_body_the_robot_moves(taught):
         lags[label] = np.asarray(out[int(10.0 / DT):])
     print(f'robot-moved walker, replay lag: state |max| {np.abs(lags["state"]).max():.3f}, '
           f'anchored SD {lags["anchored"].std():.4f} max {np.abs(lags["anchored"]).max():.3f}, '
-          f'window 0.1 mean {lags["window"].mean():.3f} SD {lags["window"].std():.4f}')
-    # Eq. (2) sees no error inside the window: the replay falls behind to its edge and is held
-    # there, the window plus the P-law's lag behind.
+          f'lead and trail 0.1 mean {lags["window"].mean():.3f} SD {lags["window"].std():.4f}, '
+          f'lead 0.1 alone mean {lags["lead"].mean():.3f} SD {lags["lead"].std():.4f}')
+    # Eq. (2) sees no error inside the trail: the replay falls behind to its edge and is held
+    # there, the trail plus the P-law's lag behind.
+    p_lag = (1.0 - mean.nominal_speed) / 2.5
     assert lags['window'].std() < 0.02
-    assert lags['window'].mean() == pytest.approx(-0.1 - (1.0 - mean.nominal_speed) / 2.5,
-                                                  abs=0.005)
+    assert lags['window'].mean() == pytest.approx(-0.1 - p_lag, abs=0.005)
     assert np.abs(lags['state']).max() > 0.4                 # drifts through the cycle
     assert lags['anchored'].std() < 0.02 and np.abs(lags['anchored']).max() < 0.08
     # Locked with eqs. (3)-(6)'s constant lag, (f_walker - f0) / K behind.
-    assert lags['anchored'].mean() == pytest.approx(-(1.0 - mean.nominal_speed) / 2.5, abs=0.005)
+    assert lags['anchored'].mean() == pytest.approx(-p_lag, abs=0.005)
+    # No trail: eq. (2)'s robot-read lag is never taken, the replay as the heel alone holds it.
+    assert lags['lead'].std() < 0.02
+    assert lags['lead'].mean() == pytest.approx(-p_lag, abs=0.005)
 
 
 # ------------------------------------------------------------------ output

@@ -74,10 +74,13 @@ def test_a_bad_duration_is_refused_naming_it_and_creates_nothing(tmp_path, capsy
 
 
 @pytest.mark.parametrize('args, named', [
-    (['--anchor-window', '0.1'], '--estimator anchored'),
-    (['--estimator', 'anchored', '--anchor-window', '0.5'], 'anchor window must be in'),
-    (['--estimator', 'anchored', '--anchor-window', 'nan'], 'anchor window must be in')])
-def test_a_bad_anchor_window_is_refused_and_creates_nothing(tmp_path, capsys, args, named):
+    (['--anchor-lead', '0.1'], '--anchor-lead is the anchored estimator'),
+    (['--anchor-trail', '0.1'], '--anchor-trail is the anchored estimator'),
+    (['--estimator', 'anchored', '--anchor-lead', '0.5'], '--anchor-lead: anchor lead must be in'),
+    (['--estimator', 'anchored', '--anchor-lead', 'nan'], 'anchor lead must be in'),
+    (['--estimator', 'anchored', '--anchor-lead', '0.1', '--anchor-trail', '-0.01'],
+     '--anchor-trail: anchor trail must be in [0, 0.5)')])
+def test_a_bad_anchor_lead_or_trail_is_refused_and_creates_nothing(tmp_path, capsys, args, named):
     out = tmp_path / 'session'
     with pytest.raises(SystemExit) as exc:
         protocol.main(['--quick', *args, '--out', str(out)])

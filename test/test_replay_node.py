@@ -412,9 +412,10 @@ def test_parameters_are_validated_and_applied(replay_node, tmp_path):
     r = set_param('weights', [1.0] * 9)
     assert not r.successful and '18' in r.reason
     assert not set_param('weights', [-1.0] * 18).successful
-    r = set_param('anchor_window', 0.5)         # half a cycle either way: no window at all
-    assert not r.successful and 'anchor_window' in r.reason
-    assert set_param('anchor_window', 0.1).successful
+    for name in ('anchor_lead', 'anchor_trail'):
+        r = set_param(name, 0.5)                # half a cycle: no bound at all
+        assert not r.successful and name in r.reason
+        assert set_param(name, 0.1).successful
     d.safety(SafetyStatus.STATE_ARMED)
     d.wait_mode('backdrive')
     path = _planned_reference(tmp_path)

@@ -1,7 +1,8 @@
 # pam-pogo sweep: the anchored estimator on the 50 drawn people of lateral_balance.yaml (same
-# seed and draw; ARCHITECTURE "Phase estimators", "The anchor window"): the walker's own heel
-# strikes alone, and eq. (2) held within 0.1 of a cycle of them (eq. (2) itself, the default:
-# lateral_balance.yaml's impedance setting). Format: pam_pogo_control/sweep.py. About 40 min
+# seed and draw; ARCHITECTURE "Phase estimators", "The anchor window"): eq. (2)'s estimate kept
+# up to 0.1 of a cycle ahead of the walker's own heel timing and never behind it (trail 0, the
+# default), or up to 0.1 either way (stop 49's symmetric window). eq. (2) itself, the default,
+# is lateral_balance.yaml's impedance setting. Format: pam_pogo_control/sweep.py. About 35 min
 # per setting on two cores.
 out: sweeps/anchor_window
 seed: 23
@@ -16,7 +17,8 @@ population:
     bws_fraction: {uniform: [0.2, 0.65]}             # Table II: 0.2-0.65
 grid:
   protocol.estimator: [anchored]
-  replay.anchor_window: [0.0, 0.1]
+  replay.anchor_lead: [0.1]
+  replay.anchor_trail: [0.0, 0.1]
 protocol:
   quick: true
   order_seed: 3

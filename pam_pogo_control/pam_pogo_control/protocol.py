@@ -634,8 +634,9 @@ def write_protocol_json(session: Path, opts: ProtocolOptions, subject_file: Path
          'walker_scenario': opts.node_params.get('plant', {}).get('walker.scenario_file', ''),
          # null: the graph's plant.yaml value (impedance as shipped)
          'lateral_balance': opts.node_params.get('plant', {}).get('walker.lateral_balance'),
-         # null: the replay node's anchor_window (config/replay.yaml)
-         'anchor_window': opts.node_params.get('replay', {}).get('anchor_window'),
+         # null: the replay node's anchor_lead / anchor_trail (config/replay.yaml)
+         'anchor_lead': opts.node_params.get('replay', {}).get('anchor_lead'),
+         'anchor_trail': opts.node_params.get('replay', {}).get('anchor_trail'),
          'conditions': log, 'interrupted': interrupted}, indent=2))
 
 
@@ -794,11 +795,15 @@ def main(argv: list[str]) -> int:
                     help='the replays\' phase estimator (default %(default)s, eq. (2)); anchored: '
                          'the walker\'s phase from their own right heel strikes, which holds '
                          'walkers whose body the robot moves (the weakest, e.g. SCI1)')
-    ap.add_argument('--anchor-window', type=float, default=None, metavar='W',
-                    help='with --estimator anchored: eq. (2)\'s estimate held within W (a '
-                         'fraction of a cycle, [0, 0.5)) of the heel-anchored phase, so eq. '
-                         '(2) leads while it sees the walker (default: the replay node\'s '
-                         'anchor_window, 0: the heel-anchored phase alone)')
+    ap.add_argument('--anchor-lead', type=float, default=None, metavar='L',
+                    help='with --estimator anchored: eq. (2)\'s estimate kept where it is up to '
+                         'L (a fraction of a cycle, [0, 0.5)) ahead of the heel-anchored '
+                         'phase, so eq. (2) leads while it sees the walker (default: the replay '
+                         'node\'s anchor_lead, 0)')
+    ap.add_argument('--anchor-trail', type=float, default=None, metavar='T',
+                    help='with --estimator anchored: ... and up to T behind it (default: the '
+                         'replay node\'s anchor_trail, 0: never behind the heel; lead and '
+                         'trail 0: the heel-anchored phase alone)')
     ap.add_argument('--scenario', default=None, metavar='PATH',
                     help='walker events (fatigue, trips; config/scenarios/*.yaml or a path), '
                          'timed from the start of the session')
@@ -813,13 +818,15 @@ def main(argv: list[str]) -> int:
         ap.error('--engine inprocess is lockstep only (it has no wall clock to keep)')
     if args.engine == 'inprocess' and args.graph != 'graph.yaml':
         ap.error('--graph is the graph engine\'s (the in-process runner has no processes)')
-    if args.anchor_window is not None:
+    for flag, value in (('lead', args.anchor_lead), ('trail', args.anchor_trail)):
+        if value is None:
+            continue
         from pam_pogo_core.phase import anchor_problem
-        why = anchor_problem(1.0, 0.0, args.anchor_window)   # (the gain and debounce: valid)
+        why = anchor_problem(1.0, 0.0, **{flag: value})   # (the gain and debounce: valid)
         if why:
-            ap.error(f'--anchor-window: {why}')
+            ap.error(f'--anchor-{flag}: {why}')
         if args.estimator != 'anchored':
-            ap.error('--anchor-window is the anchored estimator\'s (--estimator anchored)')
+            ap.error(f'--anchor-{flag} is the anchored estimator\'s (--estimator anchored)')
 
     from pam_pogo_core.config import config_dir
     from pam_pogo_core.errors import ConfigError
@@ -860,8 +867,9 @@ def main(argv: list[str]) -> int:
                                     str(resolve(args.scenario).resolve())}
         if args.lateral_balance is not None:
             node_params.setdefault('plant', {})['walker.lateral_balance'] = args.lateral_balance
-        if args.anchor_window is not None:
-            node_params.setdefault('replay', {})['anchor_window'] = args.anchor_window
+        for key in ('anchor_lead', 'anchor_trail'):
+            if getattr(args, key) is not None:
+                node_params.setdefault('replay', {})[key] = getattr(args, key)
     except ConfigError as exc:
         print(f'pam-pogo protocol: {exc}', file=sys.stderr)
         return 2

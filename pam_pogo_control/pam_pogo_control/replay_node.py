@@ -83,7 +83,8 @@ PARAMETER_RULES: dict[str, params.Validator] = {
     'footswitch_period_window': _window,
     'anchor_gain': params.in_range(0.0, 1.0, open_lo=True),
     'heel_debounce_s': params.in_range(0.0, phase.MAX_HEEL_DEBOUNCE_S),
-    'anchor_window': params.in_range(0.0, phase.MAX_ANCHOR_WINDOW, open_hi=True),
+    'anchor_lead': params.in_range(0.0, phase.MAX_ANCHOR_LEAN, open_hi=True),
+    'anchor_trail': params.in_range(0.0, phase.MAX_ANCHOR_LEAN, open_hi=True),
     'shaping_ramp_s': params.in_range(0.0, 10.0),
     'max_amplitude_scale': params.positive,
     'max_offset_m': params.non_negative,
@@ -239,9 +240,11 @@ class ReplayNode(ManagedNode):
           '(between right heel strikes) taken into the walker\'s period')
         d(self, 'heel_debounce_s', 0.08, 'Estimator "anchored": shortest open time before and '
           'closed time after a right heel strike [s] (shorter chatter is no strike)')
-        d(self, 'anchor_window', 0.0, 'Estimator "anchored": eq. (2)\'s estimate held within '
-          'this much of the heel-anchored phase [cycles, 0-0.5; 0: the heel-anchored phase '
-          'alone]')
+        d(self, 'anchor_lead', 0.0, 'Estimator "anchored": how far ahead of the heel-anchored '
+          'phase eq. (2)\'s estimate is kept [cycles, 0-0.5; lead and trail 0: the '
+          'heel-anchored phase alone]')
+        d(self, 'anchor_trail', 0.0, 'Estimator "anchored": how far behind the heel-anchored '
+          'phase eq. (2)\'s estimate is kept [cycles, 0-0.5; 0: never behind the heel]')
         d(self, 'shaping_ramp_s', 1.0, 'A running replay\'s new amplitude_scale / offset is '
           'blended in, and a new reference (the legs\' teach) faded in, over this long [s, '
           '0-10; 0: at once], so the reference and the PD force do not step')

@@ -822,7 +822,7 @@ def replay_settings(p: dict) -> phase.ReplaySettings:
         footswitch_lead_lag=float(p['footswitch_lead_lag']),
         footswitch_period_window=tuple(float(w) for w in p['footswitch_period_window']),
         anchor_gain=float(p['anchor_gain']), heel_debounce_s=float(p['heel_debounce_s']),
-        anchor_window=float(p['anchor_window']),
+        anchor_lead=float(p['anchor_lead']), anchor_trail=float(p['anchor_trail']),
         shaping_ramp_s=float(p['shaping_ramp_s']))
 
 

@@ -46,7 +46,7 @@ from pam_pogo_core.phase.engine import (ESTIMATORS, ReferenceOutput, ReplayEngin
 from pam_pogo_core.phase.mean_trajectory import (FORMAT_VERSION, MIN_SAMPLES, N_STATE, PAM_STATE,
                                                  POGO_STATE, STATE_NAMES, MeanTrajectory,
                                                  MeanTrajectoryError)
-from pam_pogo_core.phase.sync import (MAX_ANCHOR_WINDOW, MAX_HEEL_DEBOUNCE_S, FootswitchSync,
+from pam_pogo_core.phase.sync import (MAX_ANCHOR_LEAN, MAX_HEEL_DEBOUNCE_S, FootswitchSync,
                                       HeelAnchor, HeelRecord, PhaseEstimator, ReplayTimer,
                                       anchor_problem, timer_problem, timing_error)
 from pam_pogo_core.phase.teach import (TeachBuffer, TeachConfig, TeachReport,
@@ -54,7 +54,7 @@ from pam_pogo_core.phase.teach import (TeachBuffer, TeachConfig, TeachReport,
 
 __all__ = [
     'ESTIMATORS', 'FORMAT_VERSION', 'FootswitchSync', 'HeelAnchor', 'HeelRecord', 'LATERAL_AXIS',
-    'MAX_ANCHOR_WINDOW', 'MAX_HEEL_DEBOUNCE_S', 'MIN_SAMPLES',
+    'MAX_ANCHOR_LEAN', 'MAX_HEEL_DEBOUNCE_S', 'MIN_SAMPLES',
     'MeanTrajectory', 'MeanTrajectoryError', 'N_STATE', 'N_TASK', 'OBLIQUITY_AXIS', 'PAM_STATE',
     'POGO_AXES', 'POGO_STATE', 'PhaseEstimator', 'ROTATION_AXIS', 'ReferenceOutput',
     'ReplayEngine', 'ReplaySettings', 'ReplayTimer', 'STATE_NAMES', 'TASK_AXIS_NAMES',

@@ -172,7 +172,7 @@ class ReplaySettings:
         min_speed_ratio, max_speed_ratio: saturation of u, fractions of f0.
         weights: W of eq. (2), 18 values (positions then velocities).
         footswitch_gain, footswitch_lead_lag, footswitch_period_window: see FootswitchSync.
-        anchor_gain, heel_debounce_s, anchor_window: see HeelAnchor (estimator "anchored").
+        anchor_gain, heel_debounce_s, anchor_lead, anchor_trail: see HeelAnchor (estimator "anchored").
         shaping_ramp_s: a running replay's new amplitude scale / offset is blended in, and
             a new reference installed mid-replay faded in, over this long [s] (0: at once),
             so the reference, and the PD force, do not step.
@@ -188,7 +188,8 @@ class ReplaySettings:
     footswitch_period_window: tuple[float, float] = (0.5, 2.0)
     anchor_gain: float = 1.0
     heel_debounce_s: float = 0.08
-    anchor_window: float = 0.0
+    anchor_lead: float = 0.0
+    anchor_trail: float = 0.0
     shaping_ramp_s: float = 1.0
 
 
@@ -220,7 +221,8 @@ class ReplayEngine:
             self.anchor = HeelAnchor(mean.heel_strike_phase, mean.period_s,
                                      gain=settings.anchor_gain,
                                      debounce_s=settings.heel_debounce_s,
-                                     window=settings.anchor_window)
+                                     lead=settings.anchor_lead,
+                                     trail=settings.anchor_trail)
         self.output = ReferenceOutput(mean)
         self.t_est = 0.0
         # The walker's phase by the chosen estimator (what GaitPhase publishes), and whether it

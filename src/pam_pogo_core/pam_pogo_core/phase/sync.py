@@ -273,14 +273,20 @@ class HeelAnchor:
     of milliseconds in swing or stance (glitches) moves nothing. A missed strike leaves the
     estimate running on; the period across it (about 2P) is not taken.
 
-    ``window`` w > 0 keeps eq. (2)'s lean where eq. (2) still sees the walker: the estimate is
-    eq. (2)'s own, held within w of the heel-anchored phase (clipped to its edge beyond). While
-    the person's own motion dominates their body, eq. (2) and the heel timing differ by eq.
-    (2)'s bias (the body's state leans towards the robot's, about 2-3 % of a cycle in (C)) plus
-    the anchor's spread within a stride (the stride-to-stride variability, 2-3 % SD): a window
-    of 0.1 passes that (the eight Table II people but SCI1, seeds 1-3: reached in 2 of 21 runs). A walker whose body the robot moves lets eq. (2) drift without
-    bound (a lost lock: its error SD 20-27 % of a cycle for the weakest), and the window keeps
-    the estimate on the heel's side of it. w = 0: the heel-anchored phase alone.
+    ``lead`` and ``trail`` keep eq. (2)'s lean where eq. (2) still sees the walker: the
+    estimate is eq. (2)'s own, held between ``trail`` behind and ``lead`` ahead of the
+    heel-anchored phase (clipped to that edge beyond). While the person's own motion dominates
+    their body, eq. (2) is ahead of the heel timing by its bias (the body's state pulled
+    towards the replay's, which leads: +2 to +4 % of a cycle for SCI2-5 in (C)) give or take
+    the anchor's spread within a stride (the stride-to-stride variability, 2-3 % SD): a lead of
+    0.1 passes that. A walker whose body the robot moves has eq. (2) read the robot's motion,
+    which comes after the robot's command (the belt's compliance, the body's inertia): eq. (2)
+    falls behind, the timer fed with it slows and the replay with it, and eq. (2) falls further
+    behind (a lost lock: its error SD 20-27 % of a cycle for the weakest, always behind). Such a
+    drift is one-sided, so ``trail`` 0 (the default) never lets the estimate fall behind the
+    heel: SCI1's estimate error SD 1.3 % with the replay 0.7 % ahead of him, against 3.0 % and
+    6.7 % behind with a trail as wide as the lead. ``lead`` = ``trail`` = 0: the heel-anchored
+    phase alone.
 
     Args:
         heel_strike_phase: T_hs, the reference's mean phase of the right heel strike [1].
@@ -289,16 +295,17 @@ class HeelAnchor:
         debounce_s: shortest open time before and closed time after a heel strike [s].
         period_ratio: a period between strikes off P by more than this factor (either way) is
             not taken (a missed strike, a stumble).
-        window: how far eq. (2)'s estimate may stray from the heel-anchored phase [1 cycle],
-            [0, 0.5); 0: not used.
+        lead: how far ahead of the heel-anchored phase eq. (2)'s estimate may be [1 cycle],
+            [0, 0.5).
+        trail: how far behind it eq. (2)'s estimate may be [1 cycle], [0, 0.5).
     """
 
     def __init__(self, heel_strike_phase: float, period_s: float, *, gain: float = 1.0,
                  debounce_s: float = 0.08, period_ratio: float = 1.5,
-                 window: float = 0.0) -> None:
+                 lead: float = 0.0, trail: float = 0.0) -> None:
         if not math.isfinite(heel_strike_phase) or not 0 <= heel_strike_phase < 1:
             raise ValueError('the reference has no heel-strike phase (taught without footswitches?)')
-        check = anchor_problem(gain, debounce_s, window)
+        check = anchor_problem(gain, debounce_s, lead, trail)
         if check:
             raise ValueError(check)
         if not (math.isfinite(period_s) and period_s > 0 and period_ratio > 1):
@@ -308,7 +315,8 @@ class HeelAnchor:
         self.gain = float(gain)
         self.debounce_s = float(debounce_s)
         self.period_ratio = float(period_ratio)
-        self.window = float(window)
+        self.lead = float(lead)
+        self.trail = float(trail)
         self.reset()
 
     @property
@@ -358,32 +366,34 @@ class HeelAnchor:
         return False
 
     def phase(self, t: float, t_state: float) -> float:
-        """The walker's phase at time ``t`` in [0, 1): heel-anchored, or eq. (2)'s
-        ``t_state`` held within :attr:`window` of it; ``t_state`` before the first strike."""
+        """The walker's phase at time ``t`` in [0, 1): heel-anchored, with eq. (2)'s
+        ``t_state`` kept where it is within :attr:`trail` behind and :attr:`lead` ahead of it;
+        ``t_state`` before the first strike."""
         r = self.record
         if not r.strikes:
             return t_state
         anchored = (self.heel_strike_phase + (t - r.strike_t) / r.period_s) % 1.0
-        w = self.window
-        if w <= 0.0:
+        if self.lead <= 0.0 and self.trail <= 0.0:
             return anchored
         lean = timing_error(t_state, anchored)
-        return (anchored + min(max(lean, -w), w)) % 1.0
+        return (anchored + min(max(lean, -self.trail), self.lead)) % 1.0
 
 
 #: Longest heel debounce [s]: a switch must close and open within a stride (over 0.5 Hz).
 MAX_HEEL_DEBOUNCE_S = 1.0
-#: The anchor window's bound (open) [cycle]: half a cycle either way is no window at all.
-MAX_ANCHOR_WINDOW = 0.5
+#: The bound (open) of an anchor's lead and trail [cycle]: half a cycle is no bound at all.
+MAX_ANCHOR_LEAN = 0.5
 
 
-def anchor_problem(gain: float, debounce_s: float, window: float = 0.0) -> str | None:
+def anchor_problem(gain: float, debounce_s: float, lead: float = 0.0,
+                   trail: float = 0.0) -> str | None:
     """Why these heel-anchor settings are unusable, or None (the replay node's parameter rules
     use the same bounds)."""
     if not (math.isfinite(gain) and 0.0 < gain <= 1.0):
         return f'anchor gain must be in (0, 1], got {gain}'
     if not (math.isfinite(debounce_s) and 0.0 <= debounce_s <= MAX_HEEL_DEBOUNCE_S):
         return f'heel debounce must be in [0, {MAX_HEEL_DEBOUNCE_S:g}] s, got {debounce_s}'
-    if not (math.isfinite(window) and 0.0 <= window < MAX_ANCHOR_WINDOW):
-        return f'anchor window must be in [0, {MAX_ANCHOR_WINDOW:g}) of a cycle, got {window}'
+    for name, value in (('lead', lead), ('trail', trail)):
+        if not (math.isfinite(value) and 0.0 <= value < MAX_ANCHOR_LEAN):
+            return f'anchor {name} must be in [0, {MAX_ANCHOR_LEAN:g}) of a cycle, got {value}'
     return None
