@@ -534,9 +534,9 @@ def test_anchored_replay_holds_a_walker_whose_body_the_robot_moves(taught):
     """The robot moves the body entirely (its state is the reference at T_rep), the walker keeps
     their own 1.0 Hz against the taught 0.9: eq. (2) reads the robot, its error stays near 0
     and the replay runs off at f0; anchored at the heel strikes it follows the walker; with an
-    anchor lead and trail, eq. (2)'s reading of the robot is kept to the trail's edge, and the replay
-    stays that close to the walker; with no trail (the default) it is not let behind the heel
-    at all."""
+    anchor lead and trail, eq. (2)'s reading of the robot is kept to the trail's edge, and the
+    replay stays that close to the walker; with no trail (the default) it is not let behind
+    the heel at all."""
     mean, _ = taught
     ref_pos, ref_vel = np.empty(9), np.empty(9)
     lags = {}

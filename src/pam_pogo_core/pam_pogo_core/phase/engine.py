@@ -172,7 +172,8 @@ class ReplaySettings:
         min_speed_ratio, max_speed_ratio: saturation of u, fractions of f0.
         weights: W of eq. (2), 18 values (positions then velocities).
         footswitch_gain, footswitch_lead_lag, footswitch_period_window: see FootswitchSync.
-        anchor_gain, heel_debounce_s, anchor_lead, anchor_trail: see HeelAnchor (estimator "anchored").
+        anchor_gain, heel_debounce_s, anchor_lead, anchor_trail: see HeelAnchor (estimator
+            "anchored").
         shaping_ramp_s: a running replay's new amplitude scale / offset is blended in, and
             a new reference installed mid-replay faded in, over this long [s] (0: at once),
             so the reference, and the PD force, do not step.
