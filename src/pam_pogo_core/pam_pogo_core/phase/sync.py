@@ -273,21 +273,22 @@ class HeelAnchor:
     of milliseconds in swing or stance (glitches) moves nothing. A missed strike leaves the
     estimate running on; the period across it (about 2P) is not taken.
 
-    ``lead`` and ``trail`` keep eq. (2)'s lean where eq. (2) still sees the walker: the
-    estimate is eq. (2)'s own, held between ``trail`` behind and ``lead`` ahead of the
-    heel-anchored phase (clipped to that edge beyond). While the person's own motion dominates
-    their body, eq. (2) is ahead of the heel timing by its bias (the body's state pulled
-    towards the replay's, which leads: +2 to +3.5 % of a cycle for SCI2-5 in (C)) give or take
-    the anchor's spread within a stride (the stride-to-stride variability, 2-3 % SD): a lead of
-    0.1 passes that. A walker whose body the robot moves has eq. (2) read the robot's motion,
-    which comes after the robot's command (the belt's compliance, the body's inertia): eq. (2)
-    falls behind, the timer fed with it slows and the replay with it, and eq. (2) falls further
-    behind (a lost lock: its error SD 20-27 % of a cycle for the weakest; held by a symmetric
-    window, it sits at the trailing edge). Such a drift is one-sided, so ``trail`` 0 (the default) never lets the estimate fall behind the
-    heel: with a lead of 0.1, SCI1's estimate error SD 1.3-2.7 % and the replay -0.4 to +1.7 %
-    of a cycle ahead of him (seeds 1-3), against 2.7-3.3 % and 4.5-7.6 % behind with a trail as
-    wide as the lead; but clipping a held walker's eq. (2) whenever the heel's own spread puts
-    it behind moves their estimate ahead as well (ARCHITECTURE "The anchor window").
+    ``lead`` and ``trail`` keep eq. (2)'s lean where eq. (2) still sees the walker: the estimate
+    is eq. (2)'s own, held between ``trail`` behind and ``lead`` ahead of the heel-anchored
+    phase (clipped to that edge beyond). While the person's own motion dominates their body, eq.
+    (2) is ahead of the heel timing by its bias (the body's state pulled towards the replay's,
+    which leads: +2 to +3.5 % of a cycle for SCI2-5 in (C)) give or take the anchor's spread
+    within a stride (the stride-to-stride variability, 2-3 % SD): a lead of 0.1 passes that. A
+    walker whose body the robot moves has eq. (2) read the robot's motion, which comes after the
+    robot's command (the belt's compliance, the body's inertia): eq. (2) falls behind, the timer
+    fed with it slows and the replay with it, and eq. (2) falls further behind (a lost lock: its
+    error SD 20-27 % of a cycle for the weakest; held by a symmetric window, it sits at the
+    trailing edge). Such a drift is one-sided, so ``trail`` 0 (the default) never lets the
+    estimate fall behind the heel: with a lead of 0.1, SCI1's estimate error SD 1.3-2.7 % and
+    the replay -0.4 to +1.7 % of a cycle ahead of him (seeds 1-3), against 2.7-3.3 % and 4.5-7.6
+    % behind with a trail as wide as the lead; but clipping a held walker's eq. (2) whenever the
+    heel's own spread puts it behind moves their estimate ahead as well (ARCHITECTURE "The
+    anchor window").
     ``lead`` = ``trail`` = 0: the heel-anchored phase alone.
 
     Args:
