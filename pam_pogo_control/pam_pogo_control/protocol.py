@@ -801,9 +801,10 @@ def main(argv: list[str]) -> int:
                          'phase, so eq. (2) leads while it sees the walker (default: the replay '
                          'node\'s anchor_lead, 0)')
     ap.add_argument('--anchor-trail', type=float, default=None, metavar='T',
-                    help='with --estimator anchored: ... and up to T behind it (default: the '
-                         'replay node\'s anchor_trail, 0: never behind the heel; lead and '
-                         'trail 0: the heel-anchored phase alone)')
+                    help='with --estimator anchored: eq. (2)\'s estimate kept where it is up to '
+                         'T behind the heel-anchored phase (default: the replay node\'s '
+                         'anchor_trail, 0: never behind it; lead and trail 0: the heel-anchored '
+                         'phase alone)')
     ap.add_argument('--scenario', default=None, metavar='PATH',
                     help='walker events (fatigue, trips; config/scenarios/*.yaml or a path), '
                          'timed from the start of the session')
