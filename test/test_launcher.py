@@ -13,6 +13,7 @@ import yaml
 from pam_pogo_common.launcher import BringUpError, Graph, NodeSpec, find_executable, load_graph
 from pam_pogo_core import bag
 from pam_pogo_core.errors import ConfigError
+from pam_pogo_core.timing import SAMPLE_PERIOD_NS, stamp_ns
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -249,12 +250,23 @@ def test_full_graph_up_then_sigint_every_node_exits_0_within_2_s_and_the_bag_rea
     assert len(bags) == 1, bags
     with AnyReader([bags[0]]) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
+        steps: dict[str, set[int]] = {'/clock': set(), '/pam/cylinder_states': set()}
+        wanted = [c for c in reader.connections if c.topic in steps]
+        for conn, _, raw in reader.messages(connections=wanted):
+            msg = reader.deserialize(raw, conn.msgtype)
+            stamp = msg.clock if conn.topic == '/clock' else msg.header.stamp
+            steps[conn.topic].add(stamp_ns(stamp) // SAMPLE_PERIOD_NS)
     # The loop ran (lockstep: how many steps 2 s hold depends on the machine's load, not a
-    # rate to assert) and the recorder kept every step's sample: each step publishes its
-    # /clock and its cylinder states, the stop may cut between the two.
-    steps = counts.get('/pam/cylinder_states', 0)
-    assert steps >= 10, counts
-    assert abs(steps - counts.get('/clock', 0)) <= 2, counts
+    # rate to assert) and the recorder kept every step's sample from the loop's start (it is
+    # active, its subscriptions matched, before the controller starts the loop): each step
+    # publishes its /clock and its cylinder states, the stop may cut between the two. Step
+    # counts, not message counts: the plant re-publishes step 0 until the loop answers it, and
+    # one subscription matching before the other takes one more of those copies.
+    clock, states = (sorted(steps[t]) for t in ('/clock', '/pam/cylinder_states'))
+    assert len(states) >= 10, counts
+    for got in (clock, states):
+        assert got[0] <= 1 and got == list(range(got[0], got[-1] + 1)), (got[:5], counts)
+    assert abs(clock[-1] - states[-1]) <= 1, (clock[-3:], states[-3:])
     missed = json.loads(bag.read_metadata(bags[0])['custom_data']['missed_counts'])
     assert missed == {}, missed
 
