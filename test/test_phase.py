@@ -422,11 +422,15 @@ def _heel_walk(duration_s: float, *, bias, chatter_hz: float = 0.0, seed: int = 
     return t, truth, closed, (truth + bias(t)) % 1.0
 
 
-def _anchored_errors(t, truth, closed, t_state, period_s=1.0, **kw):
+def _anchored_errors(t, truth, closed, t_state, period_s=1.0, strikes=None, **kw):
+    """The anchored estimate's error against the true phase; ``strikes`` (an array), if given,
+    is set True at the samples a heel strike was confirmed."""
     anchor = phase.HeelAnchor(HEEL_PHASE, period_s, **kw)
     out = np.empty(t.size)
     for i in range(t.size):
-        anchor.update(t[i], closed[i])
+        struck = anchor.update(t[i], closed[i])
+        if strikes is not None:
+            strikes[i] = struck
         out[i] = phase.timing_error(anchor.phase(t[i], t_state[i]), truth[i])
     return out, anchor
 
@@ -448,13 +452,15 @@ def test_heel_anchor_follows_the_walker_where_the_state_reads_the_robot():
 
 
 def test_heel_anchor_lead_and_trail_keep_eq_2_near_the_heel_and_clip_it_beyond():
-    """lead L, trail T: eq. (2)'s estimate where it is within L ahead of and T behind the
-    heel-anchored phase (its lean kept), that edge where it strays further (the body read as
-    the robot's); T 0 (the default): never behind the heel."""
-    def errors(bias, **kw):
+    """lead L, trail T: a stride whose strike finds eq. (2) within L ahead of and T behind the
+    heel-anchored phase is eq. (2)'s own; one that finds it further (the body read as the
+    robot's) is kept within that window about the heel; T 0 (the default): such a stride is
+    never behind the heel."""
+    def errors(bias, strikes=False, **kw):
         t, truth, closed, t_state = _heel_walk(30.0, bias=bias)
-        err, _ = _anchored_errors(t, truth, closed, t_state, **kw)
-        return err[t > 3.0]
+        struck = np.zeros(t.size, bool)
+        err, _ = _anchored_errors(t, truth, closed, t_state, strikes=struck, **kw)
+        return (err[t > 3.0], struck[t > 3.0]) if strikes else err[t > 3.0]
 
     def const(b):
         return lambda t: np.full_like(t, b)
@@ -470,15 +476,41 @@ def test_heel_anchor_lead_and_trail_keep_eq_2_near_the_heel_and_clip_it_beyond()
         lost = errors(const(bias), lead=0.1, trail=0.05)
         assert lost.mean() == pytest.approx(0.1 if bias > 0 else -0.05, abs=0.005)
         assert lost.std() < 0.005
-    # Wandering across the edges: never further ahead than the lead, behind than the trail.
-    wander = errors(lambda t: 0.2 * np.sin(0.5 * t), lead=0.1, trail=0.1)
-    assert np.abs(wander).max() < 0.1 + 0.01 and wander.std() > 0.03
-    ahead = errors(lambda t: 0.2 * np.sin(0.5 * t), lead=0.1)
-    assert ahead.min() > -0.01 and ahead.max() < 0.1 + 0.01 and ahead.std() > 0.03
+    # Wandering across the edges (by up to 0.1 cycle/s): at each strike never further ahead
+    # than the lead, behind than the trail; a stride begun inside is eq. (2)'s, at most the
+    # wander over a stride (0.95 s) beyond the edge by its end.
+    wander, struck = errors(lambda t: 0.2 * np.sin(0.5 * t), strikes=True, lead=0.1, trail=0.1)
+    assert struck.sum() > 20 and np.abs(wander[struck]).max() < 0.1 + 0.01
+    assert np.abs(wander).max() < 0.1 + 0.1 / 1.05 + 0.01 and wander.std() > 0.03
+    ahead, struck = errors(lambda t: 0.2 * np.sin(0.5 * t), strikes=True, lead=0.1)
+    assert ahead[struck].min() > -0.01 and ahead[struck].max() < 0.1 + 0.01
+    assert ahead.std() > 0.03
     for name in ('lead', 'trail'):
         for value in (-0.1, 0.5, float('nan')):
             with pytest.raises(ValueError, match=f'anchor {name} must be in'):
                 phase.HeelAnchor(HEEL_PHASE, 1.0, **{name: value})
+
+
+def test_heel_anchor_leaves_a_walker_eq_2_sees_to_eq_2_despite_the_heels_spread():
+    """A walker eq. (2) sees (its estimate 0.02 ahead of them, their own motion pulled toward a
+    leading replay) whose stride period varies by 3 % from stride to stride: the heel-anchored
+    phase is right at each strike and off by dead reckoning after it, often further ahead than
+    eq. (2). With a lead of 0.1 and no trail the estimate is eq. (2)'s throughout: the anchor's
+    own error shifts nothing (a clip against it at every sample would move it ahead)."""
+    rng = np.random.default_rng(5)
+    per_stride = 1.05 * (1.0 + 0.03 * rng.standard_normal(80))
+    t, truth, closed, t_state = _heel_walk(
+        60.0, bias=lambda t: np.full_like(t, 0.02),
+        cadence_hz=lambda t: per_stride[(t * 1.05).astype(int)])
+    heel, _ = _anchored_errors(t, truth, closed, t_state, period_s=1 / 1.05)
+    err, anchor = _anchored_errors(t, truth, closed, t_state, period_s=1 / 1.05, lead=0.1)
+    tail = t > 3.0
+    ahead = (heel[tail] > 0.02).mean()
+    print(f'the heel alone ahead of eq. (2) {ahead:.0%} of the time (error SD '
+          f'{heel[tail].std():.4f}); anchored with a lead: error {err[tail].mean():.4f} '
+          f'SD {err[tail].std():.5f}, strikes {anchor.strikes}')
+    assert ahead > 0.05 and heel[tail].std() > 0.005
+    assert np.abs(err[tail] - 0.02).max() < 1e-9 and anchor.strikes > 50
 
 
 def test_heel_anchor_ignores_chatter_and_starts_as_eq_2():

@@ -252,6 +252,8 @@ class HeelRecord:
     opened_at: float = math.nan      # last falling edge [s]
     edge_t: float = math.nan         # pending rising edge [s]
     pending: bool = False            # that edge may still be a strike
+    trusted: bool = False            # eq. (2) within the window at the last strike
+    judged: int = 0                  # the strike that was judged at (0: none since a reset)
 
 
 class HeelAnchor:
@@ -273,22 +275,24 @@ class HeelAnchor:
     of milliseconds in swing or stance (glitches) moves nothing. A missed strike leaves the
     estimate running on; the period across it (about 2P) is not taken.
 
-    ``lead`` and ``trail`` keep eq. (2)'s lean where eq. (2) still sees the walker: the estimate
-    is eq. (2)'s own, held between ``trail`` behind and ``lead`` ahead of the heel-anchored
-    phase (clipped to that edge beyond). While the person's own motion dominates their body, eq.
-    (2) is ahead of the heel timing by its bias (the body's state pulled towards the replay's,
-    which leads: +2 to +3.5 % of a cycle for SCI2-5 in (C)) give or take the anchor's spread
-    within a stride (the stride-to-stride variability, 2-3 % SD): a lead of 0.1 passes that. A
-    walker whose body the robot moves has eq. (2) read the robot's motion, which comes after the
-    robot's command (the belt's compliance, the body's inertia): eq. (2) falls behind, the timer
-    fed with it slows and the replay with it, and eq. (2) falls further behind (a lost lock: its
-    error SD 20-27 % of a cycle for the weakest; held by a symmetric window, it sits at the
-    trailing edge). Such a drift is one-sided, so ``trail`` 0 (the default) never lets the
-    estimate fall behind the heel: with a lead of 0.1, SCI1's estimate error SD 1.3-2.7 % and
-    the replay -0.4 to +1.7 % of a cycle ahead of him (seeds 1-3), against 2.7-3.3 % and 4.5-7.6
-    % behind with a trail as wide as the lead; but clipping a held walker's eq. (2) whenever the
-    heel's own spread puts it behind moves their estimate ahead as well (ARCHITECTURE "The
-    anchor window").
+    ``lead`` and ``trail`` keep eq. (2) where it still sees the walker. The heel-anchored phase
+    is the walker's own at a strike; after it, it is dead reckoning, off by the walker's
+    stride-to-stride variability by the stride's end. So eq. (2) is judged where the anchor is
+    right, at each confirmed strike: if its lean on the heel there is within ``trail`` behind
+    and ``lead`` ahead, the stride's estimate is eq. (2)'s own; if not, for that stride it is
+    eq. (2)'s kept within the window about the heel-anchored phase (clipped to the edge
+    beyond). While the person's own motion dominates their body, eq. (2) is ahead of the heel
+    timing by its bias (the body's state pulled towards the replay's, which leads: +2 to +3.5 %
+    of a cycle for SCI2-5 in (C)): a lead of 0.1 passes that. A walker whose body the robot
+    moves has eq. (2) read the robot's motion, which comes after the robot's command (the belt's
+    compliance, the body's inertia): eq. (2) falls behind, the timer fed with it slows and the
+    replay with it, and eq. (2) falls further behind (a lost lock: its error SD 20-27 % of a
+    cycle for the weakest). Such a drift is one-sided, so ``trail`` 0 (the default) never lets
+    such a stride's estimate behind the heel. Clipping at every sample instead (until stop 50)
+    takes the later of the two estimates whenever they disagree, and the anchor's own error
+    after a strike then moves a held walker's estimate ahead, the unimpaired's most (their eq.
+    (2) is right): ARCHITECTURE "The anchor window". New bounds (:meth:`continue_from`) judge
+    from the next strike.
     ``lead`` = ``trail`` = 0: the heel-anchored phase alone.
 
     Args:
@@ -369,9 +373,9 @@ class HeelAnchor:
         return False
 
     def phase(self, t: float, t_state: float) -> float:
-        """The walker's phase at time ``t`` in [0, 1): heel-anchored, with eq. (2)'s
-        ``t_state`` kept where it is within :attr:`trail` behind and :attr:`lead` ahead of it;
-        ``t_state`` before the first strike."""
+        """The walker's phase at time ``t`` in [0, 1): heel-anchored (:attr:`lead` and
+        :attr:`trail` 0), or eq. (2)'s ``t_state``, kept within the window about the heel when
+        it was outside it at the last strike; ``t_state`` before the first strike."""
         r = self.record
         if not r.strikes:
             return t_state
@@ -379,6 +383,11 @@ class HeelAnchor:
         if self.lead <= 0.0 and self.trail <= 0.0:
             return anchored
         lean = timing_error(t_state, anchored)
+        if r.judged != r.strikes:           # the first sample since a strike was confirmed
+            r.judged = r.strikes
+            r.trusted = -self.trail <= lean <= self.lead
+        if r.trusted:
+            return t_state
         return (anchored + min(max(lean, -self.trail), self.lead)) % 1.0
 
 
