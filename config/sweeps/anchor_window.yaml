@@ -1,8 +1,9 @@
 # pam-pogo sweep: the anchored estimator on the 50 drawn people of lateral_balance.yaml (same
-# seed and draw; ARCHITECTURE "Phase estimators", "The anchor window"): eq. (2)'s estimate kept
-# up to 0.1 of a cycle ahead of the walker's own heel timing and never behind it (trail 0, the
-# default), or up to 0.1 either way (stop 49's symmetric window). eq. (2) itself, the default,
-# is lateral_balance.yaml's impedance setting. Format: pam_pogo_control/sweep.py. About 35 min
+# seed and draw; ARCHITECTURE "Phase estimators", "The anchor window"): a stride is eq. (2)'s
+# where its heel strike finds eq. (2)'s estimate up to 0.1 of a cycle ahead of the walker's own
+# heel timing and not behind it (trail 0, the default), or up to 0.1 either way (a symmetric
+# window); a stride that finds it beyond is kept within the window about the heel. eq. (2)
+# itself, the default, is lateral_balance.yaml's impedance setting. Format: pam_pogo_control/sweep.py. About 35 min
 # per setting on two cores.
 out: sweeps/anchor_window
 seed: 23

@@ -253,7 +253,8 @@ class HeelRecord:
     edge_t: float = math.nan         # pending rising edge [s]
     pending: bool = False            # that edge may still be a strike
     trusted: bool = False            # eq. (2) within the window at the last strike
-    judged: int = 0                  # the strike that was judged at (0: none since a reset)
+    judged: int = 0                  # the strike judged last (0: none since a reset); a stride
+                                     # begun before the estimator was chosen: at its first sample
 
 
 class HeelAnchor:
