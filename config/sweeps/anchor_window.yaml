@@ -3,8 +3,8 @@
 # where its heel strike finds eq. (2)'s estimate up to 0.1 of a cycle ahead of the walker's own
 # heel timing and not behind it (trail 0, the default), or up to 0.1 either way (a symmetric
 # window); a stride that finds it beyond is kept within the window about the heel. eq. (2)
-# itself, the default, is lateral_balance.yaml's impedance setting. Format: pam_pogo_control/sweep.py. About 35 min
-# per setting on two cores.
+# itself, the default, is lateral_balance.yaml's impedance setting. Format:
+# pam_pogo_control/sweep.py. About 40 min per setting on two cores.
 out: sweeps/anchor_window
 seed: 23
 population:

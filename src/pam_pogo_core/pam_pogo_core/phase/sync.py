@@ -289,11 +289,11 @@ class HeelAnchor:
     compliance, the body's inertia): eq. (2) falls behind, the timer fed with it slows and the
     replay with it, and eq. (2) falls further behind (a lost lock: its error SD 20-27 % of a
     cycle for the weakest). Such a drift is one-sided, so ``trail`` 0 (the default) never lets
-    such a stride's estimate behind the heel. Clipping at every sample instead (until stop 50)
-    takes the later of the two estimates whenever they disagree, and the anchor's own error
-    after a strike then moves a held walker's estimate ahead, the unimpaired's most (their eq.
-    (2) is right): ARCHITECTURE "The anchor window". New bounds (:meth:`continue_from`) judge
-    from the next strike.
+    such a stride's estimate behind the heel. Clipping at every sample instead (this option's
+    first rule) takes the later of the two estimates whenever they disagree, and the anchor's
+    own error after a strike then moves a held walker's estimate ahead, the unimpaired's most
+    (their eq. (2) is right): ARCHITECTURE "The anchor window". New bounds
+    (:meth:`continue_from`) judge from the next strike.
     ``lead`` = ``trail`` = 0: the heel-anchored phase alone.
 
     Args:
