@@ -820,10 +820,10 @@ def main(argv: list[str]) -> int:
         ap.error('--engine inprocess is lockstep only (it has no wall clock to keep)')
     if args.engine == 'inprocess' and args.graph != 'graph.yaml':
         ap.error('--graph is the graph engine\'s (the in-process runner has no processes)')
+    from pam_pogo_core.phase import anchor_problem
     for flag, value in (('lead', args.anchor_lead), ('trail', args.anchor_trail)):
         if value is None:
             continue
-        from pam_pogo_core.phase import anchor_problem
         why = anchor_problem(1.0, 0.0, **{flag: value})   # (the gain and debounce: valid)
         if why:
             ap.error(f'--anchor-{flag}: {why}')

@@ -44,6 +44,7 @@ import bisect
 import datetime
 import importlib
 import json
+import math
 import os
 import subprocess
 import sys
@@ -406,7 +407,7 @@ class RecorderNode(ManagedNode):
         self._received.setdefault(topic, 0)
 
     # -- the hot path: bytes in, bytes out --
-    def _drain(self, until_ns: int | None = None) -> None:
+    def _drain(self, until_ns: float = math.inf) -> None:
         """Take what every stream has queued and record it, each sample at its log time.
 
         With sim time a sample is stamped with the sim time of the newest ``/clock`` received
@@ -441,7 +442,7 @@ class RecorderNode(ManagedNode):
                 if got is None:
                     break
                 received_ns = int(got[1]['received_timestamp'])
-                if until_ns is not None and received_ns > until_ns:
+                if received_ns > until_ns:
                     continue
                 self._count(topic, got[1])
                 taken.append((topic, got[0], received_ns))
@@ -452,7 +453,7 @@ class RecorderNode(ManagedNode):
                     break
                 data, info = got
                 received_ns = int(info['received_timestamp'])
-                if until_ns is not None and received_ns > until_ns:
+                if received_ns > until_ns:
                     continue
                 self._count(names.CLOCK, info)
                 recv_ns.append(received_ns)
