@@ -217,6 +217,29 @@ def test_pam_pogo_up_starts_and_stops_cleanly(tmp_path, domain_id):
 
 
 @pytest.mark.graph
+def test_ctrl_c_during_the_bring_up_stops_what_was_started(tmp_path, domain_id):
+    """SIGINT while a node's activation waits for its inputs (none come): the bring-up is
+    abandoned at its next wait, every node started is stopped on its own SIGINT, status 0."""
+    proc = _up(tmp_path, domain_id, '--only', 'kinematics,controller',
+               '--param', 'kinematics.activate_timeout_s=60.0')
+    try:
+        deadline = time.monotonic() + 60
+        log = tmp_path / 'kinematics.log'
+        while time.monotonic() < deadline and proc.poll() is None and not (
+                log.exists() and 'kinematics configured' in log.read_text()):
+            time.sleep(0.1)
+        time.sleep(1.0)                 # the manager waits on the activation now
+        assert proc.poll() is None
+    finally:
+        os.killpg(proc.pid, signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+    assert 'SIGINT during the bring-up: stopping what was started' in out, out
+    assert 'graph ready' not in out and 'Traceback' not in out, out
+    assert 'stopped (kinematics=0, controller=0)' in out, out
+    assert proc.returncode == 0, out
+
+
+@pytest.mark.graph
 # Wall-clock bound on a recording graph: a second test file beside it writing its bags (the
 # protocol tests write hundreds of MB) stalls the recorder's writes and fsyncs at its stop (a
 # fresh clone: recorder 2.23 s; dd writing beside it: the whole stop 0.6-1.0 -> 1.2-1.9 s; with

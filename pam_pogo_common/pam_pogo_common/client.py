@@ -13,6 +13,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from pam_pogo_common.executor import NeverRun, taker
+from pam_pogo_common.stop_signals import pause
 
 InvalidHandle = _rclpy.InvalidHandle
 
@@ -95,7 +96,7 @@ class BackgroundNode:
             value = predicate()
             if value:
                 return value
-            time.sleep(0.01)
+            pause(0.01)
         raise TimeoutError(f'timed out after {timeout} s waiting for {what}')
 
     def latest(self, msg_type: Any, topic: str, qos: Any) -> Latest:

@@ -21,6 +21,7 @@ import time
 from typing import Any, Callable
 
 from pam_pogo_common.client import BackgroundNode
+from pam_pogo_common.stop_signals import pause
 
 _ERROR = 40            # rcl_interfaces/Log level ERROR
 _POLL_S = 0.01
@@ -156,7 +157,7 @@ class LifecycleManager:
                 raise BringUpError(sub, 'ready barrier', f'{topic} from {pub} not matched '
                                    f'within {timeout_s} s')
             self._check_alive()
-            time.sleep(_POLL_S)
+            pause(_POLL_S)
         if not lockstep:
             return
         self.watch_clock()
@@ -165,7 +166,7 @@ class LifecycleManager:
                 raise BringUpError('plant', 'ready barrier', 'the lockstep loop did not close '
                                    f'(no /clock past step 0 within {timeout_s} s)')
             self._check_alive()
-            time.sleep(_POLL_S)
+            pause(_POLL_S)
 
     def wait_gone(self, name: str, timeout_s: float = 10.0) -> bool:
         """Until no node ``name`` is in the graph (a killed process stays in it for the DDS
@@ -180,7 +181,7 @@ class LifecycleManager:
         deadline = time.monotonic() + window_s
         found = self._in_graph(set(names))
         while not found and time.monotonic() < deadline:
-            time.sleep(0.05)
+            pause(0.05)
             found = self._in_graph(set(names))
         left = self._still_there(found, lease_s)
         return [n for n in names if n in left]
@@ -196,7 +197,7 @@ class LifecycleManager:
         deadline = time.monotonic() + timeout_s
         present = self._in_graph(names)
         while present and time.monotonic() <= deadline:
-            time.sleep(0.05)
+            pause(0.05)
             present = self._in_graph(names)
         return present
 
@@ -232,7 +233,7 @@ class LifecycleManager:
                 raise BringUpError('plant', 'activate', "the plant's /clock writer was not "
                                    f'matched by the lifecycle manager within {timeout_s} s')
             self._check_alive()
-            time.sleep(_POLL_S)
+            pause(_POLL_S)
 
     def _clock_moved(self) -> bool:
         if not self._clock_advanced and self._clock_sub is not None:
@@ -261,7 +262,7 @@ class LifecycleManager:
             if time.monotonic() > deadline:
                 raise BringUpError(name, 'start', f'no lifecycle service /{name}/change_state '
                                    f'within {timeout_s} s (is it a managed node?)')
-            time.sleep(_POLL_S)
+            pause(_POLL_S)
 
     def _call(self, name: str, what: str, client: Any, request: Any, timeout_s: float, *,
               required: bool = True) -> Any:
@@ -279,7 +280,7 @@ class LifecycleManager:
                 if not required:
                     return None
                 raise BringUpError(name, what, f'no answer within {timeout_s} s')
-            time.sleep(_POLL_S)
+            pause(_POLL_S)
         return future.result()
 
     def _reason(self, name: str, wait_s: float = 1.0) -> str:
@@ -287,7 +288,7 @@ class LifecycleManager:
         for ``wait_s``), else the newest error line of its log (written before it answered)."""
         deadline = time.monotonic() + wait_s
         while name not in self._errors and time.monotonic() < deadline:
-            time.sleep(_POLL_S)
+            pause(_POLL_S)
         if name in self._errors:
             return self._errors[name]
         tail = self._log_tail(name)

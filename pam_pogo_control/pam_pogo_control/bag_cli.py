@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from pam_pogo_common.stop_signals import StopSignals, checkpoint, pause
 from pam_pogo_control.progress import analyze_bar
 from pam_pogo_core import analysis, bag
 from pam_pogo_core import topics as names
@@ -58,7 +59,7 @@ def _sleep_until(deadline: float) -> None:
         left = deadline - time.monotonic()
         if left <= 0:
             return
-        time.sleep(min(left, 0.05))
+        pause(min(left, 0.05))
 
 
 def play(path: Path | str, *, rate: float = 1.0, topics: list[str] | None = None,
@@ -114,12 +115,13 @@ def play(path: Path | str, *, rate: float = 1.0, topics: list[str] | None = None
         clock_msg = Clock()
         log(f'playing {path}: {len(selected)} topics, {reader.message_count} messages, '
             f'rate {rate:g}{", generated /clock" if generate_clock else ""}')
-        time.sleep(max(0.0, delay_s))           # let subscribers discover the publishers
+        pause(max(0.0, delay_s))                # let subscribers discover the publishers
         while True:
             t0_bag = reader.start_ns
             t0_wall = time.monotonic()
             next_clock = t0_wall
             for m in reader.messages(topics=selected):
+                checkpoint()                        # Ctrl-C, when no message waits
                 target = t0_wall + (m.log_time_ns - t0_bag) * 1e-9 / rate
                 if clock_pub is not None:
                     while next_clock <= target:
@@ -158,8 +160,9 @@ def play_main(argv: list[str]) -> int:
     ap.add_argument('--domain-id', type=int, default=None, help='ROS_DOMAIN_ID')
     args = ap.parse_args(argv)
     try:
-        counts = play(args.bag, rate=args.rate, topics=args.topics, loop=args.loop,
-                      clock_hz=args.clock_hz, delay_s=args.delay, domain_id=args.domain_id)
+        with StopSignals():     # Ctrl-C taken between messages, never inside a publish
+            counts = play(args.bag, rate=args.rate, topics=args.topics, loop=args.loop,
+                          clock_hz=args.clock_hz, delay_s=args.delay, domain_id=args.domain_id)
     except BagError as exc:
         return _err('pam-pogo play', str(exc))
     except KeyboardInterrupt:

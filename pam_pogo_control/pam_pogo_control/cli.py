@@ -17,9 +17,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
-import signal
 import sys
 import time
+from typing import Any
 
 # subcommand -> (module, function, one-line help); modules are imported only when used, so
 # `pam-pogo up` starts fast and a broken optional piece does not break the others.
@@ -43,7 +43,8 @@ def _default_domain() -> int | None:
 def up_main(argv: list[str]) -> int:
     """``pam-pogo up``: start the graph, bring it up (lifecycle), watch it, stop it cleanly
     on Ctrl-C or SIGTERM."""
-    from pam_pogo_common.launcher import BringUpError, load_graph
+    from pam_pogo_common.launcher import load_graph
+    from pam_pogo_common.stop_signals import StopSignals
     from pam_pogo_core.errors import ConfigError
 
     ap = argparse.ArgumentParser(prog='pam-pogo up', description=up_main.__doc__)
@@ -80,25 +81,26 @@ def up_main(argv: list[str]) -> int:
     print(f'pam-pogo up: starting {", ".join(graph.nodes)} on ROS_DOMAIN_ID={graph.domain_id} '
           f'({graph.time_mode}, discovery {graph.discovery_range}); Ctrl-C stops them all',
           flush=True)
-    stopping = {'flag': False, 'bringing_up': True}
+    # Ctrl-C (or SIGTERM) during the bring-up abandons it at its next wait and stops what was
+    # started; once the graph runs, it ends the watch below. Never raised at an arbitrary
+    # bytecode (pam_pogo_common.stop_signals), so it cannot cut the stop short either.
+    with StopSignals() as stop:
+        return _up_until_stopped(graph, stop, args.timeout)
 
-    def _stop(signum: int, _frame: object) -> None:
-        stopping['flag'] = True
-        if stopping['bringing_up']:
-            raise KeyboardInterrupt      # abandon the bring-up, stop what was started
 
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
+def _up_until_stopped(graph: Any, stop: Any, timeout_s: float) -> int:
+    """Bring ``graph`` up, watch it until a stop signal or no node is left, stop it; the exit
+    status."""
+    from pam_pogo_common.launcher import BringUpError
+    from pam_pogo_core.errors import ConfigError
     try:
         graph.start()
-        ready_s = graph.bring_up(timeout_s=args.timeout)
+        ready_s = graph.bring_up(timeout_s=timeout_s)
     except ConfigError as exc:
-        stopping['bringing_up'] = False          # a Ctrl-C from now on does not cut the stop
         print(f'pam-pogo up: {exc}', file=sys.stderr)
         graph.stop()
         return 2
     except BringUpError as exc:
-        stopping['bringing_up'] = False
         print(f'pam-pogo up: bring-up failed: {exc}', file=sys.stderr, flush=True)
         codes = graph.stop()
         print('pam-pogo up: stopped (' + ', '.join(f'{n}={c}' for n, c in codes.items()) + ')',
@@ -106,12 +108,13 @@ def up_main(argv: list[str]) -> int:
         return 1
     except KeyboardInterrupt:
         ready_s = None
-    stopping['bringing_up'] = False
-    if ready_s is not None and not stopping['flag']:
+        print(f'pam-pogo up: {stop.received} during the bring-up: stopping what was started',
+              flush=True)
+    if ready_s is not None and not stop.received:
         print(f'pam-pogo up: graph ready in {ready_s:.1f} s ({", ".join(graph.nodes)} active, '
               f'{graph.time_mode})', flush=True)
     status = 0
-    while not stopping['flag']:
+    while not stop.received:
         for name, rc in graph.poll():
             status = 1
             print(f'pam-pogo up: node {name} died (exit code {rc})', file=sys.stderr, flush=True)
@@ -121,7 +124,7 @@ def up_main(argv: list[str]) -> int:
         if not any(graph.alive(n) for n in graph.nodes):
             print('pam-pogo up: no node left running', file=sys.stderr)
             break
-        time.sleep(0.2)
+        time.sleep(0.2)     # a stop signal is recorded; the watch ends at the next check
     codes = graph.stop()
     slow = graph.stop_report()
     print('pam-pogo up: stopped (' + ', '.join(f'{n}={c}' for n, c in codes.items()) + ')'

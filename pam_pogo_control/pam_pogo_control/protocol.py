@@ -32,13 +32,13 @@ import json
 import math
 import random
 import shutil
-import signal
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from pam_pogo_common.stop_signals import pause
 from pam_pogo_core import topics
 from pam_pogo_core.phase import ESTIMATORS
 from pam_pogo_core.walker import LATERAL_BALANCE
@@ -536,7 +536,7 @@ class SessionDriver(ProtocolScript):
             last_print = self.show_wait(start, seconds, label, last_print)
             if sample is not None:
                 sample()
-            time.sleep(0.05)
+            pause(0.05)
         return last_print
 
     def _truth_at_hold(self) -> bool:
@@ -642,31 +642,39 @@ def write_protocol_json(session: Path, opts: ProtocolOptions, subject_file: Path
 
 def run_protocol(opts: ProtocolOptions) -> Path:
     """Run one subject's session; return the session folder (bag + report)."""
-    from pam_pogo_common.client import BackgroundNode
-    from pam_pogo_common.launcher import BringUpError
+    from pam_pogo_common.stop_signals import StopSignals
     from pam_pogo_core.errors import ConfigError
-    from pam_pogo_msgs.srv import StartSession
-    from rclpy.duration import Duration
-    from std_srvs.srv import Trigger
 
     session, subject_file, order, order_seed = prepare_session(opts)
     graph = session_graph(opts, session / 'logs')
-    bag_dir = session / 'bag'
-    interrupted = {'flag': False}
-
-    def on_sigint(signum: int, frame: Any) -> None:
-        interrupted['flag'] = True
-        raise KeyboardInterrupt
-
-    # SIGTERM (a `timeout`, a job scheduler) ends the session the way Ctrl-C does.
-    old = {sig: signal.signal(sig, on_sigint) for sig in (signal.SIGINT, signal.SIGTERM)}
+    # Ctrl-C, and SIGTERM (a `timeout`, a job scheduler), end the session at the driver's next
+    # wait (pam_pogo_common.stop_signals): the robot vented, the graph stopped, the bag kept.
+    stop = StopSignals()
     log: list[dict[str, Any]] = []
-    try:
-        graph.start()
-    except ConfigError as exc:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
-        raise ProtocolError(str(exc)) from None
+    with stop:
+        try:
+            graph.start()
+        except ConfigError as exc:
+            raise ProtocolError(str(exc)) from None
+        try:
+            _drive_session(opts, graph, session / 'bag', order, order_seed, log)
+        finally:
+            write_protocol_json(session, opts, subject_file, order, order_seed, log,
+                                bool(stop.received))
+    if stop.received:
+        raise KeyboardInterrupt
+    return session
+
+
+def _drive_session(opts: ProtocolOptions, graph: Any, bag_dir: Path, order: list[str],
+                   order_seed: int, log: list[dict[str, Any]]) -> None:
+    """Bring the started graph up, record the session into ``bag_dir`` and stop the graph
+    (on a stop signal too: ``log`` then holds the conditions completed)."""
+    from pam_pogo_common.client import BackgroundNode
+    from pam_pogo_common.launcher import BringUpError
+    from pam_pogo_msgs.srv import StartSession
+    from rclpy.duration import Duration
+    from std_srvs.srv import Trigger
     try:
         # The driver's subscriptions exist before the graph steps (lockstep: it is held at
         # SessionDriver.FIRST_HOLD until the driver releases it).
@@ -707,13 +715,6 @@ def run_protocol(opts: ProtocolOptions) -> Path:
         print('\nprotocol: interrupted: robot vented, graph stopping, bag kept', file=sys.stderr)
     finally:
         graph.stop()
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
-        write_protocol_json(session, opts, subject_file, order, order_seed, log,
-                            interrupted['flag'])
-    if interrupted['flag']:
-        raise KeyboardInterrupt
-    return session
 
 
 def analyze_session(session: Path) -> dict[str, Any]:
