@@ -1,23 +1,22 @@
-"""Ctrl-C (SIGINT) and SIGTERM in a tool that drives the graph (``pam-pogo protocol``, ``up``):
-taken at the tool's next wait, never at whatever bytecode runs when the signal arrives.
+"""Ctrl-C (SIGINT) and SIGTERM in a tool that drives the graph (``pam-pogo protocol``, ``up``,
+``play``): taken at the tool's next wait, never at whatever bytecode runs when the signal arrives.
 
 A Python signal handler that raises runs between any two bytecodes of the main thread, and so
 also inside a call rclpy's C++ makes back into Python (the message it builds while taking a
 sample, the fields it reads while publishing one). There pybind11 cannot convert the pending
 exception and replaces it with ``RuntimeError: Unable to convert call argument '0' to Python
 object``: the tool took that for a failure, skipped its interrupted path and exited 1 instead
-of 130 (seen in CI: the protocol's Ctrl-C test, the signal landing in ``Latest.poll``'s
-take of a gait-phase sample). The nodes met the same error and take their signals in a thread of
-their own (:mod:`pam_pogo_common.node_main`).
+of 130 (seen in CI: the protocol's Ctrl-C test, the signal landing in ``Latest.poll``'s take of
+a gait-phase sample). The nodes met the same error and take their signals in a thread of their
+own (:mod:`pam_pogo_common.node_main`).
 
 A tool's main thread spends its time waiting: on the lockstep loop, a service's answer, a
-lifecycle transition. Every such wait sleeps through :func:`pause` (a loop that need not wait
-calls :func:`checkpoint`). Within
-:class:`StopSignals` the handler only records the signal, and the next :func:`pause` of the
-main thread raises ``KeyboardInterrupt``, once: a later signal (Ctrl-C pressed again) is
-recorded and never raised, so it cannot cut short the venting and the stop the first one
-started. Outside :class:`StopSignals`, :func:`pause` is ``time.sleep`` and the default
-handlers apply.
+lifecycle transition. Every such wait sleeps through :func:`pause`; a loop that need not wait
+at all calls :func:`checkpoint`. Within :class:`StopSignals` the handler only records the
+signal, and the main thread's next :func:`checkpoint` raises ``KeyboardInterrupt``, once: a
+later signal (Ctrl-C pressed again) is recorded and never raised, so it cannot cut short the
+venting and the stop the first one started. Outside :class:`StopSignals`, :func:`pause` is
+``time.sleep`` and the default handlers apply.
 """
 from __future__ import annotations
 

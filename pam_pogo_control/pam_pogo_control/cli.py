@@ -19,7 +19,10 @@ import importlib
 import os
 import sys
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from pam_pogo_common.stop_signals import StopSignals
 
 # subcommand -> (module, function, one-line help); modules are imported only when used, so
 # `pam-pogo up` starts fast and a broken optional piece does not break the others.
@@ -88,7 +91,7 @@ def up_main(argv: list[str]) -> int:
         return _up_until_stopped(graph, stop, args.timeout)
 
 
-def _up_until_stopped(graph: Any, stop: Any, timeout_s: float) -> int:
+def _up_until_stopped(graph: Any, stop: StopSignals, timeout_s: float) -> int:
     """Bring ``graph`` up, watch it until a stop signal or no node is left, stop it; the exit
     status."""
     from pam_pogo_common.launcher import BringUpError

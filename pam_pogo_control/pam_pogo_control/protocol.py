@@ -643,7 +643,6 @@ def write_protocol_json(session: Path, opts: ProtocolOptions, subject_file: Path
 def run_protocol(opts: ProtocolOptions) -> Path:
     """Run one subject's session; return the session folder (bag + report)."""
     from pam_pogo_common.stop_signals import StopSignals
-    from pam_pogo_core.errors import ConfigError
 
     session, subject_file, order, order_seed = prepare_session(opts)
     graph = session_graph(opts, session / 'logs')
@@ -652,10 +651,6 @@ def run_protocol(opts: ProtocolOptions) -> Path:
     stop = StopSignals()
     log: list[dict[str, Any]] = []
     with stop:
-        try:
-            graph.start()
-        except ConfigError as exc:
-            raise ProtocolError(str(exc)) from None
         try:
             _drive_session(opts, graph, session / 'bag', order, order_seed, log)
         finally:
@@ -668,14 +663,19 @@ def run_protocol(opts: ProtocolOptions) -> Path:
 
 def _drive_session(opts: ProtocolOptions, graph: Any, bag_dir: Path, order: list[str],
                    order_seed: int, log: list[dict[str, Any]]) -> None:
-    """Bring the started graph up, record the session into ``bag_dir`` and stop the graph
-    (on a stop signal too: ``log`` then holds the conditions completed)."""
+    """Start the graph and bring it up, record the session into ``bag_dir``, and stop the
+    graph, on a stop signal too (``log`` then holds the conditions completed)."""
     from pam_pogo_common.client import BackgroundNode
     from pam_pogo_common.launcher import BringUpError
+    from pam_pogo_core.errors import ConfigError
     from pam_pogo_msgs.srv import StartSession
     from rclpy.duration import Duration
     from std_srvs.srv import Trigger
     try:
+        try:
+            graph.start()       # waits for the domain's check: a Ctrl-C there stops it too
+        except ConfigError as exc:
+            raise ProtocolError(str(exc)) from None
         # The driver's subscriptions exist before the graph steps (lockstep: it is held at
         # SessionDriver.FIRST_HOLD until the driver releases it).
         with BackgroundNode('pam_pogo_protocol', graph.domain_id) as client:
