@@ -32,8 +32,9 @@ replay:
     # for walkers whose body the robot moves (pam_pogo_core.phase.HeelAnchor).
     anchor_gain: 1.0                # fraction of each new stride period taken into P
     heel_debounce_s: 0.08           # open before / closed after a strike at least this long [s]
-    anchor_lead: 0.0                # a stride is eq. (2)'s if at its strike eq. (2) is up to
-    anchor_trail: 0.0               # this ahead of / behind the heel's, else kept within [cycles]
+    anchor_lead: 0.0                # a stride is eq. (2)'s if at its strike (and the one before)
+    anchor_trail: 0.0               # eq. (2) is up to this ahead of / behind the heel's, else
+                                    # kept within [cycles]
     # Reference shaping (Table IV (F)): refused beyond these limits. A running replay's new
     # scale / offset is blended in, and a new reference (the legs' teach) faded in, over
     # shaping_ramp_s (smoothstep, cubic Hermite; 0: at once).

@@ -452,10 +452,10 @@ def test_heel_anchor_follows_the_walker_where_the_state_reads_the_robot():
 
 
 def test_heel_anchor_lead_and_trail_keep_eq_2_near_the_heel_and_clip_it_beyond():
-    """lead L, trail T: a stride whose strike finds eq. (2) within L ahead of and T behind the
-    heel-anchored phase is eq. (2)'s own; one that finds it further (the body read as the
-    robot's) is kept within that window about the heel; T 0 (the default): such a stride is
-    never behind the heel."""
+    """lead L, trail T: a stride whose strike (and the one before) finds eq. (2) within L ahead
+    of and T behind the heel-anchored phase is eq. (2)'s own; one that finds it further (the
+    body read as the robot's) is kept within that window about the heel; T 0 (the default):
+    such a stride is never behind the heel."""
     def errors(bias, strikes=False, **kw):
         t, truth, closed, t_state = _heel_walk(30.0, bias=bias)
         struck = np.zeros(t.size, bool)
@@ -489,6 +489,38 @@ def test_heel_anchor_lead_and_trail_keep_eq_2_near_the_heel_and_clip_it_beyond()
         for value in (-0.1, 0.5, float('nan')):
             with pytest.raises(ValueError, match=f'anchor {name} must be in'):
                 phase.HeelAnchor(HEEL_PHASE, 1.0, **{name: value})
+
+
+def test_heel_anchor_trusts_eq_2_again_only_after_two_strikes_within_the_window():
+    """Eq. (2) behind the heel (a lost lock) at every strike but one, where its lean crosses
+    the window on its way and drifts 0.1 behind by the stride's end: that stride is still kept
+    at the heel. Two strikes in a row within the window trust eq. (2) again, for the stride
+    after the second."""
+    cadence = 1.05
+
+    def bias(t):
+        u = cadence * t - HEEL_PHASE            # strides since the first strike
+        stride, within = np.floor(u), u % 1.0
+        drift = 0.01 - 0.11 * np.clip((within - 0.2) / 0.8, 0.0, 1.0)
+        b = np.full_like(t, -0.05)              # behind at the strike: kept at the heel
+        b[stride == 5] = drift[stride == 5]     # one crossing amid strides behind
+        b[(stride == 10) | (stride == 11)] = 0.02
+        b[stride == 12] = drift[stride == 12]   # the crossing after two strikes within
+        return b
+
+    t, truth, closed, t_state = _heel_walk(20.0, bias=bias)
+    err, _ = _anchored_errors(t, truth, closed, t_state, period_s=1 / cadence, lead=0.1)
+    stride = np.floor(cadence * t - HEEL_PHASE)
+    # Judged about 0.1 of a stride after each strike (the debounce): the stride's tail.
+    tail = (cadence * t - HEEL_PHASE) % 1.0 > 0.15
+    crossing = (stride == 5) & tail
+    assert err[crossing].min() > -0.005 and err[crossing].max() < 0.02
+    trusted = (stride == 11) & tail
+    assert np.abs(err[trusted] - 0.02).max() < 1e-9
+    after_two = (stride == 12) & tail
+    assert err[after_two].min() < -0.09                       # eq. (2)'s own, drift and all
+    behind = ((stride == 3) | (stride == 8)) & tail
+    assert np.abs(err[behind]).max() < 0.005
 
 
 def test_heel_anchor_leaves_a_walker_eq_2_sees_to_eq_2_despite_the_heels_spread():

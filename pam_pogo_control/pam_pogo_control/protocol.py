@@ -798,10 +798,10 @@ def main(argv: list[str]) -> int:
                          'walkers whose body the robot moves (the weakest, e.g. SCI1)')
     ap.add_argument('--anchor-lead', type=float, default=None, metavar='L',
                     help='with --estimator anchored: a stride is eq. (2)\'s where at its heel '
-                         'strike eq. (2)\'s estimate is up to L (a fraction of a cycle, [0, '
-                         '0.5)) ahead of the heel-anchored phase (beyond: kept within L of it '
-                         'for the stride), so eq. (2) leads while it sees the walker (default: '
-                         'the replay node\'s anchor_lead, 0)')
+                         'strike and the one before eq. (2)\'s estimate is up to L (a fraction '
+                         'of a cycle, [0, 0.5)) ahead of the heel-anchored phase (else: kept '
+                         'within L of it for the stride), so eq. (2) leads while it sees the '
+                         'walker (default: the replay node\'s anchor_lead, 0)')
     ap.add_argument('--anchor-trail', type=float, default=None, metavar='T',
                     help='with --estimator anchored: the same bound behind the heel-anchored '
                          'phase (default: the replay node\'s anchor_trail, 0: a stride begun '

@@ -241,12 +241,13 @@ class ReplayNode(ManagedNode):
         d(self, 'heel_debounce_s', 0.08, 'Estimator "anchored": shortest open time before and '
           'closed time after a right heel strike [s] (shorter chatter is no strike)')
         d(self, 'anchor_lead', 0.0, 'Estimator "anchored": how far ahead of the heel-anchored '
-          'phase eq. (2)\'s estimate may be at a heel strike for the stride to be eq. (2)\'s '
-          '(beyond: kept within this of the heel for the stride) [cycles, 0-0.5; lead and '
-          'trail 0: the heel-anchored phase alone]')
+          'phase eq. (2)\'s estimate may be at a heel strike, and at the one before, for the '
+          'stride to be eq. (2)\'s (beyond: kept within this of the heel for the stride) '
+          '[cycles, 0-0.5; lead and trail 0: the heel-anchored phase alone]')
         d(self, 'anchor_trail', 0.0, 'Estimator "anchored": how far behind the heel-anchored '
-          'phase eq. (2)\'s estimate may be at a heel strike for the stride to be eq. (2)\'s '
-          '[cycles, 0-0.5; 0: a stride that starts behind is kept from behind the heel]')
+          'phase eq. (2)\'s estimate may be at a heel strike, and at the one before, for the '
+          'stride to be eq. (2)\'s [cycles, 0-0.5; 0: a stride that starts behind is kept from '
+          'behind the heel]')
         d(self, 'shaping_ramp_s', 1.0, 'A running replay\'s new amplitude_scale / offset is '
           'blended in, and a new reference (the legs\' teach) faded in, over this long [s, '
           '0-10; 0: at once], so the reference and the PD force do not step')

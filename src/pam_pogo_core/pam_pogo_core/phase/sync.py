@@ -252,7 +252,9 @@ class HeelRecord:
     opened_at: float = math.nan      # last falling edge [s]
     edge_t: float = math.nan         # pending rising edge [s]
     pending: bool = False            # that edge may still be a strike
-    trusted: bool = False            # eq. (2) within the window at the last strike
+    trusted: bool = False            # eq. (2) within the window at the last two strikes
+    inside: bool = True              # eq. (2) within the window at the last strike (True
+                                     # before the first: the first strike is judged alone)
     judged: int = 0                  # the strike judged last (0: none since a reset); a stride
                                      # begun before the estimator was chosen: at its first sample
 
@@ -280,19 +282,24 @@ class HeelAnchor:
     is the walker's own at a strike; after it, it is dead reckoning, off by the walker's
     stride-to-stride variability by the stride's end. So eq. (2) is judged where the anchor is
     right, at each confirmed strike: if its lean on the heel there is within ``trail`` behind
-    and ``lead`` ahead, the stride's estimate is eq. (2)'s own; if not, for that stride it is
-    eq. (2)'s kept within the window about the heel-anchored phase (clipped to the edge
-    beyond). While the person's own motion dominates their body, eq. (2) is ahead of the heel
-    timing by its bias (the body's state pulled towards the replay's, which leads: +2 to +3.5 %
-    of a cycle for SCI2-5 in (C)): a lead of 0.1 passes that. A walker whose body the robot
-    moves has eq. (2) read the robot's motion, which comes after the robot's command (the belt's
-    compliance, the body's inertia): eq. (2) falls behind, the timer fed with it slows and the
-    replay with it, and eq. (2) falls further behind (a lost lock: its error SD 20-27 % of a
-    cycle for the weakest). Such a drift is one-sided, so ``trail`` 0 (the default) never lets
-    such a stride's estimate behind the heel. Clipping at every sample instead (this option's
-    first rule) takes the later of the two estimates whenever they disagree, and the anchor's
-    own error after a strike then moves a held walker's estimate ahead, the unimpaired's most
-    (their eq. (2) is right): ARCHITECTURE "The anchor window". New bounds
+    and ``lead`` ahead, and was at the strike before, the stride's estimate is eq. (2)'s own;
+    if not, for that stride it is eq. (2)'s kept within the window about the heel-anchored
+    phase (clipped to the edge beyond). While the person's own motion dominates their body,
+    eq. (2) is ahead of the heel timing by its bias (the body's state pulled towards the
+    replay's, which leads: +2 to +3.5 % of a cycle for SCI2-5 in (C)): a lead of 0.1 passes
+    that. A walker whose body the robot moves has eq. (2) read the robot's motion, which comes
+    after the robot's command (the belt's compliance, the body's inertia): eq. (2) falls behind,
+    the timer fed with it slows and the replay with it, and eq. (2) falls further behind (a lost
+    lock: its error SD 20-27 % of a cycle for the weakest). Such a drift is one-sided, so
+    ``trail`` 0 (the default) never lets such a stride's estimate behind the heel. It lasts as
+    long as the robot moves the body, and eq. (2)'s lean, wandering behind, crosses the window
+    on its way (SCI1 in (C), seed 4: -1.8, +1.3, -8.8 % of a cycle at three strikes in a row;
+    the stride trusted on the +1.3 % fell 10 % behind him before its end): one strike within
+    the window after one beyond it is a crossing, not the lock regained, as one closure of the
+    switch is not yet a strike. Hence two strikes in a row. Clipping at every sample instead
+    (this option's first rule) takes the later of the two estimates whenever they disagree,
+    and the anchor's own error after a strike then moves a held walker's estimate ahead, the
+    unimpaired's most (their eq. (2) is right): ARCHITECTURE "The anchor window". New bounds
     (:meth:`continue_from`) judge from the next strike.
     ``lead`` = ``trail`` = 0: the heel-anchored phase alone.
 
@@ -386,7 +393,9 @@ class HeelAnchor:
         lean = timing_error(t_state, anchored)
         if r.judged != r.strikes:           # the first sample since a strike was confirmed
             r.judged = r.strikes
-            r.trusted = -self.trail <= lean <= self.lead
+            inside = -self.trail <= lean <= self.lead
+            r.trusted = inside and r.inside
+            r.inside = inside
         if r.trusted:
             return t_state
         return (anchored + min(max(lean, -self.trail), self.lead)) % 1.0
