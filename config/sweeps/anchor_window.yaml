@@ -1,8 +1,8 @@
 # pam-pogo sweep: the anchored estimator on the 50 drawn people of lateral_balance.yaml (same
 # seed and draw; ARCHITECTURE "Phase estimators", "The anchor window"): a stride is eq. (2)'s
-# where its heel strike finds eq. (2)'s estimate up to 0.1 of a cycle ahead of the walker's own
-# heel timing and not behind it (trail 0, the default), or up to 0.1 either way (a symmetric
-# window); a stride that finds it beyond is kept within the window about the heel. eq. (2)
+# where its heel strike and the one before find eq. (2)'s estimate up to 0.1 of a cycle ahead of
+# the walker's own heel timing and not behind it (trail 0, the default), or up to 0.1 either way
+# (a symmetric window); any other stride is kept within the window about the heel. eq. (2)
 # itself, the default, is lateral_balance.yaml's impedance setting. Format:
 # pam_pogo_control/sweep.py. About 40 min per setting on two cores.
 out: sweeps/anchor_window
