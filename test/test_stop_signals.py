@@ -6,12 +6,20 @@ import os
 import random
 import signal
 import subprocess
+import sys
 import threading
+import time
 import traceback
+from pathlib import Path
 
 import pytest
+from pam_pogo_msgs.msg import Footswitches, GaitPhase
+from rclpy.qos import QoSProfile
+from rclpy.serialization import serialize_message
 
+from pam_pogo_common.client import BackgroundNode
 from pam_pogo_common.stop_signals import StopSignals, pause
+from pam_pogo_core import bag
 
 
 def test_a_signal_is_recorded_and_raised_at_the_next_pause_once():
@@ -53,10 +61,6 @@ def test_a_signal_from_another_process_mid_take_comes_out_of_pause(domain_id):
     thread takes and publishes samples: every one comes out as KeyboardInterrupt from
     :func:`pause`. The handler that raised at once (before) came out of rclpy's take as
     ``RuntimeError: Unable to convert call argument '0'`` in 158 of 500 tries here."""
-    from pam_pogo_msgs.msg import GaitPhase
-    from rclpy.qos import QoSProfile
-
-    from pam_pogo_common.client import BackgroundNode
     rng = random.Random(7)
     where: dict[str, int] = {}
     with BackgroundNode('stop_signals_take', domain_id=domain_id) as bg:
@@ -87,14 +91,6 @@ def test_a_signal_from_another_process_mid_take_comes_out_of_pause(domain_id):
 def test_ctrl_c_stops_a_bag_played_faster_than_it_can_be(tmp_path, domain_id):
     """``pam-pogo play --loop`` at a rate no sleep is left at: Ctrl-C still ends it, status 130,
     no traceback (taken between two messages)."""
-    import sys
-    import time
-    from pathlib import Path
-
-    from pam_pogo_msgs.msg import Footswitches
-    from rclpy.serialization import serialize_message
-
-    from pam_pogo_core import bag
     lib = bag.InterfaceLibrary.from_environment()
     src = tmp_path / 'bag'
     with bag.BagWriter(src) as w:

@@ -24,6 +24,7 @@ from pam_pogo_common.launcher import LIFELINE_ENV
 from pam_pogo_common.lifecycle import SUCCESS, ManagedNode
 from pam_pogo_common.realtime import PARAM as REALTIME_PARAM
 from pam_pogo_common.realtime import apply_realtime_priority, set_process_fifo
+from pam_pogo_common.stop_signals import STOP_SIGNALS
 
 EXECUTOR_ENV = 'PAM_POGO_EXECUTOR'   # lean (default), rclpy or events: for measuring them
 SHUTDOWN_GRACE_S = 1.5     # a stop must take under 2 s: a spin stuck this long is ended
@@ -121,9 +122,6 @@ def _watch_lifeline(fd: int) -> None:
     os.kill(os.getpid(), signal.SIGINT)
 
 
-_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
-
-
 class _SignalStop:
     """SIGINT and SIGTERM, taken by a thread of ours, end the spin at a defined point.
 
@@ -148,7 +146,7 @@ class _SignalStop:
         self.signal_name = ''
         self._wake: Callable[[], None] | None = None
         self._on_request: list[Callable[[], None]] = []
-        signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+        signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
         threading.Thread(target=self._wait, daemon=True, name='stop-signals').start()
 
     def attach(self, wake: Callable[[], None], on_request: Callable[[], None]) -> None:
@@ -159,7 +157,7 @@ class _SignalStop:
             wake()
 
     def _wait(self) -> None:
-        sig = signal.sigwait(_STOP_SIGNALS)
+        sig = signal.sigwait(STOP_SIGNALS)
         self.signal_name = signal.Signals(sig).name
         self.requested.set()
         for cb in self._on_request:

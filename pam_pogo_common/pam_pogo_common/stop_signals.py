@@ -25,13 +25,14 @@ import threading
 import time
 from typing import Any
 
-_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+#: The signals that stop a tool or a node (a node blocks them and takes them with ``sigwait``).
+STOP_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM})
 
 
 class StopSignals:
     """While in it (main thread only), SIGINT and SIGTERM are recorded (:attr:`received`) and
-    raised as ``KeyboardInterrupt`` by the main thread's next :func:`pause`; on exit the
-    previous handlers are back."""
+    raised as ``KeyboardInterrupt`` at the main thread's next :func:`checkpoint` (every
+    :func:`pause` holds two); on exit the previous handlers are back."""
 
     _active: 'StopSignals | None' = None
 
@@ -43,7 +44,7 @@ class StopSignals:
     def __enter__(self) -> 'StopSignals':
         if StopSignals._active is not None:
             raise RuntimeError('StopSignals is already active')
-        self._old = {sig: signal.signal(sig, self._on_signal) for sig in _STOP_SIGNALS}
+        self._old = {sig: signal.signal(sig, self._on_signal) for sig in sorted(STOP_SIGNALS)}
         StopSignals._active = self
         return self
 

@@ -648,9 +648,8 @@ def run_protocol(opts: ProtocolOptions) -> Path:
     graph = session_graph(opts, session / 'logs')
     # Ctrl-C, and SIGTERM (a `timeout`, a job scheduler), end the session at the driver's next
     # wait (pam_pogo_common.stop_signals): the robot vented, the graph stopped, the bag kept.
-    stop = StopSignals()
     log: list[dict[str, Any]] = []
-    with stop:
+    with StopSignals() as stop:
         try:
             _drive_session(opts, graph, session / 'bag', order, order_seed, log)
         finally:
