@@ -93,6 +93,22 @@ def test_unknown_executable_is_a_clear_error():
 
 
 @pytest.mark.graph
+def test_a_parameter_of_the_wrong_type_is_one_line_not_a_traceback(domain_id):
+    """``ros2 run pam_pogo_control kinematics --ros-args -p activate_timeout_s:=45``: an
+    integer for a double. rclpy refuses it while the node declares it; the node ends with
+    status 2 and one line naming the parameter and the fix."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    proc = subprocess.run(
+        [str(find_executable('pam_pogo_control', 'kinematics')), '--ros-args', '-p',
+         'activate_timeout_s:=45'], env=env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert 'Traceback' not in proc.stderr, proc.stderr
+    fatal = [line for line in proc.stderr.splitlines() if line.startswith('[FATAL]')]
+    assert len(fatal) == 1 and "'activate_timeout_s'" in fatal[0], proc.stderr
+    assert 'decimal point: 45.0, not 45' in fatal[0], proc.stderr
+
+
+@pytest.mark.graph
 def test_bad_parameter_fails_configure_naming_it_and_stops_the_rest(tmp_path, domain_id):
     graph = Graph([NodeSpec('plant', 'pam_pogo_sim', 'plant',
                             params={'subject_file': 'subjects/does_not_exist.yaml'}),

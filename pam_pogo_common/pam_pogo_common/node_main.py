@@ -4,6 +4,7 @@ from __future__ import annotations
 import faulthandler
 import gc
 import os
+import re
 import signal
 import stat
 import sys
@@ -15,7 +16,7 @@ from typing import Callable, Sequence
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
-from rclpy.exceptions import InvalidParameterValueException
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 
 from pam_pogo_common.client import InvalidHandle
@@ -260,6 +261,15 @@ def _spin(factories: Sequence[Callable[[], Node]], nodes: list[Node], stop: _Sig
             set_process_fifo(max(fifo))     # composed: the highest of its nodes' priorities
     except InvalidParameterValueException as exc:
         print(f'[FATAL] {exc}', file=sys.stderr)
+        return 2, None
+    except InvalidParameterTypeException as exc:
+        # A value of the wrong type (``-p activate_timeout_s:=30`` for a double): one line
+        # naming it, as for a value out of range, not rclpy's traceback.
+        text = str(exc.args[0])
+        given = re.search(r"to '(-?\d+)' of type 'INTEGER', expecting type 'DOUBLE'", text)
+        hint = (f' (a double is written with a decimal point: {given[1]}.0, not {given[1]})'
+                if given else '')
+        print(f'[FATAL] {text}{hint}', file=sys.stderr)
         return 2, None
     except (ValueError, KeyError) as exc:
         print(f'[FATAL] {exc}', file=sys.stderr)
