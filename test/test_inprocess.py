@@ -116,3 +116,30 @@ def test_the_runner_refuses_combinations_the_node_refuses(tmp_path, node, values
     params[node].update(values)
     with pytest.raises(ProtocolError, match=f'{node}: .*{reason}'):
         InProcessWorkcell(params)
+
+
+@pytest.mark.slow
+def test_a_session_the_safety_node_vents_keeps_its_bag_and_says_why(tmp_path):
+    """A stumble (two gait cycles at twice the cadence, 4 s in) against a lateral pelvic speed
+    limit of 0.2 m/s (walking peaks near 0.14): the safety node vents during the backdrive; the
+    session ends there with SafetyVented naming the fault, and protocol.json keeps the
+    conditions completed and the reason."""
+    from rosbags.highlevel import AnyReader
+
+    from pam_pogo_control.inprocess import InProcessRecorder, run_protocol_inprocess
+    from pam_pogo_control.protocol import ProtocolOptions, SafetyVented
+    trip = tmp_path / 'trip.yaml'
+    trip.write_text('trips:\n  - {at_s: 4.0, cycles: 2, cadence_factor: 2.0}\n')
+    durations = {'A': 1.0, 'B': 8.0, 'C': 1.0, 'D': 1.0, 'E': 1.0, 'F': 1.0}
+    opts = ProtocolOptions(subject='UNI2', durations=durations, settle_s=0.5, seed=1,
+                           order_seed=3, out=tmp_path / 's', engine='inprocess',
+                           node_params={'plant': {'walker.scenario_file': str(trip)},
+                                        'safety': {'pelvis_velocity_limit':
+                                                   [0.6, 0.2, 0.6, 2.5, 2.0]}})
+    with pytest.raises(SafetyVented, match='safety vented during PAM Backdrive.*pelvis_overspeed'):
+        run_protocol_inprocess(opts, progress=False, topics=InProcessRecorder.ANALYSIS_TOPICS)
+    meta = json.loads((tmp_path / 's' / 'protocol.json').read_text())
+    assert 'pelvis_overspeed' in meta['error'] and not meta['interrupted']
+    assert [c['condition'] for c in meta['conditions']] == ['A']
+    with AnyReader([tmp_path / 's' / 'bag']) as reader:
+        assert reader.message_count > 0

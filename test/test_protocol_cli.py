@@ -210,3 +210,42 @@ def test_a_lockstep_wait_that_moves_is_not_cut_short():
     t0 = time.monotonic()
     d._wait(d._at_hold, 'starting', 0.0, 1.0, 0.0, None)
     assert d._at_hold() and time.monotonic() - t0 > 0.3
+
+
+def test_all_subjects_goes_on_past_a_session_the_safety_node_vents(tmp_path, capsys,
+                                                                    monkeypatch):
+    """``--all-subjects``: one person rung to a limit (SafetyVented) ends their session, not the
+    run; the rest run, and the exit status (1) and the last line name whose session ended."""
+    from pam_pogo_control import inprocess
+    ran = []
+
+    def session(opts, progress=True, topics=None):
+        ran.append(opts.subject)
+        opts.out.mkdir(parents=True)
+        if opts.subject == 'SCI2':
+            raise protocol.SafetyVented('safety vented during PAM Replay without Synch: '
+                                        'pelvis_overspeed (...)')
+        return opts.out
+
+    monkeypatch.setattr(inprocess, 'run_protocol_inprocess', session)
+    rc = protocol.main(['--all-subjects', '--quick', '--engine', 'inprocess', '--no-analysis',
+                        '--out', str(tmp_path / 'all')])
+    err = capsys.readouterr().err
+    everyone = sorted(p.stem for p in (config_dir() / 'subjects').glob('*.yaml'))
+    assert ran == everyone
+    assert rc == 1, err
+    assert f'1 of {len(everyone)} sessions ended by the safety node: SCI2 (safety vented' in err
+    assert 'SCI2: safety vented' in err and 'going on with the next subject' in err
+
+
+def test_one_subject_whose_session_the_safety_node_vents_exits_1(tmp_path, capsys,
+                                                                  monkeypatch):
+    from pam_pogo_control import inprocess
+
+    def session(opts, progress=True, topics=None):
+        raise protocol.SafetyVented('safety vented during PAM Backdrive (teach): x')
+
+    monkeypatch.setattr(inprocess, 'run_protocol_inprocess', session)
+    rc = protocol.main(['--subject', 'SCI2', '--quick', '--engine', 'inprocess',
+                        '--out', str(tmp_path / 's')])
+    assert rc == 1 and 'safety vented during PAM Backdrive' in capsys.readouterr().err

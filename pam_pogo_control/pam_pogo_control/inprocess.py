@@ -54,8 +54,8 @@ from pam_pogo_control.controller_node import reference_rule_problem
 from pam_pogo_control.kinematics_node import PARAMETER_RULES as KINEMATICS_RULES
 from pam_pogo_control.kinematics_node import fill_kinematic_state
 from pam_pogo_control.protocol import (SAMPLE_HOLD_STEPS, ProtocolError, ProtocolOptions,
-                                       ProtocolScript, SessionDriver, prepare_session,
-                                       session_graph, write_protocol_json)
+                                       ProtocolScript, SafetyVented, SessionDriver,
+                                       prepare_session, session_graph, write_protocol_json)
 from pam_pogo_control.recorder_node import git_revision, qos_from_rclpy
 from pam_pogo_control.replay_node import PARAMETER_RULES as REPLAY_RULES
 from pam_pogo_control.replay_node import (assist_message, fill_phase_and_reference, mean_message,
@@ -535,7 +535,7 @@ class InProcessDriver(ProtocolScript):
             self.cell.advance_to(self.held_step)
             if self.armed and self.cell.tripped is not None:
                 f = self.cell.tripped
-                raise ProtocolError(f'safety vented during {label}: {f.name} ({f.message})')
+                raise SafetyVented(f'safety vented during {label}: {f.name} ({f.message})')
             if sample is not None:
                 sample()
             if self.progress:
@@ -569,6 +569,7 @@ def run_protocol_inprocess(opts: ProtocolOptions, progress: bool = True,
     cell = InProcessWorkcell(params, recorder)
     log: list[dict[str, Any]] = []
     interrupted = False
+    error = None
     node_params = {f'/{name}': values for name, values in params.items()}
     try:
         driver = InProcessDriver(cell, opts, progress=progress)
@@ -588,9 +589,12 @@ def run_protocol_inprocess(opts: ProtocolOptions, progress: bool = True,
     except KeyboardInterrupt:
         interrupted = True
         print('\nprotocol: interrupted: robot vented, bag kept', file=sys.stderr)
+    except ProtocolError as exc:
+        error = str(exc)
+        raise
     finally:
         write_protocol_json(session, opts, subject_file, order, order_seed, log, interrupted,
-                            engine='inprocess')
+                            engine='inprocess', error=error)
     if interrupted:
         raise KeyboardInterrupt
     return session

@@ -136,6 +136,13 @@ class ProtocolError(RuntimeError):
     """A step of the protocol was refused or timed out (the message says which and why)."""
 
 
+class SafetyVented(ProtocolError):
+    """The safety node vented the robot during a condition: the session ends there, its bag
+    and ``protocol.json`` kept. It says something about this person on this device (a replay
+    that rang them to a speed limit), not that the workcell failed: ``--all-subjects`` goes on
+    with the next subject."""
+
+
 class ProtocolScript:
     """The protocol of Table IV as a script of the primitives a driver provides: the graph's
     (:class:`SessionDriver`, service calls over DDS) or the in-process runner's
@@ -531,8 +538,8 @@ class SessionDriver(ProtocolScript):
                         f'the gait phase at step {progress[1]} and the controller status at '
                         f'step {progress[2]}, none moving for {self.STALL_S:g} s ({waits})')
             if self.armed and self.safety is not None and self.safety.state == 0:
-                raise ProtocolError(f'safety vented during {label}: {self.safety.fault_name} '
-                                    f'({self.safety.message})')
+                raise SafetyVented(f'safety vented during {label}: {self.safety.fault_name} '
+                                   f'({self.safety.message})')
             last_print = self.show_wait(start, seconds, label, last_print)
             if sample is not None:
                 sample()
@@ -621,7 +628,11 @@ def prepare_session(opts: ProtocolOptions) -> tuple[Path, Path, list[str], int]:
 
 def write_protocol_json(session: Path, opts: ProtocolOptions, subject_file: Path,
                         order: list[str], order_seed: int, log: list[dict[str, Any]],
-                        interrupted: bool, engine: str = 'graph') -> None:
+                        interrupted: bool, engine: str = 'graph', error: str | None = None
+                        ) -> None:
+    """The session's record beside its bag: the options, the conditions completed (``log``),
+    whether a stop signal ended it (``interrupted``) and the protocol error that did (``error``,
+    e.g. the safety node's vent; null when none)."""
     from pam_pogo_core.provenance import software_id
     (session / 'protocol.json').write_text(json.dumps(
         {'subject': opts.subject, 'subject_file': str(subject_file), 'order': order,
@@ -637,7 +648,7 @@ def write_protocol_json(session: Path, opts: ProtocolOptions, subject_file: Path
          # null: the replay node's anchor_lead / anchor_trail (config/replay.yaml)
          'anchor_lead': opts.node_params.get('replay', {}).get('anchor_lead'),
          'anchor_trail': opts.node_params.get('replay', {}).get('anchor_trail'),
-         'conditions': log, 'interrupted': interrupted}, indent=2))
+         'conditions': log, 'interrupted': interrupted, 'error': error}, indent=2))
 
 
 def run_protocol(opts: ProtocolOptions) -> Path:
@@ -649,12 +660,16 @@ def run_protocol(opts: ProtocolOptions) -> Path:
     # Ctrl-C, and SIGTERM (a `timeout`, a job scheduler), end the session at the driver's next
     # wait (pam_pogo_common.stop_signals): the robot vented, the graph stopped, the bag kept.
     log: list[dict[str, Any]] = []
+    error = None
     with StopSignals() as stop:
         try:
             _drive_session(opts, graph, session / 'bag', order, order_seed, log)
+        except ProtocolError as exc:
+            error = str(exc)
+            raise
         finally:
             write_protocol_json(session, opts, subject_file, order, order_seed, log,
-                                bool(stop.received))
+                                bool(stop.received), error=error)
     if stop.received:
         raise KeyboardInterrupt
     return session
@@ -757,7 +772,9 @@ def main(argv: list[str]) -> int:
                      help='a subject file anywhere (the schema of config/subjects/*.yaml); '
                           'checked before anything starts')
     who.add_argument('--all-subjects', action='store_true',
-                     help='run every subject in config/subjects/ and the across-subject figures')
+                     help='run every subject in config/subjects/ and the across-subject '
+                          'figures; a session the safety node vents is kept, left out of the '
+                          'figures, and the others still run (exit status 1 at the end)')
     ap.add_argument('--quick', action='store_true', help='short conditions (tests, smoke runs)')
     ap.add_argument('--duration', type=_durations_arg, default=None, metavar='S|C=S,...',
                     help='seconds of sim time per condition: one number for all, or some '
@@ -902,6 +919,7 @@ def main(argv: list[str]) -> int:
     base = Path(args.out) if args.out else Path('sessions') / (
         f'all_{stamp}' if args.all_subjects else f'{args.subject}_{stamp}')
     sessions = []
+    vented: list[str] = []     # --all-subjects: the subjects whose session the safety ended
     try:
         for subj in chosen:
             durations = dict(QUICK_DURATIONS if args.quick else ProtocolOptions().durations)
@@ -919,11 +937,21 @@ def main(argv: list[str]) -> int:
                                    node_params=node_params, assist=args.assist,
                                    gain_schedule=args.gain_schedule,
                                    estimator=args.estimator, f_adjust=args.f_adjust)
-            if args.engine == 'inprocess':
-                from pam_pogo_control.inprocess import run_protocol_inprocess
-                session = run_protocol_inprocess(opts)
-            else:
-                session = run_protocol(opts)
+            try:
+                if args.engine == 'inprocess':
+                    from pam_pogo_control.inprocess import run_protocol_inprocess
+                    session = run_protocol_inprocess(opts)
+                else:
+                    session = run_protocol(opts)
+            except SafetyVented as exc:
+                if not args.all_subjects:
+                    raise
+                # One person rung to a limit is a result about them: the others still run.
+                print(f'\npam-pogo protocol: {subj}: {exc}; session kept in {opts.out} '
+                      '(not in the across-subject figures); going on with the next subject',
+                      file=sys.stderr, flush=True)
+                vented.append(f'{subj} ({exc})')
+                continue
             sessions.append(session)
             print(f'protocol: session {subj} in {session}', flush=True)
             if not args.no_analysis:
@@ -933,10 +961,14 @@ def main(argv: list[str]) -> int:
         return 1
     except KeyboardInterrupt:
         return 130
-    if args.all_subjects and not args.no_analysis:
+    if args.all_subjects and not args.no_analysis and sessions:
         from pam_pogo_control.progress import analyze_bar
         from pam_pogo_core import analysis
         report = analysis.analyze([s / 'bag' for s in sessions], base / 'across_subjects',
                                   progress=analyze_bar())
         print(analysis.format_summary(report))
+    if vented:
+        print(f'pam-pogo protocol: {len(vented)} of {len(chosen)} sessions ended by the safety '
+              f'node: {"; ".join(vented)}', file=sys.stderr)
+        return 1
     return 0
