@@ -245,11 +245,14 @@ class WalkerModel:
     # 'hip_and_foot' only: the share of the lateral pattern the stance hip's abductors hold by
     # the muscle law at full strength (times the strength; the rest by stepping).
     stance_hip_share: float = 0.5
+    # 'hip_and_foot' only: the motor noise of each foot's lateral placement (SD, clipped at 3
+    # SD), the self-made deviations the device's stiffness is learned from.
+    step_noise_sd_m: float = 0.01
 
 
 #: Model constants that may be 0 (the others must be positive).
 _MODEL_ZERO_OK = frozenset({'effort_adaptation_rate', 'foot_centering', 'ankle_damping_s',
-                            'stance_hip_share'})
+                            'stance_hip_share', 'step_noise_sd_m'})
 
 
 @dataclass(frozen=True)
@@ -677,6 +680,12 @@ class Walker:
         self._step_seen = [False, False]
         self._var_dy = 0.0
         self._cov_dy_df = 0.0
+        # hip_and_foot: the placement noise of the foot that began the step now ending, and
+        # its covariances with the step's deviations [y, F] (the instrument, module docstring).
+        self._noise = 0.0
+        self._noise_sd = (self.subject.model.step_noise_sd_m
+                          if self.lateral_balance == 'hip_and_foot' else 0.0)
+        self._cov_n = np.zeros(2)
         self.device_stiffness = 0.0
 
     def _apply_effort(self) -> None:
@@ -702,10 +711,20 @@ class Walker:
                 mean[0] += dy / m.step_mean_steps
                 mean[1] += df / m.step_mean_steps
                 rate = 1.0 / m.device_learning_steps
-                self._var_dy += rate * (dy * dy - self._var_dy)
-                self._cov_dy_df += rate * (dy * df - self._cov_dy_df)
-                self.device_stiffness = max(
-                    0.0, -self._cov_dy_df / (self._var_dy + m.device_prior_sd_m ** 2))
+                if self._noise_sd > 0.0:
+                    # What the person's own step noise did: the device's answer to it over
+                    # the pelvis's (an instrument: the device's own pushes do not follow it).
+                    cov = self._cov_n
+                    cov[0] += rate * (self._noise * dy - cov[0])
+                    cov[1] += rate * (self._noise * df - cov[1])
+                    prior = m.device_prior_sd_m * self._noise_sd
+                    self.device_stiffness = max(
+                        0.0, -cov[1] * cov[0] / (cov[0] * cov[0] + prior * prior))
+                else:
+                    self._var_dy += rate * (dy * dy - self._var_dy)
+                    self._cov_dy_df += rate * (dy * df - self._cov_dy_df)
+                    self.device_stiffness = max(
+                        0.0, -self._cov_dy_df / (self._var_dy + m.device_prior_sd_m ** 2))
             else:
                 mean[0], mean[1] = mean_y, mean_f
                 self._step_seen[i] = True
@@ -714,6 +733,9 @@ class Walker:
         b = (self.step_margin_m * (1.0 - self.hip_share) * self.effort[0] * self._k_g
              / (self._k_g + self.device_stiffness))
         off = (1.0 - kc) * (y + yd / self._w0 - self.lateral_midline_m) + side * b
+        if self._noise_sd > 0.0:
+            self._noise = self._noise_sd * min(3.0, max(-3.0, float(self.rng.standard_normal())))
+            off += self._noise
         half_width = min(m.max_step_half_width_m, max(m.min_step_half_width_m, side * off))
         self.foot_y = self.lateral_midline_m + side * half_width
 
