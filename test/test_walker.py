@@ -6,6 +6,7 @@ so these tests do not depend on the pneumatics or the controller.
 """
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -532,17 +533,42 @@ def test_a_device_that_holds_a_position_is_learned_and_narrows_the_steps(sid):
     laterally) answers a step off the routine with a restoring force: the person learns a
     stiffness and steps narrower (Donelan et al. 2004; IJmker et al. 2013). Backdriven, the
     same device answers with its mass and seals only: nothing learned, full-width steps."""
+    learned, width = _device_learned(lambda: _stepping_plant(sid))
+    assert learned['backdrive'] < 100.0 and 300.0 < learned['replay'] < 2.0 * GP[1], learned
+    assert width['replay'] < 0.5 * width['backdrive'], width
+
+
+def _device_learned(new_plant) -> tuple[dict, dict]:
+    """The device stiffness a stepping walker has learned, and their mean step half width over
+    the last 10 s, after 20 s of PAM backdriven and (a new plant) of PAM replaying."""
     learned, width = {}, {}
     for name, gains in (('backdrive', (np.zeros(5), np.zeros(5))), ('replay', (GP, GD))):
-        plant = _stepping_plant(sid)
+        plant = new_plant()
         half_widths = []
         for _ in range(40):
             _pd_replay(plant, 0.5, 0.95 * plant.subject.natural_cadence_hz, 0.0, gains=gains)
             half_widths.append(abs(plant.walker.foot_y - plant.walker.lateral_midline_m))
         learned[name] = plant.walker.device_stiffness
         width[name] = np.mean(half_widths[-20:])
-    assert learned['backdrive'] < 100.0 and 300.0 < learned['replay'] < 2.0 * GP[1], learned
-    assert width['replay'] < 0.5 * width['backdrive'], width
+    return learned, width
+
+
+def test_with_the_stance_hip_the_device_is_learned_from_the_persons_own_step_noise():
+    """hip_and_foot: the hip holds the pelvis, so its step-to-step deviations are mostly the
+    device's doing (force and position move together) and a regression of the force on them
+    learns no stiffness. What the person's own placement noise did teaches it: a replaying
+    device is learned, a backdriven one hardly, and the steps narrow; without the noise
+    nothing is learned. (A strong hip moves the pelvis less with the noise and learns less
+    in 20 s: UNI2 about 450 N/m replaying against 100-300 backdriven; not asserted.)"""
+    subject = load_subject(_subject_path('SCI2'))
+    settings = PlantSettings(lateral_balance='hip_and_foot')
+    learned, width = _device_learned(lambda: make_plant(subject, seed=5, settings=settings))
+    assert learned['backdrive'] < 300.0, learned
+    assert learned['replay'] > max(300.0, 3.0 * learned['backdrive']), learned
+    assert width['replay'] < 0.85 * width['backdrive'], width
+    silent = replace(subject, model=replace(subject.model, step_noise_sd_m=0.0))
+    learned, _ = _device_learned(lambda: make_plant(silent, seed=5, settings=settings))
+    assert learned['replay'] < 100.0, learned
 
 
 def test_the_stance_hip_holds_a_share_as_strong_as_the_person_and_the_weak_sway_less():

@@ -136,6 +136,14 @@ REP 103 y left; paper section II.E):
   stiffness, damping and drive times ``h``), the step margin ``b`` times ``1 - h``: the
   abductors control the pelvis in the frontal plane over the stance leg, and a person too weak
   to (hip abductor weakness, as in incomplete SCI) leaves it to the pendulum and the steps.
+  With the hip holding the pelvis, its step-to-step deviations are mostly the device's doing
+  (force and position move together) and the regression above learns ``k_d ~ 0`` whatever the
+  device. So each foot is placed with a motor noise ``n`` (``step_noise_sd_m``, clipped at 3
+  SD; step width SD about 2 cm on a treadmill: Grabiner & Troy 2005, J NeuroEng Rehabil 2: 25),
+  which the person knows as their own (an efference copy), and the device is learned from what
+  that noise did: ``k_d = max(0, -c_nF c_ny / (c_ny^2 + (sd0 sd_n)^2))``, ``c_nF``, ``c_ny`` the
+  running covariances over ``device_learning_steps`` of the step's noise with its force and
+  position deviations (an instrument: the device's own pushes do not follow the noise).
 * Footswitches: the right heel is loaded for ``(phi - phi_R) mod 1 < stance_fraction``, the left
   for ``(phi - phi_R - 0.5) mod 1 < stance_fraction``.
 """
