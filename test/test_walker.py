@@ -559,7 +559,7 @@ def test_with_the_stance_hip_the_device_is_learned_from_the_persons_own_step_noi
     learns no stiffness. What the person's own placement noise did teaches it: a replaying
     device is learned, a backdriven one hardly, and the steps narrow; without the noise
     nothing is learned. (A strong hip moves the pelvis less with the noise and learns less
-    in 20 s: UNI2 about 450 N/m replaying against 100-300 backdriven; not asserted.)"""
+    in 20 s: UNI2 about 450 N/m replaying against 310 backdriven; not asserted.)"""
     subject = load_subject(_subject_path('SCI2'))
     settings = PlantSettings(lateral_balance='hip_and_foot')
     learned, width = _device_learned(lambda: make_plant(subject, seed=5, settings=settings))
