@@ -122,12 +122,16 @@ def test_a_controller_that_stops_answering_vents_on_missed_cycles(lockstep_graph
     time.sleep(0.3)                      # armed and pressurizing
     before = dict(w.deadlines)
     n = len(w.statuses)
-    # A silent controller costs the plant lockstep_timeout_s (wall) per step: 50 ms while it is
-    # stopped, 10 missed steps in about a second.
-    res = set_params(w.client, 'plant', lockstep_timeout_s=0.05)[0]
-    assert res.successful, res.reason
+    # A silent controller costs the plant lockstep_timeout_s (wall) per step. The run must reach
+    # the limit well within the DDS participant lease (3 s, fastdds.xml; announced every 1 s):
+    # a participant silent that long has left the graph, and the plant then steps on
+    # heartbeat-paced without counting missed cycles (at 50 ms a step and the 50 ms tick a
+    # loaded machine took over 2 s for ten, and the watchdog spoke first). So 20 ms, set once
+    # the controller is stopped (a live one a loaded machine holds up is never cut short).
     os.kill(pid, signal.SIGSTOP)
     try:
+        res = set_params(w.client, 'plant', lockstep_timeout_s=0.02)[0]
+        assert res.successful, res.reason
         w.wait_until(lambda: any(st.state == st.STATE_VENTED for st in w.statuses[n:]),
                      'the vent')
     finally:

@@ -392,6 +392,10 @@ class PlantNode(ManagedNode):
         for name, value in new.items():
             if name == 'lockstep_timeout_s':
                 self._lockstep_timeout = float(value)
+                timer = getattr(self, '_timer', None)      # (created later in configure)
+                if self.lockstep and timer is not None:   # checks a quarter as often, as at start
+                    timer.timer_period_ns = int(
+                        min(self._lockstep_timeout / 4.0, _LOCKSTEP_TICK_S) * 1e9)
             elif name == 'deadman_timeout_s':
                 self._deadman_s = float(value)
             elif name == 'lockstep_heartbeat_lag_steps':
