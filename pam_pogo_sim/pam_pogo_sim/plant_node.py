@@ -272,8 +272,8 @@ class PlantNode(ManagedNode):
                                              clock=steady)
         self._rt_stamp = self._clock_msg.clock     # a Time to reuse (no /clock in realtime)
         if self.lockstep:
-            self._timer = self.create_timer(min(self._lockstep_timeout / 4.0, _LOCKSTEP_TICK_S),
-                                            self._on_lockstep_timer, clock=steady)
+            self._timer = self.create_timer(self._lockstep_tick_s(), self._on_lockstep_timer,
+                                            clock=steady)
         else:
             self._timer = self.create_timer(SAMPLE_PERIOD_S, self._on_realtime_timer, clock=steady)
         self._timer.cancel()                      # runs while active
@@ -392,10 +392,8 @@ class PlantNode(ManagedNode):
         for name, value in new.items():
             if name == 'lockstep_timeout_s':
                 self._lockstep_timeout = float(value)
-                timer = getattr(self, '_timer', None)      # (created later in configure)
-                if self.lockstep and timer is not None:   # checks a quarter as often, as at start
-                    timer.timer_period_ns = int(
-                        min(self._lockstep_timeout / 4.0, _LOCKSTEP_TICK_S) * 1e9)
+                if self.lockstep:                # checks four times per timeout, as at start
+                    self._timer.timer_period_ns = int(self._lockstep_tick_s() * 1e9)
             elif name == 'deadman_timeout_s':
                 self._deadman_s = float(value)
             elif name == 'lockstep_heartbeat_lag_steps':
@@ -404,6 +402,10 @@ class PlantNode(ManagedNode):
                 self._command_timeout_s = float(value)
             elif name == 'hold_at_step':
                 self._set_hold(int(value))
+
+    def _lockstep_tick_s(self) -> float:
+        """How often the lockstep timer checks for a late command: four times per timeout."""
+        return min(self._lockstep_timeout / 4.0, _LOCKSTEP_TICK_S)
 
     # -- dead-man --
     def _deadman_steps(self) -> int:
