@@ -661,12 +661,41 @@ class FullGraph:
         n.create_subscription(VentCommand, topics.VENT, self._on_vent, TRANSITIONS)
         n.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_status, TRANSITIONS)
         n.create_subscription(ModeState, topics.MODE, self._on_mode, TRANSITIONS)
+        # The plant's own account of where the loop is (once a second, wall time), for a wait
+        # that times out: a plant still stepping while this client's samples stopped is this
+        # client out of the plant's graph; a plant that stopped is the loop.
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.plant_diag: dict[str, str] = {}
+        self.plant_diag_wall = -math.inf
+        n.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diag, qos.EVENTS)
+        self.samples_wall = -math.inf
 
     def _notify(self) -> None:
         with self.cond:
             self.cond.notify_all()
 
+    def _on_diag(self, m) -> None:
+        for st in m.status:
+            if st.name.startswith('plant'):
+                self.plant_diag = {kv.key: kv.value for kv in st.values}
+                self.plant_diag_wall = time.monotonic()
+
+    def client_view(self) -> str:
+        """What this client last heard of each stream and of the plant (a timeout's message)."""
+        now = time.monotonic()
+        node = self.client.node
+        writers = {t: node.count_publishers(t) for t in ('/pam/cylinder_states',
+                                                         '/safety/heartbeat', '/diagnostics')}
+        d = self.plant_diag
+        return (f'--- this client: {len(self.samples)} samples, the last step {self.step} at '
+                f'{self.now:.3f} s sim, {now - self.samples_wall:.1f} s ago; heartbeat '
+                f'{self.heartbeat_t:.3f} s, controller status {self.controller_t:.3f} s; writers '
+                f'seen {writers}; the plant\'s /diagnostics {now - self.plant_diag_wall:.1f} s '
+                f'ago: step {d.get("step")}, hold_at_step {d.get("hold_at_step")}, waits for '
+                f'{d.get("waits_for")}, newest heartbeat step {d.get("newest_heartbeat_step")}')
+
     def _on_cyl(self, m) -> None:
+        self.samples_wall = time.monotonic()
         p = max(float(np.max(np.abs(m.pressure_a_pa - self.atm))),
                 float(np.max(np.abs(m.pressure_b_pa - self.atm))))
         self.samples.append(Sample(_t(m.header.stamp), bool(m.vented), p))
@@ -702,7 +731,8 @@ class FullGraph:
     wait_until = Workcell.wait_until
 
     def logs(self) -> str:
-        return '\n'.join(f'--- {n} log:\n{self.graph.log_tail(n, 15)}' for n in FULL_NODES)
+        return self.client_view() + '\n' + '\n'.join(
+            f'--- {n} log:\n{self.graph.log_tail(n, 15)}' for n in FULL_NODES)
 
     def run(self, seconds: float) -> None:
         """Let ``seconds`` of sim time pass from the graph's present (the heartbeat and the
