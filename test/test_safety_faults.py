@@ -676,16 +676,18 @@ class FullGraph:
 
     def _on_diag(self, m) -> None:
         for st in m.status:
-            if st.name.startswith('plant'):
+            if st.name == 'plant: loop deadlines':
                 self.plant_diag = {kv.key: kv.value for kv in st.values}
                 self.plant_diag_wall = time.monotonic()
 
     def client_view(self) -> str:
         """What this client last heard of each stream and of the plant (a timeout's message)."""
+        from pam_pogo_core import topics
         now = time.monotonic()
         node = self.client.node
-        writers = {t: node.count_publishers(t) for t in ('/pam/cylinder_states',
-                                                         '/safety/heartbeat', '/diagnostics')}
+        writers = {t: node.count_publishers(t) for t in (topics.CYLINDER_STATES,
+                                                         topics.SAFETY_HEARTBEAT,
+                                                         topics.DIAGNOSTICS)}
         d = self.plant_diag
         return (f'--- this client: {len(self.samples)} samples, the last step {self.step} at '
                 f'{self.now:.3f} s sim, {now - self.samples_wall:.1f} s ago; heartbeat '
