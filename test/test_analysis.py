@@ -677,3 +677,22 @@ def test_a_session_recorded_before_a_ground_truth_field_still_analyses(tmp_path:
     assert 'trainer_share' not in conds['old'][label]
     assert 'lateral_balance' not in conds['old'][label]
     assert conds['old'][label]['lateral_amplitude_m'] == conds['new'][label]['lateral_amplitude_m']
+
+
+def test_a_refused_teach_is_its_own_segment_and_the_attempt_that_counted_keeps_the_label() -> None:
+    """A condition_refused event (protocol: E's leg teach refused and taught again) labels the
+    condition it follows ``<label>-refused``; the repeat that taught keeps the plain label."""
+    from pam_pogo_core.analysis.session import Event, Series, Session, condition_segments
+    t = np.arange(0.0, 40.0, 0.5)
+    ev = [Event(1.0, 'condition_start', 'B', ''), Event(9.0, 'condition_end', 'B', ''),
+          Event(10.0, 'condition_start', 'E', ''), Event(18.0, 'condition_end', 'E', ''),
+          Event(18.0, 'condition_refused', 'E', '{"reason": "teach too irregular"}'),
+          Event(20.0, 'condition_start', 'E', ''), Event(28.0, 'condition_end', 'E', ''),
+          Event(29.0, 'condition_start', 'F', ''), Event(35.0, 'condition_end', 'F', '')]
+    s = Session(Path('x'), 'S', {}, {'/x'}, series={'/x': Series(t, {})}, events=ev)
+    got = [(g.label, g.start_s, g.end_s) for g in condition_segments(s)]
+    assert got == [('B', 1.0, 9.0), ('E-refused', 10.0, 18.0), ('E', 20.0, 28.0),
+                   ('F', 29.0, 35.0)]
+    # Without the event a repeat is E#2, as before.
+    s.events = [e for e in ev if e.kind != 'condition_refused']
+    assert [g.label for g in condition_segments(s)] == ['B', 'E', 'E#2', 'F']

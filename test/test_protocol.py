@@ -12,7 +12,9 @@ import numpy as np
 import pytest
 
 from conftest import _next_domain
-from pam_pogo_control.protocol import ProtocolOptions, trainer_at_pelvis
+from pam_pogo_control.protocol import (ProtocolError, ProtocolOptions, ProtocolScript,
+                                       trainer_at_pelvis)
+from pam_pogo_core.replay import TEACH_KEPT
 from pam_pogo_core import analysis
 
 
@@ -236,18 +238,112 @@ def test_the_walkers_effort_is_in_the_ground_truth_and_the_report(findings):
     for label in 'CDF':
         share = conditions[label]['trainer_share']
         assert all(abs(v) < 0.03 for v in share.values()), (label, share)
-    # At the pelvis too in the teaches (protocol.trainer_at_pelvis; in E beside PAM by default).
-    for label in 'ABE':
+    # At the pelvis too in the teaches A and B (protocol.trainer_at_pelvis); in E, where PAM
+    # replays in the pelvis trainer's place, only if the teach without was refused.
+    for label in 'AB':
         assert conditions[label]['trainer_share']['pelvis'] > 0.05, conditions[label]
+    e = next(c for c in json.loads((findings[0] / 'protocol.json').read_text())['conditions']
+             if c['condition'] == 'E')
+    pelvis = conditions['E']['trainer_share']['pelvis']
+    assert pelvis > 0.05 if e['trainer_at_pelvis'] else abs(pelvis) < 0.03, (e, pelvis)
 
 
 def test_a_trainer_holds_the_pelvis_in_the_teaches_and_in_e_only_if_asked():
     """protocol.trainer_at_pelvis: A and B with a trainer at the pelvis, the replays without,
-    E as ``pelvis_trainer_in_e`` says (False: PAM in the pelvis trainer's place, the paper's E)."""
-    beside = ProtocolOptions(subject='SCI2')
-    alone = ProtocolOptions(subject='SCI2', pelvis_trainer_in_e=False)
+    E as ``pelvis_trainer_in_e`` says (False, the default: PAM in the pelvis trainer's place,
+    the paper's E)."""
+    beside = ProtocolOptions(subject='SCI2', pelvis_trainer_in_e=True)
+    alone = ProtocolOptions(subject='SCI2')
     assert [c for c in 'ABCDEF' if trainer_at_pelvis(c, beside)] == ['A', 'B', 'E']
     assert [c for c in 'ABCDEF' if trainer_at_pelvis(c, alone)] == ['A', 'B']
+
+
+class _ScriptedSession(ProtocolScript):
+    """The protocol script on a stand-in driver: it records what the script asks for, and the
+    replay refuses the first ``refusals`` leg teaches (as the replay node words it)."""
+
+    def __init__(self, opts: ProtocolOptions, refusals: int) -> None:
+        self.opts, self.armed, self.refusals, self._now = opts, False, refusals, 0.0
+        self.calls: list[tuple] = []
+        self.teaching_legs = False
+
+    def check_graph(self) -> None: ...
+    def wait_armed(self, timeout: float) -> None: ...
+    def trainer_share(self) -> list[float]: return [0.0, 0.4, 0.4]
+
+    def event(self, kind, label, detail=''):
+        self.calls.append(('event', kind, label))
+
+    def trigger(self, name):
+        self.calls.append(('trigger', name))
+        return 'ok'
+
+    def set_plant(self, **params):
+        self.calls.append(('plant', params.get('walker__trainer_at_pelvis')))
+
+    def wait_sim(self, seconds, label, sample=None):
+        self._now += seconds
+        if sample is not None:
+            sample()
+
+    def set_mode(self, mode, **kw):
+        self.calls.append(('mode', mode, bool(kw.get('teach_pogo'))))
+        if self.teaching_legs and mode == 'replay' and not kw.get('teach_pogo'):
+            if self.refusals > 0:
+                self.refusals -= 1
+                raise ProtocolError('set_mode replay refused: teach too irregular: 5 of 7 '
+                                    f'cycles are outliers; {TEACH_KEPT}')
+            self.teaching_legs = False
+        if mode == 'cancel':
+            self.teaching_legs = False
+        self.teaching_legs |= bool(kw.get('teach_pogo'))
+        return f'{mode} ok'
+
+    @property
+    def now(self) -> float:
+        return self._now
+
+    @property
+    def safety_armed(self) -> bool:
+        return True
+
+    @property
+    def safety_message(self) -> str:
+        return ''
+
+
+def test_a_leg_teach_pam_alone_held_that_is_refused_is_taught_again_with_the_pelvis_trainer():
+    """PAM alone at the pelvis in E (pelvis_trainer_in_e False, the default): a refused leg teach is
+    cancelled and E runs again with the trainer back at the pelvis; the log keeps one E, which
+    says so, and the bag an event the analysis labels the refused attempt by. A refusal with
+    the trainer already at the pelvis, or a second one, ends the session as before."""
+    order = list('ABCDEF')
+    opts = ProtocolOptions(subject='SCI2')
+    assert not opts.pelvis_trainer_in_e
+    run = _ScriptedSession(opts, refusals=1)
+    log: list[dict] = []
+    run.run(order, log)
+    assert [c['condition'] for c in log] == order
+    e = next(c for c in log if c['condition'] == 'E')
+    assert e['trainer_at_pelvis'] and 'teach too irregular' in e['refused_attempt']['reason']
+    assert e['refused_attempt']['end_s'] < e['start_s']
+    assert [c['trainer_at_pelvis'] for c in log] == [True, True, False, False, True, False]
+    events = [c[1:] for c in run.calls if c[0] == 'event']
+    assert events.count(('condition_start', 'E')) == 2
+    assert events.index(('condition_refused', 'E')) == \
+        events.index(('condition_end', 'E')) + 1
+    i = run.calls.index(('mode', 'cancel', False))
+    assert run.calls[i + 1:i + 3] == [('plant', True), ('mode', 'replay', True)]
+    # the pelvis trainer already there: nothing to step in, the refusal stands
+    beside = ProtocolOptions(subject='SCI2', pelvis_trainer_in_e=True)
+    for refused_opts, refusals in ((beside, 1), (opts, 2)):
+        with pytest.raises(ProtocolError, match='teach too irregular'):
+            _ScriptedSession(refused_opts, refusals).run(order, [])
+    # no refusal: E once, PAM alone at the pelvis
+    log = []
+    _ScriptedSession(opts, refusals=0).run(order, log)
+    e = next(c for c in log if c['condition'] == 'E')
+    assert not e['trainer_at_pelvis'] and 'refused_attempt' not in e
 
 
 @pytest.mark.slow

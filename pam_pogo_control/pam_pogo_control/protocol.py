@@ -41,6 +41,7 @@ from typing import Any, Callable
 from pam_pogo_common.stop_signals import pause
 from pam_pogo_core import topics
 from pam_pogo_core.phase import ESTIMATORS
+from pam_pogo_core.replay import TEACH_KEPT
 from pam_pogo_core.walker import LATERAL_BALANCE
 from pam_pogo_core.timing import SAMPLE_PERIOD_S, stamp_ns, stamp_s, step_at_ns, steps_in
 
@@ -76,10 +77,11 @@ class ProtocolOptions:
     f_adjust: str = 'trainers'
     trainer_assist_teach: float = 0.6
     trainer_assist_replay: float = 0.0
-    # (E): a trainer holds the pelvis beside PAM, as in (B); False: the legs' trainers only, PAM
-    # in the pelvis trainer's place as the paper's (E) has it (trainer_at_pelvis; not the
-    # default: eq. (2) alone then loses SCI1's (E) teach, ARCHITECTURE "Simulated walker").
-    pelvis_trainer_in_e: bool = True
+    # (E): False, the legs' trainers only, PAM in the pelvis trainer's place as the paper's (E)
+    # has it, and a leg teach refused as too irregular taught again with a trainer back at the
+    # pelvis; True: a trainer holds the pelvis beside PAM throughout, as in (B)
+    # (trainer_at_pelvis; ARCHITECTURE "PAM in the pelvis trainer's place in (E)").
+    pelvis_trainer_in_e: bool = False
     out: Path = Path('sessions')
     # Node parameters over the graph's files: node name -> {parameter: value} (a sweep's
     # settings, e.g. {'replay': {'feedback_gain': 5.0}}).
@@ -236,11 +238,15 @@ class ProtocolScript:
         shares: list[Any] = []
         legs: dict[str, float] = {}
 
-        def trainers(c: str, level: float) -> dict[str, Any]:
+        # Whether a trainer held the pelvis in the condition running (its log entry says).
+        at_pelvis = {'now': False}
+
+        def trainers(c: str, level: float, pelvis: bool | None = None) -> dict[str, Any]:
             # The trainers' help in condition c at ``level``, at the pelvis too only where PAM
-            # is not in the pelvis trainer's place (trainer_at_pelvis).
+            # is not in the pelvis trainer's place (trainer_at_pelvis) or ``pelvis`` says.
+            at_pelvis['now'] = trainer_at_pelvis(c, o) if pelvis is None else pelvis
             return {'walker__trainer_assist': level,
-                    'walker__trainer_at_pelvis': trainer_at_pelvis(c, o)}
+                    'walker__trainer_at_pelvis': at_pelvis['now']}
 
         def condition(c: str, setup: Any) -> None:
             print(f'({c}) {LABELS[c]}', flush=True)
@@ -252,7 +258,8 @@ class ProtocolScript:
                 if c == 'E' and o.f_adjust == 'trainers' else None
             self.wait_sim(o.durations[c], LABELS[c], sample=sample)
             self.event('condition_end', c, {'label': LABELS[c]})
-            entry = {'condition': c, 'label': LABELS[c], 'start_s': t0, 'end_s': self.now}
+            entry = {'condition': c, 'label': LABELS[c], 'start_s': t0, 'end_s': self.now,
+                     'trainer_at_pelvis': at_pelvis['now']}
             if c == 'F':
                 entry['legs'] = dict(legs)
             log.append(entry)
@@ -294,6 +301,35 @@ class ProtocolScript:
             self.arm()
             self.set_mode('replay', sync=True, pogo=False, teach_pogo=True, **aid)
 
+        def setup_e_helped() -> None:
+            # E again after a refused teach: the trainer back at the pelvis (as in B), the
+            # replay and POGO as they were, a fresh leg recording.
+            self.set_plant(**trainers('E', o.trainer_assist_teach, pelvis=True))
+            self.set_mode('replay', sync=True, pogo=False, teach_pogo=True, **aid)
+
+        def end_leg_teach() -> str:
+            # Leaving the leg teach computes the PAM + POGO mean trajectory for (F). A teach
+            # PAM alone held at the pelvis that comes out too irregular for a mean is taught
+            # again with the pelvis trainer back, as a session would: the paper's pelvis
+            # trainer stepped in "if the pelvic motion became too erratic" (section III.B).
+            try:
+                return self.set_mode('replay', sync=True, pogo=False, **aid)
+            except ProtocolError as exc:
+                if TEACH_KEPT not in str(exc) or log[-1].get('trainer_at_pelvis', True):
+                    raise
+                reason = str(exc).split(f'; {TEACH_KEPT}')[0].removeprefix(
+                    'set_mode replay refused: ')
+            refused = log.pop()
+            self.event('condition_refused', 'E', {'reason': reason})
+            print(f'  leg teach refused ({reason}): the trainer takes the pelvis again and '
+                  'E is taught again', flush=True)
+            self.set_mode('cancel')
+            shares.clear()
+            condition('E', setup_e_helped)
+            log[-1]['refused_attempt'] = {'start_s': refused['start_s'],
+                                          'end_s': refused['end_s'], 'reason': reason}
+            return self.set_mode('replay', sync=True, pogo=False, **aid)
+
         def setup_f() -> None:
             self.set_plant(**trainers('F', o.trainer_assist_replay))
             legs.update(f_legs(o.f_adjust, o.f_amplitude_scale, o.f_knee_offset_m, shares))
@@ -315,9 +351,7 @@ class ProtocolScript:
             if c == 'B':
                 end_teach()
             if c == 'E':
-                # Leaving the leg teach computes the PAM + POGO mean trajectory for (F).
-                msg = self.set_mode('replay', sync=True, pogo=False, **aid)
-                print(f'  mean trajectory with legs: {msg}', flush=True)
+                print(f'  mean trajectory with legs: {end_leg_teach()}', flush=True)
         self.set_mode('backdrive')
 
 
@@ -665,8 +699,11 @@ def write_protocol_json(session: Path, opts: ProtocolOptions, subject_file: Path
          'trainer_assist': {'teach': opts.trainer_assist_teach,
                             'replay': opts.trainer_assist_replay,
                             # the conditions a trainer also held the pelvis in (the others: the
-                            # legs only, PAM at the pelvis)
-                            'at_pelvis': [c for c in LABELS if trainer_at_pelvis(c, opts)]},
+                            # legs only, PAM at the pelvis), E too if its leg teach was refused
+                            # and taught again with one (its entry's refused_attempt)
+                            'at_pelvis': [c for c in LABELS if trainer_at_pelvis(c, opts) or any(
+                                e['condition'] == c and e.get('trainer_at_pelvis')
+                                for e in log)]},
          'assist': opts.assist, 'gain_schedule': opts.gain_schedule or 'constant',
          'estimator': opts.estimator, 'f_adjust': opts.f_adjust,
          'walker_scenario': opts.node_params.get('plant', {}).get('walker.scenario_file', ''),
@@ -830,6 +867,12 @@ def main(argv: list[str]) -> int:
                          'to the trainers\' share of the legs\' drive in E (their request, the '
                          'paper\'s manual adjustment); fixed: x1.3 and -10 mm for everyone '
                          '(default %(default)s)')
+    ap.add_argument('--pelvis-in-e', choices=('trainer', 'pam'),
+                    default='trainer' if ProtocolOptions.pelvis_trainer_in_e else 'pam',
+                    help='who holds the pelvis in (E) beside the leg trainers: trainer (a '
+                         'trainer beside PAM, as in B) or pam (PAM alone, the paper\'s (E); a '
+                         'leg teach refused as too irregular is taught again with the trainer '
+                         'back at the pelvis) (default %(default)s)')
     ap.add_argument('--assist', choices=('fixed', 'adaptive'), default='fixed',
                     help='the replays\' assistance: the configured gains, or assist-as-needed '
                          'adapting them per cycle (default %(default)s)')
@@ -966,7 +1009,8 @@ def main(argv: list[str]) -> int:
                                    engine=args.engine, graph_file=args.graph,
                                    node_params=node_params, assist=args.assist,
                                    gain_schedule=args.gain_schedule,
-                                   estimator=args.estimator, f_adjust=args.f_adjust)
+                                   estimator=args.estimator, f_adjust=args.f_adjust,
+                                   pelvis_trainer_in_e=args.pelvis_in_e == 'trainer')
             try:
                 if args.engine == 'inprocess':
                     from pam_pogo_control.inprocess import run_protocol_inprocess

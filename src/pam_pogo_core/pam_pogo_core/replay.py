@@ -34,6 +34,9 @@ from pam_pogo_core.safety import SafetyConfig, config_from_file
 
 MODES = ('vented', 'backdrive', 'teach', 'replay')
 REQUESTS = ('backdrive', 'teach', 'replay', 'cancel')
+#: How a refused teach's answer ends: the teach error, then this (a client that wants to teach
+#: again cancels, a client that wants more data waits and asks again).
+TEACH_KEPT = 'recording continues (mode cancel discards it)'
 
 
 @dataclass
@@ -642,7 +645,7 @@ class ReplayManager:
             try:
                 mean, report = self._compute_teach()
             except TeachError as exc:
-                return False, f'{exc}; recording continues (mode cancel discards it)'
+                return False, f'{exc}; {TEACH_KEPT}'
             note = f'new mean trajectory: {report.summary()}; '
         lim = self.limits
         # Scale and offset are replay settings; outside replay they only have to be sane.

@@ -171,12 +171,18 @@ class Segment:
         return self.end_s - self.start_s
 
 
+#: The label suffix of a condition whose teach was refused and taught again.
+REFUSED_SUFFIX = '-refused'
+
+
 def condition_segments(session: Session) -> list[Segment]:
     """Conditions from ``condition_start`` / ``condition_end`` events.
 
     A condition without an end event ends at the next start or at the end of the data; a bag
     without condition events is one segment labelled by its ``condition`` custom data (or
-    ``all``). A label seen twice gets ``#2``, ``#3``...
+    ``all``). A condition a ``condition_refused`` event follows (a teach refused and taught
+    again, :data:`REFUSED_SUFFIX`) is labelled ``<label>-refused``, so that the label itself
+    names the attempt that counted. A label seen twice gets ``#2``, ``#3``...
     """
     ends = [s.t[-1] for s in session.series.values() if s.t.size]
     starts = [s.t[0] for s in session.series.values() if s.t.size]
@@ -200,6 +206,10 @@ def condition_segments(session: Session) -> list[Segment]:
             open_seg.end_s = ev.t
             segs.append(open_seg)
             open_seg = None
+        elif ev.kind == 'condition_refused':
+            done = [s for s in segs if s.label == ev.label]
+            if done:
+                done[-1].label += REFUSED_SUFFIX
     if open_seg is not None:
         segs.append(open_seg)
     if not segs and starts:
