@@ -7,7 +7,9 @@ same service calls a user would make, recording everything in one session bag:
   (B) PAM backdrive, teach (motion capture), compute the mean pelvic trajectory
   (C) PAM replay with synchronization          } order of C and D randomized,
   (D) PAM replay at constant speed (no sync)   } the seed is recorded
-  (E) PAM synchronized replay, POGO backdrive, teach the legs
+  (E) PAM synchronized replay, POGO backdrive, teach the legs (trainers at the legs, PAM in
+      the pelvis trainer's place; a teach refused as too irregular is taught again with the
+      trainer back at the pelvis, the refused attempt labelled E-refused in the analysis)
   (F) PAM and POGO synchronized replay, amplitude increased, negative knee offset
 
 The person is a subject of config/subjects/ (``--subject``) or a file anywhere in the same
