@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from conftest import _next_domain
-from pam_pogo_control.protocol import (ProtocolError, ProtocolOptions, ProtocolScript,
-                                       trainer_at_pelvis)
+from pam_pogo_control.protocol import (ModeRefused, ProtocolError, ProtocolOptions,
+                                       ProtocolScript, trainer_at_pelvis)
 from pam_pogo_core.replay import TEACH_KEPT
 from pam_pogo_core import analysis
 
@@ -291,8 +291,8 @@ class _ScriptedSession(ProtocolScript):
         if self.teaching_legs and mode == 'replay' and not kw.get('teach_pogo'):
             if self.refusals > 0:
                 self.refusals -= 1
-                raise ProtocolError('set_mode replay refused: teach too irregular: 5 of 7 '
-                                    f'cycles are outliers; {TEACH_KEPT}')
+                raise ModeRefused(mode, 'teach too irregular: 5 of 7 cycles are outliers; '
+                                  f'{TEACH_KEPT}')
             self.teaching_legs = False
         if mode == 'cancel':
             self.teaching_legs = False

@@ -53,9 +53,10 @@ from pam_pogo_control.controller_node import parameter_rules as controller_rules
 from pam_pogo_control.controller_node import reference_rule_problem
 from pam_pogo_control.kinematics_node import PARAMETER_RULES as KINEMATICS_RULES
 from pam_pogo_control.kinematics_node import fill_kinematic_state
-from pam_pogo_control.protocol import (SAMPLE_HOLD_STEPS, ProtocolError, ProtocolOptions,
-                                       ProtocolScript, SafetyVented, SessionDriver,
-                                       prepare_session, session_graph, write_protocol_json)
+from pam_pogo_control.protocol import (SAMPLE_HOLD_STEPS, ModeRefused, ProtocolError,
+                                       ProtocolOptions, ProtocolScript, SafetyVented,
+                                       SessionDriver, prepare_session, session_graph,
+                                       write_protocol_json)
 from pam_pogo_control.recorder_node import git_revision, qos_from_rclpy
 from pam_pogo_control.replay_node import PARAMETER_RULES as REPLAY_RULES
 from pam_pogo_control.replay_node import (assist_message, fill_phase_and_reference, mean_message,
@@ -503,7 +504,7 @@ class InProcessDriver(ProtocolScript):
     def set_mode(self, mode: str, **kw: Any) -> str:
         ok, message = self.cell.set_mode(ModeRequest(mode=mode, **kw))
         if not ok:
-            raise ProtocolError(f'set_mode {mode} refused: {message}')
+            raise ModeRefused(mode, message)
         return message
 
     def set_plant(self, **params: Any) -> None:

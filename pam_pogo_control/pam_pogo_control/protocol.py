@@ -158,6 +158,15 @@ class ProtocolError(RuntimeError):
     """A step of the protocol was refused or timed out (the message says which and why)."""
 
 
+class ModeRefused(ProtocolError):
+    """The replay node refused a set_mode: ``message`` is its answer (e.g. a teach error
+    ending in :data:`~pam_pogo_core.replay.TEACH_KEPT`)."""
+
+    def __init__(self, mode: str, message: str) -> None:
+        super().__init__(f'set_mode {mode} refused: {message}')
+        self.mode, self.message = mode, message
+
+
 class SafetyVented(ProtocolError):
     """The safety node vented the robot during a condition: the session ends there, its bag
     and ``protocol.json`` kept. It says something about this person on this device (a replay
@@ -316,11 +325,10 @@ class ProtocolScript:
             # trainer stepped in "if the pelvic motion became too erratic" (section III.B).
             try:
                 return self.set_mode('replay', sync=True, pogo=False, **aid)
-            except ProtocolError as exc:
-                if TEACH_KEPT not in str(exc) or log[-1].get('trainer_at_pelvis', True):
+            except ModeRefused as exc:
+                if not exc.message.endswith(TEACH_KEPT) or log[-1]['trainer_at_pelvis']:
                     raise
-                reason = str(exc).split(f'; {TEACH_KEPT}')[0].removeprefix(
-                    'set_mode replay refused: ')
+                reason = exc.message.removesuffix(f'; {TEACH_KEPT}')
             refused = log.pop()
             self.event('condition_refused', 'E', {'reason': reason})
             print(f'  leg teach refused ({reason}): the trainer takes the pelvis again and '
@@ -516,7 +524,7 @@ class SessionDriver(ProtocolScript):
             setattr(req, k, v)
         res = self.call(SetMode, topics.SET_MODE, req)
         if not res.success:
-            raise ProtocolError(f'set_mode {mode} refused: {res.message}')
+            raise ModeRefused(mode, res.message)
         return res.message
 
     def set_plant(self, **params: Any) -> None:
