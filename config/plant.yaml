@@ -21,11 +21,12 @@ plant:
     length_adc_bits: 12
     pressure_adc_bits: 12
     pressure_sensor_full_scale_pa: 700000.0
-    # Wall time a node may be silent in lockstep before it counts as dead (step with closed
-    # valves / vent for want of the safety heartbeat). Long enough that a slow (not dead) node
+    # Wall time the controller (step with closed valves) or the safety node (vent, armed) may
+    # be silent in lockstep before it counts as dead. Long enough that a slow (not dead) node
     # on a loaded machine never makes a lockstep run depend on the wall clock: with one of the
     # two cores kept busy, live nodes were measured silent for 1.4 s (0.5 s vented a protocol).
     # What it costs when a node does die: measured below (ARCHITECTURE.md "Time").
-    lockstep_timeout_s: 3.0
+    lockstep_timeout_s: 3.0            # the controller silent: step with the valves closed
+    lockstep_heartbeat_timeout_s: 3.0  # no safety heartbeat for the next step: vent (armed)
     deadman_timeout_s: 0.02            # plant clock: vent when the safety heartbeat is older (once armed)
     lockstep_heartbeat_lag_steps: 0    # lockstep, armed: step k waits for the safety heartbeat of step k - this

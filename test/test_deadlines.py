@@ -41,6 +41,7 @@ class Watcher:
         self.statuses: list = []
         self.deadlines: dict[str, int] = {}
         self.runs: dict[int, tuple[int, int]] = {}   # step -> (stamp ns, missed_cycles)
+        self.vented: dict[int, bool] = {}            # step -> the plant's relief valves open
         n = client.node
         n.create_subscription(SafetyStatus, topics.SAFETY_STATUS, self._on_status, TRANSITIONS)
         n.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diag, qos.EVENTS)
@@ -64,6 +65,7 @@ class Watcher:
         with self.cond:
             self.runs[int(m.step)] = (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec,
                                       int(m.missed_cycles))
+            self.vented[int(m.step)] = bool(m.vented)
 
     @property
     def status(self):
@@ -111,10 +113,15 @@ def _arm(graph, w) -> None:
         time.sleep(0.1)
 
 
-def test_a_controller_that_stops_answering_vents_on_missed_cycles(lockstep_graph):
+@pytest.mark.parametrize('safety_stall_s', [0.0, 0.4], ids=['safety_live', 'safety_stalled'])
+def test_a_controller_that_stops_answering_vents_on_missed_cycles(lockstep_graph,
+                                                                  safety_stall_s):
     """SIGSTOP the controller: the plant steps on without its commands (valves closed), counts
     every such cycle in the run it sends with each sample, and the safety node vents on the
-    sample whose run reaches the limit, naming the fault; the diagnostics add up."""
+    sample whose run reaches the limit, naming the fault; the diagnostics add up. The same
+    when the safety node loses the CPU for a while as the run begins (SIGSTOP, 0.4 s): the
+    plant waits for its heartbeat (lockstep_heartbeat_timeout_s), it does not vent on its
+    dead-man, and the node judges every sample of the run."""
     from rostest_helpers import set_params
     graph, w = lockstep_graph
     pid = graph.procs['controller'].pid
@@ -122,16 +129,30 @@ def test_a_controller_that_stops_answering_vents_on_missed_cycles(lockstep_graph
     time.sleep(0.3)                      # armed and pressurizing
     before = dict(w.deadlines)
     n = len(w.statuses)
+    with w.cond:
+        k0 = max(w.runs)                 # this run's samples come after this step
     # A silent controller costs the plant lockstep_timeout_s (wall) per step. The run must reach
     # the limit well within the DDS participant lease (3 s, fastdds.xml; announced every 1 s):
     # a participant silent that long has left the graph, and the plant then steps on
     # heartbeat-paced without counting missed cycles (at 50 ms a step and the 50 ms tick a
     # loaded machine took over 2 s for ten, and the watchdog spoke first). So 20 ms, set once
     # the controller is stopped (a live one a loaded machine holds up is never cut short).
+    # Only the controller's timeout: the plant still waits up to lockstep_heartbeat_timeout_s
+    # (3 s) for the safety heartbeat of each step. With one timeout for both, a safety node
+    # that lost the CPU for 20 ms had the plant vent on its dead-man and step on without it,
+    # and the node's depth-10 reader dropped the sample whose run reached the limit (it vented
+    # on a run of 11, one fresh-clone suite in about fifteen).
     os.kill(pid, signal.SIGSTOP)
     try:
         res = set_params(w.client, 'plant', lockstep_timeout_s=0.02)[0]
         assert res.successful, res.reason
+        if safety_stall_s:
+            safety = graph.procs['safety'].pid
+            os.kill(safety, signal.SIGSTOP)
+            try:
+                time.sleep(safety_stall_s)
+            finally:
+                os.kill(safety, signal.SIGCONT)
         w.wait_until(lambda: any(st.state == st.STATE_VENTED for st in w.statuses[n:]),
                      'the vent')
     finally:
@@ -146,18 +167,21 @@ def test_a_controller_that_stops_answering_vents_on_missed_cycles(lockstep_graph
     w.wait_until(lambda: any(run >= LIMIT_CYCLES for _, run in w.runs.values()),
                  'the sample whose run reached the limit')
     with w.cond:
-        runs = dict(w.runs)
+        runs = {k: v for k, v in w.runs.items() if k > k0}
+        vented = dict(w.vented)
     # The run climbs one a step from the first cycle without a command; the vent is dated on
     # that first sample of the run (the monitor's onset) and came on the one reaching the limit.
     first = min(k for k, (_, run) in runs.items() if run >= LIMIT_CYCLES)
     start = first - LIMIT_CYCLES + 1
     assert runs[start] == (onset, 1)
     assert [runs[k][1] for k in range(start, first + 1)] == list(range(1, LIMIT_CYCLES + 1))
+    # Armed throughout the run: the plant did not vent before the safety node did.
+    assert not any(vented[k] for k in range(start, first + 1)), graph.log_tail('plant', 10)
     # The plant's counts, at its next diagnostics (1 s).
-    w.wait_until(lambda: w.deadlines.get('longest_missed_run', 0) >= LIMIT_CYCLES,
-                 'the next plant diagnostics')
+    w.wait_until(lambda: w.deadlines.get('missed_cycles', 0) >=
+                 before.get('missed_cycles', 0) + LIMIT_CYCLES, 'the next plant diagnostics')
     d = w.deadlines
-    assert d['missed_cycles'] >= before['missed_cycles'] + LIMIT_CYCLES
+    assert d['longest_missed_run'] >= LIMIT_CYCLES
     assert d['cycles'] >= d['missed_cycles'] >= d['late_commands'] == 0
     assert d['lockstep_missed_commands'] >= d['missed_cycles'] - before['missed_cycles']
     assert graph.alive('controller') and not graph.poll()

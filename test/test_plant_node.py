@@ -287,7 +287,7 @@ class LockstepDriver:
 
 def _plant_graph(domain_id: int, tmp_path, **params) -> Graph:
     base = {'subject_file': 'subjects/SCI2.yaml', 'seed': 4, 'lockstep_timeout_s': 2.0,
-            'footswitch_glitch_rate_hz': 0.5}
+            'lockstep_heartbeat_timeout_s': 2.0, 'footswitch_glitch_rate_hz': 0.5}
     base.update(params)
     return Graph([NodeSpec('plant', 'pam_pogo_sim', 'plant', params=base)],
                  domain_id=domain_id, time_mode='lockstep', log_dir=tmp_path)
@@ -453,7 +453,8 @@ def test_a_step_without_its_command_waits_for_the_safety_heartbeat_like_one_with
     the plant had stayed armed with both nodes gone)."""
     # The plant waits 4 s for the command, then 4 s more for the heartbeat: the heartbeat sent
     # once the missed command is logged has 4 s to arrive, however this process is scheduled.
-    graph = _plant_graph(domain_id, tmp_path, lockstep_timeout_s=4.0)
+    graph = _plant_graph(domain_id, tmp_path, lockstep_timeout_s=4.0,
+                         lockstep_heartbeat_timeout_s=4.0)
     with plant_up(graph, 'plant_missed') as (graph, client, drv):
         drv.heartbeat = True
         drv.hold(300, timeout=60.0)
@@ -548,7 +549,8 @@ def test_hold_at_step_holds_the_plant_without_timeouts_until_released(domain_id,
     """hold_at_step: the plant stops at that step with its command and heartbeat there, runs
     no wall-clock timeout while held (no dead-man vent, no closed-valve step), takes a reset
     while held, and steps on when the hold is moved on; set ahead, it stops there."""
-    graph = _plant_graph(domain_id, tmp_path, lockstep_timeout_s=0.05, hold_at_step=1)
+    graph = _plant_graph(domain_id, tmp_path, lockstep_timeout_s=0.05,
+                         lockstep_heartbeat_timeout_s=0.05, hold_at_step=1)
     with plant_up(graph, 'plant_hold') as (graph, client, drv):
         drv.heartbeat = True
         drv.run_until(1, timeout=60.0)
@@ -560,6 +562,7 @@ def test_hold_at_step_holds_the_plant_without_timeouts_until_released(domain_id,
         time.sleep(0.3)                     # armed, held: the dead-man does not run
         # (The held plant's own timeouts were the point; the driver answering may be slow.)
         assert _set_param(client, 'lockstep_timeout_s', 2.0).successful
+        assert _set_param(client, 'lockstep_heartbeat_timeout_s', 2.0).successful
         assert _set_param(client, 'hold_at_step', 200).successful
         drv.run_until(200)
         time.sleep(0.5)

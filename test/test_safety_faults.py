@@ -814,11 +814,11 @@ class FullGraph:
 @pytest.fixture(scope='module')
 def full_graph(tmp_path_factory):
     from rostest_helpers import TestClient, own_graph
-    # lockstep_timeout_s: on this shared 2-core machine the controller's answer takes more
-    # than the plant's default 50 ms now and then; the plant then steps without it, and
-    # ten such steps are a (true) 20 ms controller watchdog trip in sim time.
+    # The plant's lockstep timeouts at 1 s (shipped: 3 s), the wall time the killed-node tests
+    # wait for the plant to step on without the node (the dead-man for a killed safety node).
     params = {'plant': {'subject_file': 'subjects/UNI1.yaml', 'seed': 5,
-                        'lockstep_timeout_s': PLANT_LOCKSTEP_TIMEOUT_S}}
+                        'lockstep_timeout_s': PLANT_LOCKSTEP_TIMEOUT_S,
+                        'lockstep_heartbeat_timeout_s': PLANT_LOCKSTEP_TIMEOUT_S}}
     with own_graph(tmp_path_factory, 'safety_full_graph', FULL_NODES,
                    params=params) as (graph, domain):
         with TestClient('safety_full_graph', domain_id=domain, use_sim_time=True) as client:

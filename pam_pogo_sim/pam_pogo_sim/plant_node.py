@@ -7,9 +7,9 @@ walker, pneumatics, sensors). Every 2 ms step it publishes ``/clock`` (lockstep 
 
 Time (parameter ``lockstep``, read-only, default true), docs/ARCHITECTURE.md "Time": in
 lockstep sample k is published and the plant steps only on the ``ValveCommands`` of step k
-(and, armed, the safety heartbeat of step k), with a wall-clock ``lockstep_timeout_s`` that tells
-a dead node from a slow one and ``hold_at_step`` for clients that change things at a chosen
-step; in realtime a 500 Hz wall timer steps with the newest command and the deadlines are
+(and, armed, the safety heartbeat of step k), with wall-clock timeouts that tell a dead node
+from a slow one (``lockstep_timeout_s`` the controller, ``lockstep_heartbeat_timeout_s`` the
+safety node) and ``hold_at_step`` for clients that change things at a chosen step; in realtime a 500 Hz wall timer steps with the newest command and the deadlines are
 counted (missed, late, never answered: ``CylinderStates.missed_cycles`` and ``/diagnostics``).
 
 Venting (fail-safe), docs/SAFETY.md: the plant starts vented and stays vented until
@@ -87,6 +87,7 @@ def parameter_rules(geometry_file: str) -> dict[str, Validator]:
         'pressure_adc_bits': integer(8, 24),
         'pressure_sensor_full_scale_pa': in_range(supply, 5.0e6),
         'lockstep_timeout_s': in_range(0.001, 60.0),
+        'lockstep_heartbeat_timeout_s': in_range(0.001, 60.0),
         'deadman_timeout_s': in_range(SAMPLE_PERIOD_S, 10.0),
         'lockstep_heartbeat_lag_steps': integer(0, 5000),
         'command_timeout_s': in_range(SAMPLE_PERIOD_S, 10.0),
@@ -194,6 +195,7 @@ class PlantNode(ManagedNode):
         self.lockstep = bool(self._p('lockstep'))
         self.plant = plant_from_params({name: self._p(name) for name in self._names})
         self._lockstep_timeout = float(self._p('lockstep_timeout_s'))
+        self._hb_timeout = float(self._p('lockstep_heartbeat_timeout_s'))
         self._deadman_s = float(self._p('deadman_timeout_s'))
         self._hb_lag_steps = int(self._p('lockstep_heartbeat_lag_steps'))
         self._command_timeout_s = float(self._p('command_timeout_s'))
@@ -353,9 +355,13 @@ class PlantNode(ManagedNode):
         d(self, 'pressure_adc_bits', 12, 'pressure ADC resolution over the full scale [bit]')
         d(self, 'pressure_sensor_full_scale_pa', 700000.0, 'pressure transducer range, absolute '
           '[Pa]')
-        d(self, 'lockstep_timeout_s', 3.0, 'lockstep: wall time a node may be silent before it '
-          'counts as dead: the plant then advances with closed valves (no valve command) or vents '
-          '(armed, no safety heartbeat) [s]')
+        d(self, 'lockstep_timeout_s', 3.0, 'lockstep: wall time the controller may be silent '
+          'before it counts as dead: the plant then steps with the valves closed (a missed '
+          'cycle) [s]')
+        d(self, 'lockstep_heartbeat_timeout_s', 3.0, 'lockstep: wall time the plant waits for '
+          'the safety heartbeat of the step it is to take before it counts the safety node as '
+          'dead: armed, it then vents (its dead-man) and steps on; vented, it waits only while '
+          'heartbeats come this often [s]')
         d(self, 'deadman_timeout_s', 0.02, 'vent when the safety heartbeat is older than this on '
           'the plant\'s clock (once armed) [s]')
         d(self, 'lockstep_heartbeat_lag_steps', 0, 'lockstep, armed: the plant steps k only once '
@@ -393,8 +399,11 @@ class PlantNode(ManagedNode):
         if 'subject_file' in new:
             self.get_logger().info(f'new subject on the treadmill: {self.plant.subject.id}')
         for name, value in new.items():
-            if name == 'lockstep_timeout_s':
-                self._lockstep_timeout = float(value)
+            if name in ('lockstep_timeout_s', 'lockstep_heartbeat_timeout_s'):
+                if name == 'lockstep_timeout_s':
+                    self._lockstep_timeout = float(value)
+                else:
+                    self._hb_timeout = float(value)
                 if self.lockstep:                # checks four times per timeout, as at start
                     self._timer.timer_period_ns = int(self._lockstep_tick_s() * 1e9)
             elif name == 'deadman_timeout_s':
@@ -407,8 +416,9 @@ class PlantNode(ManagedNode):
                 self._set_hold(int(value))
 
     def _lockstep_tick_s(self) -> float:
-        """How often the lockstep timer checks for a late command: four times per timeout."""
-        return min(self._lockstep_timeout / 4.0, _LOCKSTEP_TICK_S)
+        """How often the lockstep timer checks for a late command or heartbeat: four times per
+        the shorter timeout."""
+        return min(min(self._lockstep_timeout, self._hb_timeout) / 4.0, _LOCKSTEP_TICK_S)
 
     # -- dead-man --
     def _deadman_steps(self) -> int:
@@ -525,7 +535,7 @@ class PlantNode(ManagedNode):
         if not self.plant.vented:
             return True       # the lockstep timer vents if it does not come in time
         # Vented: keep a live safety node in step (it arms from what it has processed).
-        return time.monotonic() - self._hb_rx_wall < self._lockstep_timeout
+        return time.monotonic() - self._hb_rx_wall < self._hb_timeout
 
     def _held(self) -> bool:
         return 0 <= self._hold_at <= self.plant.k
@@ -617,15 +627,20 @@ class PlantNode(ManagedNode):
                 self.stats['republished'] += 1
                 self._publish()
             return
-        if waited < self._lockstep_timeout:
-            return
         if self._pending:
+            # The step (its command here, or a missed cycle) waits for the safety heartbeat for
+            # its own timeout: a controller timeout shortened to count a stopped controller's
+            # missed cycles quickly must not make the dead-man vent whenever the safety node
+            # loses the CPU that long (vented, the plant stepped on without it, and the starved
+            # node's depth-10 reader lost the sample whose run reached the limit).
+            if waited < self._hb_timeout:
+                return
             if not self.plant.vented:
                 self.stats['deadman_vents'] += 1
                 self._vent(f'dead-man: no safety heartbeat for step >= '
-                           f'{self.plant.k - self._hb_lag_steps} within {self._lockstep_timeout} s')
+                           f'{self.plant.k - self._hb_lag_steps} within {self._hb_timeout} s')
             self._step_pending()
-        else:
+        elif waited >= self._lockstep_timeout:
             self.stats['missed_commands'] += 1
             self.get_logger().warn(
                 f'no valve command for step {self.plant.k} within {self._lockstep_timeout} s: '
