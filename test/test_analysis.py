@@ -696,3 +696,20 @@ def test_a_refused_teach_is_its_own_segment_and_the_attempt_that_counted_keeps_t
     # Without the event a repeat is E#2, as before.
     s.events = [e for e in ev if e.kind != 'condition_refused']
     assert [g.label for g in condition_segments(s)] == ['B', 'E', 'E#2', 'F']
+
+
+def test_the_summary_lines_up_a_subjects_columns_whatever_its_labels() -> None:
+    """format_summary pads each subject's labels to its longest (at least 4): the duration
+    column of an ``E-refused`` line is where its subject's other lines have it, and a subject
+    with short labels keeps the 4-character column."""
+    def cond(duration_s: float) -> dict:
+        return {'duration_s': duration_s, 'cycles': 9, 'work_j': {'pam': 1.0, 'pogo': 2.0}}
+    report = {'subjects': {
+        'SCI1': {'conditions': {'B': cond(30.0), 'E-refused': cond(12.0), 'E': cond(12.0)}},
+        'UNI1': {'conditions': {'B': cond(30.0), 'F': cond(10.0)}}}}
+    lines = analysis.format_summary(report).splitlines()
+    assert lines[0] == 'SCI1:' and lines[4] == 'UNI1:'
+    durations = [line.index(' s | ') for line in lines if ' cycles' in line]
+    assert durations[:3] == [durations[0]] * 3
+    assert durations[3:] == [durations[3]] * 2 and durations[3] == durations[0] - 5
+    assert lines[1].startswith('  B         ') and lines[5].startswith('  B      30.0 s')

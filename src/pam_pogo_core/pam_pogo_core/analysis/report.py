@@ -457,17 +457,23 @@ def _fmt(v: Any, scale: float = 1.0, digits: int = 1) -> str:
 
 
 def format_summary(report: Mapping[str, Any]) -> str:
-    """A short text summary of a report (one line per subject and condition, then t tests)."""
+    """A short text summary of a report (one line per subject and condition, then t tests).
+
+    A subject's labels are padded to its longest, at least 4 characters (``E#2``,
+    ``E-refused``), so each subject's columns line up.
+    """
     lines = []
     for subject, data in report.get('subjects', {}).items():
         lines.append(f'{subject}:')
-        for label, n in data.get('conditions', {}).items():
+        conditions = data.get('conditions', {})
+        width = max([4, *map(len, conditions)])
+        for label, n in conditions.items():
             amp = n.get('lateral_amplitude_m') or {}
             lag = n.get('phase_lag_pct') or {}
             gain = n.get('amplitude_gain') or {}
             work = n.get('work_j') or {}
             perr = n.get('phase_error') or {}
-            parts = [f'  {label:<4} {n.get("duration_s", 0.0):6.1f} s',
+            parts = [f'  {label:<{width}} {n.get("duration_s", 0.0):6.1f} s',
                      f'{n.get("cycles", 0):3d} cycles']
             if amp.get('mean') is not None:
                 parts.append(f'amplitude {_fmt(amp["mean"], 1e3)} ± {_fmt(amp["sd"], 1e3)} mm')
