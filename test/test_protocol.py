@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 from conftest import _next_domain
-from pam_pogo_control.protocol import (ModeRefused, ProtocolError, ProtocolOptions,
-                                       ProtocolScript, trainer_at_pelvis)
+from pam_pogo_control.protocol import (FULL_HELP_FROM_IMPAIRMENT, ModeRefused, ProtocolError,
+                                       ProtocolOptions, ProtocolScript, trainer_at_pelvis,
+                                       trainer_need)
 from pam_pogo_core.replay import TEACH_KEPT
 from pam_pogo_core import analysis
 
@@ -312,6 +313,28 @@ class _ScriptedSession(ProtocolScript):
         return ''
 
 
+def test_the_trainers_help_everyone_or_as_needed():
+    """trainers 'all': everyone at the levels; 'as_needed': none for the unimpaired, in
+    proportion to the impairment up to the full levels at FULL_HELP_FROM_IMPAIRMENT; the
+    script sets the plant's level times that share in every condition."""
+    full = FULL_HELP_FROM_IMPAIRMENT
+    assert [trainer_need(i, 'all') for i in (0.0, 0.05, 0.9)] == [1.0, 1.0, 1.0]
+    assert trainer_need(0.0, 'as_needed') == 0.0
+    assert trainer_need(full / 2, 'as_needed') == pytest.approx(0.5)
+    assert trainer_need(full, 'as_needed') == trainer_need(0.9, 'as_needed') == 1.0
+    with pytest.raises(ValueError, match='trainers must be one of'):
+        trainer_need(0.5, 'some')
+    levels = {}
+    for subject in ('UNI1', 'SCI1'):
+        run = _ScriptedSession(ProtocolOptions(subject=subject, trainers='as_needed'), 0)
+        seen = []
+        run.set_plant = lambda **p: seen.append(p.get('walker__trainer_assist'))
+        run.run(list('ABCDEF'), [])
+        levels[subject] = [v for v in seen if v is not None]
+    assert levels['UNI1'] == [0.0] * 6
+    assert levels['SCI1'] == [0.6, 0.6, 0.0, 0.0, 0.6, 0.0]
+
+
 def test_a_leg_teach_pam_alone_held_that_is_refused_is_taught_again_with_the_pelvis_trainer():
     """PAM alone at the pelvis in E (pelvis_trainer_in_e False, the default): a refused leg teach is
     cancelled and E runs again with the trainer back at the pelvis; the log keeps one E, which
@@ -328,6 +351,9 @@ def test_a_leg_teach_pam_alone_held_that_is_refused_is_taught_again_with_the_pel
     assert e['trainer_at_pelvis'] and 'teach too irregular' in e['refused_attempt']['reason']
     assert e['refused_attempt']['end_s'] < e['start_s']
     assert [c['trainer_at_pelvis'] for c in log] == [True, True, False, False, True, False]
+    # Every condition sets the trainers it has (A, B, C, D, E, E again, F).
+    assert [c[1] for c in run.calls if c[0] == 'plant'] == \
+        [True, True, False, False, False, True, False]
     events = [c[1:] for c in run.calls if c[0] == 'event']
     assert events.count(('condition_start', 'E')) == 2
     assert events.index(('condition_refused', 'E')) == \

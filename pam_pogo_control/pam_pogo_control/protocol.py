@@ -84,6 +84,9 @@ class ProtocolOptions:
     # pelvis; True: a trainer holds the pelvis beside PAM throughout, as in (B)
     # (trainer_at_pelvis; ARCHITECTURE "PAM in the pelvis trainer's place in (E)").
     pelvis_trainer_in_e: bool = False
+    # Who the trainers help (TRAINERS): 'all' at the levels above; 'as_needed' as the paper's
+    # "for the SCI individuals as necessary" (section III.B): the levels times trainer_need.
+    trainers: str = 'all'
     out: Path = Path('sessions')
     # Node parameters over the graph's files: node name -> {parameter: value} (a sweep's
     # settings, e.g. {'replay': {'feedback_gain': 5.0}}).
@@ -117,6 +120,25 @@ def trainer_at_pelvis(condition: str, opts: ProtocolOptions) -> bool:
     thus acting in place of the trainer at the pelvis. The trainers assisted at the legs as
     needed")."""
     return condition in ('A', 'B') or (condition == 'E' and opts.pelvis_trainer_in_e)
+
+
+#: Whom the trainers help (ProtocolOptions.trainers).
+TRAINERS = ('all', 'as_needed')
+#: trainers 'as_needed': the impairment from which a person has the trainers' full help (the
+#: bottom of the SCI range of the population sweeps, pam_pogo_control.sweep.IMPAIRMENT_BINS).
+FULL_HELP_FROM_IMPAIRMENT = 0.15
+
+
+def trainer_need(impairment: float, trainers: str) -> float:
+    """The share of the trainers' level a person gets: 1 for everyone (``all``); ``as_needed``:
+    0 for the unimpaired, rising in proportion to the impairment to 1 at
+    :data:`FULL_HELP_FROM_IMPAIRMENT`. In the paper the trainers assisted "the SCI individuals
+    as necessary" and the unimpaired walked alone (section III.B)."""
+    if trainers == 'all':
+        return 1.0
+    if trainers != 'as_needed':
+        raise ValueError(f'trainers must be one of {TRAINERS}, got {trainers!r}')
+    return min(1.0, max(0.0, float(impairment)) / FULL_HELP_FROM_IMPAIRMENT)
 
 
 #: How condition F's leg amplitude and knee offset are set (ProtocolOptions.f_adjust).
@@ -240,6 +262,12 @@ class ProtocolScript:
             self.wait_sim(0.5, 'before arming again')
         raise ProtocolError(f'could not arm the workcell: {last}')
 
+    def need(self) -> float:
+        """The share of the trainers' levels this session's person gets (:func:`trainer_need`)."""
+        if self.opts.trainers == 'all':
+            return 1.0
+        return trainer_need(_impairment(subject_path(self.opts)), self.opts.trainers)
+
     # -- the protocol --
     def run(self, order: list[str], log: list[dict[str, Any]]) -> None:
         """Run the conditions in ``order``, appending each finished one to ``log`` (so an
@@ -251,12 +279,14 @@ class ProtocolScript:
 
         # Whether a trainer held the pelvis in the condition running (its log entry says).
         at_pelvis = {'now': False}
+        need = self.need()
 
         def trainers(c: str, level: float, pelvis: bool | None = None) -> dict[str, Any]:
-            # The trainers' help in condition c at ``level``, at the pelvis too only where PAM
-            # is not in the pelvis trainer's place (trainer_at_pelvis) or ``pelvis`` says.
+            # The trainers' help in condition c at ``level`` (times the person's need of it),
+            # at the pelvis too only where PAM is not in the pelvis trainer's place
+            # (trainer_at_pelvis) or ``pelvis`` says.
             at_pelvis['now'] = trainer_at_pelvis(c, o) if pelvis is None else pelvis
-            return {'walker__trainer_assist': level,
+            return {'walker__trainer_assist': level * need,
                     'walker__trainer_at_pelvis': at_pelvis['now']}
 
         def condition(c: str, setup: Any) -> None:
@@ -280,8 +310,9 @@ class ProtocolScript:
                            **trainers('A', o.trainer_assist_teach))
 
         def setup_b() -> None:
-            # Attach the belt while vented (the trainers strap it on), then arm.
-            self.set_plant(robot_attached=True)
+            # Attach the belt while vented (the trainers strap it on), then arm. The trainers
+            # help as in A (set again, so B's log entry never depends on what ran before).
+            self.set_plant(robot_attached=True, **trainers('B', o.trainer_assist_teach))
             self.wait_sim(0.5, 'attaching PAM')
             self.arm()
             self.set_mode('backdrive')
@@ -654,6 +685,11 @@ class SessionDriver(ProtocolScript):
     def safety_message(self) -> str:
         return self.safety.message if self.safety is not None else ''
 
+def _impairment(subject_file: Path) -> float:
+    from pam_pogo_core.walker import load_subject
+    return load_subject(subject_file).impairment
+
+
 def subject_path(opts: ProtocolOptions) -> Path:
     """The file of the session's subject (absolute: the plant runs in its own process)."""
     if opts.subject_file is not None:
@@ -708,6 +744,10 @@ def write_protocol_json(session: Path, opts: ProtocolOptions, subject_file: Path
          'engine': engine, 'software': software_id(),
          'trainer_assist': {'teach': opts.trainer_assist_teach,
                             'replay': opts.trainer_assist_replay,
+                            # whom they help, and this person's share of those levels
+                            'trainers': opts.trainers,
+                            'need': trainer_need(_impairment(subject_file), opts.trainers)
+                            if opts.trainers != 'all' else 1.0,
                             # the conditions a trainer also held the pelvis in (the others: the
                             # legs only, PAM at the pelvis), E too if its leg teach was refused
                             # and taught again with one (its entry's refused_attempt)
@@ -883,6 +923,11 @@ def main(argv: list[str]) -> int:
                          'trainer beside PAM, as in B) or pam (PAM alone, the paper\'s (E); a '
                          'leg teach refused as too irregular is taught again with the trainer '
                          'back at the pelvis) (default %(default)s)')
+    ap.add_argument('--trainers', choices=TRAINERS, default=ProtocolOptions.trainers,
+                    help='whom the simulated trainers help: all (everyone at the same levels) '
+                         'or as_needed (the paper\'s "for the SCI individuals as necessary": '
+                         f'none for the unimpaired, full from impairment '
+                         f'{FULL_HELP_FROM_IMPAIRMENT}) (default %(default)s)')
     ap.add_argument('--assist', choices=('fixed', 'adaptive'), default='fixed',
                     help='the replays\' assistance: the configured gains, or assist-as-needed '
                          'adapting them per cycle (default %(default)s)')
@@ -1020,7 +1065,8 @@ def main(argv: list[str]) -> int:
                                    node_params=node_params, assist=args.assist,
                                    gain_schedule=args.gain_schedule,
                                    estimator=args.estimator, f_adjust=args.f_adjust,
-                                   pelvis_trainer_in_e=args.pelvis_in_e == 'trainer')
+                                   pelvis_trainer_in_e=args.pelvis_in_e == 'trainer',
+                                   trainers=args.trainers)
             try:
                 if args.engine == 'inprocess':
                     from pam_pogo_control.inprocess import run_protocol_inprocess

@@ -61,7 +61,8 @@ POPULATION_KEYS = {'table_ii', 'draw', 'templates', 'distributions'}
 PROTOCOL_KEYS = {'quick', 'durations', 'order_seed', 'settle_s'}
 # ProtocolOptions fields a grid may set (protocol.<name>).
 PROTOCOL_SETTINGS = ('trainer_assist_replay', 'trainer_assist_teach', 'f_amplitude_scale',
-                     'f_knee_offset_m', 'f_adjust', 'estimator', 'pelvis_trainer_in_e')
+                     'f_knee_offset_m', 'f_adjust', 'estimator', 'pelvis_trainer_in_e',
+                     'trainers')
 NODES = ('plant', 'kinematics', 'replay', 'safety', 'controller')
 # Scalar subject-schema keys a distribution may draw (config/subjects/*.yaml).
 DRAWABLE = ('impairment', 'natural_cadence_hz', 'cadence_variability', 'amplitude_variability',
@@ -210,13 +211,13 @@ def _protocol_rules() -> dict[str, Any]:
     """What each protocol setting of a grid must be (:data:`PROTOCOL_SETTINGS`; the checks of
     ``pam-pogo protocol``'s own options), so a bad value is named before any cell runs."""
     from pam_pogo_common import params
-    from pam_pogo_control.protocol import F_ADJUST
+    from pam_pogo_control.protocol import F_ADJUST, TRAINERS
     from pam_pogo_core.phase import ESTIMATORS
     level = params.in_range(0.0, 1.0)
     return {'trainer_assist_replay': level, 'trainer_assist_teach': level,
             'f_amplitude_scale': params.positive, 'f_knee_offset_m': _finite,
             'f_adjust': params.one_of(*F_ADJUST), 'estimator': params.one_of(*ESTIMATORS),
-            'pelvis_trainer_in_e': _boolean}
+            'pelvis_trainer_in_e': _boolean, 'trainers': params.one_of(*TRAINERS)}
 
 
 def _refused(node: str, name: str, value: Any) -> str:
