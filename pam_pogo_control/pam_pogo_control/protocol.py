@@ -263,10 +263,8 @@ class ProtocolScript:
         raise ProtocolError(f'could not arm the workcell: {last}')
 
     def need(self) -> float:
-        """The share of the trainers' levels this session's person gets (:func:`trainer_need`)."""
-        if self.opts.trainers == 'all':
-            return 1.0
-        return trainer_need(_impairment(subject_path(self.opts)), self.opts.trainers)
+        """The share of the trainers' levels this session's person gets."""
+        return session_need(self.opts, subject_path(self.opts))
 
     # -- the protocol --
     def run(self, order: list[str], log: list[dict[str, Any]]) -> None:
@@ -685,9 +683,14 @@ class SessionDriver(ProtocolScript):
     def safety_message(self) -> str:
         return self.safety.message if self.safety is not None else ''
 
-def _impairment(subject_file: Path) -> float:
+
+def session_need(opts: ProtocolOptions, subject_file: Path) -> float:
+    """The share of the trainers' levels the person of ``subject_file`` gets under
+    ``opts.trainers`` (:func:`trainer_need`; the file is read only when it matters)."""
+    if opts.trainers == 'all':
+        return 1.0
     from pam_pogo_core.walker import load_subject
-    return load_subject(subject_file).impairment
+    return trainer_need(load_subject(subject_file).impairment, opts.trainers)
 
 
 def subject_path(opts: ProtocolOptions) -> Path:
@@ -746,8 +749,7 @@ def write_protocol_json(session: Path, opts: ProtocolOptions, subject_file: Path
                             'replay': opts.trainer_assist_replay,
                             # whom they help, and this person's share of those levels
                             'trainers': opts.trainers,
-                            'need': trainer_need(_impairment(subject_file), opts.trainers)
-                            if opts.trainers != 'all' else 1.0,
+                            'need': session_need(opts, subject_file),
                             # the conditions a trainer also held the pelvis in (the others: the
                             # legs only, PAM at the pelvis), E too if its leg teach was refused
                             # and taught again with one (its entry's refused_attempt)

@@ -9,8 +9,9 @@ Time (parameter ``lockstep``, read-only, default true), docs/ARCHITECTURE.md "Ti
 lockstep sample k is published and the plant steps only on the ``ValveCommands`` of step k
 (and, armed, the safety heartbeat of step k), with wall-clock timeouts that tell a dead node
 from a slow one (``lockstep_timeout_s`` the controller, ``lockstep_heartbeat_timeout_s`` the
-safety node) and ``hold_at_step`` for clients that change things at a chosen step; in realtime a 500 Hz wall timer steps with the newest command and the deadlines are
-counted (missed, late, never answered: ``CylinderStates.missed_cycles`` and ``/diagnostics``).
+safety node) and ``hold_at_step`` for clients that change things at a chosen step; in
+realtime a 500 Hz wall timer steps with the newest command and the deadlines are counted
+(missed, late, never answered: ``CylinderStates.missed_cycles`` and ``/diagnostics``).
 
 Venting (fail-safe), docs/SAFETY.md: the plant starts vented and stays vented until
 ``/plant/reset_vent`` while the safety heartbeat is alive; a ``VentCommand`` (or a heartbeat
