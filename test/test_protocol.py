@@ -12,9 +12,8 @@ import numpy as np
 import pytest
 
 from conftest import _next_domain
-from pam_pogo_control.protocol import (FULL_HELP_FROM_IMPAIRMENT, ModeRefused, ProtocolError,
-                                       ProtocolOptions, ProtocolScript, trainer_at_pelvis,
-                                       trainer_need)
+from pam_pogo_control.protocol import (ModeRefused, ProtocolError, ProtocolOptions,
+                                       ProtocolScript, trainer_at_pelvis, trainer_need)
 from pam_pogo_core.replay import TEACH_KEPT
 from pam_pogo_core import analysis
 
@@ -315,9 +314,11 @@ class _ScriptedSession(ProtocolScript):
 
 def test_the_trainers_help_everyone_or_as_needed():
     """trainers 'all': everyone at the levels; 'as_needed': none for the unimpaired, in
-    proportion to the impairment up to the full levels at FULL_HELP_FROM_IMPAIRMENT; the
-    script sets the plant's level times that share in every condition."""
-    full = FULL_HELP_FROM_IMPAIRMENT
+    proportion to the impairment up to the full levels where the SCI range begins (the sweeps'
+    bins say the same); the script sets the plant's level times that share in every condition."""
+    from pam_pogo_control.sweep import IMPAIRMENT_BINS
+    from pam_pogo_core.walker import SCI_RANGE_FROM_IMPAIRMENT as full
+    assert IMPAIRMENT_BINS[0] == (0.0, full) and IMPAIRMENT_BINS[1][0] == full
     assert [trainer_need(i, 'all') for i in (0.0, 0.05, 0.9)] == [1.0, 1.0, 1.0]
     assert trainer_need(0.0, 'as_needed') == 0.0
     assert trainer_need(full / 2, 'as_needed') == pytest.approx(0.5)

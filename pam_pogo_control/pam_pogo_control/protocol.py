@@ -44,7 +44,7 @@ from pam_pogo_common.stop_signals import pause
 from pam_pogo_core import topics
 from pam_pogo_core.phase import ESTIMATORS
 from pam_pogo_core.replay import TEACH_KEPT
-from pam_pogo_core.walker import LATERAL_BALANCE
+from pam_pogo_core.walker import LATERAL_BALANCE, SCI_RANGE_FROM_IMPAIRMENT
 from pam_pogo_core.timing import SAMPLE_PERIOD_S, stamp_ns, stamp_s, step_at_ns, steps_in
 
 CONDITIONS = ('A', 'B', 'C', 'D', 'E', 'F')
@@ -124,21 +124,18 @@ def trainer_at_pelvis(condition: str, opts: ProtocolOptions) -> bool:
 
 #: Whom the trainers help (ProtocolOptions.trainers).
 TRAINERS = ('all', 'as_needed')
-#: trainers 'as_needed': the impairment from which a person has the trainers' full help (the
-#: bottom of the SCI range of the population sweeps, pam_pogo_control.sweep.IMPAIRMENT_BINS).
-FULL_HELP_FROM_IMPAIRMENT = 0.15
 
 
 def trainer_need(impairment: float, trainers: str) -> float:
     """The share of the trainers' level a person gets: 1 for everyone (``all``); ``as_needed``:
-    0 for the unimpaired, rising in proportion to the impairment to 1 at
-    :data:`FULL_HELP_FROM_IMPAIRMENT`. In the paper the trainers assisted "the SCI individuals
+    0 for the unimpaired, rising in proportion to the impairment to 1 where the SCI range
+    begins (:data:`~pam_pogo_core.walker.SCI_RANGE_FROM_IMPAIRMENT`). In the paper the trainers assisted "the SCI individuals
     as necessary" and the unimpaired walked alone (section III.B)."""
     if trainers == 'all':
         return 1.0
     if trainers != 'as_needed':
         raise ValueError(f'trainers must be one of {TRAINERS}, got {trainers!r}')
-    return min(1.0, max(0.0, float(impairment)) / FULL_HELP_FROM_IMPAIRMENT)
+    return min(1.0, max(0.0, float(impairment)) / SCI_RANGE_FROM_IMPAIRMENT)
 
 
 #: How condition F's leg amplitude and knee offset are set (ProtocolOptions.f_adjust).
@@ -262,10 +259,6 @@ class ProtocolScript:
             self.wait_sim(0.5, 'before arming again')
         raise ProtocolError(f'could not arm the workcell: {last}')
 
-    def need(self) -> float:
-        """The share of the trainers' levels this session's person gets."""
-        return session_need(self.opts, subject_path(self.opts))
-
     # -- the protocol --
     def run(self, order: list[str], log: list[dict[str, Any]]) -> None:
         """Run the conditions in ``order``, appending each finished one to ``log`` (so an
@@ -277,7 +270,7 @@ class ProtocolScript:
 
         # Whether a trainer held the pelvis in the condition running (its log entry says).
         at_pelvis = {'now': False}
-        need = self.need()
+        need = session_need(o, subject_path(o))  # the person's share of the levels
 
         def trainers(c: str, level: float, pelvis: bool | None = None) -> dict[str, Any]:
             # The trainers' help in condition c at ``level`` (times the person's need of it),
@@ -928,8 +921,8 @@ def main(argv: list[str]) -> int:
     ap.add_argument('--trainers', choices=TRAINERS, default=ProtocolOptions.trainers,
                     help='whom the simulated trainers help: all (everyone at the same levels) '
                          'or as_needed (the paper\'s "for the SCI individuals as necessary": '
-                         f'none for the unimpaired, full from impairment '
-                         f'{FULL_HELP_FROM_IMPAIRMENT}) (default %(default)s)')
+                         'none for the unimpaired, full from impairment '
+                         f'{SCI_RANGE_FROM_IMPAIRMENT}) (default %(default)s)')
     ap.add_argument('--assist', choices=('fixed', 'adaptive'), default='fixed',
                     help='the replays\' assistance: the configured gains, or assist-as-needed '
                          'adapting them per cycle (default %(default)s)')

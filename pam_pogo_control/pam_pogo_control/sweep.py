@@ -55,6 +55,7 @@ from typing import Any
 import numpy as np
 
 from pam_pogo_control.progress import Progress
+from pam_pogo_core.walker import SCI_RANGE_FROM_IMPAIRMENT
 
 SPEC_KEYS = {'out', 'seed', 'population', 'grid', 'protocol', 'keep_bags'}
 POPULATION_KEYS = {'table_ii', 'draw', 'templates', 'distributions'}
@@ -632,7 +633,8 @@ def summarize(rows: list[dict[str, Any]], grid_keys: list[str]) -> dict[str, Any
 
 # How the findings depend on the person: bins of impairment (0 unimpaired .. 1) and of the
 # entrainment (phase_coupling_hz, the pull of the body's phase on the walker's own).
-IMPAIRMENT_BINS = ((0.0, 0.15), (0.15, 0.45), (0.45, 1.0))
+IMPAIRMENT_BINS = ((0.0, SCI_RANGE_FROM_IMPAIRMENT), (SCI_RANGE_FROM_IMPAIRMENT, 0.45),
+                   (0.45, 1.0))
 ENTRAINMENT_BINS = ((0.0, 0.15), (0.15, 0.3), (0.3, 10.0))
 
 

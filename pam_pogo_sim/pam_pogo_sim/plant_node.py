@@ -400,13 +400,10 @@ class PlantNode(ManagedNode):
         if 'subject_file' in new:
             self.get_logger().info(f'new subject on the treadmill: {self.plant.subject.id}')
         for name, value in new.items():
-            if name in ('lockstep_timeout_s', 'lockstep_heartbeat_timeout_s'):
-                if name == 'lockstep_timeout_s':
-                    self._lockstep_timeout = float(value)
-                else:
-                    self._hb_timeout = float(value)
-                if self.lockstep:                # checks four times per timeout, as at start
-                    self._timer.timer_period_ns = int(self._lockstep_tick_s() * 1e9)
+            if name == 'lockstep_timeout_s':
+                self._lockstep_timeout = float(value)
+            elif name == 'lockstep_heartbeat_timeout_s':
+                self._hb_timeout = float(value)
             elif name == 'deadman_timeout_s':
                 self._deadman_s = float(value)
             elif name == 'lockstep_heartbeat_lag_steps':
@@ -415,6 +412,10 @@ class PlantNode(ManagedNode):
                 self._command_timeout_s = float(value)
             elif name == 'hold_at_step':
                 self._set_hold(int(value))
+        if self.lockstep and not new.keys().isdisjoint(
+                ('lockstep_timeout_s', 'lockstep_heartbeat_timeout_s')):
+            # checks four times per the shorter timeout, as at start
+            self._timer.timer_period_ns = int(self._lockstep_tick_s() * 1e9)
 
     def _lockstep_tick_s(self) -> float:
         """How often the lockstep timer checks for a late command or heartbeat: four times per

@@ -297,6 +297,12 @@ class Subject:
         return 1.0 - self.impairment
 
 
+#: The impairment from which a person is in the SCI range (below it: unimpaired), the one
+#: boundary of the population sweeps' bins and of the trainers' full help under the protocol's
+#: trainers ``as_needed``.
+SCI_RANGE_FROM_IMPAIRMENT = 0.15
+
+
 # ---------------------------------------------------------------------------------------------
 # Subject files
 # ---------------------------------------------------------------------------------------------
