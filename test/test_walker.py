@@ -416,6 +416,57 @@ def test_resisting_power_makes_quicker_shorter_steps():
     assert np.ptp(short[:, rot]) == pytest.approx(np.ptp(normal[:, rot]), rel=1e-9)
 
 
+def _pure_walk(walker: Walker, power_w: float, seconds: float) -> None:
+    """Steps a walker whose body follows its intent under a constant device power."""
+    for _ in range(int(seconds / DT)):
+        walker.step(walker.q_star.copy(), walker.qd_star.copy(), power_w, DT)
+
+
+def test_a_steady_resistance_comes_to_be_expected_and_a_change_in_it_is_felt():
+    """With an expectation of the device's power (perturbation_adaptation_s), a resistance that
+    stays the same fades from the perceived perturbation over a few time constants, the
+    cadence returns to the walker's own, and a larger resistance is felt again; without one
+    (0, the default) the same resistance stays a full perturbation."""
+    base = replace(load_subject('subjects/UNI3.yaml'), amplitude_variability=0.0,
+                   cadence_variability=0.0)
+    adapting = Walker(replace(base, model=replace(base.model, perturbation_adaptation_s=5.0)),
+                      np.ones(N_BODY), np.random.default_rng(0))
+    fixed = Walker(base, np.ones(N_BODY), np.random.default_rng(0))
+    ref = base.model.reference_power_w
+    _pure_walk(adapting, -2.0 * ref, 3.0)
+    _pure_walk(fixed, -2.0 * ref, 3.0)
+    early = adapting.perturbation
+    assert early > 0.5 and fixed.perturbation == pytest.approx(1.0)
+    _pure_walk(adapting, -2.0 * ref, 30.0)
+    _pure_walk(fixed, -2.0 * ref, 30.0)
+    assert adapting.perturbation < 0.05 * early and fixed.perturbation == pytest.approx(1.0)
+    assert adapting.cadence_hz == pytest.approx(base.natural_cadence_hz, rel=0.005)
+    _pure_walk(adapting, -3.0 * ref, 3.0)      # another watt per reference watt: felt again
+    assert adapting.perturbation > 0.3
+
+
+def test_a_push_ahead_unsettles_in_the_dragged_share_and_not_by_default():
+    """dragged_share: the part of a net push ahead (power beyond the expected) felt as a
+    perturbation, against a net resistance (1); 0 by default, where assistance is no
+    perturbation; above 1 refused."""
+    base = replace(load_subject('subjects/UNI3.yaml'), amplitude_variability=0.0,
+                   cadence_variability=0.0)
+    ref = base.model.reference_power_w
+    felt = {}
+    for share in (0.0, 0.5):
+        w = Walker(replace(base, model=replace(base.model, dragged_share=share)),
+                   np.ones(N_BODY), np.random.default_rng(0))
+        _pure_walk(w, +0.5 * ref, 8.0)
+        felt[share] = w.perturbation
+    assert felt[0.0] == 0.0
+    assert felt[0.5] == pytest.approx(0.5 * 0.5, rel=0.01)
+
+
+def test_a_dragged_share_above_one_is_refused(tmp_path):
+    with pytest.raises(ConfigError, match='dragged_share: a share, at most 1'):
+        load_subject(_with_model(tmp_path, 'SCI2', dragged_share=1.5))
+
+
 def test_a_weaker_walker_feels_the_same_resistance_more():
     """The perceived perturbation is the resistance against how firmly the person's pelvis
     resists a push, (s w_m^2 + w_p^2) / (w_m^2 + w_p^2) of an unimpaired one's: the same 0.5 W

@@ -61,7 +61,16 @@ REP 103 y left; paper section II.E):
   resists the walker on balance (out-of-phase forces, or the drag of a backdriven device's
   seals) makes quicker steps (paper sections I and V: "a tendency to take shorter and quicker
   steps on average when they were attached to the device"); net assistance (P_robot > 0) does
-  not. Low-passed before it is rectified: within a step power flows both ways. P_robot is
+  not. Low-passed before it is rectified: within a step power flows both ways. Two options
+  (model constants, both 0 by default, the walker before stop 64) make it the *unexpected*
+  part of that power: ``perturbation_adaptation_s`` ``T_a`` gives the person an expectation
+  ``E`` of the device's power, a running mean of LP(P_robot) with that time constant, and the
+  perturbation is read from ``u = LP(P_robot) - E`` instead (a load that stays the same comes
+  to be expected: people walking against a steady resistance restore their gait within tens
+  of strides, Lam et al. 2006, J Neurophysiol 95: 766; Emken et al. 2007 model the adaptation
+  step by step); ``dragged_share`` ``d`` counts a net push ahead as well, ``max(0, -u) + d
+  max(0, u)`` (the paper's "unexpected forces" when out of synchronization, section V, pull
+  and push alike; 0: assistance is no perturbation). P_robot is
   the power the device delivers into the person at the belt and, with POGO strapped on, at the
   legs (the plant passes all ten cylinders' forces, seal friction included, less the work of
   carrying the device's own mass): a leg held back in its swing unsettles the step as a push
@@ -255,6 +264,12 @@ class WalkerModel:
     phase_coupling_hz: float = 0.15       # kappa [1/s per cycle of phase error]
     reference_power_w: float = 2.0        # resisting power perceived as full perturbation
     perturbation_time_constant_s: float = 1.5
+    # The person's expectation of the device's power: a running mean with this time constant
+    # (0: none, the walker before stop 64: every net resistance is a perturbation).
+    perturbation_adaptation_s: float = 0.0
+    # How much a net push ahead (the device delivering power beyond the expectation) unsettles
+    # the person, against a net resistance (0: not at all, the walker before stop 64).
+    dragged_share: float = 0.0
     stride_time_constant_s: float = 0.5
     harness_length_m: float = 1.5         # BWS cable: lateral/forward pendulum of the unloaded weight
     harness_vertical_stiffness_n_per_m: float = 2000.0
@@ -291,7 +306,8 @@ class WalkerModel:
 #: Model constants that may be 0 (the others must be positive).
 _MODEL_ZERO_OK = frozenset({'effort_adaptation_rate', 'foot_centering', 'ankle_damping_s',
                             'stance_hip_share', 'step_noise_sd_m', 'cadence_persistent_share',
-                            'entrainment_leg_share'})
+                            'entrainment_leg_share', 'perturbation_adaptation_s',
+                            'dragged_share'})
 
 
 @dataclass(frozen=True)
@@ -413,7 +429,8 @@ def subject_from_data(data: dict[str, Any], where: str) -> Subject:
             if getattr(model, k) < 1.0:
                 raise ConfigError(f'{where}.model.{k}: must be at least 1 (steps), got '
                                   f'{getattr(model, k)}')
-        for k in ('stance_hip_share', 'cadence_persistent_share', 'entrainment_leg_share'):
+        for k in ('stance_hip_share', 'cadence_persistent_share', 'entrainment_leg_share',
+                  'dragged_share'):
             if getattr(model, k) > 1.0:
                 raise ConfigError(f'{where}.model.{k}: a share, at most 1, got '
                                   f'{getattr(model, k)}')
@@ -617,6 +634,7 @@ class Walker:
         self.cycles = 0
         self.perturbation = 0.0
         self.robot_power_lp = 0.0
+        self.robot_power_expected = 0.0
         self.cadence_hz = subject.natural_cadence_hz * self.cadence_scale
         self.phase_rate = self.cadence_hz
         self.stride_factor = self._stride_target()
@@ -885,8 +903,10 @@ class Walker:
 
     @property
     def resisting_power_w(self) -> float:
-        """Net power the device takes from the person, low-passed (0 while it assists) [W]."""
-        return max(0.0, -self.robot_power_lp)
+        """Net power the device takes from the person, low-passed, beyond what they expect of
+        it (0 while it assists; plus ``dragged_share`` of a push ahead) [W]."""
+        u = self.robot_power_lp - self.robot_power_expected
+        return max(0.0, -u) + self.subject.model.dragged_share * max(0.0, u)
 
     @property
     def natural_cadence_hz(self) -> float:
@@ -1036,6 +1056,8 @@ class Walker:
             self._dt_cache = dt
             self._a_pert = 1.0 - math.exp(-dt / mdl.perturbation_time_constant_s)
             self._a_stride = 1.0 - math.exp(-dt / mdl.stride_time_constant_s)
+            self._a_adapt = (1.0 - math.exp(-dt / mdl.perturbation_adaptation_s)
+                             if mdl.perturbation_adaptation_s > 0.0 else 0.0)
         f_c = (subj.natural_cadence_hz * self.cadence_scale * self._cycle_factor
                * (1.0 + subj.reaction_gain * self.perturbation))
         self.cadence_hz = f_c
@@ -1107,8 +1129,11 @@ class Walker:
         self._sum_do += self._prod
         # Perceived perturbation: the resisting part of the low-passed robot power, normalized
         # (section V). Filtered before rectified: the power a compliant device exchanges with
-        # the body swings both ways within a step, and only a net resistance is felt as one.
+        # the body swings both ways within a step, and only a net resistance is felt as one;
+        # against the expected power when the person has an expectation (adaptation).
         self.robot_power_lp += (robot_power_w - self.robot_power_lp) * self._a_pert
+        self.robot_power_expected += ((self.robot_power_lp - self.robot_power_expected)
+                                      * self._a_adapt)
         self.perturbation = min(1.0, self.resisting_power_w /
                                 (mdl.reference_power_w * self.resistance_capacity))
         self.stride_factor += (self._stride_target() - self.stride_factor) * self._a_stride
