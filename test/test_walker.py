@@ -383,6 +383,18 @@ def test_walker_rejects_bad_runtime_settings():
     assert len(BODY_AXES) == N_BODY == 12
 
 
+def _steady_subject(sid: str):
+    """A subject without stride-to-stride amplitude and cadence variability."""
+    return replace(load_subject(f'subjects/{sid}.yaml'), amplitude_variability=0.0,
+                   cadence_variability=0.0)
+
+
+def _pure_walk(walker: Walker, power_w: float, seconds: float) -> None:
+    """Steps a walker whose body follows its intent under a constant device power."""
+    for _ in range(int(seconds / DT)):
+        walker.step(walker.q_star.copy(), walker.qd_star.copy(), power_w, DT)
+
+
 def test_resisting_power_makes_quicker_shorter_steps():
     """Pure walker (no physics): sustained resisting power saturates the perceived perturbation;
     the cadence rises by the reaction gain and the forward/hip amplitudes shrink with it
@@ -395,9 +407,7 @@ def test_resisting_power_makes_quicker_shorter_steps():
     hip = BODY_AXES.index('left_hip')
     rot = BODY_AXES.index('rotation')
     for w, power in ((walker, -20.0), (calm, +20.0)):      # resisting vs assisting
-        for _ in range(int(8.0 / DT)):
-            q, qd = w.q_star.copy(), w.qd_star.copy()       # the body follows its intent
-            w.step(q, qd, power, DT)
+        _pure_walk(w, power, 8.0)
     assert walker.perturbation == pytest.approx(1.0) and calm.perturbation == 0.0
     ratio = walker.cadence_hz / calm.cadence_hz
     assert ratio == pytest.approx(1.0 + subject.reaction_gain, rel=0.01)
@@ -416,19 +426,12 @@ def test_resisting_power_makes_quicker_shorter_steps():
     assert np.ptp(short[:, rot]) == pytest.approx(np.ptp(normal[:, rot]), rel=1e-9)
 
 
-def _pure_walk(walker: Walker, power_w: float, seconds: float) -> None:
-    """Steps a walker whose body follows its intent under a constant device power."""
-    for _ in range(int(seconds / DT)):
-        walker.step(walker.q_star.copy(), walker.qd_star.copy(), power_w, DT)
-
-
 def test_a_steady_resistance_comes_to_be_expected_and_a_change_in_it_is_felt():
     """With an expectation of the device's power (perturbation_adaptation_s), a resistance that
     stays the same fades from the perceived perturbation over a few time constants, the
     cadence returns to the walker's own, and a larger resistance is felt again; without one
     (0, the default) the same resistance stays a full perturbation."""
-    base = replace(load_subject('subjects/UNI3.yaml'), amplitude_variability=0.0,
-                   cadence_variability=0.0)
+    base = _steady_subject('UNI3')
     adapting = Walker(replace(base, model=replace(base.model, perturbation_adaptation_s=5.0)),
                       np.ones(N_BODY), np.random.default_rng(0))
     fixed = Walker(base, np.ones(N_BODY), np.random.default_rng(0))
@@ -448,9 +451,8 @@ def test_a_steady_resistance_comes_to_be_expected_and_a_change_in_it_is_felt():
 def test_a_push_ahead_unsettles_in_the_dragged_share_and_not_by_default():
     """dragged_share: the part of a net push ahead (power beyond the expected) felt as a
     perturbation, against a net resistance (1); 0 by default, where assistance is no
-    perturbation; above 1 refused."""
-    base = replace(load_subject('subjects/UNI3.yaml'), amplitude_variability=0.0,
-                   cadence_variability=0.0)
+    perturbation."""
+    base = _steady_subject('UNI3')
     ref = base.model.reference_power_w
     felt = {}
     for share in (0.0, 0.5):
@@ -473,8 +475,7 @@ def test_a_weaker_walker_feels_the_same_resistance_more():
     of resistance perturbs a walker of strength 0.3 about 2.5 times as much; fatigue lowers
     the capacity further."""
     from dataclasses import replace
-    base = replace(load_subject('subjects/UNI3.yaml'), amplitude_variability=0.0,
-                   cadence_variability=0.0)
+    base = _steady_subject('UNI3')
     strong = Walker(base, np.ones(N_BODY), np.random.default_rng(0))
     weak = Walker(replace(base, impairment=0.7), np.ones(N_BODY), np.random.default_rng(0))
     m = base.model
@@ -482,8 +483,7 @@ def test_a_weaker_walker_feels_the_same_resistance_more():
     assert strong.resistance_capacity == pytest.approx(1.0)
     assert weak.resistance_capacity == pytest.approx((0.3 * wm2 + wp2) / (wm2 + wp2))
     for w in (strong, weak):
-        for _ in range(int(8.0 / DT)):
-            w.step(w.q_star.copy(), w.qd_star.copy(), -0.5, DT)
+        _pure_walk(w, -0.5, 8.0)
     assert strong.perturbation == pytest.approx(0.5 / m.reference_power_w, rel=0.01)
     assert weak.perturbation == pytest.approx(strong.perturbation / weak.resistance_capacity,
                                               rel=0.01)
