@@ -469,6 +469,36 @@ def test_a_dragged_share_above_one_is_refused(tmp_path):
         load_subject(_with_model(tmp_path, 'SCI2', dragged_share=1.5))
 
 
+def _shifted_walk(walker: Walker, shift: float, seconds: float) -> None:
+    """Steps a walker whose body follows its intent ``shift`` cycles ahead, no device power."""
+    for _ in range(int(seconds / DT)):
+        walker._pattern((walker.phase + shift) % 1.0, walker.phase_rate)
+        walker.step(walker.q_star.copy(), walker.qd_star.copy(), 0.0, DT)
+
+
+def test_a_pelvis_moved_out_of_phase_unsettles_either_way_in_the_timing_mismatch_option():
+    """timing_mismatch_cycles: a pelvis moved out of phase with what the person expects of it
+    is a perturbation, ahead or behind alike, in proportion to the low-passed mismatch (full at
+    that many cycles); in phase it is none. 0 by default: only a net resistance is felt."""
+    base = _steady_subject('UNI3')
+    felt = {}
+    for ref, shift in ((0.0, 0.1), (0.2, 0.0), (0.2, 0.1), (0.2, -0.1)):
+        w = Walker(replace(base, model=replace(base.model, timing_mismatch_cycles=ref)),
+                   np.ones(N_BODY), np.random.default_rng(0))
+        _shifted_walk(w, shift, 10.0)
+        felt[ref, shift] = (w.perturbation, w.cadence_hz)
+    assert felt[0.0, 0.1][0] == 0.0
+    # A body on its intent is a little off what the person expects of it (their own response
+    # lags the intent): the two shifts straddle that offset, a tenth of a cycle either side.
+    assert felt[0.2, 0.0][0] < 0.15
+    assert felt[0.2, 0.1][0] + felt[0.2, -0.1][0] == pytest.approx(2 * 0.1 / 0.2, rel=0.02)
+    for shift in (0.1, -0.1):
+        p, cadence = felt[0.2, shift]
+        assert p > felt[0.2, 0.0][0] + 0.2
+        assert cadence == pytest.approx(felt[0.0, 0.1][1] * (1.0 + base.reaction_gain * p),
+                                        rel=1e-3)
+
+
 def test_a_weaker_walker_feels_the_same_resistance_more():
     """The perceived perturbation is the resistance against how firmly the person's pelvis
     resists a push, (s w_m^2 + w_p^2) / (w_m^2 + w_p^2) of an unimpaired one's: the same 0.5 W

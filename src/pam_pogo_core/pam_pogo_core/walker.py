@@ -70,7 +70,13 @@ REP 103 y left; paper section II.E):
   of strides, Lam et al. 2006, J Neurophysiol 95: 766; Emken et al. 2007 model the adaptation
   step by step); ``dragged_share`` ``d`` counts a net push ahead as well, ``max(0, -u) + d
   max(0, u)`` (the paper's "unexpected forces" when out of synchronization, section V, pull
-  and push alike; 0: assistance is no perturbation). P_robot is
+  and push alike; 0: assistance is no perturbation). A third option reads the unexpected
+  force from the body's timing rather than from power: ``timing_mismatch_cycles`` ``m`` makes
+  the perturbation ``max(p, LP(|wrap(phi_pelvis - phi)|) / m)``, phi_pelvis the pelvis's phase
+  against what the person expects of it (``arg(Z_body / Z_expected)`` above, whatever share of
+  the rhythm the hips set), ahead or behind alike: a device that helps along the person's
+  timing is no perturbation, one that moves them out of phase is, whether it then delivers
+  power or takes it (0 by default, the walker before stop 65). P_robot is
   the power the device delivers into the person at the belt and, with POGO strapped on, at the
   legs (the plant passes all ten cylinders' forces, seal friction included, less the work of
   carrying the device's own mass): a leg held back in its swing unsettles the step as a push
@@ -270,6 +276,10 @@ class WalkerModel:
     # How much a net push ahead (the device delivering power beyond the expectation) unsettles
     # the person, against a net resistance (0: not at all, the walker before stop 64).
     dragged_share: float = 0.0
+    # The timing mismatch the person feels as a full perturbation: how far out of phase the
+    # device moves their pelvis from what they expect of it, low-passed [cycle] (0: not felt,
+    # the walker before stop 65; module docstring, Cadence).
+    timing_mismatch_cycles: float = 0.0
     stride_time_constant_s: float = 0.5
     harness_length_m: float = 1.5         # BWS cable: lateral/forward pendulum of the unloaded weight
     harness_vertical_stiffness_n_per_m: float = 2000.0
@@ -307,7 +317,7 @@ class WalkerModel:
 _MODEL_ZERO_OK = frozenset({'effort_adaptation_rate', 'foot_centering', 'ankle_damping_s',
                             'stance_hip_share', 'step_noise_sd_m', 'cadence_persistent_share',
                             'entrainment_leg_share', 'perturbation_adaptation_s',
-                            'dragged_share'})
+                            'dragged_share', 'timing_mismatch_cycles'})
 
 
 @dataclass(frozen=True)
@@ -635,6 +645,8 @@ class Walker:
         self.perturbation = 0.0
         self.robot_power_lp = 0.0
         self.robot_power_expected = 0.0
+        self.timing_mismatch_lp = 0.0
+        self._pelvis_ratio = 1.0 + 0.0j
         self.cadence_hz = subject.natural_cadence_hz * self.cadence_scale
         self.phase_rate = self.cadence_hz
         self.stride_factor = self._stride_target()
@@ -979,8 +991,10 @@ class Walker:
                                                          -self.qd_star[i] * inv_w) / a1
         mag_s = abs(zs)
         if mag_s < 1e-9:
+            self._pelvis_ratio = 1.0 + 0.0j
             return 0.0, 0.0
         ratio = zb / zs
+        self._pelvis_ratio = ratio
         share = self._leg_share
         if share > 0.0:
             # The hips, each against its own expected response (left and right are half a
@@ -1134,8 +1148,14 @@ class Walker:
         self.robot_power_lp += (robot_power_w - self.robot_power_lp) * self._a_pert
         self.robot_power_expected += ((self.robot_power_lp - self.robot_power_expected)
                                       * self._a_adapt)
-        self.perturbation = min(1.0, self.resisting_power_w /
-                                (mdl.reference_power_w * self.resistance_capacity))
+        p = self.resisting_power_w / (mdl.reference_power_w * self.resistance_capacity)
+        if mdl.timing_mismatch_cycles > 0.0:
+            # The pelvis moved out of phase with what the person expects of it, either way.
+            r = self._pelvis_ratio
+            self.timing_mismatch_lp += ((abs(math.atan2(r.imag, r.real)) * _INV_TWO_PI
+                                         - self.timing_mismatch_lp) * self._a_pert)
+            p = max(p, self.timing_mismatch_lp / mdl.timing_mismatch_cycles)
+        self.perturbation = min(1.0, p)
         self.stride_factor += (self._stride_target() - self.stride_factor) * self._a_stride
         # Advance the phase; a new cycle draws its cadence and next amplitude factors.
         phi_before = phi
