@@ -814,3 +814,47 @@ def test_an_unknown_lateral_balance_is_refused_naming_the_choices():
         Walker(subject, np.ones(N_BODY), np.random.default_rng(0), lateral_balance='stepping')
     rule = parameter_rules('geometry.yaml')['walker.lateral_balance']
     assert rule('foot_placement') is None and 'foot_placement' in rule('stepping')
+
+
+def test_a_device_tracking_the_pattern_brings_the_body_toward_it_in_the_linear_response():
+    """response_with_device: the body's first-harmonic response to the person's intent with a
+    device's PD tracking the same pattern. No device: the response the person expects of their
+    own body (a weak walker's falls short, an unimpaired one's hardly); a device as stiff as a
+    wall: the pattern itself; PAM's lateral PD in between, nearer the pattern for the weaker."""
+    kp, dp = 2800.0, 150.0                       # config/controller.yaml, lateral
+    gap = {}
+    for sid in ('SCI1', 'UNI2'):
+        w = make_plant(f'subjects/{sid}.yaml', seed=1, settings=PlantSettings()).walker
+        f = w.natural_cadence_hz
+        own = w.response_with_device('y', 0.0, 0.0, f)
+        assert own == w._own_response(1, 2.0 * np.pi * f)
+        pam = w.response_with_device('y', kp, dp, f)
+        wall = w.response_with_device('y', 1e9, 1e7, f)
+        assert abs(wall - 1.0) < 1e-3
+        assert abs(pam - 1.0) < abs(own - 1.0)
+        gap[sid] = abs(own - 1.0) - abs(pam - 1.0)
+    assert gap['SCI1'] > gap['UNI2'] > 0.0
+    stepping = make_plant('subjects/SCI2.yaml', seed=1,
+                          settings=PlantSettings(lateral_balance='foot_placement')).walker
+    with pytest.raises(ValueError, match='balances by stepping has no linear response'):
+        stepping.response_with_device('y', kp, dp)
+
+
+def test_the_lateral_mode_tool_prints_a_row_per_subject_file(tmp_path):
+    """tools/lateral-mode on two subject files (one of them edited: a person weaker than any
+    in config/): a row each, the lateral mode above the stride frequency, and the weaker
+    walker's own response further below the pattern."""
+    import os
+    import subprocess
+    import sys
+    weak = _write(tmp_path, lambda d: d.update(impairment=0.95), 'UNI2')
+    tool = Path(__file__).resolve().parent.parent / 'tools' / 'lateral-mode'
+    env = dict(os.environ, PAM_POGO_TOOL_ENV='1')
+    out = subprocess.run([sys.executable, str(tool), str(_subject_path('UNI2')), str(weak)],
+                         capture_output=True, text=True, env=env, check=True, timeout=120)
+    rows = {r[0]: r for r in (line.split() for line in out.stdout.splitlines())
+            if r and r[0].startswith('UNI2')}
+    assert sorted(rows) == ['UNI2', 'UNI2_edited']
+    for r in rows.values():
+        assert float(r[6]) > 1.2 * float(r[8])          # f_n against the cadence
+    assert float(rows['UNI2_edited'][10]) < float(rows['UNI2'][10]) - 0.2      # own

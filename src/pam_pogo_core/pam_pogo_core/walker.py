@@ -893,19 +893,43 @@ class Walker:
                                2.0 * math.pi * self.natural_cadence_hz)
         self._advance = -math.atan2(h.imag, h.real) / (2.0 * math.pi)
 
-    def _own_response(self, i: int, omega: float) -> complex:
+    def _own_response(self, i: int, omega: float, k_dev: float = 0.0,
+                      d_dev: float = 0.0) -> complex:
         """The person's expectation of how body axis ``i`` follows their intended motion at
         ``omega`` (first harmonic; their own diagonal inertia, muscles, trainers, harness):
         q = H q*, from ``tau`` above with q* = e^{j omega t} (1 for a stepping lateral axis:
-        the body there is compared with the pattern itself)."""
+        the body there is compared with the pattern itself). ``k_dev``, ``d_dev``: a device's
+        spring and damper tracking that same pattern as well (:meth:`response_with_device`)."""
         if i == 1 and self._stepping:
             return 1.0 + 0j
         m = self.inertia[i]
         w2 = omega * omega
-        num = complex(self.muscle_stiffness[i] + self._kt[i] - self.drive * m * w2,
-                      omega * (self._drive_damping[i] + self._dt[i]))
-        den = complex(self._k_sum[i] - m * w2, omega * self._d_sum[i])
+        num = complex(self.muscle_stiffness[i] + self._kt[i] + k_dev - self.drive * m * w2,
+                      omega * (self._drive_damping[i] + self._dt[i] + d_dev))
+        den = complex(self._k_sum[i] + k_dev - m * w2, omega * (self._d_sum[i] + d_dev))
         return num / den
+
+    @property
+    def harness_stiffness(self) -> np.ndarray:
+        """The BWS harness's stiffness per body axis (12,), a copy [N/m]: the pendulum of the
+        unloaded weight laterally and forward, a spring vertically (module docstring)."""
+        return self._harness.copy()
+
+    def response_with_device(self, axis: str, stiffness: float, damping: float,
+                             frequency_hz: float | None = None) -> complex:
+        """How body ``axis`` (:data:`BODY_AXES`) follows the person's intended pattern when a
+        device's PD (``stiffness``, ``damping``: N/m and N s/m, or per rad) tracks that same
+        pattern too, q = G q* at ``frequency_hz`` (default: the current cadence): the linear
+        picture of a synchronized replay whose reference is the person's own intent, with the
+        person's law of the module docstring (Muscles) at their current strength, effort and
+        trainers. ``stiffness = damping = 0`` is the person's own response. Off the hot path
+        (docs/ARCHITECTURE.md, "What keeps the body inside the reference")."""
+        i = BODY_AXES.index(axis)
+        if i == 1 and self._stepping:
+            raise ValueError('the lateral axis of a walker that balances by stepping has no '
+                             'linear response to its pattern')
+        f = self.cadence_hz if frequency_hz is None else frequency_hz
+        return self._own_response(i, 2.0 * math.pi * f, stiffness, damping)
 
     @property
     def step_half_width_m(self) -> float:
