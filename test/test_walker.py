@@ -843,7 +843,8 @@ def test_a_device_tracking_the_pattern_brings_the_body_toward_it_in_the_linear_r
 def test_the_lateral_mode_tool_prints_a_row_per_subject_file(tmp_path):
     """tools/lateral-mode on two subject files (one of them edited: a person weaker than any
     in config/): a row each, the lateral mode above the stride frequency, and the weaker
-    walker's own response further below the pattern."""
+    walker's own response further below the pattern. A missing file: exit 2 naming it, and no
+    table."""
     import os
     import subprocess
     import sys
@@ -858,3 +859,8 @@ def test_the_lateral_mode_tool_prints_a_row_per_subject_file(tmp_path):
     for r in rows.values():
         assert float(r[6]) > 1.2 * float(r[8])          # f_n against the cadence
     assert float(rows['UNI2_edited'][10]) < float(rows['UNI2'][10]) - 0.2      # own
+    missing = subprocess.run([sys.executable, str(tool), str(_subject_path('UNI2')),
+                              str(tmp_path / 'nobody.yaml')],
+                             capture_output=True, text=True, env=env, timeout=120)
+    assert missing.returncode == 2 and missing.stdout == ''
+    assert 'nobody.yaml' in missing.stderr and 'not found' in missing.stderr
