@@ -827,7 +827,7 @@ def test_a_device_tracking_the_pattern_brings_the_body_toward_it_in_the_linear_r
         w = make_plant(f'subjects/{sid}.yaml', seed=1, settings=PlantSettings()).walker
         f = w.natural_cadence_hz
         own = w.response_with_device('y', 0.0, 0.0, f)
-        assert own == w._own_response(1, 2.0 * np.pi * f)
+        assert own == w._own_response(1, 2.0 * np.pi * f, one_axis=True)
         pam = w.response_with_device('y', kp, dp, f)
         wall = w.response_with_device('y', 1e9, 1e7, f)
         assert abs(wall - 1.0) < 1e-3
@@ -864,3 +864,55 @@ def test_the_lateral_mode_tool_prints_a_row_per_subject_file(tmp_path):
                              capture_output=True, text=True, env=env, timeout=120)
     assert missing.returncode == 2 and missing.stdout == ''
     assert 'nobody.yaml' in missing.stderr and 'not found' in missing.stderr
+
+
+def _first_harmonic_ratio(sid_path, axis: str, seconds: float) -> tuple[float, object]:
+    """Walking alone: |first harmonic of the body on ``axis``| over that of the intent."""
+    plant = make_plant(str(sid_path), seed=7,
+                       settings=PlantSettings(robot_attached=False, pogo_attached=False))
+    w = plant.walker
+    i = BODY_AXES.index(axis)
+    zero = np.zeros(10)
+    n = int(seconds / DT)
+    body, intent, phase = np.empty(n), np.empty(n), np.empty(n)
+    for k in range(n):
+        plant.step(zero, zero)
+        body[k], intent[k], phase[k] = plant.physics.qpos[i], w.q_star[i], w.phase
+    keep = slice(n // 3, n)
+    e = np.exp(-2j * np.pi * phase[keep])
+    z_body = np.mean((body[keep] - body[keep].mean()) * e)
+    z_intent = np.mean((intent[keep] - intent[keep].mean()) * e)
+    return abs(z_body / z_intent), w
+
+
+@pytest.mark.parametrize('axis', ['y', 'left_hip'])
+def test_the_coupled_expectation_is_what_a_weak_walkers_body_does(tmp_path, axis):
+    """expected_response_coupled 1: the person's expectation of their own response holds the
+    segments' inertial coupling. For SCI1 (strength 0.1) walking alone, the body's first
+    harmonic is what they then expect of it, where the one-axis expectation (the default)
+    expects about twice the lateral sway."""
+    alone, w0 = _first_harmonic_ratio(_subject_path('SCI1'), axis, 24.0)
+    coupled, w1 = _first_harmonic_ratio(
+        _with_model(tmp_path, 'SCI1', expected_response_coupled=1.0), axis, 24.0)
+    f = w0.natural_cadence_hz
+    one_axis = abs(w0.expected_response(axis, f))
+    assert one_axis == pytest.approx(abs(w1.expected_response(axis, f, coupled=False)))
+    expected = abs(w1.expected_response(axis, f))
+    assert expected == pytest.approx(abs(w0.expected_response(axis, f, coupled=True)))
+    assert expected == pytest.approx(coupled, abs=0.05)
+    assert one_axis > alone + 0.2
+
+
+def test_a_stepping_walker_keeps_the_one_axis_expectation_and_the_coupling_is_a_share(tmp_path):
+    """A walker that balances by stepping has no linear lateral response: with the coupled
+    expectation asked for they keep the one-axis one; above 1 is refused."""
+    path = _with_model(tmp_path, 'SCI2', expected_response_coupled=1.0)
+    w = make_plant(str(path), seed=1,
+                   settings=PlantSettings(lateral_balance='foot_placement')).walker
+    f = w.natural_cadence_hz
+    for axis in ('rotation', 'left_hip'):
+        i = BODY_AXES.index(axis)
+        assert w._own_response(i, 2 * np.pi * f) == w._own_response(i, 2 * np.pi * f,
+                                                                    one_axis=True)
+    with pytest.raises(ConfigError, match='expected_response_coupled: a share, at most 1'):
+        load_subject(_with_model(tmp_path, 'SCI2', expected_response_coupled=1.5))

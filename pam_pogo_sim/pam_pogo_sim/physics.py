@@ -248,8 +248,9 @@ class Physics:
         lim[:N_PAM_CYL] = 1 if pam else 0
         lim[N_PAM_CYL:] = 1 if pogo else 0
 
-    def person_inertia(self) -> np.ndarray:
-        """Diagonal of the joint-space inertia at the neutral pose without the device [kg, kg m^2]."""
+    def person_inertia_matrix(self) -> np.ndarray:
+        """The joint-space inertia (12, 12) at the neutral pose without the device [kg, kg m,
+        kg m^2] (the walker's internal model: its diagonal, and the segments' coupling)."""
         m = self.model
         scratch = mujoco.MjData(m)
         saved = m.body_mass[self._belt], m.body_inertia[self._belt].copy()
@@ -261,7 +262,7 @@ class Physics:
             mujoco.mj_fullM(m, scratch, dense)
         finally:
             m.body_mass[self._belt], m.body_inertia[self._belt] = saved
-        return np.diag(dense).copy()
+        return dense
 
     def inertia_product(self, vec: np.ndarray, out: np.ndarray) -> None:
         """``out = M(q) vec`` with the joint-space inertia of the current state."""
@@ -458,12 +459,14 @@ class Plant:
         old = getattr(self, 'walker', None)
         self.subject = subject
         self.physics = Physics(self.geom, subject, device_mass_kg=self.device_mass_kg)
-        walker = Walker(subject, self.physics.person_inertia(), self.rng,
+        inertia = self.physics.person_inertia_matrix()
+        walker = Walker(subject, np.diag(inertia).copy(), self.rng,
                         cadence_scale=self.settings.cadence_scale,
                         trainer_assist=self.settings.trainer_assist,
                         trainer_at_pelvis=self.settings.trainer_at_pelvis,
                         lateral_balance=self.settings.lateral_balance,
-                        inertia_product=self.physics.inertia_product)
+                        inertia_product=self.physics.inertia_product,
+                        inertia_matrix=inertia)
         check_pattern_in_range(self.geom, subject, walker)
         if old is not None:
             # The scenario goes on with the new person: the fatigue as far as it has come, the

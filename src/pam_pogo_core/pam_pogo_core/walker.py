@@ -23,7 +23,14 @@ REP 103 y left; paper section II.E):
   person's own inertia, strength, trainers, harness). A weak walker's body lags and falls short
   of the intent on its own, which is no perturbation to them; they time their drive ahead by
   that lag (the pattern is evaluated at ``phi - arg(H_y) / (2 pi)``) so that the body's lateral
-  minimum, not the intent's, falls at phi = 0.
+  minimum, not the intent's, falls at phi = 0. H_i is each axis alone by default; with the
+  model constant ``expected_response_coupled`` 1 (stop 65) it is the coupled response, from the
+  person's full joint-space inertia at the neutral pose with every axis's intent (the pelvis's mass
+  centre sits off its rotation axis and the legs hang from it: walking alone, SCI1's lateral
+  sway is 0.28 of his intent, which the coupled response expects and the one-axis one puts at
+  0.63; docs/ARCHITECTURE.md, "The expectation of one's own body"). Values between blend the
+  two (how much of that coupling the person's expectation holds); a walker that balances by
+  stepping keeps the one-axis one.
   ``g = min(1, |Z_body| / |Z_expected|)`` fades the pull when the body hardly moves. Because
   phi_body follows whatever moves the sensed body, a weak walker (low muscle stiffness) is
   pulled along by a device that moves it while a strong one keeps its rhythm.
@@ -280,6 +287,10 @@ class WalkerModel:
     # device moves their pelvis from what they expect of it, low-passed [cycle] (0: not felt,
     # the walker before stop 65; module docstring, Cadence).
     timing_mismatch_cycles: float = 0.0
+    # How much of their body's coupled dynamics the person's expectation of their own response
+    # holds (module docstring, Phase dynamics): 0, each axis alone (the default); 1, the
+    # segments' inertial coupling too (the plant's full joint-space inertia; stop 65).
+    expected_response_coupled: float = 0.0
     stride_time_constant_s: float = 0.5
     harness_length_m: float = 1.5         # BWS cable: lateral/forward pendulum of the unloaded weight
     harness_vertical_stiffness_n_per_m: float = 2000.0
@@ -317,7 +328,8 @@ class WalkerModel:
 _MODEL_ZERO_OK = frozenset({'effort_adaptation_rate', 'foot_centering', 'ankle_damping_s',
                             'stance_hip_share', 'step_noise_sd_m', 'cadence_persistent_share',
                             'entrainment_leg_share', 'perturbation_adaptation_s',
-                            'dragged_share', 'timing_mismatch_cycles'})
+                            'dragged_share', 'timing_mismatch_cycles',
+                            'expected_response_coupled'})
 
 
 @dataclass(frozen=True)
@@ -440,7 +452,7 @@ def subject_from_data(data: dict[str, Any], where: str) -> Subject:
                 raise ConfigError(f'{where}.model.{k}: must be at least 1 (steps), got '
                                   f'{getattr(model, k)}')
         for k in ('stance_hip_share', 'cadence_persistent_share', 'entrainment_leg_share',
-                  'dragged_share'):
+                  'dragged_share', 'expected_response_coupled'):
             if getattr(model, k) > 1.0:
                 raise ConfigError(f'{where}.model.{k}: a share, at most 1, got '
                                   f'{getattr(model, k)}')
@@ -508,6 +520,10 @@ class Walker:
             joint-space inertia into ``out`` (the plant passes MuJoCo's); the feed-forward of the
             intended acceleration then includes the coupling between segments. Default: the
             diagonal ``inertia``.
+        inertia_matrix: optional (12, 12) joint-space inertia of the person at the neutral
+            pose (the plant passes MuJoCo's, without the device), for the expectation of the
+            coupled response (model constant ``expected_response_coupled``). Default: the
+            diagonal ``inertia``.
 
     ``strength`` is the effective strength now, ``subject.strength * strength_factor`` (the
     factor 1 unless fatigue lowers it, :meth:`set_strength_factor`).
@@ -516,15 +532,28 @@ class Walker:
     def __init__(self, subject: Subject, inertia: np.ndarray, rng: np.random.Generator, *,
                  cadence_scale: float = 1.0, trainer_assist: float = 0.0,
                  trainer_at_pelvis: bool = True, lateral_balance: str = 'impedance',
-                 inertia_product: Callable[[np.ndarray, np.ndarray], None] | None = None) -> None:
+                 inertia_product: Callable[[np.ndarray, np.ndarray], None] | None = None,
+                 inertia_matrix: np.ndarray | None = None) -> None:
         inertia = np.asarray(inertia, dtype=float)
         if inertia.shape != (N_BODY,) or not np.all(inertia > 0):
             raise ValueError(f'inertia must be {N_BODY} positive values')
+        if inertia_matrix is None:
+            inertia_matrix = np.diag(inertia)
+        inertia_matrix = np.asarray(inertia_matrix, dtype=float)
+        if inertia_matrix.shape != (N_BODY, N_BODY) or not np.allclose(inertia_matrix,
+                                                                      inertia_matrix.T):
+            raise ValueError(f'inertia_matrix must be a symmetric {N_BODY} x {N_BODY} matrix')
+        self._inertia_matrix = inertia_matrix.copy()
         if lateral_balance not in LATERAL_BALANCE:
             raise ValueError(f'lateral_balance must be one of {", ".join(LATERAL_BALANCE)}, '
                              f'got {lateral_balance!r}')
         self.lateral_balance = lateral_balance
         self._stepping = lateral_balance in ('foot_placement', 'hip_and_foot')
+        # Each axis's expected response over its one-axis value (coupled expectation only).
+        # (A walker that balances by stepping keeps the one-axis expectation: their lateral
+        # axis follows the steps and has no linear response.)
+        self._coupled = subject.model.expected_response_coupled > 0.0 and not self._stepping
+        self._coupling = [1.0 + 0j] * N_BODY
         # The share of the lateral pattern the stance hip holds at full strength (0: all by
         # stepping); times the strength now (:meth:`_apply_strength`).
         self._hip_share_full = (subject.model.stance_hip_share
@@ -575,6 +604,7 @@ class Walker:
         # First-harmonic complex amplitudes of lateral and rotation (phase reading).
         self._a1 = [complex(cmat[i, 0], -smat[i, 0]) for i in _PHASE_AXES]
         self._a1_hips = [complex(cmat[i, 0], -smat[i, 0]) for i in _HIP_AXES]
+        self._z1 = cmat[:, 0] - 1j * smat[:, 0]          # every axis's first harmonic
         self._leg_share = m.entrainment_leg_share
         self._basis = np.empty(2 * n_h)
         self._ang = np.empty(n_h)
@@ -889,17 +919,27 @@ class Walker:
         # The person times their drive ahead by the lag of their own response, so that the
         # body (not the intent) reaches its lateral minimum at phi = 0.
         # (Stepping: the lateral axis follows the steps, not an intent; the rotation sets it.)
-        h = self._own_response(_PHASE_AXES[1] if self._stepping else _PHASE_AXES[0],
-                               2.0 * math.pi * self.natural_cadence_hz)
+        omega = 2.0 * math.pi * self.natural_cadence_hz
+        if self._coupled:
+            # The coupled expectation as a correction of each axis's one-axis response (the
+            # per-step response keeps its own cadence): blended by how much of it they hold.
+            c = self.subject.model.expected_response_coupled
+            alone = np.array([self._own_response(i, omega, one_axis=True)
+                              for i in range(N_BODY)])
+            corr = 1.0 + c * (self._coupled_response(omega) / alone - 1.0)
+            self._coupling = [complex(x) for x in corr]
+        h = self._own_response(_PHASE_AXES[1] if self._stepping else _PHASE_AXES[0], omega)
         self._advance = -math.atan2(h.imag, h.real) / (2.0 * math.pi)
 
-    def _own_response(self, i: int, omega: float, k_dev: float = 0.0,
-                      d_dev: float = 0.0) -> complex:
+    def _own_response(self, i: int, omega: float, k_dev: float = 0.0, d_dev: float = 0.0, *,
+                      one_axis: bool = False) -> complex:
         """The person's expectation of how body axis ``i`` follows their intended motion at
         ``omega`` (first harmonic; their own diagonal inertia, muscles, trainers, harness):
         q = H q*, from ``tau`` above with q* = e^{j omega t} (1 for a stepping lateral axis:
         the body there is compared with the pattern itself). ``k_dev``, ``d_dev``: a device's
-        spring and damper tracking that same pattern as well (:meth:`response_with_device`)."""
+        spring and damper tracking that same pattern as well (:meth:`response_with_device`).
+        With ``expected_response_coupled`` above 0 the person's own response (no device) is
+        corrected by the segments' coupling (:meth:`_coupled_response`); ``one_axis``: not."""
         if i == 1 and self._stepping:
             return 1.0 + 0j
         m = self.inertia[i]
@@ -907,7 +947,25 @@ class Walker:
         num = complex(self.muscle_stiffness[i] + self._kt[i] + k_dev - self.drive * m * w2,
                       omega * (self._drive_damping[i] + self._dt[i] + d_dev))
         den = complex(self._k_sum[i] + k_dev - m * w2, omega * (self._d_sum[i] + d_dev))
+        if self._coupled and not one_axis and k_dev == 0.0 and d_dev == 0.0:
+            return num / den * self._coupling[i]
         return num / den
+
+    def _coupled_response(self, omega: float) -> np.ndarray:
+        """The body's first-harmonic response to the whole intent at ``omega`` with the
+        segments' inertial coupling (12,), per axis over its intent (1 where an axis has no
+        first harmonic): ``(K_sum - w^2 M + j w D_sum) Z = (K + K_t - s w^2 M + j w (s D +
+        D_t)) Z*``, M the person's joint-space inertia at the neutral pose."""
+        w2 = omega * omega
+        mm = self._inertia_matrix
+        a = np.diag(self._k_sum + 1j * omega * self._d_sum) - w2 * mm
+        b = (np.diag(self.muscle_stiffness + self._kt
+                     + 1j * omega * (self._drive_damping + self._dt)) - self.drive * w2 * mm)
+        z = np.linalg.solve(a, b @ self._z1)
+        out = np.ones(N_BODY, dtype=complex)
+        has = np.abs(self._z1) > 1e-9 * max(1e-12, float(np.abs(self._z1).max()))
+        out[has] = z[has] / self._z1[has]
+        return out
 
     @property
     def harness_stiffness(self) -> np.ndarray:
@@ -919,17 +977,37 @@ class Walker:
                              frequency_hz: float | None = None) -> complex:
         """How body ``axis`` (:data:`BODY_AXES`) follows the person's intended pattern when a
         device's PD (``stiffness``, ``damping``: N/m and N s/m, or per rad) tracks that same
-        pattern too, q = G q* at ``frequency_hz`` (default: the current cadence): the linear
-        picture of a synchronized replay whose reference is the person's own intent, with the
-        person's law of the module docstring (Muscles) at their current strength, effort and
-        trainers. ``stiffness = damping = 0`` is the person's own response. Off the hot path
-        (docs/ARCHITECTURE.md, "What keeps the body inside the reference")."""
+        pattern too, q = G q* at ``frequency_hz`` (default: the current cadence): the one-axis
+        linear picture of a synchronized replay whose reference is the person's own intent,
+        with the person's law of the module docstring (Muscles) at their current strength and
+        trainers, the axis alone (no coupling to the others). ``stiffness = damping = 0`` is
+        the one-axis response. Off the hot path (docs/ARCHITECTURE.md, "What keeps the body
+        inside the reference")."""
         i = BODY_AXES.index(axis)
         if i == 1 and self._stepping:
             raise ValueError('the lateral axis of a walker that balances by stepping has no '
                              'linear response to its pattern')
         f = self.cadence_hz if frequency_hz is None else frequency_hz
-        return self._own_response(i, 2.0 * math.pi * f, stiffness, damping)
+        return self._own_response(i, 2.0 * math.pi * f, stiffness, damping, one_axis=True)
+
+    def expected_response(self, axis: str, frequency_hz: float | None = None, *,
+                          coupled: bool | None = None) -> complex:
+        """What the person expects of body ``axis`` (:data:`BODY_AXES`) walking on their own,
+        q = H q* at ``frequency_hz`` (default: the current cadence): the response the body's
+        phase is compared with (module docstring, Phase dynamics), coupled or one-axis as
+        the model's ``expected_response_coupled`` says; ``coupled`` True or False: the fully
+        coupled or the one-axis response whatever the model says (a walker that balances by
+        stepping has no coupled one)."""
+        i = BODY_AXES.index(axis)
+        omega = 2.0 * math.pi * (self.cadence_hz if frequency_hz is None else frequency_hz)
+        if coupled is None:
+            return self._own_response(i, omega)
+        if not coupled:
+            return self._own_response(i, omega, one_axis=True)
+        if self._stepping:
+            raise ValueError('a walker that balances by stepping has no coupled linear '
+                             'response')
+        return complex(self._coupled_response(omega)[i])
 
     @property
     def step_half_width_m(self) -> float:
